@@ -1,0 +1,1 @@
+"""Transport adapters: CAN codecs and bus handling, Zenoh telemetry, sd_notify. No physics."""
