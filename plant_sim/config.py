@@ -95,7 +95,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "eps_p": _f("W", 0, 1e3, "dissipativity power tolerance"),
     },
     "mrd": {
-        "dm0": _f("N", -1e6, 1e6, "SEHTFM yield-force amplitude, constant term"),
+        "dm0": _f("N", 0, 1e6, "SEHTFM yield-force amplitude, constant term"),
         "dm1": _f("N/A", -1e6, 1e6, "SEHTFM yield-force amplitude, linear term"),
         "dm2": _f("N/A^2", -1e6, 1e6, "SEHTFM yield-force amplitude, quadratic term"),
         "am0": _f("1", -10, 10, "SEHTFM tanh-slope exponent of V"),
@@ -120,7 +120,9 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "delta_L": _f("1", -0.01, 0.01, "rope-length mismatch per hoisted metre"),
         "A_w": _f("m", -0.1, 0.1, "sheave/drum eccentricity excitation amplitude"),
         "lambda_w": _f("m", 0, 1e3, "wavelength of the sheave/drum excitation along the rope", lo_open=True),
-        "kappa": _f("1", -1, 1, "guide-reaction fraction of ms * hoisting acceleration"),
+        "kappa": _f("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
+        "omega_g": _f("rad/s", 0, 1e3, "ring-down frequency of the guide-contact transient", lo_open=True),
+        "tau_g": _f("s", 0, 1e3, "decay time of the guide-contact transient", lo_open=True),
     },
 }
 

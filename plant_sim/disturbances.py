@@ -12,9 +12,11 @@ kN-level dTd without absurd rope strains (see docs/disturbance-model.md):
 2. Sheave/drum eccentricity excitation at the rope-path wavelength lambda_w (one drum or sheave
    circumference): d_i = +/- 0.5 * A_w * sin(2 pi s / lambda_w). Parameters A_w [m], lambda_w [m]
    (lambda_w fixed by geometry, not fitted).
-3. Guide reaction to the eccentric conveyance under hoisting acceleration: the pitching moment
-   ms * e * sddot is reacted partly by the guide rollers, whose contact friction feeds an antisymmetric
-   axial force pair into the rope attachments, db_i = +/- 0.5 * kappa * ms * sddot. Parameter kappa [-].
+3. Guide-contact transients at the stage transitions: every jump Delta_k of the hoisting acceleration
+   (jerk at t_k = 0, t1, t2, tf) makes the eccentric conveyance pitch against its guide rollers; the
+   roller contact rings down and feeds an antisymmetric axial force pair into the rope attachments,
+   db_i = +/- 0.5 * F_g(t), F_g = kappa * ms * sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)).
+   Parameters kappa [-] (fitted), omega_g [rad/s] and tau_g [s] (guide-roller contact dynamics, fixed).
 
 Antisymmetric channels (rope 1 +, rope 2 -) leave the common mode untouched, so the response is a
 linear combination of unit-amplitude responses; the calibration script exploits this.
@@ -32,18 +34,23 @@ D_A_W = 1
 D_LAMBDA_W = 2
 D_KAPPA = 3
 D_MS = 4
-N_DIST_PARAMS = 5
+D_OMEGA_G = 5
+D_TAU_G = 6
+N_DIST_PARAMS = 7
 
 
 @dataclass(frozen=True)
 class DisturbanceParams:
     """delta_L [-] rope-length mismatch per hoisted metre; A_w [m] sheave-excitation amplitude;
-    lambda_w [m] its wavelength along the rope path; kappa [-] guide-reaction fraction of ms*sddot."""
+    lambda_w [m] its wavelength along the rope path; kappa [-] guide-transient force per ms * jump of the
+    hoisting acceleration; omega_g [rad/s], tau_g [s] ring-down frequency and decay time of the transient."""
 
     delta_L: float = 0.0
     A_w: float = 0.0
     lambda_w: float = 15.7
     kappa: float = 0.0
+    omega_g: float = 1.0
+    tau_g: float = 5.0
 
     def __post_init__(self) -> None:
         for name in ("delta_L", "A_w", "kappa"):
@@ -56,8 +63,12 @@ class DisturbanceParams:
             raise ValueError(f"disturbance.A_w = {self.A_w} m: allowed |A_w| <= 0.1 m")
         if not (self.lambda_w > 0.0 and np.isfinite(self.lambda_w)):
             raise ValueError(f"disturbance.lambda_w = {self.lambda_w} m: must be > 0")
-        if abs(self.kappa) > 1.0:
-            raise ValueError(f"disturbance.kappa = {self.kappa}: allowed |kappa| <= 1")
+        if abs(self.kappa) > 5.0:
+            raise ValueError(f"disturbance.kappa = {self.kappa}: allowed |kappa| <= 5")
+        if not (self.omega_g > 0.0 and np.isfinite(self.omega_g)):
+            raise ValueError(f"disturbance.omega_g = {self.omega_g} rad/s: must be > 0")
+        if not (self.tau_g > 0.0 and np.isfinite(self.tau_g)):
+            raise ValueError(f"disturbance.tau_g = {self.tau_g} s: must be > 0")
 
     def as_array(self, ms: float) -> np.ndarray:
         p = np.zeros(N_DIST_PARAMS)
@@ -66,12 +77,15 @@ class DisturbanceParams:
         p[D_LAMBDA_W] = self.lambda_w
         p[D_KAPPA] = self.kappa
         p[D_MS] = ms
+        p[D_OMEGA_G] = self.omega_g
+        p[D_TAU_G] = self.tau_g
         return p
 
 
 @numba.njit(cache=True)
-def disturbance_state(s, sd, sdd, dp, out):
-    """Evaluate the disturbances at hoisted distance s [m], speed sd [m/s], acceleration sdd [m/s^2].
+def disturbance_state(t, s, sd, sdd, prof, dp, out):
+    """Evaluate the disturbances at time t [s], hoisted distance s [m], speed sd [m/s], acceleration
+    sdd [m/s^2] of the profile prof (profile.HoistingProfile.as_array()).
 
     Writes out[0:2] = d_i [m], out[2:4] = d_i_dot [m/s], out[4:6] = d_i_ddot [m/s^2],
     out[6:8] = db_i [N], out[8] = dy [N]. RT-safe (no allocation).
@@ -85,8 +99,16 @@ def disturbance_state(s, sd, sdd, dp, out):
     d = half_dl * s + half_aw * sn
     dd = half_dl * sd + half_aw * k * cs * sd
     ddd = half_dl * sdd + half_aw * (k * cs * sdd - k * k * sn * sd * sd)
-    # db1 = -db2 = kappa ms sddot / 2
-    db = 0.5 * dp[D_KAPPA] * dp[D_MS] * sdd
+    # F_g = kappa ms sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)); db1 = -db2 = F_g / 2
+    a_h = prof[1]
+    Fg = 0.0
+    for k in range(4):
+        tk = 0.0 if k == 0 else prof[2 + k]
+        if t > tk:
+            jump = a_h if (k == 0 or k == 3) else -a_h
+            tau = t - tk
+            Fg += jump * np.exp(-tau / dp[D_TAU_G]) * np.sin(dp[D_OMEGA_G] * tau)
+    db = 0.5 * dp[D_KAPPA] * dp[D_MS] * Fg
     out[0] = d
     out[1] = -d
     out[2] = dd

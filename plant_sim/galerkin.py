@@ -180,7 +180,7 @@ def rhs(t, X, Xdot, pp, G, H, K0, P, R, phi1, prof, dp, kind, cmd, dpar, mrdp, d
     N = phi1.shape[0]
     n = 2 * N + 1
     s, sd, sdd, l, v, vdot = profile_state(t, prof)
-    disturbance_state(s, sd, sdd, dp, dist)
+    disturbance_state(t, s, sd, sdd, prof, dp, dist)
     rho = pp[P_RHO]
     ms = pp[P_MS]
     y = X[2 * N]
@@ -256,7 +256,7 @@ def measure(t, X, pp, phi1, prof, dp, kind, cmd, dpar, mrdp, dist, rec):
     N = phi1.shape[0]
     n = 2 * N + 1
     s, sd, sdd, l, v, vdot = profile_state(t, prof)
-    disturbance_state(s, sd, sdd, dp, dist)
+    disturbance_state(t, s, sd, sdd, prof, dp, dist)
     ue1 = 0.0
     ue2 = 0.0
     ued1 = 0.0

@@ -1,0 +1,203 @@
+"""hoistctl: command line of the hoist tension-balancing project.
+
+Sub-commands (this stage): simulate, opd-search, calibrate, validate-model. Every error in a
+configuration file or an argument is reported on stderr with the field and the allowed range, and the
+command exits with status 2 before any simulation starts.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+EXIT_USAGE = 2
+
+
+def _fail(msg: str) -> int:
+    print(f"hoistctl: error: {msg}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def _load(args):
+    from plant_sim.cases import case_config
+    from plant_sim.config import load_config
+
+    cfg = load_config(args.config)
+    overrides = {}
+    if getattr(args, "dt", None) is not None:
+        overrides["model.dt"] = args.dt
+    if getattr(args, "modes", None) is not None:
+        overrides["model.N"] = args.modes
+    if overrides:
+        cfg = cfg.with_overrides(overrides)
+    if getattr(args, "case", None) is not None:
+        cfg = case_config(cfg, args.case)
+    return cfg
+
+
+def cmd_simulate(args) -> int:
+    from plant_sim.engine import Plant, simulate
+    from plant_sim.output import plot_run, run_entry, write_results, write_timeseries_csv
+    from plant_sim.strategies import strategy_by_name
+
+    cfg = _load(args)
+    strategy = strategy_by_name(args.strategy, cfg)
+    plant = Plant.from_config(cfg)
+    result = simulate(plant, strategy)
+    key = f"{args.case}/{strategy.name}"
+    entry = run_entry(result.indices, dt_s=result.dt, modes=plant.N)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_results(out / "results.json", cfg.hash, {key: entry})
+        every = max(1, int(round(args.csv_period / result.dt / result.record_every)))
+        write_timeseries_csv(out / f"timeseries_{args.case}_{strategy.name}.csv", result.data, every=every)
+        plot_run(out / f"plots_{args.case}_{strategy.name}", result.data, plant.eta_max, key, plant.profile)
+    if args.json:
+        print(json.dumps(entry))
+    else:
+        ind = result.indices
+        print(f"{key}: J_eta_max = {ind['J_eta_max']:.4f}  Ms = {ind['Ms']:+.4f}  Tv = {ind['Tv_s']:.2f} s  "
+              f"J_eta_tilde_rms = {ind['J_eta_tilde_rms']:.4f}  J_dT_max = {ind['J_dT_max_kN']:.2f} kN  "
+              f"J_dT_rms = {ind['J_dT_rms_kN']:.2f} kN  ({result.wall_s:.2f} s wall, N = {plant.N}, dt = {result.dt:g} s)")
+        for stage, v in ind["stages"].items():
+            print(f"  {stage:13s} J_dT_max = {v['J_dT_max_kN']:7.3f} kN  J_dT_rms = {v['J_dT_rms_kN']:7.3f} kN")
+        if args.out:
+            print(f"wrote {Path(args.out) / 'results.json'}, time series CSV and plots")
+    return 0
+
+
+def cmd_opd_search(args) -> int:
+    from rich.progress import Progress
+
+    from plant_sim.opd import opd_search, write_opd
+
+    cfg = _load(args)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("OPD search", total=None)
+        result = opd_search(cfg, jobs=args.jobs, progress=lambda cp: bar.advance(task))
+    out = Path(args.out)
+    j, png = write_opd(result, out)
+    print(f"cp_opt = {result['cp_opt']:.0f} N*s/m (J_OPD = {result['J_opd_opt']:.4f}, J_eta_max = "
+          f"{result['J_eta_max_opt']:.4f}, J_dT_rms = {result['J_dT_rms_kN_opt']:.3f} kN) from "
+          f"{result['n_simulations']} simulations; paper: 1.0e4 N*s/m")
+    print(f"wrote {j} and {png}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from plant_sim.calibration import CASES, build_bases, calibrate_report
+
+    cfg = _load(args)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("basis simulations", total=len(CASES))
+        bases = build_bases(cfg, record_every=args.record_every, progress=lambda c: bar.advance(task), jobs=args.jobs)
+    report = calibrate_report(cfg, bases, verify=not args.no_verify, objective=args.objective)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        con = Console()
+        t = Table(title="Uncontrolled calibration figures (spec §9.1): paper vs model")
+        for col in ("figure", "paper", "model", "rel. error", "fitted"):
+            t.add_column(col, justify="right" if col != "figure" else "left")
+        for row in report["figures"]:
+            t.add_row(row["figure"], f"{row['paper']:.4g}", f"{row['model']:.4g}", f"{row['rel_err'] * 100:+.1f}%",
+                      "yes" if row["fitted"] else "no (prediction)")
+        con.print(t)
+        th = report["fitted"]
+        con.print(f"fitted: delta_L = {th['delta_L']:.6g} (-), kappa = {th['kappa']:.6g} (-); fixed: "
+                  f"A_w = {report['fixed']['A_w']:g} m, lambda_w = {report['fixed']['lambda_w']:g} m, "
+                  f"omega_g = {report['fixed']['omega_g']:g} rad/s, tau_g = {report['fixed']['tau_g']:g} s")
+        con.print(f"objective: {report['objective']}; RMS log-residual {report['rms_log_residual']:.3f}; superposition check vs direct simulation: "
+                  f"{report.get('superposition_rel_err', float('nan')):.2e}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "calibration.json").write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def cmd_validate_model(args) -> int:
+    from plant_sim.validation import validate_model
+
+    cfg = _load(args)
+    report = validate_model(cfg, quick=not args.full)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for k, v in report.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hoistctl", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    def common(sp):
+        sp.add_argument("--config", default=None, help="configuration TOML (default: config/hoist.toml)")
+
+    s = sub.add_parser("simulate", help="simulate one case with one strategy")
+    common(s)
+    s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
+    s.add_argument("--strategy", default="UC", choices=["UC", "OPD"], help="UC or OPD")
+    s.add_argument("--dt", type=float, default=None, help="RK4 step [s] (default from config: 2e-4)")
+    s.add_argument("--modes", type=int, default=None, help="Galerkin modes per rope (default from config: 4)")
+    s.add_argument("--out", default=None, help="directory for results.json, time-series CSV and PNG plots")
+    s.add_argument("--csv-period", type=float, default=0.01, help="sample period of the CSV [s] (default 0.01)")
+    s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
+    s.set_defaults(func=cmd_simulate)
+
+    o = sub.add_parser("opd-search", help="optimised passive damping search (spec §7.3)")
+    common(o)
+    o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
+    o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
+    o.set_defaults(func=cmd_opd_search)
+
+    c = sub.add_parser("calibrate", help="fit the disturbance model to the paper's uncontrolled figures")
+    common(c)
+    c.add_argument("--out", default=None, help="directory for calibration.json")
+    c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
+    c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
+    c.add_argument("--objective", default="all", choices=["all", "eta"],
+                   help="all: every figure weighs equally (default); eta: fit only the imbalance figures")
+    c.add_argument("--jobs", type=int, default=2, help="parallel basis simulations (default 2)")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.set_defaults(func=cmd_calibrate)
+
+    v = sub.add_parser("validate-model", help="prove the plant model against independent references")
+    common(v)
+    v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
+    v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
+    v.set_defaults(func=cmd_validate_model)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    from plant_sim.config import ConfigError
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("dt", "csv_period"):
+        val = getattr(args, name, None)
+        if val is not None and not (val > 0):
+            return _fail(f"--{name.replace('_', '-')} = {val}: must be > 0")
+    if getattr(args, "jobs", 1) < 1:
+        return _fail(f"--jobs = {args.jobs}: must be >= 1")
+    if getattr(args, "record_every", 1) < 1:
+        return _fail(f"--record-every = {args.record_every}: must be >= 1")
+    try:
+        return args.func(args)
+    except ConfigError as exc:
+        return _fail(str(exc))
+    except ValueError as exc:
+        return _fail(str(exc))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
