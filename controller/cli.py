@@ -164,8 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--out", default=None, help="directory for calibration.json")
     c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
     c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
-    c.add_argument("--objective", default="all", choices=["all", "eta"],
-                   help="all: every figure weighs equally (default); eta: fit only the imbalance figures")
+    c.add_argument("--objective", default="eta", choices=["all", "eta"],
+                   help="eta: fit the imbalance figures (J_eta_max of every case, Tv), the dTd figures are "
+                        "predictions (default, gives config/hoist.toml); all: every figure weighs equally")
     c.add_argument("--jobs", type=int, default=2, help="parallel basis simulations (default 2)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.set_defaults(func=cmd_calibrate)

@@ -138,7 +138,7 @@ def objective_figures(objective: str) -> dict:
     raise ValueError(f"objective {objective!r}: allowed {', '.join(OBJECTIVES)}")
 
 
-def fit(bases: dict, starts=None, objective: str = "all") -> tuple[np.ndarray, dict]:
+def fit(bases: dict, starts=None, objective: str = "eta") -> tuple[np.ndarray, dict]:
     """Least squares over (delta_L, kappa) from several starts; returns best theta and its figures."""
     paper = objective_figures(objective)
     lo = np.array([-0.01, -5.0])
@@ -153,7 +153,7 @@ def fit(bases: dict, starts=None, objective: str = "all") -> tuple[np.ndarray, d
     return best.x, figures(bases, best.x[0], best.x[1])
 
 
-def calibrate_report(cfg: Config, bases: dict, verify: bool = True, objective: str = "all") -> dict:
+def calibrate_report(cfg: Config, bases: dict, verify: bool = True, objective: str = "eta") -> dict:
     """Fit, then report every figure (paper, model, relative error, whether it was fitted) and,
     optionally, confirm the superposition by simulating the optimum directly."""
     theta, fig = fit(bases, objective=objective)
