@@ -131,6 +131,11 @@ class FDRope:
         self.h = 1.0 / self.N
         self.xi = np.linspace(0.0, 1.0, self.N + 1)
         self.one_minus_xi = (1.0 - self.xi[1:])[None, :]  # nodes 1..N
+        self._wc = self.one_minus_xi / (2.0 * self.h)
+        self._c2h2 = self.c2 / (self.h * self.h)
+        self._Uf = np.zeros((2, self.N + 2))
+        self._Pf = np.zeros((2, self.N + 2))
+        self._tmp = np.empty((2, self.N))
         self.nfev = 0
 
     # -- helpers --------------------------------------------------------------------------------
@@ -192,36 +197,49 @@ class FDRope:
 
     # -- right-hand side ----------------------------------------------------------------------
     def __call__(self, t, z):
+        # Written with preallocated buffers and in-place ufuncs (this is the hot loop); the
+        # arithmetic is exactly the scheme described in the module docstring.
         self.nfev += 1
         N, h = self.N, self.h
         l, v, vdot = self.profile(t)
         d = np.asarray(self.d_fun(t), dtype=float)
-        U, P, y, ydot = self.unpack(z)
-        xm, xm_dot, Fm, S, db = self.end_forces(t, z)
-        F = S + db
+        U = z[: 2 * N].reshape(2, N)
+        P = z[2 * N : 4 * N].reshape(2, N)
+        y, ydot = z[4 * N], z[4 * N + 1]
+        xm = y - U[:, -1]
+        xm_dot = ydot - P[:, -1]
+        S = self.kp * xm + np.asarray(self.damper(xm, xm_dot), dtype=float)
+        F = S + np.asarray(self.db_fun(t), dtype=float)
 
-        Uf = np.empty((2, N + 2))  # nodes 0..N and ghost N+1
+        a = v / l
+        Uf = self._Uf  # nodes 0..N and ghost N+1
         Uf[:, 0] = d[:, 0]
         Uf[:, 1 : N + 1] = U
-        Uf[:, N + 1] = U[:, N - 2] + 2.0 * h * l * F / self.EA
-        Pf = np.empty((2, N + 1))
-        Pf[:, 0] = d[:, 1] + (v / l) * (-3.0 * Uf[:, 0] + 4.0 * Uf[:, 1] - Uf[:, 2]) / (2.0 * h)
-        Pf[:, 1:] = P
+        Uf[:, N + 1] = U[:, N - 2] + (2.0 * h * l) * F / self.EA
+        Pf = self._Pf  # nodes 0..N; column N+1 stays 0 (multiplied by w_N = 0)
+        Pf[:, 0] = d[:, 1] + a * (-3.0 * d[:, 0] + 4.0 * U[:, 0] - U[:, 1]) / (2.0 * h)
+        Pf[:, 1 : N + 1] = P
 
-        w = self.one_minus_xi * (v / l)  # (1, N); w_N = 0
-        Uxi = (Uf[:, 2:] - Uf[:, :-2]) / (2.0 * h)
-        Uxx = (Uf[:, 2:] - 2.0 * Uf[:, 1:-1] + Uf[:, :-2]) / (h * h)
-        Pxi = np.zeros((2, N))
-        Pxi[:, : N - 1] = (Pf[:, 2:] - Pf[:, : N - 1]) / (2.0 * h)
-
-        dU = P - w * Uxi
-        dP = -w * Pxi + (self.c2 / (l * l)) * Uxx - vdot
-        yddot = (float(self.dy_fun(t)) - S.sum()) / self.ms - vdot
         out = np.empty(4 * N + 2)
-        out[: 2 * N] = dU.ravel()
-        out[2 * N : 4 * N] = dP.ravel()
+        dU = out[: 2 * N].reshape(2, N)
+        dP = out[2 * N : 4 * N].reshape(2, N)
+        wc = self._wc * a  # w / (2h), shape (1, N)
+        # dU = p - w U_xi
+        np.subtract(Uf[:, 2:], Uf[:, :-2], out=dU)
+        dU *= wc
+        np.subtract(P, dU, out=dU)
+        # dP = -w p_xi + c^2/l^2 U_xixi - vdot
+        tmp = self._tmp
+        np.add(Uf[:, 2:], Uf[:, :-2], out=dP)
+        np.multiply(U, 2.0, out=tmp)
+        dP -= tmp
+        dP *= self._c2h2 / (l * l)
+        np.subtract(Pf[:, 2:], Pf[:, :-2], out=tmp)
+        tmp *= wc
+        dP -= tmp
+        dP -= vdot
         out[4 * N] = ydot
-        out[4 * N + 1] = yddot
+        out[4 * N + 1] = (float(self.dy_fun(t)) - S[0] - S[1]) / self.ms - vdot
         return out
 
 

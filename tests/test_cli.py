@@ -1,0 +1,75 @@
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from controller.cli import main
+
+ROOT = Path(__file__).resolve().parent.parent
+RUN_KEYS = {"J_eta_max", "Ms", "Tv_s", "J_eta_tilde_rms", "J_dT_max_kN", "J_dT_rms_kN", "stages", "wall_s"}
+
+
+def hoistctl(*args, timeout=300):
+    return subprocess.run([sys.executable, "-m", "controller.cli", *args], capture_output=True, text=True,
+                          cwd=ROOT, timeout=timeout)
+
+
+def test_simulate_json_prints_the_run_indices_with_the_schema_keys():
+    r = hoistctl("simulate", "--case", "nominal", "--strategy", "UC", "--json")
+    assert r.returncode == 0, r.stderr
+    run = json.loads(r.stdout)
+    assert RUN_KEYS <= set(run)
+    assert set(run["stages"]) == {"acceleration", "constant", "deceleration"}
+    assert run["J_eta_max"] > 0.1  # the calibrated uncontrolled hoist violates the limit (spec §9)
+
+
+def test_simulate_out_writes_results_timeseries_and_plots(tmp_path):
+    rc = main(["simulate", "--case", "a_0.80", "--strategy", "OPD", "--dt", "4e-4", "--out", str(tmp_path)])
+    assert rc == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["schema"] == "hoist-results/1" and len(doc["config_hash"]) == 16
+    assert RUN_KEYS <= set(doc["runs"]["a_0.80/OPD"])
+    csv = (tmp_path / "timeseries_a_0.80_OPD.csv").read_text().splitlines()
+    assert csv[0].startswith("t [s],l [m],T1 [N]")
+    assert len(csv) > 1000
+    for png in ("tensions.png", "eta.png", "dTd.png"):
+        assert (tmp_path / "plots_a_0.80_OPD" / png).stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["simulate", "--case", "e_0.5"], "conveyance.e = 0.5 m gives |eta_s|"),
+    (["simulate", "--case", "q_1"], "expected 'nominal' or <factor>_<value>"),
+    (["simulate", "--dt", "0.01"], "model.dt = 0.01 s too large"),
+    (["simulate", "--dt", "-1"], "--dt = -1.0: must be > 0"),
+    (["simulate", "--modes", "0"], "model.N = 0"),
+])
+def test_bad_arguments_fail_with_status_2_naming_the_field_and_range(args, needle, capsys):
+    assert main(args) == 2
+    assert needle in capsys.readouterr().err
+
+
+def test_a_broken_config_file_is_rejected_before_simulating(tmp_path, capsys):
+    bad = tmp_path / "bad.toml"
+    bad.write_text((ROOT / "config" / "hoist.toml").read_text().replace(
+        'ms = { value = 40000.0, unit = "kg"', 'ms = { value = -5.0, unit = "kg"'))
+    assert main(["simulate", "--config", str(bad)]) == 2
+    assert "conveyance.ms = -5.0 kg: allowed range (0, " in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def validate_report():
+    r = hoistctl("validate-model", "--json", timeout=600)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_validate_model_reports_every_figure_and_meets_the_targets(validate_report):
+    v = validate_report
+    assert len(v["modal_freq_rel_err"]) == 3 and max(v["modal_freq_rel_err"]) < 5e-3
+    assert v["fd_reference_rel_err"] < 0.02
+    assert v["energy_rel_drift"] < 1e-6
+    assert v["dt_halving_rel_change"]["J_eta_max"] < 3e-3 and v["dt_halving_rel_change"]["J_dT_rms"] < 3e-3
+    assert set(v["modal_convergence"]) == {"N2", "N4", "N6"}
+    assert v["static_rel_err"] == 0.0
