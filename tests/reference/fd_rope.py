@@ -132,10 +132,21 @@ class FDRope:
         self.xi = np.linspace(0.0, 1.0, self.N + 1)
         self.one_minus_xi = (1.0 - self.xi[1:])[None, :]  # nodes 1..N
         self._wc = self.one_minus_xi / (2.0 * self.h)
+        self._inv2h = 1.0 / (2.0 * self.h)
         self._c2h2 = self.c2 / (self.h * self.h)
-        self._Uf = np.zeros((2, self.N + 2))
-        self._Pf = np.zeros((2, self.N + 2))
-        self._tmp = np.empty((2, self.N))
+        self._ghost = 2.0 * self.h / self.EA
+        N = self.N
+        F = self._F = np.zeros((4, N + 2))
+        self._D = np.empty((4, N))
+        # views (created once; slicing costs as much as the arithmetic at these sizes)
+        self._F_in, self._F_right, self._F_left = F[:, 1 : N + 1], F[:, 2:], F[:, :-2]
+        self._U_in, self._U_right, self._U_left = F[0:2, 1 : N + 1], F[0:2, 2:], F[0:2, :-2]
+        self._P_in = F[2:4, 1 : N + 1]
+        self._U_end, self._P_end = F[0:2, N], F[2:4, N]
+        self._U_top, self._P_top = F[0:2, 0], F[2:4, 0]
+        self._U_ghost, self._U_Nm1 = F[0:2, N + 1], F[0:2, N - 1]
+        self._U_1, self._U_2 = F[0:2, 1], F[0:2, 2]
+        self._DU, self._DP = self._D[0:2], self._D[2:4]
         self.nfev = 0
 
     # -- helpers --------------------------------------------------------------------------------
@@ -191,53 +202,44 @@ class FDRope:
         for r in ends:
             for cidx in ends:
                 J[r, cidx] = 1
-        for i in range(2):  # P_{N-1} sees P_N; end rows see U_{N-2} (ghost)
-            J[2 * N + i * N + N - 1, i * N + N - 3] = 1
         return J.tocsr()
 
     # -- right-hand side ----------------------------------------------------------------------
     def __call__(self, t, z):
-        # Written with preallocated buffers and in-place ufuncs (this is the hot loop); the
-        # arithmetic is exactly the scheme described in the module docstring.
+        # Hot loop: one stacked buffer F (rows U_1, U_2, p_1, p_2; columns node 0..N and the ghost
+        # N+1), views prepared in __init__, and in-place ufuncs.  The arithmetic is exactly the
+        # scheme of the module docstring.
         self.nfev += 1
-        N, h = self.N, self.h
+        N = self.N
         l, v, vdot = self.profile(t)
         d = np.asarray(self.d_fun(t), dtype=float)
-        U = z[: 2 * N].reshape(2, N)
-        P = z[2 * N : 4 * N].reshape(2, N)
-        y, ydot = z[4 * N], z[4 * N + 1]
-        xm = y - U[:, -1]
-        xm_dot = ydot - P[:, -1]
+        self._F_in[...] = z[: 4 * N].reshape(4, N)
+        ydot = z[4 * N + 1]
+        xm = z[4 * N] - self._U_end
+        xm_dot = ydot - self._P_end
         S = self.kp * xm + np.asarray(self.damper(xm, xm_dot), dtype=float)
-        F = S + np.asarray(self.db_fun(t), dtype=float)
-
+        Ft = S + np.asarray(self.db_fun(t), dtype=float)
         a = v / l
-        Uf = self._Uf  # nodes 0..N and ghost N+1
-        Uf[:, 0] = d[:, 0]
-        Uf[:, 1 : N + 1] = U
-        Uf[:, N + 1] = U[:, N - 2] + (2.0 * h * l) * F / self.EA
-        Pf = self._Pf  # nodes 0..N; column N+1 stays 0 (multiplied by w_N = 0)
-        Pf[:, 0] = d[:, 1] + a * (-3.0 * d[:, 0] + 4.0 * U[:, 0] - U[:, 1]) / (2.0 * h)
-        Pf[:, 1 : N + 1] = P
+        U0 = d[:, 0]
+        self._U_top[...] = U0  # Dirichlet top
+        # ghost node: U_{N+1} = U_{N-1} + 2h U_xi(1),  U_xi(1) = l (S + db) / EA
+        np.multiply(self._ghost, l * Ft, out=self._U_ghost)
+        self._U_ghost += self._U_Nm1
+        # p_0 = d_dot + (v/l) U_xi(0), one-sided 2nd order; F[2:4, N+1] stays 0 (w_N = 0)
+        self._P_top[...] = d[:, 1] + (a * self._inv2h) * (4.0 * self._U_1 - self._U_2 - 3.0 * U0)
 
         out = np.empty(4 * N + 2)
-        dU = out[: 2 * N].reshape(2, N)
-        dP = out[2 * N : 4 * N].reshape(2, N)
-        wc = self._wc * a  # w / (2h), shape (1, N)
-        # dU = p - w U_xi
-        np.subtract(Uf[:, 2:], Uf[:, :-2], out=dU)
-        dU *= wc
-        np.subtract(P, dU, out=dU)
-        # dP = -w p_xi + c^2/l^2 U_xixi - vdot
-        tmp = self._tmp
-        np.add(Uf[:, 2:], Uf[:, :-2], out=dP)
-        np.multiply(U, 2.0, out=tmp)
-        dP -= tmp
-        dP *= self._c2h2 / (l * l)
-        np.subtract(Pf[:, 2:], Pf[:, :-2], out=tmp)
-        tmp *= wc
-        dP -= tmp
-        dP -= vdot
+        o = out[: 4 * N].reshape(4, N)
+        D = self._D
+        np.subtract(self._F_right, self._F_left, out=D)  # 2h d/dxi of U, p at nodes 1..N
+        D *= self._wc * a  # w d/dxi
+        np.subtract(self._P_in, self._DU, out=o[0:2])  # U_t = p - w U_xi
+        o2 = o[2:4]
+        np.add(self._U_right, self._U_left, out=o2)
+        o2 -= 2.0 * self._U_in
+        o2 *= self._c2h2 / (l * l)  # c^2/l^2 U_xixi
+        o2 -= self._DP  # - w p_xi
+        o2 -= vdot
         out[4 * N] = ydot
         out[4 * N + 1] = (float(self.dy_fun(t)) - S[0] - S[1]) / self.ms - vdot
         return out
