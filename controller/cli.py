@@ -37,16 +37,24 @@ def _load(args):
 
 
 def cmd_simulate(args) -> int:
-    from plant_sim.engine import Plant, simulate
+    from controller.reproduce import build_strategy
+    from controller.strategies import run
+    from plant_sim.engine import Plant
     from plant_sim.output import plot_run, run_entry, write_results, write_timeseries_csv
-    from plant_sim.strategies import strategy_by_name
 
     cfg = _load(args)
-    strategy = strategy_by_name(args.strategy, cfg)
+    strategy = build_strategy(args.strategy, cfg)
+    if args.control_rate is not None:
+        if not hasattr(strategy, "control_rate_hz"):
+            return _fail(f"--control-rate applies to the MRD strategies, not {args.strategy}")
+        strategy.control_rate_hz = args.control_rate
     plant = Plant.from_config(cfg)
-    result = simulate(plant, strategy)
+    result = run(plant, strategy)
     key = f"{args.case}/{strategy.name}"
-    entry = run_entry(result.indices, dt_s=result.dt, modes=plant.N)
+    extra = {"dt_s": result.dt, "modes": plant.N}
+    if "actuator" in result.indices:
+        extra.update(formulation=strategy.formulation, gain_set=strategy.gain_set, actuator=result.indices["actuator"])
+    entry = run_entry(result.indices, **extra)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -122,6 +130,28 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def cmd_reproduce(args) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from controller.reproduce import reproduce
+
+    cfg = _load(args)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed} done"),
+                  TimeElapsedColumn(), transient=True) as bar:
+        t_opd = bar.add_task("OPD search", total=None)
+        t_run = bar.add_task("simulations", total=None)
+        doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs,
+                        progress=lambda kind: bar.advance(t_opd if kind == "opd" else t_run))
+    print(f"wrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'report.md'} and figures "
+          f"({doc['meta']['wall_s']:.0f} s)")
+    for key in sorted(k for k in doc["runs"] if k.startswith("nominal/")):
+        r = doc["runs"][key]
+        act = r.get("actuator")
+        rp = f"  Rp = {act['Rp_pct']:.1f}%" if act else ""
+        print(f"  {key:22s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{rp}")
+    return 0
+
+
 def cmd_validate_model(args) -> int:
     from plant_sim.validation import validate_model
 
@@ -145,7 +175,10 @@ def build_parser() -> argparse.ArgumentParser:
     s = sub.add_parser("simulate", help="simulate one case with one strategy")
     common(s)
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
-    s.add_argument("--strategy", default="UC", choices=["UC", "OPD"], help="UC or OPD")
+    s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
+                   help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
+    s.add_argument("--control-rate", type=float, default=None,
+                   help="MRD strategies: control rate [Hz] with zero-order hold (default: every integration step)")
     s.add_argument("--dt", type=float, default=None, help="RK4 step [s] (default from config: 2e-4)")
     s.add_argument("--modes", type=int, default=None, help="Galerkin modes per rope (default from config: 4)")
     s.add_argument("--out", default=None, help="directory for results.json, time-series CSV and PNG plots")
@@ -171,6 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--json", action="store_true", help="print the report as JSON")
     c.set_defaults(func=cmd_calibrate)
 
+    r = sub.add_parser("reproduce", help="the complete numerical study (spec §9) with report and figures")
+    common(r)
+    r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
+    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
+    r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
+    r.set_defaults(func=cmd_reproduce)
+
     v = sub.add_parser("validate-model", help="prove the plant model against independent references")
     common(v)
     v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
@@ -184,11 +224,11 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = build_parser()
     args = parser.parse_args(argv)
-    for name in ("dt", "csv_period"):
+    for name in ("dt", "csv_period", "control_rate"):
         val = getattr(args, name, None)
         if val is not None and not (val > 0):
             return _fail(f"--{name.replace('_', '-')} = {val}: must be > 0")
-    if getattr(args, "jobs", 1) < 1:
+    if (getattr(args, "jobs", 1) or 1) < 1:
         return _fail(f"--jobs = {args.jobs}: must be >= 1")
     if getattr(args, "record_every", 1) < 1:
         return _fail(f"--record-every = {args.record_every}: must be >= 1")

@@ -166,3 +166,21 @@ def _run_active(plant: Plant, strategy: Strategy, X, dt, nsteps, record_every, d
         if step % record_every == 0:
             k += 1
             rec[k] = sample
+
+
+def replay_forces(plant: Plant, F_hist: np.ndarray, dt: float, record_every: int = 1) -> SimResult:
+    """Replay a damper-force history (one row per step, [N]) open-loop into this plant (any N).
+    Not RT-safe (allocates)."""
+    from .strategies import ForceHistory
+
+    F_hist = np.ascontiguousarray(F_hist, dtype=float)
+    nsteps = F_hist.shape[0]
+    check_dt(dt, plant.N, max(plant.rope.EA), plant.rope.rho, plant.profile.l_min)
+    rec = np.zeros((nsteps // record_every + 1, gk.N_REC))
+    X = plant.initial_state()
+    b = plant.basis
+    t0 = time.perf_counter()
+    gk.run_replay(X, 0.0, dt, nsteps, record_every, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, plant.prof, plant.dp,
+                  plant.mrdp, F_hist, rec)
+    strat = ForceHistory(np.zeros(1), np.zeros((1, 2)))
+    return _finish(plant, strat, dt, record_every, rec, time.perf_counter() - t0, X)

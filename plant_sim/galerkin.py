@@ -316,3 +316,29 @@ def run_passive(X, t0, dt, nsteps, record_every, pp, G, H, K0, P, R, phi1, prof,
             k += 1
             measure(t0 + step * dt, X, pp, phi1, prof, dp, kind, cmd, dpar, mrdp, dist, out[k])
     return k + 1
+
+
+@numba.njit(cache=True)
+def run_replay(X, t0, dt, nsteps, record_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, F_hist, out):
+    """Open-loop replay of a damper-force history: F_hist[k] (2,) [N] acts as an ideal force pair over
+    step k (zero-order hold). Records like run_passive. RT-safe."""
+    m = X.shape[0]
+    work = np.zeros((6, max(m, 9)))
+    cmd = np.zeros(2)
+    dist = np.zeros(9)
+    dpar = np.zeros(4)
+    k = 0
+    cmd[0] = F_hist[0, 0]
+    cmd[1] = F_hist[0, 1]
+    measure(t0, X, pp, phi1, prof, dp, DAMPER_FORCE, cmd, dpar, mrdp, dist, out[0])
+    for step in range(1, nsteps + 1):
+        cmd[0] = F_hist[step - 1, 0]
+        cmd[1] = F_hist[step - 1, 1]
+        rk4_step(t0 + (step - 1) * dt, X, dt, pp, G, H, K0, P, R, phi1, prof, dp, DAMPER_FORCE, cmd, dpar, mrdp, work)
+        if step % record_every == 0:
+            k += 1
+            if step < nsteps:
+                cmd[0] = F_hist[step, 0]
+                cmd[1] = F_hist[step, 1]
+            measure(t0 + step * dt, X, pp, phi1, prof, dp, DAMPER_FORCE, cmd, dpar, mrdp, dist, out[k])
+    return k + 1

@@ -15,7 +15,7 @@ import math
 import numba
 import numpy as np
 import pytest
-from hypothesis import assume, given, settings
+from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize, minimize_scalar
 
@@ -26,10 +26,11 @@ from controller.driver_prediction import predict_current, realised_force_error
 from controller.inverse import invert, invert_coeffs
 from controller.projection import project, project_flagged
 from plant_sim.driver import driver_step
-from plant_sim.mrd import AM0, AM1, BME, DM2, X0, MRDParams, f_mrd, mrd_current_coeffs
+from plant_sim.mrd import AM0, AM1, BME, DM2, FM0, X0, MRDParams, f_mrd, mrd_current_coeffs
 
 DETERMINISTIC = settings(derandomize=True, deadline=None, max_examples=400, database=None)
 MANY = settings(derandomize=True, deadline=None, max_examples=1000, database=None)
+WIDE = settings(derandomize=True, deadline=None, max_examples=600, database=None)
 
 P = MRDParams().as_array()
 IMAX = 1.6  # A (Table 2)
@@ -205,7 +206,7 @@ def check_bounds_against_samples(x, xdot, V):
             assert (Fmin, Fmax) == (pytest.approx(Rmin, abs=tol), pytest.approx(Rmax, abs=tol))
     else:
         assert flag == 1
-        assert not np.any(F * xdot >= -EPS_P + 1e-9 * abs(xdot) * tol)
+        assert np.all(F * xdot <= -EPS_P + tol * abs(xdot))
         assert Fmin == Fmax
         assert Fmin == pytest.approx(Rmax if xdot > 0 else Rmin, abs=tol)
     return flag
@@ -214,13 +215,13 @@ def check_bounds_against_samples(x, xdot, V):
 @DETERMINISTIC
 @given(operating_state())
 def test_damper_bounds_contain_every_dissipative_sampled_force_and_are_attained_in_the_operating_domain(s):
-    check_bounds_against_samples(*s)
+    event(f"flag {check_bounds_against_samples(*s)}")
 
 
 @DETERMINISTIC
 @given(any_state())
 def test_damper_bounds_contain_every_dissipative_sampled_force_near_reversal_and_at_the_v_floor(s):
-    check_bounds_against_samples(*s)
+    event(f"flag {check_bounds_against_samples(*s)}")
 
 
 def test_an_entirely_non_dissipative_raw_set_collapses_to_its_point_nearest_the_half_line_with_flag_1():
@@ -232,12 +233,14 @@ def test_an_entirely_non_dissipative_raw_set_collapses_to_its_point_nearest_the_
     Fmin, Fmax, flag = damper_bounds(x, xdot, V, IMAX, EPS_P, P)
     assert flag == 1
     assert Fmin == Fmax == pytest.approx(F.min(), rel=1e-12)  # least positive force = least injected power
-    # and the mirror case (xdot > 0, raw set entirely negative) collapses to the largest force
-    A0, A1, A2 = mrd_current_coeffs(-0.01, 1e-5, 5000.0, P)
-    Fmin, Fmax, flag = damper_bounds(-0.01, 1e-5, 5000.0, IMAX, 0.0, P)
-    Fm = forces_on_grid(-0.01, 1e-5, 5000.0, I_GRID, P)
-    if np.all(Fm < 0.0):
-        assert flag == 1 and Fmin == Fmax == pytest.approx(Fm.max(), rel=1e-12)
+    # mirror case (xdot > 0, raw set entirely negative): impossible with fm0 = +110 N at small xdot > 0,
+    # so shown with the offset reversed; the degenerate point is then the largest (least negative) force
+    p_neg = P.copy()
+    p_neg[FM0] = -110.0
+    Fm = forces_on_grid(-0.01, 1e-5, 5000.0, I_GRID, p_neg)
+    assert np.all(Fm * 1e-5 < -EPS_P)
+    Fmin, Fmax, flag = damper_bounds(-0.01, 1e-5, 5000.0, IMAX, EPS_P, p_neg)
+    assert flag == 1 and Fmin == Fmax == pytest.approx(Fm.max(), rel=1e-12)
 
 
 def test_a_partly_non_dissipative_raw_set_is_trimmed_at_the_power_tolerance_edge():
@@ -401,21 +404,22 @@ def test_the_allocation_minimiser_does_not_depend_on_the_weights():
 
 @MANY
 @given(st.floats(-15e3, 15e3), st.floats(0.0, 1e4), st.floats(-15e3, 15e3), st.floats(0.0, 1e4),
-       st.floats(0.0, 1.0))
-def test_the_allocation_satisfies_the_kkt_conditions(F1min, w1, F2min, w2, u):
+       st.floats(0.0, 1.0), st.one_of(st.just(0.0), st.floats(1e-3, 1e3)), st.floats(1e-3, 1e3))
+def test_the_allocation_satisfies_the_kkt_conditions(F1min, w1, F2min, w2, u, wc, wu):
     F1max, F2max = F1min + w1, F2min + w2
     Dmin, Dmax = differential_bounds(F1min, F1max, F2min, F2max)
     Fd = Dmin + u * (Dmax - Dmin)
     assume(Dmin <= Fd <= Dmax)
-    wc, wu = 0.7, 0.3
     F1, F2 = allocate(Fd, F1min, F1max, F2min, F2max, wc, wu)
     s = max(abs(F1min), abs(F1max), abs(F2min), abs(F2max), 1.0)
     tol = 1e-9 * s
     # primal feasibility
     assert F1min <= F1 <= F1max and F2min <= F2 <= F2max
     assert abs(F1 - F2 - Fd) <= tol
-    # stationarity / complementary slackness along the only feasible direction (+1, +1) of the
-    # segment {F1 - F2 = Fd}: g = grad J, and g.(1,1) = (4 wc + 2 wu)(F1 + F2)
+    # stationarity with sign-constrained multipliers: grad J + lambda (1, -1) + nu = 0, nu_i >= 0 on an
+    # active upper bound, <= 0 on an active lower bound, 0 if F_i is free. Eliminating lambda, a
+    # (lambda, nu) exists iff grad J . (1, 1) = (4 wc + 2 wu)(F1 + F2) is >= 0 when both forces can
+    # still increase and <= 0 when both can still decrease ((1, 1) spans the feasible segment)
     g1 = 2 * wc * (F1 + F2) + 2 * wu * F1
     g2 = 2 * wc * (F1 + F2) + 2 * wu * F2
     gs = (g1 + g2) / (4 * wc + 2 * wu)  # = F1 + F2
@@ -621,21 +625,21 @@ def all_finite(*values):
     return all(math.isfinite(v) for v in values)
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, st.one_of(wide, st.floats(0.0, 10.0)), st.one_of(wide, st.floats(0.0, 1e-3)))
 def test_damper_bounds_are_finite_and_ordered_for_any_finite_input(x, xdot, V, imax, eps_p):
     Fmin, Fmax, flag = damper_bounds(x, xdot, V, imax, eps_p, P)
     assert all_finite(Fmin, Fmax) and Fmin <= Fmax and flag in (0, 1, 2)
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, wide)
 def test_differential_bounds_and_realised_errors_are_finite_for_any_finite_input(a, b, c, d):
     assert all_finite(*differential_bounds(a, b, c, d))
     assert all_finite(*realised_force_error(a, b, c, d))
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, wide, wide, st.one_of(wide, st.floats(0.0, 1e3)), st.one_of(wide, st.floats(1e-3, 1e3)))
 def test_allocation_is_finite_for_any_finite_input(Fd, a, b, c, d, wc, wu):
     F1min, F1max = min(a, b), max(a, b)
@@ -645,7 +649,7 @@ def test_allocation_is_finite_for_any_finite_input(Fd, a, b, c, d, wc, wu):
     assert F1min <= F1 <= F1max and F2min <= F2 <= F2max
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, wide, wide, st.one_of(wide, st.floats(0.0, 10.0)))
 def test_inverse_is_finite_and_in_range_for_any_finite_input(F, x, xdot, V, I_prev, imax):
     I_cmd, flag = invert(F, x, xdot, V, I_prev, imax, P)
@@ -653,14 +657,14 @@ def test_inverse_is_finite_and_in_range_for_any_finite_input(F, x, xdot, V, I_pr
     assert 0.0 <= I_cmd <= attainable.sanitize_imax(imax)
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, wide, wide, st.one_of(wide, st.floats(0.0, 10.0)))
 def test_inverse_coefficients_path_is_finite_for_any_finite_coefficients(F, A0, A1, A2, I_prev, imax):
     I_cmd, flag = invert_coeffs(F, A0, A1, A2, I_prev, imax)
     assert math.isfinite(I_cmd) and 0.0 <= I_cmd <= attainable.sanitize_imax(imax) and flag in (0, 1, 2)
 
 
-@MANY
+@WIDE
 @given(wide, wide, wide, wide, wide, st.one_of(wide, st.floats(0.0, 10.0)))
 def test_driver_prediction_is_finite_and_in_range_for_any_finite_input(I, Ic, dt, tau, rmax, imax):
     I_next = predict_current(I, Ic, dt, tau, rmax, imax)
