@@ -40,6 +40,8 @@ ACT_EMPTY_1 = 1   # damper 1: raw set entirely non-dissipative (degenerate inter
 ACT_EMPTY_2 = 2
 ACT_SAT_1 = 4     # inverse of damper 1 saturated at a current bound
 ACT_SAT_2 = 8
+ACT_FAULT_1 = 16  # damper 1: non-finite stroke state or target (de-energised: 0 A)
+ACT_FAULT_2 = 32
 
 
 def controller_params(cfg, law: int, gains: dict) -> np.ndarray:
@@ -88,14 +90,18 @@ def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, I1_meas, I2_meas, l, v
     I1c, s1 = invert(F1s, xm1, xmd1, V1, I1_prev, Imax, mrdp)
     I2c, s2 = invert(F2s, xm2, xmd2, V2, I2_prev, Imax, mrdp)
     aflags = 0
-    if e1:
-        aflags |= 1
-    if e2:
-        aflags |= 2
-    if s1:
-        aflags |= 4
-    if s2:
-        aflags |= 8
+    if e1 == 1:
+        aflags |= ACT_EMPTY_1
+    if e2 == 1:
+        aflags |= ACT_EMPTY_2
+    if s1 == 1:
+        aflags |= ACT_SAT_1
+    if s2 == 1:
+        aflags |= ACT_SAT_2
+    if e1 == 2 or s1 == 2:
+        aflags |= ACT_FAULT_1
+    if e2 == 2 or s2 == 2:
+        aflags |= ACT_FAULT_2
     out[K_FDNOM] = Fd_nom
     out[K_FDA] = Fd_a
     out[K_EFA] = e_Fa

@@ -21,7 +21,7 @@ from scipy.optimize import brentq, minimize, minimize_scalar
 
 from controller import allocation, attainable, driver_prediction, inverse, projection
 from controller.allocation import allocate, allocation_cost
-from controller.attainable import damper_bounds, differential_bounds, raw_force_range
+from controller.attainable import damper_bounds, differential_bounds
 from controller.driver_prediction import predict_current, realised_force_error
 from controller.inverse import invert, invert_coeffs
 from controller.projection import project, project_flagged
