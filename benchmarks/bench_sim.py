@@ -9,7 +9,10 @@ constant), or on the whole cycle with --full-reference. Both are run in the same
 so the ratio is robust to the machine's background load. Agreement of the two is checked on the timed
 reference segment (max relative difference of the dynamic tension).
 
-Targets (issue 2): wall_s <= 2 s, ratio >= 10.
+Targets (issue 2): wall_s <= 2 s, ratio >= 10. closed_loop_wall_s (issue 3): the nominal BLF-MRD cycle
+at dt = 0.2 ms with the whole pipeline (model, law, attainable sets, projection, allocation, inverse,
+driver) every step, median of --repeat runs; target <= 3 s. closed_loop_ft_wall_s: the same for the
+feedthrough formulation.
 """
 from __future__ import annotations
 
@@ -58,10 +61,22 @@ def main() -> int:
     T1d = res["T1"][: ref_steps + 1] - plant.rope.T1s
     agree = float(np.max(np.abs(T1d - T1d_ref)) / np.max(np.abs(T1d_ref)))
     wall = statistics.median(walls)
-    out = {"wall_s": wall, "reference_wall_s": ref_wall, "ratio": ref_wall / wall,
+    from controller.strategies import make_strategy, run
+
+    cl = {}
+    for key, form in (("closed_loop_wall_s", "paper"), ("closed_loop_ft_wall_s", "feedthrough")):
+        strat = make_strategy("BLF-MRD", cfg, formulation=form)
+        run(plant, strat, t_end=10 * dt)  # warm-up
+        ws = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            run(plant, strat)
+            ws.append(time.perf_counter() - t0)
+        cl[key] = statistics.median(ws)
+    out = {"wall_s": wall, "reference_wall_s": ref_wall, "ratio": ref_wall / wall, **cl,
            "steps": nsteps, "runs_s": walls, "reference_steps_timed": ref_steps,
            "reference_extrapolated": ref_steps != nsteps, "oracle_max_rel_diff": agree,
-           "targets": {"wall_s_max": 2.0, "ratio_min": 10.0}}
+           "targets": {"wall_s_max": 2.0, "ratio_min": 10.0, "closed_loop_wall_s_max": 3.0}}
     print(json.dumps(out))
     return 0
 

@@ -317,7 +317,7 @@ def _fig_eta(fdir: Path, nom: dict, labels: dict, eta_max: float):
     lab += [y for y in lab2 if y.startswith("margin")]
     fig.legend(h, lab, loc="lower center", ncol=3, fontsize=8)
     try:
-        fig.tight_layout(rect=(0, 0.025 * (2 + (len(lab) + 2) // 3), 1, 1))
+        fig.tight_layout(rect=(0, 0.015 + 0.02 * ((len(lab) + 2) // 3), 1, 1))
     except Exception:  # noqa: BLE001 - cosmetic
         pass
     fig.savefig(fdir / "fig03_eta_margin_dTd.png", dpi=DPI)
@@ -347,7 +347,8 @@ def _fig_feasibility(fdir: Path, nom: dict, labels: dict):
         fin = fn[np.isfinite(fn)]
         if clipped:
             any_clip = True
-            title += f"\ny-range clipped to the band: |Fd_nom| reaches {np.max(np.abs(fin)):.3g} kN"
+            peak = float(np.max(np.abs(fin)))
+            title += f"\ny-range clipped to the band: |Fd_nom| reaches {peak:{'.3e' if peak >= 1e4 else '.3g'}} kN"
         ax.set_title(title, fontsize=9)
         ax.set_ylabel("differential force [kN]")
         ax.grid(alpha=0.3)
@@ -486,7 +487,7 @@ def _fig_modal(fdir: Path, modal: dict):
     rep = _dict(modal.get("replay"))
     aug = _dict(modal.get("augmented"))
     groups = [(f"replay {k}", _dict(rep[k]), "tab:blue") for k in sorted(rep, key=_mode_no)]
-    for k, lab in (("reduced", "reduced (N = 4)"), ("augmented", "augmented")):
+    for k, lab in (("reduced", "reduced model"), ("augmented", "augmented model")):
         if _dict(aug.get(k)):
             groups.append((lab, _dict(aug[k]), "tab:orange" if k == "augmented" else "tab:cyan"))
     if not groups:
@@ -497,7 +498,9 @@ def _fig_modal(fdir: Path, modal: dict):
     x = np.arange(len(groups))
     for ax, (k, ylab) in zip(axs, idx):
         vals = [float(g[1][k]) if _isnum(g[1].get(k)) else np.nan for g in groups]
-        ax.bar(x, vals, color=[g[2] for g in groups])
+        bars = ax.bar(x, vals, color=[g[2] for g in groups])
+        ax.bar_label(bars, fmt="%.4g", fontsize=7)
+        ax.margins(y=0.12)
         ax.set_xticks(x)
         ax.set_xticklabels([g[0] for g in groups], rotation=35, ha="right", fontsize=8)
         ax.set_ylabel(ylab)
@@ -506,12 +509,18 @@ def _fig_modal(fdir: Path, modal: dict):
         ax.grid(alpha=0.3, axis="y")
     from matplotlib.patches import Patch
 
-    axs[0].legend(handles=[Patch(color="tab:blue", label="replay into N modes/rope"),
-                           Patch(color="tab:cyan", label="reduced model"),
-                           Patch(color="tab:orange", label="augmented (rope + catenary)")], fontsize=7, loc="best")
+    fig.legend(handles=[Patch(color="tab:blue", label="replay into a model with N modes per rope"),
+                        Patch(color="tab:cyan", label="reduced model"),
+                        Patch(color="tab:orange", label="augmented model (rope + catenary)")], fontsize=8,
+               loc="lower center", ncol=3)
     fig.suptitle("Modal convergence: recorded N = 4 closed-loop damper forces replayed open-loop (ours)",
                  fontsize=10)
-    return _save(fig, fdir / "fig09_modal.png"), None
+    try:
+        fig.tight_layout(rect=(0, 0.07, 1, 1))
+    except Exception:  # noqa: BLE001 - cosmetic
+        pass
+    fig.savefig(fdir / "fig09_modal.png", dpi=DPI)
+    return fdir / "fig09_modal.png", None
 
 
 def _mode_no(key: str) -> float:
@@ -759,7 +768,7 @@ def _sec_sensitivity(lines, runs, labels):
            if s in MRD_STRATEGIES or any(_dict(runs[k].get("actuator")) for k in sens_keys if _split_key(k)[1] == s)]
     headers = ["case", "factor", "J_eta_max UC [-]"]
     for s in mrd:
-        headers += [f"Ms {labels.get(s, s)} [-]", f"J_eta_tilde_rms {s} [-]", f"J_dT_max {s} [kN]"]
+        headers += [f"Ms {s} [-]", f"J_eta_tilde_rms {s} [-]", f"J_dT_max {s} [kN]"]
     rows, uc_note = [], False
     nominal_uc = _dict(runs.get("nominal/UC"))
     for c in present:
@@ -781,6 +790,7 @@ def _sec_sensitivity(lines, runs, labels):
                 row += ["not run"] * 3
         rows.append(row)
     lines += _table(headers, rows)
+    lines += ["Strategies: " + "; ".join(labels.get(s, s) for s in ["UC"] + mrd) + ".", ""]
     if uc_note:
         lines += ["(a) UC does not depend on the damper current limit: value of the nominal UC run.", ""]
 
