@@ -19,7 +19,6 @@ from .inverse import invert
 from .model import feedthrough_demand, output_terms
 from .projection import project
 from .smc import smc_law
-from plant_sim.mrd import f_mrd
 
 LAW_BLF = 0   # Eq. 58-64 on the relative-degree-two model (paper formulation)
 LAW_SMC = 1   # spec §7.2 on the same model (paper formulation)
@@ -63,13 +62,15 @@ def controller_params(cfg, law: int, gains: dict) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, I1_meas, I2_meas, l, v, vdot, Fc_prev, I1_prev,
+def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2, l, v, vdot, Fc_prev, I1_prev,
                  I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out):
     """One control period; writes the CTRL_CHANNELS row `out`. RT-safe.
 
     X modal state estimate; T1, T2 measured tensions [N]; xm_i [m], xmd_i [m/s] damper strokes and
-    rates; V_i [mm/s] excitation-amplitude estimates; I_i_meas [A] measured coil currents; l, v, vdot
-    from the encoder; Fc_prev [N] previous realised common-mode force; I_i_prev [A] previous commands."""
+    rates; V_i [mm/s] excitation-amplitude estimates; Fm_i [N] realised damper forces (full state: the
+    MRD model at the measured stroke, rate and coil current; output feedback: the observer's estimate);
+    l, v, vdot from the encoder; Fc_prev [N] previous realised common-mode force; I_i_prev [A] previous
+    commands."""
     eta, eta_dot, fT, gT = output_terms(X, T1, T2, l, v, vdot, Fc_prev, pp, G, H, K0, R, phi1)
     x1 = eta - cp[C_ETAS]
     if cp[C_LAW] == LAW_BLF:
@@ -77,9 +78,6 @@ def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, I1_meas, I2_meas, l, v
     elif cp[C_LAW] == LAW_SMC:
         Fd_nom, lflags = smc_law(x1, eta_dot, fT, gT, cp[C_LAMBDA], cp[C_KS1], cp[C_KS2], cp[C_EPSS])
     else:
-        # realised damper forces from the measured currents (the controller's MRD model)
-        Fm1 = f_mrd(xm1, xmd1, I1_meas, V1, mrdp)
-        Fm2 = f_mrd(xm2, xmd2, I2_meas, V2, mrdp)
         Fd_nom, lflags = feedthrough_demand(T1, T2, Fm1, Fm2, Fc_prev, cp[C_ETAS], cp[C_KB])
     Imax = cp[C_IMAX]
     F1min, F1max, e1 = damper_bounds(xm1, xmd1, V1, Imax, cp[C_EPSP], mrdp)

@@ -1,0 +1,384 @@
+"""State observer (spec §5.1): a linear time-varying Kalman filter on the Galerkin model at the current
+rope length, with the damper forces as known inputs and the unknown disturbances as random-walk states.
+
+Observer state (n_o = 2n + 6, n = 2N + 1): x = [chi, chi_dot, d1, d2, db1, db2, Fm1, Fm2]
+    chi_ddot = M^-1 (q0 + Bm Fm + Bd_d d + Bd_db db - C chi_dot - K chi)   (d, db: head-sheave
+    displacement and lower-end force disturbances; Fm: the damper forces; all random walks)
+Measurements (what the hoist really measures, load-cell and displacement sensors):
+    z = [T1 - T1s, T2 - T2s, xm1, xm2] = H x + v,
+    T_i - T_is = kp_i (y - phi1 . q_i) + db_i + Fm_i,  xm_i = y - phi1 . q_i.
+l(t), v, vdot come from the drum encoder.
+
+Decision (docs/observer.md): the damper forces are *estimated states*, not known inputs. The MRD force
+depends on the stroke rate with a gain of order 1e5-1e6 N s/m at small amplitudes; evaluating it at the
+observer's own stroke-rate estimate closes a stiff algebraic loop that made the discretised filter
+diverge in closed loop (measured: divergence at l ~ 104 m). Damper forces act on the rope end (+) and the
+conveyance (-), the lower-end disturbance only on the rope end, so both are observable.
+Discretisation over the control period h: the RK4 transition of the frozen linear system (4th-order
+Taylor of exp(A h)) over `nsub` sub-steps. eta comes from the measured tensions; eta_dot from the
+estimate (never from differentiating the tension signals).
+
+`kf_step` is compiled and allocation-free (RT-safe); `KalmanObserver` wraps it; `FilterpyObserver` is
+the straightforward filterpy reference (same equations, used by tests and benchmarks).
+"""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from plant_sim.galerkin import P_EA1, P_KP1, P_MS, P_RHO, P_T1S
+
+
+@numba.njit(cache=True)
+def build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu):
+    """Continuous-time A (n_o, n_o) and input matrix Bu (n_o, 1) for u = [1] (the known prescribed-motion
+    load q0). RT-safe (fills the given arrays)."""
+    N = phi1.shape[0]
+    n = 2 * N + 1
+    no = 2 * n + 6
+    for i in range(no):
+        for j in range(no):
+            A[i, j] = 0.0
+        for j in range(Bu.shape[1]):
+            Bu[i, j] = 0.0
+    rho = pp[P_RHO]
+    ms = pp[P_MS]
+    minv = 2.0 / (rho * l)
+    a1 = rho * (vdot - 2.0 * v * v / l)
+    a2 = rho * v * v / l
+    c = 2.0 * rho * v
+    for i in range(n):
+        A[i, n + i] = 1.0
+    for i in range(2):
+        off = i * N
+        EAl = pp[P_EA1 + i] / l
+        kp = pp[P_KP1 + i]
+        for s in range(N):
+            row = n + off + s
+            for r in range(N):
+                # - C chi_dot - K chi (rope block)
+                A[row, n + off + r] -= minv * c * G[s, r]
+                A[row, off + r] -= minv * (a1 * G[s, r] + a2 * H[s, r] + kp * phi1[s] * phi1[r])
+            A[row, off + s] -= minv * EAl * K0[s]
+            A[row, 2 * N] += minv * kp * phi1[s]
+            # disturbance inputs: head-sheave displacement d_i (static part of Bd) and lower-end force db_i
+            A[row, 2 * n + i] += minv * (a1 * P[s] + EAl * phi1[s])
+            A[row, 2 * n + 2 + i] += minv * phi1[s]
+            # damper force state (acts on the rope end) and the known prescribed-motion load
+            A[row, 2 * n + 4 + i] += minv * phi1[s]
+            Bu[row, 0] = minv * (-rho * l * vdot * R[s])
+        # conveyance row: ms y'' = -ms vdot - sum kp (y - phi1 q) - Fm1 - Fm2
+        for r in range(N):
+            A[n + 2 * N, off + r] += kp * phi1[r] / ms
+        A[n + 2 * N, 2 * N] -= kp / ms
+        A[n + 2 * N, 2 * n + 4 + i] -= 1.0 / ms
+    Bu[n + 2 * N, 0] = -vdot
+
+
+@numba.njit(cache=True)
+def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2):
+    """Phi = T(h/nsub)^nsub, T(s) = sum_{k<=4} (A s)^k / k!; Gam the matching input matrix.
+    W1, W2 (n_o, n_o) scratch. RT-safe."""
+    no = A.shape[0]
+    s = h / nsub
+    # T = I + As + (As)^2/2 + (As)^3/6 + (As)^4/24 by Horner: T = I + As (I + As/2 (I + As/3 (I + As/4)))
+    # S = sum_{k<=3} (As)^k/(k+1)! s  (input integral): S = s (I + As/2 (I + As/3 (I + As/4)))
+    for i in range(no):
+        for j in range(no):
+            W1[i, j] = A[i, j] * s / 4.0 + (1.0 if i == j else 0.0)
+    for fac in (3.0, 2.0):
+        for i in range(no):
+            for j in range(no):
+                acc = 0.0
+                for k in range(no):
+                    acc += A[i, k] * W1[k, j]
+                W2[i, j] = acc * s / fac + (1.0 if i == j else 0.0)
+        for i in range(no):
+            for j in range(no):
+                W1[i, j] = W2[i, j]
+    # W1 = I + As/2 (I + As/3 (I + As/4)); Ts = I + As W1 ; Ss = s W1
+    for i in range(no):
+        for j in range(no):
+            acc = 0.0
+            for k in range(no):
+                acc += A[i, k] * W1[k, j]
+            W2[i, j] = acc * s + (1.0 if i == j else 0.0)
+    m = Bu.shape[1]
+    # Gs = s W1 Bu
+    G1 = np.zeros((no, m))
+    for i in range(no):
+        for j in range(m):
+            acc = 0.0
+            for k in range(no):
+                acc += W1[i, k] * Bu[k, j]
+            G1[i, j] = acc * s
+    # compose nsub sub-steps: Phi = Ts^nsub, Gam = sum Ts^k Gs
+    for i in range(no):
+        for j in range(no):
+            Phi[i, j] = W2[i, j]
+        for j in range(m):
+            Gam[i, j] = G1[i, j]
+    for _ in range(nsub - 1):
+        for i in range(no):
+            for j in range(no):
+                acc = 0.0
+                for k in range(no):
+                    acc += W2[i, k] * Phi[k, j]
+                W1[i, j] = acc
+        G2 = np.zeros((no, m))
+        for i in range(no):
+            for j in range(m):
+                acc = 0.0
+                for k in range(no):
+                    acc += W2[i, k] * Gam[k, j]
+                G2[i, j] = acc + G1[i, j]
+        for i in range(no):
+            for j in range(no):
+                Phi[i, j] = W1[i, j]
+            for j in range(m):
+                Gam[i, j] = G2[i, j]
+
+
+@numba.njit(cache=True)
+def measurement_matrix(pp, phi1, Hm):
+    """H (4, n_o) of z = [T1 - T1s, T2 - T2s, xm1, xm2]. RT-safe."""
+    N = phi1.shape[0]
+    n = 2 * N + 1
+    for i in range(4):
+        for j in range(Hm.shape[1]):
+            Hm[i, j] = 0.0
+    for i in range(2):
+        kp = pp[P_KP1 + i]
+        for r in range(N):
+            Hm[i, i * N + r] = -kp * phi1[r]
+            Hm[2 + i, i * N + r] = -phi1[r]
+        Hm[i, 2 * N] = kp
+        Hm[2 + i, 2 * N] = 1.0
+        Hm[i, 2 * n + 2 + i] = 1.0
+        Hm[i, 2 * n + 4 + i] = 1.0
+
+
+@numba.njit(cache=True)
+def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
+    """One predict + update of the Kalman filter in place (Joseph-form covariance update). Returns the
+    normalised innovation squared (NIS) of the update. RT-safe apart from tiny fixed-size temporaries."""
+    no = x.shape[0]
+    nz = z.shape[0]
+    # predict: x = Phi x + Gam u ; P = Phi P Phi^T + Q
+    xp = np.zeros(no)
+    for i in range(no):
+        acc = 0.0
+        for k in range(no):
+            acc += Phi[i, k] * x[k]
+        for k in range(u.shape[0]):
+            acc += Gam[i, k] * u[k]
+        xp[i] = acc
+    for i in range(no):
+        for j in range(no):
+            acc = 0.0
+            for k in range(no):
+                acc += Phi[i, k] * Pm[k, j]
+            W1[i, j] = acc
+    for i in range(no):
+        for j in range(no):
+            acc = 0.0
+            for k in range(no):
+                acc += W1[i, k] * Phi[j, k]
+            W2[i, j] = acc + Q[i, j]
+    # update: S = H P H^T + R, K = P H^T S^-1
+    PHt = np.zeros((no, nz))
+    for i in range(no):
+        for j in range(nz):
+            acc = 0.0
+            for k in range(no):
+                acc += W2[i, k] * Hm[j, k]
+            PHt[i, j] = acc
+    S = np.zeros((nz, nz))
+    for i in range(nz):
+        for j in range(nz):
+            acc = Rm[i, j]
+            for k in range(no):
+                acc += Hm[i, k] * PHt[k, j]
+            S[i, j] = acc
+    Sinv = np.linalg.inv(S)
+    innov = np.zeros(nz)
+    for i in range(nz):
+        acc = z[i]
+        for k in range(no):
+            acc -= Hm[i, k] * xp[k]
+        innov[i] = acc
+    nis = 0.0
+    for i in range(nz):
+        for j in range(nz):
+            nis += innov[i] * Sinv[i, j] * innov[j]
+    Kg = np.zeros((no, nz))
+    for i in range(no):
+        for j in range(nz):
+            acc = 0.0
+            for k in range(nz):
+                acc += PHt[i, k] * Sinv[k, j]
+            Kg[i, j] = acc
+    for i in range(no):
+        acc = xp[i]
+        for j in range(nz):
+            acc += Kg[i, j] * innov[j]
+        x[i] = acc
+    # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
+    for i in range(no):
+        for j in range(no):
+            acc = 1.0 if i == j else 0.0
+            for k in range(nz):
+                acc -= Kg[i, k] * Hm[k, j]
+            W1[i, j] = acc
+    IKHP = np.zeros((no, no))
+    for i in range(no):
+        for j in range(no):
+            acc = 0.0
+            for k in range(no):
+                acc += W1[i, k] * W2[k, j]
+            IKHP[i, j] = acc
+    for i in range(no):
+        for j in range(no):
+            acc = 0.0
+            for k in range(no):
+                acc += IKHP[i, k] * W1[j, k]
+            for a in range(nz):
+                for b in range(nz):
+                    acc += Kg[i, a] * Rm[a, b] * Kg[j, b]
+            Pm[i, j] = acc
+    # symmetrise
+    for i in range(no):
+        for j in range(i + 1, no):
+            m = 0.5 * (Pm[i, j] + Pm[j, i])
+            Pm[i, j] = m
+            Pm[j, i] = m
+    return nis
+
+
+def noise_matrices(N: int, pp: np.ndarray, sigma_T: float, sigma_x: float, q_acc: float, q_d: float,
+                   q_db: float, q_F: float = 1e10) -> tuple[np.ndarray, np.ndarray]:
+    """Continuous-white-noise intensities (diagonal Qc, per second; multiply by the period) and R.
+    sigma_T [N] load-cell noise std, sigma_x [m] displacement-sensor noise std, q_acc [m^2/s^3]
+    modal-acceleration intensity, q_d [m^2/s], q_db and q_F [N^2/s] random-walk intensities of the
+    head-sheave displacement, lower-end force and damper-force states. Not RT-safe."""
+    n = 2 * N + 1
+    no = 2 * n + 6
+    Qc = np.zeros((no, no))
+    for i in range(n, 2 * n):
+        Qc[i, i] = q_acc
+    Qc[2 * n, 2 * n] = Qc[2 * n + 1, 2 * n + 1] = q_d
+    Qc[2 * n + 2, 2 * n + 2] = Qc[2 * n + 3, 2 * n + 3] = q_db
+    Qc[2 * n + 4, 2 * n + 4] = Qc[2 * n + 5, 2 * n + 5] = q_F
+    Rm = np.diag([sigma_T ** 2, sigma_T ** 2, sigma_x ** 2, sigma_x ** 2])
+    return Qc, Rm
+
+
+def initial_covariance(N: int) -> np.ndarray:
+    """Initial covariance: quasi-static rest known to ~1 cm / 1 cm/s, disturbances and forces unknown."""
+    n = 2 * N + 1
+    return np.diag(np.concatenate([np.full(n, 1e-4), np.full(n, 1e-4), [1e-2, 1e-2, 1e8, 1e8, 1e8, 1e8]]))
+
+
+class KalmanObserver:
+    """Compiled LTV Kalman observer. Construction not RT-safe; `step` RT-safe."""
+
+    def __init__(self, plant, h: float, sigma_T: float, sigma_x: float, q_acc: float = 1e-3, q_d: float = 1e-4,
+                 q_db: float = 1e6, nsub: int = 2, q_F: float = 1e10) -> None:
+        if not (h > 0 and nsub >= 1):
+            raise ValueError(f"observer: period h = {h!r} s must be > 0 and nsub = {nsub!r} >= 1")
+        b = plant.basis
+        self.plant = plant
+        self.N = b.N
+        self.n = 2 * b.N + 1
+        self.no = 2 * self.n + 6
+        self.h = float(h)
+        self.nsub = int(nsub)
+        Qc, self.R = noise_matrices(b.N, plant.pp, sigma_T, sigma_x, q_acc, q_d, q_db, q_F)
+        self.Q = Qc * h
+        self.x = np.zeros(self.no)
+        self.P = initial_covariance(b.N)
+        self.A = np.zeros((self.no, self.no))
+        self.Bu = np.zeros((self.no, 1))
+        self.Phi = np.zeros((self.no, self.no))
+        self.Gam = np.zeros((self.no, 1))
+        self.H = np.zeros((4, self.no))
+        self.W1 = np.zeros((self.no, self.no))
+        self.W2 = np.zeros((self.no, self.no))
+        self.u = np.ones(1)
+        self.z = np.zeros(4)
+        measurement_matrix(plant.pp, b.phi1, self.H)
+        self.nis = 0.0
+
+    def step(self, T1: float, T2: float, xm1: float, xm2: float, l: float, v: float, vdot: float) -> float:
+        """Predict over one period, update with the new measurements; returns NIS. RT-safe."""
+        p = self.plant
+        b = p.basis
+        build_model(l, v, vdot, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, self.A, self.Bu)
+        discretize(self.A, self.Bu, self.h, self.nsub, self.Phi, self.Gam, self.W1, self.W2)
+        self.z[0] = T1 - p.pp[P_T1S]
+        self.z[1] = T2 - p.pp[P_T1S + 1]
+        self.z[2] = xm1
+        self.z[3] = xm2
+        self.nis = kf_step(self.x, self.P, self.z, self.u, self.Phi, self.Gam, self.H, self.Q, self.R, self.W1,
+                           self.W2)
+        return self.nis
+
+    @property
+    def Fm(self) -> np.ndarray:
+        """Estimated damper forces [N] (view)."""
+        return self.x[2 * self.n + 4:]
+
+    @property
+    def X(self) -> np.ndarray:
+        """Estimated plant state [chi, chi_dot] (view)."""
+        return self.x[: 2 * self.n]
+
+
+class FilterpyObserver:
+    """Reference implementation with filterpy's KalmanFilter: the same model, discretised with
+    scipy's matrix exponential on the frozen system (no precomputation, no compiled code). Not RT-safe."""
+
+    def __init__(self, plant, h: float, sigma_T: float, sigma_x: float, q_acc: float = 1e-3, q_d: float = 1e-4,
+                 q_db: float = 1e6, exact: bool = True, nsub: int = 2, q_F: float = 1e10) -> None:
+        from filterpy.kalman import KalmanFilter
+
+        ref = KalmanObserver(plant, h, sigma_T, sigma_x, q_acc, q_d, q_db, nsub, q_F)
+        self._ref = ref
+        self.exact = exact
+        self.kf = KalmanFilter(dim_x=ref.no, dim_z=4, dim_u=1)
+        self.kf.x = ref.x.copy()
+        self.kf.P = ref.P.copy()
+        self.kf.Q = ref.Q.copy()
+        self.kf.R = ref.R.copy()
+        self.kf.H = ref.H.copy()
+        self.u = np.ones(1)
+
+    def step(self, T1, T2, xm1, xm2, l, v, vdot) -> float:
+        from scipy.linalg import expm
+
+        r = self._ref
+        p = r.plant
+        b = p.basis
+        build_model(l, v, vdot, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, r.A, r.Bu)
+        if self.exact:
+            # exact zero-order-hold discretisation via the augmented matrix exponential
+            no, m = r.A.shape[0], r.Bu.shape[1]
+            Maug = np.zeros((no + m, no + m))
+            Maug[:no, :no] = r.A * r.h
+            Maug[:no, no:] = r.Bu * r.h
+            E = expm(Maug)
+            F, B = E[:no, :no], E[:no, no:]
+        else:
+            discretize(r.A, r.Bu, r.h, r.nsub, r.Phi, r.Gam, r.W1, r.W2)
+            F, B = r.Phi.copy(), r.Gam.copy()
+        self.kf.F = F
+        self.kf.B = B
+        self.kf.predict(u=self.u)
+        z = np.array([T1 - p.pp[P_T1S], T2 - p.pp[P_T1S + 1], xm1, xm2])
+        self.kf.update(z)
+        y = self.kf.y
+        return float(y @ np.linalg.solve(self.kf.S, y))
+
+    @property
+    def X(self):
+        return self.kf.x[: 2 * self._ref.n]

@@ -1,0 +1,82 @@
+"""The Kalman observer: against filterpy, in open loop on recorded data, and in the closed loop."""
+import numpy as np
+import pytest
+
+from controller.closed_loop import simulate_output_feedback
+from controller.observer import FilterpyObserver, KalmanObserver
+from controller.strategies import make_strategy, run
+from plant_sim.config import load_config
+from plant_sim.engine import Plant
+from plant_sim.profile import profile_state
+
+
+@pytest.fixture(scope="module")
+def plant():
+    return Plant.from_config(load_config())
+
+
+@pytest.fixture(scope="module")
+def recorded(plant):
+    cfg = plant.cfg
+    return run(plant, make_strategy("BLF-MRD", cfg, formulation="feedthrough"), record_every=10, t_end=12.0)
+
+
+def _feed(obs, plant, r, k, rng, sT, sx):
+    _, _, _, l, v, vdot = profile_state(r["t"][k], plant.prof)
+    return obs.step(r["T1"][k] + rng.normal(0, sT), r["T2"][k] + rng.normal(0, sT), r["xm1"][k] + rng.normal(0, sx),
+                    r["xm2"][k] + rng.normal(0, sx), l, v, vdot)
+
+
+def test_compiled_observer_matches_filterpy_with_the_same_discretisation(plant, recorded):
+    a = KalmanObserver(plant, 2e-3, 2500.0, 1e-3)
+    b = FilterpyObserver(plant, 2e-3, 2500.0, 1e-3, exact=False)
+    ra, rb = np.random.default_rng(3), np.random.default_rng(3)
+    for k in range(1500):
+        _feed(a, plant, recorded, k, ra, 2500.0, 1e-3)
+        _feed(b, plant, recorded, k, rb, 2500.0, 1e-3)
+    assert np.max(np.abs(a.x - b.kf.x)) <= 1e-9 * np.max(np.abs(a.x))
+    assert np.max(np.abs(a.P - b.kf.P)) <= 1e-9 * np.max(np.abs(a.P))
+
+
+def test_rk4_transition_is_close_to_the_exact_discretisation(plant, recorded):
+    a = FilterpyObserver(plant, 2e-3, 2500.0, 1e-3, exact=False)
+    b = FilterpyObserver(plant, 2e-3, 2500.0, 1e-3, exact=True)
+    ra, rb = np.random.default_rng(4), np.random.default_rng(4)
+    for k in range(600):
+        _feed(a, plant, recorded, k, ra, 2500.0, 1e-3)
+        _feed(b, plant, recorded, k, rb, 2500.0, 1e-3)
+    n = plant.n_state
+    assert np.max(np.abs(a.kf.x[:n] - b.kf.x[:n])) < 1e-2 * np.max(np.abs(b.kf.x[:n])) + 1e-6
+
+
+def test_observer_reconstructs_stroke_rates_and_is_statistically_consistent(plant, recorded):
+    obs = KalmanObserver(plant, 2e-3, 2500.0, 1e-3)
+    rng = np.random.default_rng(5)
+    N, n = plant.N, 2 * plant.N + 1
+    err, nis = [], []
+    for k in range(recorded["t"].size):
+        nis.append(_feed(obs, plant, recorded, k, rng, 2500.0, 1e-3))
+        X = obs.x
+        err.append(X[n + 2 * N] - plant.basis.phi1 @ X[n:n + N] - recorded["xm1_dot"][k])
+    err = np.array(err[500:])
+    assert np.sqrt(np.mean(err ** 2)) < 0.05  # m/s, against ~0.2 m/s signal and 1 mm position noise
+    assert 1.0 < np.mean(nis[500:]) < 8.0    # NIS of 4 measurements: chi^2(4) mean 4
+
+
+def test_noise_free_output_feedback_reproduces_the_full_state_loop(plant):
+    cfg = plant.cfg
+    s = make_strategy("BLF-MRD", cfg, formulation="feedthrough", control_rate_hz=500.0)
+    full = run(plant, s, record_every=10, t_end=20.0).indices
+    of = simulate_output_feedback(plant, s, t_end=20.0, delay_in_s=0.0, delay_out_s=0.0, load_cell_noise_fs=1e-7,
+                                  disp_noise_m=1e-7, current_noise_A=1e-7)
+    assert of.indices["J_eta_max"] == pytest.approx(full["J_eta_max"], rel=1e-2)
+    assert of.indices["estimation"]["xm_dot_rms_m_s"] < 5e-3
+
+
+def test_observer_stays_bounded_in_the_noisy_delayed_closed_loop_over_the_whole_cycle(plant):
+    s = make_strategy("BLF-MRD", plant.cfg, formulation="feedthrough")
+    of = simulate_output_feedback(plant, s, seed=7)
+    est = of.indices["estimation"]
+    assert np.all(np.isfinite(of.data["est_err"]))
+    assert est["chi_rms"] < 0.01 and est["nis_mean"] < 10.0
+    assert np.all(of["I1"] <= 1.6) and np.all(of["I1"] >= 0.0)
