@@ -180,7 +180,7 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
     tasks = [(job_run, (values, "nominal", s, True, 1)) for s in STRATEGIES]
     if not quick:
         for case in SENSITIVITY_CASES:
-            for s in ("UC", "BLF-MRD", "BLF-MRD-FT", "SMC-MRD"):
+            for s in ("UC", "BLF-MRD", "BLF-MRD-FT"):
                 if case.startswith("I_") and s == "UC":
                     continue  # UC does not depend on Imax
                 tasks.append((job_run, (values, case, s, s in ("UC", "BLF-MRD-FT", "BLF-MRD"), 5)))
