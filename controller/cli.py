@@ -152,6 +152,38 @@ def cmd_reproduce(args) -> int:
     return 0
 
 
+def cmd_check_config(args) -> int:
+    from plant_sim.config import SCHEMA, load_config
+
+    cfg = load_config(args.file)
+    if args.json:
+        print(json.dumps({"path": cfg.path, "hash": cfg.hash, "config": cfg.as_dict()}))
+        return 0
+    print(f"# {cfg.path}: valid; hash {cfg.hash}")
+    for section, fields in SCHEMA.items():
+        print(f"[{section}]")
+        for key, f in fields.items():
+            v = cfg[section][key]
+            print(f"  {key:20s} = {v!r:>16} {f.unit:10s} # {cfg.source(section + '.' + key)}")
+    return 0
+
+
+def cmd_study(args) -> int:
+    from controller.studies import output_feedback_study
+
+    cfg = _load(args)
+    doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for key, r in doc["runs"].items():
+            est = r.get("estimation")
+            e = f"  xm_dot err {est['xm_dot_rms_m_s'] * 1e3:.1f} mm/s  NIS {est['nis_mean']:.2f}" if est else ""
+            print(f"{key:40s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{e}")
+        print(f"wrote {Path(args.out) / 'output_feedback.json'}")
+    return 0
+
+
 def cmd_validate_model(args) -> int:
     from plant_sim.validation import validate_model
 
@@ -210,6 +242,20 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
     r.set_defaults(func=cmd_reproduce)
+
+    cc = sub.add_parser("check-config", help="validate a configuration file; print it with its hash")
+    cc.add_argument("file", nargs="?", default=None, help="configuration TOML (default: config/hoist.toml)")
+    cc.add_argument("--json", action="store_true")
+    cc.set_defaults(func=cmd_check_config)
+
+    st = sub.add_parser("study", help="additional studies")
+    st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
+    common(st)
+    st.add_argument("--out", default="out/study", help="output directory")
+    st.add_argument("--all-cases", action="store_true", help="nominal and all 15 sensitivity cases (default: nominal)")
+    st.add_argument("--jobs", type=int, default=None)
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(func=cmd_study)
 
     v = sub.add_parser("validate-model", help="prove the plant model against independent references")
     common(v)

@@ -86,12 +86,16 @@ def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2):
     for i in range(no):
         for j in range(no):
             W1[i, j] = A[i, j] * s / 4.0 + (1.0 if i == j else 0.0)
+    n = (no - 6) // 2  # rows i < n of A are [0, I, 0]: (A W)[i] = W[n + i]
     for fac in (3.0, 2.0):
         for i in range(no):
             for j in range(no):
-                acc = 0.0
-                for k in range(no):
-                    acc += A[i, k] * W1[k, j]
+                if i < n:
+                    acc = W1[n + i, j]
+                else:
+                    acc = 0.0
+                    for k in range(no):
+                        acc += A[i, k] * W1[k, j]
                 W2[i, j] = acc * s / fac + (1.0 if i == j else 0.0)
         for i in range(no):
             for j in range(no):
@@ -99,9 +103,12 @@ def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2):
     # W1 = I + As/2 (I + As/3 (I + As/4)); Ts = I + As W1 ; Ss = s W1
     for i in range(no):
         for j in range(no):
-            acc = 0.0
-            for k in range(no):
-                acc += A[i, k] * W1[k, j]
+            if i < n:
+                acc = W1[n + i, j]
+            else:
+                acc = 0.0
+                for k in range(no):
+                    acc += A[i, k] * W1[k, j]
             W2[i, j] = acc * s + (1.0 if i == j else 0.0)
     m = Bu.shape[1]
     # Gs = s W1 Bu
@@ -160,8 +167,8 @@ def measurement_matrix(pp, phi1, Hm):
 
 @numba.njit(cache=True)
 def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
-    """One predict + update of the Kalman filter in place (Joseph-form covariance update). Returns the
-    normalised innovation squared (NIS) of the update. RT-safe apart from tiny fixed-size temporaries."""
+    """One predict + update of the Kalman filter in place. Returns the normalised innovation squared
+    (NIS) of the update. RT-safe apart from tiny fixed-size temporaries."""
     no = x.shape[0]
     nz = z.shape[0]
     # predict: x = Phi x + Gam u ; P = Phi P Phi^T + Q
@@ -223,28 +230,14 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
         for j in range(nz):
             acc += Kg[i, j] * innov[j]
         x[i] = acc
-    # Joseph form: P = (I - K H) P (I - K H)^T + K R K^T
+    # covariance update P = P- - K (H P-)  (HP- = PHt^T since P- is symmetric), then symmetrised; the
+    # cheaper standard form keeps the step inside the control budget, the symmetrisation and the
+    # positive-definite R keep it well conditioned (tests compare it with filterpy's Joseph form)
     for i in range(no):
         for j in range(no):
-            acc = 1.0 if i == j else 0.0
-            for k in range(nz):
-                acc -= Kg[i, k] * Hm[k, j]
-            W1[i, j] = acc
-    IKHP = np.zeros((no, no))
-    for i in range(no):
-        for j in range(no):
-            acc = 0.0
-            for k in range(no):
-                acc += W1[i, k] * W2[k, j]
-            IKHP[i, j] = acc
-    for i in range(no):
-        for j in range(no):
-            acc = 0.0
-            for k in range(no):
-                acc += IKHP[i, k] * W1[j, k]
+            acc = W2[i, j]
             for a in range(nz):
-                for b in range(nz):
-                    acc += Kg[i, a] * Rm[a, b] * Kg[j, b]
+                acc -= Kg[i, a] * PHt[j, a]
             Pm[i, j] = acc
     # symmetrise
     for i in range(no):

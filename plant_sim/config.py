@@ -34,10 +34,19 @@ class Field:
     description: str
     kind: type = float
     lo_open: bool = False  # True: value must be > lo
+    choices: tuple = ()    # allowed values of a str field (empty: any non-empty string)
 
 
 def _f(unit, lo, hi, desc, kind=float, lo_open=False):
     return Field(unit, lo, hi, desc, kind, lo_open)
+
+
+def _s(desc, choices=()):
+    return Field("-", 0, 0, desc, str, False, tuple(choices))
+
+
+def _b(desc):
+    return Field("-", 0, 1, desc, bool)
 
 
 INF = math.inf
@@ -116,6 +125,39 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "cp_max": _f("N*s/m", 0, 1e7, "upper end of the OPD search", lo_open=True),
         "cp_step": _f("N*s/m", 0, 1e6, "resolution of the OPD search", lo_open=True),
     },
+    "service": {
+        "site": _s("site name in the telemetry key expressions"),
+        "unit": _s("hoist unit name in the telemetry key expressions"),
+        "strategy": _s("control strategy of the service", ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD", "OPD", "UC")),
+        "control_rate_hz": _f("Hz", 1, 5000, "fixed control-loop rate", lo_open=False),
+        "failsafe_current_A": _f("A", 0, 10, "coil current commanded on FAULT and at stop (docs/runtime.md)"),
+        "fault_policy": _s("what the runtime does on an internal fault", ("stop", "hold_failsafe")),
+        "rt_priority": _f("1", 0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)", kind=int),
+        "rt_lock_memory": _b("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
+        "rt_cpu": _f("1", -1, 1023, "CPU the loop thread is pinned to (-1: no affinity)", kind=int),
+        "status_period_s": _f("s", 0, 60, "period of STATUS= lines and status snapshots", lo_open=True),
+    },
+    "observer": {
+        "q_acc": _f("m^2/s^3", 0, 1e6, "modal-acceleration noise intensity", lo_open=True),
+        "q_d": _f("m^2/s", 0, 1e6, "head-sheave displacement random-walk intensity", lo_open=True),
+        "q_db": _f("N^2/s", 0, 1e16, "lower-end force random-walk intensity", lo_open=True),
+        "q_F": _f("N^2/s", 0, 1e16, "damper-force random-walk intensity", lo_open=True),
+        "nsub": _f("1", 1, 64, "RK4 sub-steps of the observer discretisation per control period", kind=int),
+    },
+    "sensors": {
+        "load_cell_fs": _f("N", 0, 1e8, "load-cell full scale", lo_open=True),
+        "load_cell_noise_fs": _f("1", 0, 1, "load-cell noise std as a fraction of full scale"),
+        "disp_noise": _f("m", 0, 1, "displacement-sensor noise std"),
+        "current_noise": _f("A", 0, 1, "coil-current measurement noise std"),
+        "delay_in": _f("s", 0, 1, "measurement delay (simulated I/O)"),
+        "delay_out": _f("s", 0, 1, "command delay (simulated I/O)"),
+        "seed": _f("1", 0, 2 ** 31 - 1, "seed of the simulated measurement noise", kind=int),
+    },
+    "can": {
+        "interface": _s("python-can interface", ("socketcan", "virtual", "udp_multicast")),
+        "channel": _s("CAN channel (can0 on the hoist, vcan0 on a HIL bench, any name for virtual)"),
+        "bitrate": _f("bit/s", 10000, 1000000, "classical CAN bit rate", kind=int),
+    },
     "disturbance": {
         "delta_L": _f("1", -0.01, 0.01, "rope-length mismatch per hoisted metre"),
         "A_w": _f("m", -0.1, 0.1, "sheave/drum eccentricity excitation amplitude"),
@@ -180,6 +222,16 @@ def _known(section: str) -> str:
 def _coerce(section: str, key: str, value: Any):
     f = SCHEMA[section][key]
     name = f"{section}.{key}"
+    if f.kind is str:
+        if not isinstance(value, str) or not value.strip():
+            raise ConfigError(f"{name} = {value!r}: expected a non-empty string ({f.description})")
+        if f.choices and value not in f.choices:
+            raise ConfigError(f"{name} = {value!r}: allowed {', '.join(f.choices)}")
+        return value
+    if f.kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: expected true or false ({f.description})")
+        return value
     if isinstance(value, bool):
         raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
     if f.kind is int:
@@ -230,6 +282,9 @@ def _check_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v_max * v_max / a_h > lift:
         raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
                           f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
+    if v["service"]["failsafe_current_A"] > v["actuator"]["Imax"]:
+        raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
+                          f"actuator.Imax = {v['actuator']['Imax']} A")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])

@@ -1,0 +1,119 @@
+"""The service's control step, fused into one compiled call: observer (build the model at the current
+length, discretise, Kalman predict + update) -> stroke-state estimate -> realised damper forces from
+the measured currents -> control pipeline -> driver prediction. RT-safe after construction: all
+working memory lives in `StepWorkspace`, allocated once."""
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from plant_sim.driver import driver_step
+from plant_sim.galerkin import P_T1S, P_T2S
+from plant_sim.mrd import amplitude_update, f_mrd
+
+from .observer import build_model, discretize, initial_covariance, kf_step, measurement_matrix, noise_matrices
+from .pipeline import K_I1C, K_I2C, N_CTRL, control_step
+
+# output row of the fused step: the pipeline row followed by these
+S_XM1, S_XM2, S_XMD1, S_XMD2, S_FM1, S_FM2, S_IP1, S_IP2, S_NIS, S_V1, S_V2 = range(N_CTRL, N_CTRL + 11)
+N_STEP_OUT = N_CTRL + 11
+
+
+@numba.njit(cache=True)
+def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, drv, xo, Po, A, Bu, Phi, Gam, Hm, Qk,
+               Rm, W1, W2, u, z, out):
+    """meas = [T1, T2, xm1, xm2, I1, I2] (load cells [N], displacements [m], measured currents [A]);
+    l, v, vdot from the encoder; h control period [s]; drv = [tau1, tau2, r1max, r2max, Imax];
+    out: the step row (pipeline channels, then stroke estimates, forces, predicted currents, NIS, V).
+    The previous row is read for the previous commands, predicted currents and amplitudes. RT-safe."""
+    N = phi1.shape[0]
+    n = 2 * N + 1
+    build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu)
+    discretize(A, Bu, h, nsub, Phi, Gam, W1, W2)
+    z[0] = meas[0] - pp[P_T1S]
+    z[1] = meas[1] - pp[P_T2S]
+    z[2] = meas[2]
+    z[3] = meas[3]
+    nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2)
+    xm1 = xo[2 * N]
+    xm2 = xo[2 * N]
+    xmd1 = xo[n + 2 * N]
+    xmd2 = xo[n + 2 * N]
+    for r in range(N):
+        xm1 -= phi1[r] * xo[r]
+        xm2 -= phi1[r] * xo[N + r]
+        xmd1 -= phi1[r] * xo[n + r]
+        xmd2 -= phi1[r] * xo[n + N + r]
+    V1 = amplitude_update(out[S_V1], xmd1, h, mrdp)
+    V2 = amplitude_update(out[S_V2], xmd2, h, mrdp)
+    F1 = f_mrd(xm1, xmd1, meas[4], V1, mrdp)
+    F2 = f_mrd(xm2, xmd2, meas[5], V2, mrdp)
+    I1_prev = out[K_I1C]
+    I2_prev = out[K_I2C]
+    control_step(xo[:2 * n], meas[0], meas[1], xm1, xm2, xmd1, xmd2, V1, V2, F1, F2, l, v, vdot, F1 + F2, I1_prev,
+                 I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out)
+    out[S_IP1] = driver_step(out[S_IP1], out[K_I1C], h, drv[0], drv[2], drv[4])
+    out[S_IP2] = driver_step(out[S_IP2], out[K_I2C], h, drv[1], drv[3], drv[4])
+    out[S_XM1] = xm1
+    out[S_XM2] = xm2
+    out[S_XMD1] = xmd1
+    out[S_XMD2] = xmd2
+    out[S_FM1] = F1
+    out[S_FM2] = F2
+    out[S_NIS] = nis
+    out[S_V1] = V1
+    out[S_V2] = V2
+
+
+class StepWorkspace:
+    """All state and working memory of the fused step (observer + pipeline). Not RT-safe to build;
+    `step()` is RT-safe."""
+
+    def __init__(self, plant, strategy, cfg) -> None:
+        b = plant.basis
+        self.plant = plant
+        self.b = b
+        self.cp = strategy.params()
+        N = b.N
+        n = 2 * N + 1
+        no = 2 * n + 6
+        self.h = 1.0 / cfg["service"]["control_rate_hz"]
+        self.nsub = int(cfg["observer"]["nsub"])
+        s, o = cfg["sensors"], cfg["observer"]
+        Qc, self.Rm = noise_matrices(N, plant.pp, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"],
+                                     o["q_acc"], o["q_d"], o["q_db"], o["q_F"])
+        self.Qk = Qc * self.h
+        a = cfg["actuator"]
+        self.drv = np.array([a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"]])
+        self.xo = np.zeros(no)
+        self.Po = initial_covariance(N)
+        self.A = np.zeros((no, no))
+        self.Bu = np.zeros((no, 1))
+        self.Phi = np.zeros((no, no))
+        self.Gam = np.zeros((no, 1))
+        self.Hm = np.zeros((4, no))
+        measurement_matrix(plant.pp, b.phi1, self.Hm)
+        self.W1 = np.zeros((no, no))
+        self.W2 = np.zeros((no, no))
+        self.u = np.ones(1)
+        self.z = np.zeros(4)
+        self.meas = np.zeros(6)
+        self.out = np.zeros(N_STEP_OUT)
+        self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
+
+    def reset(self) -> None:
+        self.xo[:] = 0.0
+        self.Po[:] = initial_covariance(self.b.N)
+        self.out[:] = 0.0
+        self.out[S_V1] = self.out[S_V2] = self.plant.mrd.v_floor_mm_s
+
+    def step(self, T1, T2, xm1, xm2, I1, I2, l, v, vdot) -> np.ndarray:
+        """One control step; returns the output row (view, overwritten next step). RT-safe."""
+        m = self.meas
+        m[0], m[1], m[2], m[3], m[4], m[5] = T1, T2, xm1, xm2, I1, I2
+        b = self.b
+        p = self.plant
+        fused_step(m, l, v, vdot, self.h, self.nsub, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.mrdp, self.cp, self.drv,
+                   self.xo, self.Po, self.A, self.Bu, self.Phi, self.Gam, self.Hm, self.Qk, self.Rm, self.W1, self.W2,
+                   self.u, self.z, self.out)
+        return self.out
