@@ -22,6 +22,23 @@ FLAG_CAP = 4           # demand saturated at F_CAP
 
 
 @numba.njit(cache=True)
+def divide_by_gain(num, gT, flags):
+    """Fd = num / gT with |gT| floored at G_MIN and Fd saturated at +/- F_CAP (flags updated). RT-safe."""
+    g = gT
+    if abs(g) < G_MIN:
+        g = -G_MIN if g <= 0.0 else G_MIN
+        flags |= FLAG_GT
+    Fd = num / g
+    if Fd > F_CAP:
+        Fd = F_CAP
+        flags |= FLAG_CAP
+    elif Fd < -F_CAP:
+        Fd = -F_CAP
+        flags |= FLAG_CAP
+    return Fd, flags
+
+
+@numba.njit(cache=True)
 def blf_law(x1, x2, fT, gT, kb, c1, c2, kr, eps):
     """Nominal differential damper force Fd_nom [N] and a flag word. RT-safe.
 
@@ -41,18 +58,7 @@ def blf_law(x1, x2, fT, gT, kb, c1, c2, kr, eps):
     # barrier term z1/(kb^2 - z1^2), finite by the guard
     barrier = z1 / (kb * kb - z1 * z1)
     num = -fT + alpha1_dot - c2 * z2 - barrier - kr * np.tanh(z2 / eps)
-    g = gT
-    if abs(g) < G_MIN:
-        g = -G_MIN if g <= 0.0 else G_MIN
-        flags |= FLAG_GT
-    Fd = num / g
-    if Fd > F_CAP:
-        Fd = F_CAP
-        flags |= FLAG_CAP
-    elif Fd < -F_CAP:
-        Fd = -F_CAP
-        flags |= FLAG_CAP
-    return Fd, flags
+    return divide_by_gain(num, gT, flags)
 
 
 @numba.njit(cache=True)

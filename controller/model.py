@@ -27,7 +27,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from plant_sim.galerkin import P_EA1, P_KP1, P_KP2, P_MS, P_RHO
+from plant_sim.galerkin import P_EA1, P_KP1, P_KP2, P_MS, P_RHO, rope_ends
 
 
 @numba.njit(cache=True)
@@ -46,15 +46,7 @@ def output_terms(X, T1, T2, l, v, vdot, Fc, pp, G, H, K0, R, phi1):
     kp2 = pp[P_KP2]
     y = X[2 * N]
     yd = X[n + 2 * N]
-    ue1 = 0.0
-    ue2 = 0.0
-    ued1 = 0.0
-    ued2 = 0.0
-    for r in range(N):
-        ue1 += phi1[r] * X[r]
-        ue2 += phi1[r] * X[N + r]
-        ued1 += phi1[r] * X[n + r]
-        ued2 += phi1[r] * X[n + N + r]
+    ue1, ue2, ued1, ued2 = rope_ends(X, phi1)
     # spring-path suspension forces with the common-mode damper force split evenly (Fm = b_c Fc)
     S1 = kp1 * (y - ue1) + 0.5 * Fc
     S2 = kp2 * (y - ue2) + 0.5 * Fc

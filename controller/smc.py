@@ -8,7 +8,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from .blf import F_CAP, FLAG_CAP, FLAG_GT, G_MIN
+from .blf import FLAG_GT, divide_by_gain
 
 
 @numba.njit(cache=True)
@@ -20,15 +20,4 @@ def smc_law(x1, x2, fT, gT, lambda_s, k_s1, k_s2, eps_s):
     flags = 0
     s = x2 + lambda_s * x1
     num = -fT - lambda_s * x2 - k_s1 * s - k_s2 * s / (abs(s) + eps_s)
-    g = gT
-    if abs(g) < G_MIN:
-        g = -G_MIN if g <= 0.0 else G_MIN
-        flags |= FLAG_GT
-    Fd = num / g
-    if Fd > F_CAP:
-        Fd = F_CAP
-        flags |= FLAG_CAP
-    elif Fd < -F_CAP:
-        Fd = -F_CAP
-        flags |= FLAG_CAP
-    return Fd, flags
+    return divide_by_gain(num, gT, flags)

@@ -164,6 +164,24 @@ def tension_jacobian(basis: ModalBasis, rope: RopeSystem) -> np.ndarray:
 
 
 @numba.njit(cache=True)
+def rope_ends(X, phi1):
+    """Lower-end displacements and velocities of both ropes, u_i(l) = phi1 . q_i and its rate
+    (the lifting term vanishes at xi = 1). Returns (ue1, ue2, ued1, ued2) [m, m/s]. RT-safe."""
+    N = phi1.shape[0]
+    n = 2 * N + 1
+    ue1 = 0.0
+    ue2 = 0.0
+    ued1 = 0.0
+    ued2 = 0.0
+    for r in range(N):
+        ue1 += phi1[r] * X[r]
+        ue2 += phi1[r] * X[N + r]
+        ued1 += phi1[r] * X[n + r]
+        ued2 += phi1[r] * X[n + N + r]
+    return ue1, ue2, ued1, ued2
+
+
+@numba.njit(cache=True)
 def _damper_forces(kind, xm1, xm2, xmd1, xmd2, cmd, dpar, mrdp):
     if kind == DAMPER_VISCOUS:
         return dpar[0] * xmd1, dpar[1] * xmd2
@@ -186,15 +204,7 @@ def rhs(t, X, Xdot, pp, G, H, K0, P, R, phi1, prof, dp, kind, cmd, dpar, mrdp, d
     y = X[2 * N]
     yd = X[n + 2 * N]
     # relative deformation of each suspension unit (Eq. 14-15)
-    ue1 = 0.0
-    ue2 = 0.0
-    ued1 = 0.0
-    ued2 = 0.0
-    for r in range(N):
-        ue1 += phi1[r] * X[r]
-        ue2 += phi1[r] * X[N + r]
-        ued1 += phi1[r] * X[n + r]
-        ued2 += phi1[r] * X[n + N + r]
+    ue1, ue2, ued1, ued2 = rope_ends(X, phi1)
     xm1 = y - ue1
     xm2 = y - ue2
     Fm1, Fm2 = _damper_forces(kind, xm1, xm2, yd - ued1, yd - ued2, cmd, dpar, mrdp)
@@ -257,15 +267,7 @@ def measure(t, X, pp, phi1, prof, dp, kind, cmd, dpar, mrdp, dist, rec):
     n = 2 * N + 1
     s, sd, sdd, l, v, vdot = profile_state(t, prof)
     disturbance_state(t, s, sd, sdd, prof, dp, dist)
-    ue1 = 0.0
-    ue2 = 0.0
-    ued1 = 0.0
-    ued2 = 0.0
-    for r in range(N):
-        ue1 += phi1[r] * X[r]
-        ue2 += phi1[r] * X[N + r]
-        ued1 += phi1[r] * X[n + r]
-        ued2 += phi1[r] * X[n + N + r]
+    ue1, ue2, ued1, ued2 = rope_ends(X, phi1)
     y = X[2 * N]
     yd = X[n + 2 * N]
     xm1 = y - ue1
