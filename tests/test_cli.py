@@ -73,3 +73,25 @@ def test_validate_model_reports_every_figure_and_meets_the_targets(validate_repo
     assert v["dt_halving_rel_change"]["J_eta_max"] < 3e-3 and v["dt_halving_rel_change"]["J_dT_rms"] < 3e-3
     assert set(v["modal_convergence"]) == {"N2", "N4", "N6"}
     assert v["static_rel_err"] == 0.0
+
+
+def test_reproduce_quick_writes_results_report_and_figures(tmp_path):
+    r = hoistctl("reproduce", "--quick", "--out", str(tmp_path), "--jobs", "2", timeout=600)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["schema"] == "hoist-results/1"
+    for s in ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"):
+        assert f"nominal/{s}" in doc["runs"]
+    a = doc["runs"]["nominal/BLF-MRD-FT"]["actuator"]
+    assert {"Rp_pct", "Ms_p", "I_max_A", "I_rms_A", "I_rmse_A", "sat_pct", "proj_peak_kN", "proj_rms_kN",
+            "dF_err_peak_kN", "dF_rmse_kN"} <= set(a)
+    assert doc["gT"]["all_negative"] is True
+    report = (tmp_path / "report.md").read_text()
+    assert "Nominal comparison" in report and "paper (published)" in report
+    assert (tmp_path / "figures" / "fig03_eta_margin_dTd.png").stat().st_size > 10_000
+
+
+def test_check_config_prints_every_field_and_the_hash(capsys):
+    assert main(["check-config"]) == 0
+    out = capsys.readouterr().out
+    assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out

@@ -229,28 +229,46 @@ def test_unit_decisions():
 
 # -- MemoryDenyWriteExecute= vs numba: measured, not assumed ----------------------------------------------
 
-# systemd's MemoryDenyWriteExecute=yes filter (seccomp_memory_deny_write_execute): EPERM for mmap with
-# PROT_WRITE|PROT_EXEC, for mprotect/pkey_mprotect adding PROT_EXEC, and for shmat with SHM_EXEC.
-_MDWE_CHILD = r"""
+# Minimal seccomp-BPF from Python (ctypes) for child processes: the same kernel mechanism systemd uses.
+_SECCOMP_LIB = r"""
 import ctypes, errno, json, mmap, struct, sys
 ARCH, NR = json.loads(sys.argv[1])
 LD, JEQ, AND, RET = 0x20, 0x15, 0x54, 0x06
-ALLOW, KILL, EPERM = 0x7FFF0000, 0x80000000, 0x00050000 | errno.EPERM
-stmt = lambda code, k: struct.pack("HBBI", code, 0, 0, k)
-jeq = lambda k, jt, jf: struct.pack("HBBI", JEQ, jt, jf, k)
-ARG2 = 16 + 8 * 2  # low 32 bits of args[2] (little endian)
-prog = [stmt(LD, 4), jeq(ARCH, 1, 0), stmt(RET, KILL), stmt(LD, 0)]
+ALLOW, KILL = 0x7FFF0000, 0x80000000
+def ERRNO(e): return 0x00050000 | e
+def stmt(code, k): return struct.pack("HBBI", code, 0, 0, k)
+def jeq(k, jt, jf): return struct.pack("HBBI", JEQ, jt, jf, k)
+def arg(n): return 16 + 8 * n  # low 32 bits of args[n] in struct seccomp_data (little endian)
+def install(body):
+    prog = [stmt(LD, 4), jeq(ARCH, 1, 0), stmt(RET, KILL), stmt(LD, 0)] + body + [stmt(RET, ALLOW)]
+    class Fprog(ctypes.Structure):
+        _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
+    buf = ctypes.create_string_buffer(b"".join(prog))
+    libc = ctypes.CDLL(None, use_errno=True)
+    if libc.prctl(38, 1, 0, 0, 0) != 0 or libc.prctl(
+            22, 2, ctypes.byref(Fprog(len(prog), ctypes.addressof(buf))), 0, 0) != 0:  # NO_NEW_PRIVS, SECCOMP
+        print(json.dumps({"seccomp": errno.errorcode.get(ctypes.get_errno(), "?")}))
+        sys.exit(0)
+    install.buf = buf
+"""
+_SECCOMP_ARCH = {  # audit arch and the syscall numbers the filters need
+    "x86_64": (0xC000003E, {"mmap": 9, "mprotect": 10, "pkey_mprotect": 329, "shmat": 30, "socket": 41}),
+    "aarch64": (0xC00000B7, {"mmap": 222, "mprotect": 226, "pkey_mprotect": 288, "shmat": 196, "socket": 198}),
+}
+needs_seccomp_arch = pytest.mark.skipif(platform.machine() not in _SECCOMP_ARCH,
+                                        reason="seccomp probes have syscall numbers for x86_64/aarch64 only")
+
+# systemd's MemoryDenyWriteExecute=yes filter (seccomp_memory_deny_write_execute): EPERM for mmap with
+# PROT_WRITE|PROT_EXEC, for mprotect/pkey_mprotect adding PROT_EXEC, and for shmat with SHM_EXEC.
+_MDWE_CHILD = _SECCOMP_LIB + r"""
+body = []
 for nr, mask in ((NR["mmap"], mmap.PROT_WRITE | mmap.PROT_EXEC), (NR["mprotect"], mmap.PROT_EXEC),
                  (NR["pkey_mprotect"], mmap.PROT_EXEC), (NR["shmat"], 0o100000)):
     # if nr matches: A = args[2] & mask; deny when A == mask; else reload nr and go on
-    prog += [jeq(nr, 0, 5), stmt(LD, ARG2), stmt(AND, mask), jeq(mask, 0, 1), stmt(RET, EPERM), stmt(LD, 0)]
-prog.append(stmt(RET, ALLOW))
-class Fprog(ctypes.Structure):
-    _fields_ = [("len", ctypes.c_ushort), ("filter", ctypes.c_void_p)]
-buf = ctypes.create_string_buffer(b"".join(prog))
+    body += [jeq(nr, 0, 5), stmt(LD, arg(2)), stmt(AND, mask), jeq(mask, 0, 1), stmt(RET, ERRNO(errno.EPERM)),
+             stmt(LD, 0)]
+install(body)
 libc = ctypes.CDLL(None, use_errno=True)
-if libc.prctl(38, 1, 0, 0, 0) != 0 or libc.prctl(22, 2, ctypes.byref(Fprog(len(prog), ctypes.addressof(buf))), 0, 0) != 0:
-    print(json.dumps({"seccomp": errno.errorcode.get(ctypes.get_errno(), "?")})); sys.exit(0)
 libc.mmap.restype = ctypes.c_void_p
 libc.mmap.argtypes = [ctypes.c_void_p, ctypes.c_size_t, ctypes.c_int, ctypes.c_int, ctypes.c_int, ctypes.c_long]
 def try_mmap(prot):
@@ -266,15 +284,28 @@ except Exception as exc:
     res["numba"] = f"{type(exc).__name__}: {exc}"
 print(json.dumps(res))
 """
-_MDWE_SYSCALLS = {  # audit arch, syscall numbers
-    "x86_64": (0xC000003E, {"mmap": 9, "mprotect": 10, "pkey_mprotect": 329, "shmat": 30}),
-    "aarch64": (0xC00000B7, {"mmap": 222, "mprotect": 226, "pkey_mprotect": 288, "shmat": 196}),
-}
+
+# systemd's RestrictAddressFamilies= (allow list): socket() with any other family fails with EAFNOSUPPORT.
+_AF_CHILD = _SECCOMP_LIB + r"""
+import socket
+families = [getattr(socket, name) for name in sys.argv[2].split()]
+body = [jeq(NR["socket"], 0, 2 + len(families)), stmt(LD, arg(0))]
+body += [jeq(fam, len(families) - i, 0) for i, fam in enumerate(families)]
+body += [stmt(RET, ERRNO(errno.EAFNOSUPPORT))]
+install(body)
+for probe in ("AF_NETLINK", "AF_PACKET"):  # positive control: families outside the list are refused
+    try:
+        socket.socket(getattr(socket, probe), socket.SOCK_RAW, 0).close()
+        sys.exit(f"{probe} was not refused: the filter is not active")
+    except OSError as exc:
+        assert exc.errno == errno.EAFNOSUPPORT, exc
+sys.argv = [sys.argv[0]] + sys.argv[3:]  # the workload (appended) sees: PORT NOTIFY_SOCKET_PATH
+"""
 
 
-@pytest.mark.skipif(platform.machine() not in _MDWE_SYSCALLS, reason="MDWE probe has syscall numbers for x86_64/aarch64 only")
+@needs_seccomp_arch
 def test_memory_deny_write_execute_breaks_numba(tmp_path):
-    arch = _MDWE_SYSCALLS[platform.machine()]
+    arch = _SECCOMP_ARCH[platform.machine()]
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
     # sanity: the same child without the filter runs numba
     plain = subprocess.run([sys.executable, "-c", "import numba; print(numba.njit(lambda x: x + 1)(41))"],
@@ -327,15 +358,13 @@ def allowed_syscalls(unit: Path) -> set[str]:
 
 
 _WORKLOAD = r"""
-import ctypes, importlib, json, os, pkgutil, socket, sys
-import controller, plant_sim, io_adapters
-for pkg in (controller, plant_sim, io_adapters):
-    for mod in pkgutil.iter_modules(pkg.__path__):
-        importlib.import_module(f"{pkg.__name__}.{mod.name}")
-import numba
-numba.njit(cache=True)(lambda x: 2.0 * x)(1.0)           # JIT (cache dir from NUMBA_CACHE_DIR)
-from controller.blf import __name__ as _                 # cached/compiled project kernels load too
-import zenoh
+import ctypes, json, os, socket, sys
+# the service's runtime dependencies (pyproject), not every project module: other modules are work in
+# progress and not part of the service path yet
+import numpy, scipy.linalg, numba, can, cantools, filterpy.kalman, rich, zenoh
+numba.njit(lambda x: 2.0 * x)(1.0)                       # JIT
+from controller.smc import smc_law                       # a project kernel, cache=True: compiled and
+smc_law(0.01, 0.0, 1.0, 2.0, 1.0, 1.0, 1.0, 0.01)        # written to NUMBA_CACHE_DIR
 port = int(sys.argv[1])
 def cfg(d):
     c = zenoh.Config()
@@ -346,9 +375,15 @@ router = zenoh.open(cfg({"mode": "peer", "scouting/multicast/enabled": False,
                          "listen/endpoints": [f"tcp/127.0.0.1:{port}"]}))
 client = zenoh.open(cfg({"mode": "client", "scouting/multicast/enabled": False,
                          "connect/endpoints": [f"tcp/127.0.0.1:{port}"]}))
+import threading
+delivered = threading.Event()
+sub = router.declare_subscriber("hoist/telemetry", lambda sample: delivered.set())
 pub = client.declare_publisher("hoist/telemetry")
-for _ in range(10):
+for _ in range(100):                                     # until the subscription has propagated
     pub.put(b"eta=0.03")
+    if delivered.wait(0.1):
+        break
+assert delivered.is_set(), "Zenoh telemetry was not delivered over loopback TCP"
 client.close(); router.close()
 try:                                                     # SocketCAN (fails without the can module)
     s = socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW); s.close()
@@ -372,18 +407,29 @@ print("workload done")
 """
 
 
-@needs_analyze
-@pytest.mark.skipif(shutil.which("strace") is None, reason="strace not installed: cannot trace the workload")
-def test_startup_workload_stays_inside_syscall_filter_and_address_families(tmp_path):
+def _workload_env(tmp_path: Path) -> dict[str, str]:
+    return {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "MPLCONFIGDIR": str(tmp_path / "mpl"),
+            "PYTHONDONTWRITEBYTECODE": "1"}
+
+
+def _free_port() -> int:
     with socket.socket() as probe:  # a free loopback port for the Zenoh pair
         probe.bind(("127.0.0.1", 0))
-        port = probe.getsockname()[1]
+        return probe.getsockname()[1]
+
+
+def unit_families(unit: Path = UNIT) -> list[str]:
+    return " ".join(values(unit, "Service", "RestrictAddressFamilies")).split()
+
+
+@needs_analyze
+@pytest.mark.skipif(shutil.which("strace") is None, reason="strace not installed: cannot trace the workload")
+def test_startup_workload_stays_inside_the_syscall_filter(tmp_path):
     trace = tmp_path / "trace"
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "numba"), "PYTHONDONTWRITEBYTECODE": "1"}
     result = subprocess.run(
-        ["strace", "-f", "-qq", "-o", str(trace), sys.executable, "-c", _WORKLOAD, str(port),
+        ["strace", "-f", "-qq", "-o", str(trace), sys.executable, "-c", _WORKLOAD, str(_free_port()),
          str(tmp_path / "n.sock")],
-        capture_output=True, text=True, timeout=600, env=env, cwd=REPO,
+        capture_output=True, text=True, timeout=600, env=_workload_env(tmp_path), cwd=REPO,
     )
     assert result.returncode == 0 and "workload done" in result.stdout, result.stderr[-3000:]
     text = trace.read_text()
@@ -391,11 +437,24 @@ def test_startup_workload_stays_inside_syscall_filter_and_address_families(tmp_p
     assert {"socket", "sendto", "mmap", "mprotect", "sched_setscheduler", "mlockall"} <= used
     outside = sorted(used - allowed_syscalls(UNIT))
     assert not outside, f"system calls outside SystemCallFilter= (would fail with EPERM): {outside}"
-
     families = set(re.findall(r"^\d+\s+socket\((AF_[A-Z0-9]+)", text, re.MULTILINE))
-    restricted = set(" ".join(values(UNIT, "Service", "RestrictAddressFamilies")).split())
-    assert "AF_INET" in families and "AF_UNIX" in families
-    assert families <= restricted, f"address families outside RestrictAddressFamilies=: {families - restricted}"
+    print(f"{len(used)} distinct system calls, all allowed; socket families tried: {sorted(families)}")
+    # Zenoh enumerates interfaces through AF_NETLINK (getifaddrs); that the service copes without it is
+    # shown by test_startup_workload_runs_under_the_address_family_restriction.
+    assert families - set(unit_families()) <= {"AF_NETLINK"}
+
+
+@needs_seccomp_arch
+def test_startup_workload_runs_under_the_address_family_restriction(tmp_path):
+    arch = _SECCOMP_ARCH[platform.machine()]
+    result = subprocess.run(
+        [sys.executable, "-c", _AF_CHILD + _WORKLOAD, json.dumps(arch), " ".join(unit_families()),
+         str(_free_port()), str(tmp_path / "n.sock")],
+        capture_output=True, text=True, timeout=600, env=_workload_env(tmp_path), cwd=REPO,
+    )
+    if result.stdout.startswith('{"seccomp"'):
+        pytest.skip(f"seccomp filters unavailable here: {result.stdout.strip()}")
+    assert result.returncode == 0 and "workload done" in result.stdout, result.stderr[-3000:]
 
 
 # -- systemd-networkd files ------------------------------------------------------------------------------

@@ -1,0 +1,28 @@
+"""CAN I/O of the hoist controller and of the CAN-attached plant (docs/can-bus.md).
+
+* ``e2e``      CRC-8/SAE-J1850 and the E2E Profile-1 style counter/CRC checks
+* ``codec``    cantools-based FrameCodec over config/hoist.dbc (never raises; counted rejections)
+* ``bus``      interface registry, open_bus(), CanBus (non-blocking send/poll, filters, error frames)
+* ``table``    SignalTable: latest value + receive time per signal, staleness
+* ``adapters`` SensorAdapter, DriverAdapter, PlcAdapter (controller) and PlantSensorTx, PlantDriverRx (plant)
+* ``faults``   FaultInjector, the plant-side transmitter's fault-injection hook
+* ``busload``  bus-load budget from the DBC cycle times
+
+Imports nothing from controller/ or plant_sim/.
+"""
+from .adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES,
+                       SETPOINT_FRAMES, CanAdapter, Code, DriverAdapter, PlantDriverRx, PlantSensorTx, PlcAdapter,
+                       Result, RxAdapter, SensorAdapter)
+from .bus import INTERFACES, CanBus, InterfaceSpec, decode_error_frame, open_bus, register_interface
+from .busload import budget, format_table, frame_bits
+from .codec import DEFAULT_DBC_PATH, FrameCodec, FrameSpec, SignalSpec, frame_specs, load_dbc
+from .e2e import CounterCheck, crc8_sae_j1850, e2e_crc
+from .faults import FaultInjector
+from .table import SignalTable
+
+__all__ = ["IN_BUS", "IN_DEVICE_FAULT", "IN_REJECTED", "IN_STALE", "MEASUREMENT", "PLC_FRAMES", "SENSOR_FRAMES",
+           "SETPOINT_FRAMES", "CanAdapter", "Code", "DriverAdapter", "PlantDriverRx", "PlantSensorTx", "PlcAdapter",
+           "Result", "RxAdapter", "SensorAdapter", "INTERFACES", "CanBus", "InterfaceSpec", "decode_error_frame",
+           "open_bus", "register_interface", "budget", "format_table", "frame_bits", "DEFAULT_DBC_PATH",
+           "FrameCodec", "FrameSpec", "SignalSpec", "frame_specs", "load_dbc", "CounterCheck", "crc8_sae_j1850",
+           "e2e_crc", "FaultInjector", "SignalTable"]

@@ -1,0 +1,378 @@
+"""cantools-based frame codec for config/hoist.dbc with E2E protection and counted rejections.
+
+``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in;
+``FrameCodec.decode(msg)`` returns ``(frame_name, values)`` or ``None``. Neither raises: every refused
+frame is counted in ``rejects[reason]`` (receive side) or ``tx_rejects[reason]`` (transmit side), and
+the last one is described in ``last_reject`` / ``last_tx_reject`` (frame, field, value, allowed).
+
+Payloads are packed and unpacked by cantools only. The one byte the codec writes itself is the E2E CRC
+byte, at the byte position the DBC gives the ``CRC`` signal (validated to be a byte-aligned 8-bit
+little-endian field when the codec is built), exactly as an E2E library writes the CRC into the
+serialised frame. A round-trip test checks that cantools decodes that byte back as the ``CRC`` signal.
+
+Receive checks, in order (the first failing one is the reason):
+
+  not_a_message, error_frame, remote_frame, fd_frame, extended_id, unknown_id, wrong_dlc, decode_error,
+  crc, counter_invalid, counter_repeated, counter_skipped, non_finite, invalid_enum, out_of_range
+
+The CRC is checked before the counter (a corrupted frame never advances the counter state); the
+counter is checked before the values, so a sender that transmits an out-of-range value in sequence does
+not also produce a counter fault on its next frame. Ranges are the DBC [min|max] widened by half a
+resolution step (rounding of a value encoded exactly at a limit). Signals with a value table (VAL_)
+must carry one of the listed values.
+
+Not RT-safe to build (parses the DBC); encode/decode allocate small Python objects only.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import can
+import cantools
+
+from . import e2e
+
+__all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
+           "REJECT_REASONS", "TX_REJECT_REASONS", "CONTROL_PERIOD", "FIXED"]
+
+DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "config" / "hoist.dbc"
+
+FIXED = "Fixed"
+CONTROL_PERIOD = "ControlPeriod"
+
+REJECT_REASONS = ("not_a_message", "error_frame", "remote_frame", "fd_frame", "extended_id", "unknown_id",
+                  "wrong_dlc", "decode_error", "crc", "counter_invalid", "counter_repeated", "counter_skipped",
+                  "non_finite", "invalid_enum", "out_of_range")
+TX_REJECT_REASONS = ("unknown_frame", "missing_signal", "non_finite", "invalid_enum", "out_of_range", "bad_counter",
+                     "encode_error")
+
+_E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
+               e2e.WRONG_SEQUENCE: "counter_skipped"}
+
+
+def load_dbc(path: str | Path | None = None):
+    """Parse a DBC file (default config/hoist.dbc) with cantools (strict). Not RT-safe."""
+    p = Path(path) if path is not None else DEFAULT_DBC_PATH
+    return cantools.database.load_file(str(p), database_format="dbc", strict=True)
+
+
+@dataclass(frozen=True)
+class SignalSpec:
+    """One data signal of a frame (CRC and Counter are not data signals)."""
+
+    name: str
+    key: str            # "Frame.Signal", the SignalTable key
+    unit: str
+    minimum: float
+    maximum: float
+    scale: float
+    offset: float
+    bits: int
+    signed: bool
+    is_float: bool
+    choices: frozenset | None
+    comment: str
+
+    @property
+    def allowed(self) -> str:
+        if self.choices is not None:
+            return "{" + ", ".join(str(c) for c in sorted(self.choices)) + "}"
+        u = f" {self.unit}" if self.unit else ""
+        return f"[{self.minimum:g}, {self.maximum:g}]{u}"
+
+
+@dataclass
+class FrameSpec:
+    """A DBC frame with its effective cycle time and E2E layout."""
+
+    name: str
+    frame_id: int
+    dlc: int
+    extended: bool
+    message: object = field(repr=False)      # cantools Message
+    cycle_ms_dbc: float                      # GenMsgCycleTime
+    cycle_mode: str                          # FIXED | CONTROL_PERIOD
+    cycle_s: float                           # effective cycle at the configured loop rate / overrides
+    data_id: int | None                      # E2E Data ID (None: not protected)
+    crc_index: int                           # byte index of the CRC (E2E frames), else -1
+    signals: tuple                           # data SignalSpecs (DBC order)
+    senders: tuple
+    receivers: tuple
+    comment: str
+
+    @property
+    def protected(self) -> bool:
+        return self.data_id is not None
+
+    def periods(self, control_rate_hz: float) -> int:
+        """Send this frame every n-th control period (n >= 1) at control_rate_hz."""
+        return max(1, int(round(self.cycle_s * control_rate_hz)))
+
+
+def _attr(msg, name, default=None):
+    a = msg.dbc.attributes.get(name) if msg.dbc is not None else None
+    return default if a is None else a.value
+
+
+def _enum_attr(db, msg, name, default):
+    """Value of an ENUM message attribute as its label (cantools gives the index)."""
+    value = _attr(msg, name, None)
+    if value is None:
+        d = db.dbc.attribute_definitions.get(name)
+        return default if d is None or d.default_value is None else d.default_value
+    d = db.dbc.attribute_definitions.get(name)
+    if d is not None and d.choices and isinstance(value, int) and 0 <= value < len(d.choices):
+        return d.choices[value]
+    return value
+
+
+def frame_specs(db, control_rate_hz: float = 500.0, cycle_overrides_ms: Mapping[str, float] | None = None) -> dict:
+    """FrameSpec per frame name. Effective cycle: override [ms] if given, else 1/control_rate_hz for
+    CycleMode = ControlPeriod frames, else GenMsgCycleTime. Raises ValueError on a layout the codec cannot
+    protect or a frame without a positive cycle. Not RT-safe."""
+    if not (isinstance(control_rate_hz, (int, float)) and math.isfinite(control_rate_hz) and control_rate_hz > 0):
+        raise ValueError(f"control_rate_hz = {control_rate_hz!r}: must be finite and > 0")
+    overrides = dict(cycle_overrides_ms or {})
+    names = {m.name for m in db.messages}
+    for k, v in overrides.items():
+        if k not in names:
+            raise ValueError(f"cycle override for unknown frame {k!r} (frames: {', '.join(sorted(names))})")
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise ValueError(f"cycle override {k} = {v!r} ms: must be finite and > 0")
+    out = {}
+    for m in db.messages:
+        mode = _enum_attr(db, m, "CycleMode", FIXED)
+        cyc = m.cycle_time or 0
+        if m.name in overrides:
+            cycle_ms = float(overrides[m.name])
+        elif mode == CONTROL_PERIOD:
+            cycle_ms = 1000.0 / float(control_rate_hz)
+        else:
+            cycle_ms = float(cyc)
+        if not cycle_ms > 0:
+            raise ValueError(f"frame {m.name}: no cycle time (GenMsgCycleTime) and no override")
+        profile = _enum_attr(db, m, "E2EProfile", "None")
+        data_id = None
+        crc_index = -1
+        sigs = []
+        for s in m.signals:
+            if profile == "P01" and s.name in ("CRC", "Counter"):
+                continue
+            choices = frozenset(int(k) for k in s.choices) if s.choices else None
+            lo = -math.inf if s.minimum is None else float(s.minimum)
+            hi = math.inf if s.maximum is None else float(s.maximum)
+            sigs.append(SignalSpec(s.name, f"{m.name}.{s.name}", s.unit or "", lo, hi, float(s.scale), float(s.offset),
+                                   int(s.length), bool(s.is_signed), bool(s.is_float), choices, s.comment or ""))
+        if profile == "P01":
+            data_id = int(_attr(m, "E2EDataID", 0))
+            crc = m.get_signal_by_name("CRC")
+            ctr = m.get_signal_by_name("Counter")
+            if not (crc.length == 8 and crc.start % 8 == 0 and crc.byte_order == "little_endian"):
+                raise ValueError(f"frame {m.name}: CRC must be a byte-aligned 8-bit little-endian signal")
+            if not (ctr.length == 4 and not ctr.is_signed):
+                raise ValueError(f"frame {m.name}: Counter must be a 4-bit unsigned signal")
+            if not 0 < data_id <= 0xFFFF:
+                raise ValueError(f"frame {m.name}: E2EDataID = {data_id} must be in [1, 65535]")
+            crc_index = crc.start // 8
+        out[m.name] = FrameSpec(m.name, m.frame_id, m.length, bool(m.is_extended_frame), m, float(cyc), mode,
+                                cycle_ms / 1000.0, data_id, crc_index, tuple(sigs), tuple(m.senders or ()),
+                                tuple(sorted(m.receivers or ())), m.comment or "")
+    return out
+
+
+class FrameCodec:
+    """Encode/decode every frame of the DBC; E2E protect on send, check on receipt; never raises.
+
+    One codec per node: it holds the transmit counters of the frames the node sends and the receive
+    counter state of the frames it receives.
+
+    * ``rejects``: reason -> count of refused received frames; ``frame_rejects``: frame -> count;
+      ``last_reject``: {"reason", "frame", "id", "field", "value", "allowed"} of the latest one.
+    * ``tx_rejects`` / ``last_tx_reject``: the same for ``encode``.
+    * ``decoded``, ``encoded``, ``rejected``: frame counts; ``e2e_lost``: frames lost in OK_SOME_LOST receptions
+      (only with max_delta_counter > 1).
+    """
+
+    def __init__(self, db=None, control_rate_hz: float = 500.0, cycle_overrides_ms: Mapping[str, float] | None = None,
+                 max_delta_counter: int = 1) -> None:
+        if db is None or isinstance(db, (str, Path)):
+            db = load_dbc(db)
+        self.db = db
+        self.control_rate_hz = float(control_rate_hz)
+        self.frames: dict[str, FrameSpec] = frame_specs(db, control_rate_hz, cycle_overrides_ms)
+        self.by_id: dict[int, FrameSpec] = {}
+        for f in self.frames.values():
+            if f.extended:
+                continue  # extended frames are not part of this bus contract; treated as unknown
+            self.by_id[f.frame_id] = f
+        self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
+        self._tx_next = {n: 0 for n, f in self.frames.items() if f.protected}
+        self._tx_last = {n: -1 for n, f in self.frames.items() if f.protected}
+        self.rejects = {r: 0 for r in REJECT_REASONS}
+        self.frame_rejects = {n: 0 for n in self.frames}
+        self.tx_rejects = {r: 0 for r in TX_REJECT_REASONS}
+        self.last_reject: dict | None = None
+        self.last_tx_reject: dict | None = None
+        self.decoded = 0
+        self.encoded = 0
+        self.rejected = 0
+        self.max_delta_counter = max_delta_counter
+
+    # ---- introspection -------------------------------------------------------------------------
+    def ids(self, names: Iterable[str] | None = None) -> list[int]:
+        """Arbitration IDs of the named frames (all frames if None)."""
+        names = self.frames if names is None else names
+        return [self.frames[n].frame_id for n in names]
+
+    def last_tx_counter(self, name: str) -> int:
+        """Counter of the last frame ``name`` encoded (-1 if none yet)."""
+        return self._tx_last.get(name, -1)
+
+    def e2e_lost(self) -> int:
+        return sum(c.lost for c in self._rx_check.values())
+
+    def reset_e2e(self, name: str | None = None) -> None:
+        """Forget the receive counter state (all frames or one): the next frame is INITIAL."""
+        for n, c in self._rx_check.items():
+            if name is None or n == name:
+                c.reset()
+
+    def stats(self) -> dict:
+        """JSON-ready counters (allocates)."""
+        return {"decoded": self.decoded, "encoded": self.encoded, "rejected": self.rejected,
+                "rejects": {k: v for k, v in self.rejects.items() if v},
+                "frame_rejects": {k: v for k, v in self.frame_rejects.items() if v},
+                "tx_rejects": {k: v for k, v in self.tx_rejects.items() if v},
+                "e2e_lost": self.e2e_lost(), "last_reject": self.last_reject, "last_tx_reject": self.last_tx_reject}
+
+    # ---- encode --------------------------------------------------------------------------------
+    def _tx_reject(self, reason, frame, fld, value, allowed):
+        self.tx_rejects[reason] += 1
+        self.last_tx_reject = {"reason": reason, "frame": frame, "field": fld, "value": value, "allowed": allowed}
+        return None
+
+    def encode(self, name: str, values: Mapping[str, float], counter: int | None = None, crc_xor: int = 0,
+               timestamp: float = 0.0) -> can.Message | None:
+        """Frame ``name`` with the data signals ``values`` (physical units, enums as integers). The alive
+        counter is the frame's next one (or ``counter``, which does not advance the sequence; used by the
+        fault injector) and the CRC is computed (then XORed with ``crc_xor``, fault injection only).
+        Returns None (counted in tx_rejects) for an unknown frame, a missing, non-finite, out-of-range or
+        non-enumerated value. Never raises."""
+        spec = self.frames.get(name)
+        if spec is None:
+            return self._tx_reject("unknown_frame", name, None, None, ", ".join(self.frames))
+        try:
+            vals = {}
+            for s in spec.signals:
+                if s.name not in values:
+                    return self._tx_reject("missing_signal", name, s.name, None, s.allowed)
+                v = values[s.name]
+                if isinstance(v, bool):
+                    v = int(v)
+                if not isinstance(v, (int, float)) or not math.isfinite(v):
+                    return self._tx_reject("non_finite", name, s.name, v, s.allowed)
+                if s.choices is not None:
+                    if v != int(v) or int(v) not in s.choices:
+                        return self._tx_reject("invalid_enum", name, s.name, v, s.allowed)
+                    v = int(v)
+                elif not (s.minimum <= v <= s.maximum):
+                    return self._tx_reject("out_of_range", name, s.name, v, s.allowed)
+                vals[s.name] = v
+            if spec.protected:
+                if counter is None:
+                    c = self._tx_next[name]
+                    self._tx_next[name] = e2e.next_counter(c)
+                else:
+                    if not (isinstance(counter, int) and 0 <= counter <= 15):
+                        return self._tx_reject("bad_counter", name, "Counter", counter, "[0, 15]")
+                    c = counter
+                vals["CRC"] = 0
+                vals["Counter"] = c
+            data = bytearray(spec.message.encode(vals, scaling=True, padding=False, strict=True))
+            if spec.protected:
+                data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, data, spec.crc_index) ^ crc_xor) & 0xFF
+                self._tx_last[name] = c
+        except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
+            return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
+        self.encoded += 1
+        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
+                           timestamp=timestamp, check=False)
+
+    # ---- decode --------------------------------------------------------------------------------
+    def _reject(self, reason, frame, fid, fld, value, allowed):
+        self.rejects[reason] += 1
+        self.rejected += 1
+        if frame in self.frame_rejects:
+            self.frame_rejects[frame] += 1
+        self.last_reject = {"reason": reason, "frame": frame, "id": fid, "field": fld, "value": value,
+                            "allowed": allowed}
+        return None
+
+    def decode(self, msg) -> tuple[str, dict] | None:
+        """(frame name, data-signal values) of an accepted frame, else None with a counted reason.
+        Values are physical (DBC scaling), enums and status bits as integers. Never raises."""
+        try:
+            return self._decode(msg)
+        except Exception as exc:  # defensive: nothing escapes into the loop
+            return self._reject("decode_error", None, None, None, repr(exc)[:200], "")
+
+    def _decode(self, msg):
+        if not isinstance(msg, can.Message) or not isinstance(msg.arbitration_id, int):
+            return self._reject("not_a_message", None, None, None, type(msg).__name__, "can.Message")
+        fid = msg.arbitration_id
+        if msg.is_error_frame:
+            return self._reject("error_frame", None, fid, "is_error_frame", True, "data frame")
+        if msg.is_remote_frame:
+            return self._reject("remote_frame", None, fid, "is_remote_frame", True, "data frame")
+        if msg.is_fd:
+            return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
+        if msg.is_extended_id:
+            return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
+        spec = self.by_id.get(fid)
+        if spec is None:
+            return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
+                                ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
+        data = msg.data
+        name = spec.name
+        if data is None or len(data) != spec.dlc or msg.dlc != spec.dlc:
+            n = 0 if data is None else len(data)
+            return self._reject("wrong_dlc", name, fid, "DLC", msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)",
+                                str(spec.dlc))
+        data = bytes(data)
+        try:
+            raw = spec.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
+        except Exception as exc:
+            return self._reject("decode_error", name, fid, None, repr(exc)[:200], "")
+        if spec.protected:
+            expect = e2e.e2e_crc(spec.data_id, data, spec.crc_index)
+            got = raw["CRC"]
+            ctr = raw["Counter"]
+            chk = self._rx_check[name]
+            last = chk.last
+            status = chk.check(ctr, got == expect)
+            if status not in e2e.ACCEPTED:
+                reason = _E2E_REASON[status]
+                if reason == "crc":
+                    return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                want = "any (first frame)" if last < 0 else str(e2e.next_counter(last))
+                if self.max_delta_counter > 1 and last >= 0:
+                    want += f" .. +{self.max_delta_counter} (mod 15)"
+                return self._reject(reason, name, fid, "Counter", ctr, want)
+        out = {}
+        for s in spec.signals:
+            v = raw[s.name]
+            if not math.isfinite(v):
+                return self._reject("non_finite", name, fid, s.name, v, s.allowed)
+            if s.choices is not None:
+                if v not in s.choices:
+                    return self._reject("invalid_enum", name, fid, s.name, v, s.allowed)
+            else:
+                tol = 0.5 * abs(s.scale)
+                if v < s.minimum - tol or v > s.maximum + tol:
+                    return self._reject("out_of_range", name, fid, s.name, v, s.allowed)
+            out[s.name] = v
+        self.decoded += 1
+        return name, out

@@ -1,0 +1,134 @@
+"""Latest-value-per-signal table with receive timestamps and per-signal staleness.
+
+Keys are ``"Frame.Signal"`` (e.g. ``"LC1_Tension.Tension"``). Everything is preallocated when the table
+is built: values, receive times (the drain's clock, used for staleness), bus timestamps (``msg.timestamp``
+as the interface gives it, for latency measurements), update counts and timeouts are numpy arrays
+indexed by a fixed signal index. A signal is stale when it was never received or when
+``now - t_rx > timeout``; the timeout is ``stale_cycles`` times the cycle time of its frame unless
+overridden per frame or per signal. ``update``/``is_stale``/``any_stale`` allocate nothing beyond
+Python floats.
+"""
+from __future__ import annotations
+
+import math
+from typing import Iterable, Mapping
+
+import numpy as np
+
+__all__ = ["SignalTable"]
+
+
+class SignalTable:
+    def __init__(self, frames: Mapping, names: Iterable[str] | None = None, stale_cycles: float = 3.0,
+                 stale_overrides_s: Mapping[str, float] | None = None) -> None:
+        """frames: FrameSpec per frame name (FrameCodec.frames); names: the frames to hold (all if None);
+        stale_cycles: timeout in cycle times of each frame; stale_overrides_s: {"Frame" or "Frame.Signal":
+        timeout [s]}. Not RT-safe."""
+        if not (isinstance(stale_cycles, (int, float)) and math.isfinite(stale_cycles) and stale_cycles > 0):
+            raise ValueError(f"stale_cycles = {stale_cycles!r}: must be finite and > 0")
+        names = list(frames) if names is None else list(names)
+        for n in names:
+            if n not in frames:
+                raise ValueError(f"unknown frame {n!r} (frames: {', '.join(frames)})")
+        overrides = dict(stale_overrides_s or {})
+        keys = []
+        timeouts = []
+        self._frame_slots: dict[str, tuple] = {}
+        self._frame_first: dict[str, int] = {}
+        for n in names:
+            spec = frames[n]
+            slots = []
+            for s in spec.signals:
+                idx = len(keys)
+                keys.append(s.key)
+                timeouts.append(overrides.get(s.key, overrides.get(n, stale_cycles * spec.cycle_s)))
+                slots.append((s.name, idx))
+            self._frame_slots[n] = tuple(slots)
+            self._frame_first[n] = slots[0][1] if slots else -1
+        known = set(keys) | set(names)
+        for k, v in overrides.items():
+            if k not in known:
+                raise ValueError(f"staleness override for unknown frame/signal {k!r}")
+            if not (isinstance(v, (int, float)) and v > 0):
+                raise ValueError(f"staleness override {k} = {v!r} s: must be > 0")
+        self.keys: tuple[str, ...] = tuple(keys)
+        self.frames: tuple[str, ...] = tuple(names)
+        self._index = {k: i for i, k in enumerate(keys)}
+        n = len(keys)
+        self.value = np.full(n, np.nan)
+        self.t_rx = np.full(n, np.nan)
+        self.t_bus = np.full(n, np.nan)
+        self.count = np.zeros(n, dtype=np.int64)
+        self.timeout = np.asarray(timeouts, dtype=float)
+        self.frame_count = {f: 0 for f in names}
+        self._age = np.zeros(n)
+
+    def __len__(self) -> int:
+        return len(self.keys)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._index
+
+    def index(self, key: str) -> int:
+        """Fixed index of "Frame.Signal" (KeyError naming the known keys otherwise)."""
+        try:
+            return self._index[key]
+        except KeyError:
+            raise KeyError(f"unknown signal {key!r} (known: {', '.join(self.keys)})") from None
+
+    def update(self, frame: str, values: Mapping[str, float], t_rx: float, t_bus: float = math.nan) -> bool:
+        """Store the decoded values of one frame received at t_rx. False if the frame is not held."""
+        slots = self._frame_slots.get(frame)
+        if slots is None:
+            return False
+        val, trx, tbus, cnt = self.value, self.t_rx, self.t_bus, self.count
+        for name, idx in slots:
+            val[idx] = values[name]
+            trx[idx] = t_rx
+            tbus[idx] = t_bus
+            cnt[idx] += 1
+        self.frame_count[frame] += 1
+        return True
+
+    def get(self, key: str) -> tuple[float, float]:
+        """(latest value, receive time); NaN, NaN if never received."""
+        i = self.index(key)
+        return float(self.value[i]), float(self.t_rx[i])
+
+    def __getitem__(self, key: str) -> float:
+        return float(self.value[self.index(key)])
+
+    def age(self, key_or_index, now: float) -> float:
+        """now - t_rx of the signal [s] (inf if never received)."""
+        i = key_or_index if isinstance(key_or_index, (int, np.integer)) else self.index(key_or_index)
+        t = self.t_rx[i]
+        return math.inf if t != t else now - float(t)
+
+    def is_stale(self, key_or_index, now: float) -> bool:
+        i = key_or_index if isinstance(key_or_index, (int, np.integer)) else self.index(key_or_index)
+        return not (now - self.t_rx[i] <= self.timeout[i])  # NaN (never received) -> stale
+
+    def frame_stale(self, frame: str, now: float) -> bool:
+        """Staleness of a frame (its first data signal: all signals of a frame are updated together)."""
+        i = self._frame_first[frame]
+        return i < 0 or self.is_stale(i, now)
+
+    def any_stale(self, now: float) -> bool:
+        np.subtract(now, self.t_rx, out=self._age)
+        return not bool(np.all(self._age <= self.timeout))
+
+    def stale(self, now: float) -> list[str]:
+        """Keys of the stale signals (allocates: diagnostics)."""
+        return [k for i, k in enumerate(self.keys) if self.is_stale(i, now)]
+
+    def snapshot(self, now: float | None = None) -> dict:
+        """{key: {"value", "t_rx", "count", "timeout_s"[, "stale", "age_s"]}} (allocates)."""
+        out = {}
+        for i, k in enumerate(self.keys):
+            d = {"value": float(self.value[i]), "t_rx": float(self.t_rx[i]), "count": int(self.count[i]),
+                 "timeout_s": float(self.timeout[i])}
+            if now is not None:
+                d["stale"] = self.is_stale(i, now)
+                d["age_s"] = self.age(i, now)
+            out[k] = d
+        return out
