@@ -184,6 +184,59 @@ def cmd_study(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    import sys as _sys
+
+    from controller.demo import run_demo
+
+    cfg = _load(args)
+    if args.seconds is not None and not (args.seconds > 0):
+        return _fail(f"--seconds = {args.seconds}: must be > 0")
+    live = None
+    if not args.json and not args.quiet:
+        def live(line):
+            _sys.stdout.write("\r" + line[:200].ljust(200))
+            _sys.stdout.flush()
+    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live)
+    if args.json:
+        out = dict(doc["run"])
+        out["loop"] = doc["loop"]
+        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
+        out["demo"]["io"] = doc["io"]["input_faults"]
+        print(json.dumps(out))
+        return 0
+    r, lp = doc["run"], doc["loop"]
+    print()
+    print(f"{doc['strategy']} over CAN ({doc['cycles']} cycles at {lp['rate_hz']:g} Hz, "
+          f"{'real time' if doc['realtime'] else 'simulated clock'}): J_eta_max = {r['J_eta_max']:.4f}  "
+          f"Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s  J_eta_tilde_rms = {r['J_eta_tilde_rms']:.4f}  "
+          f"J_dT_max = {r['J_dT_max_kN']:.2f} kN  J_dT_rms = {r['J_dT_rms_kN']:.2f} kN")
+    fmt = lambda v: "n/a" if v is None else f"{v:.0f}"  # noqa: E731
+    print(f"loop: overruns {lp['overruns']}, step p50/p99/max {fmt(lp['step_p50_us'])}/{fmt(lp['step_p99_us'])}/"
+          f"{fmt(lp['step_max_us'])} us, wake p99 {fmt(lp['wake_p99_us'])} us; interlock {doc['interlock']['state']}")
+    return 0
+
+
+def cmd_bus_load(args) -> int:
+    from io_adapters.can import budget, format_table
+    from plant_sim.config import load_config
+
+    cfg = load_config(args.config)
+    b = budget(None, cfg["service"]["control_rate_hz"], bitrate=cfg["can"]["bitrate"])
+    if args.json:
+        print(json.dumps(b))
+    else:
+        print(format_table(b))
+    return 0 if b["within_limit"] else 1
+
+
+def cmd_run(args) -> int:
+    from controller.runner import run_service
+
+    cfg = _load(args)
+    return run_service(cfg)
+
+
 def cmd_validate_model(args) -> int:
     from plant_sim.validation import validate_model
 
@@ -242,6 +295,23 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
     r.set_defaults(func=cmd_reproduce)
+
+    d = sub.add_parser("demo", help="service + simulated plant in one process over an in-process CAN bus")
+    common(d)
+    d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
+    d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
+    d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
+    d.add_argument("--quiet", action="store_true", help="no live status line")
+    d.set_defaults(func=cmd_demo)
+
+    rn = sub.add_parser("run", help="the control service (systemd unit ExecStart)")
+    common(rn)
+    rn.set_defaults(func=cmd_run)
+
+    bl = sub.add_parser("bus-load", help="CAN bus-load budget from the DBC cycle times at the configured rate")
+    bl.add_argument("--config", default=None)
+    bl.add_argument("--json", action="store_true")
+    bl.set_defaults(func=cmd_bus_load)
 
     cc = sub.add_parser("check-config", help="validate a configuration file; print it with its hash")
     cc.add_argument("file", nargs="?", default=None, help="configuration TOML (default: config/hoist.toml)")

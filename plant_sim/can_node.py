@@ -18,7 +18,7 @@ with the hoisting phase, and (at the DBC status cycle) the driver status: measur
 applied current of the driver model, Enabled, fault bits. Received setpoints are applied through the
 driver model: Enable = 0, a stale setpoint (older than ``setpoint_timeout_cycles`` setpoint cycles, or
 none yet) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
-reported in the driver fault bits (the E2E bit is held for one status cycle after the last rejection).
+reported in the driver fault bits (the E2E bit is latched until a status frame has carried it).
 
 Does not import controller/. Not RT-safe to build (builds the plant, compiles or loads the kernels).
 """
@@ -99,7 +99,6 @@ class CanPlantNode:
         self._tau = (a["tau1"], a["tau2"])
         self._rmax = (a["r1max"], a["r2max"])
         self._imax = a["Imax"]
-        self._status_cycle = max(self.codec.frames[f].cycle_s for f in ("MRD1_Status", "MRD2_Status"))
         self.driver_fault_bits = [0, 0]   # extra fault bits to report (bench use)
         self.reset()
 
@@ -119,7 +118,7 @@ class CanPlantNode:
         self._dpar[2:4] = p.mrd.v_floor_mm_s
         self._step = 0
         self.t = 0.0
-        self._e2e_until = [-math.inf, -math.inf]
+        self._e2e_latch = [False, False]
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
         self.started = False
         self.periods = 0
@@ -139,7 +138,7 @@ class CanPlantNode:
             rej = self.codec.frame_rejects[f]
             if rej != self._sp_rejects[i]:
                 self._sp_rejects[i] = rej
-                self._e2e_until[i] = self.t + self._status_cycle
+                self._e2e_latch[i] = True
             self.fresh[i] = fresh
             self.enabled[i] = en and fresh
             self.command[i] = c if self.enabled[i] else 0.0
@@ -199,8 +198,10 @@ class CanPlantNode:
             bits = self.driver_fault_bits[i] & 0xFF
             if not self.fresh[i]:
                 bits |= DRV_SETPOINT_TIMEOUT
-            if self.t < self._e2e_until[i]:
+            if self._e2e_latch[i]:
                 bits |= DRV_SETPOINT_E2E
+                if tx.due(f):
+                    self._e2e_latch[i] = False
             v = tx.values[f]
             v["Current"] = min(max(float(self.applied[i]), 0.0), I_MAX_FRAME_A)
             v["Enabled"] = 1 if self.enabled[i] else 0

@@ -25,7 +25,6 @@ import socket
 import stat
 import subprocess
 import sys
-import textwrap
 from pathlib import Path
 
 import pytest
@@ -556,6 +555,7 @@ def test_install_rejects_bad_arguments(args, message):
 @needs_analyze
 @pytest.mark.skipif(shutil.which("systemd-sysusers") is None or shutil.which("systemctl") is None,
                     reason="systemd-sysusers/systemctl not installed: cannot install into an offline root")
+@pytest.mark.skipif(os.geteuid() != 0, reason="installing into an offline root sets root ownership: needs root")
 def test_install_into_root_is_idempotent_and_the_result_verifies(tmp_path):
     root = tmp_path / "root"
     root.mkdir()
@@ -576,8 +576,7 @@ def test_install_into_root_is_idempotent_and_the_result_verifies(tmp_path):
     conf = root / "etc/hoistctl/hoist.toml"
     assert conf.read_bytes() == (REPO / "config/hoist.toml").read_bytes()
     assert stat.S_IMODE(conf.stat().st_mode) == 0o640
-    if os.geteuid() == 0:
-        assert (conf.stat().st_uid, conf.stat().st_gid) == (0, int(gid))
+    assert (conf.stat().st_uid, conf.stat().st_gid) == (0, int(gid))
     assert (root / "etc/systemd/system/multi-user.target.wants/hoistctl.service").is_symlink()
     for name in NETWORKD_FILES:
         assert (root / "etc/systemd/network" / name).read_bytes() == (SYSTEMD_DIR / name).read_bytes()
@@ -593,7 +592,7 @@ def test_install_into_root_is_idempotent_and_the_result_verifies(tmp_path):
     add_stub(root)
     result = verify(root, root / "etc/systemd/system/hoistctl.service")
     assert diagnostics(result) == [] and result.returncode == 0, diagnostics(result)
-    dropped = textwrap.dedent(dropin.read_text()).replace("IPAddressAllow", "IPAdressAllow")
+    dropped = dropin.read_text().replace("IPAddressAllow", "IPAdressAllow")
     dropin.write_text(dropped)
     assert any("Unknown key 'IPAdressAllow'" in p
                for p in diagnostics(verify(root, root / "etc/systemd/system/hoistctl.service")))

@@ -31,7 +31,7 @@ from .codec import FrameCodec
 from .faults import FaultInjector
 from .table import SignalTable
 
-__all__ = ["Code", "Result", "CanAdapter", "RxAdapter", "SensorAdapter", "DriverAdapter", "PlcAdapter",
+__all__ = ["SERVICE_STATES", "Code", "Result", "CanAdapter", "RxAdapter", "SensorAdapter", "DriverAdapter", "PlcAdapter",
            "PlantSensorTx", "PlantDriverRx", "SENSOR_FRAMES", "SETPOINT_FRAMES", "PLC_FRAMES", "MEASUREMENT",
            "IN_STALE", "IN_REJECTED", "IN_DEVICE_FAULT", "IN_BUS", "LC_OVERLOAD", "LC_UNDERLOAD", "LC_SENSOR_FAULT",
            "LC_NOT_CALIBRATED", "SUSP_OUT_OF_RANGE", "SUSP_SENSOR_FAULT", "DRV_SETPOINT_TIMEOUT", "DRV_SETPOINT_E2E",
@@ -41,6 +41,8 @@ SENSOR_FRAMES = ("LC1_Tension", "LC2_Tension", "SUSP1_Displacement", "SUSP2_Disp
                  "MRD1_Status", "MRD2_Status")
 SETPOINT_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint")
 PLC_FRAMES = ("CTRL_Interlock", "CTRL_Heartbeat")
+#: CTRL_Heartbeat.ServiceState codes (the names of controller.runtime.State)
+SERVICE_STATES = ("UNCONFIGURED", "INACTIVE", "ACTIVE", "FAULT", "FINALIZED")
 
 #: attribute of the service's Measurement -> table key (SensorAdapter.fill)
 MEASUREMENT = (("T1", "LC1_Tension.Tension"), ("T2", "LC2_Tension.Tension"),
@@ -432,6 +434,10 @@ class PlantSensorTx(_TxAdapter):
     def set(self, frame: str, **values) -> None:
         self.values[frame].update(values)
 
+    def due(self, frame: str) -> bool:
+        """True if the next write sends ``frame`` (configured adapters only)."""
+        return self._k % self._every[frame] == 0
+
     def _on_activate(self) -> None:
         super()._on_activate()
         self._delayed.clear()
@@ -464,10 +470,10 @@ class PlantSensorTx(_TxAdapter):
                 continue
             v = dict(self.values[frame])
             a = inj.apply(frame, v, codec)
-            if a.drop:
+            msg = codec.encode(frame, v, counter=a.counter, crc_xor=a.crc_xor, timestamp=now)
+            if a.drop:          # lost on the wire: the alive counter was consumed
                 self.dropped += 1
                 continue
-            msg = codec.encode(frame, v, counter=a.counter, crc_xor=a.crc_xor, timestamp=now)
             if msg is None:
                 self.tx_failed += 1
                 ok = False

@@ -291,7 +291,7 @@ class FrameCodec:
                     c = counter
                 vals["CRC"] = 0
                 vals["Counter"] = c
-            data = bytearray(spec.message.encode(vals, scaling=True, padding=False, strict=True))
+            data = bytearray(spec.message.encode(vals, scaling=True, padding=False, strict=False))
             if spec.protected:
                 data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, data, spec.crc_index) ^ crc_xor) & 0xFF
                 self._tx_last[name] = c

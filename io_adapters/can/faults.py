@@ -3,7 +3,8 @@
 A small API object; the transmitter consults it for every frame it is about to send:
 
     inj = FaultInjector()
-    inj.drop("LC1_Tension")                       # stop the stream (until cleared), or count=n frames
+    inj.drop("LC1_Tension")                       # lose the frames (until cleared, or count=n frames); the
+                                                  # sender's alive counter keeps running, as for frames lost on the wire
     inj.stop_device("MRD1", codec)                # drop every frame the DBC node sends (device timeout)
     inj.freeze("LC2_Tension", "Tension")          # hold the value last sent (or value=...); E2E stays valid
     inj.corrupt_crc("SUSP1_Displacement", count=1)

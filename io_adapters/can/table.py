@@ -4,7 +4,7 @@ Keys are ``"Frame.Signal"`` (e.g. ``"LC1_Tension.Tension"``). Everything is prea
 is built: values, receive times (the drain's clock, used for staleness), bus timestamps (``msg.timestamp``
 as the interface gives it, for latency measurements), update counts and timeouts are numpy arrays
 indexed by a fixed signal index. A signal is stale when it was never received or when
-``now - t_rx > timeout``; the timeout is ``stale_cycles`` times the cycle time of its frame unless
+``now - t_rx > timeout`` (+ 1 ns for float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame unless
 overridden per frame or per signal. ``update``/``is_stale``/``any_stale`` allocate nothing beyond
 Python floats.
 """
@@ -15,7 +15,11 @@ from typing import Iterable, Mapping
 
 import numpy as np
 
-__all__ = ["SignalTable"]
+__all__ = ["SignalTable", "STALE_EPS_S"]
+
+#: added to every timeout in the comparison, so a frame exactly ``stale_cycles`` periods old on a float time
+#: grid (k * 0.002 s) is not declared stale by rounding
+STALE_EPS_S = 1e-9
 
 
 class SignalTable:
@@ -60,6 +64,7 @@ class SignalTable:
         self.t_bus = np.full(n, np.nan)
         self.count = np.zeros(n, dtype=np.int64)
         self.timeout = np.asarray(timeouts, dtype=float)
+        self._limit = self.timeout + STALE_EPS_S
         self.frame_count = {f: 0 for f in names}
         self._age = np.zeros(n)
 
@@ -106,7 +111,7 @@ class SignalTable:
 
     def is_stale(self, key_or_index, now: float) -> bool:
         i = key_or_index if isinstance(key_or_index, (int, np.integer)) else self.index(key_or_index)
-        return not (now - self.t_rx[i] <= self.timeout[i])  # NaN (never received) -> stale
+        return not (now - self.t_rx[i] <= self._limit[i])  # NaN (never received) -> stale
 
     def frame_stale(self, frame: str, now: float) -> bool:
         """Staleness of a frame (its first data signal: all signals of a frame are updated together)."""
@@ -115,7 +120,7 @@ class SignalTable:
 
     def any_stale(self, now: float) -> bool:
         np.subtract(now, self.t_rx, out=self._age)
-        return not bool(np.all(self._age <= self.timeout))
+        return not bool(np.all(self._age <= self._limit))
 
     def stale(self, now: float) -> list[str]:
         """Keys of the stale signals (allocates: diagnostics)."""

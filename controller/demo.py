@@ -1,0 +1,125 @@
+"""`hoistctl demo`: the service and the simulated plant in one process over an in-process CAN bus
+(python-can `virtual`), one full hoisting cycle by default.
+
+Each loop cycle (period 1/control_rate): the CAN-attached plant receives the setpoints sent last cycle,
+advances one period and transmits its sensor frames; then the service runs read -> update -> enforce
+limits -> write. Both use the loop's deadline-grid time, so the bus timestamps, staleness and the
+plant's time agree. `realtime=True` sleeps to absolute deadlines on the monotonic clock (the loop
+statistics are then real); otherwise a simulated clock runs the cycle as fast as the machine can.
+Not RT-safe to set up.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+
+import numpy as np
+
+from io_adapters.can import FrameCodec, open_bus
+from plant_sim import galerkin as gk
+from plant_sim.can_node import CanPlantNode
+from plant_sim.config import Config
+from plant_sim.engine import Plant
+from plant_sim.indices import performance_indices
+from plant_sim.output import run_entry
+
+from .can_io import CanServiceIO
+from .runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, SimulatedClock
+from .service import HoistService
+
+
+class DemoComponents(LoopComponents):
+    def __init__(self, service: HoistService, node: CanPlantNode, period: float, nrec: int) -> None:
+        self.service = service
+        self.node = node
+        self.period = period
+        self.k = 0
+        self.rec = np.zeros((nrec, gk.N_REC))
+        self.nrec = nrec
+
+    def now(self) -> float:
+        return self.k * self.period
+
+    def read(self) -> None:
+        if self.k == 0:
+            self.node.start()
+        else:
+            self.node.step()
+        if self.k < self.nrec:
+            self.rec[self.k] = self.node.sample
+        self.service.read()
+
+    def update(self) -> None:
+        self.service.update()
+
+    def enforce_limits(self) -> None:
+        self.service.enforce_limits()
+
+    def write(self) -> None:
+        self.service.write()
+        self.k += 1
+
+    def failsafe(self) -> None:
+        self.service.failsafe()
+
+
+def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}."""
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    plant = Plant.from_config(cfg)
+    tf = plant.profile.tf if seconds is None else float(seconds)
+    ncycles = int(round(tf / period))
+    channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"]), cfg,
+                        codec=FrameCodec(control_rate_hz=rate), plant=plant)
+    holder = {}
+    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"])
+    service = HoistService(cfg, io, lambda: holder["c"].now())
+    comp = DemoComponents(service, node, period, ncycles + 1)
+    holder["c"] = comp
+    clock = MonotonicClock() if realtime else SimulatedClock()
+    loop = ControlLoop(comp, clock=clock, config=LoopConfig(rate_hz=rate))
+    if status is not None:
+        loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
+                        int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
+    loop.configure()
+    loop.activate()
+    t0 = time.perf_counter()
+    try:
+        reason = loop.run(max_cycles=ncycles)
+    finally:
+        io.bus.shutdown()
+        node.bus.shutdown()
+    wall = time.perf_counter() - t0
+    snap = loop.stats_snapshot()
+    rec = comp.rec[:min(comp.k, comp.nrec)]
+    t = rec[:, gk.R_T]
+    stage = plant.profile.stage(t)
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
+    ind["wall_s"] = wall
+    loop_block = _loop_block(snap, rate)
+    if not realtime:  # a simulated clock measures simulated time: no timing figures
+        for k in loop_block:
+            if k.endswith("_us"):
+                loop_block[k] = None
+    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
+            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash}
+
+
+def _us(ns):
+    return None if ns is None else ns / 1e3
+
+
+def _loop_block(snap: dict, rate: float) -> dict:
+    wl = snap.get("wake_latency") or {}
+    st = snap.get("step") or {}
+    return {"rate_hz": rate, "overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
+            "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
+            "wake_p50_us": wl.get("p50_us"), "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")}
+
+
+def _loop_brief(snap: dict) -> str:
+    st = snap.get("step") or {}
+    return f"step p99 {st.get('p99_us') or 0:.0f} us  overruns {snap.get('overruns', 0)}"
