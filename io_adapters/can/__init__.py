@@ -10,7 +10,7 @@
 
 Imports nothing from controller/ or plant_sim/.
 """
-from .adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES,
+from .adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES, SERVICE_STATES,
                        SETPOINT_FRAMES, CanAdapter, Code, DriverAdapter, PlantDriverRx, PlantSensorTx, PlcAdapter,
                        Result, RxAdapter, SensorAdapter)
 from .bus import INTERFACES, CanBus, InterfaceSpec, decode_error_frame, open_bus, register_interface
@@ -20,7 +20,7 @@ from .e2e import CounterCheck, crc8_sae_j1850, e2e_crc
 from .faults import FaultInjector
 from .table import SignalTable
 
-__all__ = ["IN_BUS", "IN_DEVICE_FAULT", "IN_REJECTED", "IN_STALE", "MEASUREMENT", "PLC_FRAMES", "SENSOR_FRAMES",
+__all__ = ["IN_BUS", "IN_DEVICE_FAULT", "IN_REJECTED", "IN_STALE", "MEASUREMENT", "PLC_FRAMES", "SENSOR_FRAMES", "SERVICE_STATES",
            "SETPOINT_FRAMES", "CanAdapter", "Code", "DriverAdapter", "PlantDriverRx", "PlantSensorTx", "PlcAdapter",
            "Result", "RxAdapter", "SensorAdapter", "INTERFACES", "CanBus", "InterfaceSpec", "decode_error_frame",
            "open_bus", "register_interface", "budget", "format_table", "frame_bits", "DEFAULT_DBC_PATH",

@@ -1,0 +1,85 @@
+"""The service over CAN against the CAN-attached plant (in-process virtual bus, simulated clock)."""
+import json
+import subprocess
+import sys
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from controller.can_io import CanServiceIO
+from controller.demo import DemoComponents, run_demo
+from controller.interlock import FAULT, OK, R_INPUT_STALE
+from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
+from controller.service import HoistService
+from io_adapters.can import FrameCodec, open_bus
+from plant_sim.can_node import CanPlantNode
+from plant_sim.config import load_config
+from plant_sim.engine import Plant
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _setup(cfg, seconds):
+    rate = cfg["service"]["control_rate_hz"]
+    ch = f"test-{uuid.uuid4().hex}"
+    plant = Plant.from_config(cfg)
+    node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant)
+    io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"])
+    holder = {}
+    svc = HoistService(cfg, io, lambda: holder["c"].now())
+    comp = DemoComponents(svc, node, 1.0 / rate, int(seconds * rate) + 1)
+    holder["c"] = comp
+    loop = ControlLoop(comp, clock=SimulatedClock(), config=LoopConfig(rate_hz=rate))
+    return node, io, svc, comp, loop
+
+
+def test_the_service_arms_after_start_up_and_commands_currents_in_range():
+    cfg = load_config()
+    node, io, svc, comp, loop = _setup(cfg, 2.0)
+    loop.configure()
+    loop.activate()
+    loop.run(max_cycles=1000)
+    assert svc.interlock.state == OK
+    assert comp.k == 1000
+    assert np.all((comp.rec[:1000, 13] >= 0.0) & (comp.rec[:1000, 13] <= 1.6))  # applied current I1
+    assert io.stats()["driver"]["tx_failed"] == 0
+    node.bus.shutdown()
+    io.bus.shutdown()
+
+
+def test_a_sensor_stream_that_stops_drives_fault_and_the_failsafe_currents():
+    cfg = load_config()
+    node, io, svc, comp, loop = _setup(cfg, 3.0)
+    loop.configure()
+    loop.activate()
+    loop.run(max_cycles=500)
+    assert svc.interlock.state == OK
+    node.injector.drop("LC1_Tension")        # load cell 1 goes silent
+    loop.activate()                          # the run ended in INACTIVE; continue the same session
+    loop.run(max_cycles=20)                  # staleness after 3 cycle times (6 ms) + margin
+    assert svc.interlock.state == FAULT and svc.interlock.reason == R_INPUT_STALE
+    assert svc.I_cmd[0] == svc.I_fail and svc.I_cmd[1] == svc.I_fail
+    node.bus.shutdown()
+    io.bus.shutdown()
+
+
+def test_demo_json_has_the_results_schema_keys_and_loop_statistics():
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "demo", "--seconds", "2", "--json"],
+                       capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert {"J_eta_max", "Ms", "Tv_s", "J_eta_tilde_rms", "J_dT_max_kN", "J_dT_rms_kN", "stages"} <= set(doc)
+    assert {"rate_hz", "overruns", "step_p50_us", "step_p99_us", "step_max_us", "wake_p99_us"} <= set(doc["loop"])
+    assert doc["loop"]["rate_hz"] == 500.0
+    assert doc["demo"]["cycles"] == 1000 and doc["demo"]["realtime"] is True
+    assert doc["loop"]["step_p99_us"] is not None and doc["loop"]["step_p99_us"] > 0
+
+
+def test_bus_load_budget_of_the_default_configuration_is_at_most_half_the_bus():
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "bus-load", "--json"], capture_output=True, text=True,
+                       cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    b = json.loads(r.stdout)
+    assert b["load_pct"] <= 50.0 and b["within_limit"]
