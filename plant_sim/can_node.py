@@ -156,16 +156,10 @@ class CanPlantNode:
         pp, G, H, K0, P, R, phi1, prof, dp, mrdp = p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.prof, p.dp, p.mrdp
         dt = self.dt
         tau, rmax, imax = self._tau, self._rmax, self._imax
-        for _ in range(n):
-            t = self._step * dt
-            gk.rk4_step(t, X, dt, pp, G, H, K0, P, R, phi1, prof, dp, gk.DAMPER_MRD, applied, dpar, mrdp, work)
-            applied[0] = driver_step(applied[0], cmd[0], dt, tau[0], rmax[0], imax)
-            applied[1] = driver_step(applied[1], cmd[1], dt, tau[1], rmax[1], imax)
-            self._step += 1
-            self.t = self._step * dt
-            gk.measure(self.t, X, pp, phi1, prof, dp, gk.DAMPER_MRD, applied, dpar, mrdp, self._dist, sample)
-            dpar[2] = amplitude_update(dpar[2], sample[gk.R_XMD1], dt, mrdp)
-            dpar[3] = amplitude_update(dpar[3], sample[gk.R_XMD2], dt, mrdp)
+        gk.advance_mrd(X, self._step, n, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, applied, cmd, dpar, tau[0], tau[1],
+                       rmax[0], rmax[1], imax, work, self._dist, sample)
+        self._step += n
+        self.t = self._step * dt
 
     def transmit(self) -> Result:
         """Send the frames due this period with the measurement at the present time."""

@@ -31,7 +31,8 @@ import numba
 import numpy as np
 
 from .disturbances import disturbance_state
-from .mrd import f_mrd
+from .driver import driver_step
+from .mrd import amplitude_update, f_mrd
 from .profile import profile_state
 
 # damper kinds understood by the kernels
@@ -344,3 +345,19 @@ def run_replay(X, t0, dt, nsteps, record_every, pp, G, H, K0, P, R, phi1, prof, 
                 cmd[1] = F_hist[step, 1]
             measure(t0 + step * dt, X, pp, phi1, prof, dp, DAMPER_FORCE, cmd, dpar, mrdp, dist, out[k])
     return k + 1
+
+
+@numba.njit(cache=True)
+def advance_mrd(X, step0, n, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, applied, cmd, dpar, tau1, tau2, r1max, r2max,
+                Imax, work, dist, sample):
+    """n RK4 steps of the MRD plant from step index step0 with current commands `cmd` held: the drivers
+    follow Eq. 34 exactly, the excitation-amplitude estimates (dpar[2:4]) are updated at every step and
+    `sample` holds the measurement row of the final state. RT-safe (one compiled call per period)."""
+    for k in range(n):
+        t = (step0 + k) * dt
+        rk4_step(t, X, dt, pp, G, H, K0, P, R, phi1, prof, dp, DAMPER_MRD, applied, dpar, mrdp, work)
+        applied[0] = driver_step(applied[0], cmd[0], dt, tau1, r1max, Imax)
+        applied[1] = driver_step(applied[1], cmd[1], dt, tau2, r2max, Imax)
+        measure((step0 + k + 1) * dt, X, pp, phi1, prof, dp, DAMPER_MRD, applied, dpar, mrdp, dist, sample)
+        dpar[2] = amplitude_update(dpar[2], sample[R_XMD1], dt, mrdp)
+        dpar[3] = amplitude_update(dpar[3], sample[R_XMD2], dt, mrdp)
