@@ -80,6 +80,8 @@ def output_terms(X, T1, T2, l, v, vdot, Fc, pp, G, H, K0, R, phi1):
     T1dd = kp1 * (ydd - uedd1)
     T2dd = kp2 * (ydd - uedd2)
     D = T1 + T2
+    if not D > 0.0:  # slack ropes / no measurement yet: no meaningful output (the law flags gT)
+        return np.nan, 0.0, 0.0, 0.0
     eta = (T1 - T2) / D
     Dd = T1d + T2d
     eta_dot = ((T1d - T2d) - eta * Dd) / D

@@ -94,13 +94,22 @@ class HoistService(LoopComponents):
 
     def update(self) -> None:
         m = self.m
+        D = m.T1 + m.T2
+        if m.fault != R_NONE or not D > 0.0:
+            # inputs not trustworthy (stale, rejected, never received, slack): no control step; the
+            # interlock latches FAULT and enforce_limits commands the fail-safe currents
+            self.eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
+            self.margin = self.eta_max - abs(self.eta)
+            self.interlock.evaluate(self.clock_s(), self.eta, D, m.fault if m.fault != R_NONE else R_INPUT_INVALID)
+            self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+            self.steps += 1
+            return
         l = self.l0 - m.s
         v = -m.sdot
         # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
         vdot = -self.a_h if m.phase == PHASE_ACCEL else (self.a_h if m.phase == PHASE_DECEL else 0.0)
         out = self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
-        D = m.T1 + m.T2
-        self.eta = (m.T1 - m.T2) / D if D > 0.0 else math.nan
+        self.eta = (m.T1 - m.T2) / D
         self.margin = self.eta_max - abs(self.eta)
         fault = m.fault
         if fault == R_NONE and not (math.isfinite(out[K_I1C]) and math.isfinite(out[K_I2C])):

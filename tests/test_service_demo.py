@@ -83,3 +83,40 @@ def test_bus_load_budget_of_the_default_configuration_is_at_most_half_the_bus():
     assert r.returncode == 0, r.stderr
     b = json.loads(r.stdout)
     assert b["load_pct"] <= 50.0 and b["within_limit"]
+
+
+def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sigterm(tmp_path):
+    import os
+    import signal
+    import socket
+
+    text = (ROOT / "config" / "hoist.toml").read_text()
+    text = text.replace("rt_priority    = { value = 45,", "rt_priority    = { value = 0,")
+    text = text.replace("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,")
+    cfg = tmp_path / "svc.toml"
+    cfg.write_text(text)
+    sock_path = str(tmp_path / "notify.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(sock_path)
+    rx.settimeout(120.0)
+    env = dict(os.environ, NOTIFY_SOCKET=sock_path, WATCHDOG_USEC="2000000", PYTHONPATH=str(ROOT))
+    env.pop("WATCHDOG_PID", None)
+    p = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config", str(cfg)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        seen = []
+        while b"READY=1" not in seen:
+            seen.append(rx.recv(4096))
+        while b"WATCHDOG=1" not in seen:      # kicked from the loop itself
+            seen.append(rx.recv(4096))
+        p.send_signal(signal.SIGTERM)
+        while b"STOPPING=1" not in seen:
+            seen.append(rx.recv(4096))
+        out, err = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        rx.close()
+    assert p.returncode == 0, err
+    assert any(m.startswith(b"STATUS=") for m in seen)
+    assert "stopped (stop_requested)" in err
