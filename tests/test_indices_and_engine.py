@@ -100,3 +100,33 @@ def test_opd_search_finds_the_grid_optimum_that_brute_force_finds():
     assert res["n_simulations"] == ev.shape[0] == 21
     assert res["cp_opt"] == ev[np.argmin(ev[:, 1]), 0]
     assert ev[0, 1] == pytest.approx(1.0)  # J_OPD(0) = 0.5 + 0.5 by definition
+
+
+def test_actuator_indices_of_known_signals_match_their_definitions():
+    from controller.indices import actuator_indices
+
+    n = 1001
+    t = np.linspace(0.0, 10.0, n)
+    sel = slice(0, n - 1)
+    e_Fa = np.where((t >= 2.0) & (t < 4.5), 3000.0, 0.0)          # projection active 25% of the time
+    eta = 0.05 + 0.02 * (t >= 3.0)                                 # margin 0.03 during part of it
+    I1 = np.full(n, 0.8)
+    I1c = np.where(t < 5.0, 1.6, 0.8)                              # at Imax half of the time
+    I2 = np.zeros(n)
+    I2c = np.full(n, 0.1)                                          # tracking error 0.1 A throughout
+    F1s, F2s = np.full(n, 2000.0), np.full(n, 500.0)
+    Fm1, Fm2 = F1s + 300.0, F2s - 100.0                            # e_Fr = 400 N
+    data = {"t": t, "e_Fa": e_Fa, "eta": eta, "I1": I1, "I2": I2, "I1_cmd": I1c, "I2_cmd": I2c, "Fm1": Fm1,
+            "Fm2": Fm2, "F1_star": F1s, "F2_star": F2s, "Fd_nom": np.full(n, -5000.0), "law_flags": np.zeros(n),
+            "act_flags": np.zeros(n), "gT": np.full(n, -1e-5)}
+    a = actuator_indices(data, 0.1, 1.6, 1e-6)
+    assert a["Rp_pct"] == pytest.approx(25.0, abs=0.2)
+    assert a["Ms_p"] == pytest.approx(0.03)
+    assert a["I_max_A"] == [0.8, 0.0] and a["I_rms_A"][0] == pytest.approx(0.8)
+    assert a["I_rmse_A"][1] == pytest.approx(0.1) and a["I_rmse_A"][0] == pytest.approx(np.sqrt(0.5) * 0.8, rel=1e-2)
+    assert a["sat_pct"] == [pytest.approx(50.0, abs=0.2), 0.0]
+    assert a["proj_peak_kN"] == pytest.approx(3.0) and a["proj_rms_kN"] == pytest.approx(3.0 * 0.5, rel=1e-2)
+    assert a["dF_err_peak_kN"] == pytest.approx(0.4) and a["dF_rmse_kN"] == pytest.approx(0.4)
+    assert a["Fd_nom_peak_kN"] == pytest.approx(5.0)
+    no_proj = actuator_indices({**data, "e_Fa": np.zeros(n)}, 0.1, 1.6, 1e-6)
+    assert no_proj["Rp_pct"] == 0.0 and no_proj["Ms_p"] is None
