@@ -237,6 +237,77 @@ def cmd_run(args) -> int:
     return run_service(cfg)
 
 
+def _apply_faults(node, args) -> list[str]:
+    """Configure the plant node's fault injector from the CLI flags; returns a description."""
+    inj = node.injector
+    done = []
+    frames = set(node.codec.frames)
+
+    def frame_ok(f, flag):
+        if f not in frames:
+            raise ValueError(f"{flag} {f!r}: unknown frame (known: {', '.join(sorted(frames))})")
+        return f
+
+    for f in args.drop or []:
+        inj.drop(frame_ok(f, "--drop"))
+        done.append(f"drop {f}")
+    for spec in args.freeze or []:
+        if "=" not in spec or "." not in spec.split("=", 1)[0]:
+            raise ValueError(f"--freeze {spec!r}: expected FRAME.SIGNAL=VALUE")
+        key, val = spec.split("=", 1)
+        f, sig = key.split(".", 1)
+        inj.freeze(frame_ok(f, "--freeze"), sig, float(val))
+        done.append(f"freeze {key}={val}")
+    for f in args.corrupt_crc or []:
+        inj.corrupt_crc(frame_ok(f, "--corrupt-crc"), count=None)
+        done.append(f"corrupt CRC {f}")
+    for f in args.repeat_counter or []:
+        inj.repeat_counter(frame_ok(f, "--repeat-counter"), count=None)
+        done.append(f"repeat counter {f}")
+    for spec in args.delay or []:
+        if "=" not in spec:
+            raise ValueError(f"--delay {spec!r}: expected FRAME=SECONDS[:JITTER]")
+        f, val = spec.split("=", 1)
+        sec, _, jit = val.partition(":")
+        inj.delay(frame_ok(f, "--delay"), float(sec), float(jit or 0.0))
+        done.append(f"delay {f} {sec} s (jitter {jit or 0} s)")
+    for _ in range(args.error_frames or 0):
+        inj.error_frame()
+        done.append("error frame")
+    for dev in args.stop_device or []:
+        frames_stopped = inj.stop_device(dev, node.codec)
+        done.append(f"stop {dev} ({', '.join(frames_stopped)})")
+    return done
+
+
+def cmd_plant(args) -> int:
+    from io_adapters.can import FrameCodec, open_bus
+    from plant_sim.can_node import CanPlantNode
+
+    cfg = _load(args)
+    if not (args.seconds is None or args.seconds > 0):
+        return _fail(f"--seconds = {args.seconds}: must be > 0")
+    c = cfg["can"]
+    node = CanPlantNode(open_bus(c["interface"], args.channel or c["channel"], c["bitrate"]), cfg,
+                        codec=FrameCodec(control_rate_hz=cfg["service"]["control_rate_hz"]))
+    try:
+        faults = _apply_faults(node, args)
+    except ValueError as exc:
+        node.bus.shutdown()
+        return _fail(str(exc))
+    duration = node.plant.profile.tf if args.seconds is None else args.seconds
+    print(f"plant on {c['interface']}:{args.channel or c['channel']} for {duration:g} s; faults: "
+          f"{'; '.join(faults) or 'none'}", file=sys.stderr)
+    try:
+        r = node.run_realtime(duration)
+    finally:
+        node.bus.shutdown()
+    out = {"run": r, "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
+                                                                             "setpoint_fresh")}, "faults": faults}
+    print(json.dumps(out))
+    return 0
+
+
 def cmd_validate_model(args) -> int:
     from plant_sim.validation import validate_model
 
@@ -303,6 +374,19 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
     d.add_argument("--quiet", action="store_true", help="no live status line")
     d.set_defaults(func=cmd_demo)
+
+    pl = sub.add_parser("plant", help="the CAN-attached simulated plant in real time, with fault injection")
+    common(pl)
+    pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
+    pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
+    pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")
+    pl.add_argument("--freeze", action="append", metavar="FRAME.SIGNAL=VALUE", help="freeze a value (valid E2E)")
+    pl.add_argument("--corrupt-crc", action="append", metavar="FRAME", help="send a frame with a wrong CRC")
+    pl.add_argument("--repeat-counter", action="append", metavar="FRAME", help="repeat a frame's alive counter")
+    pl.add_argument("--delay", action="append", metavar="FRAME=S[:JITTER]", help="delay a frame stream")
+    pl.add_argument("--error-frames", type=int, default=0, help="inject N error frames")
+    pl.add_argument("--stop-device", action="append", metavar="NODE", help="silence every frame of a DBC node")
+    pl.set_defaults(func=cmd_plant)
 
     rn = sub.add_parser("run", help="the control service (systemd unit ExecStart)")
     common(rn)

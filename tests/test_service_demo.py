@@ -120,3 +120,14 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     assert p.returncode == 0, err
     assert any(m.startswith(b"STATUS=") for m in seen)
     assert "stopped (stop_requested)" in err
+
+
+def test_hoistctl_plant_rejects_an_unknown_frame_and_runs_with_injected_faults(capsys):
+    from controller.cli import main
+
+    assert main(["plant", "--seconds", "0.1", "--drop", "NOPE"]) == 2
+    assert "--drop 'NOPE': unknown frame" in capsys.readouterr().err
+    assert main(["plant", "--seconds", "0.2", "--drop", "LC1_Tension", "--corrupt-crc", "LC2_Tension",
+                 "--freeze", "SUSP1_Displacement.Displacement=0.5"]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["run"]["periods"] == 100 and len(out["faults"]) == 3
