@@ -83,6 +83,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
+    node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
     loop.configure()
     loop.activate()
     t0 = time.perf_counter()

@@ -82,7 +82,14 @@ class HoistService(LoopComponents):
         self.steps = 0
         self.faults = 0
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
+        self.warm_up()
 
+    def warm_up(self) -> None:
+        """Compile (or load from the cache) every kernel of the control step before the loop starts, so
+        the first real-time cycle does not pay for JIT compilation; then reset the estimator. Not RT-safe."""
+        st = self.plant_model.statics
+        self.ws.step(st.T1s, st.T2s, 0.0, 0.0, 0.0, 0.0, self.l0, 0.0, 0.0)
+        self.ws.reset()
     # -- lifecycle -------------------------------------------------------------------------------
     def on_activate(self):
         self.ws.reset()
