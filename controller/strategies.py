@@ -44,6 +44,7 @@ class MRDStrategy(ActiveStrategy):
                 raise ValueError(f"formulation 'feedthrough' is defined for BLF-MRD only (for {self.name} both "
                                  f"laws reduce to the same inversion; see docs/control-model.md)")
             self.law = LAW_FT
+            self.gain_set = "none"  # the feedthrough formulation uses no gains (docs/control-model.md)
         if control_rate_hz is not None and not (control_rate_hz > 0 and np.isfinite(control_rate_hz)):
             raise ValueError(f"control rate = {control_rate_hz!r} Hz: must be > 0")
         self.control_rate_hz = control_rate_hz
