@@ -62,8 +62,48 @@ class MRDStrategy(ActiveStrategy):
             raise ValueError(f"control rate {self.control_rate_hz} Hz is not an integer divisor of 1/dt = {1 / dt:g} Hz")
         return k
 
-    def command(self, t, sample, X, out):  # pragma: no cover - the compiled closed loop is used
-        raise NotImplementedError("MRD strategies run in controller.closed_loop")
+    def reset(self, plant) -> None:
+        """Prepare the per-step hook (the engine's Python path; `controller.closed_loop` is the compiled
+        equivalent and the one the studies use). Not RT-safe."""
+        from .pipeline import N_CTRL
+
+        self._plant = plant
+        self._ctrl = np.zeros(N_CTRL)
+        self._V = np.full(2, plant.mrd.v_floor_mm_s)
+        self._calls = 0
+        self._t_prev = 0.0
+        self._every = None
+
+    def command(self, t, sample, X, out):
+        """Per-step hook, the same sequence as the compiled closed loop: update the excitation-amplitude
+        estimates with the latest stroke rates, run the pipeline every control period on full state with
+        the realised forces of the latest measurement, hold the current commands in between. RT-safe
+        after reset (no allocation)."""
+        from plant_sim import galerkin as gk
+        from plant_sim.mrd import amplitude_update
+        from plant_sim.profile import profile_state
+
+        from .pipeline import K_I1C, K_I2C, control_step
+
+        p = self._plant
+        b = p.basis
+        if self._calls > 0:
+            dt = t - self._t_prev
+            if self._every is None:
+                self._every = self.control_every(dt)
+            self._V[0] = amplitude_update(self._V[0], sample[gk.R_XMD1], dt, p.mrdp)
+            self._V[1] = amplitude_update(self._V[1], sample[gk.R_XMD2], dt, p.mrdp)
+        if self._calls == 0 or self._calls % self._every == 0:
+            _, _, _, l, v, vdot = profile_state(t, p.prof)
+            Fc = sample[gk.R_FM1] + sample[gk.R_FM2] if self._calls > 0 else 0.0
+            c = self._ctrl
+            control_step(X, sample[gk.R_T1], sample[gk.R_T2], sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1],
+                         sample[gk.R_XMD2], self._V[0], self._V[1], sample[gk.R_FM1], sample[gk.R_FM2], l, v, vdot, Fc,
+                         c[K_I1C], c[K_I2C], p.pp, b.G, b.H, b.K0, b.R, b.phi1, p.mrdp, self._p, c)
+        self._calls += 1
+        self._t_prev = t
+        out[0] = self._ctrl[K_I1C]
+        out[1] = self._ctrl[K_I2C]
 
 
 class BLFMRD(MRDStrategy):

@@ -28,11 +28,6 @@ class Strategy(ABC):
     def reset(self, plant) -> None:
         """Called once before a run with the plant (for model-based strategies). Not RT-safe."""
 
-    def command(self, t: float, sample: np.ndarray, X: np.ndarray, out: np.ndarray) -> None:
-        """Per-step hook: write the command (2,) into out from the measurement row `sample`
-        (galerkin.REC_CHANNELS) and the plant state X. Called every step for active strategies."""
-        raise NotImplementedError
-
 
 class Uncontrolled(Strategy):
     """UC: springs only, no damper force (spec §3, §7.1)."""
@@ -62,7 +57,9 @@ class ActiveStrategy(Strategy, ABC):
     passive = False
 
     @abstractmethod
-    def command(self, t: float, sample: np.ndarray, X: np.ndarray, out: np.ndarray) -> None: ...
+    def command(self, t: float, sample: np.ndarray, X: np.ndarray, out: np.ndarray) -> None:
+        """Per-step hook: write the command (2,) into out from the measurement row `sample`
+        (galerkin.REC_CHANNELS) and the plant state X. Called every step."""
 
 
 class ForceHistory(ActiveStrategy):

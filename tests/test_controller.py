@@ -186,3 +186,15 @@ def test_simulate_prints_the_same_json_for_mrd_strategies_plus_the_actuator_bloc
               "dF_err_peak_kN", "dF_rmse_kN"):
         assert k in a
     assert len(a["I_max_A"]) == 2
+
+
+@pytest.mark.parametrize("formulation,rate", [("paper", None), ("feedthrough", None), ("feedthrough", 500.0)])
+def test_the_engine_hook_path_reproduces_the_compiled_closed_loop(cfg, formulation, rate):
+    """The per-step Python hook of an MRD strategy and the compiled closed loop are the same sequence."""
+    plant = Plant.from_config(cfg)
+    s = make_strategy("BLF-MRD", cfg, formulation=formulation, control_rate_hz=rate)
+    compiled = run(plant, s, t_end=0.6)
+    hook = simulate(plant, make_strategy("BLF-MRD", cfg, formulation=formulation, control_rate_hz=rate), t_end=0.6)
+    for ch in ("I1", "I2", "Fm1", "Fm2", "dTd"):
+        scale = max(np.max(np.abs(compiled[ch])), 1e-12)
+        assert np.max(np.abs(hook[ch] - compiled[ch])) <= 1e-9 * scale, ch
