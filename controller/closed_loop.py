@@ -14,7 +14,6 @@ import numpy as np
 
 from plant_sim import galerkin as gk
 from plant_sim.config import check_dt
-from plant_sim.driver import driver_step
 from plant_sim.engine import Plant, SimResult, _finish
 from plant_sim.mrd import amplitude_update, f_mrd
 from plant_sim.profile import profile_state
@@ -55,14 +54,10 @@ def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P,
         if step == 1:
             rec[0] = sample
             crec[0] = ctrl
-        # write (the currents applied over this step are the driver states at its start)
-        gk.rk4_step(t, X, dt, pp, G, H, K0, P, R, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, work)
-        # enforce limits: current drivers (Eq. 34, exact over the step)
-        I_applied[0] = driver_step(I_applied[0], ctrl[K_I1C], dt, tau1, r1max, Imax)
-        I_applied[1] = driver_step(I_applied[1], ctrl[K_I2C], dt, tau2, r2max, Imax)
-        gk.measure(step * dt, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
-        dpar[2] = amplitude_update(dpar[2], sample[gk.R_XMD1], dt, mrdp)
-        dpar[3] = amplitude_update(dpar[3], sample[gk.R_XMD2], dt, mrdp)
+        # write -> plant step: the currents over this step are the driver states at its start; the drivers
+        # then follow the held commands (Eq. 34, exact) and the plant's amplitude estimates update
+        gk.advance_mrd(X, step - 1, 1, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, I_applied, ctrl[K_I1C:K_I2C + 1],
+                       dpar, tau1, tau2, r1max, r2max, Imax, work, dist, sample)
         Vc1 = amplitude_update(Vc1, sample[gk.R_XMD1], dt, mrdp)
         Vc2 = amplitude_update(Vc2, sample[gk.R_XMD2], dt, mrdp)
         Fc_prev = sample[gk.R_FM1] + sample[gk.R_FM2]
@@ -133,6 +128,7 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
     hist = np.zeros((d_in + 1, gk.N_REC))   # ring buffer of true samples (measurement delay)
     cmd_hist = np.zeros((d_out + 1, 2))     # ring buffer of commands (output delay)
     Icmd = np.zeros(2)
+    cmdv = np.zeros(2)
     # observer
     xo = x0_obs.copy()
     Po = P0_obs.copy()
@@ -211,14 +207,12 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
         else:
             c1 = Icmd[0]
             c2 = Icmd[1]
-        gk.rk4_step(t, X, dt, pp, G, H, K0, P, R, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, work)
-        I_applied[0] = driver_step(I_applied[0], c1, dt, tau1, r1max, Imax)
-        I_applied[1] = driver_step(I_applied[1], c2, dt, tau2, r2max, Imax)
-        gk.measure(step * dt, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
+        cmdv[0] = c1
+        cmdv[1] = c2
+        gk.advance_mrd(X, step - 1, 1, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, I_applied, cmdv, dpar, tau1, tau2,
+                       r1max, r2max, Imax, work, dist, sample)
         if d_in > 0:
             hist[step % (d_in + 1)] = sample
-        dpar[2] = amplitude_update(dpar[2], sample[gk.R_XMD1], dt, mrdp)
-        dpar[3] = amplitude_update(dpar[3], sample[gk.R_XMD2], dt, mrdp)
         if step % record_every == 0:
             k += 1
             rec[k] = sample
