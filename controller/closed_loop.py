@@ -19,7 +19,7 @@ from plant_sim.mrd import amplitude_update, f_mrd
 from plant_sim.profile import profile_state
 
 from .model import output_terms
-from .observer import build_model, discretize, kf_step, measurement_matrix
+from .observer import SCRATCH_COLS, build_model, discretize, kf_step, measurement_matrix
 from .pipeline import CTRL_CHANNELS, K_ETAD, K_F1S, K_F2S, K_I1C, K_I2C, N_CTRL, control_step
 
 
@@ -139,6 +139,7 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
     Hm = np.zeros((4, no))
     W1 = np.zeros((no, no))
     W2 = np.zeros((no, no))
+    Sc = np.zeros((no, SCRATCH_COLS))
     u = np.ones(1)
     z = np.zeros(4)
     Xh = np.zeros(m)
@@ -167,12 +168,12 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
             kc += 1
             s_, sd_, sdd_, l, v, vdot = profile_state(t, prof)
             build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu)
-            discretize(A, Bu, h, 2, Phi, Gam, W1, W2)
+            discretize(A, Bu, h, 2, Phi, Gam, W1, W2, Sc)
             z[0] = meas[0] - pp[gk.P_T1S]
             z[1] = meas[1] - pp[gk.P_T2S]
             z[2] = meas[2]
             z[3] = meas[3]
-            nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2)
+            nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2, Sc)
             for j in range(m):
                 Xh[j] = xo[j]
             xmd1_h = xo[n + 2 * N]

@@ -75,75 +75,131 @@ def build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu):
     Bu[n + 2 * N, 0] = -vdot
 
 
+# scratch columns of the (n_o, SCRATCH_COLS) work array shared by discretize and kf_step (nz = 4
+# measurements, m = 1 input): x-, P-H^T, K, two input-matrix temporaries, S, S^-1, a copy of S for the
+# inversion, the innovation
+NZ = 4
+NU = 1
+C_XP = 0
+C_PHT = 1
+C_KG = C_PHT + NZ
+C_G1 = C_KG + NZ
+C_G2 = C_G1 + NU
+C_S = C_G2 + NU
+C_SINV = C_S + NZ
+C_SCOPY = C_SINV + NZ
+C_INNOV = C_SCOPY + NZ
+SCRATCH_COLS = C_INNOV + 1
+
+
+def observer_scratch(no: int) -> np.ndarray:
+    """Work array for discretize/kf_step (allocated once; not RT-safe)."""
+    return np.zeros((no, SCRATCH_COLS))
+
+
 @numba.njit(cache=True)
-def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2):
-    """Phi = T(h/nsub)^nsub, T(s) = sum_{k<=4} (A s)^k / k!; Gam the matching input matrix.
-    W1, W2 (n_o, n_o) scratch. RT-safe."""
+def _mm(A, B, C):
+    """C = A @ B (loops: deterministic timing for these small matrices, no BLAS threads). RT-safe."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[1]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * B[k, j]
+            C[i, j] = acc
+
+
+@numba.njit(cache=True)
+def _mm_bt(A, B, C):
+    """C = A @ B^T. RT-safe."""
+    for i in range(A.shape[0]):
+        for j in range(B.shape[0]):
+            acc = 0.0
+            for k in range(A.shape[1]):
+                acc += A[i, k] * B[j, k]
+            C[i, j] = acc
+
+
+@numba.njit(cache=True)
+def _horner(A, W, n, c, out):
+    """out = c A W + I, using that rows i < n of A are [0, I, 0] ((A W)[i] = W[n + i]). RT-safe."""
     no = A.shape[0]
-    s = h / nsub
-    # T = I + As + (As)^2/2 + (As)^3/6 + (As)^4/24 by Horner: T = I + As (I + As/2 (I + As/3 (I + As/4)))
-    # S = sum_{k<=3} (As)^k/(k+1)! s  (input integral): S = s (I + As/2 (I + As/3 (I + As/4)))
-    for i in range(no):
-        for j in range(no):
-            W1[i, j] = A[i, j] * s / 4.0 + (1.0 if i == j else 0.0)
-    n = (no - 6) // 2  # rows i < n of A are [0, I, 0]: (A W)[i] = W[n + i]
-    for fac in (3.0, 2.0):
-        for i in range(no):
-            for j in range(no):
-                if i < n:
-                    acc = W1[n + i, j]
-                else:
-                    acc = 0.0
-                    for k in range(no):
-                        acc += A[i, k] * W1[k, j]
-                W2[i, j] = acc * s / fac + (1.0 if i == j else 0.0)
-        for i in range(no):
-            for j in range(no):
-                W1[i, j] = W2[i, j]
-    # W1 = I + As/2 (I + As/3 (I + As/4)); Ts = I + As W1 ; Ss = s W1
     for i in range(no):
         for j in range(no):
             if i < n:
-                acc = W1[n + i, j]
+                acc = W[n + i, j]
             else:
                 acc = 0.0
                 for k in range(no):
-                    acc += A[i, k] * W1[k, j]
-            W2[i, j] = acc * s + (1.0 if i == j else 0.0)
-    m = Bu.shape[1]
-    # Gs = s W1 Bu
-    G1 = np.zeros((no, m))
-    for i in range(no):
+                    acc += A[i, k] * W[k, j]
+            out[i, j] = acc * c + (1.0 if i == j else 0.0)
+
+
+@numba.njit(cache=True)
+def _invert(Sm, Work, Inv):
+    """Inv = Sm^-1 by Gauss-Jordan elimination with partial pivoting (Work is overwritten); Sm is
+    symmetric positive definite here (S = H P H^T + R). RT-safe."""
+    m = Sm.shape[0]
+    for i in range(m):
         for j in range(m):
-            acc = 0.0
-            for k in range(no):
-                acc += W1[i, k] * Bu[k, j]
-            G1[i, j] = acc * s
-    # compose nsub sub-steps: Phi = Ts^nsub, Gam = sum Ts^k Gs
+            Work[i, j] = Sm[i, j]
+            Inv[i, j] = 1.0 if i == j else 0.0
+    for col in range(m):
+        piv = col
+        for r in range(col + 1, m):
+            if abs(Work[r, col]) > abs(Work[piv, col]):
+                piv = r
+        if piv != col:
+            for j in range(m):
+                Work[col, j], Work[piv, j] = Work[piv, j], Work[col, j]
+                Inv[col, j], Inv[piv, j] = Inv[piv, j], Inv[col, j]
+        d = Work[col, col]
+        for j in range(m):
+            Work[col, j] /= d
+            Inv[col, j] /= d
+        for r in range(m):
+            if r != col:
+                f = Work[r, col]
+                if f != 0.0:
+                    for j in range(m):
+                        Work[r, j] -= f * Work[col, j]
+                        Inv[r, j] -= f * Inv[col, j]
+
+
+@numba.njit(cache=True)
+def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2, Sc):
+    """Phi = T(s)^nsub with T(s) = sum_{k<=4} (A s)^k / k!, s = h / nsub (the RK4 transition of the
+    frozen linear system), and Gam the matching input matrix. W1, W2 (n_o, n_o) and Sc
+    (observer_scratch) are work arrays. RT-safe (no allocation)."""
+    no = A.shape[0]
+    n = (no - 6) // 2
+    m = Bu.shape[1]
+    s = h / nsub
+    G1 = Sc[:, C_G1:C_G1 + m]
+    G2 = Sc[:, C_G2:C_G2 + m]
+    # Horner: W1 = I + As/2 (I + As/3 (I + As/4));  Ts = I + As W1;  Ss = s W1
     for i in range(no):
         for j in range(no):
-            Phi[i, j] = W2[i, j]
+            W1[i, j] = A[i, j] * s / 4.0 + (1.0 if i == j else 0.0)
+    _horner(A, W1, n, s / 3.0, W2)
+    _horner(A, W2, n, s / 2.0, W1)
+    _horner(A, W1, n, s, W2)
+    # Gs = s W1 Bu
+    _mm(W1, Bu, G1)
+    for i in range(no):
         for j in range(m):
+            G1[i, j] *= s
             Gam[i, j] = G1[i, j]
+        for j in range(no):
+            Phi[i, j] = W2[i, j]
+    # compose the nsub sub-steps: Phi = Ts^nsub, Gam = sum_k Ts^k Gs
     for _ in range(nsub - 1):
-        for i in range(no):
-            for j in range(no):
-                acc = 0.0
-                for k in range(no):
-                    acc += W2[i, k] * Phi[k, j]
-                W1[i, j] = acc
-        G2 = np.zeros((no, m))
-        for i in range(no):
-            for j in range(m):
-                acc = 0.0
-                for k in range(no):
-                    acc += W2[i, k] * Gam[k, j]
-                G2[i, j] = acc + G1[i, j]
+        _mm(W2, Phi, W1)
+        _mm(W2, Gam, G2)
         for i in range(no):
             for j in range(no):
                 Phi[i, j] = W1[i, j]
             for j in range(m):
-                Gam[i, j] = G2[i, j]
+                Gam[i, j] = G2[i, j] + G1[i, j]
 
 
 @numba.njit(cache=True)
@@ -166,13 +222,19 @@ def measurement_matrix(pp, phi1, Hm):
 
 
 @numba.njit(cache=True)
-def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
-    """One predict + update of the Kalman filter in place. Returns the normalised innovation squared
-    (NIS) of the update. RT-safe apart from tiny fixed-size temporaries."""
+def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
+    """One predict + update of the Kalman filter in place; returns the normalised innovation squared
+    (NIS). W1, W2 (n_o, n_o) and Sc (observer_scratch) are work arrays. RT-safe (no allocation)."""
     no = x.shape[0]
     nz = z.shape[0]
-    # predict: x = Phi x + Gam u ; P = Phi P Phi^T + Q
-    xp = np.zeros(no)
+    xp = Sc[:, C_XP]
+    PHt = Sc[:, C_PHT:C_PHT + nz]
+    Kg = Sc[:, C_KG:C_KG + nz]
+    S = Sc[:nz, C_S:C_S + nz]
+    Sinv = Sc[:nz, C_SINV:C_SINV + nz]
+    Scopy = Sc[:nz, C_SCOPY:C_SCOPY + nz]
+    innov = Sc[:nz, C_INNOV]
+    # predict: x- = Phi x + Gam u ;  P- = Phi P Phi^T + Q
     for i in range(no):
         acc = 0.0
         for k in range(no):
@@ -180,35 +242,18 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
         for k in range(u.shape[0]):
             acc += Gam[i, k] * u[k]
         xp[i] = acc
+    _mm(Phi, Pm, W1)
+    _mm_bt(W1, Phi, W2)
     for i in range(no):
         for j in range(no):
-            acc = 0.0
-            for k in range(no):
-                acc += Phi[i, k] * Pm[k, j]
-            W1[i, j] = acc
-    for i in range(no):
-        for j in range(no):
-            acc = 0.0
-            for k in range(no):
-                acc += W1[i, k] * Phi[j, k]
-            W2[i, j] = acc + Q[i, j]
-    # update: S = H P H^T + R, K = P H^T S^-1
-    PHt = np.zeros((no, nz))
-    for i in range(no):
-        for j in range(nz):
-            acc = 0.0
-            for k in range(no):
-                acc += W2[i, k] * Hm[j, k]
-            PHt[i, j] = acc
-    S = np.zeros((nz, nz))
+            W2[i, j] += Q[i, j]
+    # update: S = H P- H^T + R,  K = P- H^T S^-1
+    _mm_bt(W2, Hm, PHt)
+    _mm(Hm, PHt, S)
     for i in range(nz):
         for j in range(nz):
-            acc = Rm[i, j]
-            for k in range(no):
-                acc += Hm[i, k] * PHt[k, j]
-            S[i, j] = acc
-    Sinv = np.linalg.inv(S)
-    innov = np.zeros(nz)
+            S[i, j] += Rm[i, j]
+    _invert(S, Scopy, Sinv)
     for i in range(nz):
         acc = z[i]
         for k in range(no):
@@ -218,33 +263,24 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2):
     for i in range(nz):
         for j in range(nz):
             nis += innov[i] * Sinv[i, j] * innov[j]
-    Kg = np.zeros((no, nz))
-    for i in range(no):
-        for j in range(nz):
-            acc = 0.0
-            for k in range(nz):
-                acc += PHt[i, k] * Sinv[k, j]
-            Kg[i, j] = acc
+    _mm(PHt, Sinv, Kg)
     for i in range(no):
         acc = xp[i]
         for j in range(nz):
             acc += Kg[i, j] * innov[j]
         x[i] = acc
-    # covariance update P = P- - K (H P-)  (HP- = PHt^T since P- is symmetric), then symmetrised; the
-    # cheaper standard form keeps the step inside the control budget, the symmetrisation and the
+    # covariance update P = P- - K (H P-)  (H P- = (P- H^T)^T since P- is symmetric), then symmetrised;
+    # the cheaper standard form keeps the step inside the control budget, the symmetrisation and the
     # positive-definite R keep it well conditioned (tests compare it with filterpy's Joseph form)
+    _mm_bt(Kg, PHt, W1)
     for i in range(no):
         for j in range(no):
-            acc = W2[i, j]
-            for a in range(nz):
-                acc -= Kg[i, a] * PHt[j, a]
-            Pm[i, j] = acc
-    # symmetrise
+            Pm[i, j] = W2[i, j] - W1[i, j]
     for i in range(no):
         for j in range(i + 1, no):
-            m = 0.5 * (Pm[i, j] + Pm[j, i])
-            Pm[i, j] = m
-            Pm[j, i] = m
+            mval = 0.5 * (Pm[i, j] + Pm[j, i])
+            Pm[i, j] = mval
+            Pm[j, i] = mval
     return nis
 
 
@@ -297,6 +333,7 @@ class KalmanObserver:
         self.H = np.zeros((4, self.no))
         self.W1 = np.zeros((self.no, self.no))
         self.W2 = np.zeros((self.no, self.no))
+        self.Sc = observer_scratch(self.no)
         self.u = np.ones(1)
         self.z = np.zeros(4)
         measurement_matrix(plant.pp, b.phi1, self.H)
@@ -307,13 +344,13 @@ class KalmanObserver:
         p = self.plant
         b = p.basis
         build_model(l, v, vdot, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, self.A, self.Bu)
-        discretize(self.A, self.Bu, self.h, self.nsub, self.Phi, self.Gam, self.W1, self.W2)
+        discretize(self.A, self.Bu, self.h, self.nsub, self.Phi, self.Gam, self.W1, self.W2, self.Sc)
         self.z[0] = T1 - p.pp[P_T1S]
         self.z[1] = T2 - p.pp[P_T1S + 1]
         self.z[2] = xm1
         self.z[3] = xm2
         self.nis = kf_step(self.x, self.P, self.z, self.u, self.Phi, self.Gam, self.H, self.Q, self.R, self.W1,
-                           self.W2)
+                           self.W2, self.Sc)
         return self.nis
 
     @property
@@ -362,7 +399,7 @@ class FilterpyObserver:
             E = expm(Maug)
             F, B = E[:no, :no], E[:no, no:]
         else:
-            discretize(r.A, r.Bu, r.h, r.nsub, r.Phi, r.Gam, r.W1, r.W2)
+            discretize(r.A, r.Bu, r.h, r.nsub, r.Phi, r.Gam, r.W1, r.W2, r.Sc)
             F, B = r.Phi.copy(), r.Gam.copy()
         self.kf.F = F
         self.kf.B = B

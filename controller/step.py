@@ -11,7 +11,8 @@ from plant_sim.driver import driver_step
 from plant_sim.galerkin import P_T1S, P_T2S
 from plant_sim.mrd import amplitude_update, f_mrd
 
-from .observer import build_model, discretize, initial_covariance, kf_step, measurement_matrix, noise_matrices
+from .observer import (build_model, discretize, initial_covariance, kf_step, measurement_matrix, noise_matrices,
+                       observer_scratch)
 from .pipeline import K_I1C, K_I2C, N_CTRL, control_step
 
 # output row of the fused step: the pipeline row followed by these
@@ -21,7 +22,7 @@ N_STEP_OUT = N_CTRL + 11
 
 @numba.njit(cache=True)
 def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, drv, xo, Po, A, Bu, Phi, Gam, Hm, Qk,
-               Rm, W1, W2, u, z, out):
+               Rm, W1, W2, Sc, u, z, out):
     """meas = [T1, T2, xm1, xm2, I1, I2] (load cells [N], displacements [m], measured currents [A]);
     l, v, vdot from the encoder; h control period [s]; drv = [tau1, tau2, r1max, r2max, Imax];
     out: the step row (pipeline channels, then stroke estimates, forces, predicted currents, NIS, V).
@@ -29,12 +30,12 @@ def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, dr
     N = phi1.shape[0]
     n = 2 * N + 1
     build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu)
-    discretize(A, Bu, h, nsub, Phi, Gam, W1, W2)
+    discretize(A, Bu, h, nsub, Phi, Gam, W1, W2, Sc)
     z[0] = meas[0] - pp[P_T1S]
     z[1] = meas[1] - pp[P_T2S]
     z[2] = meas[2]
     z[3] = meas[3]
-    nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2)
+    nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2, Sc)
     xm1 = xo[2 * N]
     xm2 = xo[2 * N]
     xmd1 = xo[n + 2 * N]
@@ -95,6 +96,7 @@ class StepWorkspace:
         measurement_matrix(plant.pp, b.phi1, self.Hm)
         self.W1 = np.zeros((no, no))
         self.W2 = np.zeros((no, no))
+        self.Sc = observer_scratch(no)
         self.u = np.ones(1)
         self.z = np.zeros(4)
         self.meas = np.zeros(6)
@@ -115,5 +117,5 @@ class StepWorkspace:
         p = self.plant
         fused_step(m, l, v, vdot, self.h, self.nsub, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.mrdp, self.cp, self.drv,
                    self.xo, self.Po, self.A, self.Bu, self.Phi, self.Gam, self.Hm, self.Qk, self.Rm, self.W1, self.W2,
-                   self.u, self.z, self.out)
+                   self.Sc, self.u, self.z, self.out)
         return self.out
