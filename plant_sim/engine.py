@@ -149,10 +149,8 @@ def _run_active(plant: Plant, strategy: Strategy, X, dt, nsteps, record_every, d
     for step in range(1, nsteps + 1):
         t = (step - 1) * dt
         strategy.command(t, sample, X, cmd)
-        if kind == gk.DAMPER_MRD:
-            # the current over this step is the driver state at its start (updated below, exact Eq. 34)
-            pass
-        else:
+        # forces act as commanded; a current acts as the driver state at the step start (updated below)
+        if kind != gk.DAMPER_MRD:
             applied[0], applied[1] = cmd[0], cmd[1]
         gk.rk4_step(t, X, dt, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, plant.prof, plant.dp, kind, applied, dpar,
                     plant.mrdp, work)
