@@ -35,6 +35,7 @@ class Field:
     kind: type = float
     lo_open: bool = False  # True: value must be > lo
     choices: tuple = ()    # allowed values of a str field (empty: any non-empty string)
+    optional: bool = False  # str field: "" allowed and means "not set" (optional file paths)
 
 
 def _f(unit, lo, hi, desc, kind=float, lo_open=False):
@@ -47,6 +48,14 @@ def _s(desc, choices=()):
 
 def _b(desc):
     return Field("-", 0, 1, desc, bool)
+
+
+def _path(desc):
+    return Field("-", 0, 0, desc, str, optional=True)
+
+
+def _strs(desc, lo=0, hi=16):
+    return Field("-", lo, hi, desc, list)
 
 
 INF = math.inf
@@ -158,6 +167,23 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "channel": _s("CAN channel (can0 on the hoist, vcan0 on a HIL bench, any name for virtual)"),
         "bitrate": _f("bit/s", 10000, 1000000, "classical CAN bit rate", kind=int),
     },
+    "telemetry": {
+        "enabled": _b("publish telemetry over Zenoh from hoistctl run / demo (docs/telemetry.md)"),
+        "mode": _s("Zenoh session mode of the service", ("peer", "client")),
+        "listen": _strs("Zenoh listen endpoints, tcp/<host>:<port> or tls/<host>:<port>"),
+        "connect": _strs("Zenoh connect endpoints (routers / peers), tcp/ or tls/"),
+        "loopback_only": _b("reject endpoints whose host is not loopback (turn off on a plant network)"),
+        "decimation": _f("1", 1, 10000, "publish every n-th control cycle on the state stream", kind=int),
+        "queue_capacity": _f("1", 1, 65536, "state samples the loop may queue for the publisher thread", kind=int),
+        "tls_root_ca": _path("PEM CA certificate that signs the peers' certificates (\"\": no TLS)"),
+        "tls_certificate": _path("PEM certificate of this node for tls/ endpoints (\"\": none)"),
+        "tls_private_key": _path("PEM private key of tls_certificate (\"\": none)"),
+        "tls_mtls": _b("require and present client certificates on tls/ links (mutual TLS)"),
+        "auth_user": _path("Zenoh user/password authentication: this node's user name (\"\": none)"),
+        "auth_password_file": _path("file holding auth_user's password (\"\": no authentication)"),
+        "auth_dictionary_file": _path("user:password lines accepted from connecting nodes (\"\": none)"),
+        "acl_file": _path("JSON5 file with a Zenoh access_control object (\"\": no access control)"),
+    },
     "disturbance": {
         "delta_L": _f("1", -0.01, 0.01, "rope-length mismatch per hoisted metre"),
         "A_w": _f("m", -0.1, 0.1, "sheave/drum eccentricity excitation amplitude"),
@@ -222,6 +248,16 @@ def _known(section: str) -> str:
 def _coerce(section: str, key: str, value: Any):
     f = SCHEMA[section][key]
     name = f"{section}.{key}"
+    if f.kind is list:  # list of non-empty strings, lo..hi entries (content checked by its consumer)
+        if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) and x.strip() for x in value):
+            raise ConfigError(f"{name} = {value!r}: expected a list of non-empty strings ({f.description})")
+        if not f.lo <= len(value) <= f.hi:
+            raise ConfigError(f"{name} = {value!r}: {len(value)} entries, allowed {f.lo:g}..{f.hi:g} ({f.description})")
+        return list(value)
+    if f.kind is str and f.optional:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r}: expected a string (\"\" = not set) ({f.description})")
+        return value
     if f.kind is str:
         if not isinstance(value, str) or not value.strip():
             raise ConfigError(f"{name} = {value!r}: expected a non-empty string ({f.description})")
