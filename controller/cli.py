@@ -31,6 +31,10 @@ def _load(args):
         overrides["model.N"] = args.modes
     if overrides:
         cfg = cfg.with_overrides(overrides)
+    if getattr(args, "disturbance", None) is not None:
+        from plant_sim.disturbance_sets import with_disturbance_set
+
+        cfg = with_disturbance_set(cfg, args.disturbance)
     if getattr(args, "case", None) is not None:
         cfg = case_config(cfg, args.case)
     return cfg
@@ -141,7 +145,8 @@ def cmd_reproduce(args) -> int:
         t_opd = bar.add_task("OPD search", total=None)
         t_run = bar.add_task("simulations", total=None)
         doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs,
-                        progress=lambda kind: bar.advance(t_opd if kind == "opd" else t_run))
+                        progress=lambda kind: bar.advance(t_opd if kind == "opd" else t_run),
+                        disturbance_set=args.disturbance)
     print(f"wrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'report.md'} and figures "
           f"({doc['meta']['wall_s']:.0f} s)")
     for key in sorted(k for k in doc["runs"] if k.startswith("nominal/")):
@@ -172,7 +177,8 @@ def cmd_study(args) -> int:
     from controller.studies import output_feedback_study
 
     cfg = _load(args)
-    doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs)
+    doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs,
+                                disturbance_set=args.disturbance)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -197,7 +203,7 @@ def cmd_demo(args) -> int:
         def live(line):
             _sys.stdout.write("\r" + line[:200].ljust(200))
             _sys.stdout.flush()
-    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live)
+    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry)
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]
@@ -228,6 +234,29 @@ def cmd_bus_load(args) -> int:
     else:
         print(format_table(b))
     return 0 if b["within_limit"] else 1
+
+
+def cmd_monitor(args) -> int:
+    from controller.monitor import run_monitor
+
+    for flag in ("seconds", "interval", "timeout"):
+        v = getattr(args, flag)
+        if v is not None and not v > 0:
+            return _fail(f"--{flag} = {v}: must be > 0")
+    return run_monitor(args)
+
+
+def cmd_record(args) -> int:
+    from controller.recorder import run_record
+
+    return run_record(args)
+
+
+def cmd_plot(args) -> int:
+    from controller.plot_recording import plot_recording
+
+    print(json.dumps(plot_recording(args.file, args.out)))
+    return 0
 
 
 def cmd_run(args) -> int:
@@ -328,8 +357,17 @@ def build_parser() -> argparse.ArgumentParser:
     def common(sp):
         sp.add_argument("--config", default=None, help="configuration TOML (default: config/hoist.toml)")
 
+    def disturbance(sp, default="config"):
+        from plant_sim.disturbance_sets import DISTURBANCE_SETS
+
+        sp.add_argument("--disturbance", default=default, choices=list(DISTURBANCE_SETS),
+                        help=f"disturbance set of the simulated plant (default {default}: "
+                             f"{'the configuration' if default == 'config' else 'calibrated to the paper'}; "
+                             f"docs/disturbance-model.md)")
+
     s = sub.add_parser("simulate", help="simulate one case with one strategy")
     common(s)
+    disturbance(s)
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -344,6 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     o = sub.add_parser("opd-search", help="optimised passive damping search (spec §7.3)")
     common(o)
+    disturbance(o)
     o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
     o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
     o.set_defaults(func=cmd_opd_search)
@@ -362,6 +401,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     r = sub.add_parser("reproduce", help="the complete numerical study (spec §9) with report and figures")
     common(r)
+    disturbance(r, "paper-fit")
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
@@ -369,14 +409,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     d = sub.add_parser("demo", help="service + simulated plant in one process over an in-process CAN bus")
     common(d)
+    disturbance(d)
     d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
     d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
     d.add_argument("--quiet", action="store_true", help="no live status line")
+    d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
     d.set_defaults(func=cmd_demo)
 
     pl = sub.add_parser("plant", help="the CAN-attached simulated plant in real time, with fault injection")
     common(pl)
+    disturbance(pl)
     pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
     pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")
@@ -392,6 +435,30 @@ def build_parser() -> argparse.ArgumentParser:
     common(rn)
     rn.set_defaults(func=cmd_run)
 
+    from controller.telemetry_args import add_client_arguments
+    mo = sub.add_parser("monitor", help="live terminal dashboard of a hoist over Zenoh telemetry (read-only)")
+    common(mo)
+    add_client_arguments(mo)
+    mo.add_argument("--seconds", type=float, default=None, help="exit after this many seconds (default: Ctrl-C)")
+    mo.add_argument("--json", action="store_true", help="JSON lines (alive changes, events, snapshots, summary)")
+    mo.add_argument("--once", action="store_true", help="print one JSON snapshot after the first sample and exit")
+    mo.add_argument("--interval", type=float, default=1.0, help="--json snapshot period [s] (default 1)")
+    mo.add_argument("--timeout", type=float, default=10.0, help="--once: wait this long for a sample [s]")
+    mo.set_defaults(func=cmd_monitor)
+
+    rc = sub.add_parser("record", help="record a hoist's telemetry (state, events, liveliness) to MCAP")
+    common(rc)
+    add_client_arguments(rc)
+    rc.add_argument("--out", required=True, help="output file FILE.mcap")
+    rc.add_argument("--seconds", type=float, default=None, help="record this long (default: until Ctrl-C)")
+    rc.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    rc.set_defaults(func=cmd_record)
+
+    pt = sub.add_parser("plot", help="PNG plots of a hoistctl record MCAP file")
+    pt.add_argument("file", help="recording FILE.mcap")
+    pt.add_argument("--out", required=True, help="output directory")
+    pt.set_defaults(func=cmd_plot)
+
     bl = sub.add_parser("bus-load", help="CAN bus-load budget from the DBC cycle times at the configured rate")
     bl.add_argument("--config", default=None)
     bl.add_argument("--json", action="store_true")
@@ -403,6 +470,7 @@ def build_parser() -> argparse.ArgumentParser:
     cc.set_defaults(func=cmd_check_config)
 
     st = sub.add_parser("study", help="additional studies")
+    disturbance(st)
     st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
     common(st)
     st.add_argument("--out", default="out/study", help="output directory")

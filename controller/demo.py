@@ -26,6 +26,7 @@ from plant_sim.output import run_entry
 from .can_io import CanServiceIO
 from .runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, SimulatedClock
 from .service import HoistService
+from .telemetry_tap import open_tap, with_publish
 
 
 class DemoComponents(LoopComponents):
@@ -63,8 +64,10 @@ class DemoComponents(LoopComponents):
         self.service.failsafe()
 
 
-def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None) -> dict:
-    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}."""
+def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
+             warn=None) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
+    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant = Plant.from_config(cfg)
@@ -79,7 +82,10 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     comp = DemoComponents(service, node, period, ncycles + 1)
     holder["c"] = comp
     clock = MonotonicClock() if realtime else SimulatedClock()
-    loop = ControlLoop(comp, clock=clock, config=LoopConfig(rate_hz=rate))
+    tap = open_tap(cfg, service, force=True, warn=warn) if telemetry else None
+    loop = ControlLoop(with_publish(comp, tap), clock=clock, config=LoopConfig(rate_hz=rate))
+    if tap is not None:
+        tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
@@ -90,6 +96,8 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     try:
         reason = loop.run(max_cycles=ncycles)
     finally:
+        if tap is not None:
+            tap.close()  # idempotent (normally done by the stop hook)
         io.bus.shutdown()
         node.bus.shutdown()
     wall = time.perf_counter() - t0
@@ -106,7 +114,8 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
-            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash}
+            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state)}
 
 
 def _us(ns):

@@ -18,6 +18,7 @@ def run_service(cfg: Config) -> int:
     from .can_io import CanServiceIO
     from .runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals
     from .service import HoistService
+    from .telemetry_tap import open_tap, with_publish
 
     try:
         notifier = SdNotifier()
@@ -30,8 +31,16 @@ def run_service(cfg: Config) -> int:
     io = CanServiceIO.from_config(cfg)
     service = HoistService(cfg, io, lambda: (clock.now_ns() - t0) / 1e9)
     service.auto_reset = False  # a latched condition is reset by the operator, never by the service
-    loop = ControlLoop(service, clock=clock, config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"],
-                                                             fault_policy=svc_cfg["fault_policy"]))
+    try:
+        tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
+    except ValueError as exc:
+        print(f"hoistctl run: {exc}", file=sys.stderr)
+        io.bus.shutdown()
+        return 2
+    loop = ControlLoop(with_publish(service, tap), clock=clock,
+                       config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"], fault_policy=svc_cfg["fault_policy"]))
+    if tap is not None:
+        tap.bind(loop)  # stop hook: final event, drain, close
     interval = notifier.watchdog_interval_s()
     if interval:
         loop.set_watchdog(notifier.watchdog, int(interval * 1e9))

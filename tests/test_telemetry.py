@@ -15,7 +15,6 @@ import zenoh
 
 from io_adapters.telemetry import (STATE_FIELDS, EndpointError, Slot, TelemetryPublisher, decode_event,
                                    decode_state, encode_state, zenoh_config)
-from io_adapters.telemetry.codec import STATE_FORMAT_TAG, STATE_SIZE
 
 TIMEOUT = 10.0
 
@@ -28,7 +27,8 @@ def free_port() -> int:
 
 def make_state(seq: int) -> dict:
     d = {f: float(i) + seq * 1e-3 for i, f in enumerate(STATE_FIELDS)}
-    d.update(seq=seq, interlock_state=seq % 4, step_us=100 + seq)
+    d.update(seq=seq, interlock_state=seq % 4, step_us=100 + seq, interlock_reason=seq % 7, wake_latency_us=-3,
+             cycle=2 * seq, overruns=seq // 10, dropped=0)
     return d
 
 
@@ -71,8 +71,7 @@ def test_state_stream_in_order_and_events(pair):
     seqs = []
     for _ in range(200):
         payload, enc = got.get(timeout=TIMEOUT)
-        assert len(payload) == STATE_SIZE
-        assert enc == f"application/octet-stream;{STATE_FORMAT_TAG}"
+        assert enc == "application/protobuf;hoist.v1.State"
         st = decode_state(payload)
         assert st == pytest.approx(make_state(st["seq"]))
         seqs.append(st["seq"])
@@ -151,7 +150,7 @@ def test_publisher_counts_slot_drops_and_decimates():
 
 
 @pytest.mark.parametrize("bad", ["udp/127.0.0.1:7447", "127.0.0.1:7447", "tcp/127.0.0.1", "tcp/127.0.0.1:70000",
-                                 "tcp/127.0.0.1:0", "tls/127.0.0.1:7447", "tcp/256.1.1.1:7447",
+                                 "tcp/127.0.0.1:0", "quic/127.0.0.1:7447", "tcp/256.1.1.1:7447",
                                  "tcp/[::zz]:7447", "tcp/127.0.0.1:7447/extra"])
 def test_config_rejects_bad_endpoint_naming_it(bad):
     with pytest.raises(EndpointError) as ei:
@@ -197,11 +196,12 @@ def test_config_always_disables_multicast_and_gossip(mode, listen, connect):
 def test_state_codec_roundtrip_and_errors():
     s = make_state(7)
     b = encode_state(s)
-    assert b[:3] == b"HS\x01" and decode_state(b) == pytest.approx(s)
+    assert decode_state(b) == pytest.approx(s)
     assert decode_state(encode_state(tuple(s[f] for f in STATE_FIELDS)))["seq"] == 7
-    with pytest.raises(ValueError, match="version"):
-        decode_state(b[:2] + b"\x02" + b[3:])
-    with pytest.raises(ValueError, match="magic"):
-        decode_state(b"XX" + b[2:])
+    with pytest.raises(ValueError, match="not a hoist.v1.State"):
+        decode_state(b"\xff\xff\xff")
+    with pytest.raises(ValueError, match="interlock_state = 9"):
+        encode_state(dict(s, interlock_state=9))
+    assert decode_state(encode_state(dict(s, step_us=2 ** 40)))["step_us"] == 2 ** 32 - 1  # saturates
     with pytest.raises(ValueError, match="missing field 'T1'"):
         encode_state({k: v for k, v in s.items() if k != "T1"})

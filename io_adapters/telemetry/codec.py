@@ -1,102 +1,114 @@
 """Payload codecs for hoist telemetry.
 
-The ``protobuf`` package is not a dependency of this project, so ``config/hoist_state.proto`` is the
-documented schema and the wire format for the high-rate state stream is a fixed little-endian struct
-with a version header (153 bytes/sample). The zenoh Encoding names the schema and the layout:
-``application/octet-stream;hoist.v1.State/struct-le-1``. Field order and numbering match the .proto.
-
-Layout (little-endian, no padding)::
-
-    magic  2s  b"HS"
-    ver    u8  STATE_VERSION (1)
-    flags  u8  0 (reserved)
-    seq    u64
-    t .. I2_meas   17 x f64   (in STATE_FIELDS order)
-    interlock_state u8  (0 OK, 1 WARN, 2 TRIP, 3 FAULT; controller.interlock)
-    step_us         u32 (controller step execution time, microseconds, saturating)
+State: protobuf ``hoist.v1.State`` (config/hoist_state.proto; descriptor in schema.py), Encoding
+``application/protobuf;hoist.v1.State``. Protobuf was chosen over a fixed struct because the schema has
+to evolve (new fields keep old subscribers and recordings readable) and because Foxglove and other
+tools decode it from the schema embedded in an MCAP file (docs/telemetry.md: Payload schema).
 
 Events are rare and meant for humans/loggers, so they are JSON:
 ``{"schema": "hoist.v1.Event", "v": 1, "seq": n, "t": ..., "kind": "...", ...}`` tagged
 ``application/json;hoist.v1.Event``.
+
+Encoding runs on the publisher thread, never in the control loop (not RT-safe: allocates).
 """
 from __future__ import annotations
 
 import json
 import math
-import struct
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import zenoh
 
+from .schema import STATE_FIELD_SPECS, State
+
 STATE_SCHEMA = "hoist.v1.State"
 EVENT_SCHEMA = "hoist.v1.Event"
-STATE_VERSION = 1
-STATE_MAGIC = b"HS"
-STATE_FORMAT_TAG = f"{STATE_SCHEMA}/struct-le-{STATE_VERSION}"
+STATUS_SCHEMA = "hoist.v1.Status"
+STATE_FORMAT_TAG = f"protobuf;{STATE_SCHEMA}"   # what the status reply says the state stream is
 
-FLOAT_FIELDS = ("t", "l", "T1", "T2", "eta", "eta_tilde", "margin", "Fd_nom", "Fd_projected", "Dmin", "Dmax",
-                "F1_star", "F2_star", "I1_cmd", "I2_cmd", "I1_meas", "I2_meas")
-STATE_FIELDS = ("seq",) + FLOAT_FIELDS + ("interlock_state", "step_us")
-
-_HEADER = struct.Struct("<2sBB")
-_BODY = struct.Struct("<Q" + "d" * len(FLOAT_FIELDS) + "BI")
-_STATE = struct.Struct("<2sBBQ" + "d" * len(FLOAT_FIELDS) + "BI")
-STATE_SIZE = _STATE.size
+STATE_FIELDS: tuple[str, ...] = tuple(name for name, _, _ in STATE_FIELD_SPECS)
+FIELD_INDEX = {name: i for i, name in enumerate(STATE_FIELDS)}
+_INT_FIELDS = frozenset(n for n, _, t in STATE_FIELD_SPECS if t != "double")
 _U32_MAX = 0xFFFFFFFF
+_U64_MAX = 0xFFFFFFFFFFFFFFFF
+_I64_MIN, _I64_MAX = -(1 << 63), (1 << 63) - 1
+_RANGES = {n: ((0, _U32_MAX) if t == "uint32" else (_I64_MIN, _I64_MAX) if t == "int64" else (0, _U64_MAX))
+           for n, _, t in STATE_FIELD_SPECS if t in ("uint32", "uint64", "int64")}
+_ENUM_RANGES = {"interlock_state": (0, 3), "interlock_reason": (0, 6)}
 
 
 def state_encoding() -> zenoh.Encoding:
-    return zenoh.Encoding.APPLICATION_OCTET_STREAM.with_schema(STATE_FORMAT_TAG)
+    return zenoh.Encoding.APPLICATION_PROTOBUF.with_schema(STATE_SCHEMA)
 
 
 def event_encoding() -> zenoh.Encoding:
     return zenoh.Encoding.APPLICATION_JSON.with_schema(EVENT_SCHEMA)
 
 
-def _values(sample: Any) -> tuple:
+def new_record() -> list:
+    """A state record: a list in STATE_FIELDS order (what the control loop fills in place)."""
+    return [0 if n in _INT_FIELDS else 0.0 for n in STATE_FIELDS]
+
+
+def _values(sample: Any) -> Sequence:
     if isinstance(sample, Mapping):
         try:
-            return tuple(sample[f] for f in STATE_FIELDS)
+            return [sample[f] for f in STATE_FIELDS]
         except KeyError as e:
             raise ValueError(f"telemetry: state sample is missing field {e.args[0]!r}") from None
     if isinstance(sample, Sequence) and not isinstance(sample, (str, bytes)):
         if len(sample) != len(STATE_FIELDS):
-            raise ValueError(f"telemetry: state tuple has {len(sample)} values, expected {len(STATE_FIELDS)} "
+            raise ValueError(f"telemetry: state record has {len(sample)} values, expected {len(STATE_FIELDS)} "
                              f"in order {STATE_FIELDS}")
-        return tuple(sample)
+        return sample
     try:
-        return tuple(getattr(sample, f) for f in STATE_FIELDS)
+        return [getattr(sample, f) for f in STATE_FIELDS]
     except AttributeError as e:
         raise ValueError(f"telemetry: state sample has no attribute: {e}") from None
 
 
+class StateEncoder:
+    """Reusable encoder (one per publisher thread: keeps one State message). Not RT-safe."""
+
+    def __init__(self) -> None:
+        self._msg = State()
+
+    def encode(self, sample: Any) -> bytes:
+        v = _values(sample)
+        msg = self._msg
+        for i, name in enumerate(STATE_FIELDS):
+            x = v[i]
+            if name in _INT_FIELDS:
+                if x is None or (isinstance(x, float) and not math.isfinite(x)):
+                    x = 0
+                x = int(x)
+                rng = _RANGES.get(name)
+                if rng is not None:      # saturate counters/timings rather than fail the sample
+                    x = min(max(x, rng[0]), rng[1])
+                else:
+                    lo, hi = _ENUM_RANGES[name]
+                    if not lo <= x <= hi:
+                        raise ValueError(f"telemetry: {name} = {x!r} outside {lo}..{hi}")
+            else:
+                x = float(x)
+            setattr(msg, name, x)
+        return msg.SerializeToString()
+
+
 def encode_state(sample: Any) -> bytes:
     """Encode a state sample (mapping, attribute object, or sequence in STATE_FIELDS order)."""
-    v = _values(sample)
-    seq = int(v[0])
-    floats = [float(x) for x in v[1:-2]]
-    ilk = int(v[-2])
-    if not 0 <= ilk <= 255:
-        raise ValueError(f"telemetry: interlock_state = {ilk!r} must fit in u8")
-    step_us = v[-1]
-    step_us = 0 if step_us is None or (isinstance(step_us, float) and math.isnan(step_us)) else \
-        min(max(int(step_us), 0), _U32_MAX)
-    return _STATE.pack(STATE_MAGIC, STATE_VERSION, 0, seq, *floats, ilk, step_us)
+    return StateEncoder().encode(sample)
 
 
 def decode_state(data: bytes | bytearray | memoryview) -> dict[str, Any]:
-    """Decode a state payload into a dict keyed by STATE_FIELDS. Raises ValueError on bad magic/version/size."""
-    if len(data) < _HEADER.size:
-        raise ValueError(f"telemetry: state payload too short ({len(data)} bytes)")
-    magic, ver, _flags = _HEADER.unpack_from(data)
-    if magic != STATE_MAGIC:
-        raise ValueError(f"telemetry: bad state magic {magic!r}")
-    if ver != STATE_VERSION:
-        raise ValueError(f"telemetry: unsupported state version {ver} (this decoder: {STATE_VERSION})")
-    if len(data) != STATE_SIZE:
-        raise ValueError(f"telemetry: state payload is {len(data)} bytes, expected {STATE_SIZE}")
-    return dict(zip(STATE_FIELDS, _BODY.unpack_from(data, _HEADER.size)))
+    """Decode a ``hoist.v1.State`` payload into a dict keyed by STATE_FIELDS (absent fields = 0, as
+    proto3 defines). Raises ValueError on a payload that is not a State message."""
+    try:
+        msg = State.FromString(bytes(data))
+    except Exception as exc:  # google.protobuf.message.DecodeError
+        raise ValueError(f"telemetry: not a {STATE_SCHEMA} payload ({len(data)} bytes): {exc}") from None
+    return {name: getattr(msg, name) for name in STATE_FIELDS}
 
 
 def encode_event(seq: int, t: float, kind: str, fields: Mapping[str, Any] | None = None) -> bytes:
@@ -110,7 +122,11 @@ def encode_event(seq: int, t: float, kind: str, fields: Mapping[str, Any] | None
 
 
 def decode_event(data: bytes | bytearray | memoryview) -> dict[str, Any]:
-    ev = json.loads(bytes(data))
-    if ev.get("schema") != EVENT_SCHEMA:
-        raise ValueError(f"telemetry: not a {EVENT_SCHEMA} payload: schema={ev.get('schema')!r}")
+    try:
+        ev = json.loads(bytes(data))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ValueError(f"telemetry: event payload is not JSON: {exc}") from None
+    if not isinstance(ev, dict) or ev.get("schema") != EVENT_SCHEMA:
+        raise ValueError(f"telemetry: not a {EVENT_SCHEMA} payload: "
+                         f"schema={ev.get('schema') if isinstance(ev, dict) else None!r}")
     return ev

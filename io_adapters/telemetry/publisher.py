@@ -14,7 +14,8 @@ from typing import Any
 
 import zenoh
 
-from .codec import EVENT_SCHEMA, STATE_FORMAT_TAG, encode_event, encode_state, event_encoding, state_encoding
+from .codec import (EVENT_SCHEMA, STATE_FORMAT_TAG, STATE_SCHEMA, STATUS_SCHEMA, StateEncoder, encode_event,
+                    event_encoding, state_encoding)
 from .slot import Slot
 
 KEY_VERSION = "@v1"
@@ -71,6 +72,7 @@ class TelemetryPublisher:
         self.put_errors = 0
         self._n = 0
         self._event_seq = 0
+        self._encoder = StateEncoder()   # used only on the publisher thread
 
         self.session = zenoh.open(zenoh_cfg)
         try:
@@ -91,7 +93,9 @@ class TelemetryPublisher:
     # ---- control-loop side (never waits on the network) -------------------------------------------
     def submit(self, sample: Any) -> bool:
         """Offer a state sample. Returns False only if it was dropped because the slot was full
-        (decimated-away samples return True and are counted in ``decimated``)."""
+        (decimated-away samples return True and are counted in ``decimated``). RT-safe: never waits on
+        the network; the publisher thread encodes the sample later, so the caller must not modify it
+        until it has been consumed (see controller/telemetry_tap.py for a record ring)."""
         self.submitted += 1
         n = self._n
         self._n = n + 1
@@ -101,7 +105,8 @@ class TelemetryPublisher:
         return self.slot.try_put(sample)
 
     def event(self, kind: str, t: float, **fields: Any) -> bool:
-        """Queue an event for the reliable events channel. False if the event ring was full."""
+        """Queue an event for the reliable events channel. False if the event ring was full. RT-safe
+        apart from the ``fields`` dict the caller builds (events are rare)."""
         self._event_seq += 1
         return self._events.try_put((self._event_seq, t, kind, fields))
 
@@ -120,8 +125,8 @@ class TelemetryPublisher:
                 "events_published": self.events_published, "dropped_events": self.dropped_events}
 
     def status(self) -> dict[str, Any]:
-        st: dict[str, Any] = {"schema": "hoist.v1.Status", "site": self.site, "unit": self.unit,
-                              "state_format": STATE_FORMAT_TAG, "event_schema": EVENT_SCHEMA,
+        st: dict[str, Any] = {"schema": STATUS_SCHEMA, "site": self.site, "unit": self.unit,
+                              "state_format": STATE_FORMAT_TAG, "state_schema": STATE_SCHEMA, "event_schema": EVENT_SCHEMA,
                               "decimate": self.decimate, "counters": self.counters()}
         if self._status_fn is not None:
             st["app"] = dict(self._status_fn())
@@ -133,7 +138,7 @@ class TelemetryPublisher:
         except Exception as e:  # status_fn failed: tell the caller instead of hanging its get()
             query.reply_err(json.dumps({"error": f"{type(e).__name__}: {e}"}), encoding=zenoh.Encoding.APPLICATION_JSON)
             return
-        query.reply(self.key_status, body, encoding=zenoh.Encoding.APPLICATION_JSON.with_schema("hoist.v1.Status"))
+        query.reply(self.key_status, body, encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATUS_SCHEMA))
 
     def wait_for_subscriber(self, timeout: float, channel: str = "state") -> bool:
         """Block (caller side, never the control loop) until a subscriber matches the ``channel``
@@ -168,7 +173,7 @@ class TelemetryPublisher:
 
     def _put_state(self, sample: Any) -> None:
         try:
-            self._state_pub.put(encode_state(sample))
+            self._state_pub.put(self._encoder.encode(sample))
             self.published += 1
         except Exception:
             self.put_errors += 1
