@@ -209,6 +209,7 @@ def cmd_demo(args) -> int:
         out["loop"] = doc["loop"]
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
         out["demo"]["io"] = doc["io"]["input_faults"]
+        out["demo"]["telemetry"] = doc.get("telemetry")
         print(json.dumps(out))
         return 0
     r, lp = doc["run"], doc["loop"]

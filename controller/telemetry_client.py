@@ -49,7 +49,16 @@ def client_config_from_args(args) -> tuple[zenoh.Config, str, str]:
             raise ValueError(f"--password-file {args.password_file!r}: {exc}") from None
         auth = AuthOptions(user=args.user, password=pw)
     eps = args.connect or [DEFAULT_CONNECT]
-    return zenoh_config("peer", connect=eps, tls=tls, auth=auth), site, unit
+    cfg = zenoh_config("peer", connect=eps, tls=tls, auth=auth)
+    tool_reconnect(cfg)
+    return cfg, site, unit
+
+
+def tool_reconnect(cfg: zenoh.Config) -> zenoh.Config:
+    """Retry the connect endpoints every 0.25..1 s (zenoh's default backs off to 4 s): a monitor or
+    recorder must pick a restarted service up promptly. Tools only (never the service)."""
+    cfg.insert_json5("connect/retry", '{"period_init_ms": 250, "period_max_ms": 1000, "period_increase_factor": 2}')
+    return cfg
 
 
 @dataclass
