@@ -264,7 +264,11 @@ def cmd_run(args) -> int:
     from controller.runner import run_service
 
     cfg = _load(args)
-    return run_service(cfg)
+    try:
+        return run_service(cfg, time_scale=args.time_scale, auto_reset=args.hil_auto_reset,
+                           stats_json=args.stats_json)
+    except ValueError as exc:
+        return _fail(str(exc))
 
 
 def _apply_faults(node, args) -> list[str]:
@@ -310,6 +314,32 @@ def _apply_faults(node, args) -> list[str]:
     return done
 
 
+def _plant_hil(node, args) -> dict:
+    """Time scale, fault schedule and the plant's record for `hoistctl plant` (plant_sim/hil.py)."""
+    import time as _time
+
+    from controller.timescale import check_time_scale, scaled_plant_clock
+    from plant_sim.hil import FaultSchedule, PlantRecord
+
+    k = check_time_scale(args.time_scale)
+    clock, sleep = scaled_plant_clock(k) if k != 1.0 else (_time.monotonic, _time.sleep)
+    sched = FaultSchedule.load(args.schedule, node.codec) if args.schedule else None
+    rec = PlantRecord(node)
+    inj = node.injector
+
+    def on_period(n):
+        if sched is not None:
+            sched.tick(n.t, inj)
+        rec(n)
+
+    node.advance(node.t)  # compile/load the plant kernel before the first period (no catch-up at start)
+    banner = (f"; TIME-SCALED x{k:g} (1 s of plant time = {k:g} s wall; not a real-time run)" if k != 1.0 else "")
+    if sched is not None:
+        banner += f"; schedule {args.schedule} ({len(sched.entries)} entries)"
+    return {"clock": clock, "sleep": sleep, "on_period": on_period, "record": rec, "schedule": sched,
+            "banner": banner}
+
+
 def cmd_plant(args) -> int:
     from io_adapters.can import FrameCodec, open_bus
     from plant_sim.can_node import CanPlantNode
@@ -326,14 +356,22 @@ def cmd_plant(args) -> int:
         node.bus.shutdown()
         return _fail(str(exc))
     duration = node.plant.profile.tf if args.seconds is None else args.seconds
-    print(f"plant on {c['interface']}:{args.channel or c['channel']} for {duration:g} s; faults: "
-          f"{'; '.join(faults) or 'none'}", file=sys.stderr)
     try:
-        r = node.run_realtime(duration)
+        hil = _plant_hil(node, args)
+    except ValueError as exc:
+        node.bus.shutdown()
+        return _fail(str(exc))
+    print(f"plant on {c['interface']}:{args.channel or c['channel']} for {duration:g} s; faults: "
+          f"{'; '.join(faults) or 'none'}{hil['banner']}", file=sys.stderr)
+    try:
+        r = node.run_realtime(duration, clock=hil["clock"], sleep=hil["sleep"], on_period=hil["on_period"])
     finally:
         node.bus.shutdown()
     out = {"run": r, "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
-                                                                             "setpoint_fresh")}, "faults": faults}
+                                                                             "setpoint_fresh")}, "faults": faults,
+           "time_scale": args.time_scale, "record": hil["record"].summary(),
+           "schedule": hil["schedule"].log if hil["schedule"] is not None else [],
+           "injected": dict(node.injector.applied)}
     print(json.dumps(out))
     return 0
 
@@ -430,10 +468,20 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--delay", action="append", metavar="FRAME=S[:JITTER]", help="delay a frame stream")
     pl.add_argument("--error-frames", type=int, default=0, help="inject N error frames")
     pl.add_argument("--stop-device", action="append", metavar="NODE", help="silence every frame of a DBC node")
+    pl.add_argument("--schedule", metavar="FILE.json", default=None,
+                    help="timed faults: JSON list of {t, duration, fault, ...} (plant_sim/hil.py)")
+    pl.add_argument("--time-scale", type=float, default=1.0, metavar="K",
+                    help="run K times slower than real time (slow machines, the vcan VM); same K as the service")
     pl.set_defaults(func=cmd_plant)
 
     rn = sub.add_parser("run", help="the control service (systemd unit ExecStart)")
     common(rn)
+    rn.add_argument("--time-scale", type=float, default=1.0, metavar="K",
+                    help="HIL on slow machines: K wall seconds per loop second (same K as `hoistctl plant`)")
+    rn.add_argument("--hil-auto-reset", action="store_true",
+                    help="HIL bench only: re-arm a FAULT by itself once the inputs are healthy (default: operator)")
+    rn.add_argument("--stats-json", action="store_true",
+                    help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
     rn.set_defaults(func=cmd_run)
 
     from controller.telemetry_args import add_client_arguments

@@ -552,6 +552,8 @@ def _sec_header(lines, doc, meta, out_dir):
     lines += ["## Run", ""] + _table(("item", "value"), rows)
     dist = _dict(meta.get("disturbance"))
     lines += ["### Disturbance set (docs/disturbance-model.md)", ""]
+    if meta.get("disturbance_set"):
+        lines += [f"Named set: `{_cell(str(meta['disturbance_set']))}` (`hoistctl reproduce --disturbance`).", ""]
     if dist:
         lines += _table(("parameter", "value (SI)"),
                         [(f"`{k}`", _fmt(v) if _isnum(v) else _cell(json.dumps(v))) for k, v in dist.items()])

@@ -153,8 +153,10 @@ def _gT_block(runs: dict, N: int) -> dict:
             "all_negative": all(c["max"] < 0 for c in cases.values())}
 
 
-def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = None, progress=None) -> dict:
-    """Run the study and write results.json, series/*.npz, report.md and figures/ into `out`."""
+def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = None, progress=None,
+              disturbance_set: str = "config") -> dict:
+    """Run the study and write results.json, series/*.npz, report.md and figures/ into `out`.
+    `disturbance_set` names the set `cfg` carries (plant_sim.disturbance_sets; recorded in meta)."""
     import os
 
     from plant_sim.opd import opd_search
@@ -210,8 +212,9 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
         "opd": {k: v for k, v in opd.items()}, "dt_check": dt_check,
         "calibration": _calibration_block(cfg, runs),
         "meta": {"wall_s": wall, "quick": quick, "dt": cfg["model"]["dt"], "N": cfg["model"]["N"], "jobs": jobs,
-                 "disturbance": dict(cfg["disturbance"]),
-                 "command": "hoistctl reproduce" + (" --quick" if quick else ""),
+                 "disturbance": dict(cfg["disturbance"]), "disturbance_set": disturbance_set,
+                 "command": "hoistctl reproduce" + (" --quick" if quick else "")
+                            + ("" if disturbance_set == "paper-fit" else f" --disturbance {disturbance_set}"),
                  "strategies": {"BLF-MRD": "paper formulation, paper gains (Eq. 58-64)",
                                 "SMC-MRD": "paper formulation, paper gains (spec §7.2)",
                                 "BLF-MRD-FT": "ours: feedthrough formulation (docs/control-model.md)",

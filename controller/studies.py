@@ -39,7 +39,7 @@ def _job(args):
     return f"{case}/BLF-MRD-FT/{mode}", run_entry(res.indices, actuator=res.indices["actuator"], **extra)
 
 
-def output_feedback_study(cfg: Config, out: Path, cases=None, jobs=None) -> dict:
+def output_feedback_study(cfg: Config, out: Path, cases=None, jobs=None, disturbance_set: str = "config") -> dict:
     import os
 
     cases = ("nominal",) + SENSITIVITY_CASES if cases is None else tuple(cases)
@@ -52,7 +52,8 @@ def output_feedback_study(cfg: Config, out: Path, cases=None, jobs=None) -> dict
         shrink[c] = {"Ms_full": a["Ms"], "Ms_observer": b["Ms"], "margin_shrink": a["Ms"] - b["Ms"],
                      "Tv_full_s": a["Tv_s"], "Tv_observer_s": b["Tv_s"]}
     doc = {"schema": "hoist-results/1", "config_hash": cfg.hash, "runs": runs, "margin": shrink,
-           "settings": observer_options(cfg)}
+           "settings": observer_options(cfg), "disturbance_set": disturbance_set,
+           "disturbance": dict(cfg["disturbance"])}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "output_feedback.json").write_text(json.dumps(doc, indent=1) + "\n")

@@ -15,7 +15,10 @@ exchanges frames through the plant-side adapters ``PlantSensorTx`` (with its ``F
 
 Per control period the node sends T1, T2 [N], xm1, xm2 [m], drum position s [m] and velocity sdot [m/s]
 with the hoisting phase, and (at the DBC status cycle) the driver status: measured current = the
-applied current of the driver model, Enabled, fault bits. Received setpoints are applied through the
+applied current of the driver model, Enabled, fault bits. With ``[sensors] plant_noise`` the tensions,
+displacements and measured currents carry the seeded white noise of the [sensors] measurement model
+(load cells ``load_cell_noise_fs * load_cell_fs``, ``disp_noise``, ``current_noise``); ``sample`` keeps the
+true values. Received setpoints are applied through the
 driver model: Enable = 0, a stale setpoint (older than ``setpoint_timeout_cycles`` setpoint cycles, or
 none yet) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
 reported in the driver fault bits (the E2E bit is latched until a status frame has carried it).
@@ -100,6 +103,17 @@ class CanPlantNode:
         self._rmax = (a["r1max"], a["r2max"])
         self._imax = a["Imax"]
         self.driver_fault_bits = [0, 0]   # extra fault bits to report (bench use)
+        # fault API of the measuring elements and drivers (controller fault matrix, HIL): see sensor_fault()
+        self.sensor_faults: dict = {}     # channel index (0 T1, 1 T2, 2 xm1, 3 xm2) -> (scale, offset, value)
+        self.driver_stuck_A = [None, None]  # a driver that regulates to this current whatever its setpoint
+        # measurement model of the real sensors ([sensors]): white noise, std per channel
+        # [T1, T2, xm1, xm2, I1, I2]; seeded, so a run is reproducible
+        se = self.cfg["sensors"]
+        sigma_T = se["load_cell_noise_fs"] * se["load_cell_fs"]
+        self.noise_std = (np.array([sigma_T, sigma_T, se["disp_noise"], se["disp_noise"], se["current_noise"],
+                                    se["current_noise"]]) if se["plant_noise"] else np.zeros(6))
+        self._noise_seed = se["seed"]
+        self._noise = np.zeros(6)
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
@@ -122,6 +136,7 @@ class CanPlantNode:
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
         self.started = False
         self.periods = 0
+        self._rng = np.random.default_rng(self._noise_seed)
         self._measure()
 
     def _measure(self) -> None:
@@ -142,7 +157,29 @@ class CanPlantNode:
             self.fresh[i] = fresh
             self.enabled[i] = en and fresh
             self.command[i] = c if self.enabled[i] else 0.0
+            if self.driver_stuck_A[i] is not None:
+                self.command[i] = self.driver_stuck_A[i]
         return r
+
+    SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
+
+    def sensor_fault(self, channel: str, scale: float = 1.0, offset: float = 0.0, value: float | None = None) -> None:
+        """Fault of a measuring element (not of the bus): the transmitted value becomes ``value`` (if given;
+        NaN allowed -- the sensor electronics then report it as out of range / overload) or
+        ``scale * true + offset``. channel: T1, T2 [N], xm1, xm2 [m]. ``clear_sensor_faults()`` removes them."""
+        if channel not in self.SENSOR_CHANNELS:
+            raise ValueError(f"sensor_fault channel {channel!r}: allowed {', '.join(self.SENSOR_CHANNELS)}")
+        self.sensor_faults[self.SENSOR_CHANNELS.index(channel)] = (float(scale), float(offset),
+                                                                   None if value is None else float(value))
+
+    def clear_sensor_faults(self) -> None:
+        self.sensor_faults.clear()
+
+    def _sensor(self, j: int, x: float) -> float:
+        f = self.sensor_faults.get(j)
+        if f is None:
+            return x
+        return f[2] if f[2] is not None else f[0] * x + f[1]
 
     def advance(self, t_to: float) -> None:
         """Integrate the plant to t_to in fixed RK4 steps of dt with the commands held (zero-order hold);
@@ -165,8 +202,13 @@ class CanPlantNode:
         """Send the frames due this period with the measurement at the present time."""
         s_ = self.sample
         tx = self.tx
-        for f, key in (("LC1_Tension", gk.R_T1), ("LC2_Tension", gk.R_T2)):
-            T = float(s_[key])
+        w = self._noise
+        self._rng.standard_normal(out=w)
+        w *= self.noise_std
+        for j, (f, key) in enumerate((("LC1_Tension", gk.R_T1), ("LC2_Tension", gk.R_T2))):
+            T = float(s_[key]) + w[j]
+            if self.sensor_faults:
+                T = self._sensor(j, T)
             st = 0
             if not T <= T_MAX_N:       # also NaN
                 T, st = T_MAX_N, LC_OVERLOAD
@@ -175,8 +217,10 @@ class CanPlantNode:
             v = tx.values[f]
             v["Tension"] = T
             v["Status"] = st
-        for f, key in (("SUSP1_Displacement", gk.R_XM1), ("SUSP2_Displacement", gk.R_XM2)):
-            x = float(s_[key])
+        for j, (f, key) in enumerate((("SUSP1_Displacement", gk.R_XM1), ("SUSP2_Displacement", gk.R_XM2))):
+            x = float(s_[key]) + w[2 + j]
+            if self.sensor_faults:
+                x = self._sensor(2 + j, x)
             st = 0
             if not abs(x) <= XM_MAX_M:
                 x, st = (math.copysign(XM_MAX_M, x) if x == x else 0.0), SUSP_OUT_OF_RANGE
@@ -197,7 +241,7 @@ class CanPlantNode:
                 if tx.due(f):
                     self._e2e_latch[i] = False
             v = tx.values[f]
-            v["Current"] = min(max(float(self.applied[i]), 0.0), I_MAX_FRAME_A)
+            v["Current"] = min(max(float(self.applied[i]) + w[4 + i], 0.0), I_MAX_FRAME_A)
             v["Enabled"] = 1 if self.enabled[i] else 0
             v["FaultBits"] = bits
         return tx.write(now=self.t)
@@ -216,10 +260,13 @@ class CanPlantNode:
         self.periods += 1
         return self.transmit()
 
-    def run_realtime(self, duration_s: float, clock=time.monotonic, sleep=time.sleep, should_stop=None) -> dict:
+    def run_realtime(self, duration_s: float, clock=time.monotonic, sleep=time.sleep, should_stop=None,
+                     on_period=None) -> dict:
         """Step in real time for duration_s on an absolute grid of control periods. When a wake-up is a
         whole period or more late, the physics of the missed periods is integrated without sending their
-        frames (the plant stays on the wall clock) and counted. Returns {"periods", "late", "skipped"}."""
+        frames (the plant stays on the wall clock) and counted. ``on_period(node)``, if given, is called
+        after every period, sent or caught up (recording, fault schedules; plant_sim/hil.py); ``clock`` and
+        ``sleep`` may be time-scaled (controller/timescale.py). Returns {"periods", "late", "skipped"}."""
         if not self.started:
             self.start()
         t0 = clock()
@@ -242,8 +289,12 @@ class CanPlantNode:
                         self.receive()
                         self.advance((self._step + self.steps_per_period) * self.dt)
                         self.periods += 1
+                        if on_period is not None:
+                            on_period(self)
                     k += miss
             self.step()
+            if on_period is not None:
+                on_period(self)
         return {"periods": k, "late": late, "skipped": skipped}
 
     def stats(self) -> dict:

@@ -78,6 +78,35 @@ SCHEMA: dict[str, dict[str, Field]] = {
     },
     "environment": {"g": _f("m/s^2", 0, 20, "gravitational acceleration", lo_open=True)},
     "safety": {"eta_max": _f("1", 0, 1, "allowed tension-imbalance ratio", lo_open=True)},
+    "interlock": {  # docs/interlocks.md: thresholds of controller/interlock.py and controller/health.py
+        "warn_margin": _f("1", 0, 1, "WARN when eta_max - |eta| falls below this margin"),
+        "warn_hysteresis": _f("1", 0, 1, "WARN clears when the margin is back above warn_margin + this"),
+        "warn_min_s": _f("s", 0, 10, "the margin must stay below warn_margin this long before WARN"),
+        "predict_trip": _b("TRIP when the short-horizon prediction |eta + eta_dot * horizon| reaches eta_max"),
+        "predict_horizon_s": _f("s", 0, 5, "horizon of the eta prediction (docs/interlocks.md: why)"),
+        "predict_min_s": _f("s", 0, 10, "the prediction must stay at/over eta_max this long before TRIP"),
+        "min_total_load": _f("N", 0, 1e8, "empty-conveyance gate: imbalance, slack and plausibility checks only above this T1 + T2"),
+        "slack_rope": _f("N", 0, 1e8, "slack-rope limit per rope: TRIP when T1 or T2 falls below (above the gate)"),
+        "tight_rope": _f("N", 0, 1e8, "tight-rope limit per rope: TRIP when T1 or T2 exceeds", lo_open=True),
+        "plausibility_tol": _f("1", 0, 10, "FAULT when |T1 + T2 - W_expected| > tol * W_expected", lo_open=True),
+        "plausibility_min_s": _f("s", 0, 10, "the implausible total load must persist this long before FAULT"),
+        "stuck_cycles": _f("1", 2, 100000, "FAULT when a tension or displacement repeats exactly this many control periods while hoisting", kind=int),
+        "current_tol": _f("A", 0, 10, "out of range: a measured coil current outside [-tol, Imax + tol]; tracking-error bound", lo_open=True),
+        "tracking_min_s": _f("s", 0, 10, "current-tracking error above current_tol this long before FAULT"),
+        "nis_max": _f("1", 0, 1e9, "FAULT when the filtered observer NIS exceeds this", lo_open=True),
+        "nis_tau_s": _f("s", 0, 100, "time constant of the NIS filter", lo_open=True),
+        "e2e_error_limit": _f("1", 1, 1000, "FAULT at this many E2E CRC (or counter) errors within e2e_window_s", kind=int),
+        "e2e_window_s": _f("s", 0, 100, "window of the E2E error count", lo_open=True),
+        "overrun_limit": _f("1", 1, 100000, "FAULT at this many loop overruns within overrun_window_s", kind=int),
+        "overrun_window_s": _f("s", 0, 3600, "window of the overrun count", lo_open=True),
+        "config_check_period_s": _f("s", 0, 3600, "period of the configuration-integrity (hash) check", lo_open=True),
+    },
+    "events": {
+        "log_path": _s("append-only event log of hoistctl run (JSON lines, fsynced per event)"),
+        "max_bytes": _f("B", 1024, 1e12, "rotate the event log when it would exceed this size", kind=int),
+        "keep_files": _f("1", 1, 1000, "rotated event-log files kept (events.jsonl.1 .. .N)", kind=int),
+        "queue_len": _f("1", 1, 1000000, "events the loop may queue for the writer thread (drops counted)", kind=int),
+    },
     "profile": {
         "a_h": _f("m/s^2", 0, 5, "hoisting acceleration magnitude", lo_open=True),
         "v_max": _f("m/s", 0, 30, "maximum hoisting speed", lo_open=True),
@@ -161,6 +190,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "delay_in": _f("s", 0, 1, "measurement delay (simulated I/O)"),
         "delay_out": _f("s", 0, 1, "command delay (simulated I/O)"),
         "seed": _f("1", 0, 2 ** 31 - 1, "seed of the simulated measurement noise", kind=int),
+        "plant_noise": _b("the CAN-attached simulated plant adds the noise above to the frames it sends "
+                          "(demo, HIL); off: exact values (quantised by the DBC only)"),
     },
     "can": {
         "interface": _s("python-can interface", ("socketcan", "virtual", "udp_multicast")),
@@ -321,6 +352,16 @@ def _check_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v["service"]["failsafe_current_A"] > v["actuator"]["Imax"]:
         raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
                           f"actuator.Imax = {v['actuator']['Imax']} A")
+    il = v["interlock"]
+    if il["warn_margin"] + il["warn_hysteresis"] >= eta_max:
+        raise ConfigError(f"interlock.warn_margin + interlock.warn_hysteresis = {il['warn_margin'] + il['warn_hysteresis']:g} "
+                          f"must be < safety.eta_max = {eta_max} (otherwise WARN never clears)")
+    if il["slack_rope"] >= il["tight_rope"]:
+        raise ConfigError(f"interlock.slack_rope = {il['slack_rope']:g} N must be < interlock.tight_rope = "
+                          f"{il['tight_rope']:g} N")
+    if il["tight_rope"] > v["sensors"]["load_cell_fs"]:
+        raise ConfigError(f"interlock.tight_rope = {il['tight_rope']:g} N must be <= sensors.load_cell_fs = "
+                          f"{v['sensors']['load_cell_fs']:g} N (the load cells cannot see beyond full scale)")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])

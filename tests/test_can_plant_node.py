@@ -19,7 +19,8 @@ from plant_sim.strategies import ActiveStrategy
 
 @pytest.fixture(scope="module")
 def plant():
-    return Plant.from_config(load_config())
+    # exact frames (DBC quantisation only): these tests compare against the model to the last bit
+    return Plant.from_config(load_config().with_overrides({"sensors.plant_noise": False}))
 
 
 class Ctrl:
@@ -229,3 +230,37 @@ def test_run_realtime_keeps_the_wall_clock(plant):
 
         r = node.run_realtime(0.02, clock=fake_clock, sleep=stalling_sleep)
         assert r["periods"] == 10 and r["late"] == 1 and r["skipped"] == 2 and node.t == pytest.approx(0.02)
+
+
+def _tensions_seen(cfg, n):
+    ch = f"test-noise-{uuid.uuid4().hex[:8]}"
+    cb, pb = open_bus("virtual", ch), open_bus("virtual", ch)
+    try:
+        node = CanPlantNode(pb, cfg)
+        ctrl = Ctrl(cb)
+        node.start()
+        seen, true = [], []
+        for k in range(n):
+            ctrl.cycle(k * node.period, 0.0, 0.0)
+            seen.append((ctrl.m.T1, ctrl.m.xm1))
+            true.append((node.sample[gk.R_T1], node.sample[gk.R_XM1]))
+            node.step()
+        return np.array(seen), np.array(true)
+    finally:
+        cb.shutdown()
+        pb.shutdown()
+
+
+def test_the_plant_measures_with_the_configured_sensor_noise_reproducibly_by_seed():
+    cfg = load_config().with_overrides({"sensors.plant_noise": True, "sensors.seed": 7})
+    seen, true = _tensions_seen(cfg, 400)
+    # the controller reads frames sent at the end of the previous period: compare with that sample
+    err = seen[1:] - true[:-1]
+    se = cfg["sensors"]
+    sigma_T = se["load_cell_noise_fs"] * se["load_cell_fs"]
+    assert np.std(err[:, 0]) == pytest.approx(sigma_T, rel=0.15)
+    assert np.std(err[:, 1]) == pytest.approx(se["disp_noise"], rel=0.15)
+    again, _ = _tensions_seen(cfg, 400)
+    assert np.array_equal(seen, again)
+    other, _ = _tensions_seen(cfg.with_overrides({"sensors.seed": 8}), 400)
+    assert not np.array_equal(seen, other)

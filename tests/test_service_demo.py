@@ -131,3 +131,35 @@ def test_hoistctl_plant_rejects_an_unknown_frame_and_runs_with_injected_faults(c
                  "--freeze", "SUSP1_Displacement.Displacement=0.5"]) == 0
     out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
     assert out["run"]["periods"] == 100 and len(out["faults"]) == 3
+
+
+@pytest.mark.slow
+def test_a_full_cycle_demo_keeps_eta_inside_the_limit_with_the_observer_and_noisy_sensors():
+    """The issue-4 criterion on the default configuration (design-basis disturbance, sensor noise in the
+    frames, observer in the loop). The same plant uncontrolled violates the limit, so the controller is
+    what keeps it inside."""
+    from controller.reproduce import build_strategy
+    from controller.strategies import run
+
+    cfg = load_config()
+    assert cfg["sensors"]["plant_noise"] is True
+    uc = run(Plant.from_config(cfg), build_strategy("UC", cfg))
+    assert uc.indices["J_eta_max"] > cfg["safety"]["eta_max"]
+    doc = run_demo(cfg, realtime=False)
+    assert doc["cycles"] == int(round(Plant.from_config(cfg).profile.tf * cfg["service"]["control_rate_hz"]))
+    assert doc["run"]["J_eta_max"] < cfg["safety"]["eta_max"]
+    assert doc["run"]["Tv_s"] == 0.0
+    assert doc["interlock"]["state"] != "FAULT"
+
+
+def test_named_disturbance_sets_carry_the_calibrated_amplitudes_and_reject_unknown_names():
+    from plant_sim.config import ConfigError
+    from plant_sim.disturbance_sets import with_disturbance_set
+
+    cfg = load_config()
+    assert with_disturbance_set(cfg, "config") is cfg
+    pf = with_disturbance_set(cfg, "paper-fit")
+    assert pf["disturbance"]["delta_L"] == -3.2808e-3 and pf["disturbance"]["kappa"] == -0.95198
+    assert pf["disturbance"]["A_w"] == cfg["disturbance"]["A_w"]
+    with pytest.raises(ConfigError, match="disturbance set 'nope': allowed config, paper-fit, paper-fit-all"):
+        with_disturbance_set(cfg, "nope")
