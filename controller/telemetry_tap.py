@@ -7,8 +7,10 @@ waits). The records form a ring of ``queue capacity + 2``: the ring index only a
 was accepted, so the loop never overwrites a record that is still queued or being encoded (at most
 ``capacity`` queued + 1 in the encoder).
 
-Interlock transitions and loop faults detected here go on the reliable events channel; an event log
-(controller/events.py) can forward its records with ``event_sink``. The status queryable answers with
+Loop faults and the final stop go on the reliable events channel from here. Interlock transitions:
+if the service has an event log (``service.events``, controller/events.py) the tap registers
+``event_sink`` with ``add_sink`` and forwards the log's records (transition, ack, stop, start) as they
+reach disk; otherwise it emits its own ``interlock`` events on every state/reason change. The status queryable answers with
 ``status()`` (computed on a Zenoh thread, never the loop's).
 
 ``with_publish(components, tap)`` gives a components object whose phases are the original bound methods
@@ -127,6 +129,12 @@ class TelemetryTap:
         self.events_dropped = 0
         self.closed = False
         publisher._status_fn = self.status
+        # an interlock event log (controller/events.py) attached to the service is the authority for
+        # transitions/acks/stop: forward its records and do not emit our own "interlock" events
+        log = getattr(service, "events", None)
+        self.event_log_connected = log is not None and callable(getattr(log, "add_sink", None))
+        if self.event_log_connected:
+            log.add_sink(self.event_sink)
 
     def bind(self, loop) -> None:
         """Give the tap the loop (status: lifecycle, timing; stop hook closes the publisher)."""
@@ -141,7 +149,7 @@ class TelemetryTap:
         ilk = svc.interlock
         st, rs = ilk.state, ilk.reason
         if st != self._last_ilk[0] or rs != self._last_ilk[1]:
-            self._interlock_event(st, rs)
+            self._interlock_event(st, rs)   # no-op while an event log is connected
         if sample.faulted != self._last_faulted:
             self._last_faulted = sample.faulted
             if sample.faulted:
@@ -190,6 +198,8 @@ class TelemetryTap:
     def _interlock_event(self, st: int, rs: int) -> None:
         prev = self._last_ilk
         self._last_ilk = (st, rs)
+        if self.event_log_connected:
+            return
         self._event("interlock", frm=STATE_NAMES[prev[0]] if prev[0] >= 0 else None, to=STATE_NAMES[st],
                     reason=REASON_NAMES[rs] if 0 <= rs < len(REASON_NAMES) else str(rs),
                     eta=float(self.service.eta))

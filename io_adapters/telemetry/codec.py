@@ -35,7 +35,7 @@ _U64_MAX = 0xFFFFFFFFFFFFFFFF
 _I64_MIN, _I64_MAX = -(1 << 63), (1 << 63) - 1
 _RANGES = {n: ((0, _U32_MAX) if t == "uint32" else (_I64_MIN, _I64_MAX) if t == "int64" else (0, _U64_MAX))
            for n, _, t in STATE_FIELD_SPECS if t in ("uint32", "uint64", "int64")}
-_ENUM_RANGES = {"interlock_state": (0, 3), "interlock_reason": (0, 6)}
+_ENUM_RANGES = {"interlock_state": (0, 3), "interlock_reason": (0, _U32_MAX)}  # reasons: open set of codes
 
 
 def state_encoding() -> zenoh.Encoding:

@@ -14,8 +14,14 @@ FILE_NAME = "hoist_state.proto"
 STATE_MESSAGE = f"{PACKAGE}.State"
 
 INTERLOCK_STATE_VALUES = ("INTERLOCK_OK", "INTERLOCK_WARN", "INTERLOCK_TRIP", "INTERLOCK_FAULT")
+#: controller/interlock.py REASONS codes, in order (tests/test_telemetry_schema.py checks both)
 INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT", "REASON_INPUT_STALE",
-                           "REASON_INPUT_INVALID", "REASON_INTERNAL", "REASON_STARTUP")
+                           "REASON_INPUT_INVALID", "REASON_INTERNAL", "REASON_STARTUP", "REASON_ETA_PREDICTED",
+                           "REASON_SLACK_ROPE", "REASON_TIGHT_ROPE", "REASON_LOAD_IMPLAUSIBLE",
+                           "REASON_INPUT_STUCK", "REASON_INPUT_RANGE", "REASON_INPUT_NAN", "REASON_E2E_CRC",
+                           "REASON_E2E_COUNTER", "REASON_SENSOR_STATUS", "REASON_DRIVER_FAULT",
+                           "REASON_DRIVER_TRACKING", "REASON_BUS_ERROR", "REASON_OVERRUN_BURST",
+                           "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN")
 
 _T = descriptor_pb2.FieldDescriptorProto
 #: (name, number, proto type name) in field-number order; the .proto must match exactly.
