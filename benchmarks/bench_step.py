@@ -1,107 +1,143 @@
 #!/usr/bin/env python3
-"""One control step at N = 4: observer (Kalman predict + update at the current rope length) + control
-law + attainable sets + projection + allocation + inverse + driver prediction.
+"""One control step at N = 4 (observer + law + projection + allocation + inverse + driver), the compiled
+step beside a straightforward reference, interleaved step by step in one run.
 
-Prints {"p50_us", "p99_us", "max_us", "reference_p50_us", "reference_p99_us", "ratio", ...}. The fast
-step is the compiled path the service uses (controller.step.StepWorkspace.step: one fused compiled
-call). The reference is a straightforward implementation of the same step:
-filterpy's KalmanFilter with the model discretised by scipy's matrix exponential every step
-(controller.observer.FilterpyObserver, exact=True) and the same pipeline run as plain Python
-(`control_step.py_func`), no precomputation. Both run side by side on the same recorded plant data in
-one process; ratio = reference_p99 / p99. Targets (issue 4): p99 <= 100 us, ratio >= 5.
+Prints one JSON object: {"p50_us", "p99_us", "max_us", "reference_p50_us", "reference_p99_us", "ratio",
+...}. p50/p99/ratio are medians over `--repeats` repeats (per repeat: percentiles over its steps,
+ratio = reference p99 / fast p99); "spread" gives [min, max] over the repeats; max_us is the largest
+single step seen in any repeat. Targets (issue 4): p99 <= 100 us, ratio >= 5.
+
+Fast: `controller.step.StepWorkspace.step`, exactly what the service calls (one compiled call per
+step). Reference: `controller.step.ReferenceStep` — filterpy's KalmanFilter on the model discretised
+every step with scipy's matrix exponential, numpy for the stroke estimates, the pipeline as plain
+Python (`control_step.py_func`), no precomputation.
+
+Fairness: both get the same recorded plant data (the BLF-MRD-FT cycle at 2 ms) with seeded sensor noise;
+l, v, vdot are inputs (precomputed, not timed). Each repeat takes a window of consecutive steps, the
+windows spread over the whole cycle (rope length 50..~1000 m changes the matrix-exponential cost), both
+steps reset at the start of a window. The two are interleaved per step so the other engineers' load on
+this shared 2-core machine hits both alike. BLAS is limited to one thread (OPENBLAS_NUM_THREADS=1 unless
+set): the service runs one control thread, and with OpenBLAS's default thread pool the reference stalls
+for whole 4-8 ms scheduler slices when the second core is busy, which would inflate the ratio. GC is
+collected and disabled while timing (the service runs with gc frozen and disabled).
 """
 from __future__ import annotations
 
-import argparse
-import json
-import sys
-import time
-from pathlib import Path
+import os
+
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")  # before numpy is imported (see the docstring)
+
+import argparse  # noqa: E402
+import gc  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from controller.observer import FilterpyObserver, KalmanObserver  # noqa: E402
-from controller.pipeline import N_CTRL, control_step  # noqa: E402
 from controller.reproduce import build_strategy  # noqa: E402
+from controller.step import ReferenceStep, StepWorkspace  # noqa: E402
 from controller.strategies import run  # noqa: E402
 from plant_sim.config import load_config  # noqa: E402
-from plant_sim.driver import driver_step  # noqa: E402
 from plant_sim.engine import Plant  # noqa: E402
-from plant_sim.mrd import f_mrd  # noqa: E402
 from plant_sim.profile import profile_state  # noqa: E402
 
-
-def make_step(plant, obs, cp, step_fn):
-    b = plant.basis
-    n = 2 * b.N + 1
-    N = b.N
-    out = np.zeros(N_CTRL)
-    I_pred = np.zeros(2)
-    a = plant.cfg["actuator"]
-
-    def step(t, T1, T2, xm1, xm2, I1, I2, V1, V2):
-        _, _, _, l, v, vdot = profile_state(t, plant.prof)
-        obs.step(T1, T2, xm1, xm2, l, v, vdot)
-        X = obs.X
-        xmd1 = X[n + 2 * N] - b.phi1 @ X[n:n + N]
-        xmd2 = X[n + 2 * N] - b.phi1 @ X[n + N:n + 2 * N]
-        F1 = f_mrd(xm1, xmd1, I1, V1, plant.mrdp)
-        F2 = f_mrd(xm2, xmd2, I2, V2, plant.mrdp)
-        step_fn(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, F1, F2, l, v, vdot, F1 + F2, out[7], out[8], plant.pp, b.G, b.H,
-                b.K0, b.R, b.phi1, plant.mrdp, cp, out)
-        I_pred[0] = driver_step(I_pred[0], out[7], 2e-3, a["tau1"], a["r1max"], a["Imax"])
-        I_pred[1] = driver_step(I_pred[1], out[8], 2e-3, a["tau2"], a["r2max"], a["Imax"])
-        return out
-
-    return step
+TARGET_P99_US = 100.0
+TARGET_RATIO = 5.0
 
 
-def time_steps(step, r, idx, repeat_warm=50):
-    for k in idx[:repeat_warm]:
-        step(r["t"][k], r["T1"][k], r["T2"][k], r["xm1"][k], r["xm2"][k], r["I1"][k], r["I2"][k], 100.0, 100.0)
-    ts = np.empty(len(idx))
-    for j, k in enumerate(idx):
-        t0 = time.perf_counter_ns()
-        step(r["t"][k], r["T1"][k], r["T2"][k], r["xm1"][k], r["xm2"][k], r["I1"][k], r["I2"][k], 100.0, 100.0)
-        ts[j] = (time.perf_counter_ns() - t0) / 1e3
-    return ts
+def recorded_inputs(plant, strat, cfg, seed: int) -> np.ndarray:
+    """Rows [T1, T2, xm1, xm2, I1, I2, l, v, vdot] of the nominal cycle at the control period, with
+    seeded load-cell and displacement noise. Not RT-safe."""
+    r = run(plant, strat, record_every=10)  # plant dt 0.2 ms -> 2 ms
+    s = cfg["sensors"]
+    sT, sx = s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"]
+    rng = np.random.default_rng(seed)
+    n = r["t"].size
+    U = np.empty((n, 9))
+    U[:, 0] = r["T1"] + rng.normal(0.0, sT, n)
+    U[:, 1] = r["T2"] + rng.normal(0.0, sT, n)
+    U[:, 2] = r["xm1"] + rng.normal(0.0, sx, n)
+    U[:, 3] = r["xm2"] + rng.normal(0.0, sx, n)
+    U[:, 4] = r["I1"]
+    U[:, 5] = r["I2"]
+    for k in range(n):
+        _, _, _, U[k, 6], U[k, 7], U[k, 8] = profile_state(r["t"][k], plant.prof)
+    return U
+
+
+def time_window(fast, ref, U: np.ndarray, start: int, steps: int, warm: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-step times [us] of fast and reference, interleaved, over U[start:start + steps]."""
+    tf = np.empty(steps)
+    tr = np.empty(steps)
+    rows = [tuple(float(v) for v in U[k]) for k in range(start - warm, start + steps)]
+    clock = time.perf_counter_ns
+    for row in rows[:warm]:
+        fast.step(*row)
+        ref.step(*row)
+    gc.collect()
+    gc.disable()
+    try:
+        for j, row in enumerate(rows[warm:]):
+            t0 = clock()
+            fast.step(*row)
+            t1 = clock()
+            ref.step(*row)
+            t2 = clock()
+            tf[j] = (t1 - t0) / 1e3
+            tr[j] = (t2 - t1) / 1e3
+    finally:
+        gc.enable()
+    return tf, tr
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--steps", type=int, default=5000, help="fast steps timed")
-    ap.add_argument("--reference-steps", type=int, default=1000, help="reference steps timed")
+    ap.add_argument("--json", action="store_true", help="print only the JSON object")
+    ap.add_argument("--steps", type=int, default=3000, help="timed steps per repeat (each side)")
+    ap.add_argument("--repeats", type=int, default=5, help="windows over the cycle; medians are quoted")
+    ap.add_argument("--seed", type=int, default=1, help="sensor-noise seed")
     args = ap.parse_args()
+    if args.steps < 100 or args.repeats < 1:
+        ap.error(f"--steps must be >= 100 (got {args.steps}) and --repeats >= 1 (got {args.repeats})")
     cfg = load_config()
     plant = Plant.from_config(cfg)
     strat = build_strategy("BLF-MRD-FT", cfg)
-    r = run(plant, strat, record_every=10)  # recorded plant data at 2 ms
-    h = 1.0 / cfg["service"]["control_rate_hz"]
-    sT = cfg["sensors"]["load_cell_noise_fs"] * cfg["sensors"]["load_cell_fs"]
-    from controller.step import StepWorkspace
-
-    ws = StepWorkspace(plant, strat, cfg)
-
-    def fast(t, T1, T2, xm1, xm2, I1, I2, V1, V2):
-        _, _, _, l, v, vdot = profile_state(t, plant.prof)
-        return ws.step(T1, T2, xm1, xm2, I1, I2, l, v, vdot)
-
-    ref = make_step(plant, FilterpyObserver(plant, h, sT, cfg["sensors"]["disp_noise"], exact=True), strat.params(),
-                    control_step.py_func)
-    n = r["t"].size
-    idx = np.arange(min(args.steps, n - 1))
-    t_fast = time_steps(fast, r, idx)
-    t_ref = time_steps(ref, r, np.arange(min(args.reference_steps, n - 1)), repeat_warm=5)
-    p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
-    out = {"p50_us": p(t_fast, 50), "p99_us": p(t_fast, 99), "max_us": float(t_fast.max()),
-           "reference_p50_us": p(t_ref, 50), "reference_p99_us": p(t_ref, 99),
-           "ratio": p(t_ref, 99) / p(t_fast, 99), "steps": int(idx.size), "reference_steps": int(t_ref.size),
-           "N": plant.N, "observer_states": 2 * plant.n_state // 2 + 6,
-           "targets": {"p99_us_max": 100.0, "ratio_min": 5.0}}
+    U = recorded_inputs(plant, strat, cfg, args.seed)
+    warm = 20
+    n = U.shape[0]
+    if args.steps + warm > n:
+        ap.error(f"--steps {args.steps} exceeds the cycle ({n - warm} steps of {n})")
+    last = n - args.steps
+    starts = [warm + (last - warm) * r // max(args.repeats - 1, 1) for r in range(args.repeats)]
+    per = []
+    worst = 0.0
+    for start in starts:
+        fast = StepWorkspace(plant, strat, cfg)
+        ref = ReferenceStep(plant, strat, cfg, exact=True)
+        tf, tr = time_window(fast, ref, U, start, args.steps, warm)
+        p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
+        per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
+                    "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
+                    "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
+                    "ratio": p(tr, 99) / p(tf, 99), "ratio_p50": p(tr, 50) / p(tf, 50)})
+        worst = max(worst, float(tf.max()))
+    keys = ("p50_us", "p99_us", "reference_p50_us", "reference_p99_us", "ratio", "ratio_p50")
+    med = {k: float(np.median([r[k] for r in per])) for k in keys}
+    out = {"p50_us": med["p50_us"], "p99_us": med["p99_us"], "max_us": worst,
+           "reference_p50_us": med["reference_p50_us"], "reference_p99_us": med["reference_p99_us"],
+           "ratio": med["ratio"], "ratio_p50": med["ratio_p50"],
+           "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in keys},
+           "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N, "observer_states": int(fast.xo.size),
+           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+           "targets": {"p99_us_max": TARGET_P99_US, "ratio_min": TARGET_RATIO},
+           "met": {"p99_us": med["p99_us"] <= TARGET_P99_US, "ratio": med["ratio"] >= TARGET_RATIO},
+           "per_repeat": per}
     print(json.dumps(out))
     return 0
 

@@ -1,5 +1,5 @@
 """State observer (spec §5.1): a linear time-varying Kalman filter on the Galerkin model at the current
-rope length, with the damper forces as known inputs and the unknown disturbances as random-walk states.
+rope length, with the damper forces and the unknown disturbances as random-walk states.
 
 Observer state (n_o = 2n + 6, n = 2N + 1): x = [chi, chi_dot, d1, d2, db1, db2, Fm1, Fm2]
     chi_ddot = M^-1 (q0 + Bm Fm + Bd_d d + Bd_db db - C chi_dot - K chi)   (d, db: head-sheave
@@ -20,6 +20,12 @@ estimate (never from differentiating the tension signals).
 
 `kf_step` is compiled and allocation-free (RT-safe); `KalmanObserver` wraps it; `FilterpyObserver` is
 the straightforward filterpy reference (same equations, used by tests and benchmarks).
+
+Performance (docs/observer.md, "Performance"): the 6 random-walk states have no dynamics, so rows >= 2n
+of A are zero and the same rows of every transition are identity rows. `discretize` and `kf_step` skip
+those blocks (and the zeros of H) and update matrix rows whole so the compiler vectorises them; the
+skipped terms are exact zeros and the kept ones are summed in the dense order, so the results are
+bit-identical to the dense products they replace.
 """
 from __future__ import annotations
 
@@ -76,14 +82,12 @@ def build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu):
 
 
 # scratch columns of the (n_o, SCRATCH_COLS) work array shared by discretize and kf_step (nz = 4
-# measurements, m = 1 input): x-, P-H^T, K, two input-matrix temporaries, S, S^-1, a copy of S for the
-# inversion, the innovation
+# measurements, m = 1 input): x-, two input-matrix temporaries, S, S^-1, a copy of S for the inversion,
+# the innovation (kf_step keeps P- H^T and K transposed in rows of W1, contiguous for BLAS)
 NZ = 4
 NU = 1
 C_XP = 0
-C_PHT = 1
-C_KG = C_PHT + NZ
-C_G1 = C_KG + NZ
+C_G1 = C_XP + 1
 C_G2 = C_G1 + NU
 C_S = C_G2 + NU
 C_SINV = C_S + NZ
@@ -109,29 +113,72 @@ def _mm(A, B, C):
 
 
 @numba.njit(cache=True)
-def _mm_bt(A, B, C):
-    """C = A @ B^T. RT-safe."""
-    for i in range(A.shape[0]):
-        for j in range(B.shape[0]):
-            acc = 0.0
-            for k in range(A.shape[1]):
-                acc += A[i, k] * B[j, k]
-            C[i, j] = acc
+def _static_tail_of_A(A):
+    """Index m such that rows i >= m of A are zero (the random-walk disturbance and force states have
+    no dynamics). build_model gives m = 2n; checked rather than assumed so that any A stays correct.
+    RT-safe."""
+    no = A.shape[0]
+    m = no
+    while m > 0:
+        for j in range(no):
+            if A[m - 1, j] != 0.0:
+                return m
+        m -= 1
+    return m
 
 
 @numba.njit(cache=True)
-def _horner(A, W, n, c, out):
-    """out = c A W + I, using that rows i < n of A are [0, I, 0] ((A W)[i] = W[n + i]). RT-safe."""
-    no = A.shape[0]
-    for i in range(no):
+def _static_tail_of_Phi(Phi):
+    """Index m such that rows i >= m of Phi are identity rows (the states that only random-walk).
+    RT-safe."""
+    no = Phi.shape[0]
+    m = no
+    while m > 0:
+        i = m - 1
         for j in range(no):
-            if i < n:
-                acc = W[n + i, j]
-            else:
-                acc = 0.0
-                for k in range(no):
-                    acc += A[i, k] * W[k, j]
-            out[i, j] = acc * c + (1.0 if i == j else 0.0)
+            if Phi[i, j] != (1.0 if i == j else 0.0):
+                return m
+        m -= 1
+    return m
+
+
+@numba.njit(cache=True)
+def _horner(A, W, n, m, c, out):
+    """out = c A W + I for A = [[0, I, 0], [A21, A22, A23], [0, 0, 0]] (row blocks n, m - n, no - m):
+    rows i < n are c W[n + i] + e_i, rows n <= i < m one dense product (BLAS dgemm into `out`, no
+    allocation), rows below identity. RT-safe."""
+    no = A.shape[0]
+    if m > n:
+        np.dot(A[n:m], W, out[n:m])
+    for i in range(n):
+        orow = out[i]
+        wrow = W[n + i]
+        for j in range(no):
+            orow[j] = wrow[j] * c
+    for i in range(n, m):
+        orow = out[i]
+        for j in range(no):
+            orow[j] *= c
+    for i in range(m, no):
+        orow = out[i]
+        for j in range(no):
+            orow[j] = 0.0
+    for i in range(no):
+        out[i, i] += 1.0
+
+
+@numba.njit(cache=True)
+def _mm_blk(T, B, m, C):
+    """C = T @ B for T and B whose rows i >= m are identity rows (the discretised transitions): rows
+    i < m by one dense product (BLAS dgemm into `C`, no allocation), rows below identity. RT-safe."""
+    no = T.shape[0]
+    if m > 0:
+        np.dot(T[:m], B, C[:m])
+    for i in range(m, no):
+        crow = C[i]
+        for j in range(no):
+            crow[j] = 0.0
+        crow[i] = 1.0
 
 
 @numba.njit(cache=True)
@@ -176,13 +223,16 @@ def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2, Sc):
     s = h / nsub
     G1 = Sc[:, C_G1:C_G1 + m]
     G2 = Sc[:, C_G2:C_G2 + m]
+    # rows >= md of A are zero (random-walk states), so rows >= md of every power series in A are
+    # identity rows: the products below skip those blocks (see _horner, _mm_blk)
+    md = _static_tail_of_A(A)
     # Horner: W1 = I + As/2 (I + As/3 (I + As/4));  Ts = I + As W1;  Ss = s W1
     for i in range(no):
         for j in range(no):
             W1[i, j] = A[i, j] * s / 4.0 + (1.0 if i == j else 0.0)
-    _horner(A, W1, n, s / 3.0, W2)
-    _horner(A, W2, n, s / 2.0, W1)
-    _horner(A, W1, n, s, W2)
+    _horner(A, W1, n, md, s / 3.0, W2)
+    _horner(A, W2, n, md, s / 2.0, W1)
+    _horner(A, W1, n, md, s, W2)
     # Gs = s W1 Bu
     _mm(W1, Bu, G1)
     for i in range(no):
@@ -193,7 +243,7 @@ def discretize(A, Bu, h, nsub, Phi, Gam, W1, W2, Sc):
             Phi[i, j] = W2[i, j]
     # compose the nsub sub-steps: Phi = Ts^nsub, Gam = sum_k Ts^k Gs
     for _ in range(nsub - 1):
-        _mm(W2, Phi, W1)
+        _mm_blk(W2, Phi, md, W1)
         _mm(W2, Gam, G2)
         for i in range(no):
             for j in range(no):
@@ -224,12 +274,13 @@ def measurement_matrix(pp, phi1, Hm):
 @numba.njit(cache=True)
 def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     """One predict + update of the Kalman filter in place; returns the normalised innovation squared
-    (NIS). W1, W2 (n_o, n_o) and Sc (observer_scratch) are work arrays. RT-safe (no allocation)."""
+    (NIS). W1, W2 (n_o, n_o, C-contiguous, n_o >= 2 nz) and Sc (observer_scratch) are work arrays.
+    The dense products go to BLAS dgemm with the output given (numba's np.dot(a, b, out)): no
+    allocation, and single-threaded at these sizes (OpenBLAS threads only above m n k = 262144).
+    RT-safe (no allocation)."""
     no = x.shape[0]
     nz = z.shape[0]
     xp = Sc[:, C_XP]
-    PHt = Sc[:, C_PHT:C_PHT + nz]
-    Kg = Sc[:, C_KG:C_KG + nz]
     S = Sc[:nz, C_S:C_S + nz]
     Sinv = Sc[:nz, C_SINV:C_SINV + nz]
     Scopy = Sc[:nz, C_SCOPY:C_SCOPY + nz]
@@ -242,17 +293,30 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
         for k in range(u.shape[0]):
             acc += Gam[i, k] * u[k]
         xp[i] = acc
-    _mm(Phi, Pm, W1)
-    _mm_bt(W1, Phi, W2)
+    # P- = Phi P Phi^T + Q. Rows >= md of Phi are identity rows (random-walk states): W1 = Phi P needs
+    # one product for the rows above md only; the two products are BLAS dgemm into the work arrays
+    md = _static_tail_of_Phi(Phi)
+    if md > 0:
+        np.dot(Phi[:md], Pm, W1[:md])
+    for i in range(md, no):
+        for j in range(no):
+            W1[i, j] = Pm[i, j]
+    np.dot(W1, Phi.T, W2)
     for i in range(no):
         for j in range(no):
             W2[i, j] += Q[i, j]
-    # update: S = H P- H^T + R,  K = P- H^T S^-1
-    _mm_bt(W2, Hm, PHt)
-    _mm(Hm, PHt, S)
+    # update: S = H P- H^T + R,  K = P- H^T S^-1. The rows of W1 (free again) hold the transposed
+    # gain matrices contiguously so the two larger products can go to BLAS: HP = H P-^T (= (P- H^T)^T),
+    # KT = K^T
+    HP = W1[:nz]
+    KT = W1[nz:2 * nz]
+    np.dot(Hm, W2.T, HP)
     for i in range(nz):
         for j in range(nz):
-            S[i, j] += Rm[i, j]
+            acc = 0.0
+            for k in range(no):
+                acc += Hm[i, k] * HP[j, k]
+            S[i, j] = acc + Rm[i, j]
     _invert(S, Scopy, Sinv)
     for i in range(nz):
         acc = z[i]
@@ -263,25 +327,48 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     for i in range(nz):
         for j in range(nz):
             nis += innov[i] * Sinv[i, j] * innov[j]
-    _mm(PHt, Sinv, Kg)
+    for j in range(nz):
+        for i in range(no):
+            acc = 0.0
+            for c in range(nz):
+                acc += HP[c, i] * Sinv[c, j]
+            KT[j, i] = acc
     for i in range(no):
         acc = xp[i]
         for j in range(nz):
-            acc += Kg[i, j] * innov[j]
+            acc += KT[j, i] * innov[j]
         x[i] = acc
     # covariance update P = P- - K (H P-)  (H P- = (P- H^T)^T since P- is symmetric), then symmetrised;
     # the cheaper standard form keeps the step inside the control budget, the symmetrisation and the
     # positive-definite R keep it well conditioned (tests compare it with filterpy's Joseph form)
-    _mm_bt(Kg, PHt, W1)
+    np.dot(KT.T, HP, Pm)
     for i in range(no):
         for j in range(no):
-            Pm[i, j] = W2[i, j] - W1[i, j]
+            Pm[i, j] = W2[i, j] - Pm[i, j]
     for i in range(no):
         for j in range(i + 1, no):
             mval = 0.5 * (Pm[i, j] + Pm[j, i])
             Pm[i, j] = mval
             Pm[j, i] = mval
     return nis
+
+
+def discretize_reference(A: np.ndarray, Bu: np.ndarray, h: float, nsub: int) -> tuple[np.ndarray, np.ndarray]:
+    """The same RK4 transition as `discretize`, written the straightforward way in numpy (dense
+    products, no structure exploited): Ts = sum_{k<=4} (A s)^k / k!, Phi = Ts^nsub,
+    Gam = sum_{k<nsub} Ts^k Gs with Gs = s (I + As/2 + (As)^2/6 + (As)^3/24) Bu. Reference for tests and
+    benchmarks. Not RT-safe (allocates)."""
+    no = A.shape[0]
+    s = h / nsub
+    As = A * s
+    eye = np.eye(no)
+    S = eye + (As / 2.0) @ (eye + (As / 3.0) @ (eye + As / 4.0))
+    Ts = eye + As @ S
+    Gs = s * (S @ Bu)
+    Phi, Gam = Ts, Gs
+    for _ in range(nsub - 1):
+        Phi, Gam = Ts @ Phi, Ts @ Gam + Gs
+    return Phi, Gam
 
 
 def noise_matrices(N: int, pp: np.ndarray, sigma_T: float, sigma_x: float, q_acc: float, q_d: float,
@@ -399,8 +486,7 @@ class FilterpyObserver:
             E = expm(Maug)
             F, B = E[:no, :no], E[:no, no:]
         else:
-            discretize(r.A, r.Bu, r.h, r.nsub, r.Phi, r.Gam, r.W1, r.W2, r.Sc)
-            F, B = r.Phi.copy(), r.Gam.copy()
+            F, B = discretize_reference(r.A, r.Bu, r.h, r.nsub)
         self.kf.F = F
         self.kf.B = B
         self.kf.predict(u=self.u)

@@ -119,3 +119,65 @@ class StepWorkspace:
                    self.xo, self.Po, self.A, self.Bu, self.Phi, self.Gam, self.Hm, self.Qk, self.Rm, self.W1, self.W2,
                    self.Sc, self.u, self.z, self.out)
         return self.out
+
+
+class ReferenceStep:
+    """The straightforward implementation of the same step, for tests and benchmarks: filterpy's
+    KalmanFilter (predict + update, Joseph-form covariance) on the model rebuilt at the current length
+    and discretised every step — exactly (scipy's matrix exponential of the augmented system,
+    `exact=True`) or with the same RK4 transition written as dense numpy products (`exact=False`,
+    `observer.discretize_reference`) — then the stroke estimates with numpy, the amplitude envelopes, the
+    realised damper forces, the control pipeline as plain Python (`control_step.py_func` by default; its
+    stage functions are compiled, which only favours the reference) and the driver prediction. No
+    precomputation; the output row has the layout of `StepWorkspace.out`. Not RT-safe."""
+
+    def __init__(self, plant, strategy, cfg, exact: bool = True, pipeline=None) -> None:
+        from .observer import FilterpyObserver
+
+        s, o = cfg["sensors"], cfg["observer"]
+        self.plant = plant
+        self.cp = strategy.params()
+        self.h = 1.0 / cfg["service"]["control_rate_hz"]
+        self.obs = FilterpyObserver(plant, self.h, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"],
+                                    o["q_acc"], o["q_d"], o["q_db"], exact=exact, nsub=int(o["nsub"]), q_F=o["q_F"])
+        a = cfg["actuator"]
+        self.drv = (a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"])
+        self.pipeline = control_step.py_func if pipeline is None else pipeline
+        self.out = np.zeros(N_STEP_OUT)
+        self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
+
+    @property
+    def x(self) -> np.ndarray:
+        """Full observer state estimate (view)."""
+        return self.obs.kf.x
+
+    @property
+    def P(self) -> np.ndarray:
+        """Observer covariance (view)."""
+        return self.obs.kf.P
+
+    def step(self, T1, T2, xm1, xm2, I1, I2, l, v, vdot) -> np.ndarray:
+        """One control step; returns the output row (overwritten next step). Not RT-safe."""
+        p = self.plant
+        b = p.basis
+        N = b.N
+        n = 2 * N + 1
+        out = self.out
+        nis = self.obs.step(T1, T2, xm1, xm2, l, v, vdot)
+        x = self.obs.kf.x
+        xm1e = x[2 * N] - b.phi1 @ x[:N]
+        xm2e = x[2 * N] - b.phi1 @ x[N:2 * N]
+        xmd1 = x[n + 2 * N] - b.phi1 @ x[n:n + N]
+        xmd2 = x[n + 2 * N] - b.phi1 @ x[n + N:n + 2 * N]
+        V1 = amplitude_update(out[S_V1], xmd1, self.h, p.mrdp)
+        V2 = amplitude_update(out[S_V2], xmd2, self.h, p.mrdp)
+        F1 = f_mrd(xm1e, xmd1, I1, V1, p.mrdp)
+        F2 = f_mrd(xm2e, xmd2, I2, V2, p.mrdp)
+        self.pipeline(x[:2 * n], T1, T2, xm1e, xm2e, xmd1, xmd2, V1, V2, F1, F2, l, v, vdot, F1 + F2, out[K_I1C],
+                      out[K_I2C], p.pp, b.G, b.H, b.K0, b.R, b.phi1, p.mrdp, self.cp, out)
+        d = self.drv
+        out[S_IP1] = driver_step(out[S_IP1], out[K_I1C], self.h, d[0], d[2], d[4])
+        out[S_IP2] = driver_step(out[S_IP2], out[K_I2C], self.h, d[1], d[3], d[4])
+        out[S_XM1], out[S_XM2], out[S_XMD1], out[S_XMD2] = xm1e, xm2e, xmd1, xmd2
+        out[S_FM1], out[S_FM2], out[S_NIS], out[S_V1], out[S_V2] = F1, F2, nis, V1, V2
+        return out

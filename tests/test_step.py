@@ -1,0 +1,128 @@
+"""The fused compiled control step against the straightforward reference step (filterpy + numpy, the
+same RK4 discretisation written as dense numpy products) over a whole hoisting cycle of inputs."""
+import numpy as np
+import pytest
+
+from controller.observer import (KalmanObserver, build_model, discretize, discretize_reference, kf_step,
+                                 observer_scratch)
+from controller.pipeline import K_AFLAGS, K_LFLAGS, control_step
+from controller.reproduce import build_strategy
+from controller.step import N_STEP_OUT, ReferenceStep, StepWorkspace
+from controller.strategies import run
+from plant_sim.config import load_config
+from plant_sim.engine import Plant
+from plant_sim.profile import profile_state
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cfg = load_config()
+    plant = Plant.from_config(cfg)
+    strat = build_strategy("BLF-MRD-FT", cfg)
+    return cfg, plant, strat
+
+
+@pytest.fixture(scope="module")
+def cycle(setup):
+    cfg, plant, strat = setup
+    return run(plant, strat, record_every=10)  # the whole cycle at the 2 ms control period
+
+
+def _inputs(plant, r, k, rng):
+    _, _, _, l, v, vdot = profile_state(r["t"][k], plant.prof)
+    return (r["T1"][k] + rng.normal(0, 2500.0), r["T2"][k] + rng.normal(0, 2500.0), r["xm1"][k] + rng.normal(0, 1e-3),
+            r["xm2"][k] + rng.normal(0, 1e-3), r["I1"][k], r["I2"][k], l, v, vdot)
+
+
+def test_structured_discretisation_equals_the_dense_numpy_products_over_the_rope_length_range(setup):
+    cfg, plant, _ = setup
+    b = plant.basis
+    no = 2 * (2 * b.N + 1) + 6
+    A, Bu = np.zeros((no, no)), np.zeros((no, 1))
+    Phi, Gam, W1, W2, Sc = np.zeros((no, no)), np.zeros((no, 1)), np.zeros((no, no)), np.zeros((no, no)), \
+        observer_scratch(no)
+    for l, v, vdot in [(50.0, 0.0, 0.0), (120.0, 13.0, 0.75), (600.0, 13.0, 0.0), (1000.0, -2.0, -0.75)]:
+        for nsub in (1, 2, 3):
+            build_model(l, v, vdot, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, A, Bu)
+            discretize(A, Bu, 2e-3, nsub, Phi, Gam, W1, W2, Sc)
+            Pr, Gr = discretize_reference(A, Bu, 2e-3, nsub)
+            np.testing.assert_allclose(Phi, Pr, rtol=0, atol=1e-13 * np.abs(Pr).max())
+            np.testing.assert_allclose(Gam, Gr, rtol=0, atol=1e-13 * np.abs(Gr).max())
+            # the random-walk rows stay exact identity rows (what the fast products rely on)
+            np.testing.assert_array_equal(Phi[-6:], np.eye(no)[-6:])
+
+
+def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
+    # a dense Phi (no identity rows) exercises the general path of the structured products
+    rng = np.random.default_rng(2)
+    no, nz = 12, 4
+    Phi = np.eye(no) + 0.05 * rng.normal(size=(no, no))
+    Gam = rng.normal(size=(no, 1))
+    Hm = rng.normal(size=(nz, no))
+    Q = np.diag(rng.uniform(0.1, 1.0, no))
+    Rm = np.diag(rng.uniform(0.1, 1.0, nz))
+    L = rng.normal(size=(no, no))
+    P = L @ L.T + np.eye(no)
+    x = rng.normal(size=no)
+    z = rng.normal(size=nz)
+    u = np.ones(1)
+    xp = Phi @ x + Gam @ u
+    Pp = Phi @ P @ Phi.T + Q
+    S = Hm @ Pp @ Hm.T + Rm
+    K = Pp @ Hm.T @ np.linalg.inv(S)
+    y = z - Hm @ xp
+    x_ref = xp + K @ y
+    P_ref = Pp - K @ Hm @ Pp
+    P_ref = 0.5 * (P_ref + P_ref.T)
+    nis_ref = y @ np.linalg.solve(S, y)
+    Pm, xm = P.copy(), x.copy()
+    nis = kf_step(xm, Pm, z, u, Phi, Gam, Hm, Q, Rm, np.zeros((no, no)), np.zeros((no, no)), observer_scratch(no))
+    np.testing.assert_allclose(xm, x_ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(Pm, P_ref, rtol=1e-12, atol=1e-12)
+    assert nis == pytest.approx(nis_ref, rel=1e-12)
+    np.testing.assert_array_equal(Pm, Pm.T)
+
+
+@pytest.mark.slow
+def test_fused_step_matches_the_reference_step_over_a_full_hoisting_cycle(setup, cycle):
+    cfg, plant, strat = setup
+    fast = StepWorkspace(plant, strat, cfg)
+    ref = ReferenceStep(plant, strat, cfg, exact=False, pipeline=control_step)
+    rng = np.random.default_rng(11)
+    n = cycle["t"].size
+    # every 4th control period of the whole cycle (50 m -> bottom -> 50 m): the observer sees 8 ms
+    # between samples with a 2 ms model, i.e. larger innovations than in service, which only makes the
+    # numerical comparison harder
+    ks = range(0, n, 4)
+    err = np.zeros(N_STEP_OUT)
+    scale = np.zeros(N_STEP_OUT)
+    ex = ep = 0.0
+    for k in ks:
+        m = _inputs(plant, cycle, k, rng)
+        a = fast.step(*m)
+        b = ref.step(*m)
+        assert a[K_LFLAGS] == b[K_LFLAGS] and a[K_AFLAGS] == b[K_AFLAGS], f"flags differ at step {k}"
+        err = np.maximum(err, np.abs(a - b))
+        scale = np.maximum(scale, np.abs(b))
+        ex = max(ex, np.max(np.abs(fast.xo - ref.x)) / np.max(np.abs(ref.x)))
+        ep = max(ep, np.max(np.abs(fast.Po - ref.P)) / np.max(np.abs(ref.P)))
+    # filterpy updates P in Joseph form, the fast step in the standard form: they agree to ~1e-12
+    # relative in P and ~1e-9 in x over the cycle; the outputs (forces, currents through the bounded
+    # inverse) to <= 1e-6 of their range
+    assert ex < 1e-8 and ep < 1e-10
+    assert np.all(err <= 1e-6 * np.maximum(scale, 1e-9)), dict(zip(range(N_STEP_OUT), err / np.maximum(scale, 1e-9)))
+
+
+def test_kalman_observer_and_fused_step_carry_the_same_estimate(setup, cycle):
+    cfg, plant, strat = setup
+    s, o = cfg["sensors"], cfg["observer"]
+    ws = StepWorkspace(plant, strat, cfg)
+    ko = KalmanObserver(plant, ws.h, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"], o["q_acc"],
+                        o["q_d"], o["q_db"], int(o["nsub"]), o["q_F"])
+    rng = np.random.default_rng(5)
+    for k in range(500):
+        m = _inputs(plant, cycle, k, rng)
+        ws.step(*m)
+        ko.step(m[0], m[1], m[2], m[3], m[6], m[7], m[8])
+    np.testing.assert_array_equal(ws.xo, ko.x)
+    np.testing.assert_array_equal(ws.Po, ko.P)
