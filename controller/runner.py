@@ -7,12 +7,16 @@ orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Not RT-safe (s
 """
 from __future__ import annotations
 
+import json
 import sys
 
 from plant_sim.config import Config
 
 
-def run_service(cfg: Config) -> int:
+def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False) -> int:
+    """time_scale k > 1: the loop runs on a clock slowed k times (controller/timescale.py; HIL on slow
+    machines, announced on stderr); auto_reset: HIL benches re-arm a FAULT once inputs are healthy;
+    stats_json: print the run's counters as one JSON line on stdout at stop."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
     from .can_io import CanServiceIO
@@ -26,11 +30,17 @@ def run_service(cfg: Config) -> int:
         print(f"hoistctl run: {exc}", file=sys.stderr)
         return 1
     svc_cfg = cfg["service"]
-    clock = MonotonicClock()
+    if time_scale != 1.0:
+        from .timescale import ScaledClock
+        clock = ScaledClock(time_scale)
+        print(f"hoistctl run: TIME-SCALED x{clock.k:g}: 1 s of loop time = {clock.k:g} s wall (HIL only, "
+              f"not a real-time run)", file=sys.stderr)
+    else:
+        clock = MonotonicClock()
     t0 = clock.now_ns()
     io = CanServiceIO.from_config(cfg)
     service = HoistService(cfg, io, lambda: (clock.now_ns() - t0) / 1e9)
-    service.auto_reset = False  # a latched condition is reset by the operator, never by the service
+    service.auto_reset = bool(auto_reset)  # deployed: a latched condition is reset by the operator, never by the service
     try:
         tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
     except ValueError as exc:
@@ -54,9 +64,22 @@ def run_service(cfg: Config) -> int:
         print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
     loop.add_stop_hook(rt.restore)
     notifier.ready()
+    if hasattr(service, "request_ack"):
+        import signal
+        # operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
+        # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
+        signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
     with install_stop_signals(loop.request_stop):
         reason = loop.run()
     notifier.stopping()
     io.bus.shutdown()
     print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
+    if stats_json:
+        snap = loop.stats_snapshot()
+        print(json.dumps({"stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
+                          "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+                          "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
+                          "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
+                                   "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
+                         default=str), flush=True)
     return 0

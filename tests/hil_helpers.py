@@ -1,0 +1,162 @@
+"""Shared set-up and checks of the cross-process HIL tests (tests/test_netns_cycle.py over udp_multicast in
+a network namespace, tests/test_vcan_socketcan.py over SocketCAN vcan0): the default configuration with
+only the bus changed, the fault schedule covering every fault of the plant's injection API, and the
+assertions on the plant's record and the service's counters."""
+from __future__ import annotations
+
+import json
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+ETA_LIMIT = 0.1
+
+
+def hil_config(tmp_path: Path, interface: str, channel: str) -> Path:
+    """config/hoist.toml with only [can] interface/channel replaced. The real-time set-up stays as
+    configured (SCHED_FIFO 45, mlockall): on this shared 2-core machine the service and the plant keep
+    their 2 ms periods only as real-time processes (measured: 4968 overruns in a cycle without)."""
+    text = (ROOT / "config" / "hoist.toml").read_text()
+    subs = [(r'^interface = \{ value = "[^"]*"', f'interface = {{ value = "{interface}"'),
+            (r'^channel   = \{ value = "[^"]*"', f'channel   = {{ value = "{channel}"')]
+    for pat, rep in subs:
+        text, n = re.subn(pat, rep, text, count=1, flags=re.M)
+        assert n == 1, f"config/hoist.toml: no line matching {pat!r}"
+    p = tmp_path / f"hil-{interface}.toml"
+    p.write_text(text)
+    return p
+
+
+# One fault at a time, each followed by time to recover (the operator acknowledges every 0.1 s), so
+# the PLC frame shows each fault separately. Reasons: the names of the DBC's CTRL_Interlock.Reason.
+GAP = 1.0
+FAULTS = [
+    ({"duration": 0.3, "fault": "drop", "frame": "LC1_Tension"}, {"input_stale", "e2e_counter", "input_invalid"}),
+    ({"duration": 0.3, "fault": "corrupt_crc", "frame": "LC2_Tension"}, {"e2e_crc", "input_invalid"}),
+    ({"duration": 0.3, "fault": "repeat_counter", "frame": "SUSP1_Displacement"}, {"e2e_counter", "input_invalid"}),
+    ({"duration": 0.3, "fault": "delay", "frame": "HOIST_Encoder", "seconds": 0.02, "jitter_s": 0.004},
+     {"input_stale", "e2e_counter", "input_invalid"}),
+    ({"duration": 0.3, "fault": "error_frame", "class_bits": 0x040}, {"bus_error", "input_invalid"}),   # bus-off
+    ({"duration": 0.3, "fault": "stop_device", "node": "MRD1"}, {"input_stale", "driver_fault", "driver_tracking"}),
+    ({"duration": 1.0, "fault": "freeze", "frame": "LC1_Tension", "signal": "Tension"},
+     {"input_stuck", "load_implausible", "eta_limit", "eta_predicted", "observer_nis"}),
+]
+T_FIRST = 0.5
+
+
+def fault_schedule(path: Path) -> tuple[Path, list[tuple[float, float, dict, set]]]:
+    """Write the schedule; returns it with [(t_start, t_end, entry, allowed reasons)]."""
+    entries, windows = [], []
+    t = T_FIRST
+    for e, reasons in FAULTS:
+        d = dict(e, t=round(t, 6))
+        if d["fault"] == "error_frame":
+            d.pop("duration")
+            entries.append(d)
+            # the bus is back to error-active with a "restarted" error frame at the end of the window
+            entries.append({"t": round(t + e["duration"], 6), "fault": "error_frame", "class_bits": 0x100})
+        else:
+            entries.append(d)
+        windows.append((t, t + e["duration"], e, reasons))
+        t += e["duration"] + GAP
+    path.write_text(json.dumps(entries))
+    return path, windows
+
+
+def schedule_seconds(windows) -> float:
+    return windows[-1][1] + 0.8
+
+
+def run_hil(config: Path, *, netns: bool, seconds=None, time_scale=1.0, schedule=None, ack_every=None,
+            latency=False, timeout=1800.0) -> dict:
+    """python -m controller.hil in a subprocess (optionally in a new network namespace); its JSON."""
+    cmd = [sys.executable, "-m", "controller.hil", "--config", str(config), "--time-scale", str(time_scale),
+           "--timeout", str(timeout)]
+    if seconds is not None:
+        cmd += ["--seconds", str(seconds)]
+    if schedule is not None:
+        cmd += ["--schedule", str(schedule)]
+    if ack_every is not None:
+        cmd += ["--ack-every", str(ack_every)]
+    if latency:
+        cmd += ["--latency"]
+    if plant_rt_priority():
+        cmd += ["--plant-rt-priority", str(plant_rt_priority())]
+    if netns:
+        cmd.append("--netns")
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    r = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=timeout + 900)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    assert lines, f"controller.hil printed no JSON (exit {r.returncode}): {r.stderr[-3000:]}"
+    doc = json.loads(lines[-1])
+    assert doc.get("returncodes") == {"plant": 0, "service": 0}, (doc.get("returncodes"), r.stderr[-3000:])
+    assert doc["plant"] is not None and doc["service"] is not None, doc
+    return doc
+
+
+def plant_rt_priority() -> int | None:
+    """The plant runs one below the service's SCHED_FIFO priority when this process may do that."""
+    try:
+        os.sched_get_priority_max(os.SCHED_FIFO)
+        if os.geteuid() != 0 or shutil.which("chrt") is None:
+            return None
+    except (AttributeError, OSError):
+        return None
+    return 44
+
+
+def netns_available() -> str | None:
+    """None if `unshare -n` with loopback set-up works here, else the reason."""
+    if shutil.which("unshare") is None or shutil.which("ip") is None:
+        return "needs unshare(1) and ip(8) (util-linux, iproute2)"
+    r = subprocess.run(["unshare", "-n", "sh", "-c", "ip link set lo up"], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"cannot create a network namespace (unshare -n: {r.stderr.strip() or r.returncode}; needs root or CAP_SYS_ADMIN)"
+    return None
+
+
+def check_full_cycle(doc: dict) -> dict:
+    """|eta| < 0.1 over the plant's true record; the service armed, stayed armed, and ran the cycle."""
+    rec = doc["plant"]["record"]
+    changes = rec["interlock"]
+    assert rec["interlock_seen"], "the plant (PLC side) never received CTRL_Interlock"
+    armed = [c for c in changes if c[1] in ("OK", "WARN")]
+    assert armed, f"the service never armed: {changes}"
+    after = changes[changes.index(armed[0]):]
+    alarms = [c for c in after if c[1] in ("FAULT", "TRIP")]
+    assert not alarms, f"interlock left OK/WARN during a fault-free cycle: {alarms} (all: {changes})"
+    assert rec["max_abs_eta"] < ETA_LIMIT, (f"max |eta| = {rec['max_abs_eta']:.4f} at t = {rec['t_max_abs_eta']:.2f} s "
+                                            f">= {ETA_LIMIT}")
+    svc = doc["service"]
+    codec = {k: v for k, v in svc["io"].get("codec_rejects", {}).items() if v}
+    assert not codec, f"frames rejected in a fault-free cycle: {codec}"
+    return rec
+
+
+def check_faults(doc: dict, windows) -> list:
+    """Each fault of the schedule shows on the PLC frame (plant record) with an expected reason, after
+    the interlock had re-armed; the service's counters carry each fault's signature."""
+    rec = doc["plant"]["record"]
+    changes = rec["interlock"]
+    seen = []
+    for t0, t1, e, reasons in windows:
+        before = [c for c in changes if c[0] < t0]
+        assert before and before[-1][1] in ("OK", "WARN"), (
+            f"{e['fault']} at t = {t0:.2f} s: interlock not re-armed before it ({before[-1:] or 'nothing'}); {changes}")
+        hit = [c for c in changes if t0 <= c[0] <= t1 + 0.1 and c[1] in ("FAULT", "TRIP")]
+        assert hit, f"{e['fault']} in [{t0:.2f}, {t1:.2f}] s not reported on CTRL_Interlock: {changes}"
+        assert hit[0][2] in reasons, f"{e['fault']}: reason {hit[0][2]!r}, expected one of {sorted(reasons)}"
+        seen.append((e["fault"], hit[0]))
+    svc = doc["service"]
+    rej = svc["io"]["codec_rejects"]
+    assert rej["crc"] > 0, f"corrupt CRC not counted: {rej}"
+    assert rej["counter_repeated"] > 0, f"repeated counter not counted: {rej}"
+    errs = svc["bus"]["errors"]
+    assert errs.get("bus_off", 0) >= 1 and errs.get("restarted", 0) >= 1, f"error frames not decoded: {errs}"
+    inj = doc["plant"]["injected"]
+    assert all(inj[k] > 0 for k in ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame")), inj
+    return seen
