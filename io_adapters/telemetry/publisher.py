@@ -36,15 +36,20 @@ class _SharedEventSlot(Slot):
 
     __slots__ = ()
 
-    def __init__(self, capacity: int, ready: threading.Event) -> None:
-        super().__init__(capacity)
+    def __init__(self, capacity: int, ready: threading.Event, notify: bool = True) -> None:
+        super().__init__(capacity, notify)
         self._ready = ready
 
 
 class TelemetryPublisher:
     def __init__(self, site: str, unit: str, zenoh_cfg: zenoh.Config, decimate: int = 1, *,
                  status_fn: Callable[[], Mapping[str, Any]] | None = None, capacity: int = 64,
-                 event_capacity: int = 256, join_timeout_s: float = 5.0) -> None:
+                 event_capacity: int = 256, join_timeout_s: float = 5.0, poll_s: float = 0.002) -> None:
+        """``poll_s``: the publisher thread looks for state samples every ``poll_s`` instead of being
+        woken per sample (a per-sample wake-up costs the control loop a context switch on a loaded
+        machine: bench_telemetry.py); events still wake it at once. Not RT-safe."""
+        if not (isinstance(poll_s, (int, float)) and 0 < poll_s <= 1):
+            raise ValueError(f"telemetry: poll_s = {poll_s!r} must be in (0, 1] s")
         if not isinstance(decimate, int) or decimate < 1:
             raise ValueError(f"telemetry: decimate = {decimate!r} must be an int >= 1")
         if not isinstance(zenoh_cfg, zenoh.Config):
@@ -59,7 +64,8 @@ class TelemetryPublisher:
         self._join_timeout_s = join_timeout_s
 
         self._wake = threading.Event()
-        self.slot = _SharedEventSlot(capacity, self._wake)
+        self.slot = _SharedEventSlot(capacity, self._wake, notify=False)   # polled: see poll_s
+        self._poll_s = float(poll_s)
         self._events = _SharedEventSlot(event_capacity, self._wake)
         self._stop = threading.Event()
         self._closed = False
@@ -169,7 +175,7 @@ class TelemetryPublisher:
                 continue
             if self._stop.is_set():
                 return
-            self._wake.wait(0.2)
+            self._wake.wait(self._poll_s)
 
     def _put_state(self, sample: Any) -> None:
         try:

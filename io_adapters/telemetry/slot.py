@@ -12,9 +12,11 @@ from typing import Any
 
 
 class Slot:
-    __slots__ = ("_buf", "_cap", "_head", "_count", "_lock", "_ready", "dropped", "accepted")
+    __slots__ = ("_buf", "_cap", "_head", "_count", "_lock", "_ready", "_notify", "dropped", "accepted")
 
-    def __init__(self, capacity: int = 1) -> None:
+    def __init__(self, capacity: int = 1, notify: bool = True) -> None:
+        """``notify=False``: ``try_put`` does not signal the consumer (it polls). Signalling wakes a
+        thread, and on a busy machine that wake-up can preempt the producer -- the control loop."""
         if not isinstance(capacity, int) or capacity < 1:
             raise ValueError(f"telemetry slot: capacity = {capacity!r} must be an int >= 1")
         self._buf: list[Any] = [None] * capacity   # preallocated; never resized
@@ -23,6 +25,7 @@ class Slot:
         self._count = 0
         self._lock = threading.Lock()
         self._ready = threading.Event()
+        self._notify = notify
         self.dropped = 0
         self.accepted = 0
 
@@ -43,7 +46,8 @@ class Slot:
             self._buf[(self._head + self._count) % self._cap] = sample
             self._count += 1
             self.accepted += 1
-        self._ready.set()
+        if self._notify:
+            self._ready.set()
         return True
 
     def take(self) -> Any | None:
