@@ -376,6 +376,41 @@ def cmd_plant(args) -> int:
     return 0
 
 
+def cmd_soak(args) -> int:
+    from controller.soak import run_soak
+
+    if not args.minutes > 0:
+        return _fail(f"--minutes = {args.minutes}: must be > 0")
+    if not args.sample > 0:
+        return _fail(f"--sample = {args.sample}: must be > 0 s")
+    cfg = _load(args)
+
+    def progress(smp):
+        if not args.json:
+            print(f"t {smp['t_s']:8.1f} s  RSS {smp['rss_kb'] / 1024:7.1f} MiB  cycles {smp['cycles']:9d}  "
+                  f"overruns {smp['overruns']:6d}  trips {smp['trips']:4d}  {smp['interlock']}", flush=True)
+
+    doc = run_soak(cfg, args.minutes, rest_s=args.rest, sample_s=args.sample, telemetry=not args.no_telemetry,
+                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    r, lp, tel = doc["rss_kb"], doc["loop"], doc["telemetry"] or {}
+    worst = max((t["J_eta_max"] for t in doc["trips"]), default=float("nan"))
+    print(f"soak {doc['minutes']:g} min: {doc['cycles']} cycles, {doc['trips_started']} trips started, "
+          f"{len(doc['trips'])} finished (worst J_eta_max {worst:.4f})")
+    print(f"  RSS start/after warm-up/end/max {r['start'] / 1024:.1f}/{r['after_warmup'] / 1024:.1f}/"
+          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB)")
+    print(f"  loop: overruns {lp['overruns']}, skipped periods {lp['skipped_periods']}, faults {lp['faults']}, "
+          f"step p50/p99/max {lp['step_p50_us']:.0f}/{lp['step_p99_us']:.0f}/{lp['step_max_us']:.0f} us")
+    print(f"  interlock {doc['interlock']['state']}, transitions {doc['interlock']['transitions']}; telemetry "
+          f"published {tel.get('published')}, dropped {tel.get('dropped_slot')}")
+    return 0
+
+
 def cmd_validate_model(args) -> int:
     from plant_sim.validation import validate_model
 
@@ -527,6 +562,17 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--jobs", type=int, default=None)
     st.add_argument("--json", action="store_true")
     st.set_defaults(func=cmd_study)
+
+    sk = sub.add_parser("soak", help="service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops")
+    common(sk)
+    disturbance(sk)
+    sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
+    sk.add_argument("--rest", type=float, default=5.0, help="rest at the top between trips [s] (default 5)")
+    sk.add_argument("--sample", type=float, default=10.0, help="sampling period of RSS and counters [s] (default 10)")
+    sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
+    sk.add_argument("--out", default=None, help="also write the JSON report to this file")
+    sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    sk.set_defaults(func=cmd_soak)
 
     v = sub.add_parser("validate-model", help="prove the plant model against independent references")
     common(v)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import time
 import uuid
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -64,42 +65,73 @@ class DemoComponents(LoopComponents):
         self.service.failsafe()
 
 
-def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None) -> dict:
-    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
-    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched)."""
+@dataclass
+class Demo:
+    """The demo composition: plant node and service on one private virtual CAN channel, the loop, the
+    optional telemetry tap. ``close()`` shuts the buses and the publisher (idempotent)."""
+
+    plant: Plant
+    node: CanPlantNode
+    io: CanServiceIO
+    service: HoistService
+    comp: LoopComponents
+    loop: ControlLoop
+    tap: object
+
+    def close(self) -> None:
+        if self.tap is not None:
+            self.tap.close()  # idempotent (normally done by the loop's stop hook)
+        self.io.bus.shutdown()
+        self.node.bus.shutdown()
+
+
+def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
+               components=None) -> Demo:
+    """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
+    components (default DemoComponents recording ``nrec`` samples). Compiles every kernel before it
+    returns, so the first real-time cycle pays no JIT. Not RT-safe."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant = Plant.from_config(cfg)
-    tf = plant.profile.tf if seconds is None else float(seconds)
-    ncycles = int(round(tf / period))
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"]), cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"])
     service = HoistService(cfg, io, lambda: holder["c"].now())
-    comp = DemoComponents(service, node, period, ncycles + 1)
+    comp = (components(service, node, plant) if components is not None
+            else DemoComponents(service, node, period, nrec))
     holder["c"] = comp
     clock = MonotonicClock() if realtime else SimulatedClock()
     tap = open_tap(cfg, service, force=True, warn=warn) if telemetry else None
     loop = ControlLoop(with_publish(comp, tap), clock=clock, config=LoopConfig(rate_hz=rate))
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
+    node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
+    return Demo(plant, node, io, service, comp, loop, tap)
+
+
+def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
+             warn=None) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
+    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched)."""
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
+    ncycles = int(round(tf / period))
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1)
+    plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
+                                                 demo.tap)
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
-    node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
     loop.configure()
     loop.activate()
     t0 = time.perf_counter()
     try:
         reason = loop.run(max_cycles=ncycles)
     finally:
-        if tap is not None:
-            tap.close()  # idempotent (normally done by the stop hook)
-        io.bus.shutdown()
-        node.bus.shutdown()
+        demo.close()
     wall = time.perf_counter() - t0
     snap = loop.stats_snapshot()
     rec = comp.rec[:min(comp.k, comp.nrec)]

@@ -1,0 +1,62 @@
+"""hoistctl soak: the long-run harness (service + CAN plant + telemetry), its trip sequencing and report."""
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from controller.demo import build_demo
+from controller.soak import SoakComponents, rss_kb
+from plant_sim import galerkin as gk
+from plant_sim.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_rss_is_read_from_proc_and_is_plausible():
+    kb = rss_kb()
+    assert 10_000 < kb < 20_000_000
+
+
+def test_soak_components_start_the_next_trip_from_rest_after_the_rest_period():
+    cfg = load_config()
+    period = 1.0 / cfg["service"]["control_rate_hz"]
+    trip, rest = 150, 50
+    demo = build_demo(cfg, realtime=False, telemetry=False,
+                      components=lambda s, n, p: SoakComponents(s, n, period, trip, rest))
+    try:
+        demo.loop.configure()
+        demo.loop.activate()
+        comp = demo.comp
+        demo.loop.run(max_cycles=trip + rest + 10)
+        assert comp.trips_started == 2
+        first = comp.take_finished_trip()
+        assert first is not None and first.shape == (trip + 1, gk.N_REC)
+        assert comp.take_finished_trip() is None          # handed over once
+        # the second trip restarted the plant: its time is again small, the first trip's ran to trip * period
+        assert abs(first[-1, gk.R_T] - trip * period) < 1e-9
+        assert demo.node.t < 11 * period
+        assert demo.loop.faults == 0
+    finally:
+        demo.close()
+
+
+def test_a_short_soak_reports_memory_loop_interlock_and_telemetry_figures(tmp_path):
+    out = tmp_path / "soak.json"
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "soak", "--minutes", "0.1", "--sample", "2",
+                        "--out", str(out), "--json"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    assert json.loads(out.read_text()) == doc
+    assert doc["cycles"] > 0 and doc["trips_started"] == 1
+    assert {"start", "after_warmup", "end", "max", "growth_after_warmup"} <= set(doc["rss_kb"])
+    assert len(doc["samples"]) >= 3 and all(s["rss_kb"] > 0 for s in doc["samples"])
+    assert {"overruns", "skipped_periods", "faults", "step_p99_us", "wake_p99_us"} <= set(doc["loop"])
+    assert doc["loop"]["faults"] == 0
+    assert doc["telemetry"]["published"] > 0
+    assert doc["interlock"]["state"] in ("OK", "WARN")
+
+
+def test_soak_rejects_a_non_positive_duration():
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "soak", "--minutes", "0"], capture_output=True,
+                       text=True, cwd=ROOT, timeout=60)
+    assert r.returncode == 2 and "--minutes = 0.0: must be > 0" in r.stderr
