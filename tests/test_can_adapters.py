@@ -231,9 +231,9 @@ def test_plc_adapter_schedules_interlock_at_10ms_and_heartbeat_at_100ms(pair):
     v = rx.interlock(0.2)
     assert v["eta"] == 0.0 and v["margin"] == 1.0 and plc.sanitized == 2
     plc.set_status(3, 99, 0.0, 0.0)      # not a DBC reason code: refused by the encoder, counted
-    for k in range(5):
+    for k in range(5):                   # writes 101..105: the change (101) and the 10 ms cycle (105)
         plc.write(0.202 + k * 0.002)
-    assert plc.codec.tx_rejects["invalid_enum"] == 1 and plc.tx_failed == 1
+    assert plc.codec.tx_rejects["invalid_enum"] == 2 and plc.tx_failed == 2
 
 
 # ---- fault injection, detected on the controller side --------------------------------------------------

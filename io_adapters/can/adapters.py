@@ -359,7 +359,12 @@ class DriverAdapter(_TxAdapter):
 
 class PlcAdapter(_TxAdapter):
     """Controller side: interlock/status frame (every n-th write, 10 ms by default) and heartbeat
-    (100 ms). Both are sent on the first write after activate."""
+    (100 ms). Both are sent on the first write after activate; the interlock frame also at once when the
+    state or reason changes.
+
+    ``permit``: the heartbeat is sent only while True (de-energise-to-trip: the service withdraws it on
+    TRIP/FAULT and the PLC trips on its timeout, exactly as when the controller dies). The interlock frame
+    keeps going, so the PLC also learns the state and reason. ``heartbeats`` counts heartbeats sent."""
 
     tx_frames = PLC_FRAMES
 
@@ -368,6 +373,9 @@ class PlcAdapter(_TxAdapter):
         self._il = {"State": 3, "Reason": 6, "Eta": 0.0, "Margin": 0.0}   # FAULT / startup until told
         self._hb = {"ServiceState": 0, "Overruns": 0}
         self.sanitized = 0
+        self.permit = True
+        self.heartbeats = 0
+        self._sent = [3, 6]   # state, reason last sent on CTRL_Interlock
 
     @staticmethod
     def _ratio(x: float) -> tuple[float, bool]:
@@ -401,15 +409,22 @@ class PlcAdapter(_TxAdapter):
         k = self._k
         self._k = k + 1
         ok = True
-        if k % self._every["CTRL_Interlock"] == 0:
-            ok = self._send("CTRL_Interlock", self._il, now)
-        if k % self._every["CTRL_Heartbeat"] == 0:
-            ok = self._send("CTRL_Heartbeat", self._hb, now) and ok
+        il = self._il
+        # cyclic, and at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period)
+        if k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0] or il["Reason"] != self._sent[1]:
+            ok = self._send("CTRL_Interlock", il, now)
+            self._sent[0], self._sent[1] = il["State"], il["Reason"]   # a failed send is retried cyclically
+        if self.permit and k % self._every["CTRL_Heartbeat"] == 0:
+            hb = self._send("CTRL_Heartbeat", self._hb, now)
+            self.heartbeats += hb
+            ok = hb and ok
         return R_OK if ok else R_DEGRADED
 
     def stats(self) -> dict:
         d = super().stats()
         d["sanitized"] = self.sanitized
+        d["heartbeats"] = self.heartbeats
+        d["permit"] = self.permit
         return d
 
 
