@@ -11,7 +11,7 @@ target p99 <= one control period + 200 us. The first second (start-up, arming) i
 than 10 periods apart are outages, counted in "excluded", not latency.
 
 Both processes run as configured for deployment (the service with [service] rt_priority SCHED_FIFO and
-mlockall; the plant one priority below, via chrt) when run as root; --no-rt runs both SCHED_OTHER.
+mlockall; the plant one priority below, with mlockall and a frozen gc: hoistctl plant --rt-priority) when run as root; --no-rt runs both SCHED_OTHER.
 
     python benchmarks/bench_can_latency.py --json [--seconds S] [--no-rt]
 
@@ -39,7 +39,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--seconds", type=float, default=None, help="plant run time [s] (default: one full cycle)")
     p.add_argument("--config", default=str(ROOT / "config" / "hoist.toml"), help="base configuration")
-    p.add_argument("--no-rt", action="store_true", help="both processes SCHED_OTHER (no chrt, no rt_priority)")
+    p.add_argument("--no-rt", action="store_true", help="both processes SCHED_OTHER (no rt_priority for either)")
     p.add_argument("--json", action="store_true", help="print the JSON object only")
     a = p.parse_args(argv)
     if shutil.which("unshare") is None:
@@ -52,7 +52,7 @@ def main(argv=None) -> int:
         if n != 1:
             print(f"bench_can_latency: {a.config}: no [can] line matching {pat!r}", file=sys.stderr)
             return 2
-    rt = not a.no_rt and os.geteuid() == 0 and shutil.which("chrt") is not None
+    rt = not a.no_rt and os.geteuid() == 0
     if not rt:
         text = re.sub(r'^rt_priority    = \{ value = \d+,', "rt_priority    = { value = 0,", text, count=1, flags=re.M)
     with tempfile.TemporaryDirectory(prefix="bench-can-") as tmp:

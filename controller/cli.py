@@ -333,6 +333,12 @@ def _plant_hil(node, args) -> dict:
         rec(n)
 
     node.advance(node.t)  # compile/load the plant kernel before the first period (no catch-up at start)
+    if args.rt_priority:
+        # a HIL plant must keep its period like the service: SCHED_FIFO, mlockall, gc frozen after set-up
+        # (a stall of >= 3 periods makes the simulated drivers report a setpoint timeout)
+        from controller.runtime import RealtimeSetup
+        for step, ok, detail in RealtimeSetup(priority=args.rt_priority, lock_memory=True).apply():
+            print(f"hoistctl plant: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
     banner = (f"; TIME-SCALED x{k:g} (1 s of plant time = {k:g} s wall; not a real-time run)" if k != 1.0 else "")
     if sched is not None:
         banner += f"; schedule {args.schedule} ({len(sched.entries)} entries)"
@@ -507,6 +513,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="timed faults: JSON list of {t, duration, fault, ...} (plant_sim/hil.py)")
     pl.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="run K times slower than real time (slow machines, the vcan VM); same K as the service")
+    pl.add_argument("--rt-priority", type=int, default=0, metavar="N",
+                    help="SCHED_FIFO priority N, mlockall and gc freeze for the plant process (HIL; 0: off)")
     pl.set_defaults(func=cmd_plant)
 
     rn = sub.add_parser("run", help="the control service (systemd unit ExecStart)")

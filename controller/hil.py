@@ -110,7 +110,8 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     """Run the service and the plant as two processes; returns the combined JSON document.
     ack_every_s: an "operator" acknowledges (SIGUSR1) every that many loop seconds while the plant runs,
     so latched conditions re-arm once their cause has cleared (a fault schedule then shows each fault).
-    plant_rt_priority: run the plant under SCHED_FIFO at this priority (chrt -f), as the service runs
+    plant_rt_priority: the plant runs SCHED_FIFO at this priority with mlockall and a frozen gc
+    (`hoistctl plant --rt-priority`), as the service runs
     with its configured [service] rt_priority: on a loaded machine both sides then keep their periods."""
     from plant_sim.config import load_config
 
@@ -152,7 +153,7 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
             sniffer = _Sniffer(can_cfg["interface"], can_cfg["channel"])
         cmd = [python, "-m", "controller.cli", "plant", "--config", str(config), *ts]
         if plant_rt_priority:
-            cmd = ["chrt", "-f", str(int(plant_rt_priority)), *cmd]
+            cmd += ["--rt-priority", str(int(plant_rt_priority))]
         if seconds is not None:
             cmd += ["--seconds", repr(float(seconds))]
         if schedule is not None:
@@ -228,7 +229,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--ack-every", type=float, default=None, metavar="S",
                    help="operator acknowledgement (SIGUSR1) every S loop seconds during the run")
     p.add_argument("--plant-rt-priority", type=int, default=None, metavar="N",
-                   help="run the plant process under SCHED_FIFO priority N (chrt -f; needs CAP_SYS_NICE)")
+                   help="the plant process runs SCHED_FIFO priority N, mlockall, gc frozen (needs CAP_SYS_NICE)")
     p.add_argument("--netns", action="store_true", help="run inside a new network namespace (udp_multicast)")
     a = p.parse_args(argv)
     if a.netns:

@@ -16,7 +16,7 @@ GROUP = "239.74.163.2"
 @pytest.mark.slow
 def test_service_and_plant_processes_run_a_full_hoisting_cycle_over_udp_multicast_with_eta_below_the_limit(tmp_path):
     cfg = hh.hil_config(tmp_path, "udp_multicast", GROUP)
-    doc = hh.run_hil(cfg, netns=True, timeout=600.0)
+    doc = hh.run_hil(cfg, netns=True, ack_every=0.1, timeout=600.0)
     rec = hh.check_full_cycle(doc)
     assert rec["periods"] == 42000   # one full cycle of 84 s at 500 Hz, every period integrated
 

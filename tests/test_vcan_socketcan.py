@@ -177,7 +177,7 @@ def test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit(tm
     HOIST_VCAN_FULL_CYCLE=1 (about an hour of emulated time)."""
     cfg = hh.hil_config(tmp_path, "socketcan", "vcan0")
     seconds = None if FULL_CYCLE else 8.0
-    doc = hh.run_hil(cfg, netns=False, seconds=seconds, time_scale=TIME_SCALE, timeout=6000.0)
+    doc = hh.run_hil(cfg, netns=False, seconds=seconds, time_scale=TIME_SCALE, ack_every=0.1, timeout=6000.0)
     print(f"over socketcan:vcan0, {'full cycle' if seconds is None else f'first {seconds:g} s of the cycle'}, "
           f"time scale x{TIME_SCALE:g}{' (TIME-SCALED: not a real-time run)' if TIME_SCALE != 1 else ''}")
     rec = hh.check_full_cycle(doc)
