@@ -430,6 +430,18 @@ def cmd_validate_model(args) -> int:
     return 0
 
 
+def cmd_events(args) -> int:
+    from controller.events_cli import cmd_events as run
+
+    return run(args, _load(args))
+
+
+def cmd_ack(args) -> int:
+    from controller.events_cli import cmd_ack as run
+
+    return run(args, _load(args))
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hoistctl", description=__doc__.splitlines()[0])
     sub = p.add_subparsers(dest="command", required=True)
@@ -581,6 +593,12 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("--out", default=None, help="also write the JSON report to this file")
     sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
     sk.set_defaults(func=cmd_soak)
+
+    from controller.events_cli import add_parsers as add_event_parsers
+
+    add_event_parsers(sub)
+    sub.choices["events"].set_defaults(func=cmd_events)
+    sub.choices["ack"].set_defaults(func=cmd_ack)
 
     v = sub.add_parser("validate-model", help="prove the plant model against independent references")
     common(v)

@@ -97,7 +97,8 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"]), cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
-    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"])
+    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"],
+                      cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None
             else DemoComponents(service, node, period, nrec))
@@ -105,6 +106,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     clock = MonotonicClock() if realtime else SimulatedClock()
     tap = open_tap(cfg, service, force=True, warn=warn) if telemetry else None
     loop = ControlLoop(with_publish(comp, tap), clock=clock, config=LoopConfig(rate_hz=rate))
+    service.attach_loop(loop)  # overrun-burst check
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
     node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts

@@ -134,8 +134,13 @@ class EventLog:
         return self
 
     def _open(self) -> None:
-        self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+        self._fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT, 0o644)
         self._size = os.fstat(self._fd).st_size
+        if self._size > 0 and os.pread(self._fd, 1, self._size - 1) != b"\n":
+            # a record torn by a crash: terminate it so the next record starts on its own line
+            os.write(self._fd, b"\n")
+            os.fsync(self._fd)
+            self._size += 1
 
     def _run(self) -> None:
         while not self._stop.wait(self.poll_s):

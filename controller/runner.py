@@ -41,6 +41,17 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     io = CanServiceIO.from_config(cfg)
     service = HoistService(cfg, io, lambda: (clock.now_ns() - t0) / 1e9)
     service.auto_reset = bool(auto_reset)  # deployed: a latched condition is reset by the operator, never by the service
+    from .events import EventLog
+    from .health import ConfigIntegrity
+    try:   # the event log is part of the safety function: no log, no service
+        events = EventLog.from_config(cfg).start()
+    except (OSError, ValueError) as exc:
+        print(f"hoistctl run: events.log_path = {cfg['events']['log_path']!r}: cannot open the event log ({exc})",
+              file=sys.stderr)
+        io.bus.shutdown()
+        return 2
+    service.events = events
+    integrity = ConfigIntegrity(cfg, service.interlock, service.health, cfg["interlock"]["config_check_period_s"])
     try:
         tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
     except ValueError as exc:
@@ -51,6 +62,8 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
                        config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"], fault_policy=svc_cfg["fault_policy"]))
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close
+        events.add_sink(tap.event_sink)  # every event-log record also goes on the telemetry events channel
+    service.attach_loop(loop)
     interval = notifier.watchdog_interval_s()
     if interval:
         loop.set_watchdog(notifier.watchdog, int(interval * 1e9))
@@ -69,9 +82,12 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         # operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
         # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
         signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
-    with install_stop_signals(loop.request_stop):
+    integrity.start()
+    with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
         reason = loop.run()
     notifier.stopping()
+    integrity.stop()
+    events.close()
     io.bus.shutdown()
     print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
     if stats_json:

@@ -93,6 +93,9 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     text = (ROOT / "config" / "hoist.toml").read_text()
     text = text.replace("rt_priority    = { value = 45,", "rt_priority    = { value = 0,")
     text = text.replace("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,")
+    log = tmp_path / "events.jsonl"
+    text = text.replace('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",')
+    assert str(log) in text
     cfg = tmp_path / "svc.toml"
     cfg.write_text(text)
     sock_path = str(tmp_path / "notify.sock")
@@ -120,6 +123,10 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     assert p.returncode == 0, err
     assert any(m.startswith(b"STATUS=") for m in seen)
     assert "stopped (stop_requested)" in err
+    from controller.events import read_events
+    recs = list(read_events(log))
+    assert recs[0]["kind"] == "start" and recs[0]["reason"] == "startup"    # never resumes by itself
+    assert recs[-1]["kind"] == "stop" and (recs[-1]["state"], recs[-1]["reason"]) == ("FAULT", "startup")
 
 
 def test_hoistctl_plant_rejects_an_unknown_frame_and_runs_with_injected_faults(capsys):
