@@ -1,10 +1,24 @@
-from controller.interlock import FAULT, OK, R_ETA_LIMIT, R_INPUT_STALE, TRIP, WARN, Interlock
+import math
+import re
+from pathlib import Path
 
+import pytest
+
+from controller.health import ConfigIntegrity, HealthMonitor, WindowCounter
+from controller.interlock import (FAULT, OK, R_DRIVER_TRACKING, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_NAN,
+                                  R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
+                                  R_OBSERVER_NIS, R_OVERRUN_BURST, R_SLACK_ROPE, R_STARTUP, R_TIGHT_ROPE, REASONS,
+                                  TRIP, WARN, Interlock, reason_code)
+from controller.service import Measurement
+from plant_sim.config import load_config
+
+ROOT = Path(__file__).resolve().parent.parent
 W = 3.9e5  # total load above the empty-conveyance gate
+T = W / 2
 
 
-def armed():
-    il = Interlock(0.1, warn_margin=0.02, hysteresis=0.005, warn_min_s=0.01)
+def armed(**kw):
+    il = Interlock(0.1, warn_margin=0.02, hysteresis=0.005, warn_min_s=0.01, **kw)
     il.evaluate(0.0, 0.02, W)
     assert il.reset()
     return il
@@ -12,9 +26,12 @@ def armed():
 
 def test_a_new_interlock_starts_in_fault_and_needs_a_reset_with_healthy_inputs():
     il = Interlock(0.1)
-    assert il.state == FAULT
+    assert (il.state, il.reason) == (FAULT, R_STARTUP)
     assert not il.reset()           # cause (start-up) not yet cleared: no healthy evaluation yet
-    il.evaluate(0.0, 0.02, W)
+    il.evaluate(0.0, 0.02, W, input_fault=R_INPUT_STALE)
+    assert il.reason == R_STARTUP   # a latched FAULT keeps its first reason
+    assert not il.reset()
+    il.evaluate(0.1, 0.02, W)
     assert il.reset() and il.state == OK
 
 
@@ -40,16 +57,131 @@ def test_trip_latches_until_a_reset_after_the_cause_cleared():
     assert il.reset() and il.state == OK
 
 
-def test_imbalance_is_ignored_below_the_empty_conveyance_gate():
+def test_the_prediction_trips_before_the_limit_only_after_its_persistence():
+    il = armed(predict_horizon_s=0.2, predict_min_s=0.01)
+    il.evaluate(1.000, 0.08, W, eta_dot=0.15)        # 0.08 + 0.03 = 0.11 >= 0.1
+    assert il.state != TRIP and il.eta_pred == pytest.approx(0.11)
+    il.evaluate(1.010, 0.081, W, eta_dot=0.15)
+    assert (il.state, il.reason) == (TRIP, R_ETA_PREDICTED)
+    off = armed(predict_trip=False)
+    off.evaluate(1.0, 0.08, W, eta_dot=0.15)
+    off.evaluate(1.1, 0.08, W, eta_dot=0.15)
+    assert off.state != TRIP
+
+
+def test_a_fault_escalates_a_latched_trip_and_nothing_de_escalates():
     il = armed()
-    il.evaluate(3.0, 0.5, 1.0e4)
+    il.evaluate(1.0, 0.12, W)
+    assert il.state == TRIP
+    il.evaluate(1.002, 0.12, W, input_fault=R_INPUT_STALE)
+    assert (il.state, il.reason) == (FAULT, R_INPUT_STALE)
+    il.evaluate(1.004, 0.12, W)
+    assert il.state == FAULT and not il.reset()     # |eta| still over the limit: the cause is active
+
+
+def test_per_rope_limits_and_the_empty_conveyance_gate():
+    il = armed(slack_rope=5e4, tight_rope=4e5)
+    il.evaluate(3.0, 0.5, 1.0e4, T1=7.5e3, T2=2.5e3)   # empty conveyance: no imbalance, no slack check
     assert il.state == OK
+    il.evaluate(3.1, 0.02, W, T1=T, T2=T)
+    assert il.state == OK
+    il.evaluate(3.2, 0.0, 4.4e5, T1=4.1e5, T2=3e4)     # tight is checked first (and also below the gate)
+    assert (il.state, il.reason) == (TRIP, R_TIGHT_ROPE)
+    il2 = armed(slack_rope=5e4, tight_rope=4e5)
+    il2.evaluate(3.0, 0.75, W, T1=3.4e5, T2=4.5e4)
+    assert (il2.state, il2.reason) == (TRIP, R_SLACK_ROPE)
 
 
-def test_input_faults_latch_fault_until_they_clear():
+def test_an_implausible_total_load_faults_after_its_persistence_and_ranks_after_the_trips():
+    il = armed(plausibility_tol=0.25, plausibility_min_s=0.05)
+    il.evaluate(1.00, 0.0, 0.6 * W, T1=0.3 * W, T2=0.3 * W, w_expected=W)
+    assert il.state == OK and il.cause_active and not il.reset()
+    il.evaluate(1.05, 0.0, 0.6 * W, T1=0.3 * W, T2=0.3 * W, w_expected=W)
+    assert (il.state, il.reason) == (FAULT, R_LOAD_IMPLAUSIBLE)
+    il2 = armed(plausibility_tol=0.25, plausibility_min_s=0.0)
+    il2.evaluate(1.0, 0.2, 0.6 * W, T1=0.36 * W, T2=0.24 * W, w_expected=W, model_fault=R_OBSERVER_NIS)
+    assert (il2.state, il2.reason) == (TRIP, R_ETA_LIMIT)    # the physical limit first, then
+    il2.evaluate(1.002, 0.2, 0.6 * W, T1=0.36 * W, T2=0.24 * W, w_expected=W)
+    assert (il2.state, il2.reason) == (FAULT, R_LOAD_IMPLAUSIBLE)
+
+
+def test_a_nan_imbalance_above_the_gate_is_a_fault():
     il = armed()
-    il.evaluate(4.0, 0.02, W, input_fault=R_INPUT_STALE)
-    assert il.state == FAULT and il.reason == R_INPUT_STALE
-    assert not il.reset()
-    il.evaluate(4.1, 0.02, W)
-    assert il.reset() and il.state == OK
+    il.evaluate(1.0, math.nan, W)
+    assert (il.state, il.reason) == (FAULT, R_INPUT_NAN)
+
+
+def test_reason_codes_are_named_documented_and_on_the_plc_frame():
+    assert [r[0] for r in REASONS] == list(range(len(REASONS)))
+    assert reason_code("eta_limit") == R_ETA_LIMIT == reason_code("2")
+    with pytest.raises(ValueError, match="unknown reason 'x'"):
+        reason_code("x")
+    doc = (ROOT / "docs" / "interlocks.md").read_text()
+    rows = re.findall(r"^\| (\d+) \| `(\w+)` \| (\w+) \|", doc, re.M)
+    assert [(int(c), n, s) for c, n, s in rows] == [(c, n, s) for c, n, s, _ in REASONS]
+
+
+# ---- health monitor --------------------------------------------------------------------------------------
+
+def _m(**kw):
+    m = Measurement(T1=T, T2=T, xm1=0.01, xm2=0.02, I1=0.5, I2=0.5, s=10.0, sdot=5.0, phase=2)
+    for k, v in kw.items():
+        setattr(m, k, v)
+    return m
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+def test_health_flags_nan_range_and_stuck_signals(cfg):
+    h = HealthMonitor(cfg, 0.002)
+    assert h.check_inputs(_m(xm1=math.nan), 0) == R_INPUT_NAN
+    assert h.check_inputs(_m(T1=6e5), 0) == R_INPUT_RANGE
+    assert h.check_inputs(_m(I2=2.5), 0) == R_INPUT_RANGE
+    n = cfg["interlock"]["stuck_cycles"]
+    verdicts = [h.check_inputs(_m(T1=T + (i if i < 5 else 5), T2=T + i, xm1=i * 1e-4, xm2=i * 1e-4), 0)
+                for i in range(5 + n)]
+    assert verdicts.index(R_INPUT_STUCK) == 5 + n - 1   # the n-th identical value of T1 in a row (i = 5 .. 4 + n)
+    h.reset()
+    still = [h.check_inputs(_m(phase=4), 0) for _ in range(2 * n)]   # stopped: signals may rest
+    assert set(still) == {R_NONE}
+
+
+def test_health_flags_driver_tracking_after_its_duration_and_an_overrun_burst(cfg):
+    h = HealthMonitor(cfg, 0.002)
+    need = round(cfg["interlock"]["tracking_min_s"] / 0.002)
+    out = []
+    for i in range(need + 2):
+        out.append(h.check_inputs(_m(I1=1.0, T1=T + i, T2=T - i, xm1=i * 1e-4, xm2=-i * 1e-4), 0))
+        h.set_prediction(0.5, 0.5)            # driver model expects 0.5 A, it measures 1.0 A
+    assert out.index(R_DRIVER_TRACKING) == need
+    h2 = HealthMonitor(cfg, 0.002)
+    lim = cfg["interlock"]["overrun_limit"]
+    v = [h2.check_inputs(_m(T1=T + i, T2=T - i, xm1=i * 1e-4, xm2=-i * 1e-4), i) for i in range(lim + 1)]
+    assert v[:lim] == [R_NONE] * lim and v[lim] == R_OVERRUN_BURST
+
+
+def test_nis_filter_and_its_hold_while_the_load_is_implausible(cfg):
+    h = HealthMonitor(cfg, 0.002)
+    assert [h.check_model(3.0) for _ in range(100)][-1] == R_NONE
+    assert h.check_model(1e6, implausible=True) == R_NONE
+    assert h.check_model(1e6) == R_OBSERVER_NIS
+
+
+def test_window_counter_sums_the_last_n_periods():
+    w = WindowCounter(3)
+    assert [w.add(k) for k in (1, 0, 2, 0, 0, 0)] == [1, 1, 3, 2, 2, 0]
+
+
+def test_config_integrity_notices_a_changed_running_configuration():
+    cfg = load_config()
+    il = Interlock.from_config(cfg)
+    h = HealthMonitor(cfg, 0.002)
+    ci = ConfigIntegrity(cfg, il, h, 1.0)
+    assert ci.check() and h.config_ok
+    il.slack_rope = 0.0               # the copy in force changed
+    assert not ci.check() and not h.config_ok
+    il.slack_rope = cfg["interlock"]["slack_rope"]
+    assert not ci.check()             # latched: a corrupted configuration is never trusted again
