@@ -126,6 +126,12 @@ TIMING_REASONS = {"overrun_burst", "input_stale", "driver_fault"}
 MAX_TIMING_FAULT_FRACTION = 0.05
 
 
+def _brief(changes: list, n: int = 8) -> str:
+    """At most n interlock changes, and how many more (a noisy run can have hundreds)."""
+    more = f" ... and {len(changes) - n} more" if len(changes) > n else ""
+    return f"{changes[:n]}{more}"
+
+
 def check_full_cycle(doc: dict) -> dict:
     """|eta| < 0.1 over the plant's true record; the service armed and stayed armed except for rare,
     acknowledged timing faults; no TRIP; no frame rejected."""
@@ -137,22 +143,23 @@ def check_full_cycle(doc: dict) -> dict:
     after = changes[changes.index(armed[0]):]
     t_end = doc["plant"]["stats"]["t"]
     trips = [c for c in after if c[1] == "TRIP"]
-    assert not trips, f"TRIP in a fault-free cycle: {trips} (all: {changes})"
+    assert not trips, f"TRIP in a fault-free cycle: {_brief(trips)} (all: {_brief(changes)})"
     faults = [c for c in after if c[1] == "FAULT"]
     bad = [c for c in faults if c[2] not in TIMING_REASONS]
-    assert not bad, f"FAULT in a fault-free cycle: {bad} (all: {changes})"
+    assert not bad, f"FAULT in a fault-free cycle: {len(bad)} times, {_brief(bad)} (all: {_brief(changes)})"
     t_fault = 0.0
     for i, c in enumerate(after):
         if c[1] == "FAULT":
             t_fault += (after[i + 1][0] if i + 1 < len(after) else t_end) - c[0]
     assert t_fault <= MAX_TIMING_FAULT_FRACTION * t_end, (
-        f"{t_fault:.2f} s of {t_end:.1f} s in FAULT (timing faults {faults}): the machine could not keep the period")
+        f"{t_fault:.2f} s of {t_end:.1f} s in FAULT (timing faults {_brief(faults)}): the machine could not keep "
+        f"the period")
     assert rec["max_abs_eta"] < ETA_LIMIT, (f"max |eta| = {rec['max_abs_eta']:.4f} at t = {rec['t_max_abs_eta']:.2f} s "
                                             f">= {ETA_LIMIT}")
     svc = doc["service"]
     codec = {k: v for k, v in svc["io"].get("codec_rejects", {}).items() if v}
     assert not codec, f"frames rejected in a fault-free cycle: {codec}"
-    print(f"max |eta| {rec['max_abs_eta']:.4f} at {rec['t_max_abs_eta']:.2f} s; timing faults {faults} "
+    print(f"max |eta| {rec['max_abs_eta']:.4f} at {rec['t_max_abs_eta']:.2f} s; timing faults {_brief(faults)} "
           f"({t_fault:.2f} s); plant {doc['plant']['run']}; service overruns {svc['loop']['overruns']}")
     return rec
 
