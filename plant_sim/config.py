@@ -330,7 +330,8 @@ def _validate(values: Mapping[str, Mapping[str, Any]]) -> None:
         for key in fields:
             if key not in values.get(section, {}):
                 raise ConfigError(f"missing field {section}.{key} [{fields[key].unit}]: {fields[key].description}")
-            _coerce(section, key, values[section][key])
+            # keep the coerced value: an integer written for a float field is stored as a float
+            values[section][key] = _coerce(section, key, values[section][key])
     _check_physics(values)
 
 
