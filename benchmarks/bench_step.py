@@ -8,9 +8,13 @@ ratio = reference p99 / fast p99); "spread" gives [min, max] over the repeats; m
 single step seen in any repeat. Targets (issue 4): p99 <= 100 us, ratio >= 5.
 
 Fast: `controller.step.StepWorkspace.step`, exactly what the service calls (one compiled call per
-step). Reference: `controller.step.ReferenceStep` — filterpy's KalmanFilter on the model discretised
-every step with scipy's matrix exponential, numpy for the stroke estimates, the pipeline as plain
-Python (`control_step.py_func`), no precomputation.
+step). Reference (`controller.step.ReferenceStep`): filterpy's KalmanFilter on the model rebuilt and
+discretised every step, numpy for the stroke estimates, the pipeline as plain Python
+(`control_step.py_func`), no precomputation. Two discretisations, both timed: "reference" (the headline
+ratio) uses the same RK4 transition as the fast step written as dense numpy products (same numerics,
+and cheaper than the next one, so the stricter comparison); "reference_expm" uses scipy's matrix
+exponential of the augmented system (what the benchmark timed before; more work than the fast step
+does, so its ratio is reported but not quoted as the result).
 
 Fairness: both get the same recorded plant data (the BLF-MRD-FT cycle at 2 ms) with seeded sensor noise;
 l, v, vdot are inputs (precomputed, not timed). Each repeat takes a window of consecutive steps, the
@@ -71,15 +75,17 @@ def recorded_inputs(plant, strat, cfg, seed: int) -> np.ndarray:
     return U
 
 
-def time_window(fast, ref, U: np.ndarray, start: int, steps: int, warm: int) -> tuple[np.ndarray, np.ndarray]:
-    """Per-step times [us] of fast and reference, interleaved, over U[start:start + steps]."""
+def time_window(fast, ref, refx, U: np.ndarray, start: int, steps: int, warm: int):
+    """Per-step times [us] of fast, reference and expm reference, interleaved, over U[start:start+steps]."""
     tf = np.empty(steps)
     tr = np.empty(steps)
+    tx = np.empty(steps)
     rows = [tuple(float(v) for v in U[k]) for k in range(start - warm, start + steps)]
     clock = time.perf_counter_ns
     for row in rows[:warm]:
         fast.step(*row)
         ref.step(*row)
+        refx.step(*row)
     gc.collect()
     gc.disable()
     try:
@@ -89,11 +95,14 @@ def time_window(fast, ref, U: np.ndarray, start: int, steps: int, warm: int) -> 
             t1 = clock()
             ref.step(*row)
             t2 = clock()
+            refx.step(*row)
+            t3 = clock()
             tf[j] = (t1 - t0) / 1e3
             tr[j] = (t2 - t1) / 1e3
+            tx[j] = (t3 - t2) / 1e3
     finally:
         gc.enable()
-    return tf, tr
+    return tf, tr, tx
 
 
 def main() -> int:
@@ -119,19 +128,25 @@ def main() -> int:
     worst = 0.0
     for start in starts:
         fast = StepWorkspace(plant, strat, cfg)
-        ref = ReferenceStep(plant, strat, cfg, exact=True)
-        tf, tr = time_window(fast, ref, U, start, args.steps, warm)
+        ref = ReferenceStep(plant, strat, cfg, exact=False)
+        refx = ReferenceStep(plant, strat, cfg, exact=True)
+        tf, tr, tx = time_window(fast, ref, refx, U, start, args.steps, warm)
         p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
         per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
                     "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
                     "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
-                    "ratio": p(tr, 99) / p(tf, 99), "ratio_p50": p(tr, 50) / p(tf, 50)})
+                    "ratio": p(tr, 99) / p(tf, 99), "ratio_p50": p(tr, 50) / p(tf, 50),
+                    "reference_expm_p50_us": p(tx, 50), "reference_expm_p99_us": p(tx, 99),
+                    "ratio_expm": p(tx, 99) / p(tf, 99)})
         worst = max(worst, float(tf.max()))
-    keys = ("p50_us", "p99_us", "reference_p50_us", "reference_p99_us", "ratio", "ratio_p50")
+    keys = ("p50_us", "p99_us", "reference_p50_us", "reference_p99_us", "ratio", "ratio_p50",
+            "reference_expm_p50_us", "reference_expm_p99_us", "ratio_expm")
     med = {k: float(np.median([r[k] for r in per])) for k in keys}
     out = {"p50_us": med["p50_us"], "p99_us": med["p99_us"], "max_us": worst,
            "reference_p50_us": med["reference_p50_us"], "reference_p99_us": med["reference_p99_us"],
            "ratio": med["ratio"], "ratio_p50": med["ratio_p50"],
+           "reference_expm": {"p50_us": med["reference_expm_p50_us"], "p99_us": med["reference_expm_p99_us"],
+                              "ratio": med["ratio_expm"]},
            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in keys},
            "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N, "observer_states": int(fast.xo.size),
            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),

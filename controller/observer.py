@@ -343,11 +343,9 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     # positive-definite R keep it well conditioned (tests compare it with filterpy's Joseph form)
     np.dot(KT.T, HP, Pm)
     for i in range(no):
-        for j in range(no):
-            Pm[i, j] = W2[i, j] - Pm[i, j]
-    for i in range(no):
+        Pm[i, i] = W2[i, i] - Pm[i, i]
         for j in range(i + 1, no):
-            mval = 0.5 * (Pm[i, j] + Pm[j, i])
+            mval = 0.5 * ((W2[i, j] - Pm[i, j]) + (W2[j, i] - Pm[j, i]))
             Pm[i, j] = mval
             Pm[j, i] = mval
     return nis

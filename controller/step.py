@@ -66,44 +66,102 @@ def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, dr
     out[S_V2] = V2
 
 
+# Segments of the workspace arena (one float64 buffer holding every array of the step): (name, 2-D?)
+_SEGMENTS = (("meas", False), ("pp", False), ("G", True), ("H", True), ("K0", False), ("P", False), ("R", False),
+             ("phi1", False), ("mrdp", False), ("cp", False), ("drv", False), ("xo", False), ("Po", True), ("A", True),
+             ("Bu", True), ("Phi", True), ("Gam", True), ("Hm", True), ("Qk", True), ("Rm", True), ("W1", True),
+             ("W2", True), ("Sc", True), ("u", False), ("z", False), ("out", False), ("period", False))
+(G_MEAS, G_PP, G_G, G_H, G_K0, G_P, G_R, G_PHI1, G_MRDP, G_CP, G_DRV, G_XO, G_PO, G_A, G_BU, G_PHI, G_GAM, G_HM, G_QK,
+ G_RM, G_W1, G_W2, G_SC, G_U, G_Z, G_OUT, G_HP) = range(len(_SEGMENTS))
+_ALIGN = 8  # segment offsets in doubles: 64-byte aligned rows for the vector units and BLAS
+
+
+@numba.njit(cache=True)
+def _seg1(arena, lay, k):
+    """1-D view of segment k of the arena (no allocation). RT-safe."""
+    o = lay[k, 0]
+    return arena[o:o + lay[k, 1]]
+
+
+@numba.njit(cache=True)
+def _seg2(arena, lay, k):
+    """2-D C-contiguous view of segment k of the arena (no allocation). RT-safe."""
+    o = lay[k, 0]
+    r = lay[k, 1]
+    c = lay[k, 2]
+    return arena[o:o + r * c].reshape((r, c))
+
+
+@numba.njit(cache=True)
+def fused_step_arena(arena, lay, nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot):
+    """`fused_step` on the views of one workspace arena: the whole step crosses from Python into
+    compiled code once with 12 arguments instead of 31 (argument unboxing was ~3 us of the step).
+    RT-safe."""
+    meas = _seg1(arena, lay, G_MEAS)
+    meas[0] = T1
+    meas[1] = T2
+    meas[2] = xm1
+    meas[3] = xm2
+    meas[4] = I1
+    meas[5] = I2
+    fused_step(meas, l, v, vdot, _seg1(arena, lay, G_HP)[0], nsub, _seg1(arena, lay, G_PP), _seg2(arena, lay, G_G),
+               _seg2(arena, lay, G_H), _seg1(arena, lay, G_K0), _seg1(arena, lay, G_P), _seg1(arena, lay, G_R),
+               _seg1(arena, lay, G_PHI1), _seg1(arena, lay, G_MRDP), _seg1(arena, lay, G_CP),
+               _seg1(arena, lay, G_DRV), _seg1(arena, lay, G_XO), _seg2(arena, lay, G_PO), _seg2(arena, lay, G_A),
+               _seg2(arena, lay, G_BU), _seg2(arena, lay, G_PHI), _seg2(arena, lay, G_GAM), _seg2(arena, lay, G_HM),
+               _seg2(arena, lay, G_QK), _seg2(arena, lay, G_RM), _seg2(arena, lay, G_W1), _seg2(arena, lay, G_W2),
+               _seg2(arena, lay, G_SC), _seg1(arena, lay, G_U), _seg1(arena, lay, G_Z), _seg1(arena, lay, G_OUT))
+
+
 class StepWorkspace:
-    """All state and working memory of the fused step (observer + pipeline). Not RT-safe to build;
-    `step()` is RT-safe."""
+    """All state and working memory of the fused step (observer + pipeline), in one float64 arena;
+    the attributes (xo, Po, out, drv, ...) are views into it. The plant's and the strategy's parameter
+    arrays are copied in at construction (they are constants of a configured service). Not RT-safe to
+    build; `step()` is RT-safe."""
 
     def __init__(self, plant, strategy, cfg) -> None:
         b = plant.basis
         self.plant = plant
         self.b = b
-        self.cp = strategy.params()
         N = b.N
         n = 2 * N + 1
         no = 2 * n + 6
         self.h = 1.0 / cfg["service"]["control_rate_hz"]
         self.nsub = int(cfg["observer"]["nsub"])
         s, o = cfg["sensors"], cfg["observer"]
-        Qc, self.Rm = noise_matrices(N, plant.pp, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"],
-                                     o["q_acc"], o["q_d"], o["q_db"], o["q_F"])
-        self.Qk = Qc * self.h
+        Qc, Rm = noise_matrices(N, plant.pp, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"],
+                                o["q_acc"], o["q_d"], o["q_db"], o["q_F"])
         a = cfg["actuator"]
-        self.drv = np.array([a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"]])
-        self.xo = np.zeros(no)
-        self.Po = initial_covariance(N)
-        self.A = np.zeros((no, no))
-        self.Bu = np.zeros((no, 1))
-        self.Phi = np.zeros((no, no))
-        self.Gam = np.zeros((no, 1))
-        self.Hm = np.zeros((4, no))
-        measurement_matrix(plant.pp, b.phi1, self.Hm)
-        self.W1 = np.zeros((no, no))
-        self.W2 = np.zeros((no, no))
-        self.Sc = observer_scratch(no)
-        self.u = np.ones(1)
-        self.z = np.zeros(4)
-        self.meas = np.zeros(6)
-        self.out = np.zeros(N_STEP_OUT)
+        Hm = np.zeros((4, no))
+        measurement_matrix(plant.pp, b.phi1, Hm)
+        init = {"meas": np.zeros(6), "pp": plant.pp, "G": b.G, "H": b.H, "K0": b.K0, "P": b.P, "R": b.R,
+                "phi1": b.phi1, "mrdp": plant.mrdp, "cp": strategy.params(),
+                "drv": np.array([a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"]]), "xo": np.zeros(no),
+                "Po": initial_covariance(N), "A": np.zeros((no, no)), "Bu": np.zeros((no, 1)),
+                "Phi": np.zeros((no, no)), "Gam": np.zeros((no, 1)), "Hm": Hm, "Qk": Qc * self.h, "Rm": Rm,
+                "W1": np.zeros((no, no)), "W2": np.zeros((no, no)), "Sc": observer_scratch(no), "u": np.ones(1),
+                "z": np.zeros(4), "out": np.zeros(N_STEP_OUT), "period": np.array([self.h])}
+        lay = np.zeros((len(_SEGMENTS), 3), dtype=np.int64)
+        off = 0
+        for k, (name, two_d) in enumerate(_SEGMENTS):
+            arr = np.asarray(init[name], dtype=np.float64)
+            if arr.ndim != (2 if two_d else 1):
+                raise ValueError(f"step workspace: {name} has shape {arr.shape}, expected {'2-D' if two_d else '1-D'}")
+            lay[k] = (off, arr.shape[0], arr.shape[1] if two_d else 0)
+            off += -(-arr.size // _ALIGN) * _ALIGN
+        self.arena = np.zeros(off + _ALIGN)
+        self.lay = lay
+        for k, (name, two_d) in enumerate(_SEGMENTS):
+            o0, r, c = (int(x) for x in lay[k])
+            view = self.arena[o0:o0 + (r * c if two_d else r)]
+            if two_d:
+                view = view.reshape(r, c)
+            view[...] = init[name]
+            setattr(self, name, view)
         self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
 
     def reset(self) -> None:
+        """Forget the estimate and the previous commands (start-up, re-activation). Not RT-safe."""
         self.xo[:] = 0.0
         self.Po[:] = initial_covariance(self.b.N)
         self.out[:] = 0.0
@@ -111,13 +169,7 @@ class StepWorkspace:
 
     def step(self, T1, T2, xm1, xm2, I1, I2, l, v, vdot) -> np.ndarray:
         """One control step; returns the output row (view, overwritten next step). RT-safe."""
-        m = self.meas
-        m[0], m[1], m[2], m[3], m[4], m[5] = T1, T2, xm1, xm2, I1, I2
-        b = self.b
-        p = self.plant
-        fused_step(m, l, v, vdot, self.h, self.nsub, p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.mrdp, self.cp, self.drv,
-                   self.xo, self.Po, self.A, self.Bu, self.Phi, self.Gam, self.Hm, self.Qk, self.Rm, self.W1, self.W2,
-                   self.Sc, self.u, self.z, self.out)
+        fused_step_arena(self.arena, self.lay, self.nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot)
         return self.out
 
 
