@@ -4,16 +4,20 @@
 One process runs the real HoistService (observer + pipeline + interlock) behind the runtime's
 ControlLoop on the monotonic clock at --rate Hz (default 500), fed by an in-memory ServiceIO (static
 tensions + seeded noise; no CAN, no plant, so the figure is the service's own cycle). Runs of --seconds
-alternate telemetry OFF / ON for --pairs pairs. Per cycle the benchmark records step = read..write
-(the loop's own measurement) + the duration of the publish hook (the TelemetryTap filling its record and
-try-submitting it; 0 when off), so everything telemetry adds to a cycle is inside the figure, and the
-publisher thread's GIL/CPU competition shows up in the next cycles' steps. A subscriber runs in another
-process (`hoistctl monitor --json`) connected over loopback, as an operator's would.
+alternate telemetry OFF / ON for --pairs pairs. Per cycle the benchmark records the loop's step
+(read start .. write end, the runtime's own measurement: when the command is out) and, separately, the
+duration of the publish hook (the TelemetryTap filling its record and try-submitting it; it runs after
+write, 0 when off). The publisher thread's GIL/CPU competition shows up in the steps of the ON runs.
+A subscriber runs in another process (`hoistctl monitor --json`) connected over loopback, as an
+operator's would.
 
 Prints one JSON object: {"p99_on_us", "p99_off_us", "ratio", "delivered_pct", ...}: p99_on/off = median over
-pairs of the per-run p99; ratio = median over pairs of p99_on / p99_off; delivered_pct = state samples the
-subscriber received / samples the tap offered during the ON runs. Targets: ratio <= 1.05, delivered >= 99.9 %.
-The machine may be shared: compare pairs, not single runs.
+pairs of the per-run step p99; ratio = median over pairs of p99_on / p99_off; delivered_pct = state samples
+the subscriber received / samples the tap offered during the ON runs; "pooled_p99_on/off_us": p99 over all
+cycles of all ON / OFF runs. --rt runs the loop thread SCHED_FIFO as deployed. Targets: ratio <= 1.05, delivered
+>= 99.9 %. Also "cycle_p99_on_us" / "cycle_p99_off_us" / "cycle_ratio": the same with the publish hook's
+time added to each cycle's step (the whole per-cycle CPU budget telemetry costs the loop thread), and
+"publish_p50_us" / "publish_p99_us". The machine may be shared: compare pairs, not single runs.
 """
 from __future__ import annotations
 
@@ -78,7 +82,7 @@ class Bench(LoopComponents):
         self.on_activate = service.on_activate
         self.tap = tap
         self.on = False
-        self.tot = np.zeros(ncap, dtype=np.int64)
+        self.step = np.zeros(ncap, dtype=np.int64)
         self.pub = np.zeros(ncap, dtype=np.int64)
         self.i = 0
 
@@ -95,8 +99,8 @@ class Bench(LoopComponents):
             self.tap.publish(sample)
             d = time.perf_counter_ns() - t0
         i = self.i
-        if i < len(self.tot):
-            self.tot[i] = sample.step_ns + d
+        if i < len(self.step):
+            self.step[i] = sample.step_ns
             self.pub[i] = d
             self.i = i + 1
 
@@ -111,8 +115,11 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print only the JSON object")
     ap.add_argument("--rate", type=float, default=500.0, help="loop rate [Hz] (default 500)")
-    ap.add_argument("--seconds", type=float, default=5.0, help="length of each run [s] (default 5)")
-    ap.add_argument("--pairs", type=int, default=5, help="OFF/ON pairs (default 5)")
+    ap.add_argument("--seconds", type=float, default=2.0, help="length of each run [s] (default 2)")
+    ap.add_argument("--pairs", type=int, default=10, help="OFF/ON pairs (default 10)")
+    ap.add_argument("--rt", action="store_true", help="loop thread SCHED_FIFO --priority + gc freeze, as deployed "
+                    "(the publisher and Zenoh threads stay SCHED_OTHER)")
+    ap.add_argument("--priority", type=int, default=45, help="--rt priority (default 45, as config/hoist.toml)")
     ap.add_argument("--no-subscriber", action="store_true", help="no subscriber process (delivered_pct null)")
     a = ap.parse_args()
     if not (a.rate > 0 and a.seconds > 0 and a.pairs >= 1):
@@ -142,8 +149,15 @@ def main() -> int:
             print(json.dumps({"error": "subscriber did not connect within 60 s"}))
             return 1
 
+    rt_report = None
+    rt = None
+    if a.rt:   # after the publisher/Zenoh threads exist, so only this (the loop) thread is SCHED_FIFO
+        from controller.runtime.rt_setup import RealtimeSetup
+        rt = RealtimeSetup(priority=a.priority, lock_memory=False)
+        rt_report = [list(r) for r in rt.apply()]
     loop.configure()
     runs = []
+    pooled = {False: [], True: []}
     try:
         for pair in range(a.pairs):
             for on in (False, True):
@@ -151,10 +165,15 @@ def main() -> int:
                 comp.i = 0
                 loop.activate()
                 reason = loop.run(max_cycles=ncycles)
-                tot = comp.tot[:comp.i] / 1e3
-                runs.append({"pair": pair, "telemetry": on, "p99_us": float(np.percentile(tot, 99)),
-                             "p50_us": float(np.percentile(tot, 50)), "max_us": float(tot.max()),
-                             "publish_p99_us": float(np.percentile(comp.pub[:comp.i] / 1e3, 99)) if on else 0.0,
+                step = comp.step[:comp.i] / 1e3   # us
+                pubd = comp.pub[:comp.i] / 1e3
+                cyc = step + pubd
+                pooled[on].append(step.copy())
+                runs.append({"pair": pair, "telemetry": on, "p99_us": float(np.percentile(step, 99)),
+                             "p50_us": float(np.percentile(step, 50)), "max_us": float(step.max()),
+                             "cycle_p99_us": float(np.percentile(cyc, 99)), "cycle_p50_us": float(np.percentile(cyc, 50)),
+                             "publish_p50_us": float(np.percentile(pubd, 50)) if on else 0.0,
+                             "publish_p99_us": float(np.percentile(pubd, 99)) if on else 0.0,
                              "cycles": int(comp.i), "overruns": loop.overruns, "stop_reason": reason})
         # let the publisher thread drain before counting deliveries (bounded wait)
         end = time.monotonic() + 10.0
@@ -168,6 +187,8 @@ def main() -> int:
             summary = json.loads(out.strip().splitlines()[-1])
             received = summary["samples"]["received"]
     finally:
+        if rt is not None:
+            rt.restore()
         counters = pub.counters()
         pub.close()
         if mon is not None and mon.poll() is None:
@@ -175,13 +196,21 @@ def main() -> int:
     on_runs = [r for r in runs if r["telemetry"]]
     off_runs = [r for r in runs if not r["telemetry"]]
     ratios = [on_r["p99_us"] / off_r["p99_us"] for on_r, off_r in zip(on_runs, off_runs)]
+    cratios = [on_r["cycle_p99_us"] / off_r["cycle_p99_us"] for on_r, off_r in zip(on_runs, off_runs)]
+    med = lambda runs_, k: float(np.median([r[k] for r in runs_]))  # noqa: E731
     doc = {
         "p99_on_us": float(np.median([r["p99_us"] for r in on_runs])),
         "p99_off_us": float(np.median([r["p99_us"] for r in off_runs])),
         "ratio": float(np.median(ratios)),
         "delivered_pct": None if received is None else 100.0 * received / tap.offered,
         "ratio_per_pair": ratios,
-        "publish_p99_us": float(np.median([r["publish_p99_us"] for r in on_runs])),
+        "pooled_p99_on_us": float(np.percentile(np.concatenate(pooled[True]), 99)),
+        "pooled_p99_off_us": float(np.percentile(np.concatenate(pooled[False]), 99)),
+        "rt": a.rt, "rt_setup": rt_report,
+        "cycle_p99_on_us": med(on_runs, "cycle_p99_us"), "cycle_p99_off_us": med(off_runs, "cycle_p99_us"),
+        "cycle_ratio": float(np.median(cratios)), "cycle_ratio_per_pair": cratios,
+        "step_p50_on_us": med(on_runs, "p50_us"), "step_p50_off_us": med(off_runs, "p50_us"),
+        "publish_p50_us": med(on_runs, "publish_p50_us"), "publish_p99_us": med(on_runs, "publish_p99_us"),
         "rate_hz": a.rate, "seconds_per_run": a.seconds, "pairs": a.pairs,
         "offered": tap.offered, "received": received, "publisher": counters,
         "runs": runs,
