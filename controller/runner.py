@@ -41,6 +41,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     io = CanServiceIO.from_config(cfg)
     service = HoistService(cfg, io, lambda: (clock.now_ns() - t0) / 1e9)
     service.auto_reset = bool(auto_reset)  # deployed: a latched condition is reset by the operator, never by the service
+    service.rearm_any_fault = bool(auto_reset)  # HIL benches only (--hil-auto-reset)
     from .events import EventLog
     from .health import ConfigIntegrity
     try:   # the event log is part of the safety function: no log, no service

@@ -107,6 +107,7 @@ class HoistService(LoopComponents):
         self.stepped = False
         self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
+        self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
         self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
         self._ack_requested = False
         self._stop_requested = False
@@ -211,8 +212,11 @@ class HoistService(LoopComponents):
             if ev is not None:
                 ev.emit(EV_ACK, t, il.state, il.reason, self.eta, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
                         self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
-        elif self.auto_reset and il.state == FAULT and il.reason == R_STARTUP and fault == R_NONE:
-            il.reset()   # demo only: the start-up FAULT with healthy inputs; never a real latched cause
+        elif (self.auto_reset and il.state == FAULT and fault == R_NONE
+              and (il.reason == R_STARTUP or self.rearm_any_fault)):
+            # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
+            # whose cause has cleared. Never in a deployed hoistctl run.
+            il.reset()
         if il.state == FAULT or not run_step:
             self.I_cmd[0] = self.I_cmd[1] = self.I_fail
         else:
