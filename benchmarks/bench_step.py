@@ -105,12 +105,36 @@ def time_window(fast, ref, refx, U: np.ndarray, start: int, steps: int, warm: in
     return tf, tr, tx
 
 
+def _run_repeats(args, plant, strat, cfg, U, starts, warm):
+    """One timed window per start step; returns (per-repeat statistics, largest fast step [us])."""
+    per = []
+    worst = 0.0
+    p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
+    for start in starts:
+        fast = StepWorkspace(plant, strat, cfg)
+        ref = ReferenceStep(plant, strat, cfg, exact=False)
+        refx = ReferenceStep(plant, strat, cfg, exact=True)
+        tf, tr, tx = time_window(fast, ref, refx, U, start, args.steps, warm)
+        per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
+                    "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
+                    "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
+                    "ratio": p(tr, 99) / p(tf, 99), "ratio_p50": p(tr, 50) / p(tf, 50),
+                    "reference_expm_p50_us": p(tx, 50), "reference_expm_p99_us": p(tx, 99),
+                    "ratio_expm": p(tx, 99) / p(tf, 99)})
+        worst = max(worst, float(tf.max()))
+    return per, worst
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print only the JSON object")
     ap.add_argument("--steps", type=int, default=3000, help="timed steps per repeat (each side)")
     ap.add_argument("--repeats", type=int, default=5, help="windows over the cycle; medians are quoted")
     ap.add_argument("--seed", type=int, default=1, help="sensor-noise seed")
+    ap.add_argument("--rt-priority", type=int, default=None,
+                    help="run the timed loops under SCHED_FIFO at this priority, as the service does (default: off; "
+                         "on a shared machine this takes most of one core for the run)")
+    ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: not pinned)")
     args = ap.parse_args()
     if args.steps < 100 or args.repeats < 1:
         ap.error(f"--steps must be >= 100 (got {args.steps}) and --repeats >= 1 (got {args.repeats})")
@@ -124,21 +148,21 @@ def main() -> int:
         ap.error(f"--steps {args.steps} exceeds the cycle ({n - warm} steps of {n})")
     last = n - args.steps
     starts = [warm + (last - warm) * r // max(args.repeats - 1, 1) for r in range(args.repeats)]
-    per = []
-    worst = 0.0
-    for start in starts:
-        fast = StepWorkspace(plant, strat, cfg)
-        ref = ReferenceStep(plant, strat, cfg, exact=False)
-        refx = ReferenceStep(plant, strat, cfg, exact=True)
-        tf, tr, tx = time_window(fast, ref, refx, U, start, args.steps, warm)
-        p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
-        per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
-                    "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
-                    "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
-                    "ratio": p(tr, 99) / p(tf, 99), "ratio_p50": p(tr, 50) / p(tf, 50),
-                    "reference_expm_p50_us": p(tx, 50), "reference_expm_p99_us": p(tx, 99),
-                    "ratio_expm": p(tx, 99) / p(tf, 99)})
-        worst = max(worst, float(tf.max()))
+    rt = None
+    rt_report = []
+    if args.rt_priority is not None or args.cpu is not None:
+        from controller.runtime.rt_setup import RealtimeSetup
+
+        rt = RealtimeSetup(priority=args.rt_priority, cpus=None if args.cpu is None else [args.cpu], lock_memory=True,
+                           timer_slack_ns=None, dma_latency_us=None, freeze_gc=False)
+        rt_report = [{"step": a, "ok": b, "detail": c} for a, b, c in rt.apply()]
+    load0 = os.getloadavg()
+    try:
+        per, worst = _run_repeats(args, plant, strat, cfg, U, starts, warm)
+    finally:
+        if rt is not None:
+            rt.restore()
+    load1 = os.getloadavg()
     keys = ("p50_us", "p99_us", "reference_p50_us", "reference_p99_us", "ratio", "ratio_p50",
             "reference_expm_p50_us", "reference_expm_p99_us", "ratio_expm")
     med = {k: float(np.median([r[k] for r in per])) for k in keys}
@@ -148,8 +172,10 @@ def main() -> int:
            "reference_expm": {"p50_us": med["reference_expm_p50_us"], "p99_us": med["reference_expm_p99_us"],
                               "ratio": med["ratio_expm"]},
            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in keys},
-           "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N, "observer_states": int(fast.xo.size),
-           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
+           "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N,
+           "observer_states": int(StepWorkspace(plant, strat, cfg).xo.size),
+           "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "rt": rt_report,
+           "loadavg_1min": [load0[0], load1[0]], "cpus": os.cpu_count(),
            "targets": {"p99_us_max": TARGET_P99_US, "ratio_min": TARGET_RATIO},
            "met": {"p99_us": med["p99_us"] <= TARGET_P99_US, "ratio": med["ratio"] >= TARGET_RATIO},
            "per_repeat": per}

@@ -126,3 +126,52 @@ def test_kalman_observer_and_fused_step_carry_the_same_estimate(setup, cycle):
         ko.step(m[0], m[1], m[2], m[3], m[6], m[7], m[8])
     np.testing.assert_array_equal(ws.xo, ko.x)
     np.testing.assert_array_equal(ws.Po, ko.P)
+
+
+_ALLOC_PROBE = r"""
+import json, numba
+from numba.core.runtime import rtsys
+from plant_sim.config import load_config
+from plant_sim.engine import Plant
+from controller.reproduce import build_strategy
+from controller.step import StepWorkspace, fused_step_arena
+
+@numba.njit
+def many(R, arena, lay, nsub):
+    for _ in range(R):
+        fused_step_arena(arena, lay, nsub, 1.2e6, 1.19e6, 0.01, 0.012, 1.0, 0.8, 500.0, 10.0, 0.2)
+
+cfg = load_config()
+plant = Plant.from_config(cfg)
+ws = StepWorkspace(plant, build_strategy("BLF-MRD-FT", cfg), cfg)
+many(1, ws.arena, ws.lay, ws.nsub)
+ws.step(1.2e6, 1.19e6, 0.01, 0.012, 1.0, 0.8, 500.0, 10.0, 0.2)
+a0 = rtsys.get_allocation_stats().alloc
+many(1, ws.arena, ws.lay, ws.nsub)
+a = rtsys.get_allocation_stats().alloc
+many(201, ws.arena, ws.lay, ws.nsub)
+b = rtsys.get_allocation_stats().alloc
+for _ in range(200):
+    ws.step(1.2e6, 1.19e6, 0.01, 0.012, 1.0, 0.8, 500.0, 10.0, 0.2)
+c = rtsys.get_allocation_stats().alloc
+# the entry call of `many` unboxes its two arrays either way: 200 extra compiled steps must add nothing
+print(json.dumps({"compiled": (b - a) - (a - a0), "python": c - b}))
+"""
+
+
+def test_the_compiled_step_allocates_nothing_and_the_python_entry_only_its_two_array_handles():
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parent.parent
+    env = dict(os.environ, NUMBA_NRT_STATS="1", PYTHONPATH=str(root))
+    r = subprocess.run([sys.executable, "-c", _ALLOC_PROBE], capture_output=True, text=True, env=env, timeout=600,
+                       cwd=root)
+    assert r.returncode == 0, r.stderr
+    counts = json.loads(r.stdout.strip().splitlines()[-1])
+    assert counts["compiled"] == 0
+    # unboxing an ndarray argument creates one NRT handle: arena and layout, nothing else per step
+    assert counts["python"] <= 2 * 200
