@@ -166,7 +166,7 @@ def _sigterm_during_trip(r):
     def stop_signal(rr):
         import os
         os.kill(os.getpid(), signal.SIGTERM)   # handled by StopSignals (installed by the test) -> request_stop
-    r.at(r.k + 5, stop_signal)
+    r.at(r.k + 10, stop_signal)
 
 
 def _clear_all(r):
@@ -255,11 +255,11 @@ CASES: tuple[FaultCase, ...] = (
               actuator="control", then="load_implausible"),
     FaultCase("eta-limit", "imbalance step to eta ~ 0.2 (T1 x1.25, T2 x0.8)", "sensor_fault(T1/T2, scale)",
               lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
-              deadline=2, actuator="control"),
+              deadline=6, actuator="control"),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
-    FaultCase("sigterm-trip", "SIGTERM 5 periods into an eta TRIP", "os.kill(SIGTERM) -> StopSignals",
-              _sigterm_during_trip, reason="shutdown", deadline=7, recover=False, ack_refused=False, signal_stop=True),
+    FaultCase("sigterm-trip", "SIGTERM 10 periods after an imbalance step (TRIP eta_limit after ~5)",
+              "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=12, recover=False, ack_refused=False, signal_stop=True),
 )
 
 #: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)

@@ -97,7 +97,11 @@ class HoistService(LoopComponents):
         self.eta_s = self.plant_model.statics.eta_s
         self.eta_max = cfg["safety"]["eta_max"]
         self.I_cmd = np.zeros(2)
-        self.eta = 0.0
+        self.eta = 0.0       # measured imbalance of this period
+        self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
+        tau = cfg["interlock"]["eta_filter_s"]
+        self.eta_alpha = 1.0 if tau <= 0.0 else min(1.0, self.period / tau)
+        self._eta_f_init = True
         self.margin = self.eta_max
         self.w_expected = self.ms * self.g
         self.plaus_tol = cfg["interlock"]["plausibility_tol"]
@@ -164,8 +168,15 @@ class HoistService(LoopComponents):
         # expected T1 + T2 = ms (g + conveyance acceleration) from the PLC's hoisting phase (hoisting up)
         acc = self.a_h if m.phase == PHASE_ACCEL else (-self.a_h if m.phase == PHASE_DECEL else 0.0)
         self.w_expected = self.ms * (self.g + acc)
-        self.eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
-        self.margin = self.eta_max - abs(self.eta)
+        eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
+        self.eta = eta
+        # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
+        if self._eta_f_init or not eta == eta:
+            self.eta_f = eta
+            self._eta_f_init = not eta == eta
+        else:
+            self.eta_f += (eta - self.eta_f) * self.eta_alpha
+        self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
         if fresh:
             fault = self.health.check_inputs(m, self.loop_sample.overruns)
@@ -204,13 +215,16 @@ class HoistService(LoopComponents):
         else:
             self.health.set_prediction(math.nan, math.nan)
         self.stepped = self._stepped_last = run_step
-        il.evaluate(t, self.eta, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected, model_fault)
+        if not fresh:
+            self._eta_f_init = True   # restart the filter when the inputs come back
+        il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
+                    model_fault)
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()
             ev = self.events
             if ev is not None:
-                ev.emit(EV_ACK, t, il.state, il.reason, self.eta, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
+                ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
                         self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
         elif (self.auto_reset and il.state == FAULT and fault == R_NONE
               and (il.reason == R_STARTUP or self.rearm_any_fault)):
@@ -233,7 +247,7 @@ class HoistService(LoopComponents):
             ev = self.events
             if ev is not None:
                 m = self.m
-                ev.emit(EV_TRANSITION, t, st, rs, self.eta, il.eta_pred, m.T1, m.T2, self.I_cmd[0], self.I_cmd[1],
+                ev.emit(EV_TRANSITION, t, st, rs, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0], self.I_cmd[1],
                         self.out[S_NIS])
 
     def enforce_limits(self) -> None:
@@ -248,7 +262,7 @@ class HoistService(LoopComponents):
     def write(self) -> None:
         il = self.interlock
         self.io.write_setpoints(self.I_cmd[0], self.I_cmd[1], True)
-        self.io.write_status(il.state, il.reason, self.eta, self.margin, self.loop_sample.overruns,
+        self.io.write_status(il.state, il.reason, self.eta_f, self.margin, self.loop_sample.overruns,
                              self._service_state)
 
     def failsafe(self) -> None:
@@ -267,12 +281,12 @@ class HoistService(LoopComponents):
                 self._service_state = 1
                 ev = self.events
                 if ev is not None:
-                    ev.emit(EV_STOP, t, il.state, il.reason, self.eta, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
+                    ev.emit(EV_STOP, t, il.state, il.reason, self.eta_f, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
                             self.I_fail, self.out[S_NIS])
         else:
             self._service_state = 3
         self._note_transition(t)
-        eta = self.eta if math.isfinite(self.eta) else 0.0
+        eta = self.eta_f if math.isfinite(self.eta_f) else 0.0
         margin = self.margin if math.isfinite(self.margin) else 0.0
         self.io.write_setpoints(self.I_fail, self.I_fail, True)
         self.io.write_status(il.state, il.reason, eta, margin, self.loop_sample.overruns, self._service_state)

@@ -79,6 +79,7 @@ SCHEMA: dict[str, dict[str, Field]] = {
     "environment": {"g": _f("m/s^2", 0, 20, "gravitational acceleration", lo_open=True)},
     "safety": {"eta_max": _f("1", 0, 1, "allowed tension-imbalance ratio", lo_open=True)},
     "interlock": {  # docs/interlocks.md: thresholds of controller/interlock.py and controller/health.py
+        "eta_filter_s": _f("s", 0, 1, "time constant of the low-pass on the measured eta the interlock judges (0: none)"),
         "warn_margin": _f("1", 0, 1, "WARN when eta_max - |eta| falls below this margin"),
         "warn_hysteresis": _f("1", 0, 1, "WARN clears when the margin is back above warn_margin + this"),
         "warn_min_s": _f("s", 0, 10, "the margin must stay below warn_margin this long before WARN"),

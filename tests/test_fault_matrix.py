@@ -48,6 +48,7 @@ def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reacti
             assert all(s == OK for k, s, r in rig.trace if k >= k0), "a tolerated fault changed the state"
         elif case.signal_stop:
             assert rig.k - k0 <= case.deadline, f"stopped after {rig.k - k0} periods"
+            assert _first(rig.trace, k0, TRIP, reason_code("eta_limit")) is not None, "no TRIP before the SIGTERM"
         else:
             n = _first(rig.trace, k0, case.state, reason)
             got = [(k - k0 + 1, s, REASON_NAMES[r]) for k, s, r in rig.trace if k >= k0 and (s, r) != (OK, 0)][:3]
@@ -90,8 +91,7 @@ def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reacti
         else:
             assert rig.heartbeats_seen() > hb1 and not rig.plc()["heartbeat_stale"]
         if case.signal_stop:
-            assert rig.plc()["service_state"] == 1 or rig.heartbeats_seen() == hb1
-            assert svc.interlock.state == FAULT
+            assert rig.plc()["state"] == FAULT and rig.plc()["reason"] == reason   # the last word to the PLC
         else:
             if case.ack_refused:
                 svc.request_ack()
