@@ -4,7 +4,7 @@
 One process runs the real HoistService (observer + pipeline + interlock) behind the runtime's
 ControlLoop on the monotonic clock at --rate Hz (default 500), fed by an in-memory ServiceIO (static
 tensions + seeded noise; no CAN, no plant, so the figure is the service's own cycle). Runs of --seconds
-alternate telemetry OFF / ON for --pairs pairs. Per cycle the benchmark records the loop's step
+alternate telemetry OFF / ON for --pairs pairs (order swapped every other pair). Per cycle the benchmark records the loop's step
 (read start .. write end, the runtime's own measurement: when the command is out) and, separately, the
 duration of the publish hook (the TelemetryTap filling its record and try-submitting it; it runs after
 write, 0 when off). The publisher thread's GIL/CPU competition shows up in the steps of the ON runs.
@@ -160,7 +160,7 @@ def main() -> int:
     pooled = {False: [], True: []}
     try:
         for pair in range(a.pairs):
-            for on in (False, True):
+            for on in ((False, True) if pair % 2 == 0 else (True, False)):   # alternate the order: no bias
                 comp.on = on
                 comp.i = 0
                 loop.activate()
@@ -193,8 +193,8 @@ def main() -> int:
         pub.close()
         if mon is not None and mon.poll() is None:
             mon.kill()
-    on_runs = [r for r in runs if r["telemetry"]]
-    off_runs = [r for r in runs if not r["telemetry"]]
+    on_runs = sorted((r for r in runs if r["telemetry"]), key=lambda r: r["pair"])
+    off_runs = sorted((r for r in runs if not r["telemetry"]), key=lambda r: r["pair"])
     ratios = [on_r["p99_us"] / off_r["p99_us"] for on_r, off_r in zip(on_runs, off_runs)]
     cratios = [on_r["cycle_p99_us"] / off_r["cycle_p99_us"] for on_r, off_r in zip(on_runs, off_runs)]
     med = lambda runs_, k: float(np.median([r[k] for r in runs_]))  # noqa: E731
