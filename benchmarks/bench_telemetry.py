@@ -4,7 +4,8 @@
 One process runs the real HoistService (observer + pipeline + interlock) behind the runtime's
 ControlLoop on the monotonic clock at --rate Hz (default 500), fed by an in-memory ServiceIO (static
 tensions + seeded noise; no CAN, no plant, so the figure is the service's own cycle). Runs of --seconds
-alternate telemetry OFF / ON for --pairs pairs (order swapped every other pair). Per cycle the benchmark records the loop's step
+alternate telemetry OFF / ON for --pairs pairs (order swapped every other pair). Per cycle the
+benchmark records the loop's step
 (read start .. write end, the runtime's own measurement: when the command is out) and, separately, the
 duration of the publish hook (the TelemetryTap filling its record and try-submitting it; it runs after
 write, 0 when off). The publisher thread's GIL/CPU competition shows up in the steps of the ON runs.
@@ -171,7 +172,8 @@ def main() -> int:
                 pooled[on].append(step.copy())
                 runs.append({"pair": pair, "telemetry": on, "p99_us": float(np.percentile(step, 99)),
                              "p50_us": float(np.percentile(step, 50)), "max_us": float(step.max()),
-                             "cycle_p99_us": float(np.percentile(cyc, 99)), "cycle_p50_us": float(np.percentile(cyc, 50)),
+                             "cycle_p99_us": float(np.percentile(cyc, 99)),
+                             "cycle_p50_us": float(np.percentile(cyc, 50)),
                              "publish_p50_us": float(np.percentile(pubd, 50)) if on else 0.0,
                              "publish_p99_us": float(np.percentile(pubd, 99)) if on else 0.0,
                              "cycles": int(comp.i), "overruns": loop.overruns, "stop_reason": reason})

@@ -128,7 +128,8 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     ax.set_ylim(-0.5, len(STATE_NAMES) - 0.5)
     for te, e in rec["events"]:
         ax.axvline(te, color="tab:purple", lw=0.6, alpha=0.6)
-        ax.annotate(str(e.get("kind")) + (f" {e.get('to')}" if "to" in e else ""), (te, len(STATE_NAMES) - 0.6),
+        label = e.get("to", e.get("state"))  # tap "interlock" events / event-log "transition" records
+        ax.annotate(str(e.get("kind")) + (f" {label}" if label is not None else ""), (te, len(STATE_NAMES) - 0.6),
                     rotation=90, fontsize=7, va="top")
     finish(fig, ax, "interlock.png", "interlock state", "interlock timeline (lines: events)")
     return {"out": str(out), "files": files, "samples": int(len(t)), "events": len(rec["events"]),

@@ -10,8 +10,8 @@ was accepted, so the loop never overwrites a record that is still queued or bein
 Loop faults and the final stop go on the reliable events channel from here. Interlock transitions:
 if the service has an event log (``service.events``, controller/events.py) the tap registers
 ``event_sink`` with ``add_sink`` and forwards the log's records (transition, ack, stop, start) as they
-reach disk; otherwise it emits its own ``interlock`` events on every state/reason change. The status queryable answers with
-``status()`` (computed on a Zenoh thread, never the loop's).
+reach disk; otherwise it emits its own ``interlock`` events on every state/reason change. The status
+queryable answers with ``status()`` (computed on a Zenoh thread, never the loop's).
 
 ``with_publish(components, tap)`` gives a components object whose phases are the original bound methods
 (instance attributes: zero extra calls per phase) plus ``publish``; the runtime calls ``publish`` only

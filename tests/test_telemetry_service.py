@@ -108,9 +108,11 @@ def test_with_no_subscriber_the_demo_publishes_everything_and_a_slow_subscriber_
         client.close()
     assert slowed["demo"]["stop_reason"] == "max_cycles" and slowed["demo"]["cycles"] == 1500
     p99_alone, p99_slow = alone["loop"]["step_p99_us"], slowed["loop"]["step_p99_us"]
-    # generous: the machine is shared; a loop blocked by the subscriber would show tens of ms
+    print(f"step p99 without / with a slow subscriber: {p99_alone:.0f} / {p99_slow:.0f} us; subscriber got "
+          f"{len(seen)} of {slowed['demo']['telemetry']['published']} published")
+    # generous: the machine is shared (single stalls of 100+ ms happen without any subscriber, so no
+    # assertion on the maximum); a loop held up by the subscriber would move the p99 by tens of ms
     assert p99_slow <= 2.0 * p99_alone + 2000.0, (p99_alone, p99_slow)
-    assert slowed["loop"]["step_max_us"] < 40_000, slowed["loop"]
     assert len(seen) < slowed["demo"]["telemetry"]["published"] / 2, "the subscriber was not actually slow"
 
 

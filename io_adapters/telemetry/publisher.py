@@ -132,7 +132,8 @@ class TelemetryPublisher:
 
     def status(self) -> dict[str, Any]:
         st: dict[str, Any] = {"schema": STATUS_SCHEMA, "site": self.site, "unit": self.unit,
-                              "state_format": STATE_FORMAT_TAG, "state_schema": STATE_SCHEMA, "event_schema": EVENT_SCHEMA,
+                              "state_format": STATE_FORMAT_TAG, "state_schema": STATE_SCHEMA,
+                              "event_schema": EVENT_SCHEMA,
                               "decimate": self.decimate, "counters": self.counters()}
         if self._status_fn is not None:
             st["app"] = dict(self._status_fn())
