@@ -8,9 +8,10 @@ was accepted, so the loop never overwrites a record that is still queued or bein
 ``capacity`` queued + 1 in the encoder).
 
 Loop faults and the final stop go on the reliable events channel from here. Interlock transitions:
-if the service has an event log (``service.events``, controller/events.py) the tap registers
-``event_sink`` with ``add_sink`` and forwards the log's records (transition, ack, stop, start) as they
-reach disk; otherwise it emits its own ``interlock`` events on every state/reason change. The status
+if the service has an event log (``service.events``, controller/events.py) its owner registers
+``tap.event_sink`` with ``EventLog.add_sink`` (controller/runner.py does) and the log's records
+(transition, ack, stop, start) are forwarded as they reach disk; the tap then emits no transitions of
+its own. Without an event log it emits ``interlock`` events on every state/reason change. The status
 queryable answers with ``status()`` (computed on a Zenoh thread, never the loop's).
 
 ``with_publish(components, tap)`` gives a components object whose phases are the original bound methods
@@ -130,11 +131,10 @@ class TelemetryTap:
         self.closed = False
         publisher._status_fn = self.status
         # an interlock event log (controller/events.py) attached to the service is the authority for
-        # transitions/acks/stop: forward its records and do not emit our own "interlock" events
+        # transitions/acks/stop: its owner registers event_sink (controller/runner.py does), and the tap
+        # does not emit its own "interlock" events (they would be duplicates)
         log = getattr(service, "events", None)
         self.event_log_connected = log is not None and callable(getattr(log, "add_sink", None))
-        if self.event_log_connected:
-            log.add_sink(self.event_sink)
 
     def bind(self, loop) -> None:
         """Give the tap the loop (status: lifecycle, timing; stop hook closes the publisher)."""
@@ -257,7 +257,10 @@ class TelemetryTap:
         if self.closed:
             return
         self.closed = True
-        self._event("service_stopping", reason=str(self.loop.stop_reason if self.loop is not None else ""))
+        loop = self.loop   # a stop hook runs before the loop records its stop_reason: report what is known
+        self._event("service_stopping", lifecycle=str(loop.state) if loop is not None else "UNBOUND",
+                    stop_requested=bool(loop is not None and loop.stop_requested),
+                    loop_faults=loop.faults if loop is not None else 0)
         self.publisher.close()
 
 

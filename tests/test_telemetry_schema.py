@@ -179,7 +179,8 @@ def test_an_attached_event_log_feeds_the_events_channel_instead_of_the_taps_own_
     pub = _FakePublisher()
     svc = Svc()
     tap = TelemetryTap(pub, svc)
-    assert tap.event_log_connected and svc.events.sinks == [tap.event_sink]
+    assert tap.event_log_connected and svc.events.sinks == []   # the log's owner registers the sink
+    svc.events.add_sink(tap.event_sink)
     tap.publish(CycleSample())
     assert pub.events == []           # the log, not the tap, reports transitions
     svc.events.sinks[0]({"seq": 1, "t": 0.5, "kind": "transition", "state": "FAULT", "reason": "startup"})
