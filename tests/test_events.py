@@ -125,3 +125,41 @@ def test_hoistctl_events_filters_by_state_reason_and_time(tmp_path, capsys):
     assert "--state 'BAD': allowed OK, WARN, TRIP, FAULT" in capsys.readouterr().err
     with pytest.raises(ValueError, match="ISO 8601"):
         parse_since("yesterday")
+
+
+def test_hoistctl_ack_reaches_a_running_service_and_is_refused_while_the_cause_persists(tmp_path):
+    """`hoistctl run` without a plant on its bus stays in the start-up FAULT (inputs never received):
+    the acknowledgement is served by the loop, refused and logged; SIGTERM then logs the stop."""
+    import socket
+
+    log = tmp_path / "events.jsonl"
+    text = (ROOT / "config" / "hoist.toml").read_text()
+    text = text.replace("rt_priority    = { value = 45,", "rt_priority    = { value = 0,")
+    text = text.replace("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,")
+    text = text.replace('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",')
+    text = text.replace('enabled   = { value = true, unit = "-", source = "issue 6', 'enabled   = { value = false, unit = "-", source = "issue 6')
+    cfg = tmp_path / "svc.toml"
+    cfg.write_text(text)
+    sock_path = str(tmp_path / "notify.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(sock_path)
+    rx.settimeout(120.0)
+    env = dict(os.environ, NOTIFY_SOCKET=sock_path, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config", str(cfg)], cwd=ROOT, env=env,
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        while b"READY=1" not in rx.recv(4096):   # the SIGUSR1 handler is installed before READY
+            pass
+        r = subprocess.run([sys.executable, "-m", "controller.cli", "ack", "--config", str(cfg), "--pid", str(p.pid),
+                            "--wait", "60"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+        assert r.returncode == 3, r.stderr           # refused
+        assert "ack refused" in r.stdout and "startup" in r.stdout
+        p.send_signal(signal.SIGTERM)
+        p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        rx.close()
+    assert p.returncode == 0
+    kinds = [(x["kind"], x["ack"]) for x in read_events(log)]
+    assert kinds[0] == ("start", None) and ("ack", "refused") in kinds and kinds[-1] == ("stop", None)
