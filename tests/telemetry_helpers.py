@@ -22,11 +22,17 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
-def write_config(tmp_path: Path, port: int, name: str = "hoist.toml") -> Path:
-    """Copy of config/hoist.toml whose [telemetry] listens on tcp/127.0.0.1:<port>."""
+def write_config(tmp_path: Path, port: int, name: str = "hoist.toml", event_log: bool = False) -> Path:
+    """Copy of config/hoist.toml whose [telemetry] listens on tcp/127.0.0.1:<port> (and, with
+    ``event_log``, whose event log is written under tmp_path)."""
     text = DEFAULT_CONFIG_PATH.read_text()
     assert text.count(DEFAULT_LISTEN) == 1, "config/hoist.toml: [telemetry] listen default changed"
     text = text.replace(DEFAULT_LISTEN, f'["tcp/127.0.0.1:{port}"]')
+    if event_log:
+        import re
+
+        text, n = re.subn(r'(\nlog_path\s*=\s*\{\s*value\s*=\s*)"[^"]*"', rf'\1"{tmp_path / "events.jsonl"}"', text)
+        assert n == 1, "config/hoist.toml: [events] log_path not found"
     p = tmp_path / name
     p.write_text(text)
     return p

@@ -239,3 +239,34 @@ def test_demo_keeps_running_without_telemetry_when_the_port_is_taken(tmp_path):
     assert "telemetry disabled" in err and f"127.0.0.1:{port}" in err
     doc = json.loads(out.strip().splitlines()[-1])
     assert doc["demo"]["telemetry"] is None and doc["demo"]["cycles"] == 500
+
+
+def test_hoistctl_run_forwards_its_event_log_to_the_events_channel_and_withdraws_liveliness_on_sigterm(tmp_path):
+    port = free_port()
+    cfgp = write_config(tmp_path, port, event_log=True)
+    states: queue.Queue = queue.Queue()
+    events: queue.Queue = queue.Queue()
+    alive: queue.Queue = queue.Queue()
+    client = TelemetryClient(client_cfg(port), SITE, UNIT, on_state=lambda st, d, rx: states.put(st),
+                             on_event=lambda ev, d, rx: events.put(ev), on_alive=lambda a, rx: alive.put(a))
+    proc = hoistctl("run", "--config", str(cfgp))
+    try:
+        assert alive.get(timeout=TIMEOUT) is True
+        st = states.get(timeout=TIMEOUT)            # the loop runs (no plant on the bus: inputs stale)
+        assert st["interlock_state"] == 3
+        proc.send_signal(signal.SIGUSR1)            # operator acknowledgement -> an "ack" record in the log
+        while True:
+            ev = events.get(timeout=TIMEOUT)
+            if ev["kind"] == "ack":
+                break
+        assert "log_seq" in ev and ev["ack"] in ("accepted", "refused")   # forwarded from the event log
+        proc.send_signal(signal.SIGTERM)
+        assert alive.get(timeout=TIMEOUT) is False
+        out, err = proc.communicate(timeout=TIMEOUT)
+    finally:
+        client.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 0, err
+    log = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
+    assert any(r["kind"] == "ack" and r["seq"] == ev["log_seq"] for r in log)
