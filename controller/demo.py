@@ -64,6 +64,16 @@ class DemoComponents(LoopComponents):
     def failsafe(self) -> None:
         self.service.failsafe()
 
+    # lifecycle callbacks are the service's (estimator/health reset, start/stop events, internal faults)
+    def on_activate(self):
+        return self.service.on_activate()
+
+    def on_deactivate(self):
+        return self.service.on_deactivate()
+
+    def on_error(self):
+        return self.service.on_error()
+
 
 @dataclass
 class Demo:

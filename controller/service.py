@@ -110,6 +110,7 @@ class HoistService(LoopComponents):
         self.faults = 0
         self.stepped = False
         self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
+        self._phase_last = PHASE_IDLE
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
         self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
         self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
@@ -186,6 +187,11 @@ class HoistService(LoopComponents):
         run_step = fault == R_NONE and fresh and il.state != FAULT
         model_fault = R_NONE
         if run_step:
+            if m.phase == PHASE_IDLE and self._phase_last != PHASE_IDLE:
+                # a new trip: the PLC reports the conveyance at rest at a station (IDLE after the previous
+                # trip's phases); the rope state is quasi-static again, so the estimator restarts from its
+                # static prior at the measured length instead of carrying the old trip's transient
+                self._stepped_last = False
             if not self._stepped_last:
                 self.ws.reset()
                 out[S_IP1], out[S_IP2] = ip1, ip2
@@ -215,6 +221,7 @@ class HoistService(LoopComponents):
         else:
             self.health.set_prediction(math.nan, math.nan)
         self.stepped = self._stepped_last = run_step
+        self._phase_last = m.phase
         if not fresh:
             self._eta_f_init = True   # restart the filter when the inputs come back
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,

@@ -17,8 +17,10 @@ dropped), RSS growth. Not RT-safe (set-up and reporting); the loop itself is the
 from __future__ import annotations
 
 import os
+import tempfile
 import threading
 import time
+from pathlib import Path
 
 import numpy as np
 
@@ -27,6 +29,8 @@ from plant_sim.config import Config
 from plant_sim.indices import performance_indices
 
 from .demo import DemoComponents, build_demo
+from .events import EventLog
+from .interlock import REASON_NAMES
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 
@@ -84,7 +88,7 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
-             progress=None, warn=None) -> dict:
+             progress=None, warn=None, events_dir=None) -> dict:
     """Run the soak for `minutes` of wall time; returns the report dict (see module docstring)."""
     if not minutes > 0:
         raise ValueError(f"minutes = {minutes}: must be > 0")
@@ -99,11 +103,24 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     samples: list[dict] = []
     done = threading.Event()
 
+    # the service's own event log (fsync per event, as deployed) also soaks; a sink counts transitions
+    log_dir = Path(events_dir) if events_dir is not None else Path(tempfile.mkdtemp(prefix="hoist-soak-"))
+    events = EventLog(log_dir / "events.jsonl", config_hash=cfg.hash).start()
+    by_reason: dict[str, int] = {}
+
+    def count(rec: dict) -> None:
+        if rec.get("kind") == "transition":
+            key = f"{rec.get('state')}/{rec.get('reason')}"
+            by_reason[key] = by_reason.get(key, 0) + 1
+
+    events.add_sink(count)
+    service.events = events
+
     def sample() -> None:
         il = service.interlock
         samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
-                        "trips": comp.trips_started, "interlock": il.name})
+                        "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
         rec = comp.take_finished_trip()
         if rec is not None:
             comp.trip_results.append({"trip": len(comp.trip_results) + 1, **_trip_indices(rec, plant)})
@@ -120,6 +137,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         while True:
             elapsed = time.monotonic() - t_start
             if elapsed >= duration:
+                sample()              # the state the run ended in, before the orderly stop
+                service.note_stop()   # the stop is recorded as in deployment (event log: stop, R_SHUTDOWN)
                 loop.request_stop()
                 return
             if done.wait(min(next_sample, duration) - elapsed):
@@ -139,7 +158,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         done.set()
         th.join(timeout=5.0)
         demo.close()
-    sample()
+        events.close()
+    final = samples[-1] if samples else {"interlock": service.interlock.name, "reason": "none"}
     snap = loop.stats_snapshot()
     rss = [s["rss_kb"] for s in samples]
     # growth after warm-up: the first sample holds start-up allocations; compare the second and the last
@@ -156,8 +176,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                  "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
                  "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")},
-        "interlock": {"state": service.interlock.name, "transitions": trans},
+        "interlock": {"state": final["interlock"], "reason": final["reason"], "transitions": trans,
+                      "by_reason": dict(by_reason), "after_stop": f"{service.interlock.name}/"
+                                                                  f"{REASON_NAMES[service.interlock.reason]}"},
         "io": demo.io.stats(),
+        "events": events.stats(),
         "telemetry": None if tap is None else tap.publisher.counters(),
         "samples": samples,
         "config_hash": cfg.hash,

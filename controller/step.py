@@ -159,11 +159,13 @@ class StepWorkspace:
             view[...] = init[name]
             setattr(self, name, view)
         self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
+        self._P0 = initial_covariance(N)  # kept so reset() (also called from the loop) does not allocate
 
     def reset(self) -> None:
-        """Forget the estimate and the previous commands (start-up, re-activation). Not RT-safe."""
+        """Forget the estimate and the previous commands (start-up, re-activation, a new trip, after a
+        FAULT). RT-safe (copies into the preallocated arena)."""
         self.xo[:] = 0.0
-        self.Po[:] = initial_covariance(self.b.N)
+        self.Po[:] = self._P0
         self.out[:] = 0.0
         self.out[S_V1] = self.out[S_V2] = self.plant.mrd.v_floor_mm_s
 

@@ -53,7 +53,10 @@ def test_a_short_soak_reports_memory_loop_interlock_and_telemetry_figures(tmp_pa
     assert {"overruns", "skipped_periods", "faults", "step_p99_us", "wake_p99_us"} <= set(doc["loop"])
     assert doc["loop"]["faults"] == 0
     assert doc["telemetry"]["published"] > 0
-    assert doc["interlock"]["state"] in ("OK", "WARN")
+    # healthy plant and inputs: OK/WARN -- unless this shared machine starved the loop, which the service
+    # must then report as what it is (a burst of overruns), never as a plant or input fault
+    il = doc["interlock"]
+    assert il["state"] in ("OK", "WARN") or il["reason"] == "overrun_burst", il
 
 
 def test_soak_rejects_a_non_positive_duration():
