@@ -115,6 +115,9 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
 
     events.add_sink(count)
     service.events = events
+    # as on a HIL bench: a FAULT whose cause has cleared re-arms (counted in by_reason), so one overrun
+    # burst on a loaded machine does not leave the rest of the soak in fail-safe
+    service.rearm_any_fault = True
 
     def sample() -> None:
         il = service.interlock
