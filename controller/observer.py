@@ -101,15 +101,65 @@ def observer_scratch(no: int) -> np.ndarray:
     return np.zeros((no, SCRATCH_COLS))
 
 
+# Small reductions use four independent partial sums: a single running sum is a chain of dependent
+# additions (~4 cycles each). They index the 2-D arrays directly instead of taking row/column views:
+# every view costs an atomic reference-count increment and decrement in numba's runtime, which profiled
+# at ~20% of the step when views were taken per row.
+
+@numba.njit(cache=True)
+def _rowvec(M, i, v):
+    """M[i, :] . v. RT-safe."""
+    n = v.shape[0]
+    s0 = s1 = s2 = s3 = 0.0
+    k = 0
+    while k + 4 <= n:
+        s0 += M[i, k] * v[k]
+        s1 += M[i, k + 1] * v[k + 1]
+        s2 += M[i, k + 2] * v[k + 2]
+        s3 += M[i, k + 3] * v[k + 3]
+        k += 4
+    while k < n:
+        s0 += M[i, k] * v[k]
+        k += 1
+    return (s0 + s1) + (s2 + s3)
+
+
+@numba.njit(cache=True)
+def _rowrow(A, i, B, j):
+    """A[i, :] . B[j, :]. RT-safe."""
+    n = A.shape[1]
+    s0 = s1 = s2 = s3 = 0.0
+    k = 0
+    while k + 4 <= n:
+        s0 += A[i, k] * B[j, k]
+        s1 += A[i, k + 1] * B[j, k + 1]
+        s2 += A[i, k + 2] * B[j, k + 2]
+        s3 += A[i, k + 3] * B[j, k + 3]
+        k += 4
+    while k < n:
+        s0 += A[i, k] * B[j, k]
+        k += 1
+    return (s0 + s1) + (s2 + s3)
+
+
 @numba.njit(cache=True)
 def _mm(A, B, C):
-    """C = A @ B (loops: deterministic timing for these small matrices, no BLAS threads). RT-safe."""
+    """C = A @ B for the thin products (a matrix times a column or two). RT-safe."""
+    n = A.shape[1]
     for i in range(A.shape[0]):
         for j in range(B.shape[1]):
-            acc = 0.0
-            for k in range(A.shape[1]):
-                acc += A[i, k] * B[k, j]
-            C[i, j] = acc
+            s0 = s1 = s2 = s3 = 0.0
+            k = 0
+            while k + 4 <= n:
+                s0 += A[i, k] * B[k, j]
+                s1 += A[i, k + 1] * B[k + 1, j]
+                s2 += A[i, k + 2] * B[k + 2, j]
+                s3 += A[i, k + 3] * B[k + 3, j]
+                k += 4
+            while k < n:
+                s0 += A[i, k] * B[k, j]
+                k += 1
+            C[i, j] = (s0 + s1) + (s2 + s3)
 
 
 @numba.njit(cache=True)
@@ -151,18 +201,14 @@ def _horner(A, W, n, m, c, out):
     if m > n:
         np.dot(A[n:m], W, out[n:m])
     for i in range(n):
-        orow = out[i]
-        wrow = W[n + i]
         for j in range(no):
-            orow[j] = wrow[j] * c
+            out[i, j] = W[n + i, j] * c
     for i in range(n, m):
-        orow = out[i]
         for j in range(no):
-            orow[j] *= c
+            out[i, j] *= c
     for i in range(m, no):
-        orow = out[i]
         for j in range(no):
-            orow[j] = 0.0
+            out[i, j] = 0.0
     for i in range(no):
         out[i, i] += 1.0
 
@@ -175,10 +221,9 @@ def _mm_blk(T, B, m, C):
     if m > 0:
         np.dot(T[:m], B, C[:m])
     for i in range(m, no):
-        crow = C[i]
         for j in range(no):
-            crow[j] = 0.0
-        crow[i] = 1.0
+            C[i, j] = 0.0
+        C[i, i] = 1.0
 
 
 @numba.njit(cache=True)
@@ -287,9 +332,7 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     innov = Sc[:nz, C_INNOV]
     # predict: x- = Phi x + Gam u ;  P- = Phi P Phi^T + Q
     for i in range(no):
-        acc = 0.0
-        for k in range(no):
-            acc += Phi[i, k] * x[k]
+        acc = _rowvec(Phi, i, x)
         for k in range(u.shape[0]):
             acc += Gam[i, k] * u[k]
         xp[i] = acc
@@ -313,16 +356,10 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     np.dot(Hm, W2.T, HP)
     for i in range(nz):
         for j in range(nz):
-            acc = 0.0
-            for k in range(no):
-                acc += Hm[i, k] * HP[j, k]
-            S[i, j] = acc + Rm[i, j]
+            S[i, j] = _rowrow(Hm, i, HP, j) + Rm[i, j]
     _invert(S, Scopy, Sinv)
     for i in range(nz):
-        acc = z[i]
-        for k in range(no):
-            acc -= Hm[i, k] * xp[k]
-        innov[i] = acc
+        innov[i] = z[i] - _rowvec(Hm, i, xp)
     nis = 0.0
     for i in range(nz):
         for j in range(nz):
