@@ -58,6 +58,7 @@ class Rig(DemoComponents):
         self.integrity = ConfigIntegrity(cfg, svc.interlock, svc.health, cfg["interlock"]["config_check_period_s"])
         self._actions: dict[int, list] = {}
         self._chunk_end = 0
+        self._activated = False
         self.trace: list[tuple[int, int, int]] = []   # (cycle, state, reason) after each update
         self.loop.configure()
         self.loop.activate()
@@ -87,6 +88,19 @@ class Rig(DemoComponents):
         if self.k >= self._chunk_end and not self.service._stop_requested:
             return   # end of a harness chunk (see run)
         self.service.failsafe()
+
+    # lifecycle: the first activation and a requested stop are the service's; the chunk pauses are not
+    def on_activate(self):
+        if self._activated:
+            return True
+        self._activated = True
+        return self.service.on_activate()
+
+    def on_deactivate(self):
+        return self.service.on_deactivate() if self.service._stop_requested else True
+
+    def on_error(self):
+        return self.service.on_error()
 
     def plc(self) -> dict:
         return self.node.rx.interlock(self.node.t)
