@@ -76,41 +76,77 @@ _SEGMENTS = (("meas", False), ("pp", False), ("G", True), ("H", True), ("K0", Fa
 _ALIGN = 8  # segment offsets in doubles: 64-byte aligned rows for the vector units and BLAS
 
 
-@numba.njit(cache=True)
-def _seg1(arena, lay, k):
-    """1-D view of segment k of the arena (no allocation). RT-safe."""
-    o = lay[k, 0]
-    return arena[o:o + lay[k, 1]]
-
-
-@numba.njit(cache=True)
-def _seg2(arena, lay, k):
-    """2-D C-contiguous view of segment k of the arena (no allocation). RT-safe."""
-    o = lay[k, 0]
-    r = lay[k, 1]
-    c = lay[k, 2]
-    return arena[o:o + r * c].reshape((r, c))
-
-
-@numba.njit(cache=True)
+@numba.njit(cache=True, _nrt=False)
 def fused_step_arena(arena, lay, nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot):
     """`fused_step` on the views of one workspace arena: the whole step crosses from Python into
     compiled code once with 12 arguments instead of 31 (argument unboxing was ~3 us of the step).
-    RT-safe."""
-    meas = _seg1(arena, lay, G_MEAS)
+    Compiled without numba's reference-counting runtime (`_nrt=False`): nothing in the step allocates,
+    which this proves at compile time (an allocation would not compile), and the views carry no
+    reference counts, so the atomic increments/decrements of every view (~1.5-2 us of the step,
+    measured) and the per-call handles of the unboxed arrays disappear. RT-safe."""
+    # views of the arena, written out here: without the runtime a function may not return a view
+    o = lay[G_MEAS, 0]
+    meas = arena[o:o + lay[G_MEAS, 1]]
+    o = lay[G_PP, 0]
+    pp = arena[o:o + lay[G_PP, 1]]
+    o = lay[G_G, 0]
+    g = arena[o:o + lay[G_G, 1] * lay[G_G, 2]].reshape((lay[G_G, 1], lay[G_G, 2]))
+    o = lay[G_H, 0]
+    h = arena[o:o + lay[G_H, 1] * lay[G_H, 2]].reshape((lay[G_H, 1], lay[G_H, 2]))
+    o = lay[G_K0, 0]
+    k0 = arena[o:o + lay[G_K0, 1]]
+    o = lay[G_P, 0]
+    pvec = arena[o:o + lay[G_P, 1]]
+    o = lay[G_R, 0]
+    r = arena[o:o + lay[G_R, 1]]
+    o = lay[G_PHI1, 0]
+    phi1 = arena[o:o + lay[G_PHI1, 1]]
+    o = lay[G_MRDP, 0]
+    mrdp = arena[o:o + lay[G_MRDP, 1]]
+    o = lay[G_CP, 0]
+    cp = arena[o:o + lay[G_CP, 1]]
+    o = lay[G_DRV, 0]
+    drv = arena[o:o + lay[G_DRV, 1]]
+    o = lay[G_XO, 0]
+    xo = arena[o:o + lay[G_XO, 1]]
+    o = lay[G_PO, 0]
+    po = arena[o:o + lay[G_PO, 1] * lay[G_PO, 2]].reshape((lay[G_PO, 1], lay[G_PO, 2]))
+    o = lay[G_A, 0]
+    a = arena[o:o + lay[G_A, 1] * lay[G_A, 2]].reshape((lay[G_A, 1], lay[G_A, 2]))
+    o = lay[G_BU, 0]
+    bu = arena[o:o + lay[G_BU, 1] * lay[G_BU, 2]].reshape((lay[G_BU, 1], lay[G_BU, 2]))
+    o = lay[G_PHI, 0]
+    phi = arena[o:o + lay[G_PHI, 1] * lay[G_PHI, 2]].reshape((lay[G_PHI, 1], lay[G_PHI, 2]))
+    o = lay[G_GAM, 0]
+    gam = arena[o:o + lay[G_GAM, 1] * lay[G_GAM, 2]].reshape((lay[G_GAM, 1], lay[G_GAM, 2]))
+    o = lay[G_HM, 0]
+    hm = arena[o:o + lay[G_HM, 1] * lay[G_HM, 2]].reshape((lay[G_HM, 1], lay[G_HM, 2]))
+    o = lay[G_QK, 0]
+    qk = arena[o:o + lay[G_QK, 1] * lay[G_QK, 2]].reshape((lay[G_QK, 1], lay[G_QK, 2]))
+    o = lay[G_RM, 0]
+    rm = arena[o:o + lay[G_RM, 1] * lay[G_RM, 2]].reshape((lay[G_RM, 1], lay[G_RM, 2]))
+    o = lay[G_W1, 0]
+    w1 = arena[o:o + lay[G_W1, 1] * lay[G_W1, 2]].reshape((lay[G_W1, 1], lay[G_W1, 2]))
+    o = lay[G_W2, 0]
+    w2 = arena[o:o + lay[G_W2, 1] * lay[G_W2, 2]].reshape((lay[G_W2, 1], lay[G_W2, 2]))
+    o = lay[G_SC, 0]
+    sc = arena[o:o + lay[G_SC, 1] * lay[G_SC, 2]].reshape((lay[G_SC, 1], lay[G_SC, 2]))
+    o = lay[G_U, 0]
+    u = arena[o:o + lay[G_U, 1]]
+    o = lay[G_Z, 0]
+    z = arena[o:o + lay[G_Z, 1]]
+    o = lay[G_OUT, 0]
+    out = arena[o:o + lay[G_OUT, 1]]
+    o = lay[G_HP, 0]
+    hp = arena[o:o + lay[G_HP, 1]]
     meas[0] = T1
     meas[1] = T2
     meas[2] = xm1
     meas[3] = xm2
     meas[4] = I1
     meas[5] = I2
-    fused_step(meas, l, v, vdot, _seg1(arena, lay, G_HP)[0], nsub, _seg1(arena, lay, G_PP), _seg2(arena, lay, G_G),
-               _seg2(arena, lay, G_H), _seg1(arena, lay, G_K0), _seg1(arena, lay, G_P), _seg1(arena, lay, G_R),
-               _seg1(arena, lay, G_PHI1), _seg1(arena, lay, G_MRDP), _seg1(arena, lay, G_CP),
-               _seg1(arena, lay, G_DRV), _seg1(arena, lay, G_XO), _seg2(arena, lay, G_PO), _seg2(arena, lay, G_A),
-               _seg2(arena, lay, G_BU), _seg2(arena, lay, G_PHI), _seg2(arena, lay, G_GAM), _seg2(arena, lay, G_HM),
-               _seg2(arena, lay, G_QK), _seg2(arena, lay, G_RM), _seg2(arena, lay, G_W1), _seg2(arena, lay, G_W2),
-               _seg2(arena, lay, G_SC), _seg1(arena, lay, G_U), _seg1(arena, lay, G_Z), _seg1(arena, lay, G_OUT))
+    fused_step(meas, l, v, vdot, hp[0], nsub, pp, g, h, k0, pvec, r, phi1, mrdp, cp, drv, xo, po, a, bu, phi, gam, hm, qk,
+               rm, w1, w2, sc, u, z, out)
 
 
 class StepWorkspace:

@@ -159,7 +159,7 @@ print(json.dumps({"compiled": (b - a) - (a - a0), "python": c - b}))
 """
 
 
-def test_the_compiled_step_allocates_nothing_and_the_python_entry_only_its_two_array_handles():
+def test_the_step_allocates_nothing_neither_compiled_nor_through_its_python_entry():
     import json
     import os
     import subprocess
@@ -173,5 +173,6 @@ def test_the_compiled_step_allocates_nothing_and_the_python_entry_only_its_two_a
     assert r.returncode == 0, r.stderr
     counts = json.loads(r.stdout.strip().splitlines()[-1])
     assert counts["compiled"] == 0
-    # unboxing an ndarray argument creates one NRT handle: arena and layout, nothing else per step
-    assert counts["python"] <= 2 * 200
+    # the entry is compiled without the reference-counting runtime: unboxing its two arrays creates no
+    # handles either
+    assert counts["python"] == 0
