@@ -57,6 +57,9 @@ def main(argv=None) -> int:
         text = re.sub(r'^rt_priority    = \{ value = \d+,', "rt_priority    = { value = 0,", text, count=1, flags=re.M)
     with tempfile.TemporaryDirectory(prefix="bench-can-") as tmp:
         cfg = Path(tmp) / "bench.toml"
+        # the service's event log stays in the temporary directory (not the deployment's StateDirectory)
+        text = re.sub(r'^log_path(\s*)= \{ value = "[^"]*"', lambda m: f'log_path{m.group(1)}= {{ value = "{tmp}/events.jsonl"',
+                      text, count=1, flags=re.M)
         cfg.write_text(text)
         cmd = [sys.executable, "-m", "controller.hil", "--netns", "--config", str(cfg), "--latency", "--timeout", "900"]
         if a.seconds is not None:

@@ -140,9 +140,10 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
         seen = b""
         while b"READY=1" not in seen:
             left = deadline - time.monotonic()
-            if left <= 0 or svc.poll() is not None:
-                raise RuntimeError(f"service not ready after {ready_timeout_s:g} s (exit {svc.poll()}): "
-                                   f"{_tail(svc)}")
+            if svc.poll() is not None:
+                raise RuntimeError(f"service exited before READY=1 (exit {svc.poll()}): {_tail(svc)}")
+            if left <= 0:
+                raise RuntimeError(f"service not ready after {ready_timeout_s:g} s: {_tail(svc)}")
             rx.settimeout(min(left, 1.0))
             try:
                 seen += rx.recv(4096) + b"\n"

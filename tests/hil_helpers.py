@@ -26,6 +26,10 @@ def hil_config(tmp_path: Path, interface: str, channel: str) -> Path:
     for pat, rep in subs:
         text, n = re.subn(pat, rep, text, count=1, flags=re.M)
         assert n == 1, f"config/hoist.toml: no line matching {pat!r}"
+    # the service's event log goes to the test's directory, not the deployment's /var/lib/hoistctl (which
+    # is also read-only in the VM)
+    text = re.sub(r'^log_path(\s*)= \{ value = "[^"]*"', lambda m: f'log_path{m.group(1)}= {{ value = "{tmp_path}/events.jsonl"',
+                  text, count=1, flags=re.M)
     p = tmp_path / f"hil-{interface}.toml"
     p.write_text(text)
     return p
