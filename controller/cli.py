@@ -396,7 +396,9 @@ def cmd_soak(args) -> int:
             print(f"t {smp['t_s']:8.1f} s  RSS {smp['rss_kb'] / 1024:7.1f} MiB  cycles {smp['cycles']:9d}  "
                   f"overruns {smp['overruns']:6d}  trips {smp['trips']:4d}  {smp['interlock']}", flush=True)
 
-    doc = run_soak(cfg, args.minutes, rest_s=args.rest, sample_s=args.sample, telemetry=not args.no_telemetry,
+    if not (args.rest >= 0 and args.idle >= 0):
+        return _fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
+    doc = run_soak(cfg, args.minutes, rest_s=args.rest, idle_s=args.idle, sample_s=args.sample, telemetry=not args.no_telemetry,
                    progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -587,7 +589,8 @@ def build_parser() -> argparse.ArgumentParser:
     common(sk)
     disturbance(sk)
     sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
-    sk.add_argument("--rest", type=float, default=5.0, help="rest at the top between trips [s] (default 5)")
+    sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
+    sk.add_argument("--idle", type=float, default=5.0, help="rest at the loading station before a trip [s] (default 5)")
     sk.add_argument("--sample", type=float, default=10.0, help="sampling period of RSS and counters [s] (default 10)")
     sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
     sk.add_argument("--out", default=None, help="also write the JSON report to this file")

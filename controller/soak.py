@@ -3,9 +3,9 @@
 What a soak must show before a release: memory does not grow, the loop keeps its period, nothing faults
 that should not, and telemetry keeps up. The composition is the demo's (service + CanPlantNode over an
 in-process python-can `virtual` bus + Zenoh publisher on the configured loopback endpoint), run for
-back-to-back hoisting trips: when a trip has ended and the conveyance has rested `rest_s` at the top,
-the simulated plant starts the next trip from the loading station (node.reset(): the plant is back at
-rest at l0; the PLC reports IDLE, then ACCELERATION). The service is never restarted or reset by the
+back-to-back hoisting trips: when a trip has ended and the conveyance has rested `rest_s` at the top
+(PLC phase STOPPED), the simulated plant is back at the loading station (node.new_trip(): at rest at l0,
+drivers and bus untouched), rests `idle_s` there (IDLE) and starts the next trip. The service is never restarted or reset by the
 harness; it sees what it would see on a hoist (see HoistService: a new trip re-initialises the
 estimator at the IDLE that follows a STOPPED).
 
@@ -42,38 +42,38 @@ def rss_kb() -> int:
 
 
 class SoakComponents(DemoComponents):
-    """DemoComponents over repeated trips; keeps one trip of the true plant series for its indices."""
+    """DemoComponents over repeated trips; keeps one trip of the true plant series for its indices.
 
-    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int) -> None:
+    Trip sequence: the trip (``trip_cycles`` periods), the rest at the top (``rest_cycles``, PLC phase
+    STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
+    ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. RT-safe phases except the
+    once-per-trip copy of the record and the re-initialisation of the plant state."""
+
+    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
         super().__init__(service, node, period, trip_cycles + 1)
         self.trip_cycles = trip_cycles
-        self.cycle_len = trip_cycles + rest_cycles
-        self.j = 0              # cycle within the present trip (trip + rest)
+        self.rest_cycles = rest_cycles
+        self.idle_s = idle_cycles * period
         self.trips_started = 0
         self.trip_results: list[dict] = []
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
 
     def read(self) -> None:
         node = self.node
-        if self.j == 0:
-            if self.trips_started:
-                node.reset()     # next trip from the loading station
+        if self.k == 0:
             node.start()
-            self.trips_started += 1
+            self.trips_started = 1
         else:
             node.step()
-        if self.j <= self.trip_cycles:
-            self.rec[self.j] = node.sample
-            if self.j == self.trip_cycles:
+        j = int(round(node.trip_time / self.period))   # periods since the present trip started (< 0: idle)
+        if 0 <= j <= self.trip_cycles:
+            self.rec[j] = node.sample
+            if j == self.trip_cycles:
                 self._pending = self.rec.copy()  # once per trip (84 s); reduced by the sampler thread
+        elif j >= self.trip_cycles + self.rest_cycles:
+            node.new_trip(self.idle_s)   # the frames of this period are sent; the next ones are the new trip's
+            self.trips_started += 1
         self.service.read()
-
-    def write(self) -> None:
-        self.service.write()
-        self.k += 1
-        self.j += 1
-        if self.j == self.cycle_len:
-            self.j = 0
 
     def take_finished_trip(self):
         rec, self._pending = self._pending, None
@@ -88,17 +88,20 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
-             progress=None, warn=None, events_dir=None) -> dict:
+             progress=None, warn=None, events_dir=None, idle_s: float = 5.0) -> dict:
     """Run the soak for `minutes` of wall time; returns the report dict (see module docstring)."""
     if not minutes > 0:
         raise ValueError(f"minutes = {minutes}: must be > 0")
     if not rest_s >= 0:
         raise ValueError(f"rest_s = {rest_s}: must be >= 0")
+    if not idle_s >= 0:
+        raise ValueError(f"idle_s = {idle_s}: must be >= 0")
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
                       components=lambda service, node, plant: SoakComponents(
-                          service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period))))
+                          service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
+                          int(round(idle_s / period))))
     comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
     samples: list[dict] = []
     done = threading.Event()
@@ -172,7 +175,7 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     trans = service.interlock.transitions
     return {
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
-        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s,
+        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
                    "growth_after_warmup": rss[-1] - base},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],

@@ -131,6 +131,7 @@ class CanPlantNode:
         self._dpar = np.zeros(4)
         self._dpar[2:4] = p.mrd.v_floor_mm_s
         self._step = 0
+        self._trip_step0 = 0           # step index at which the present trip started (new_trip)
         self.t = 0.0
         self._e2e_latch = [False, False]
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
@@ -139,9 +140,30 @@ class CanPlantNode:
         self._rng = np.random.default_rng(self._noise_seed)
         self._measure()
 
+    @property
+    def trip_time(self) -> float:
+        """Time since the present trip started [s] (the profile's time; ``t`` is the node's bus time)."""
+        return (self._step - self._trip_step0) * self.dt
+
+    def new_trip(self, idle_s: float = 0.0) -> None:
+        """Start the next trip from the loading station: the ropes, suspension and conveyance back at the
+        quasi-static rest state at l0, at rest (PLC phase IDLE) for ``idle_s`` before the profile starts,
+        while the node's clock, the drivers (currents, commands, enable, setpoint freshness) and the bus
+        keep running -- on a hoist the drives and the bus do not restart between trips. ``idle_s`` is
+        rounded to the dt grid. Not RT-safe (allocates the initial state)."""
+        if not idle_s >= 0.0:
+            raise ValueError(f"idle_s = {idle_s!r}: must be >= 0 s")
+        p = self.plant
+        self.X[:] = p.initial_state()
+        self._dist[:] = 0.0
+        self._dpar[:2] = 0.0
+        self._dpar[2:4] = p.mrd.v_floor_mm_s
+        self._trip_step0 = self._step + int(round(idle_s / self.dt))
+        self._measure()
+
     def _measure(self) -> None:
         p, b = self.plant, self.plant.basis
-        gk.measure(self.t, self.X, p.pp, b.phi1, p.prof, p.dp, gk.DAMPER_MRD, self.applied, self._dpar, p.mrdp,
+        gk.measure(self.trip_time, self.X, p.pp, b.phi1, p.prof, p.dp, gk.DAMPER_MRD, self.applied, self._dpar, p.mrdp,
                    self._dist, self.sample)
 
     # ---- the three phases of a period ------------------------------------------------------------
@@ -193,7 +215,7 @@ class CanPlantNode:
         pp, G, H, K0, P, R, phi1, prof, dp, mrdp = p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.prof, p.dp, p.mrdp
         dt = self.dt
         tau, rmax, imax = self._tau, self._rmax, self._imax
-        gk.advance_mrd(X, self._step, n, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, applied, cmd, dpar, tau[0], tau[1],
+        gk.advance_mrd(X, self._step - self._trip_step0, n, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, applied, cmd, dpar, tau[0], tau[1],
                        rmax[0], rmax[1], imax, work, self._dist, sample)
         self._step += n
         self.t = self._step * dt
@@ -227,11 +249,11 @@ class CanPlantNode:
             v = tx.values[f]
             v["Displacement"] = x
             v["Status"] = st
-        s, sd, _, _, _, _ = profile_state(self.t, self.plant.prof)
+        s, sd, _, _, _, _ = profile_state(self.trip_time, self.plant.prof)
         v = tx.values["HOIST_Encoder"]
         v["Position"] = min(max(s, 0.0), S_MAX_M)
         v["Velocity"] = min(max(sd, -V_MAX_M_S), V_MAX_M_S)
-        v["Phase"] = hoisting_phase(self.t, self.plant.prof)
+        v["Phase"] = hoisting_phase(self.trip_time, self.plant.prof)
         for i, f in enumerate(("MRD1_Status", "MRD2_Status")):
             bits = self.driver_fault_bits[i] & 0xFF
             if not self.fresh[i]:

@@ -254,8 +254,8 @@ def _tensions_seen(cfg, n):
 def test_the_plant_measures_with_the_configured_sensor_noise_reproducibly_by_seed():
     cfg = load_config().with_overrides({"sensors.plant_noise": True, "sensors.seed": 7})
     seen, true = _tensions_seen(cfg, 400)
-    # the controller reads frames sent at the end of the previous period: compare with that sample
-    err = seen[1:] - true[:-1]
+    # each cycle the controller reads the frames the node sent with its present sample (before it steps)
+    err = seen - true
     se = cfg["sensors"]
     sigma_T = se["load_cell_noise_fs"] * se["load_cell_fs"]
     assert np.std(err[:, 0]) == pytest.approx(sigma_T, rel=0.15)

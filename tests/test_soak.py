@@ -5,9 +5,12 @@ import sys
 from pathlib import Path
 
 from controller.demo import build_demo
+from controller.service import PHASE_IDLE
 from controller.soak import SoakComponents, rss_kb
 from plant_sim import galerkin as gk
 from plant_sim.config import load_config
+
+from .telemetry_helpers import free_port, write_config
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -17,33 +20,48 @@ def test_rss_is_read_from_proc_and_is_plausible():
     assert 10_000 < kb < 20_000_000
 
 
-def test_soak_components_start_the_next_trip_from_rest_after_the_rest_period():
+def test_soak_components_run_the_next_trip_from_the_loading_station_after_rest_and_idle():
     cfg = load_config()
     period = 1.0 / cfg["service"]["control_rate_hz"]
-    trip, rest = 150, 50
+    trip, rest, idle = 150, 50, 20
+    seen = []
+
+    class Probe(SoakComponents):
+        def write(self):
+            super().write()
+            seen.append((self.node.trip_time, self.service.m.phase, self.node.enabled[0]))
+
     demo = build_demo(cfg, realtime=False, telemetry=False,
-                      components=lambda s, n, p: SoakComponents(s, n, period, trip, rest))
+                      components=lambda s, n, p: Probe(s, n, period, trip, rest, idle))
     try:
         demo.loop.configure()
         demo.loop.activate()
         comp = demo.comp
-        demo.loop.run(max_cycles=trip + rest + 10)
+        demo.loop.run(max_cycles=trip + rest + idle + 10)
         assert comp.trips_started == 2
         first = comp.take_finished_trip()
         assert first is not None and first.shape == (trip + 1, gk.N_REC)
         assert comp.take_finished_trip() is None          # handed over once
-        # the second trip restarted the plant: its time is again small, the first trip's ran to trip * period
         assert abs(first[-1, gk.R_T] - trip * period) < 1e-9
-        assert demo.node.t < 11 * period
+        # the node's bus clock ran on; the second trip's profile time restarted below zero (idle)
+        assert abs(demo.node.t - (trip + rest + idle + 9) * period) < 1e-9   # cycle 0 only transmits
+        assert abs(demo.node.trip_time - 9 * period) < 1e-9
+        # the service saw the loading-station rest as IDLE frames, and the drivers stayed enabled across
+        idle_phases = [ph for tt, ph, _ in seen if -idle * period < tt < 0]
+        assert idle_phases and set(idle_phases) == {PHASE_IDLE}
+        assert all(en for tt, _, en in seen[5:])
         assert demo.loop.faults == 0
+        assert demo.service.interlock.name in ("OK", "WARN")
     finally:
         demo.close()
 
 
 def test_a_short_soak_reports_memory_loop_interlock_and_telemetry_figures(tmp_path):
     out = tmp_path / "soak.json"
-    r = subprocess.run([sys.executable, "-m", "controller.cli", "soak", "--minutes", "0.1", "--sample", "2",
-                        "--out", str(out), "--json"], capture_output=True, text=True, cwd=ROOT, timeout=300)
+    cfg = write_config(tmp_path, free_port())   # a private loopback telemetry endpoint
+    r = subprocess.run([sys.executable, "-m", "controller.cli", "soak", "--config", str(cfg), "--minutes", "0.1",
+                        "--sample", "2", "--out", str(out), "--json"], capture_output=True, text=True, cwd=ROOT,
+                       timeout=300)
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)
     assert json.loads(out.read_text()) == doc
