@@ -23,7 +23,9 @@ steps reset at the start of a window. The two are interleaved per step so the ot
 this shared 2-core machine hits both alike. BLAS is limited to one thread (OPENBLAS_NUM_THREADS=1 unless
 set): the service runs one control thread, and with OpenBLAS's default thread pool the reference stalls
 for whole 4-8 ms scheduler slices when the second core is busy, which would inflate the ratio. GC is
-collected and disabled while timing (the service runs with gc frozen and disabled).
+collected and disabled while timing (the service runs with gc frozen and disabled). `--rt-priority P
+--cpu C` runs the timed loops under SCHED_FIFO pinned to one CPU, as the service runs (reported in "rt");
+without it, on a shared machine, p99 measures preemption by other processes as much as the code.
 """
 from __future__ import annotations
 
