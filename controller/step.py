@@ -12,7 +12,7 @@ from plant_sim.galerkin import P_T1S, P_T2S
 from plant_sim.mrd import amplitude_update, f_mrd
 
 from .observer import (build_model, discretize, initial_covariance, kf_step, measurement_matrix, noise_matrices,
-                       observer_scratch)
+                       observer_scratch, single_thread_blas)
 from .pipeline import K_I1C, K_I2C, N_CTRL, control_step
 
 # output row of the fused step: the pipeline row followed by these
@@ -76,15 +76,12 @@ _SEGMENTS = (("meas", False), ("pp", False), ("G", True), ("H", True), ("K0", Fa
 _ALIGN = 8  # segment offsets in doubles: 64-byte aligned rows for the vector units and BLAS
 
 
-@numba.njit(cache=True, _nrt=False)
+@numba.njit(cache=True)
 def fused_step_arena(arena, lay, nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot):
     """`fused_step` on the views of one workspace arena: the whole step crosses from Python into
-    compiled code once with 12 arguments instead of 31 (argument unboxing was ~3 us of the step).
-    Compiled without numba's reference-counting runtime (`_nrt=False`): nothing in the step allocates,
-    which this proves at compile time (an allocation would not compile), and the views carry no
-    reference counts, so the atomic increments/decrements of every view (~1.5-2 us of the step,
-    measured) and the per-call handles of the unboxed arrays disappear. RT-safe."""
-    # views of the arena, written out here: without the runtime a function may not return a view
+    compiled code once with 12 arguments instead of 31 (argument unboxing was ~3 us of the step, and
+    every unboxed array costs a runtime handle: 2 per step now instead of 31). RT-safe."""
+    # views of the arena (taken here rather than in a helper: fewer reference-count operations)
     o = lay[G_MEAS, 0]
     meas = arena[o:o + lay[G_MEAS, 1]]
     o = lay[G_PP, 0]
@@ -162,6 +159,8 @@ class StepWorkspace:
         N = b.N
         n = 2 * N + 1
         no = 2 * n + 6
+        # the step's BLAS products must never wake OpenBLAS worker threads (observer.single_thread_blas)
+        self.blas_threads = single_thread_blas()
         self.h = 1.0 / cfg["service"]["control_rate_hz"]
         self.nsub = int(cfg["observer"]["nsub"])
         s, o = cfg["sensors"], cfg["observer"]
