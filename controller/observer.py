@@ -337,23 +337,28 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
             acc += Gam[i, k] * u[k]
         xp[i] = acc
     # P- = Phi P Phi^T + Q. Rows >= md of Phi are identity rows (random-walk states): W1 = Phi P needs
-    # one product for the rows above md only; the two products are BLAS dgemm into the work arrays
+    # one product for the rows above md only; the two products are BLAS dgemm into the work arrays.
+    # Pm (free once W1 is formed) takes a contiguous copy of Phi^T: OpenBLAS's small-matrix kernel only
+    # serves non-transposed operands, a transposed one goes through its packing path (~2x the time)
     md = _static_tail_of_Phi(Phi)
     if md > 0:
         np.dot(Phi[:md], Pm, W1[:md])
     for i in range(md, no):
         for j in range(no):
             W1[i, j] = Pm[i, j]
-    np.dot(W1, Phi.T, W2)
+    for i in range(no):
+        for j in range(no):
+            Pm[i, j] = Phi[j, i]
+    np.dot(W1, Pm, W2)
     for i in range(no):
         for j in range(no):
             W2[i, j] += Q[i, j]
-    # update: S = H P- H^T + R,  K = P- H^T S^-1. The rows of W1 (free again) hold the transposed
-    # gain matrices contiguously so the two larger products can go to BLAS: HP = H P-^T (= (P- H^T)^T),
-    # KT = K^T
+    # update: S = H P- H^T + R,  K = P- H^T S^-1. W1 (free again) holds, contiguously, HP = H P-
+    # (= (P- H^T)^T, P- symmetric) in its first nz rows and K (n_o x nz) in the next nz * n_o elements, so
+    # the two larger products are non-transposed BLAS products
     HP = W1[:nz]
-    KT = W1[nz:2 * nz]
-    np.dot(Hm, W2.T, HP)
+    Kg = W1.reshape(no * no)[nz * no:2 * nz * no].reshape((no, nz))
+    np.dot(Hm, W2, HP)
     for i in range(nz):
         for j in range(nz):
             S[i, j] = _rowrow(Hm, i, HP, j) + Rm[i, j]
@@ -364,21 +369,21 @@ def kf_step(x, Pm, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     for i in range(nz):
         for j in range(nz):
             nis += innov[i] * Sinv[i, j] * innov[j]
-    for j in range(nz):
-        for i in range(no):
+    for i in range(no):
+        for j in range(nz):
             acc = 0.0
             for c in range(nz):
                 acc += HP[c, i] * Sinv[c, j]
-            KT[j, i] = acc
+            Kg[i, j] = acc
     for i in range(no):
         acc = xp[i]
         for j in range(nz):
-            acc += KT[j, i] * innov[j]
+            acc += Kg[i, j] * innov[j]
         x[i] = acc
     # covariance update P = P- - K (H P-)  (H P- = (P- H^T)^T since P- is symmetric), then symmetrised;
     # the cheaper standard form keeps the step inside the control budget, the symmetrisation and the
     # positive-definite R keep it well conditioned (tests compare it with filterpy's Joseph form)
-    np.dot(KT.T, HP, Pm)
+    np.dot(Kg, HP, Pm)
     for i in range(no):
         Pm[i, i] = W2[i, i] - Pm[i, i]
         for j in range(i + 1, no):
