@@ -468,9 +468,16 @@ def noise_matrices(N: int, pp: np.ndarray, sigma_T: float, sigma_x: float, q_acc
     return Qc, Rm
 
 
-def initial_covariance(N: int) -> np.ndarray:
-    """Initial covariance: quasi-static rest known to ~1 cm / 1 cm/s, disturbances and forces unknown."""
+def initial_covariance(N: int, moving: bool = False) -> np.ndarray:
+    """Initial covariance. At rest (start-up, a new trip): the quasi-static state known to ~1 cm / 1 cm/s,
+    head-sheave displacements to 10 cm, disturbances and forces unknown. ``moving`` (a restart during a
+    trip, e.g. after a FAULT was acknowledged): the rope state is a transient and the head-sheave
+    displacements carry the length-mismatch creep (metres), so modal states ~1 m / 1 m/s and head-sheave
+    displacements ~10 m; with the rest prior the innovations of such a restart are hundreds of standard
+    deviations and the NIS check faults again at once (measured: 2917 NIS faults in one cycle)."""
     n = 2 * N + 1
+    if moving:
+        return np.diag(np.concatenate([np.full(n, 1.0), np.full(n, 1.0), [1e2, 1e2, 1e8, 1e8, 1e8, 1e8]]))
     return np.diag(np.concatenate([np.full(n, 1e-4), np.full(n, 1e-4), [1e-2, 1e-2, 1e8, 1e8, 1e8, 1e8]]))
 
 

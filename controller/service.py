@@ -193,7 +193,9 @@ class HoistService(LoopComponents):
                 # static prior at the measured length instead of carrying the old trip's transient
                 self._stepped_last = False
             if not self._stepped_last:
-                self.ws.reset()
+                # restart of the estimator: from the rest prior at a station, from the wide prior of a
+                # running transient during a trip (observer.initial_covariance)
+                self.ws.reset(moving=not (m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED) or m.sdot != 0.0)
                 out[S_IP1], out[S_IP2] = ip1, ip2
                 out[K_I1C] = out[K_I2C] = self.I_fail
                 self.health.nis_f = 0.0

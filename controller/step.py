@@ -194,13 +194,15 @@ class StepWorkspace:
             view[...] = init[name]
             setattr(self, name, view)
         self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
-        self._P0 = initial_covariance(N)  # kept so reset() (also called from the loop) does not allocate
+        # kept so reset() (also called from the loop) does not allocate
+        self._P0 = initial_covariance(N)
+        self._P0_moving = initial_covariance(N, moving=True)
 
-    def reset(self) -> None:
+    def reset(self, moving: bool = False) -> None:
         """Forget the estimate and the previous commands (start-up, re-activation, a new trip, after a
         FAULT). RT-safe (copies into the preallocated arena)."""
         self.xo[:] = 0.0
-        self.Po[:] = self._P0
+        self.Po[:] = self._P0_moving if moving else self._P0
         self.out[:] = 0.0
         self.out[S_V1] = self.out[S_V2] = self.plant.mrd.v_floor_mm_s
 

@@ -170,3 +170,38 @@ def test_named_disturbance_sets_carry_the_calibrated_amplitudes_and_reject_unkno
     assert pf["disturbance"]["A_w"] == cfg["disturbance"]["A_w"]
     with pytest.raises(ConfigError, match="disturbance set 'nope': allowed config, paper-fit, paper-fit-all"):
         with_disturbance_set(cfg, "nope")
+
+
+@pytest.mark.parametrize("t_fault", [10.0, 21.0])
+def test_an_estimator_restart_during_the_trip_converges_without_observer_faults(t_fault):
+    """A FAULT during the trip (here latched by hand, as an overrun burst would) sends the service to the
+    fail-safe; once re-armed the estimator restarts mid-transient from the wide prior and the NIS check
+    stays quiet (with the rest prior it faulted again every few periods: 2917 times in one cycle)."""
+    from controller.demo import build_demo
+    from controller.interlock import R_INTERNAL, REASON_NAMES
+
+    cfg = load_config()
+    period = 1.0 / cfg["service"]["control_rate_hz"]
+    n = int(round((t_fault + 10.0) / period))
+    demo = build_demo(cfg, realtime=False, telemetry=False, nrec=n + 1)
+    svc, comp = demo.service, demo.comp
+    svc.rearm_any_fault = True   # as on a HIL bench: re-arm once the cause has cleared
+    seen = []
+    write = comp.write
+
+    def write_and_watch():
+        write()
+        if comp.k == int(round(t_fault / period)):
+            svc.interlock.latch_fault(R_INTERNAL)
+        seen.append(REASON_NAMES[svc.interlock.reason])
+
+    comp.write = write_and_watch
+    try:
+        demo.loop.configure()
+        demo.loop.activate()
+        demo.loop.run(max_cycles=n)
+    finally:
+        demo.close()
+    assert "internal" in seen
+    assert "observer_nis" not in seen
+    assert svc.interlock.name in ("OK", "WARN")
