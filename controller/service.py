@@ -111,6 +111,7 @@ class HoistService(LoopComponents):
         self.stepped = False
         self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
         self._phase_last = PHASE_IDLE
+        self._pred_valid = False    # the driver-current prediction follows the drivers (see update)
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
         self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
         self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
@@ -181,6 +182,10 @@ class HoistService(LoopComponents):
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
         if fresh:
             fault = self.health.check_inputs(m, self.loop_sample.overruns)
+        if fresh and not self._pred_valid:
+            # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
+            # drivers did not follow the predicted path: restart the prediction from the measured currents
+            out[S_IP1], out[S_IP2] = m.I1, m.I2
         ip1, ip2 = out[S_IP1], out[S_IP2]   # predicted driver currents for the previous command
         # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
         # estimator is considered invalid and restarts from its prior after the acknowledgement
@@ -222,6 +227,7 @@ class HoistService(LoopComponents):
             self.health.set_prediction(out[S_IP1], out[S_IP2])
         else:
             self.health.set_prediction(math.nan, math.nan)
+        self._pred_valid = fresh
         self.stepped = self._stepped_last = run_step
         self._phase_last = m.phase
         if not fresh:
