@@ -46,8 +46,10 @@ class SoakComponents(DemoComponents):
 
     Trip sequence: the trip (``trip_cycles`` periods), the rest at the top (``rest_cycles``, PLC phase
     STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
-    ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. RT-safe phases except the
-    once-per-trip copy of the record and the re-initialisation of the plant state."""
+    ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
+    buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
+    so the loop never copies or allocates it. RT-safe phases except the once-per-trip
+    re-initialisation of the plant state."""
 
     def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
         super().__init__(service, node, period, trip_cycles + 1)
@@ -57,6 +59,7 @@ class SoakComponents(DemoComponents):
         self.trips_started = 0
         self.trip_results: list[dict] = []
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
+        self._spare = np.zeros_like(self.rec)
 
     def read(self) -> None:
         node = self.node
@@ -69,7 +72,9 @@ class SoakComponents(DemoComponents):
         if 0 <= j <= self.trip_cycles:
             self.rec[j] = node.sample
             if j == self.trip_cycles:
-                self._pending = self.rec.copy()  # once per trip (84 s); reduced by the sampler thread
+                # hand the finished record over (the sampler reads it within one sample period; the next
+                # trip is at least a trip long) and record the next trip into the other buffer
+                self._pending, self.rec, self._spare = self.rec, self._spare, self.rec
         elif j >= self.trip_cycles + self.rest_cycles:
             node.new_trip(self.idle_s)   # the frames of this period are sent; the next ones are the new trip's
             self.trips_started += 1
