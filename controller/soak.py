@@ -48,8 +48,7 @@ class SoakComponents(DemoComponents):
     STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
     ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
     buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
-    so the loop never copies or allocates it. RT-safe phases except the once-per-trip
-    re-initialisation of the plant state."""
+    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state)."""
 
     def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
         super().__init__(service, node, period, trip_cycles + 1)

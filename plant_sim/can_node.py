@@ -120,7 +120,8 @@ class CanPlantNode:
     def reset(self) -> None:
         """Back to the quasi-static rest state at t = 0 with both coils at 0 A."""
         p = self.plant
-        self.X = p.initial_state()
+        self._X0 = p.initial_state()   # the rest state at l0, kept for new_trip
+        self.X = self._X0.copy()
         self._work = np.zeros((6, max(self.X.size, 9)))
         self._dist = np.zeros(9)
         self.sample = np.zeros(gk.N_REC)
@@ -150,14 +151,13 @@ class CanPlantNode:
         quasi-static rest state at l0, at rest (PLC phase IDLE) for ``idle_s`` before the profile starts,
         while the node's clock, the drivers (currents, commands, enable, setpoint freshness) and the bus
         keep running -- on a hoist the drives and the bus do not restart between trips. ``idle_s`` is
-        rounded to the dt grid. Not RT-safe (allocates the initial state)."""
+        rounded to the dt grid. RT-safe (copies the rest state kept by reset)."""
         if not idle_s >= 0.0:
             raise ValueError(f"idle_s = {idle_s!r}: must be >= 0 s")
-        p = self.plant
-        self.X[:] = p.initial_state()
+        self.X[:] = self._X0
         self._dist[:] = 0.0
         self._dpar[:2] = 0.0
-        self._dpar[2:4] = p.mrd.v_floor_mm_s
+        self._dpar[2:4] = self.plant.mrd.v_floor_mm_s
         self._trip_step0 = self._step + int(round(idle_s / self.dt))
         self._measure()
 
