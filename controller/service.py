@@ -31,6 +31,9 @@ from .runtime import LoopComponents
 from .step import S_IP1, S_IP2, S_NIS, StepWorkspace
 
 PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = range(5)
+# the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
+# 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
+MAX_SPAN_PERIODS = 10
 
 
 @dataclass
@@ -112,6 +115,8 @@ class HoistService(LoopComponents):
         self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
         self._phase_last = PHASE_IDLE
         self._pred_valid = False    # the driver-current prediction follows the drivers (see update)
+        self._t_update = math.nan   # clock time of the previous update (skipped periods, see update)
+        self.skips = 0              # updates that followed skipped periods (the estimator spanned them)
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
         self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
         self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
@@ -180,6 +185,17 @@ class HoistService(LoopComponents):
             self.eta_f += (eta - self.eta_f) * self.eta_alpha
         self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
+        # periods since the previous update: more than one when the loop skipped periods after an overrun
+        k = int(round((t - self._t_update) / self.period)) if t == t and self._t_update == self._t_update else 1
+        self._t_update = t
+        if k > 1:
+            self.skips += 1
+            # the stored prediction was for one period; the drivers have held the command for k: the
+            # tracking check and the prediction restart from the measured currents
+            self.health.set_prediction(math.nan, math.nan)
+            self._pred_valid = False
+            if k > MAX_SPAN_PERIODS:
+                self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
         if fresh:
             fault = self.health.check_inputs(m, self.loop_sample.overruns)
         if fresh and not self._pred_valid:
@@ -208,7 +224,14 @@ class HoistService(LoopComponents):
             v = -m.sdot
             # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
             vdot = -acc
-            self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
+            if 1 < k <= MAX_SPAN_PERIODS and self._stepped_last:
+                # the estimate is propagated over the real interval, not one period: a one-period
+                # prediction after a skip gave innovations of tens of sigma and observer_nis FAULTs
+                self.ws.set_interval(k)
+                self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
+                self.ws.set_interval(1)
+            else:
+                self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
             if not (math.isfinite(out[K_I1C]) and math.isfinite(out[K_I2C])):
                 fault = R_INTERNAL
             else:

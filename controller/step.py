@@ -21,10 +21,12 @@ N_STEP_OUT = N_CTRL + 11
 
 
 @numba.njit(cache=True)
-def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, drv, xo, Po, A, Bu, Phi, Gam, Hm, Qk,
-               Rm, W1, W2, Sc, u, z, out):
+def fused_step(meas, l, v, vdot, h, hc, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, drv, xo, Po, A, Bu, Phi, Gam, Hm,
+               Qk, Rm, W1, W2, Sc, u, z, out):
     """meas = [T1, T2, xm1, xm2, I1, I2] (load cells [N], displacements [m], measured currents [A]);
-    l, v, vdot from the encoder; h control period [s]; drv = [tau1, tau2, r1max, r2max, Imax];
+    l, v, vdot from the encoder; h time since the previous step [s] (one control period, or several after
+    the loop skipped periods; Qk must be Qc h and nsub RK4 sub-steps cover h); hc control period [s] (the
+    driver prediction is for the next step); drv = [tau1, tau2, r1max, r2max, Imax];
     out: the step row (pipeline channels, then stroke estimates, forces, predicted currents, NIS, V).
     The previous row is read for the previous commands, predicted currents and amplitudes. RT-safe."""
     N = phi1.shape[0]
@@ -53,8 +55,8 @@ def fused_step(meas, l, v, vdot, h, nsub, pp, G, H, K0, P, R, phi1, mrdp, cp, dr
     I2_prev = out[K_I2C]
     control_step(xo[:2 * n], meas[0], meas[1], xm1, xm2, xmd1, xmd2, V1, V2, F1, F2, l, v, vdot, F1 + F2, I1_prev,
                  I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out)
-    out[S_IP1] = driver_step(out[S_IP1], out[K_I1C], h, drv[0], drv[2], drv[4])
-    out[S_IP2] = driver_step(out[S_IP2], out[K_I2C], h, drv[1], drv[3], drv[4])
+    out[S_IP1] = driver_step(out[S_IP1], out[K_I1C], hc, drv[0], drv[2], drv[4])
+    out[S_IP2] = driver_step(out[S_IP2], out[K_I2C], hc, drv[1], drv[3], drv[4])
     out[S_XM1] = xm1
     out[S_XM2] = xm2
     out[S_XMD1] = xmd1
@@ -142,7 +144,7 @@ def fused_step_arena(arena, lay, nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot):
     meas[3] = xm2
     meas[4] = I1
     meas[5] = I2
-    fused_step(meas, l, v, vdot, hp[0], nsub, pp, g, h, k0, pvec, r, phi1, mrdp, cp, drv, xo, po, a, bu, phi, gam, hm, qk,
+    fused_step(meas, l, v, vdot, hp[0], hp[1], nsub, pp, g, h, k0, pvec, r, phi1, mrdp, cp, drv, xo, po, a, bu, phi, gam, hm, qk,
                rm, w1, w2, sc, u, z, out)
 
 
@@ -175,7 +177,8 @@ class StepWorkspace:
                 "Po": initial_covariance(N), "A": np.zeros((no, no)), "Bu": np.zeros((no, 1)),
                 "Phi": np.zeros((no, no)), "Gam": np.zeros((no, 1)), "Hm": Hm, "Qk": Qc * self.h, "Rm": Rm,
                 "W1": np.zeros((no, no)), "W2": np.zeros((no, no)), "Sc": observer_scratch(no), "u": np.ones(1),
-                "z": np.zeros(4), "out": np.zeros(N_STEP_OUT), "period": np.array([self.h])}
+                "z": np.zeros(4), "out": np.zeros(N_STEP_OUT),
+                "period": np.array([self.h, self.h])}   # [time since the previous step, control period]
         lay = np.zeros((len(_SEGMENTS), 3), dtype=np.int64)
         off = 0
         for k, (name, two_d) in enumerate(_SEGMENTS):
@@ -194,7 +197,10 @@ class StepWorkspace:
             view[...] = init[name]
             setattr(self, name, view)
         self.out[S_V1] = self.out[S_V2] = plant.mrd.v_floor_mm_s
-        # kept so reset() (also called from the loop) does not allocate
+        # kept so reset() and set_interval() (also called from the loop) do not allocate
+        self._Qc = Qc
+        self._k = 1
+        self._nsub_k = self.nsub
         self._P0 = initial_covariance(N)
         self._P0_moving = initial_covariance(N, moving=True)
 
@@ -206,9 +212,22 @@ class StepWorkspace:
         self.out[:] = 0.0
         self.out[S_V1] = self.out[S_V2] = self.plant.mrd.v_floor_mm_s
 
+    def set_interval(self, k: int) -> None:
+        """The next steps propagate the estimate over k control periods (k >= 1; the loop skipped k - 1
+        periods after an overrun): discretisation interval k h with k times the RK4 sub-steps (the same
+        sub-step length, so the same stability) and process noise Qc k h. set_interval(1) after the step.
+        RT-safe (in place; nothing to do when k is unchanged)."""
+        if k == self._k:
+            return
+        hk = k * self.h
+        self.period[0] = hk
+        np.multiply(self._Qc, hk, out=self.Qk)
+        self._nsub_k = k * self.nsub
+        self._k = k
+
     def step(self, T1, T2, xm1, xm2, I1, I2, l, v, vdot) -> np.ndarray:
         """One control step; returns the output row (view, overwritten next step). RT-safe."""
-        fused_step_arena(self.arena, self.lay, self.nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot)
+        fused_step_arena(self.arena, self.lay, self._nsub_k, T1, T2, xm1, xm2, I1, I2, l, v, vdot)
         return self.out
 
 

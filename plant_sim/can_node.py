@@ -21,7 +21,8 @@ displacements and measured currents carry the seeded white noise of the [sensors
 true values. Received setpoints are applied through the
 driver model: Enable = 0, a stale setpoint (older than ``setpoint_timeout_cycles`` setpoint cycles, or
 none yet) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
-reported in the driver fault bits (the E2E bit is latched until a status frame has carried it).
+reported in the driver fault bits (both latched until a status frame has carried them: a timeout shorter
+than the 10 ms status cycle is still reported).
 
 Does not import controller/. Not RT-safe to build (builds the plant, compiles or loads the kernels).
 """
@@ -135,6 +136,7 @@ class CanPlantNode:
         self._trip_step0 = 0           # step index at which the present trip started (new_trip)
         self.t = 0.0
         self._e2e_latch = [False, False]
+        self._timeout_latch = [False, False]   # a setpoint timeout since the last status frame
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
         self.started = False
         self.periods = 0
@@ -177,6 +179,8 @@ class CanPlantNode:
                 self._sp_rejects[i] = rej
                 self._e2e_latch[i] = True
             self.fresh[i] = fresh
+            if not fresh:
+                self._timeout_latch[i] = True
             self.enabled[i] = en and fresh
             self.command[i] = c if self.enabled[i] else 0.0
             if self.driver_stuck_A[i] is not None:
@@ -256,11 +260,16 @@ class CanPlantNode:
         v["Phase"] = hoisting_phase(self.trip_time, self.plant.prof)
         for i, f in enumerate(("MRD1_Status", "MRD2_Status")):
             bits = self.driver_fault_bits[i] & 0xFF
-            if not self.fresh[i]:
+            due = tx.due(f)
+            if not self.fresh[i] or self._timeout_latch[i]:
+                # a timeout shorter than the status cycle still reaches the controller: the driver went
+                # fail-passive (0 A) for it, and its current no longer follows the commands
                 bits |= DRV_SETPOINT_TIMEOUT
+                if due and self.fresh[i]:
+                    self._timeout_latch[i] = False
             if self._e2e_latch[i]:
                 bits |= DRV_SETPOINT_E2E
-                if tx.due(f):
+                if due:
                     self._e2e_latch[i] = False
             v = tx.values[f]
             v["Current"] = min(max(float(self.applied[i]) + w[4 + i], 0.0), I_MAX_FRAME_A)

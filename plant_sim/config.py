@@ -174,6 +174,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "rt_priority": _f("1", 0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)", kind=int),
         "rt_lock_memory": _b("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
         "rt_cpu": _f("1", -1, 1023, "CPU the loop thread is pinned to (-1: no affinity)", kind=int),
+        "rt_gil_switch_us": _f("us", 0, 100000, "longest a Python thread holds the GIL while the loop waits for it "
+                               "(sys.setswitchinterval; 0: leave CPython's 5000 us)"),
         "status_period_s": _f("s", 0, 60, "period of STATUS= lines and status snapshots", lo_open=True),
     },
     "observer": {

@@ -264,3 +264,33 @@ def test_the_plant_measures_with_the_configured_sensor_noise_reproducibly_by_see
     assert np.array_equal(seen, again)
     other, _ = _tensions_seen(cfg.with_overrides({"sensors.seed": 8}), 400)
     assert not np.array_equal(seen, other)
+
+
+def test_a_setpoint_timeout_shorter_than_the_status_cycle_is_still_reported_in_the_next_status_frame(hil):
+    node, ctrl = hil
+    node.start()
+    for _ in range(20):
+        ctrl.cycle(node.t, 1.0, 1.0)
+        node.step()
+    while not node.tx.due("MRD1_Status"):   # the next period sends a status frame
+        ctrl.cycle(node.t, 1.0, 1.0)
+        node.step()
+    ctrl.cycle(node.t, 1.0, 1.0)
+    node.step()                             # status frame sent; the next one in five periods
+    ctrl.sens.read(node.t)
+    assert int(ctrl.sens.table["MRD1_Status.FaultBits"]) == 0
+    for _ in range(4):                      # the controller stalls for 8 ms (timeout: 3 setpoint cycles)
+        node.step()
+    assert node.fresh == [False, False] and node.command.tolist() == [0.0, 0.0]
+    assert node.tx.due("MRD1_Status")
+    ctrl.cycle(node.t, 1.0, 1.0)            # back just before the next status frame
+    node.step()                             # which carries the timeout that has already ended
+    assert node.fresh == [True, True]
+    ctrl.sens.read(node.t)
+    assert int(ctrl.sens.table["MRD1_Status.FaultBits"]) & DRV_SETPOINT_TIMEOUT
+    assert int(ctrl.sens.table["MRD2_Status.FaultBits"]) & DRV_SETPOINT_TIMEOUT
+    for _ in range(5):
+        ctrl.cycle(node.t, 1.0, 1.0)
+        node.step()
+    ctrl.sens.read(node.t)
+    assert int(ctrl.sens.table["MRD1_Status.FaultBits"]) == 0   # reported once, then clear

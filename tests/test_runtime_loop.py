@@ -490,7 +490,28 @@ def test_hot_path_does_not_accumulate_memory():
 
 # -- real-time set-up -----------------------------------------------------------------------------------------
 
-STEPS = ["sched_fifo", "mlockall", "cpu_affinity", "timer_slack", "cpu_dma_latency", "gc_freeze"]
+STEPS = ["sched_fifo", "mlockall", "cpu_affinity", "timer_slack", "cpu_dma_latency", "gc_freeze", "gil_switch"]
+
+
+def test_rt_setup_shortens_the_gil_switch_interval_and_restores_it():
+    before = sys.getswitchinterval()
+    setup = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, freeze_gc=False,
+                          dma_latency_us=None, gil_switch_s=200e-6)
+    rep = {s: (ok, d) for s, ok, d in setup.apply()}
+    try:
+        assert rep["gil_switch"][0] is True and sys.getswitchinterval() == pytest.approx(200e-6)
+    finally:
+        assert ("gil_switch", True, f"{before * 1e6:.0f} us restored") in setup.restore()
+    assert sys.getswitchinterval() == before
+
+
+def test_an_invalid_gil_switch_interval_is_reported_not_raised():
+    before = sys.getswitchinterval()
+    setup = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, freeze_gc=False,
+                          dma_latency_us=None, gil_switch_s=-1.0)
+    rep = {s: (ok, d) for s, ok, d in setup.apply()}
+    assert rep["gil_switch"][0] is False and "switch interval" in rep["gil_switch"][1]
+    assert sys.getswitchinterval() == before
 
 
 def test_rt_setup_pm_qos_request_is_written_and_released(tmp_path):

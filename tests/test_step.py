@@ -7,7 +7,7 @@ from controller.observer import (KalmanObserver, build_model, discretize, discre
                                  observer_scratch)
 from controller.pipeline import K_AFLAGS, K_LFLAGS, control_step
 from controller.reproduce import build_strategy
-from controller.step import N_STEP_OUT, ReferenceStep, StepWorkspace
+from controller.step import N_STEP_OUT, S_NIS, ReferenceStep, StepWorkspace
 from controller.strategies import run
 from plant_sim.config import load_config
 from plant_sim.engine import Plant
@@ -183,3 +183,30 @@ def test_building_the_step_limits_the_process_blas_to_one_thread(setup):
     # scipy's OpenBLAS (the one numba's np.dot calls) must be among the libraries limited
     assert any("scipy" in p for p in ws.blas_threads), ws.blas_threads
     assert all(n == 1 for n in ws.blas_threads.values()), ws.blas_threads
+
+
+def test_a_step_over_two_periods_after_a_skip_matches_the_reference_observer_at_half_the_rate(setup, cycle):
+    cfg, plant, strat = setup
+    nsub = int(cfg["observer"]["nsub"])
+    fast = StepWorkspace(plant, strat, cfg)
+    period0, qk0 = fast.period.copy(), fast.Qk.copy()
+    # the independent reference: filterpy at 250 Hz with twice the RK4 sub-steps (the same sub-step length)
+    cfg2 = cfg.with_overrides({"service.control_rate_hz": 250.0, "observer.nsub": 2 * nsub})
+    ref = ReferenceStep(plant, strat, cfg2, exact=False, pipeline=control_step)
+    rng = np.random.default_rng(5)
+    fast.set_interval(2)
+    assert fast.period[0] == pytest.approx(2 * period0[0]) and fast.period[1] == period0[1]
+    ex = ep = en = 0.0
+    for j in range(0, 400):
+        m = _inputs(plant, cycle, j, rng)
+        a = fast.step(*m)
+        b = ref.step(*m)
+        ex = max(ex, np.max(np.abs(fast.xo - ref.x)) / np.max(np.abs(ref.x)))
+        ep = max(ep, np.max(np.abs(fast.Po - ref.P)) / np.max(np.abs(ref.P)))
+        en = max(en, abs(a[S_NIS] - b[S_NIS]) / max(abs(b[S_NIS]), 1e-9))
+    assert ex < 1e-8 and ep < 1e-10 and en < 1e-6
+    fast.set_interval(1)
+    # back to one period: the interval, the sub-steps and the process noise are the originals
+    np.testing.assert_array_equal(fast.period, period0)
+    np.testing.assert_array_equal(fast.Qk, qk0)
+    assert fast._nsub_k == nsub

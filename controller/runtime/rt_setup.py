@@ -15,6 +15,10 @@
   otherwise added to every wake-up (cyclictest does the same). Needs root.
 * ``gc_freeze``    -- ``gc.collect(); gc.freeze(); gc.disable()``: no cyclic-GC pause in the loop. Start-up
   garbage is collected, the survivors moved to the permanent generation, the collector switched off.
+* ``gil_switch``   -- ``sys.setswitchinterval(s)``: the longest a Python thread keeps the GIL while another
+  waits for it. CPython's default 5 ms is 2.5 control periods: a loop thread woken while the telemetry
+  publisher or the event-log writer runs Python code waited up to that long for the GIL (the scheduler
+  policy does not help -- the GIL is not priority-aware). docs/runtime.md, "GIL switch interval".
 
 A step that is not permitted (or not available) logs a warning and is reported with ``ok=False``; a
 step that was not requested is reported ``ok=True, "not requested"``. ``restore()`` undoes what
@@ -68,12 +72,15 @@ class RealtimeSetup:
 
     def __init__(self, *, priority: int | None = 80, lock_memory: bool = True, cpus: Iterable[int] | None = None,
                  timer_slack_ns: int | None = 1, dma_latency_us: int | None = 0, freeze_gc: bool = True,
-                 libc=None, dma_latency_path: str = "/dev/cpu_dma_latency") -> None:
+                 gil_switch_s: float | None = None, libc=None,
+                 dma_latency_path: str = "/dev/cpu_dma_latency") -> None:
         self.priority = priority
         self.lock_memory = lock_memory
         self.cpus = None if cpus is None else sorted(set(int(c) for c in cpus))
         self.timer_slack_ns = timer_slack_ns
         self.freeze_gc = freeze_gc
+        self.gil_switch_s = gil_switch_s
+        self._prev_switch: float | None = None
         self.dma_latency_us = dma_latency_us
         self.dma_latency_path = dma_latency_path
         self._dma_fd: int | None = None
@@ -213,6 +220,19 @@ class RealtimeSetup:
         except Exception as exc:  # pragma: no cover - gc calls do not fail in CPython
             self._fail(rep, step, exc)
 
+    def _gil_switch(self, rep: Report) -> None:
+        step = "gil_switch"
+        if self.gil_switch_s is None:
+            rep.append((step, True, "not requested"))
+            return
+        try:
+            prev = sys.getswitchinterval()
+            sys.setswitchinterval(self.gil_switch_s)
+            self._prev_switch = prev
+            rep.append((step, True, f"{sys.getswitchinterval() * 1e6:.0f} us (was {prev * 1e6:.0f} us)"))
+        except (ValueError, TypeError) as exc:
+            self._fail(rep, step, exc)
+
     # -- public ------------------------------------------------------------------------------------------
     def apply(self) -> Report:
         """Run every step; return [(step, ok, detail)]. Never raises."""
@@ -224,7 +244,7 @@ class RealtimeSetup:
             except Exception:
                 self._slack_before = None
         for fn in (self._sched_fifo, self._mlockall, self._affinity, self._timer_slack, self._dma_latency,
-                   self._gc):
+                   self._gc, self._gil_switch):
             try:
                 fn(rep)
             except Exception as exc:  # belt and braces: nothing fails the process
@@ -235,6 +255,10 @@ class RealtimeSetup:
     def restore(self) -> Report:
         """Undo what apply() did (gc first); return [(step, ok, detail)]. Never raises."""
         rep: Report = []
+        if self._prev_switch is not None:
+            sys.setswitchinterval(self._prev_switch)
+            rep.append(("gil_switch", True, f"{self._prev_switch * 1e6:.0f} us restored"))
+            self._prev_switch = None
         if self._gc_frozen:
             gc.unfreeze()
             if self._gc_was_enabled:
