@@ -25,7 +25,7 @@ from plant_sim.indices import performance_indices
 from plant_sim.output import run_entry
 
 from .can_io import CanServiceIO
-from .runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, SimulatedClock
+from .runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
 from .service import HoistService
 from .telemetry_tap import open_tap, with_publish
 
@@ -87,8 +87,12 @@ class Demo:
     comp: LoopComponents
     loop: ControlLoop
     tap: object
+    rt: object = None   # RealtimeSetup of a real-time demo (GIL switch interval), restored by close()
 
     def close(self) -> None:
+        if self.rt is not None:
+            self.rt.restore()
+            self.rt = None
         if self.tap is not None:
             self.tap.close()  # idempotent (normally done by the loop's stop hook)
         self.io.bus.shutdown()
@@ -120,7 +124,15 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
     node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
-    return Demo(plant, node, io, service, comp, loop, tap)
+    rt = None
+    if realtime:
+        # the loop shares the process with the telemetry publisher thread: the GIL hand-over of
+        # hoistctl run (service.rt_gil_switch_us, docs/runtime.md); no privileged steps in a demo
+        us = cfg["service"]["rt_gil_switch_us"]
+        rt = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, freeze_gc=False,
+                           gil_switch_s=us / 1e6 if us > 0 else None)
+        rt.apply()
+    return Demo(plant, node, io, service, comp, loop, tap, rt)
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,

@@ -72,7 +72,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
                     formatter=lambda snap: f"{service.status_line()} overruns {snap['overruns']}")
     rt = RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
                        cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
-                       gil_switch_s=svc_cfg["rt_gil_switch_us"] * 1e-6 or None)
+                       gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
     loop.configure()
     loop.activate()
     for step, ok, detail in rt.apply():

@@ -52,10 +52,11 @@ FAULTS = [
 T_FIRST = 0.5
 
 
-def fault_schedule(path: Path) -> tuple[Path, list[tuple[float, float, dict, set]]]:
-    """Write the schedule; returns it with [(t_start, t_end, entry, allowed reasons)]."""
+def fault_schedule(path: Path, t_first: float = T_FIRST) -> tuple[Path, list[tuple[float, float, dict, set]]]:
+    """Write the schedule (first fault at t_first [s] of plant time); returns it with
+    [(t_start, t_end, entry, allowed reasons)]."""
     entries, windows = [], []
-    t = T_FIRST
+    t = t_first
     for e, reasons in FAULTS:
         d = dict(e, t=round(t, 6))
         if d["fault"] == "error_frame":
@@ -69,6 +70,26 @@ def fault_schedule(path: Path) -> tuple[Path, list[tuple[float, float, dict, set
         t += e["duration"] + GAP
     path.write_text(json.dumps(entries))
     return path, windows
+
+
+# the mid-trip schedule of the full-cycle runs in the VM: at constant speed (20 .. 64 s of the cycle),
+# where the estimator restarts from its wide prior after every acknowledged fault
+T_MID_TRIP = 30.0
+
+
+def run_cycle_with_faults(tmp_path: Path, interface: str, channel: str, *, netns: bool, time_scale: float,
+                          timeout: float) -> dict:
+    """One full hoisting cycle with every fault of the injection API injected mid-trip (one cross-process
+    run instead of two: in the emulated VM each run costs minutes of start-up). Asserts both the
+    full-cycle checks outside the fault span and the per-fault checks inside it; returns the run's JSON."""
+    cfg = hil_config(tmp_path, interface, channel)
+    sched, windows = fault_schedule(tmp_path / "faults-mid-trip.json", t_first=T_MID_TRIP)
+    doc = run_hil(cfg, netns=netns, schedule=sched, ack_every=0.1, time_scale=time_scale, timeout=timeout)
+    rec = check_full_cycle(doc, injected=(windows[0][0], windows[-1][1] + GAP))
+    assert rec["periods"] == 42000   # one full cycle of 84 s at 500 Hz, every period integrated
+    seen = check_faults(doc, windows)
+    assert [f for f, _ in seen] == [e["fault"] for e, _ in FAULTS]
+    return doc
 
 
 def schedule_seconds(windows) -> float:
@@ -136,15 +157,24 @@ def _brief(changes: list, n: int = 8) -> str:
     return f"{changes[:n]}{more}"
 
 
-def check_full_cycle(doc: dict) -> dict:
+def check_full_cycle(doc: dict, injected: tuple[float, float] | None = None) -> dict:
     """|eta| < 0.1 over the plant's true record; the service armed and stayed armed except for rare,
-    acknowledged timing faults; no TRIP; no frame rejected."""
+    acknowledged timing faults; no TRIP; no frame rejected. ``injected`` = (t_a, t_b): a span of
+    injected faults (check_faults judges it); interlock changes inside it are not judged here, and the
+    frame rejects are then the injected ones (check_faults asserts those)."""
     rec = doc["plant"]["record"]
     changes = rec["interlock"]
     assert rec["interlock_seen"], "the plant (PLC side) never received CTRL_Interlock"
     armed = [c for c in changes if c[1] in ("OK", "WARN")]
     assert armed, f"the service never armed: {changes}"
     after = changes[changes.index(armed[0]):]
+    if injected is not None:
+        ta, tb = injected
+        inside = [c for c in after if ta <= c[0] <= tb]
+        # re-armed at the end of the span: the state at t_b is OK or WARN
+        at_end = [c for c in after if c[0] <= tb]
+        assert at_end and at_end[-1][1] in ("OK", "WARN"), f"not re-armed after the injected faults: {_brief(inside)}"
+        after = [c for c in after if not ta <= c[0] <= tb]
     t_end = doc["plant"]["stats"]["t"]
     trips = [c for c in after if c[1] == "TRIP"]
     assert not trips, f"TRIP in a fault-free cycle: {_brief(trips)} (all: {_brief(changes)})"
@@ -162,7 +192,7 @@ def check_full_cycle(doc: dict) -> dict:
                                             f">= {ETA_LIMIT}")
     svc = doc["service"]
     codec = {k: v for k, v in svc["io"].get("codec_rejects", {}).items() if v}
-    assert not codec, f"frames rejected in a fault-free cycle: {codec}"
+    assert injected is not None or not codec, f"frames rejected in a fault-free cycle: {codec}"
     print(f"max |eta| {rec['max_abs_eta']:.4f} at {rec['t_max_abs_eta']:.2f} s; timing faults {_brief(faults)} "
           f"({t_fault:.2f} s); plant {doc['plant']['run']}; service overruns {svc['loop']['overruns']}")
     return rec

@@ -205,3 +205,16 @@ def test_an_estimator_restart_during_the_trip_converges_without_observer_faults(
     assert "internal" in seen
     assert "observer_nis" not in seen
     assert svc.interlock.name in ("OK", "WARN")
+
+
+def test_a_real_time_demo_hands_the_gil_to_its_loop_within_the_configured_interval_and_restores_it():
+    from controller.demo import build_demo
+
+    before = sys.getswitchinterval()
+    cfg = load_config()
+    demo = build_demo(cfg, realtime=True, telemetry=False)
+    try:
+        assert sys.getswitchinterval() == pytest.approx(cfg["service"]["rt_gil_switch_us"] / 1e6)
+    finally:
+        demo.close()
+    assert sys.getswitchinterval() == before
