@@ -260,11 +260,12 @@ class SensorAdapter(RxAdapter):
         as it was) and return the input-health bits IN_STALE | IN_REJECTED | IN_DEVICE_FAULT | IN_BUS
         (0 = healthy). RT-safe apart from float boxing."""
         now = _now(now)
-        val = self.table.value
+        # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
+        val = self.table.value.tolist()
         for attr, idx, is_int in self._meas:
             v = val[idx]
             if v == v:
-                setattr(m, attr, int(v) if is_int else float(v))
+                setattr(m, attr, int(v) if is_int else v)
         flags = 0
         if self.table.any_stale(now):
             flags |= IN_STALE
@@ -483,7 +484,9 @@ class PlantSensorTx(_TxAdapter):
         for frame in self.tx_frames:
             if k % self._every[frame]:
                 continue
-            v = dict(self.values[frame])
+            # the injector writes into the values only to freeze a signal: without a freeze rule the frame's
+            # own dict is encoded as it is (neither apply nor encode keeps or modifies it)
+            v = dict(self.values[frame]) if inj._freeze else self.values[frame]
             a = inj.apply(frame, v, codec)
             msg = codec.encode(frame, v, counter=a.counter, crc_xor=a.crc_xor, timestamp=now)
             if a.drop:          # lost on the wire: the alive counter was consumed

@@ -22,6 +22,11 @@ resolution step (rounding of a value encoded exactly at a limit). Signals with a
 must carry one of the listed values.
 
 Not RT-safe to build (parses the DBC); encode/decode allocate small Python objects only.
+
+Per-period cost: both directions run every 2 ms (in a software-emulated VM, ~29x slower than native), so
+everything that depends only on the DBC is worked out once when the codec is built: per frame a tuple of
+the signal checks (limits already widened, names bound), the dict handed to cantools (reused: cantools
+does not keep it), and cantools' own compiled signal codecs of the message.
 """
 from __future__ import annotations
 
@@ -183,6 +188,96 @@ def frame_specs(db, control_rate_hz: float = 500.0, cycle_overrides_ms: Mapping[
     return out
 
 
+#: integer signals up to this many bits get their cantools conversion tabulated for every raw value
+_TABULATE_BITS = 8
+
+
+def _simple_codecs(m):
+    """cantools' compiled codecs of a message without multiplexers (None for multiplexed or container
+    messages, which keep going through Message.encode / Message.decode with scaling)."""
+    codecs = getattr(m, "_codecs", None)
+    if codecs is None or codecs["multiplexers"] or m.is_container:
+        return None
+    return codecs
+
+
+class _TxPlan:
+    """What encode needs of one frame, resolved when the codec is built (see the module docstring).
+
+    For a frame without multiplexers encode does what cantools' ``encode_data`` does for numeric values,
+    with the message's own objects: ``conversion.numeric_scaled_to_raw`` per signal (looked up in a table
+    evaluated at build time for the E2E fields and enumerations), then the message's compiled bitstruct
+    formats pack the raw values. The bit packing stays cantools'; what is saved is its per-signal type
+    dispatch, two call layers and the dicts it allocates."""
+
+    __slots__ = ("spec", "checks", "vals", "raw", "to_raw", "crc_raw", "counter_raw", "pack_be", "pack_le", "length")
+
+    def __init__(self, spec: FrameSpec) -> None:
+        m = spec.message
+        self.spec = spec
+        # (name, choices, minimum, maximum, SignalSpec): the spec only for the reject text
+        self.checks = tuple((s.name, s.choices, s.minimum, s.maximum, s) for s in spec.signals)
+        self.vals = {s.name: 0 for s in spec.signals}     # validated physical values (fallback path)
+        if spec.protected:
+            self.vals["CRC"] = 0
+            self.vals["Counter"] = 0
+        self.length = m.length
+        codecs = _simple_codecs(m)
+        self.pack_be = self.pack_le = None
+        if codecs is None:
+            return
+        conv = {s.name: s.conversion for s in m.signals}
+        to_raw = []
+        for s in spec.signals:
+            f = conv[s.name].numeric_scaled_to_raw
+            # an enumeration carries one of a few integers: cantools' conversion of each, evaluated once
+            to_raw.append((s.name, {c: f(c) for c in s.choices} if s.choices is not None else None, f))
+        self.to_raw = tuple(to_raw)
+        if spec.protected:
+            self.crc_raw = conv["CRC"].numeric_scaled_to_raw(0)
+            self.counter_raw = tuple(conv["Counter"].numeric_scaled_to_raw(c) for c in range(16))
+        self.raw = dict.fromkeys(conv, 0)
+        self.pack_be = codecs["formats"].big_endian.pack
+        self.pack_le = codecs["formats"].little_endian.pack
+
+
+class _RxPlan:
+    """What decode needs of one frame, resolved when the codec is built.
+
+    For a frame without multiplexers decode asks ``Message.decode`` for the raw values (scaling=False)
+    and applies each signal's ``conversion.raw_to_scaled`` itself, from a table evaluated at build time
+    for every raw value of an integer signal of up to 8 bits (E2E fields, enums, status bits). The result
+    is what ``Message.decode(scaling=True)`` returns, value for value."""
+
+    __slots__ = ("spec", "name", "dlc", "checks", "data_id", "crc_index", "chk", "scalers")
+
+    def __init__(self, spec: FrameSpec, chk) -> None:
+        m = spec.message
+        self.spec = spec
+        self.name = spec.name
+        self.dlc = spec.dlc
+        checks = []
+        for s in spec.signals:
+            tol = 0.5 * abs(s.scale)   # same expression as the check it replaces: identical floats
+            checks.append((s.name, s.choices, s.minimum - tol, s.maximum + tol, s))
+        self.checks = tuple(checks)
+        self.data_id = spec.data_id
+        self.crc_index = spec.crc_index
+        self.chk = chk
+        self.scalers = None            # None: Message.decode(scaling=True)
+        if _simple_codecs(m) is None:
+            return
+        scalers = []
+        for s in m.signals:
+            f = s.conversion.raw_to_scaled
+            if not s.is_float and s.length <= _TABULATE_BITS:
+                lo, hi = (-(1 << (s.length - 1)), 1 << (s.length - 1)) if s.is_signed else (0, 1 << s.length)
+                if all(type(f(r, False)) is int and f(r, False) == r for r in range(lo, hi)):
+                    continue   # checked for every raw value: the raw value is the scaled one
+            scalers.append((s.name, f))
+        self.scalers = tuple(scalers)
+
+
 class FrameCodec:
     """Encode/decode every frame of the DBC; E2E protect on send, check on receipt; never raises.
 
@@ -211,6 +306,8 @@ class FrameCodec:
         self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
         self._tx_next = {n: 0 for n, f in self.frames.items() if f.protected}
         self._tx_last = {n: -1 for n, f in self.frames.items() if f.protected}
+        self._tx_plan = {n: _TxPlan(f) for n, f in self.frames.items()}
+        self._rx_plan = {i: _RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
         self.rejects = {r: 0 for r in REJECT_REASONS}
         self.frame_rejects = {n: 0 for n in self.frames}
         self.tx_rejects = {r: 0 for r in TX_REJECT_REASONS}
@@ -261,26 +358,27 @@ class FrameCodec:
         fault injector) and the CRC is computed (then XORed with ``crc_xor``, fault injection only).
         Returns None (counted in tx_rejects) for an unknown frame, a missing, non-finite, out-of-range or
         non-enumerated value. Never raises."""
-        spec = self.frames.get(name)
-        if spec is None:
+        plan = self._tx_plan.get(name)
+        if plan is None:
             return self._tx_reject("unknown_frame", name, None, None, ", ".join(self.frames))
+        spec = plan.spec
         try:
-            vals = {}
-            for s in spec.signals:
-                if s.name not in values:
-                    return self._tx_reject("missing_signal", name, s.name, None, s.allowed)
-                v = values[s.name]
+            vals = plan.vals
+            for sname, choices, lo, hi, s in plan.checks:
+                if sname not in values:
+                    return self._tx_reject("missing_signal", name, sname, None, s.allowed)
+                v = values[sname]
                 if isinstance(v, bool):
                     v = int(v)
                 if not isinstance(v, (int, float)) or not math.isfinite(v):
-                    return self._tx_reject("non_finite", name, s.name, v, s.allowed)
-                if s.choices is not None:
-                    if v != int(v) or int(v) not in s.choices:
-                        return self._tx_reject("invalid_enum", name, s.name, v, s.allowed)
+                    return self._tx_reject("non_finite", name, sname, v, s.allowed)
+                if choices is not None:
+                    if v != int(v) or int(v) not in choices:
+                        return self._tx_reject("invalid_enum", name, sname, v, s.allowed)
                     v = int(v)
-                elif not (s.minimum <= v <= s.maximum):
-                    return self._tx_reject("out_of_range", name, s.name, v, s.allowed)
-                vals[s.name] = v
+                elif not (lo <= v <= hi):
+                    return self._tx_reject("out_of_range", name, sname, v, s.allowed)
+                vals[sname] = v
             if spec.protected:
                 if counter is None:
                     c = self._tx_next[name]
@@ -291,9 +389,23 @@ class FrameCodec:
                     c = counter
                 vals["CRC"] = 0
                 vals["Counter"] = c
-            data = bytearray(spec.message.encode(vals, scaling=True, padding=False, strict=False))
+            if plan.pack_le is not None:
+                rawd = plan.raw
+                for sname, table, to_raw in plan.to_raw:
+                    v = vals[sname]
+                    rawd[sname] = table[v] if table is not None else to_raw(v)
+                if spec.protected:
+                    rawd["CRC"] = plan.crc_raw
+                    rawd["Counter"] = plan.counter_raw[c]
+                # as cantools.database.utils.encode_data: the union of the big- and little-endian packings
+                raw = (int.from_bytes(plan.pack_be(rawd), "big")
+                       | int.from_bytes(plan.pack_le(rawd), "little")).to_bytes(plan.length, "big")
+            else:
+                raw = spec.message.encode(vals, scaling=True, padding=False, strict=False)
+            data = bytearray(raw)
             if spec.protected:
-                data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, data, spec.crc_index) ^ crc_xor) & 0xFF
+                # the CRC over the immutable bytes (iterating bytes is faster than a bytearray)
+                data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, raw, spec.crc_index) ^ crc_xor) & 0xFF
                 self._tx_last[name] = c
         except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
             return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
@@ -331,26 +443,34 @@ class FrameCodec:
             return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
         if msg.is_extended_id:
             return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
-        spec = self.by_id.get(fid)
-        if spec is None:
+        plan = self._rx_plan.get(fid)
+        if plan is None:
             return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
                                 ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
+        spec = plan.spec
         data = msg.data
-        name = spec.name
-        if data is None or len(data) != spec.dlc or msg.dlc != spec.dlc:
+        name = plan.name
+        dlc = plan.dlc
+        if data is None or len(data) != dlc or msg.dlc != dlc:
             n = 0 if data is None else len(data)
             return self._reject("wrong_dlc", name, fid, "DLC", msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)",
-                                str(spec.dlc))
+                                str(dlc))
         data = bytes(data)
+        scalers = plan.scalers
         try:
-            raw = spec.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
+            if scalers is None:
+                raw = spec.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
+            else:
+                raw = spec.message.decode(data, decode_choices=False, scaling=False, allow_truncated=False)
+                for sname, to_scaled in scalers:
+                    raw[sname] = to_scaled(raw[sname], False)
         except Exception as exc:
             return self._reject("decode_error", name, fid, None, repr(exc)[:200], "")
-        if spec.protected:
-            expect = e2e.e2e_crc(spec.data_id, data, spec.crc_index)
+        chk = plan.chk
+        if chk is not None:
+            expect = e2e.e2e_crc(plan.data_id, data, plan.crc_index)
             got = raw["CRC"]
             ctr = raw["Counter"]
-            chk = self._rx_check[name]
             last = chk.last
             status = chk.check(ctr, got == expect)
             if status not in e2e.ACCEPTED:
@@ -361,18 +481,19 @@ class FrameCodec:
                 if self.max_delta_counter > 1 and last >= 0:
                     want += f" .. +{self.max_delta_counter} (mod 15)"
                 return self._reject(reason, name, fid, "Counter", ctr, want)
-        out = {}
-        for s in spec.signals:
-            v = raw[s.name]
-            if not math.isfinite(v):
-                return self._reject("non_finite", name, fid, s.name, v, s.allowed)
-            if s.choices is not None:
-                if v not in s.choices:
-                    return self._reject("invalid_enum", name, fid, s.name, v, s.allowed)
-            else:
-                tol = 0.5 * abs(s.scale)
-                if v < s.minimum - tol or v > s.maximum + tol:
-                    return self._reject("out_of_range", name, fid, s.name, v, s.allowed)
-            out[s.name] = v
+        isfinite = math.isfinite
+        for sname, choices, lo, hi, s in plan.checks:
+            v = raw[sname]
+            if not isfinite(v):
+                return self._reject("non_finite", name, fid, sname, v, s.allowed)
+            if choices is not None:
+                if v not in choices:
+                    return self._reject("invalid_enum", name, fid, sname, v, s.allowed)
+            elif v < lo or v > hi:
+                return self._reject("out_of_range", name, fid, sname, v, s.allowed)
+        if chk is not None:
+            # cantools' fresh dict holds exactly the frame's signals (each was read above), so without the
+            # two E2E fields it is the data-signal dict, in DBC order, at no extra allocation
+            del raw["CRC"], raw["Counter"]
         self.decoded += 1
-        return name, out
+        return name, raw

@@ -59,6 +59,8 @@ def _make_table(poly: int) -> tuple[int, ...]:
 
 
 _TABLE = _make_table(CRC8_POLY)
+#: types e2e_crc may slice (bytes-like sequences of ints 0..255)
+_SLICEABLE = (bytes, bytearray)
 
 
 def crc8_update(crc: int, data) -> int:
@@ -82,7 +84,16 @@ def e2e_crc(data_id: int, data, crc_index: int = 0) -> int:
     t = _TABLE
     crc = t[E2E_CRC_INIT ^ (data_id & 0xFF)]
     crc = t[crc ^ ((data_id >> 8) & 0xFF)]
-    for i, b in enumerate(data):
+    if crc_index >= 0 and type(data) in _SLICEABLE:
+        # hot path (every frame, both directions): two slice loops instead of an index test per byte;
+        # slicing past the end gives an empty tail, so crc_index >= len(data) still covers every byte
+        if crc_index:
+            for b in data[:crc_index]:
+                crc = t[crc ^ b]
+        for b in data[crc_index + 1:]:
+            crc = t[crc ^ b]
+        return crc ^ E2E_CRC_XOROUT
+    for i, b in enumerate(data):   # any other iterable of ints, or a negative index (skips nothing)
         if i != crc_index:
             crc = t[crc ^ b]
     return crc ^ E2E_CRC_XOROUT

@@ -39,6 +39,7 @@ class SignalTable:
         timeouts = []
         self._frame_slots: dict[str, tuple] = {}
         self._frame_first: dict[str, int] = {}
+        self._frame_span: dict[str, tuple] = {}
         for n in names:
             spec = frames[n]
             slots = []
@@ -49,6 +50,7 @@ class SignalTable:
                 slots.append((s.name, idx))
             self._frame_slots[n] = tuple(slots)
             self._frame_first[n] = slots[0][1] if slots else -1
+            self._frame_span[n] = (slots[0][1], slots[-1][1] + 1) if slots else (0, 0)
         known = set(keys) | set(names)
         for k, v in overrides.items():
             if k not in known:
@@ -67,6 +69,12 @@ class SignalTable:
         self._limit = self.timeout + STALE_EPS_S
         self.frame_count = {f: 0 for f in names}
         self._age = np.zeros(n)
+        self._fresh = np.zeros(n, dtype=bool)
+        # update() per frame: the signals of a frame have consecutive indices, so its receive times, bus
+        # times and counts are slices; views made once write them with one numpy call each instead of one
+        # scalar store per signal (numpy's per-call cost, not the data, is what a 2 ms loop pays for)
+        self._frame_views = {f: (self._frame_slots[f], self.t_rx[a:b], self.t_bus[a:b], self.count[a:b])
+                             for f, (a, b) in self._frame_span.items()}
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -83,15 +91,16 @@ class SignalTable:
 
     def update(self, frame: str, values: Mapping[str, float], t_rx: float, t_bus: float = math.nan) -> bool:
         """Store the decoded values of one frame received at t_rx. False if the frame is not held."""
-        slots = self._frame_slots.get(frame)
-        if slots is None:
+        views = self._frame_views.get(frame)
+        if views is None:
             return False
-        val, trx, tbus, cnt = self.value, self.t_rx, self.t_bus, self.count
+        slots, trx, tbus, cnt = views
+        val = self.value
         for name, idx in slots:
             val[idx] = values[name]
-            trx[idx] = t_rx
-            tbus[idx] = t_bus
-            cnt[idx] += 1
+        trx.fill(t_rx)
+        tbus.fill(t_bus)
+        np.add(cnt, 1, out=cnt)
         self.frame_count[frame] += 1
         return True
 
@@ -119,8 +128,10 @@ class SignalTable:
         return i < 0 or self.is_stale(i, now)
 
     def any_stale(self, now: float) -> bool:
+        # into preallocated buffers (no temporary array); ndarray.all() skips np.all's Python wrapper
         np.subtract(now, self.t_rx, out=self._age)
-        return not bool(np.all(self._age <= self._limit))
+        np.less_equal(self._age, self._limit, out=self._fresh)   # NaN (never received) -> False -> stale
+        return not self._fresh.all()
 
     def stale(self, now: float) -> list[str]:
         """Keys of the stale signals (allocates: diagnostics)."""

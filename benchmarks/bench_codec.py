@@ -1,0 +1,217 @@
+#!/usr/bin/env python3
+"""CAN codec cost per frame and per control period, this tree against a baseline revision side by side.
+
+The baseline is io_adapters/can/*.py as of ``--baseline`` (a git revision, default: the commit before
+the codec speed-up), loaded from ``git show`` into a temporary package, so both run in one process on
+the same DBC. Old and new are measured in interleaved repetitions (the machine is shared and noisy);
+every sample is the mean of ``--batch`` calls.
+
+* ``frames``: per DBC frame, ``FrameCodec.encode`` and ``FrameCodec.decode`` (an in-sequence stream of
+  alive counters, so every frame is accepted), median and p99 [us];
+* ``per_period``: ``plant_tx`` = PlantSensorTx.write of the full 7-frame sensor burst (fault injector,
+  encode, CanBus.send) and ``service_rx`` = SensorAdapter.read of that burst (CanBus.poll, decode,
+  SignalTable.update) + fill; both over a stub python-can bus whose send/recv do nothing, i.e. our code
+  only, not python-can's interface (the virtual interface deep-copies every frame, SocketCAN is a syscall).
+
+    python benchmarks/bench_codec.py [--reps 30] [--batch 20] [--baseline REV]
+
+Prints one JSON object; "ratio" is baseline median / new median (> 1: faster now).
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+BASELINE = "996b1c7"   # last commit before the codec speed-up
+MODULES = ("bus", "busload", "codec", "e2e", "faults", "table", "adapters")
+
+NOMINAL = {
+    "CTRL_Interlock": {"State": 1, "Reason": 1, "Eta": 0.0213, "Margin": 0.0787},
+    "CTRL_Heartbeat": {"ServiceState": 2, "Overruns": 3},
+    "MRD1_Setpoint": {"Enable": 1, "Current": 0.8123},
+    "MRD2_Setpoint": {"Enable": 1, "Current": 0.4567},
+    "LC1_Tension": {"Status": 0, "Tension": 201234.5},
+    "LC2_Tension": {"Status": 0, "Tension": 192345.6},
+    "SUSP1_Displacement": {"Status": 0, "Displacement": 0.01234},
+    "SUSP2_Displacement": {"Status": 0, "Displacement": -0.02345},
+    "HOIST_Encoder": {"Phase": 1, "Position": 12.5, "Velocity": 3.25},
+    "MRD1_Status": {"Enabled": 1, "FaultBits": 0, "Current": 0.5},
+    "MRD2_Status": {"Enabled": 1, "FaultBits": 0, "Current": 0.6},
+}
+
+
+def load_baseline(rev: str, tmp: Path):
+    """The io_adapters/can modules of ``rev`` as the package ``_baseline_can``."""
+    pkg = tmp / "_baseline_can"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    for m in MODULES:
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:io_adapters/can/{m}.py"],
+                             check=True, capture_output=True, text=True).stdout
+        (pkg / f"{m}.py").write_text(src)
+    sys.path.insert(0, str(tmp))
+    return SimpleNamespace(**{m: importlib.import_module(f"_baseline_can.{m}") for m in MODULES})
+
+
+def load_current():
+    return SimpleNamespace(**{m: importlib.import_module(f"io_adapters.can.{m}") for m in MODULES})
+
+
+class StubBus:
+    """python-can-like bus: send drops the frame, recv replays ``queue`` (our code only is measured)."""
+
+    def __init__(self):
+        self.queue = []
+        self._i = 0
+
+    def send(self, msg, timeout=None):
+        pass
+
+    def recv(self, timeout=None):
+        q = self._i
+        if q < len(self.queue):
+            self._i = q + 1
+            return self.queue[q]
+        return None
+
+    def rewind(self):
+        self._i = 0
+
+    def shutdown(self):
+        pass
+
+
+def build(lib, db):
+    """One stack: codecs, per-frame streams, plant sensor transmitter, service sensor receiver."""
+    codec = lib.codec.FrameCodec(db)
+    rx_codec = lib.codec.FrameCodec(db)
+    tx_codec = lib.codec.FrameCodec(db)
+    # 15 consecutive alive counters: decoding the stream cyclically stays in sequence (14 -> 0)
+    streams = {n: [tx_codec.encode(n, NOMINAL[n]) for _ in range(15)] for n in codec.frames}
+    tx_bus, rx_bus = StubBus(), StubBus()
+    tx = lib.adapters.PlantSensorTx(lib.bus.CanBus(tx_bus), lib.codec.FrameCodec(db))
+    rx = lib.adapters.SensorAdapter(lib.bus.CanBus(rx_bus), lib.codec.FrameCodec(db))
+    for a in (tx, rx):
+        assert a.configure().ok and a.activate().ok
+    for f in tx.tx_frames:
+        tx.set(f, **NOMINAL[f])
+    # the receiver replays 15 consecutive bursts (all seven frames, alive counters in sequence)
+    burst_codec = lib.codec.FrameCodec(db)
+    bursts = [[burst_codec.encode(f, NOMINAL[f]) for f in tx.tx_frames] for _ in range(15)]
+    return SimpleNamespace(codec=codec, rx_codec=rx_codec, streams=streams, tx=tx, rx=rx, rx_bus=rx_bus,
+                           bursts=bursts, meas=SimpleNamespace(), k={}, k_rx=0)
+
+
+def sample_encode(st, name, batch):
+    enc = st.codec.encode
+    v = NOMINAL[name]
+    t0 = time.perf_counter()
+    for _ in range(batch):
+        enc(name, v)
+    return (time.perf_counter() - t0) / batch
+
+
+def sample_decode(st, name, batch):
+    dec = st.rx_codec.decode
+    s = st.streams[name]
+    k = st.k.get(name, 0)            # each stream continues where it stopped: always in sequence
+    msgs = [s[(k + i) % 15] for i in range(batch)]
+    st.k[name] = (k + batch) % 15
+    t0 = time.perf_counter()
+    for m in msgs:
+        dec(m)
+    return (time.perf_counter() - t0) / batch
+
+
+def sample_tx(st, batch):
+    tx = st.tx
+    t0 = time.perf_counter()
+    for i in range(batch):
+        tx.write(i * 0.002)   # _every of the MRD status frames: 5; mean over the batch as on the bus
+    return (time.perf_counter() - t0) / batch
+
+
+def sample_rx(st, batch):
+    rx, bus = st.rx, st.rx_bus
+    t = 0.0
+    for i in range(batch):
+        bus.queue = st.bursts[(st.k_rx + i) % 15]
+        bus.rewind()
+        t0 = time.perf_counter()
+        rx.read(i * 0.002)
+        rx.fill(st.meas, i * 0.002)
+        t += time.perf_counter() - t0
+    st.k_rx = (st.k_rx + batch) % 15
+    return t / batch
+
+
+def stats(xs):
+    xs = sorted(x * 1e6 for x in xs)
+    return {"median_us": round(statistics.median(xs), 3), "p99_us": round(xs[min(len(xs) - 1, int(0.99 * len(xs)))], 3)}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--reps", type=int, default=30, help="interleaved repetitions")
+    p.add_argument("--batch", type=int, default=20, help="calls per sample")
+    p.add_argument("--baseline", default=BASELINE, help="git revision of the old implementation")
+    a = p.parse_args(argv)
+    cur = load_current()
+    db = cur.codec.load_dbc()
+    with tempfile.TemporaryDirectory(prefix="bench-codec-") as tmp:
+        old = load_baseline(a.baseline, Path(tmp))
+        stacks = {"baseline": build(old, db), "new": build(cur, db)}
+        names = list(NOMINAL)
+        samples = {impl: {"enc": {n: [] for n in names}, "dec": {n: [] for n in names}, "tx": [], "rx": []}
+                   for impl in stacks}
+        order = list(stacks)
+        for rep in range(a.reps + 3):          # 3 warm-up repetitions, discarded
+            order.reverse()                    # alternate which implementation goes first
+            for impl in order:
+                st, out = stacks[impl], samples[impl]
+                keep = rep >= 3
+                for n in names:
+                    e = sample_encode(st, n, a.batch)
+                    d = sample_decode(st, n, a.batch)
+                    if keep:
+                        out["enc"][n].append(e)
+                        out["dec"][n].append(d)
+                for _ in range(5):
+                    x, y = sample_tx(st, a.batch), sample_rx(st, a.batch)
+                    if keep:
+                        out["tx"].append(x)
+                        out["rx"].append(y)
+        for impl, st in stacks.items():     # everything decoded was accepted, in both implementations
+            for c in (st.rx_codec, st.rx.codec):
+                assert c.rejected == 0, (impl, c.stats())
+    res = {"baseline_rev": a.baseline, "reps": a.reps, "batch": a.batch, "frames": {}, "per_period": {}}
+    for n in names:
+        row = {}
+        for kind, label in (("enc", "encode"), ("dec", "decode")):
+            b, c = stats(samples["baseline"][kind][n]), stats(samples["new"][kind][n])
+            row[label] = {"baseline": b, "new": c, "ratio": round(b["median_us"] / c["median_us"], 2)}
+        res["frames"][n] = row
+    for kind, label in (("tx", "plant_tx"), ("rx", "service_rx")):
+        b, c = stats(samples["baseline"][kind]), stats(samples["new"][kind])
+        res["per_period"][label] = {"baseline": b, "new": c, "ratio": round(b["median_us"] / c["median_us"], 2)}
+    tb = res["per_period"]["plant_tx"]["baseline"]["median_us"] + res["per_period"]["service_rx"]["baseline"]["median_us"]
+    tn = res["per_period"]["plant_tx"]["new"]["median_us"] + res["per_period"]["service_rx"]["new"]["median_us"]
+    res["per_period"]["total"] = {"baseline_median_us": round(tb, 2), "new_median_us": round(tn, 2),
+                                  "ratio": round(tb / tn, 2)}
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
