@@ -258,7 +258,7 @@ class SensorAdapter(RxAdapter):
         """Copy the latest values into the attributes of ``m`` (T1, T2 [N], xm1, xm2 [m], I1, I2 [A],
         s [m], sdot [m/s], phase [int]; see MEASUREMENT; a signal never received leaves its attribute
         as it was) and return the input-health bits IN_STALE | IN_REJECTED | IN_DEVICE_FAULT | IN_BUS
-        (0 = healthy). RT-safe apart from float boxing."""
+        (0 = healthy). RT-safe apart from float boxing (one list of the table's values)."""
         now = _now(now)
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
         val = self.table.value.tolist()

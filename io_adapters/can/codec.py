@@ -188,8 +188,8 @@ def frame_specs(db, control_rate_hz: float = 500.0, cycle_overrides_ms: Mapping[
     return out
 
 
-#: integer signals up to this many bits get their cantools conversion tabulated for every raw value
-_TABULATE_BITS = 8
+#: integer signals up to this many bits have their cantools conversion checked for identity on every raw value
+_IDENTITY_CHECK_BITS = 8
 
 
 def _simple_codecs(m):
@@ -245,9 +245,11 @@ class _RxPlan:
     """What decode needs of one frame, resolved when the codec is built.
 
     For a frame without multiplexers decode asks ``Message.decode`` for the raw values (scaling=False)
-    and applies each signal's ``conversion.raw_to_scaled`` itself, from a table evaluated at build time
-    for every raw value of an integer signal of up to 8 bits (E2E fields, enums, status bits). The result
-    is what ``Message.decode(scaling=True)`` returns, value for value."""
+    and applies each signal's ``conversion.raw_to_scaled`` itself, except where that conversion was
+    checked at build time, over every raw value, to be the identity (integer signals of up to 8 bits with
+    scale 1 and offset 0: the E2E fields, enums, status bits). The result is what
+    ``Message.decode(scaling=True)`` returns, value for value and type for type. Message.decode itself
+    stays in the path (it is the cantools entry point the decode_error contract is tested on)."""
 
     __slots__ = ("spec", "name", "dlc", "checks", "data_id", "crc_index", "chk", "scalers")
 
@@ -270,7 +272,7 @@ class _RxPlan:
         scalers = []
         for s in m.signals:
             f = s.conversion.raw_to_scaled
-            if not s.is_float and s.length <= _TABULATE_BITS:
+            if not s.is_float and s.length <= _IDENTITY_CHECK_BITS:
                 lo, hi = (-(1 << (s.length - 1)), 1 << (s.length - 1)) if s.is_signed else (0, 1 << s.length)
                 if all(type(f(r, False)) is int and f(r, False) == r for r in range(lo, hi)):
                     continue   # checked for every raw value: the raw value is the scaled one
