@@ -3,10 +3,12 @@ acceptance filters, error frames and timeouts, and the cross-process service/pla
 
 They run natively where the host has vcan0, inside the VM on hosts without AF_CAN
 (``tools/vcan-vm -- python -m pytest -m vcan tests/test_vcan_socketcan.py``; .ci/run does this), and are
-skipped with the reason elsewhere. The VM is software-emulated (~40x slower than the host for Python),
-so there the cross-process runs are time-scaled (HOIST_HIL_TIME_SCALE, default 30 in the VM, 1
-natively) and the full 84 s cycle, which would take about an hour of VM time, runs only with
-HOIST_VCAN_FULL_CYCLE=1; the full cycle in CI runs over udp_multicast (tests/test_netns_cycle.py).
+skipped with the reason elsewhere. The VM is software-emulated (~30x slower than the host for Python),
+so there the cross-process runs are time-scaled (HOIST_HIL_TIME_SCALE, default VM_TIME_SCALE in the VM,
+1 natively). One run covers both the full 84 s cycle and the fault schedule (injected mid-trip); in
+the VM it takes 84 s x 30 = 42 min and runs only with HOIST_VCAN_FULL_CYCLE=1 (CI runs the
+adapter-level tests and the first 8 s of the cycle there; the full cycle in CI runs over udp_multicast,
+tests/test_netns_cycle.py).
 """
 from __future__ import annotations
 
@@ -17,6 +19,8 @@ from pathlib import Path
 import pytest
 
 from tests import hil_helpers as hh
+
+VM_TIME_SCALE = 30
 
 
 def _vcan_reason() -> str | None:
@@ -38,8 +42,15 @@ _why = _vcan_reason()
 pytestmark = [pytest.mark.vcan, pytest.mark.skipif(_why is not None, reason=_why or "")]
 
 IN_VM = os.environ.get("HOIST_VCAN_VM") == "1"
-TIME_SCALE = float(os.environ.get("HOIST_HIL_TIME_SCALE", "30" if IN_VM else "1"))
+# the emulated VM runs Python ~30x slower than the host: its cross-process runs are time-scaled
+# (docs/can-bus.md §10, "Time scale in the VM")
+TIME_SCALE = float(os.environ.get("HOIST_HIL_TIME_SCALE", str(VM_TIME_SCALE) if IN_VM else "1"))
 FULL_CYCLE = os.environ.get("HOIST_VCAN_FULL_CYCLE") == "1" or not IN_VM
+_COVERED = ("in the VM the full cycle with the mid-trip fault schedule covers this in one run (each cross-process "
+            "run costs minutes of emulated start-up)")
+_NOT_IN_CI = (f"the full 84 s cycle takes 84 s x {VM_TIME_SCALE} = {84 * VM_TIME_SCALE / 60:.0f} min in the VM "
+              "(x10 is too fast for it: overrun bursts); HOIST_VCAN_FULL_CYCLE=1 runs it")
+_SCALED = " (TIME-SCALED: not a real-time run)" if TIME_SCALE != 1 else ""
 
 
 @pytest.fixture
@@ -161,24 +172,37 @@ def test_silent_sensors_become_stale_and_corrupted_frames_are_rejected_over_vcan
     assert sens.codec.rejects["crc"] == 1
 
 
+@pytest.mark.skipif(IN_VM, reason=_COVERED)
 def test_every_injected_fault_is_reported_by_the_service_process_over_vcan(tmp_path):
     cfg = hh.hil_config(tmp_path, "socketcan", "vcan0")
     sched, windows = hh.fault_schedule(tmp_path / "faults.json")
     doc = hh.run_hil(cfg, netns=False, seconds=hh.schedule_seconds(windows), schedule=sched, ack_every=0.1,
                      time_scale=TIME_SCALE, timeout=3000.0)
-    print(f"over socketcan:vcan0, time scale x{TIME_SCALE:g}"
-          f"{' (TIME-SCALED: not a real-time run)' if TIME_SCALE != 1 else ''}")
+    print(f"over socketcan:vcan0, time scale x{TIME_SCALE:g}{_SCALED}")
     seen = hh.check_faults(doc, windows)
     assert [f for f, _ in seen] == [e["fault"] for e, _ in hh.FAULTS]
 
 
 def test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit(tmp_path):
-    """The full cycle natively; in the VM a time-scaled 8 s segment (acceleration) unless
-    HOIST_VCAN_FULL_CYCLE=1 (about an hour of emulated time)."""
+    """The full cycle natively; in the VM (where the full cycle with mid-trip faults needs
+    HOIST_VCAN_FULL_CYCLE=1) the time-scaled first 8 s of the cycle (acceleration)."""
     cfg = hh.hil_config(tmp_path, "socketcan", "vcan0")
-    seconds = None if FULL_CYCLE else 8.0
+    seconds = None if not IN_VM else 8.0
     doc = hh.run_hil(cfg, netns=False, seconds=seconds, time_scale=TIME_SCALE, ack_every=0.1, timeout=6000.0)
     print(f"over socketcan:vcan0, {'full cycle' if seconds is None else f'first {seconds:g} s of the cycle'}, "
-          f"time scale x{TIME_SCALE:g}{' (TIME-SCALED: not a real-time run)' if TIME_SCALE != 1 else ''}")
+          f"time scale x{TIME_SCALE:g}{_SCALED}")
     rec = hh.check_full_cycle(doc)
     assert rec["periods"] == (42000 if seconds is None else int(seconds * 500))
+
+
+@pytest.mark.skipif(not FULL_CYCLE, reason=_NOT_IN_CI)
+def test_a_full_hoisting_cycle_over_vcan_keeps_eta_below_the_limit_and_every_fault_injected_mid_trip_is_reported(
+        tmp_path):
+    """The service and plant processes over socketcan:vcan0 for the whole 84 s cycle, with the fault
+    schedule (every fault of the injection API) at constant speed from 30 s: each fault on the PLC frame
+    with an expected reason, the interlock re-armed after each, no other FAULT or TRIP, |eta| < 0.1 on the
+    plant's true record."""
+    doc = hh.run_cycle_with_faults(tmp_path, "socketcan", "vcan0", netns=False, time_scale=TIME_SCALE,
+                                   timeout=84.0 * TIME_SCALE + 1800.0)
+    print(f"over socketcan:vcan0, full cycle with mid-trip faults, time scale x{TIME_SCALE:g}{_SCALED}; "
+          f"service ready after {doc['service_ready_s']:.0f} s, wall {doc['wall_s']:.0f} s")
