@@ -20,7 +20,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
     from .can_io import CanServiceIO
-    from .runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals
+    from .runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals, promote_helper_threads
     from .service import HoistService
     from .telemetry_tap import open_tap, with_publish
 
@@ -85,6 +85,10 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
         signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
     integrity.start()
+    # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
+    # the machine's ordinary load: no priority inversion through the GIL (docs/runtime.md)
+    for step, ok, detail in promote_helper_threads(svc_cfg["rt_helper_priority"] if svc_cfg["rt_priority"] else None):
+        print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
     with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
         reason = loop.run()
     notifier.stopping()

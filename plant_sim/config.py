@@ -174,6 +174,8 @@ SCHEMA: dict[str, dict[str, Field]] = {
         "rt_priority": _f("1", 0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)", kind=int),
         "rt_lock_memory": _b("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
         "rt_cpu": _f("1", -1, 1023, "CPU the loop thread is pinned to (-1: no affinity)", kind=int),
+        "rt_helper_priority": _f("1", 0, 98, "SCHED_FIFO priority of the service's other Python threads, below "
+                                 "rt_priority (0: leave them SCHED_OTHER)", kind=int),
         "rt_gil_switch_us": _f("us", 0, 100000, "longest a Python thread holds the GIL while the loop waits for it "
                                "(sys.setswitchinterval; 0: leave CPython's 5000 us)"),
         "status_period_s": _f("s", 0, 60, "period of STATUS= lines and status snapshots", lo_open=True),
@@ -356,6 +358,10 @@ def _check_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v["service"]["failsafe_current_A"] > v["actuator"]["Imax"]:
         raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
                           f"actuator.Imax = {v['actuator']['Imax']} A")
+    sv = v["service"]
+    if sv["rt_priority"] and sv["rt_helper_priority"] >= sv["rt_priority"]:
+        raise ConfigError(f"service.rt_helper_priority = {sv['rt_helper_priority']} must be < service.rt_priority = "
+                          f"{sv['rt_priority']} (the helper threads must never preempt the loop)")
     il = v["interlock"]
     if il["warn_margin"] + il["warn_hysteresis"] >= eta_max:
         raise ConfigError(f"interlock.warn_margin + interlock.warn_hysteresis = {il['warn_margin'] + il['warn_hysteresis']:g} "

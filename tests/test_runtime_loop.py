@@ -645,3 +645,32 @@ def test_simulated_clock_rejects_negative_jitter_and_time_travel():
         SimulatedClock().advance(-1)
     c = SimulatedClock(100, wake_jitter=5)
     assert c.sleep_until(50) == 105 and c.sleep_until(200) == 205
+
+
+def test_helper_threads_get_the_requested_fifo_priority_or_say_why_not():
+    import threading
+
+    stop = threading.Event()
+    th = threading.Thread(target=stop.wait, name="helper-under-test", daemon=True)
+    th.start()
+    mine = os.sched_getscheduler(0)
+    try:
+        assert rt_setup.promote_helper_threads(None) == [("helper_threads", True, "not requested")]
+        (step, ok, detail), = rt_setup.promote_helper_threads(1)
+        assert step == "helper_threads" and "helper-under-test" in detail
+        if ok:
+            assert os.sched_getscheduler(th.native_id) == os.SCHED_FIFO
+            assert os.sched_getparam(th.native_id).sched_priority == 1
+            assert os.sched_getscheduler(0) == mine   # the calling (loop) thread is left alone
+        else:
+            assert "CAP_SYS_NICE" in detail
+    finally:
+        stop.set()
+        th.join()
+
+
+def test_a_helper_priority_not_below_the_loop_priority_is_a_configuration_error():
+    from plant_sim.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=r"service.rt_helper_priority = 45 must be < service.rt_priority = 45"):
+        load_config().with_overrides({"service.rt_helper_priority": 45})

@@ -6,7 +6,7 @@ Nothing here imports the control pipeline: the loop drives any ``LoopComponents`
 from .clock import Clock, MonotonicClock, SimulatedClock
 from .lifecycle import Lifecycle, LifecycleError, State, StopSignals, install_stop_signals
 from .loop import PHASES, ControlLoop, CycleSample, FaultPolicy, LoopComponents, LoopConfig
-from .rt_setup import RealtimeSetup, apply_realtime, format_report
+from .rt_setup import RealtimeSetup, apply_realtime, format_report, promote_helper_threads
 from .timing import LatencyHistogram, PhaseStat
 
 __all__ = [

@@ -35,7 +35,7 @@ import os
 import sys
 from collections.abc import Iterable
 
-__all__ = ["RealtimeSetup", "apply_realtime", "format_report"]
+__all__ = ["RealtimeSetup", "apply_realtime", "format_report", "promote_helper_threads"]
 
 log = logging.getLogger(__name__)
 
@@ -300,6 +300,37 @@ class RealtimeSetup:
                 self._fail(rep, "timer_slack", exc)
             self._prev_slack = None
         return rep
+
+
+def promote_helper_threads(priority: int | None) -> Report:
+    """SCHED_FIFO ``priority`` for every other Python thread of the process (telemetry publisher, event-log
+    writer, configuration check), set through each thread's native id. Why: such a thread holding the GIL
+    while the machine's ordinary load preempts it keeps a waiting SCHED_FIFO loop thread blocked for a
+    scheduler time slice (priority inversion through the GIL; the switch interval only helps once the
+    holder runs). Give them a priority below the loop's: they then always run when runnable, release the
+    GIL within the switch interval, and never preempt the loop. None or 0: not requested. Returns
+    [("helper_threads", ok, detail)]. Call after the threads have started. Not RT-safe (set-up)."""
+    import threading
+
+    step = "helper_threads"
+    if not priority:
+        return [(step, True, "not requested")]
+    me = threading.get_ident()
+    done, failed = [], []
+    for th in threading.enumerate():
+        tid = getattr(th, "native_id", None)
+        if th.ident == me or tid is None or not th.is_alive():
+            continue
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            done.append(th.name)
+        except (OSError, AttributeError, ValueError) as exc:
+            failed.append(f"{th.name}: {type(exc).__name__}: {exc}")
+    if failed:
+        detail = f"SCHED_FIFO {priority} not applied to {', '.join(failed)} ({_HINTS['sched_fifo']})"
+        log.warning("real-time set-up step %s: %s; continuing", step, detail)
+        return [(step, False, detail)]
+    return [(step, True, f"SCHED_FIFO {priority} for {', '.join(done) or 'no other thread'}")]
 
 
 def apply_realtime(**kwargs) -> tuple[RealtimeSetup, Report]:
