@@ -75,6 +75,8 @@ class EventLog:
         self._size = 0
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._done = 0                        # events written and handed to the sinks (writer only)
+        self._progress = threading.Condition()
 
     @classmethod
     def from_config(cls, cfg, path: str | None = None, config_hash: str | None = None) -> "EventLog":
@@ -156,7 +158,23 @@ class EventLog:
             self._tail += 1
             self._write(rec)
             n += 1
+        if n:
+            with self._progress:
+                self._done += n
+                self._progress.notify_all()
         return n
+
+    def flush(self, timeout_s: float = 2.0) -> bool:
+        """Wait until every event queued before the call is on disk and has been handed to the sinks
+        (e.g. the stop record, before the telemetry publisher closes). True when it is; False after
+        timeout_s (the writer is stuck, e.g. on a dead disk). Not RT-safe (a stop hook)."""
+        target = self._head   # a full ring refuses an event before it is queued: head counts queued ones
+        if self._thread is None:
+            if self._fd >= 0:
+                self.drain()
+            return self._done >= target
+        with self._progress:
+            return self._progress.wait_for(lambda: self._done >= target, timeout=timeout_s)
 
     def _record(self, s: list) -> dict:
         self._seq += 1

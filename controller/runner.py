@@ -61,6 +61,9 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         return 2
     loop = ControlLoop(with_publish(service, tap), clock=clock,
                        config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"], fault_policy=svc_cfg["fault_policy"]))
+    # stop hooks run in order: the event log first writes (and forwards to telemetry) the stop record the
+    # fail-safe at stop emitted, then the tap closes the publisher
+    loop.add_stop_hook(lambda: events.flush(2.0))
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close
         events.add_sink(tap.event_sink)  # every event-log record also goes on the telemetry events channel

@@ -84,6 +84,25 @@ def test_a_full_ring_drops_and_counts_instead_of_blocking_the_loop(tmp_path):
     assert ok == [True] * 8 + [False] * 12 and log.dropped == 12 and log.pending == 8
 
 
+def test_flush_returns_once_every_queued_event_is_on_disk_and_with_the_sinks_or_after_its_timeout(tmp_path):
+    got = []
+    gate = threading.Event()
+    log = EventLog(tmp_path / "ev.jsonl", poll_s=0.001)
+    log.add_sink(lambda r: (gate.wait(10.0), got.append(r["t"])))   # a sink the test holds up
+    log.start()
+    try:
+        for i in range(3):
+            log.emit(EV_TRANSITION, float(i), FAULT, R_INPUT_STALE)
+        assert log.flush(timeout_s=0.05) is False        # the writer is held in the sink
+        gate.set()
+        assert log.flush(timeout_s=10.0) is True and got == [0.0, 1.0, 2.0]
+        assert [r["t"] for r in read_events(tmp_path / "ev.jsonl")] == [0.0, 1.0, 2.0]
+        assert log.flush(timeout_s=0.0) is True           # nothing new queued: immediate
+    finally:
+        gate.set()
+        log.close()
+
+
 def test_records_carry_state_reason_values_and_acknowledgement_and_reach_every_sink(tmp_path):
     got = []
     done = threading.Event()

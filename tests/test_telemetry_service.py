@@ -263,6 +263,11 @@ def test_hoistctl_run_forwards_its_event_log_to_the_events_channel_and_withdraws
         proc.send_signal(signal.SIGTERM)
         assert alive.get(timeout=TIMEOUT) is False
         out, err = proc.communicate(timeout=TIMEOUT)
+        # the event log's stop record (written by the fail-safe at stop) was published before the close
+        while True:
+            stop = events.get(timeout=TIMEOUT)
+            if stop["kind"] == "stop":
+                break
     finally:
         client.close()
         if proc.poll() is None:
@@ -270,3 +275,4 @@ def test_hoistctl_run_forwards_its_event_log_to_the_events_channel_and_withdraws
     assert proc.returncode == 0, err
     log = [json.loads(line) for line in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert any(r["kind"] == "ack" and r["seq"] == ev["log_seq"] for r in log)
+    assert log[-1]["kind"] == "stop" and stop["log_seq"] == log[-1]["seq"]
