@@ -265,8 +265,10 @@ def cmd_run(args) -> int:
 
     cfg = _load(args)
     try:
+        if args.lockstep and args.time_scale != 1.0:
+            return _fail(f"--lockstep with --time-scale {args.time_scale:g}: choose one (lock-step has no time scale)")
         return run_service(cfg, time_scale=args.time_scale, auto_reset=args.hil_auto_reset,
-                           stats_json=args.stats_json)
+                           stats_json=args.stats_json, lockstep=args.lockstep)
     except ValueError as exc:
         return _fail(str(exc))
 
@@ -369,9 +371,22 @@ def cmd_plant(args) -> int:
         return _fail(str(exc))
     print(f"plant on {c['interface']}:{args.channel or c['channel']} for {duration:g} s; faults: "
           f"{'; '.join(faults) or 'none'}{hil['banner']}", file=sys.stderr)
+    chan = None
     try:
-        r = node.run_realtime(duration, clock=hil["clock"], sleep=hil["sleep"], on_period=hil["on_period"])
+        if args.lockstep:
+            if args.time_scale != 1.0:
+                return _fail(f"--lockstep with --time-scale {args.time_scale:g}: choose one")
+            from io_adapters.can.lockstep import ACK_ID, TICK_ID, LockstepChannel
+            from plant_sim.hil import run_lockstep
+
+            chan = LockstepChannel(c["interface"], args.channel or c["channel"], send_id=TICK_ID, wait_id=ACK_ID)
+            print("plant: LOCK-STEP with hoistctl run --lockstep (not a real-time run)", file=sys.stderr)
+            r = run_lockstep(node, duration, chan, on_period=hil["on_period"])
+        else:
+            r = node.run_realtime(duration, clock=hil["clock"], sleep=hil["sleep"], on_period=hil["on_period"])
     finally:
+        if chan is not None:
+            chan.close()
         node.bus.shutdown()
     out = {"run": r, "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
                                                                              "setpoint_fresh")}, "faults": faults,
@@ -527,6 +542,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="timed faults: JSON list of {t, duration, fault, ...} (plant_sim/hil.py)")
     pl.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="run K times slower than real time (slow machines, the vcan VM); same K as the service")
+    pl.add_argument("--lockstep", action="store_true",
+                    help="take turns with `hoistctl run --lockstep`, one control period each (HIL on slow machines)")
     pl.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="SCHED_FIFO priority N, mlockall and gc freeze for the plant process (HIL; 0: off)")
     pl.set_defaults(func=cmd_plant)
@@ -535,6 +552,9 @@ def build_parser() -> argparse.ArgumentParser:
     common(rn)
     rn.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="HIL on slow machines: K wall seconds per loop second (same K as `hoistctl plant`)")
+    rn.add_argument("--lockstep", action="store_true",
+                    help="HIL on machines too slow for any time scale: take turns with `hoistctl plant --lockstep`, "
+                         "one control period each (not a real-time run)")
     rn.add_argument("--hil-auto-reset", action="store_true",
                     help="HIL bench only: re-arm a FAULT by itself once the inputs are healthy (default: operator)")
     rn.add_argument("--stats-json", action="store_true",

@@ -106,8 +106,11 @@ def latency_stats(frames: list[tuple[float, int]], period_s: float, t_skip_s: fl
 def run_hil(config: str | Path, seconds: float | None = None, time_scale: float = 1.0,
             schedule: str | Path | None = None, latency: bool = False, timeout_s: float = 900.0,
             ready_timeout_s: float = 600.0, python: str = sys.executable, ack_every_s: float | None = None,
-            plant_rt_priority: int | None = None) -> dict:
+            plant_rt_priority: int | None = None, lockstep: bool = False) -> dict:
     """Run the service and the plant as two processes; returns the combined JSON document.
+    lockstep: both take turns, one period each (`--lockstep`; io_adapters/can/lockstep.py) instead of
+    keeping a (scaled) wall-clock pace; time_scale then only paces the operator (acknowledgements every
+    ack_every_s * time_scale wall seconds) and is the caller's estimate of wall seconds per loop second.
     ack_every_s: an "operator" acknowledges (SIGUSR1) every that many loop seconds while the plant runs,
     so latched conditions re-arm once their cause has cleared (a fault schedule then shows each fault).
     plant_rt_priority: the plant runs SCHED_FIFO at this priority with mlockall and a frozen gc
@@ -126,7 +129,7 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     rx.bind(sock_path)
     env_svc = dict(env, NOTIFY_SOCKET=sock_path)
-    ts = ["--time-scale", repr(float(time_scale))]
+    ts = ["--lockstep"] if lockstep else ["--time-scale", repr(float(time_scale))]
     t_start = time.monotonic()
     svc = subprocess.Popen([python, "-m", "controller.cli", "run", "--config", str(config), *ts, "--hil-auto-reset",
                             "--stats-json"], cwd=ROOT, env=env_svc, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -134,7 +137,7 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     plant = None
     sniffer = None
     acks = [0]
-    doc: dict = {"time_scale": time_scale, "config": str(config), "bus": f"{can_cfg['interface']}:{can_cfg['channel']}"}
+    doc: dict = {"time_scale": time_scale, "lockstep": bool(lockstep), "config": str(config), "bus": f"{can_cfg['interface']}:{can_cfg['channel']}"}
     try:
         deadline = time.monotonic() + ready_timeout_s
         seen = b""
@@ -232,13 +235,15 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plant-rt-priority", type=int, default=None, metavar="N",
                    help="the plant process runs SCHED_FIFO priority N, mlockall, gc frozen (needs CAP_SYS_NICE)")
     p.add_argument("--netns", action="store_true", help="run inside a new network namespace (udp_multicast)")
+    p.add_argument("--lockstep", action="store_true",
+                   help="service and plant take turns, one period each (with --time-scale K as the operator's pace)")
     a = p.parse_args(argv)
     if a.netns:
         args = [x for x in (sys.argv[1:] if argv is None else argv) if x != "--netns"]
         return subprocess.run(netns_argv([sys.executable, "-m", "controller.hil", *args])).returncode
     try:
         doc = run_hil(a.config, a.seconds, a.time_scale, a.schedule, a.latency, a.timeout, ack_every_s=a.ack_every,
-                      plant_rt_priority=a.plant_rt_priority)
+                      plant_rt_priority=a.plant_rt_priority, lockstep=a.lockstep)
     except (RuntimeError, ValueError) as exc:
         print(f"controller.hil: {exc}", file=sys.stderr)
         return 1

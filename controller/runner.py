@@ -13,10 +13,13 @@ import sys
 from plant_sim.config import Config
 
 
-def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False) -> int:
+def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False,
+                lockstep: bool = False) -> int:
     """time_scale k > 1: the loop runs on a clock slowed k times (controller/timescale.py; HIL on slow
-    machines, announced on stderr); auto_reset: HIL benches re-arm a FAULT once inputs are healthy;
-    stats_json: print the run's counters as one JSON line on stdout at stop."""
+    machines, announced on stderr); lockstep: the loop takes turns with `hoistctl plant --lockstep`, one
+    period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
+    scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
+    counters as one JSON line on stdout at stop."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
     from .can_io import CanServiceIO
@@ -30,7 +33,16 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         print(f"hoistctl run: {exc}", file=sys.stderr)
         return 1
     svc_cfg = cfg["service"]
-    if time_scale != 1.0:
+    chan = None
+    if lockstep:
+        from io_adapters.can.lockstep import ACK_ID, TICK_ID, LockstepChannel
+
+        from .timescale import LockstepClock
+        chan = LockstepChannel(cfg["can"]["interface"], cfg["can"]["channel"], send_id=ACK_ID, wait_id=TICK_ID)
+        clock = LockstepClock(chan)
+        print("hoistctl run: LOCK-STEP with hoistctl plant --lockstep: one period per plant period (HIL only, "
+              "not a real-time run; loop timing figures are zero)", file=sys.stderr)
+    elif time_scale != 1.0:
         from .timescale import ScaledClock
         clock = ScaledClock(time_scale)
         print(f"hoistctl run: TIME-SCALED x{clock.k:g}: 1 s of loop time = {clock.k:g} s wall (HIL only, "
@@ -99,9 +111,12 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     events.close()
     io.bus.shutdown()
     print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
+    if chan is not None:
+        chan.close()
     if stats_json:
         snap = loop.stats_snapshot()
         print(json.dumps({"stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
+                          "lockstep": chan.stats() if chan is not None else None,
                           "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
                           "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),

@@ -15,7 +15,7 @@ import time
 
 from .runtime import Clock, MonotonicClock
 
-__all__ = ["ScaledClock", "check_time_scale", "scaled_plant_clock"]
+__all__ = ["LockstepClock", "ScaledClock", "check_time_scale", "scaled_plant_clock"]
 
 MAX_TIME_SCALE = 1000.0
 
@@ -51,3 +51,29 @@ def scaled_plant_clock(k: float):
     k = check_time_scale(k)
     mono = time.monotonic
     return (lambda: mono() / k), (lambda s: time.sleep(s * k))
+
+
+class LockstepClock(Clock):
+    """The loop's clock of a lock-step HIL run (io_adapters/can/lockstep.py): loop time advances by exactly
+    one control period per plant period, however long either side takes in wall time. ``sleep_until``
+    tells the plant this period's setpoints are written (``chan.signal()``), waits for the plant's next
+    period (``chan.wait``, bounded by ``timeout_s`` of wall time, counted in ``chan.timeouts``) and
+    returns the deadline as the wake-up time. ``now_ns()`` stays at the period's start during a cycle, so
+    the loop's timing figures are zero: a lock-step run is never a real-time result. Not RT-safe."""
+
+    def __init__(self, chan, timeout_s: float = 5.0) -> None:
+        if not (math.isfinite(timeout_s) and timeout_s > 0):
+            raise ValueError(f"lock-step timeout = {timeout_s!r} s: must be > 0")
+        self.chan = chan
+        self.timeout_s = float(timeout_s)
+        self._now = 0
+
+    def now_ns(self) -> int:
+        return self._now
+
+    def sleep_until(self, deadline_ns: int) -> int:
+        self.chan.signal()
+        self.chan.wait(self.timeout_s)
+        if deadline_ns > self._now:
+            self._now = deadline_ns
+        return self._now

@@ -17,7 +17,7 @@ from pathlib import Path
 
 from . import galerkin as gk
 
-__all__ = ["FaultSchedule", "PlantRecord", "ScheduleError", "FAULT_KINDS"]
+__all__ = ["FaultSchedule", "PlantRecord", "ScheduleError", "FAULT_KINDS", "run_lockstep"]
 
 # kind -> (required keys, optional keys with defaults)
 FAULT_KINDS = {
@@ -179,3 +179,22 @@ class PlantRecord:
         return {"max_abs_eta": self.max_abs_eta, "t_max_abs_eta": self.t_max_abs_eta, "eta_from_s": self.t_from,
                 "periods": self.periods, "interlock": self.interlock, "interlock_seen": self.interlock_seen,
                 "interlock_stale_periods": self.interlock_stale_periods}
+
+
+def run_lockstep(node, duration_s: float, chan, on_period=None, timeout_s: float = 5.0) -> dict:
+    """Step the plant node for duration_s of plant time in lock-step with the service (`hoistctl run
+    --lockstep`; io_adapters/can/lockstep.py): send the frames of a period and a tick, wait for the
+    service's acknowledgement (its setpoints are on the bus; bounded by timeout_s of wall time, counted),
+    then receive -> advance -> transmit the next period. ``on_period(node)`` as in run_realtime. Returns
+    {"periods", "late": 0, "skipped": 0, "lockstep": chan.stats()}. Not RT-safe (blocking waits by design)."""
+    if not node.started:
+        node.start()
+    chan.signal()                      # the frames of t = 0 are on the bus
+    n = int(round(duration_s / node.period))
+    for _ in range(n):
+        chan.wait(timeout_s)
+        node.step()
+        if on_period is not None:
+            on_period(node)
+        chan.signal()
+    return {"periods": n, "late": 0, "skipped": 0, "lockstep": chan.stats()}

@@ -78,13 +78,14 @@ T_MID_TRIP = 30.0
 
 
 def run_cycle_with_faults(tmp_path: Path, interface: str, channel: str, *, netns: bool, time_scale: float,
-                          timeout: float) -> dict:
+                          timeout: float, lockstep: bool = False) -> dict:
     """One full hoisting cycle with every fault of the injection API injected mid-trip (one cross-process
     run instead of two: in the emulated VM each run costs minutes of start-up). Asserts both the
     full-cycle checks outside the fault span and the per-fault checks inside it; returns the run's JSON."""
     cfg = hil_config(tmp_path, interface, channel)
     sched, windows = fault_schedule(tmp_path / "faults-mid-trip.json", t_first=T_MID_TRIP)
-    doc = run_hil(cfg, netns=netns, schedule=sched, ack_every=0.1, time_scale=time_scale, timeout=timeout)
+    doc = run_hil(cfg, netns=netns, schedule=sched, ack_every=0.1, time_scale=time_scale, timeout=timeout,
+                  lockstep=lockstep)
     rec = check_full_cycle(doc, injected=(windows[0][0], windows[-1][1] + GAP))
     assert rec["periods"] == 42000   # one full cycle of 84 s at 500 Hz, every period integrated
     seen = check_faults(doc, windows)
@@ -97,7 +98,7 @@ def schedule_seconds(windows) -> float:
 
 
 def run_hil(config: Path, *, netns: bool, seconds=None, time_scale=1.0, schedule=None, ack_every=None,
-            latency=False, timeout=1800.0) -> dict:
+            latency=False, timeout=1800.0, lockstep=False) -> dict:
     """python -m controller.hil in a subprocess (optionally in a new network namespace); its JSON."""
     cmd = [sys.executable, "-m", "controller.hil", "--config", str(config), "--time-scale", str(time_scale),
            "--timeout", str(timeout)]
@@ -111,6 +112,8 @@ def run_hil(config: Path, *, netns: bool, seconds=None, time_scale=1.0, schedule
         cmd += ["--latency"]
     if plant_rt_priority():
         cmd += ["--plant-rt-priority", str(plant_rt_priority())]
+    if lockstep:
+        cmd.append("--lockstep")
     if netns:
         cmd.append("--netns")
     env = dict(os.environ, PYTHONPATH=str(ROOT))

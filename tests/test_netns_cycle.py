@@ -29,3 +29,16 @@ def test_every_injected_fault_is_reported_on_the_plc_frame_and_counted_by_the_se
                      timeout=300.0)
     seen = hh.check_faults(doc, windows)
     assert [f for f, _ in seen] == [e["fault"] for e, _ in hh.FAULTS]
+
+
+@pytest.mark.slow
+def test_a_lock_step_run_over_udp_multicast_takes_turns_period_by_period_with_the_same_checks(tmp_path):
+    # the mode the emulated vcan VM runs the full cycle in (tests/test_vcan_socketcan.py); 4 s of the cycle
+    cfg = hh.hil_config(tmp_path, "udp_multicast", GROUP)
+    doc = hh.run_hil(cfg, netns=True, seconds=4.0, ack_every=0.1, timeout=300.0, lockstep=True)
+    rec = hh.check_full_cycle(doc)
+    assert rec["periods"] == 2000 and doc["lockstep"] is True
+    ls = doc["plant"]["run"]["lockstep"]
+    assert ls["timeouts"] == 0 and ls["received"] == 2000, ls
+    assert doc["service"]["lockstep"]["peer_seq"] == 2000   # the service saw every period's tick
+    assert doc["service"]["loop"]["overruns"] == 0           # loop time advances one period per turn

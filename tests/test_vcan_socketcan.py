@@ -195,14 +195,18 @@ def test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit(tm
     assert rec["periods"] == (42000 if seconds is None else int(seconds * 500))
 
 
-@pytest.mark.skipif(not FULL_CYCLE, reason=_NOT_IN_CI)
 def test_a_full_hoisting_cycle_over_vcan_keeps_eta_below_the_limit_and_every_fault_injected_mid_trip_is_reported(
         tmp_path):
     """The service and plant processes over socketcan:vcan0 for the whole 84 s cycle, with the fault
     schedule (every fault of the injection API) at constant speed from 30 s: each fault on the PLC frame
     with an expected reason, the interlock re-armed after each, no other FAULT or TRIP, |eta| < 0.1 on the
-    plant's true record."""
-    doc = hh.run_cycle_with_faults(tmp_path, "socketcan", "vcan0", netns=False, time_scale=TIME_SCALE,
-                                   timeout=84.0 * TIME_SCALE + 1800.0)
-    print(f"over socketcan:vcan0, full cycle with mid-trip faults, time scale x{TIME_SCALE:g}{_SCALED}; "
-          f"service ready after {doc['service_ready_s']:.0f} s, wall {doc['wall_s']:.0f} s")
+    plant's true record. In the VM the two processes run in LOCK-STEP (one control period each, in turn;
+    io_adapters/can/lockstep.py): no fixed time scale is both fast enough for CI and slow enough for the
+    emulated CPUs (x10 gave overrun bursts, x30 takes 42 min)."""
+    doc = hh.run_cycle_with_faults(tmp_path, "socketcan", "vcan0", netns=False, time_scale=TIME_SCALE if not IN_VM else 10.0,
+                                   timeout=5400.0, lockstep=IN_VM)
+    mode = "LOCK-STEP (not a real-time run)" if IN_VM else f"time scale x{TIME_SCALE:g}{_SCALED}"
+    print(f"over socketcan:vcan0, full cycle with mid-trip faults, {mode}; service ready after "
+          f"{doc['service_ready_s']:.0f} s, wall {doc['wall_s']:.0f} s; plant {doc['plant']['run']}")
+    if IN_VM:
+        assert doc["plant"]["run"]["lockstep"]["timeouts"] == 0, doc["plant"]["run"]["lockstep"]
