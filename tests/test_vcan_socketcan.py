@@ -5,10 +5,10 @@ They run natively where the host has vcan0, inside the VM on hosts without AF_CA
 (``tools/vcan-vm -- python -m pytest -m vcan tests/test_vcan_socketcan.py``; .ci/run does this), and are
 skipped with the reason elsewhere. The VM is software-emulated (~30x slower than the host for Python),
 so there the cross-process runs are time-scaled (HOIST_HIL_TIME_SCALE, default VM_TIME_SCALE in the VM,
-1 natively). One run covers both the full 84 s cycle and the fault schedule (injected mid-trip); in
-the VM it takes 84 s x 30 = 42 min and runs only with HOIST_VCAN_FULL_CYCLE=1 (CI runs the
-adapter-level tests and the first 8 s of the cycle there; the full cycle in CI runs over udp_multicast,
-tests/test_netns_cycle.py).
+1 natively). One run covers both the full 84 s cycle and the fault schedule (injected mid-trip); in the
+VM the two processes run it in LOCK-STEP (one control period each, in turn; ~24 min of emulation), since
+no time scale is both fast enough for CI and slow enough for the emulated CPUs. CI runs the adapter-level
+tests and that run in the VM.
 """
 from __future__ import annotations
 
@@ -45,11 +45,9 @@ IN_VM = os.environ.get("HOIST_VCAN_VM") == "1"
 # the emulated VM runs Python ~30x slower than the host: its cross-process runs are time-scaled
 # (docs/can-bus.md §10, "Time scale in the VM")
 TIME_SCALE = float(os.environ.get("HOIST_HIL_TIME_SCALE", str(VM_TIME_SCALE) if IN_VM else "1"))
-FULL_CYCLE = os.environ.get("HOIST_VCAN_FULL_CYCLE") == "1" or not IN_VM
-_COVERED = ("in the VM the full cycle with the mid-trip fault schedule covers this in one run (each cross-process "
-            "run costs minutes of emulated start-up)")
-_NOT_IN_CI = (f"the full 84 s cycle takes 84 s x {VM_TIME_SCALE} = {84 * VM_TIME_SCALE / 60:.0f} min in the VM "
-              "(x10 is too fast for it: overrun bursts); HOIST_VCAN_FULL_CYCLE=1 runs it")
+SEGMENT = os.environ.get("HOIST_VCAN_SEGMENT") == "1"
+_COVERED = ("in the VM the lock-step full cycle with the mid-trip fault schedule covers this in one run (each "
+            "cross-process run costs minutes of emulated start-up)")
 _SCALED = " (TIME-SCALED: not a real-time run)" if TIME_SCALE != 1 else ""
 
 
@@ -183,9 +181,10 @@ def test_every_injected_fault_is_reported_by_the_service_process_over_vcan(tmp_p
     assert [f for f, _ in seen] == [e["fault"] for e, _ in hh.FAULTS]
 
 
+@pytest.mark.skipif(IN_VM and not SEGMENT, reason=_COVERED)
 def test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit(tmp_path):
-    """The full cycle natively; in the VM (where the full cycle with mid-trip faults needs
-    HOIST_VCAN_FULL_CYCLE=1) the time-scaled first 8 s of the cycle (acceleration)."""
+    """The fault-free full cycle natively; in the VM (HOIST_VCAN_SEGMENT=1 only) the first 8 s of the
+    cycle at the VM time scale -- the full cycle there runs in lock-step with the mid-trip faults."""
     cfg = hh.hil_config(tmp_path, "socketcan", "vcan0")
     seconds = None if not IN_VM else 8.0
     doc = hh.run_hil(cfg, netns=False, seconds=seconds, time_scale=TIME_SCALE, ack_every=0.1, timeout=6000.0)
