@@ -224,14 +224,14 @@ class HoistService(LoopComponents):
             v = -m.sdot
             # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
             vdot = -acc
-            if 1 < k <= MAX_SPAN_PERIODS and self._stepped_last:
-                # the estimate is propagated over the real interval, not one period: a one-period
-                # prediction after a skip gave innovations of tens of sigma and observer_nis FAULTs
+            # after skipped periods the estimate is propagated over the real interval, not one period
+            # (a correctness fix: in the demo a 1-2 period skip had not visibly raised the NIS)
+            span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
+            if span:
                 self.ws.set_interval(k)
-                self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
+            self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
+            if span:
                 self.ws.set_interval(1)
-            else:
-                self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
             if not (math.isfinite(out[K_I1C]) and math.isfinite(out[K_I2C])):
                 fault = R_INTERNAL
             else:
