@@ -3,7 +3,7 @@
 (`hoistctl run`) and the CAN-attached plant (`hoistctl plant`) in separate processes over python-can
 udp_multicast inside a network namespace this benchmark creates (unshare -n; loopback only).
 
-A third, listening node (controller/hil.py) timestamps every frame on one clock. For each MRD1_Setpoint
+A third, listening node (controller/bench/two_process.py) timestamps every frame on one clock. For each MRD1_Setpoint
 the latency is the time since the latest HOIST_Encoder frame, the last frame of the plant's per-period
 sensor burst. The service runs on its own 2 ms grid, not triggered by frames, so the latency is the phase
 between the two grids (0 .. one period) plus the service's read -> update -> limits -> write: hence the

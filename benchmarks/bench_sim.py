@@ -28,9 +28,9 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from plant_sim.config import load_config  # noqa: E402
-from plant_sim.engine import Plant, simulate  # noqa: E402
-from plant_sim.strategies import Uncontrolled  # noqa: E402
+from controller.config import load_config  # noqa: E402
+from plant_sim.sim.engine import Plant, simulate  # noqa: E402
+from plant_sim.sim.strategies import Uncontrolled  # noqa: E402
 from tests.oracles import numpy_rk4  # noqa: E402
 
 
@@ -61,7 +61,7 @@ def main() -> int:
     T1d = res["T1"][: ref_steps + 1] - plant.rope.T1s
     agree = float(np.max(np.abs(T1d - T1d_ref)) / np.max(np.abs(T1d_ref)))
     wall = statistics.median(walls)
-    from controller.strategies import make_strategy, run
+    from controller.study.mrd_strategies import make_strategy, run
 
     cl = {}
     for key, form in (("closed_loop_wall_s", "paper"), ("closed_loop_ft_wall_s", "feedthrough")):

@@ -7,8 +7,8 @@ Prints one JSON object: {"p50_us", "p99_us", "max_us", "reference_p50_us", "refe
 ratio = reference p99 / fast p99); "spread" gives [min, max] over the repeats; max_us is the largest
 single step seen in any repeat. Targets (issue 4): p99 <= 100 us, ratio >= 5.
 
-Fast: `controller.step.StepWorkspace.step`, exactly what the service calls (one compiled call per
-step). Reference (`controller.step.ReferenceStep`): filterpy's KalmanFilter on the model rebuilt and
+Fast: `controller.law.step.StepWorkspace.step`, exactly what the service calls (one compiled call per
+step). Reference (`controller.law.step.ReferenceStep`): filterpy's KalmanFilter on the model rebuilt and
 discretised every step, numpy for the stroke estimates, the pipeline as plain Python
 (`control_step.py_func`), no precomputation. Two discretisations, both timed: "reference" (the headline
 ratio) uses the same RK4 transition as the fast step written as dense numpy products (same numerics,
@@ -46,12 +46,12 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from controller.reproduce import build_strategy  # noqa: E402
-from controller.step import ReferenceStep, StepWorkspace  # noqa: E402
-from controller.strategies import run  # noqa: E402
-from plant_sim.config import load_config  # noqa: E402
-from plant_sim.engine import Plant  # noqa: E402
-from plant_sim.profile import profile_state  # noqa: E402
+from controller.study.reproduce import build_strategy  # noqa: E402
+from controller.law.step import ReferenceStep, StepWorkspace  # noqa: E402
+from controller.study.mrd_strategies import run  # noqa: E402
+from controller.config import load_config  # noqa: E402
+from plant_sim.sim.engine import Plant  # noqa: E402
+from plant_sim.model.profile import profile_state  # noqa: E402
 
 TARGET_P99_US = 100.0
 TARGET_RATIO = 5.0

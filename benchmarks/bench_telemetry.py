@@ -37,11 +37,11 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock  # noqa: E402
-from controller.service import HoistService, Measurement, ServiceIO  # noqa: E402
-from controller.telemetry_tap import TelemetryTap  # noqa: E402
+from controller.service.hoist import HoistService, Measurement, ServiceIO  # noqa: E402
+from controller.service.telemetry_tap import TelemetryTap  # noqa: E402
 from io_adapters.telemetry import TelemetryPublisher, zenoh_config  # noqa: E402
-from plant_sim.config import load_config  # noqa: E402
-from plant_sim.engine import Plant  # noqa: E402
+from controller.config import load_config  # noqa: E402
+from plant_sim.sim.engine import Plant  # noqa: E402
 
 
 class StaticIO(ServiceIO):

@@ -20,8 +20,8 @@ def _fail(msg: str) -> int:
 
 
 def _load(args):
-    from plant_sim.cases import case_config
-    from plant_sim.config import load_config
+    from plant_sim.sim.cases import case_config
+    from controller.config import load_config
 
     cfg = load_config(args.config)
     overrides = {}
@@ -32,7 +32,7 @@ def _load(args):
     if overrides:
         cfg = cfg.with_overrides(overrides)
     if getattr(args, "disturbance", None) is not None:
-        from plant_sim.disturbance_sets import with_disturbance_set
+        from plant_sim.sim.disturbance_sets import with_disturbance_set
 
         cfg = with_disturbance_set(cfg, args.disturbance)
     if getattr(args, "case", None) is not None:
@@ -41,10 +41,10 @@ def _load(args):
 
 
 def cmd_simulate(args) -> int:
-    from controller.reproduce import build_strategy
-    from controller.strategies import run
-    from plant_sim.engine import Plant
-    from plant_sim.output import plot_run, run_entry, write_results, write_timeseries_csv
+    from controller.study.reproduce import build_strategy
+    from controller.study.mrd_strategies import run
+    from plant_sim.sim.engine import Plant
+    from plant_sim.sim.output import plot_run, run_entry, write_results, write_timeseries_csv
 
     cfg = _load(args)
     strategy = build_strategy(args.strategy, cfg)
@@ -83,7 +83,7 @@ def cmd_simulate(args) -> int:
 def cmd_opd_search(args) -> int:
     from rich.progress import Progress
 
-    from plant_sim.opd import opd_search, write_opd
+    from plant_sim.sim.opd import opd_search, write_opd
 
     cfg = _load(args)
     with Progress(transient=True) as bar:
@@ -103,7 +103,7 @@ def cmd_calibrate(args) -> int:
     from rich.progress import Progress
     from rich.table import Table
 
-    from plant_sim.calibration import CASES, build_bases, calibrate_report
+    from plant_sim.sim.calibration import CASES, build_bases, calibrate_report
 
     cfg = _load(args)
     with Progress(transient=True) as bar:
@@ -137,7 +137,7 @@ def cmd_calibrate(args) -> int:
 def cmd_reproduce(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from controller.reproduce import reproduce
+    from controller.study.reproduce import reproduce
 
     cfg = _load(args)
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed} done"),
@@ -158,7 +158,7 @@ def cmd_reproduce(args) -> int:
 
 
 def cmd_check_config(args) -> int:
-    from plant_sim.config import SCHEMA, load_config
+    from controller.config import SCHEMA, load_config
 
     cfg = load_config(args.file)
     if args.json:
@@ -174,7 +174,7 @@ def cmd_check_config(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from controller.studies import output_feedback_study
+    from controller.study.studies import output_feedback_study
 
     cfg = _load(args)
     doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs,
@@ -193,7 +193,7 @@ def cmd_study(args) -> int:
 def cmd_demo(args) -> int:
     import sys as _sys
 
-    from controller.demo import run_demo
+    from controller.bench.demo import run_demo
 
     cfg = _load(args)
     if args.seconds is not None and not (args.seconds > 0):
@@ -226,7 +226,7 @@ def cmd_demo(args) -> int:
 
 def cmd_bus_load(args) -> int:
     from io_adapters.can import budget, format_table
-    from plant_sim.config import load_config
+    from controller.config import load_config
 
     cfg = load_config(args.config)
     b = budget(None, cfg["service"]["control_rate_hz"], bitrate=cfg["can"]["bitrate"])
@@ -238,7 +238,7 @@ def cmd_bus_load(args) -> int:
 
 
 def cmd_monitor(args) -> int:
-    from controller.monitor import run_monitor
+    from controller.ops.monitor import run_monitor
 
     for flag in ("seconds", "interval", "timeout"):
         v = getattr(args, flag)
@@ -248,20 +248,20 @@ def cmd_monitor(args) -> int:
 
 
 def cmd_record(args) -> int:
-    from controller.recorder import run_record
+    from controller.ops.recorder import run_record
 
     return run_record(args)
 
 
 def cmd_plot(args) -> int:
-    from controller.plot_recording import plot_recording
+    from controller.ops.plot_recording import plot_recording
 
     print(json.dumps(plot_recording(args.file, args.out)))
     return 0
 
 
 def cmd_run(args) -> int:
-    from controller.runner import run_service
+    from controller.service.runner import run_service
 
     cfg = _load(args)
     try:
@@ -317,11 +317,11 @@ def _apply_faults(node, args) -> list[str]:
 
 
 def _plant_hil(node, args) -> dict:
-    """Time scale, fault schedule and the plant's record for `hoistctl plant` (plant_sim/hil.py)."""
+    """Time scale, fault schedule and the plant's record for `hoistctl plant` (plant_sim/hil/schedule.py)."""
     import time as _time
 
-    from controller.timescale import check_time_scale, scaled_plant_clock
-    from plant_sim.hil import FaultSchedule, PlantRecord
+    from controller.runtime.timescale import check_time_scale, scaled_plant_clock
+    from plant_sim.hil.schedule import FaultSchedule, PlantRecord
 
     k = check_time_scale(args.time_scale)
     clock, sleep = scaled_plant_clock(k) if k != 1.0 else (_time.monotonic, _time.sleep)
@@ -350,7 +350,7 @@ def _plant_hil(node, args) -> dict:
 
 def cmd_plant(args) -> int:
     from io_adapters.can import FrameCodec, open_bus
-    from plant_sim.can_node import CanPlantNode
+    from plant_sim.hil.can_node import CanPlantNode
 
     cfg = _load(args)
     if not (args.seconds is None or args.seconds > 0):
@@ -377,7 +377,7 @@ def cmd_plant(args) -> int:
             if args.time_scale != 1.0:
                 return _fail(f"--lockstep with --time-scale {args.time_scale:g}: choose one")
             from io_adapters.can.lockstep import ACK_ID, TICK_ID, LockstepChannel
-            from plant_sim.hil import run_lockstep
+            from plant_sim.hil.schedule import run_lockstep
 
             chan = LockstepChannel(c["interface"], args.channel or c["channel"], send_id=TICK_ID, wait_id=ACK_ID)
             print("plant: LOCK-STEP with hoistctl run --lockstep (not a real-time run)", file=sys.stderr)
@@ -398,7 +398,7 @@ def cmd_plant(args) -> int:
 
 
 def cmd_soak(args) -> int:
-    from controller.soak import run_soak
+    from controller.bench.soak import run_soak
 
     if not args.minutes > 0:
         return _fail(f"--minutes = {args.minutes}: must be > 0")
@@ -435,7 +435,7 @@ def cmd_soak(args) -> int:
 
 
 def cmd_validate_model(args) -> int:
-    from plant_sim.validation import validate_model
+    from plant_sim.sim.validation import validate_model
 
     cfg = _load(args)
     report = validate_model(cfg, quick=not args.full)
@@ -448,13 +448,13 @@ def cmd_validate_model(args) -> int:
 
 
 def cmd_events(args) -> int:
-    from controller.events_cli import cmd_events as run
+    from controller.ops.events_cli import cmd_events as run
 
     return run(args, _load(args))
 
 
 def cmd_ack(args) -> int:
-    from controller.events_cli import cmd_ack as run
+    from controller.ops.events_cli import cmd_ack as run
 
     return run(args, _load(args))
 
@@ -467,7 +467,7 @@ def build_parser() -> argparse.ArgumentParser:
         sp.add_argument("--config", default=None, help="configuration TOML (default: config/hoist.toml)")
 
     def disturbance(sp, default="config"):
-        from plant_sim.disturbance_sets import DISTURBANCE_SETS
+        from plant_sim.sim.disturbance_sets import DISTURBANCE_SETS
 
         sp.add_argument("--disturbance", default=default, choices=list(DISTURBANCE_SETS),
                         help=f"disturbance set of the simulated plant (default {default}: "
@@ -539,7 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--error-frames", type=int, default=0, help="inject N error frames")
     pl.add_argument("--stop-device", action="append", metavar="NODE", help="silence every frame of a DBC node")
     pl.add_argument("--schedule", metavar="FILE.json", default=None,
-                    help="timed faults: JSON list of {t, duration, fault, ...} (plant_sim/hil.py)")
+                    help="timed faults: JSON list of {t, duration, fault, ...} (plant_sim/hil/schedule.py)")
     pl.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="run K times slower than real time (slow machines, the vcan VM); same K as the service")
     pl.add_argument("--lockstep", action="store_true",
@@ -561,7 +561,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
     rn.set_defaults(func=cmd_run)
 
-    from controller.telemetry_args import add_client_arguments
+    from controller.ops.telemetry_args import add_client_arguments
     mo = sub.add_parser("monitor", help="live terminal dashboard of a hoist over Zenoh telemetry (read-only)")
     common(mo)
     add_client_arguments(mo)
@@ -617,7 +617,7 @@ def build_parser() -> argparse.ArgumentParser:
     sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
     sk.set_defaults(func=cmd_soak)
 
-    from controller.events_cli import add_parsers as add_event_parsers
+    from controller.ops.events_cli import add_parsers as add_event_parsers
 
     add_event_parsers(sub)
     sub.choices["events"].set_defaults(func=cmd_events)
@@ -632,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from plant_sim.config import ConfigError
+    from controller.config import ConfigError
 
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -10,7 +10,7 @@ import sys
 import threading
 from pathlib import Path
 
-from plant_sim.config import DEFAULT_CONFIG_PATH
+from controller.config import DEFAULT_CONFIG_PATH
 
 TIMEOUT = 60.0       # generous: a demo process needs several seconds to start on a loaded machine
 DEFAULT_LISTEN = '["tcp/127.0.0.1:7447"]'

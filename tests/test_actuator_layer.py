@@ -3,7 +3,7 @@ driver prediction.
 
 Test names read as sentences. Hypothesis tests are derandomised and random instance sets use fixed
 seeds, so every run is deterministic. References are independent of the code under test: forces come
-from plant_sim.mrd.f_mrd on dense current grids, roots from scipy.optimize.brentq, the allocation
+from plant_sim.model.mrd.f_mrd on dense current grids, roots from scipy.optimize.brentq, the allocation
 optimum from scipy.optimize.minimize (SLSQP, a general constrained solver on the original
 two-variable problem).
 """
@@ -19,14 +19,22 @@ from hypothesis import assume, event, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import brentq, minimize, minimize_scalar
 
-from controller import allocation, attainable, driver_prediction, inverse, projection
-from controller.allocation import allocate, allocation_cost
-from controller.attainable import damper_bounds, differential_bounds
-from controller.driver_prediction import predict_current, realised_force_error
-from controller.inverse import invert, invert_coeffs
-from controller.projection import project, project_flagged
-from plant_sim.driver import driver_step
-from plant_sim.mrd import AM0, AM1, BME, DM2, FM0, X0, MRDParams, f_mrd, mrd_current_coeffs
+from controller.law import allocation
+
+from controller.law import attainable
+
+from controller.law import driver_prediction
+
+from controller.law import inverse
+
+from controller.law import projection
+from controller.law.allocation import allocate, allocation_cost
+from controller.law.attainable import damper_bounds, differential_bounds
+from controller.law.driver_prediction import predict_current, realised_force_error
+from controller.law.inverse import invert, invert_coeffs
+from controller.law.projection import project, project_flagged
+from plant_sim.model.driver import driver_step
+from plant_sim.model.mrd import AM0, AM1, BME, DM2, FM0, X0, MRDParams, f_mrd, mrd_current_coeffs
 
 DETERMINISTIC = settings(derandomize=True, deadline=None, max_examples=400, database=None)
 MANY = settings(derandomize=True, deadline=None, max_examples=1000, database=None)

@@ -9,12 +9,12 @@ import pytest
 from io_adapters.can import (IN_DEVICE_FAULT, IN_STALE, DriverAdapter, FrameCodec, PlcAdapter, SensorAdapter,
                              open_bus)
 from io_adapters.can.adapters import DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC_UNDERLOAD
-from plant_sim import galerkin as gk
-from plant_sim.can_node import PHASE_ACCELERATION, PHASE_IDLE, CanPlantNode
-from plant_sim.config import load_config
-from plant_sim.driver import driver_step
-from plant_sim.engine import Plant, simulate
-from plant_sim.strategies import ActiveStrategy
+from plant_sim.model import galerkin as gk
+from plant_sim.hil.can_node import PHASE_ACCELERATION, PHASE_IDLE, CanPlantNode
+from controller.config import load_config
+from plant_sim.model.driver import driver_step
+from plant_sim.sim.engine import Plant, simulate
+from plant_sim.sim.strategies import ActiveStrategy
 
 
 @pytest.fixture(scope="module")

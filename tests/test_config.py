@@ -4,8 +4,8 @@ from pathlib import Path
 
 import pytest
 
-from plant_sim.cases import SENSITIVITY_CASES, case_config, case_overrides
-from plant_sim.config import DEFAULT_CONFIG_PATH, SCHEMA, ConfigError, load_config
+from plant_sim.sim.cases import SENSITIVITY_CASES, case_config, case_overrides
+from controller.config import DEFAULT_CONFIG_PATH, SCHEMA, ConfigError, load_config
 
 
 def test_default_configuration_loads_and_has_every_schema_field_with_unit_and_source():

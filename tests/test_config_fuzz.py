@@ -9,7 +9,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from plant_sim.config import SCHEMA, Config, ConfigError, load_config
+from controller.config import SCHEMA, Config, ConfigError, from_values, load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = tomllib.loads((ROOT / "config" / "hoist.toml").read_text())
@@ -130,7 +130,7 @@ def test_one_bad_value_is_reported_with_its_own_field_name(case, value):
     doc = {sec: {kk: dict(e) for kk, e in v.items()} for sec, v in BASE.items()}
     doc[s][k]["value"] = value
     try:
-        Config({sec: {kk: e["value"] for kk, e in v.items()} for sec, v in doc.items()})
+        from_values({sec: {kk: e["value"] for kk, e in v.items()} for sec, v in doc.items()})
     except ConfigError as exc:
         msg = str(exc)
         # a type/range error names this field; a physics cross-check names it among the fields involved

@@ -2,11 +2,11 @@
 import numpy as np
 import pytest
 
-from controller.model import output_terms
-from plant_sim import galerkin as gk
-from plant_sim.config import load_config
-from plant_sim.engine import Plant
-from plant_sim.profile import profile_state
+from controller.law.model import output_terms
+from plant_sim.model import galerkin as gk
+from controller.config import load_config
+from plant_sim.sim.engine import Plant
+from plant_sim.model.profile import profile_state
 
 
 @pytest.fixture(scope="module")

@@ -9,14 +9,14 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from controller.blf import FLAG_BARRIER, FLAG_CAP, FLAG_GT, blf_law
-from controller.model import feedthrough_demand, output_terms
-from controller.smc import smc_law
-from controller.strategies import make_strategy, run
-from plant_sim import galerkin as gk
-from plant_sim.config import load_config
-from plant_sim.engine import Plant, simulate
-from plant_sim.strategies import ActiveStrategy
+from controller.law.blf import FLAG_BARRIER, FLAG_CAP, FLAG_GT, blf_law
+from controller.law.model import feedthrough_demand, output_terms
+from controller.law.smc import smc_law
+from controller.study.mrd_strategies import make_strategy, run
+from plant_sim.model import galerkin as gk
+from controller.config import load_config
+from plant_sim.sim.engine import Plant, simulate
+from plant_sim.sim.strategies import ActiveStrategy
 
 ROOT = Path(__file__).resolve().parent.parent
 finite = st.floats(-1e6, 1e6, allow_nan=False, allow_infinity=False)
@@ -109,7 +109,7 @@ class IdealForceLaw(ActiveStrategy):
         b = p.basis
         T1 = sample[gk.R_T1] - sample[gk.R_FM1]
         T2 = sample[gk.R_T2] - sample[gk.R_FM2]
-        from plant_sim.profile import profile_state
+        from plant_sim.model.profile import profile_state
 
         _, _, _, l, v, vdot = profile_state(t, p.prof)
         eta, eta_dot, fT, gT = output_terms(X, T1, T2, l, v, vdot, 0.0, p.pp, b.G, b.H, b.K0, b.R, b.phi1)

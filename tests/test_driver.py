@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from plant_sim.driver import CurrentDriver, DriverParams, driver_step
+from plant_sim.model.driver import CurrentDriver, DriverParams, driver_step
 
 DETERMINISTIC = settings(derandomize=True, deadline=None, max_examples=500, database=None)
 
@@ -22,7 +22,7 @@ TAU, RMAX, IMAX = 0.04, 10.0, 1.6  # Table 2
 
 
 def eq34_rhs(Ic, tau=TAU, rmax=RMAX, imax=IMAX):
-    """Right-hand side of Eq. 34 for a held command, written independently of plant_sim.driver."""
+    """Right-hand side of Eq. 34 for a held command, written independently of plant_sim.model.driver."""
     u = min(max(Ic, 0.0), imax)
 
     def rhs(_t, y):

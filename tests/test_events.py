@@ -1,4 +1,4 @@
-"""Event log (controller/events.py): durable per record, survives kill -9, bounded by rotation, never
+"""Event log (controller/safety/events.py): durable per record, survives kill -9, bounded by rotation, never
 blocks the producer; `hoistctl events` filters it."""
 import json
 import os
@@ -11,14 +11,14 @@ from pathlib import Path
 import pytest
 
 from controller.cli import main
-from controller.events import (ACK_REFUSED, EV_ACK, EV_TRANSITION, EventLog, log_files, parse_since, read_events)
-from controller.interlock import FAULT, OK, R_ETA_LIMIT, R_INPUT_STALE, TRIP
+from controller.safety.events import (ACK_REFUSED, EV_ACK, EV_TRANSITION, EventLog, log_files, parse_since, read_events)
+from controller.safety.interlock import FAULT, OK, R_ETA_LIMIT, R_INPUT_STALE, TRIP
 
 ROOT = Path(__file__).resolve().parent.parent
 
 WRITER = r"""
 import sys
-from controller.events import EventLog, EV_TRANSITION
+from controller.safety.events import EventLog, EV_TRANSITION
 log = EventLog(sys.argv[1], poll_s=0.001)
 def said(rec):                       # sinks run after the record is written and fsynced
     sys.stdout.write(f"{rec['seq']}\n"); sys.stdout.flush()

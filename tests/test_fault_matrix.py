@@ -1,15 +1,15 @@
-"""The fault-injection matrix (controller/faults_matrix.py, docs/fault-matrix.md): every fault is detected
+"""The fault-injection matrix (controller/bench/faults_matrix.py, docs/fault-matrix.md): every fault is detected
 within its deadline with the specified state, reason, actuator command and PLC frames."""
 from pathlib import Path
 
 import pytest
 
-from controller.events import EventLog, read_events
-from controller.faults_matrix import CASES, WARMUP_CYCLES, Rig, _clear_all, render_markdown
-from controller.interlock import FAULT, OK, REASON_NAMES, TRIP, reason_code
+from controller.safety.events import EventLog, read_events
+from controller.bench.faults_matrix import CASES, WARMUP_CYCLES, Rig, _clear_all, render_markdown
+from controller.safety.interlock import FAULT, OK, REASON_NAMES, TRIP, reason_code
 from controller.runtime import install_stop_signals
-from plant_sim.config import ConfigError, load_config
-from plant_sim.engine import Plant
+from controller.config import ConfigError, load_config
+from plant_sim.sim.engine import Plant
 
 pytestmark = pytest.mark.faults
 ROOT = Path(__file__).resolve().parent.parent

@@ -8,11 +8,11 @@ import time
 
 import pytest
 
-from controller.hil import latency_stats
-from controller.timescale import ScaledClock, check_time_scale, scaled_plant_clock
+from controller.bench.two_process import latency_stats
+from controller.runtime.timescale import ScaledClock, check_time_scale, scaled_plant_clock
 from io_adapters.can import FrameCodec
 from io_adapters.can.faults import FaultInjector
-from plant_sim.hil import FaultSchedule, ScheduleError
+from plant_sim.hil.schedule import FaultSchedule, ScheduleError
 
 
 @pytest.mark.parametrize("bad", [0.5, 0.0, -1.0, float("nan"), float("inf"), 1001.0])

@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from plant_sim import galerkin as gk
-from plant_sim.config import load_config
-from plant_sim.driver import driver_step
-from plant_sim.engine import Plant, simulate
-from plant_sim.indices import margin, performance_indices, reduction_rate
-from plant_sim.mrd import f_mrd
-from plant_sim.opd import _levels, opd_search
-from plant_sim.strategies import ActiveStrategy, ForceHistory, OptimisedPassive, Uncontrolled
+from plant_sim.model import galerkin as gk
+from controller.config import load_config
+from plant_sim.model.driver import driver_step
+from plant_sim.sim.engine import Plant, simulate
+from plant_sim.sim.indices import margin, performance_indices, reduction_rate
+from plant_sim.model.mrd import f_mrd
+from plant_sim.sim.opd import _levels, opd_search
+from plant_sim.sim.strategies import ActiveStrategy, ForceHistory, OptimisedPassive, Uncontrolled
 
 
 def test_indices_of_a_known_signal_match_their_definitions():
@@ -53,7 +53,7 @@ class ConstantCurrent(ActiveStrategy):
 
 
 def test_active_strategy_is_called_every_step_and_the_mrd_acts_at_the_driver_current(plant):
-    from plant_sim.mrd import amplitude_update
+    from plant_sim.model.mrd import amplitude_update
 
     s = ConstantCurrent(1.2)
     res = simulate(plant, s, dt=2e-4, t_end=0.5)
@@ -103,7 +103,7 @@ def test_opd_search_finds_the_grid_optimum_that_brute_force_finds():
 
 
 def test_actuator_indices_of_known_signals_match_their_definitions():
-    from controller.indices import actuator_indices
+    from controller.study.actuator_indices import actuator_indices
 
     n = 1001
     t = np.linspace(0.0, 10.0, n)

@@ -4,13 +4,13 @@ from pathlib import Path
 
 import pytest
 
-from controller.health import ConfigIntegrity, HealthMonitor, WindowCounter
-from controller.interlock import (FAULT, OK, R_DRIVER_TRACKING, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_NAN,
+from controller.safety.health import ConfigIntegrity, HealthMonitor, WindowCounter
+from controller.safety.interlock import (FAULT, OK, R_DRIVER_TRACKING, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_NAN,
                                   R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
                                   R_OBSERVER_NIS, R_OVERRUN_BURST, R_SLACK_ROPE, R_STARTUP, R_TIGHT_ROPE, REASONS,
                                   TRIP, WARN, Interlock, reason_code)
-from controller.service import Measurement
-from plant_sim.config import load_config
+from controller.service.hoist import Measurement
+from controller.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent
 W = 3.9e5  # total load above the empty-conveyance gate

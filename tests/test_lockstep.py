@@ -8,9 +8,9 @@ import uuid
 import can
 import pytest
 
-from controller.timescale import LockstepClock
+from controller.runtime.timescale import LockstepClock
 from io_adapters.can.lockstep import ACK_ID, TICK_ID, LockstepChannel
-from plant_sim.hil import run_lockstep
+from plant_sim.hil.schedule import run_lockstep
 
 
 @pytest.fixture

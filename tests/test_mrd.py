@@ -14,7 +14,7 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from plant_sim.mrd import (
+from plant_sim.model.mrd import (
     AM0,
     AM1,
     BME,
@@ -47,7 +47,7 @@ MM = 1e-3  # m per mm (test-side conversion, to state inputs in the model's prin
 
 
 def tanh_arg(x_m: float, xdot_m_s: float, V_mm_s: float, p: np.ndarray = P) -> float:
-    """a(V) * xdot_mm + bme * tanh(x / x0), evaluated independently of plant_sim.mrd."""
+    """a(V) * xdot_mm + bme * tanh(x / x0), evaluated independently of plant_sim.model.mrd."""
     V = max(V_mm_s, p[V_FLOOR])
     return p[AM1] * V ** p[AM0] * (xdot_m_s / MM) + p[BME] * math.tanh(x_m / p[X0])
 

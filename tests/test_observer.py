@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from controller.closed_loop import simulate_output_feedback
-from controller.observer import FilterpyObserver, KalmanObserver
-from controller.strategies import make_strategy, run
-from plant_sim.config import load_config
-from plant_sim.engine import Plant
-from plant_sim.profile import profile_state
+from controller.study.closed_loop import simulate_output_feedback
+from controller.law.observer import FilterpyObserver, KalmanObserver
+from controller.study.mrd_strategies import make_strategy, run
+from controller.config import load_config
+from plant_sim.sim.engine import Plant
+from plant_sim.model.profile import profile_state
 
 
 @pytest.fixture(scope="module")

@@ -2,12 +2,12 @@
 import numpy as np
 import pytest
 
-from plant_sim import galerkin as gk
-from plant_sim import validation as V
-from plant_sim.config import load_config
-from plant_sim.disturbances import DisturbanceParams
-from plant_sim.engine import Plant, simulate
-from plant_sim.strategies import OptimisedPassive, Uncontrolled
+from plant_sim.model import galerkin as gk
+from plant_sim.sim import validation as V
+from controller.config import load_config
+from plant_sim.model.disturbances import DisturbanceParams
+from plant_sim.sim.engine import Plant, simulate
+from plant_sim.sim.strategies import OptimisedPassive, Uncontrolled
 from tests.oracles import numpy_rk4
 from tests.reference import analytic_modes, fd_rope
 

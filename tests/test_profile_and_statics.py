@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from plant_sim.profile import HoistingProfile, profile_state
-from plant_sim.statics import static_sharing
+from plant_sim.model.profile import HoistingProfile, profile_state
+from plant_sim.model.statics import static_sharing
 
 NOMINAL = HoistingProfile(l0=900.0, lift=832.0, a_h=0.65, v_max=13.0)
 

@@ -1,4 +1,4 @@
-"""controller.report: report.md and PNG figures from a synthetic results.json + npz series (no simulation)."""
+"""controller.study.report: report.md and PNG figures from a synthetic results.json + npz series (no simulation)."""
 import json
 import re
 from pathlib import Path
@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.report import _band_ylim, render_report
+from controller.study.report import _band_ylim, render_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 STAGES = ("acceleration", "constant", "deceleration")

@@ -670,7 +670,7 @@ def test_helper_threads_get_the_requested_fifo_priority_or_say_why_not():
 
 
 def test_a_helper_priority_not_below_the_loop_priority_is_a_configuration_error():
-    from plant_sim.config import ConfigError, load_config
+    from controller.config import ConfigError, load_config
 
     with pytest.raises(ConfigError, match=r"service.rt_helper_priority = 45 must be < service.rt_priority = 45"):
         load_config().with_overrides({"service.rt_helper_priority": 45})

@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.can_io import CanServiceIO
-from controller.demo import DemoComponents, run_demo
-from controller.interlock import FAULT, OK, R_INPUT_STALE
+from controller.service.can_io import CanServiceIO
+from controller.bench.demo import DemoComponents, run_demo
+from controller.safety.interlock import FAULT, OK, R_INPUT_STALE
 from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
-from controller.service import HoistService
+from controller.service.hoist import HoistService
 from io_adapters.can import FrameCodec, open_bus
-from plant_sim.can_node import CanPlantNode
-from plant_sim.config import load_config
-from plant_sim.engine import Plant
+from plant_sim.hil.can_node import CanPlantNode
+from controller.config import load_config
+from plant_sim.sim.engine import Plant
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -123,7 +123,7 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     assert p.returncode == 0, err
     assert any(m.startswith(b"STATUS=") for m in seen)
     assert "stopped (stop_requested)" in err
-    from controller.events import read_events
+    from controller.safety.events import read_events
     recs = list(read_events(log))
     assert recs[0]["kind"] == "start" and recs[0]["reason"] == "startup"    # never resumes by itself
     assert recs[-1]["kind"] == "stop" and (recs[-1]["state"], recs[-1]["reason"]) == ("FAULT", "startup")
@@ -145,8 +145,8 @@ def test_a_full_cycle_demo_keeps_eta_inside_the_limit_with_the_observer_and_nois
     """The issue-4 criterion on the default configuration (design-basis disturbance, sensor noise in the
     frames, observer in the loop). The same plant uncontrolled violates the limit, so the controller is
     what keeps it inside."""
-    from controller.reproduce import build_strategy
-    from controller.strategies import run
+    from controller.study.reproduce import build_strategy
+    from controller.study.mrd_strategies import run
 
     cfg = load_config()
     assert cfg["sensors"]["plant_noise"] is True
@@ -160,8 +160,8 @@ def test_a_full_cycle_demo_keeps_eta_inside_the_limit_with_the_observer_and_nois
 
 
 def test_named_disturbance_sets_carry_the_calibrated_amplitudes_and_reject_unknown_names():
-    from plant_sim.config import ConfigError
-    from plant_sim.disturbance_sets import with_disturbance_set
+    from controller.config import ConfigError
+    from plant_sim.sim.disturbance_sets import with_disturbance_set
 
     cfg = load_config()
     assert with_disturbance_set(cfg, "config") is cfg
@@ -177,8 +177,8 @@ def test_an_estimator_restart_during_the_trip_converges_without_observer_faults(
     """A FAULT during the trip (here latched by hand, as an overrun burst would) sends the service to the
     fail-safe; once re-armed the estimator restarts mid-transient from the wide prior and the NIS check
     stays quiet (with the rest prior it faulted again every few periods: 2917 times in one cycle)."""
-    from controller.demo import build_demo
-    from controller.interlock import R_INTERNAL, REASON_NAMES
+    from controller.bench.demo import build_demo
+    from controller.safety.interlock import R_INTERNAL, REASON_NAMES
 
     cfg = load_config()
     period = 1.0 / cfg["service"]["control_rate_hz"]
@@ -208,7 +208,7 @@ def test_an_estimator_restart_during_the_trip_converges_without_observer_faults(
 
 
 def test_a_real_time_demo_hands_the_gil_to_its_loop_within_the_configured_interval_and_restores_it():
-    from controller.demo import build_demo
+    from controller.bench.demo import build_demo
 
     before = sys.getswitchinterval()
     cfg = load_config()

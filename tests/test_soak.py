@@ -4,13 +4,13 @@ import subprocess
 import sys
 from pathlib import Path
 
-from controller.demo import build_demo
-from controller.service import PHASE_IDLE
-from controller.soak import SoakComponents, rss_kb
-from plant_sim import galerkin as gk
-from plant_sim.config import load_config
+from controller.bench.demo import build_demo
+from controller.service.hoist import PHASE_IDLE
+from controller.bench.soak import SoakComponents, rss_kb
+from plant_sim.model import galerkin as gk
+from controller.config import load_config
 
-from .telemetry_helpers import free_port, write_config
+from tests.telemetry_helpers import free_port, write_config
 
 ROOT = Path(__file__).resolve().parent.parent
 

@@ -3,15 +3,15 @@ same RK4 discretisation written as dense numpy products) over a whole hoisting c
 import numpy as np
 import pytest
 
-from controller.observer import (KalmanObserver, build_model, discretize, discretize_reference, kf_step,
+from controller.law.observer import (KalmanObserver, build_model, discretize, discretize_reference, kf_step,
                                  observer_scratch)
-from controller.pipeline import K_AFLAGS, K_LFLAGS, control_step
-from controller.reproduce import build_strategy
-from controller.step import N_STEP_OUT, S_NIS, ReferenceStep, StepWorkspace
-from controller.strategies import run
-from plant_sim.config import load_config
-from plant_sim.engine import Plant
-from plant_sim.profile import profile_state
+from controller.law.pipeline import K_AFLAGS, K_LFLAGS, control_step
+from controller.study.reproduce import build_strategy
+from controller.law.step import N_STEP_OUT, S_NIS, ReferenceStep, StepWorkspace
+from controller.study.mrd_strategies import run
+from controller.config import load_config
+from plant_sim.sim.engine import Plant
+from plant_sim.model.profile import profile_state
 
 
 @pytest.fixture(scope="module")
@@ -131,10 +131,10 @@ def test_kalman_observer_and_fused_step_carry_the_same_estimate(setup, cycle):
 _ALLOC_PROBE = r"""
 import json, numba
 from numba.core.runtime import rtsys
-from plant_sim.config import load_config
-from plant_sim.engine import Plant
-from controller.reproduce import build_strategy
-from controller.step import StepWorkspace, fused_step_arena
+from controller.config import load_config
+from plant_sim.sim.engine import Plant
+from controller.study.reproduce import build_strategy
+from controller.law.step import StepWorkspace, fused_step_arena
 
 @numba.njit
 def many(R, arena, lay, nsub):

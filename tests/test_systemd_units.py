@@ -362,7 +362,7 @@ import ctypes, json, os, socket, sys
 # progress and not part of the service path yet
 import numpy, scipy.linalg, numba, can, cantools, filterpy.kalman, rich, zenoh
 numba.njit(lambda x: 2.0 * x)(1.0)                       # JIT
-from controller.smc import smc_law                       # a project kernel, cache=True: compiled and
+from controller.law.smc import smc_law                       # a project kernel, cache=True: compiled and
 smc_law(0.01, 0.0, 1.0, 2.0, 1.0, 1.0, 1.0, 0.01)        # written to NUMBA_CACHE_DIR
 port = int(sys.argv[1])
 def cfg(d):

@@ -8,11 +8,11 @@ from pathlib import Path
 
 import pytest
 
-from controller.telemetry_tap import TelemetryTap, event_to_publisher, zenoh_config_from
+from controller.service.telemetry_tap import TelemetryTap, event_to_publisher, zenoh_config_from
 from io_adapters.telemetry import STATE_FIELDS, decode_state, encode_state, new_record
 from io_adapters.telemetry.schema import (EVENT_FIELD_SPECS, INTERLOCK_REASON_VALUES, INTERLOCK_STATE_VALUES,
                                           STATE_FIELD_SPECS, State, file_descriptor_set)
-from plant_sim.config import ConfigError, load_config
+from controller.config import ConfigError, load_config
 
 PROTO = Path(__file__).resolve().parent.parent / "config" / "hoist_state.proto"
 
@@ -33,7 +33,7 @@ def test_the_proto_file_declares_exactly_the_state_fields_the_code_encodes():
 @pytest.mark.parametrize("enum, values", [("InterlockState", INTERLOCK_STATE_VALUES),
                                           ("InterlockReason", INTERLOCK_REASON_VALUES)])
 def test_the_proto_enums_match_the_interlock_codes(enum, values):
-    from controller.interlock import REASON_NAMES, STATE_NAMES
+    from controller.safety.interlock import REASON_NAMES, STATE_NAMES
 
     got = re.findall(r"(\w+)\s*=\s*(\d+);", _proto_block("enum", enum))
     assert [(n, int(i)) for n, i in got] == [(v, i) for i, v in enumerate(values)]
@@ -123,7 +123,7 @@ def test_event_log_records_become_publisher_events_with_clashing_keys_renamed():
 def test_the_tap_never_overwrites_a_queued_record_and_counts_drops():
     """Ring of capacity + 2 records, advanced only on acceptance: records still queued keep their values."""
     from controller.runtime.loop import CycleSample
-    from controller.service import Measurement
+    from controller.service.hoist import Measurement
 
     class Svc:
         class interlock:  # noqa: N801
@@ -155,7 +155,7 @@ def test_the_tap_never_overwrites_a_queued_record_and_counts_drops():
 
 def test_an_attached_event_log_feeds_the_events_channel_instead_of_the_taps_own_transitions():
     from controller.runtime.loop import CycleSample
-    from controller.service import Measurement
+    from controller.service.hoist import Measurement
 
     class Log:
         def __init__(self):

@@ -14,7 +14,7 @@ import zenoh
 
 from io_adapters.telemetry import AuthOptions, EndpointError, TelemetryPublisher, TlsOptions, zenoh_config
 
-from .telemetry_helpers import free_port
+from tests.telemetry_helpers import free_port
 
 TIMEOUT = 15.0
 SILENCE_S = 3.0      # how long a refused connection must stay silent

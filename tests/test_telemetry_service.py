@@ -10,11 +10,11 @@ import threading
 import pytest
 import zenoh
 
-from controller.telemetry_client import SeqTracker, TelemetryClient, tool_reconnect
+from controller.ops.telemetry_client import SeqTracker, TelemetryClient, tool_reconnect
 from io_adapters.telemetry import zenoh_config
-from plant_sim.config import load_config
+from controller.config import load_config
 
-from .telemetry_helpers import TIMEOUT, Lines, free_port, hoistctl, write_config
+from tests.telemetry_helpers import TIMEOUT, Lines, free_port, hoistctl, write_config
 
 SITE, UNIT = "demo-site", "hoist1"
 
@@ -119,7 +119,7 @@ def test_with_no_subscriber_the_demo_publishes_everything_and_a_slow_subscriber_
 def test_recorder_sees_no_sequence_gaps_at_the_default_rate_and_plot_writes_the_pngs(tmp_path):
     from mcap.reader import make_reader
 
-    from controller.plot_recording import read_recording
+    from controller.ops.plot_recording import read_recording
     from io_adapters.telemetry.schema import STATE_FIELD_SPECS
 
     port = free_port()
@@ -219,7 +219,7 @@ def test_monitor_rejects_a_bad_endpoint_naming_it(tmp_path):
 
 @pytest.mark.parametrize("bad", [["tcp/10.0.0.5:7447"], ["udp/127.0.0.1:7447"]])
 def test_hoistctl_run_refuses_a_bad_telemetry_endpoint_before_starting(tmp_path, bad):
-    from controller.telemetry_tap import zenoh_config_from
+    from controller.service.telemetry_tap import zenoh_config_from
 
     cfg = load_config().with_overrides({"telemetry.listen": bad})
     with pytest.raises(ValueError, match=bad[0].replace(".", r"\.")):

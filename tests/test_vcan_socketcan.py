@@ -74,10 +74,11 @@ def test_socketcan_bus_is_opened_with_kernel_filters(buses):
 
 def test_plant_frames_reach_the_service_adapters_over_vcan_and_setpoints_drive_the_plant_drivers(buses):
     from io_adapters.can import DriverAdapter, FrameCodec, SensorAdapter
-    from plant_sim.can_node import CanPlantNode
-    from plant_sim import galerkin as gk
+    from controller.config import load_config
+    from plant_sim.hil.can_node import CanPlantNode
+    from plant_sim.model import galerkin as gk
 
-    node = CanPlantNode(buses())
+    node = CanPlantNode(buses(), load_config())
     codec = FrameCodec()
     sens = SensorAdapter(buses(), codec)
     drv = DriverAdapter(sens.bus, codec, i_max=2.0)
@@ -147,9 +148,10 @@ def test_kernel_acceptance_filter_passes_our_ids_and_error_frames_and_drops_othe
 
 def test_silent_sensors_become_stale_and_corrupted_frames_are_rejected_over_vcan(buses):
     from io_adapters.can import IN_REJECTED, IN_STALE, FrameCodec, SensorAdapter
-    from plant_sim.can_node import CanPlantNode
+    from controller.config import load_config
+    from plant_sim.hil.can_node import CanPlantNode
 
-    node = CanPlantNode(buses())
+    node = CanPlantNode(buses(), load_config())
     sens = SensorAdapter(buses(), FrameCodec())
     assert sens.configure().ok and sens.activate().ok
 

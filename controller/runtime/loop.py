@@ -41,9 +41,9 @@ import logging
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from .clock import Clock, MonotonicClock
-from .lifecycle import Lifecycle, LifecycleError, State
-from .timing import LatencyHistogram, PhaseStat
+from controller.runtime.clock import Clock, MonotonicClock
+from controller.runtime.lifecycle import Lifecycle, LifecycleError, State
+from controller.runtime.timing import LatencyHistogram, PhaseStat
 
 __all__ = ["LoopComponents", "ControlLoop", "LoopConfig", "FaultPolicy", "CycleSample", "PHASES"]
 

@@ -10,15 +10,15 @@
 
 Imports nothing from controller/ or plant_sim/.
 """
-from .adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES, SERVICE_STATES,
+from io_adapters.can.adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES, SERVICE_STATES,
                        SETPOINT_FRAMES, CanAdapter, Code, DriverAdapter, PlantDriverRx, PlantSensorTx, PlcAdapter,
                        Result, RxAdapter, SensorAdapter)
-from .bus import INTERFACES, CanBus, InterfaceSpec, decode_error_frame, open_bus, register_interface
-from .busload import budget, format_table, frame_bits
-from .codec import DEFAULT_DBC_PATH, FrameCodec, FrameSpec, SignalSpec, frame_specs, load_dbc
-from .e2e import CounterCheck, crc8_sae_j1850, e2e_crc
-from .faults import FaultInjector
-from .table import SignalTable
+from io_adapters.can.bus import INTERFACES, CanBus, InterfaceSpec, decode_error_frame, open_bus, register_interface
+from io_adapters.can.busload import budget, format_table, frame_bits
+from io_adapters.can.codec import DEFAULT_DBC_PATH, FrameCodec, FrameSpec, SignalSpec, frame_specs, load_dbc
+from io_adapters.can.e2e import CounterCheck, crc8_sae_j1850, e2e_crc
+from io_adapters.can.faults import FaultInjector
+from io_adapters.can.table import SignalTable
 
 __all__ = ["IN_BUS", "IN_DEVICE_FAULT", "IN_REJECTED", "IN_STALE", "MEASUREMENT", "PLC_FRAMES", "SENSOR_FRAMES", "SERVICE_STATES",
            "SETPOINT_FRAMES", "CanAdapter", "Code", "DriverAdapter", "PlantDriverRx", "PlantSensorTx", "PlcAdapter",

@@ -3,7 +3,7 @@ read / write / deactivate, each returning a ``Result``.
 
 Controller side: ``SensorAdapter`` (drains load cells, displacements, encoder/PLC state and driver
 status into a ``SignalTable``), ``DriverAdapter`` (the two current-setpoint frames), ``PlcAdapter``
-(interlock/status and heartbeat). Plant side (the mirrors, used by plant_sim.can_node.CanPlantNode and
+(interlock/status and heartbeat). Plant side (the mirrors, used by plant_sim.hil.can_node.CanPlantNode and
 HIL benches): ``PlantSensorTx`` (sends what the controller receives, through a ``FaultInjector``) and
 ``PlantDriverRx`` (drains what the controller sends).
 
@@ -26,10 +26,10 @@ from dataclasses import dataclass
 
 import can
 
-from .bus import CanBus
-from .codec import FrameCodec
-from .faults import FaultInjector
-from .table import SignalTable
+from io_adapters.can.bus import CanBus
+from io_adapters.can.codec import FrameCodec
+from io_adapters.can.faults import FaultInjector
+from io_adapters.can.table import SignalTable
 
 __all__ = ["SERVICE_STATES", "Code", "Result", "CanAdapter", "RxAdapter", "SensorAdapter", "DriverAdapter", "PlcAdapter",
            "PlantSensorTx", "PlantDriverRx", "SENSOR_FRAMES", "SETPOINT_FRAMES", "PLC_FRAMES", "MEASUREMENT",
@@ -391,7 +391,7 @@ class PlcAdapter(_TxAdapter):
         return x, False
 
     def set_status(self, state: int, reason: int, eta: float, margin: float) -> None:
-        """Interlock state (0 OK, 1 WARN, 2 TRIP, 3 FAULT), reason code (controller/interlock.py), eta and
+        """Interlock state (0 OK, 1 WARN, 2 TRIP, 3 FAULT), reason code (controller/safety/interlock.py), eta and
         margin [1] (non-finite -> 0, clipped to [-1, 1], counted in ``sanitized``)."""
         il = self._il
         il["State"] = int(state)

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from typing import Mapping
 
-from .codec import FrameCodec, frame_specs, load_dbc
+from io_adapters.can.codec import FrameCodec, frame_specs, load_dbc
 
 __all__ = ["frame_bits", "budget", "format_table", "DEFAULT_LIMIT_PCT"]
 

@@ -38,7 +38,7 @@ from typing import Iterable, Mapping
 import can
 import cantools
 
-from . import e2e
+from io_adapters.can import e2e
 
 __all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
            "REJECT_REASONS", "TX_REJECT_REASONS", "CONTROL_PERIOD", "FIXED"]

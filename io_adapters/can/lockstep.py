@@ -19,7 +19,7 @@ import time
 
 import can
 
-from .bus import INTERFACES
+from io_adapters.can.bus import INTERFACES
 
 __all__ = ["TICK_ID", "ACK_ID", "LockstepChannel"]
 

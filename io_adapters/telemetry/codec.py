@@ -20,7 +20,7 @@ from typing import Any
 
 import zenoh
 
-from .schema import STATE_FIELD_SPECS, State
+from io_adapters.telemetry.schema import STATE_FIELD_SPECS, State
 
 STATE_SCHEMA = "hoist.v1.State"
 EVENT_SCHEMA = "hoist.v1.Event"

@@ -14,9 +14,9 @@ from typing import Any
 
 import zenoh
 
-from .codec import (EVENT_SCHEMA, STATE_FORMAT_TAG, STATE_SCHEMA, STATUS_SCHEMA, StateEncoder, encode_event,
+from io_adapters.telemetry.codec import (EVENT_SCHEMA, STATE_FORMAT_TAG, STATE_SCHEMA, STATUS_SCHEMA, StateEncoder, encode_event,
                     event_encoding, state_encoding)
-from .slot import Slot
+from io_adapters.telemetry.slot import Slot
 
 KEY_VERSION = "@v1"
 _CHUNK_RE = re.compile(r"^[A-Za-z0-9_-]{1,64}$")
@@ -101,7 +101,7 @@ class TelemetryPublisher:
         """Offer a state sample. Returns False only if it was dropped because the slot was full
         (decimated-away samples return True and are counted in ``decimated``). RT-safe: never waits on
         the network; the publisher thread encodes the sample later, so the caller must not modify it
-        until it has been consumed (see controller/telemetry_tap.py for a record ring)."""
+        until it has been consumed (see controller/service/telemetry_tap.py for a record ring)."""
         self.submitted += 1
         n = self._n
         self._n = n + 1

@@ -14,7 +14,7 @@ FILE_NAME = "hoist_state.proto"
 STATE_MESSAGE = f"{PACKAGE}.State"
 
 INTERLOCK_STATE_VALUES = ("INTERLOCK_OK", "INTERLOCK_WARN", "INTERLOCK_TRIP", "INTERLOCK_FAULT")
-#: controller/interlock.py REASONS codes, in order (tests/test_telemetry_schema.py checks both)
+#: controller/safety/interlock.py REASONS codes, in order (tests/test_telemetry_schema.py checks both)
 INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT", "REASON_INPUT_STALE",
                            "REASON_INPUT_INVALID", "REASON_INTERNAL", "REASON_STARTUP", "REASON_ETA_PREDICTED",
                            "REASON_SLACK_ROPE", "REASON_TIGHT_ROPE", "REASON_LOAD_IMPLAUSIBLE",

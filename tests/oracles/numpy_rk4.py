@@ -8,9 +8,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from plant_sim import galerkin as gk
-from plant_sim.disturbances import disturbance_state
-from plant_sim.profile import profile_state
+from plant_sim.model import galerkin as gk
+from plant_sim.model.disturbances import disturbance_state
+from plant_sim.model.profile import profile_state
 
 
 def _accel(plant, t, X, cp):

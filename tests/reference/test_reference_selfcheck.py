@@ -15,7 +15,7 @@ import pytest
 from scipy.integrate import cumulative_simpson
 from scipy.optimize import brentq
 
-from .analytic_modes import (
+from tests.reference.analytic_modes import (
     analytic_frequencies,
     analytic_frequencies_families,
     antisymmetric_frequencies,
@@ -23,7 +23,7 @@ from .analytic_modes import (
     symmetric_frequencies,
     symmetric_residual,
 )
-from .fd_rope import (
+from tests.reference.fd_rope import (
     FDRope,
     fd_energy,
     fd_natural_frequencies,

@@ -1,0 +1,2 @@
+"""Bench harness (not real-time): the in-process demo, the soak run, the two-process HIL run and the
+fault-injection matrix."""

@@ -1,0 +1,191 @@
+"""`hoistctl demo`: the service and the simulated plant in one process over an in-process CAN bus
+(python-can `virtual`), one full hoisting cycle by default.
+
+Each loop cycle (period 1/control_rate): the CAN-attached plant receives the setpoints sent last cycle,
+advances one period and transmits its sensor frames; then the service runs read -> update -> enforce
+limits -> write. Both use the loop's deadline-grid time, so the bus timestamps, staleness and the
+plant's time agree. `realtime=True` sleeps to absolute deadlines on the monotonic clock (the loop
+statistics are then real); otherwise a simulated clock runs the cycle as fast as the machine can.
+Not RT-safe to set up.
+"""
+from __future__ import annotations
+
+import time
+import uuid
+from dataclasses import dataclass
+
+import numpy as np
+
+from io_adapters.can import FrameCodec, open_bus
+from plant_sim.model import galerkin as gk
+from plant_sim.hil.can_node import CanPlantNode
+from controller.config import Config
+from plant_sim.sim.engine import Plant
+from plant_sim.sim.indices import performance_indices
+from plant_sim.sim.output import run_entry
+
+from controller.service.can_io import CanServiceIO
+from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
+from controller.service.hoist import HoistService
+from controller.service.telemetry_tap import open_tap, with_publish
+
+
+class DemoComponents(LoopComponents):
+    def __init__(self, service: HoistService, node: CanPlantNode, period: float, nrec: int) -> None:
+        self.service = service
+        self.node = node
+        self.period = period
+        self.k = 0
+        self.rec = np.zeros((nrec, gk.N_REC))
+        self.nrec = nrec
+
+    def now(self) -> float:
+        return self.k * self.period
+
+    def read(self) -> None:
+        if self.k == 0:
+            self.node.start()
+        else:
+            self.node.step()
+        if self.k < self.nrec:
+            self.rec[self.k] = self.node.sample
+        self.service.read()
+
+    def update(self) -> None:
+        self.service.update()
+
+    def enforce_limits(self) -> None:
+        self.service.enforce_limits()
+
+    def write(self) -> None:
+        self.service.write()
+        self.k += 1
+
+    def failsafe(self) -> None:
+        self.service.failsafe()
+
+    # lifecycle callbacks are the service's (estimator/health reset, start/stop events, internal faults)
+    def on_activate(self):
+        return self.service.on_activate()
+
+    def on_deactivate(self):
+        return self.service.on_deactivate()
+
+    def on_error(self):
+        return self.service.on_error()
+
+
+@dataclass
+class Demo:
+    """The demo composition: plant node and service on one private virtual CAN channel, the loop, the
+    optional telemetry tap. ``close()`` shuts the buses and the publisher (idempotent)."""
+
+    plant: Plant
+    node: CanPlantNode
+    io: CanServiceIO
+    service: HoistService
+    comp: LoopComponents
+    loop: ControlLoop
+    tap: object
+    rt: object = None   # RealtimeSetup of a real-time demo (GIL switch interval), restored by close()
+
+    def close(self) -> None:
+        if self.rt is not None:
+            self.rt.restore()
+            self.rt = None
+        if self.tap is not None:
+            self.tap.close()  # idempotent (normally done by the loop's stop hook)
+        self.io.bus.shutdown()
+        self.node.bus.shutdown()
+
+
+def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
+               components=None) -> Demo:
+    """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
+    components (default DemoComponents recording ``nrec`` samples). Compiles every kernel before it
+    returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    plant = Plant.from_config(cfg)
+    channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"]), cfg,
+                        codec=FrameCodec(control_rate_hz=rate), plant=plant)
+    holder = {}
+    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"],
+                      cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
+    service = HoistService(cfg, io, lambda: holder["c"].now())
+    comp = (components(service, node, plant) if components is not None
+            else DemoComponents(service, node, period, nrec))
+    holder["c"] = comp
+    clock = MonotonicClock() if realtime else SimulatedClock()
+    tap = open_tap(cfg, service, force=True, warn=warn) if telemetry else None
+    loop = ControlLoop(with_publish(comp, tap), clock=clock, config=LoopConfig(rate_hz=rate))
+    service.attach_loop(loop)  # overrun-burst check
+    if tap is not None:
+        tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
+    node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
+    rt = None
+    if realtime:
+        # the loop shares the process with the telemetry publisher thread: the GIL hand-over of
+        # hoistctl run (service.rt_gil_switch_us, docs/runtime.md); no privileged steps in a demo
+        us = cfg["service"]["rt_gil_switch_us"]
+        rt = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, freeze_gc=False,
+                           gil_switch_s=us / 1e6 if us > 0 else None)
+        rt.apply()
+    return Demo(plant, node, io, service, comp, loop, tap, rt)
+
+
+def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
+             warn=None) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
+    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched)."""
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
+    ncycles = int(round(tf / period))
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1)
+    plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
+                                                 demo.tap)
+    if status is not None:
+        loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
+                        int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
+    loop.configure()
+    loop.activate()
+    t0 = time.perf_counter()
+    try:
+        reason = loop.run(max_cycles=ncycles)
+    finally:
+        demo.close()
+    wall = time.perf_counter() - t0
+    snap = loop.stats_snapshot()
+    rec = comp.rec[:min(comp.k, comp.nrec)]
+    t = rec[:, gk.R_T]
+    stage = plant.profile.stage(t)
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
+    ind["wall_s"] = wall
+    loop_block = _loop_block(snap, rate)
+    if not realtime:  # a simulated clock measures simulated time: no timing figures
+        for k in loop_block:
+            if k.endswith("_us"):
+                loop_block[k] = None
+    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
+            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state)}
+
+
+def _us(ns):
+    return None if ns is None else ns / 1e3
+
+
+def _loop_block(snap: dict, rate: float) -> dict:
+    wl = snap.get("wake_latency") or {}
+    st = snap.get("step") or {}
+    return {"rate_hz": rate, "overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
+            "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
+            "wake_p50_us": wl.get("p50_us"), "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")}
+
+
+def _loop_brief(snap: dict) -> str:
+    st = snap.get("step") or {}
+    return f"step p99 {st.get('p99_us') or 0:.0f} us  overruns {snap.get('overruns', 0)}"

@@ -1,0 +1,314 @@
+"""The fault-injection matrix (issue 7): one table, used by tests/test_fault_matrix.py and rendered to
+docs/fault-matrix.md (``python -m controller.faults_matrix > docs/fault-matrix.md``; a test checks the
+document matches).
+
+Each row injects one fault through the CAN plant's fault API (plant_sim/hil/can_node.py: ``injector``,
+``sensor_fault``, ``driver_fault_bits``, ``driver_stuck_A``), the bus (error frames), the loop clock
+(overruns), the running configuration, or a signal, into the service + CAN plant composition of
+``hoistctl demo`` on the deterministic simulated clock (controller/bench/demo.py DemoComponents), and states:
+the interlock state and reason expected, the reaction deadline in control periods after the injection,
+the actuator command (``fail-safe`` = service.failsafe_current_A on both drivers, ``control`` = the
+control law keeps commanding, within [0, Imax]) and what the PLC sees (the CTRL_Interlock state/reason,
+and whether CTRL_Heartbeat is withdrawn). Not RT-safe (test harness).
+"""
+from __future__ import annotations
+
+import math
+import signal
+import uuid
+from dataclasses import dataclass, field
+from typing import Callable
+
+from io_adapters.can import FrameCodec, open_bus
+from io_adapters.can.adapters import DRV_OVERTEMP
+from io_adapters.can.bus import (CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE, CAN_ERR_CRTL_RX_PASSIVE,
+                                 CAN_ERR_RESTARTED)
+from plant_sim.hil.can_node import CanPlantNode
+from controller.config import Config
+from plant_sim.sim.engine import Plant
+
+from controller.service.can_io import CanServiceIO
+from controller.bench.demo import DemoComponents
+from controller.safety.health import ConfigIntegrity
+from controller.safety.interlock import FAULT, OK, REASON_NAMES, STATE_NAMES, TRIP
+from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
+from controller.service.hoist import HoistService
+
+WARMUP_CYCLES = 250      # 0.5 s: armed (start-up FAULT acknowledged) and hoisting (phase acceleration)
+
+
+class Rig(DemoComponents):
+    """Service + CAN plant + loop on a simulated clock; ``at(cycle, fn)`` runs fn(rig) at the start of that
+    cycle (before the plant steps), so injections land on exact control periods."""
+
+    def __init__(self, cfg: Config, plant: Plant | None = None, events=None) -> None:
+        rate = cfg["service"]["control_rate_hz"]
+        self.cfg = cfg
+        self.rate = rate
+        ch = f"fm-{uuid.uuid4().hex}"
+        plant = plant if plant is not None else Plant.from_config(cfg)
+        node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant)
+        self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
+                               cfg["interlock"]["e2e_window_s"])
+        svc = HoistService(cfg, self.io, self.now, events=events)
+        super().__init__(svc, node, 1.0 / rate, 1)
+        self.clock = SimulatedClock()
+        self.loop = ControlLoop(self, clock=self.clock, config=LoopConfig(rate_hz=rate, fault_policy="hold_failsafe"))
+        svc.attach_loop(self.loop)
+        self.integrity = ConfigIntegrity(cfg, svc.interlock, svc.health, cfg["interlock"]["config_check_period_s"])
+        self._actions: dict[int, list] = {}
+        self._chunk_end = 0
+        self._activated = False
+        self.trace: list[tuple[int, int, int]] = []   # (cycle, state, reason) after each update
+        self.loop.configure()
+        self.loop.activate()
+
+    def at(self, cycle: int, fn: Callable[["Rig"], object]) -> None:
+        self._actions.setdefault(cycle, []).append(fn)
+
+    def read(self) -> None:
+        for fn in self._actions.pop(self.k, ()):
+            fn(self)
+        super().read()
+
+    def update(self) -> None:
+        super().update()
+        il = self.service.interlock
+        self.trace.append((self.k, il.state, il.reason))
+
+    def run(self, cycles: int) -> str:
+        """Run ``cycles`` more periods. The harness runs in chunks: the loop's orderly stop at the end of
+        a chunk is a pause of the test, not a stop of the hoist, so it does not command the fail-safe."""
+        if self.loop.lifecycle.state.name != "ACTIVE":
+            self.loop.activate()
+        self._chunk_end = self.k + cycles
+        return self.loop.run(max_cycles=cycles)
+
+    def failsafe(self) -> None:
+        if self.k >= self._chunk_end and not self.service._stop_requested:
+            return   # end of a harness chunk (see run)
+        self.service.failsafe()
+
+    # lifecycle: the first activation and a requested stop are the service's; the chunk pauses are not
+    def on_activate(self):
+        if self._activated:
+            return True
+        self._activated = True
+        return self.service.on_activate()
+
+    def on_deactivate(self):
+        return self.service.on_deactivate() if self.service._stop_requested else True
+
+    def on_error(self):
+        return self.service.on_error()
+
+    def plc(self) -> dict:
+        return self.node.rx.interlock(self.node.t)
+
+    def heartbeats_seen(self) -> int:
+        return self.node.rx.table.frame_count["CTRL_Heartbeat"]
+
+    def setpoints_seen(self) -> tuple:
+        self.node.receive()   # the drivers take the setpoints sent this period
+        return tuple(self.node.rx.setpoint(i, self.node.t) for i in (0, 1))
+
+    def close(self) -> None:
+        self.io.bus.shutdown()
+        self.node.bus.shutdown()
+
+
+# ---- injections ---------------------------------------------------------------------------------
+
+def _drop(frame):
+    return lambda r: r.node.injector.drop(frame)
+
+
+def _stop_device(node):
+    return lambda r: r.node.injector.stop_device(node, r.node.codec)
+
+
+def _freeze(frame, sig):
+    return lambda r: r.node.injector.freeze(frame, sig)
+
+
+def _sensor(ch, **kw):
+    return lambda r: r.node.sensor_fault(ch, **kw)
+
+
+def _crc(frame, count):
+    return lambda r: r.node.injector.corrupt_crc(frame, count=count)
+
+
+def _counter(frame, count):
+    return lambda r: r.node.injector.repeat_counter(frame, count=count)
+
+
+def _driver_bits(i, bits):
+    def f(r):
+        r.node.driver_fault_bits[i] = bits
+    return f
+
+
+def _driver_stuck(i):
+    def f(r):
+        # the driver regulates to the current farthest from what it is commanded (a real, visible error)
+        r.node.driver_stuck_A[i] = r.service.Imax   # full current whatever it is told (also against 0 A)
+    return f
+
+
+def _error_frame(cls, data=b"\x00" * 8):
+    return lambda r: r.node.injector.error_frame(cls, data)
+
+
+def _overrun_burst(n):
+    def f(r):
+        period = r.loop.period_ns
+        start = r.clock.sleeps
+        r.clock.set_wake_jitter(lambda i: 2 * period if start <= i < start + n else 0)
+    return f
+
+
+def _corrupt_config(r):
+    r.cfg["interlock"]["slack_rope"] = 0.0     # e.g. a bit flip / stray write in the running configuration
+    r.integrity.check()                        # the integrity thread's next tick
+
+
+def _sigterm_during_trip(r):
+    r.node.sensor_fault("T1", scale=1.25)
+    r.node.sensor_fault("T2", scale=0.80)
+
+    def stop_signal(rr):
+        import os
+        os.kill(os.getpid(), signal.SIGTERM)   # handled by StopSignals (installed by the test) -> request_stop
+    r.at(r.k + 10, stop_signal)
+
+
+def _clear_all(r):
+    r.node.injector.clear()
+    r.node.clear_sensor_faults()
+    r.node.driver_fault_bits[0] = r.node.driver_fault_bits[1] = 0
+    r.node.driver_stuck_A[0] = r.node.driver_stuck_A[1] = None
+    r.clock.set_wake_jitter(None)
+    bus = r.io.bus
+    if bus.bus_state == "bus_off":          # the CAN controller restarts (restart-ms) and says so
+        r.node.injector.error_frame(CAN_ERR_RESTARTED)
+    elif bus.bus_state != "error_active":   # error counters back below 128
+        r.node.injector.error_frame(CAN_ERR_CRTL, bytes([0, CAN_ERR_CRTL_ACTIVE, 0, 0, 0, 0, 0, 0]))
+
+
+@dataclass(frozen=True)
+class FaultCase:
+    id: str
+    fault: str                 # what is injected (documentation)
+    via: str                   # injection path (documentation)
+    inject: Callable = field(repr=False, compare=False)
+    state: int = FAULT
+    reason: str = "none"
+    deadline: int = 2          # control periods after the injection cycle (1 = the same cycle)
+    actuator: str = "fail-safe"
+    heartbeat: str = "withdrawn"
+    recover: bool = True       # clear -> acknowledgement accepted -> OK
+    ack_refused: bool = True   # while the fault persists, an acknowledgement is refused
+    signal_stop: bool = False  # the case ends the run by SIGTERM
+    then: str | None = None    # a later FAULT reason the first reaction escalates to (before the PLC timeout)
+
+
+CASES: tuple[FaultCase, ...] = (
+    FaultCase("lc1-stale", "load cell 1 frames stop", "injector.drop(LC1_Tension)", _drop("LC1_Tension"),
+              reason="input_stale", deadline=5),
+    FaultCase("lc2-stale", "load cell 2 frames stop", "injector.drop(LC2_Tension)", _drop("LC2_Tension"),
+              reason="input_stale", deadline=5),
+    FaultCase("susp1-stale", "displacement sensor 1 frames stop", "injector.drop(SUSP1_Displacement)",
+              _drop("SUSP1_Displacement"), reason="input_stale", deadline=5),
+    FaultCase("encoder-stale", "drum encoder / PLC state frames stop", "injector.drop(HOIST_Encoder)",
+              _drop("HOIST_Encoder"), reason="input_stale", deadline=5),
+    FaultCase("driver1-silent", "current driver 1 stops sending status", "injector.stop_device(MRD1)",
+              _stop_device("MRD1"), reason="input_stale", deadline=17),
+    FaultCase("t1-stuck", "load cell 1 value frozen (frames keep coming, E2E valid)",
+              "injector.freeze(LC1_Tension.Tension)", _freeze("LC1_Tension", "Tension"), reason="input_stuck",
+              deadline=26),
+    FaultCase("xm2-stuck", "displacement 2 value frozen", "injector.freeze(SUSP2_Displacement.Displacement)",
+              _freeze("SUSP2_Displacement", "Displacement"), reason="input_stuck", deadline=26),
+    FaultCase("t1-range", "load cell 1 reads 600 kN (inside the DBC range, beyond the 500 kN cell)",
+              "sensor_fault(T1, value=6e5)", _sensor("T1", value=6.0e5), reason="input_range", deadline=2),
+    FaultCase("t1-nan", "load cell 1 measuring element returns NaN (cell reports overload)",
+              "sensor_fault(T1, value=nan)", _sensor("T1", value=math.nan), reason="sensor_status", deadline=2),
+    FaultCase("xm1-nan", "displacement 1 returns NaN (sensor reports out of range)", "sensor_fault(xm1, value=nan)",
+              _sensor("xm1", value=math.nan), reason="sensor_status", deadline=2),
+    FaultCase("crc-single", "one corrupted CRC on load cell 1 (tolerated: frame discarded)",
+              "injector.corrupt_crc(LC1_Tension, count=1)", _crc("LC1_Tension", 1), state=OK, reason="none",
+              deadline=40, actuator="control", heartbeat="present", recover=False, ack_refused=False),
+    FaultCase("crc", "CRC errors on load cell 1, every frame", "injector.corrupt_crc(LC1_Tension, count=None)",
+              _crc("LC1_Tension", None), reason="e2e_crc", deadline=3),
+    FaultCase("counter", "alive counter repeated on load cell 2, every frame",
+              "injector.repeat_counter(LC2_Tension, count=None)", _counter("LC2_Tension", None),
+              reason="e2e_counter", deadline=3),
+    FaultCase("driver-fault", "driver 1 reports over-temperature", "driver_fault_bits[0] = DRV_OVERTEMP",
+              _driver_bits(0, DRV_OVERTEMP), reason="driver_fault", deadline=7),
+    FaultCase("driver-tracking", "driver 1 regulates to a wrong current (ignores its setpoint)",
+              "driver_stuck_A[0] = Imax", _driver_stuck(0), reason="driver_tracking", deadline=90),
+    FaultCase("bus-off", "controller bus goes bus-off", "error frame CAN_ERR_BUSOFF", _error_frame(CAN_ERR_BUSOFF),
+              reason="bus_error", deadline=2),
+    FaultCase("error-passive", "controller goes error-passive", "error frame CAN_ERR_CRTL / RX_PASSIVE",
+              _error_frame(CAN_ERR_CRTL, bytes([0, CAN_ERR_CRTL_RX_PASSIVE, 0, 0, 0, 0, 0, 0])), reason="bus_error",
+              deadline=2),
+    FaultCase("overrun-burst", "25 consecutive loop overruns (wake-ups 2 periods late)",
+              "SimulatedClock wake jitter", _overrun_burst(25), reason="overrun_burst", deadline=22, recover=False,
+              ack_refused=False),
+    FaultCase("observer-divergence", "displacement 1 biased by +50 mm (observer innovation explodes)",
+              "sensor_fault(xm1, offset=0.05)", _sensor("xm1", offset=0.05), reason="observer_nis", deadline=5,
+              ack_refused=False),
+    FaultCase("load-implausible", "both load cells read 60 % (gain fault; eta unchanged)",
+              "sensor_fault(T1/T2, scale=0.6)", lambda r: (_sensor("T1", scale=0.6)(r), _sensor("T2", scale=0.6)(r)),
+              reason="load_implausible", deadline=27),
+    FaultCase("slack-rope", "rope 2 reads ~30 kN, rope 1 the whole load (T1 x1.85, T2 x0.15); inconsistent with the rope dynamics",
+              "sensor_fault(T1/T2, scale)", lambda r: (_sensor("T1", scale=1.85)(r), _sensor("T2", scale=0.15)(r)),
+              state=TRIP, reason="slack_rope", deadline=2, actuator="control", then="observer_nis"),
+    FaultCase("tight-rope", "rope 1 tension doubles to ~420 kN (T1 x2.1); the total load is then implausible",
+              "sensor_fault(T1, scale=2.1)", _sensor("T1", scale=2.1), state=TRIP, reason="tight_rope", deadline=2,
+              actuator="control", then="load_implausible"),
+    FaultCase("eta-limit", "imbalance step to eta ~ 0.2 (T1 x1.25, T2 x0.8)", "sensor_fault(T1/T2, scale)",
+              lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
+              deadline=6, actuator="control"),
+    FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
+              "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
+    FaultCase("sigterm-trip", "SIGTERM 10 periods after an imbalance step (TRIP eta_limit after ~5)",
+              "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=12, recover=False, ack_refused=False, signal_stop=True),
+)
+
+#: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)
+STARTUP_CASE = ("config-file-corrupt", "configuration file with an out-of-range threshold",
+                "load_config(corrupted TOML)", "service does not start (ConfigError naming the field, exit 2)",
+                "none (no setpoints: drivers time out to 0 A)", "never sent")
+
+
+def render_markdown() -> str:
+    """docs/fault-matrix.md from CASES."""
+    lines = ["# Fault-injection matrix", "",
+             "Generated from `controller/bench/faults_matrix.py` (`python -m controller.faults_matrix > docs/fault-matrix.md`);",
+             "`tests/test_fault_matrix.py` (`-m faults`) runs every row and checks this file matches the table.",
+             "Each row: the service and the CAN plant of `hoistctl demo` on the simulated clock (500 Hz), armed",
+             f"and hoisting after {WARMUP_CYCLES} periods; the fault is injected at the start of a period and the",
+             "state, reason, actuator command and PLC frames are asserted within the deadline (control periods",
+             "of 2 ms, counted from the injection period = 1). `fail-safe` = both drivers commanded",
+             "`service.failsafe_current_A` (0 A); `control` = the control law keeps commanding within [0, Imax].",
+             "Heartbeat `withdrawn`: no CTRL_Heartbeat after the reaction, and the PLC's 300 ms heartbeat timeout",
+             "expires (de-energise-to-trip). Where `ack refused` is yes, an operator acknowledgement while the",
+             "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
+             "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
+             "accepted and the interlock returns to OK with the heartbeat back.", "",
+             "| # | id | fault | injected via | state | reason | deadline [periods] | actuator | PLC heartbeat | then | ack refused | recovers |",
+             "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
+    for i, c in enumerate(CASES, 1):
+        lines.append(f"| {i} | {c.id} | {c.fault} | `{c.via}` | {STATE_NAMES[c.state]} | {c.reason} | {c.deadline} | "
+                     f"{c.actuator} | {c.heartbeat} | {'FAULT ' + c.then if c.then else '-'} | {'yes' if c.ack_refused else 'no'} | {'yes' if c.recover else 'no'} |")
+    s = STARTUP_CASE
+    lines.append(f"| {len(CASES) + 1} | {s[0]} | {s[1]} | `{s[2]}` | - | {s[3]} | start-up | {s[4]} | {s[5]} | - | - | - |")
+    lines += ["", f"Reason codes: docs/interlocks.md. {len(CASES) + 1} cases, "
+              f"{len({c.reason for c in CASES if c.reason != 'none'})} distinct reasons.", ""]
+    assert all(c.reason in REASON_NAMES for c in CASES)
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    print(render_markdown(), end="")

@@ -1,0 +1,197 @@
+"""`hoistctl soak --minutes N`: the service, the CAN-attached plant and telemetry for N minutes in real time.
+
+What a soak must show before a release: memory does not grow, the loop keeps its period, nothing faults
+that should not, and telemetry keeps up. The composition is the demo's (service + CanPlantNode over an
+in-process python-can `virtual` bus + Zenoh publisher on the configured loopback endpoint), run for
+back-to-back hoisting trips: when a trip has ended and the conveyance has rested `rest_s` at the top
+(PLC phase STOPPED), the simulated plant is back at the loading station (node.new_trip(): at rest at l0,
+drivers and bus untouched), rests `idle_s` there (IDLE) and starts the next trip. The service is never restarted or reset by the
+harness; it sees what it would see on a hoist (see HoistService: a new trip re-initialises the
+estimator at the IDLE that follows a STOPPED).
+
+Sampled every `sample_s` by a separate thread (never by the loop): resident set size (/proc/self/statm),
+loop cycles, overruns, skipped periods, interlock state; at the end: per-trip figures of merit (J_eta_max,
+Tv), interlock transitions by state/reason, input-fault counters, telemetry counters (published,
+dropped), RSS growth. Not RT-safe (set-up and reporting); the loop itself is the service's.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from plant_sim.model import galerkin as gk
+from controller.config import Config
+from plant_sim.sim.indices import performance_indices
+
+from controller.bench.demo import DemoComponents, build_demo
+from controller.safety.events import EventLog
+from controller.safety.interlock import REASON_NAMES
+
+PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
+
+
+def rss_kb() -> int:
+    """Resident set size of this process [kB] (Linux /proc/self/statm). Not RT-safe (file read)."""
+    with open("/proc/self/statm", "rb") as f:
+        return int(f.read().split()[1]) * PAGE_KB
+
+
+class SoakComponents(DemoComponents):
+    """DemoComponents over repeated trips; keeps one trip of the true plant series for its indices.
+
+    Trip sequence: the trip (``trip_cycles`` periods), the rest at the top (``rest_cycles``, PLC phase
+    STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
+    ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
+    buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
+    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state)."""
+
+    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
+        super().__init__(service, node, period, trip_cycles + 1)
+        self.trip_cycles = trip_cycles
+        self.rest_cycles = rest_cycles
+        self.idle_s = idle_cycles * period
+        self.trips_started = 0
+        self.trip_results: list[dict] = []
+        self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
+        self._spare = np.zeros_like(self.rec)
+
+    def read(self) -> None:
+        node = self.node
+        if self.k == 0:
+            node.start()
+            self.trips_started = 1
+        else:
+            node.step()
+        j = int(round(node.trip_time / self.period))   # periods since the present trip started (< 0: idle)
+        if 0 <= j <= self.trip_cycles:
+            self.rec[j] = node.sample
+            if j == self.trip_cycles:
+                # hand the finished record over (the sampler reads it within one sample period; the next
+                # trip is at least a trip long) and record the next trip into the other buffer
+                self._pending, self.rec, self._spare = self.rec, self._spare, self.rec
+        elif j >= self.trip_cycles + self.rest_cycles:
+            node.new_trip(self.idle_s)   # the frames of this period are sent; the next ones are the new trip's
+            self.trips_started += 1
+        self.service.read()
+
+    def take_finished_trip(self):
+        rec, self._pending = self._pending, None
+        return rec
+
+
+def _trip_indices(rec: np.ndarray, plant) -> dict:
+    t = rec[:, gk.R_T]
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
+                              plant.eta_max)
+    return {"J_eta_max": float(ind["J_eta_max"]), "Tv_s": float(ind["Tv_s"]), "Ms": float(ind["Ms"])}
+
+
+def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
+             progress=None, warn=None, events_dir=None, idle_s: float = 5.0) -> dict:
+    """Run the soak for `minutes` of wall time; returns the report dict (see module docstring)."""
+    if not minutes > 0:
+        raise ValueError(f"minutes = {minutes}: must be > 0")
+    if not rest_s >= 0:
+        raise ValueError(f"rest_s = {rest_s}: must be >= 0")
+    if not idle_s >= 0:
+        raise ValueError(f"idle_s = {idle_s}: must be >= 0")
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
+                      components=lambda service, node, plant: SoakComponents(
+                          service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
+                          int(round(idle_s / period))))
+    comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
+    samples: list[dict] = []
+    done = threading.Event()
+
+    # the service's own event log (fsync per event, as deployed) also soaks; a sink counts transitions
+    log_dir = Path(events_dir) if events_dir is not None else Path(tempfile.mkdtemp(prefix="hoist-soak-"))
+    events = EventLog(log_dir / "events.jsonl", config_hash=cfg.hash).start()
+    by_reason: dict[str, int] = {}
+
+    def count(rec: dict) -> None:
+        if rec.get("kind") == "transition":
+            key = f"{rec.get('state')}/{rec.get('reason')}"
+            by_reason[key] = by_reason.get(key, 0) + 1
+
+    events.add_sink(count)
+    service.events = events
+    # as on a HIL bench: a FAULT whose cause has cleared re-arms (counted in by_reason), so one overrun
+    # burst on a loaded machine does not leave the rest of the soak in fail-safe
+    service.rearm_any_fault = True
+
+    def sample() -> None:
+        il = service.interlock
+        samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
+                        "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
+                        "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
+        rec = comp.take_finished_trip()
+        if rec is not None:
+            comp.trip_results.append({"trip": len(comp.trip_results) + 1, **_trip_indices(rec, plant)})
+        if progress is not None:
+            progress(samples[-1])
+
+    duration = minutes * 60.0
+
+    def sampler() -> None:
+        # samples every sample_s and stops the loop at the wall-clock duration (request_stop only sets a
+        # flag: the loop stops in order at the end of its cycle)
+        sample()
+        next_sample = sample_s
+        while True:
+            elapsed = time.monotonic() - t_start
+            if elapsed >= duration:
+                sample()              # the state the run ended in, before the orderly stop
+                service.note_stop()   # the stop is recorded as in deployment (event log: stop, R_SHUTDOWN)
+                loop.request_stop()
+                return
+            if done.wait(min(next_sample, duration) - elapsed):
+                return
+            if time.monotonic() - t_start >= next_sample:
+                sample()
+                next_sample += sample_s
+
+    th = threading.Thread(target=sampler, name="soak-sampler", daemon=True)
+    loop.configure()
+    loop.activate()
+    t_start = time.monotonic()
+    th.start()
+    try:
+        reason = loop.run()
+    finally:
+        done.set()
+        th.join(timeout=5.0)
+        demo.close()
+        events.close()
+    final = samples[-1] if samples else {"interlock": service.interlock.name, "reason": "none"}
+    snap = loop.stats_snapshot()
+    rss = [s["rss_kb"] for s in samples]
+    # growth after warm-up: the first sample holds start-up allocations; compare the second and the last
+    base = rss[1] if len(rss) > 2 else rss[0]
+    st = snap.get("step") or {}
+    wl = snap.get("wake_latency") or {}
+    trans = service.interlock.transitions
+    return {
+        "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
+        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
+        "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
+                   "growth_after_warmup": rss[-1] - base},
+        "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
+                 "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
+                 "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
+                 "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")},
+        "interlock": {"state": final["interlock"], "reason": final["reason"], "transitions": trans,
+                      "by_reason": dict(by_reason), "after_stop": f"{service.interlock.name}/"
+                                                                  f"{REASON_NAMES[service.interlock.reason]}"},
+        "io": demo.io.stats(),
+        "events": events.stats(),
+        "telemetry": None if tap is None else tap.publisher.counters(),
+        "samples": samples,
+        "config_hash": cfg.hash,
+    }

@@ -1,0 +1,192 @@
+"""Input health of the service beyond what the transport reports (docs/interlocks.md).
+
+The transport (controller/service/can_io.py) reports staleness, E2E errors, rejected frames, device status
+bits and bus state in ``Measurement.fault``. ``HealthMonitor.check`` adds the checks on the values
+themselves and on the service (``check_inputs``: configuration-integrity flag, non-finite values, sensor
+ranges, stuck signals, driver current-tracking error, bursts of loop overruns) and on the estimator
+(``check_model``: the observer's normalised innovation squared). Each returns one reason code
+(R_NONE when healthy), most specific first.
+
+``WindowCounter`` counts events over the last n control periods (E2E errors, overruns).
+``ConfigIntegrity`` recomputes the hash of the running configuration and of the interlock thresholds
+(not RT-safe: run it from a thread or between cycles; it only sets a flag the loop reads).
+RT-safe: ``check_inputs``, ``set_prediction``, ``check_model`` and ``WindowCounter.add`` allocate nothing (beyond Python floats) and never log.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import threading
+
+from controller.safety.interlock import (R_CONFIG_INTEGRITY, R_DRIVER_TRACKING, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STUCK, R_NONE,
+                        R_OBSERVER_NIS, R_OVERRUN_BURST)
+
+#: hoisting phases in which the signals must move (HOIST_Encoder.Phase 1..3)
+MOVING_PHASES = (1, 2, 3)
+_STUCK_ATTRS = ("T1", "T2", "xm1", "xm2")
+
+
+class WindowCounter:
+    """Sum of per-period counts over the last ``n`` periods (ring of ints, preallocated). RT-safe."""
+
+    __slots__ = ("n", "_ring", "_i", "total")
+
+    def __init__(self, n: int) -> None:
+        self.n = max(1, int(n))
+        self._ring = [0] * self.n
+        self._i = 0
+        self.total = 0
+
+    def add(self, k: int) -> int:
+        i = self._i
+        self.total += k - self._ring[i]
+        self._ring[i] = k
+        self._i = i + 1 if i + 1 < self.n else 0
+        return self.total
+
+    def clear(self) -> None:
+        for i in range(self.n):
+            self._ring[i] = 0
+        self.total = 0
+
+
+class HealthMonitor:
+    def __init__(self, cfg, period_s: float) -> None:
+        """Thresholds from [interlock], [sensors] and [actuator]; period_s the control period. Not RT-safe."""
+        il = cfg["interlock"]
+        self.period = float(period_s)
+        self.t_max = float(cfg["sensors"]["load_cell_fs"])
+        self.i_lo = -il["current_tol"]
+        self.i_hi = cfg["actuator"]["Imax"] + il["current_tol"]
+        self.current_tol = il["current_tol"]
+        self.stuck_cycles = int(il["stuck_cycles"])
+        self.tracking_cycles = max(1, int(round(il["tracking_min_s"] / self.period)))
+        self.nis_max = il["nis_max"]
+        self.nis_alpha = min(1.0, self.period / il["nis_tau_s"])
+        self.overruns = WindowCounter(round(il["overrun_window_s"] / self.period))
+        self.overrun_limit = int(il["overrun_limit"])
+        self._last = [math.nan] * len(_STUCK_ATTRS)
+        self._same = [0] * len(_STUCK_ATTRS)
+        self._track = [0, 0]
+        self._ip_prev = [math.nan, math.nan]
+        self.nis_f = 0.0
+        self._overruns_seen = 0
+        self.config_ok = True     # written by ConfigIntegrity (another thread); read here
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the signal history (activation, after a skipped control step). RT-safe."""
+        for i in range(len(_STUCK_ATTRS)):
+            self._last[i] = math.nan
+            self._same[i] = 0
+        self._track[0] = self._track[1] = 0
+        self._ip_prev[0] = self._ip_prev[1] = math.nan
+        self.nis_f = 0.0
+
+    def check_inputs(self, m, overruns_total: int) -> int:
+        """Verdict on the values of this period (the transport already found them fresh and intact):
+        configuration integrity, NaN, sensor ranges, stuck signals while hoisting, driver current tracking
+        against the prediction stored by ``set_prediction`` last period, bursts of loop overruns
+        (overruns_total: the loop's count). Returns a reason code (R_NONE = healthy). RT-safe."""
+        d = overruns_total - self._overruns_seen
+        self._overruns_seen = overruns_total
+        burst = self.overruns.add(d if d > 0 else 0) >= self.overrun_limit
+        if not self.config_ok:
+            return R_CONFIG_INTEGRITY
+        T1, T2, xm1, xm2, I1, I2 = m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2
+        if not math.isfinite(T1 + T2 + xm1 + xm2 + I1 + I2 + m.s + m.sdot):
+            return R_INPUT_NAN
+        if (T1 < 0.0 or T1 > self.t_max or T2 < 0.0 or T2 > self.t_max or I1 < self.i_lo or I1 > self.i_hi
+                or I2 < self.i_lo or I2 > self.i_hi):
+            return R_INPUT_RANGE
+        moving = m.phase in MOVING_PHASES
+        last, same = self._last, self._same
+        stuck = False
+        for i in range(4):
+            v = T1 if i == 0 else (T2 if i == 1 else (xm1 if i == 2 else xm2))
+            if moving and v == last[i]:
+                same[i] += 1
+                if same[i] >= self.stuck_cycles - 1:
+                    stuck = True
+            else:
+                same[i] = 0
+            last[i] = v
+        if stuck:
+            return R_INPUT_STUCK
+        track = self._track
+        tol = self.current_tol
+        p1, p2 = self._ip_prev[0], self._ip_prev[1]
+        track[0] = track[0] + 1 if (p1 == p1 and abs(I1 - p1) > tol) else 0
+        track[1] = track[1] + 1 if (p2 == p2 and abs(I2 - p2) > tol) else 0
+        if track[0] >= self.tracking_cycles or track[1] >= self.tracking_cycles:
+            return R_DRIVER_TRACKING
+        return R_OVERRUN_BURST if burst else R_NONE
+
+    def set_prediction(self, ip1: float, ip2: float) -> None:
+        """Driver currents [A] predicted for the command of this period (NaN: unknown, the tracking check
+        restarts). RT-safe."""
+        self._ip_prev[0], self._ip_prev[1] = ip1, ip2
+        if ip1 != ip1:
+            self._track[0] = self._track[1] = 0
+
+    def check_model(self, nis: float, implausible: bool = False) -> int:
+        """Estimator verdict after a control step: the NIS low-pass filtered with nis_tau_s above nis_max.
+        While the total load is implausible the interlock's plausibility check owns the case (the
+        innovation is its consequence) and the NIS verdict is held back. RT-safe."""
+        if nis == nis:
+            self.nis_f += (nis - self.nis_f) * self.nis_alpha
+        if not self.nis_f <= self.nis_max and not implausible:
+            return R_OBSERVER_NIS
+        return R_NONE
+
+
+def config_digest(cfg, interlock) -> str:
+    """sha256 of the configuration values and the interlock thresholds in force. Not RT-safe."""
+    blob = json.dumps({"cfg": cfg.as_dict(), "interlock": list(interlock.params())}, sort_keys=True,
+                      separators=(",", ":"), default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+class ConfigIntegrity:
+    """Configuration-integrity check: the digest of the running configuration (values + interlock
+    thresholds) must stay the digest taken at start-up. ``check()`` recomputes it and clears
+    ``monitor.config_ok`` on a mismatch (latched: a corrupted configuration is never trusted again in this
+    process). ``start()`` runs the check every ``period_s`` on a daemon thread. Not RT-safe."""
+
+    def __init__(self, cfg, interlock, monitor: HealthMonitor, period_s: float) -> None:
+        self.cfg = cfg
+        self.interlock = interlock
+        self.monitor = monitor
+        self.period_s = float(period_s)
+        self.digest = config_digest(cfg, interlock)
+        self.checks = 0
+        self.mismatch: str | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def check(self) -> bool:
+        self.checks += 1
+        try:
+            d = config_digest(self.cfg, self.interlock)
+        except Exception as exc:   # a corrupted value that no longer serialises is a mismatch too
+            d = f"unhashable: {exc!r}"[:200]
+        if d != self.digest:
+            self.mismatch = d
+            self.monitor.config_ok = False
+        return self.monitor.config_ok
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self.check()
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name="hoist-config-integrity", daemon=True)
+            self._thread.start()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None

@@ -1,0 +1,232 @@
+"""Interlock state machine: OK -> WARN -> TRIP, and FAULT for I/O or internal failure (docs/interlocks.md).
+
+Evaluated once per control period with the measured imbalance eta = (T1 - T2)/(T1 + T2), its estimated
+rate eta_dot (control-oriented model, controller/law/pipeline.py K_ETAD), the rope tensions, the expected
+suspended weight and the input-health verdict of controller/safety/health.py. Checks, first match wins:
+
+1. input health (transport: stale, E2E, bus, device bits; values: NaN, range, stuck, driver
+   tracking, overrun burst, configuration integrity)                                     -> FAULT
+2. NaN eta above the empty-conveyance gate                                              -> FAULT
+3. tight rope: T1 or T2 > tight_rope (always, also below the gate)                       -> TRIP
+4. slack rope: T1 or T2 < slack_rope (above the gate)                                     -> TRIP
+5. |eta| >= eta_max (above the gate)                                                      -> TRIP
+6. |eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s (if predict_trip)        -> TRIP
+7. |T1 + T2 - W_expected| > plausibility_tol * W_expected for plausibility_min_s            -> FAULT
+8. estimator: filtered observer NIS > nis_max (model_fault)                                -> FAULT
+9. margin eta_max - |eta| < warn_margin for warn_min_s                                     -> WARN
+   (clears when the margin is back above warn_margin + warn_hysteresis)
+
+TRIP and FAULT latch. A FAULT cause escalates a latched TRIP to FAULT (the inputs that justified
+active control during the TRIP are no longer trusted); nothing de-escalates by itself. ``reset()``
+(operator acknowledgement) is accepted only when the latest evaluation found no condition at all
+(instantaneous, without the persistence timers). A new instance starts latched in FAULT/STARTUP, so a
+restart never resumes a latched condition: the first reset after one healthy evaluation arms it.
+
+Reason codes are stable integers (they travel on the PLC frame CTRL_Interlock.Reason, config/hoist.dbc
+VAL_ table); REASONS is the documented table (docs/interlocks.md is checked against it by a test).
+RT-safe: ``evaluate``, ``reset`` and ``latch_fault`` allocate nothing and do not log.
+"""
+from __future__ import annotations
+
+import math
+
+OK, WARN, TRIP, FAULT = 0, 1, 2, 3
+STATE_NAMES = ("OK", "WARN", "TRIP", "FAULT")
+
+#: (code, name, state it leads to, meaning) -- the order is the code
+REASONS = (
+    (0, "none", "OK", "no condition"),
+    (1, "margin_low", "WARN", "eta margin below interlock.warn_margin for warn_min_s"),
+    (2, "eta_limit", "TRIP", "|eta| >= safety.eta_max above the empty-conveyance gate"),
+    (3, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles) or never received"),
+    (4, "input_invalid", "FAULT", "frames rejected (DLC, enum, decode) at interlock.e2e_error_limit per window"),
+    (5, "internal", "FAULT", "non-finite control output or an exception in a loop phase (runtime fail-safe)"),
+    (6, "startup", "FAULT", "start-up / restart: latched until the first acknowledged healthy evaluation"),
+    (7, "eta_predicted", "TRIP", "|eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s"),
+    (8, "slack_rope", "TRIP", "T1 or T2 below interlock.slack_rope above the gate"),
+    (9, "tight_rope", "TRIP", "T1 or T2 above interlock.tight_rope"),
+    (10, "load_implausible", "FAULT", "T1 + T2 differs from the expected suspended weight by more than plausibility_tol"),
+    (11, "input_stuck", "FAULT", "a tension or displacement repeated exactly for stuck_cycles periods while hoisting"),
+    (12, "input_range", "FAULT", "a value outside its sensor range (tension > load_cell_fs, current outside [-tol, Imax + tol]) or DBC range rejects"),
+    (13, "input_nan", "FAULT", "a non-finite measurement reached the service"),
+    (14, "e2e_crc", "FAULT", "E2E CRC errors: e2e_error_limit within e2e_window_s"),
+    (15, "e2e_counter", "FAULT", "E2E alive-counter errors (repeated, skipped, invalid): e2e_error_limit within e2e_window_s"),
+    (16, "sensor_status", "FAULT", "a load-cell or displacement-sensor status bit (overload, underload, sensor fault, not calibrated)"),
+    (17, "driver_fault", "FAULT", "a current-driver fault bit (setpoint timeout/E2E, overcurrent, open coil, overtemperature, undervoltage, internal)"),
+    (18, "driver_tracking", "FAULT", "|I measured - I predicted| > current_tol for tracking_min_s"),
+    (19, "bus_error", "FAULT", "CAN controller error-passive or bus-off, or receive errors"),
+    (20, "overrun_burst", "FAULT", "overrun_limit loop overruns within overrun_window_s"),
+    (21, "observer_nis", "FAULT", "filtered observer NIS above nis_max (observer diverged or a sensor is biased)"),
+    (22, "config_integrity", "FAULT", "the running configuration no longer hashes to its start-up hash"),
+    (23, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
+)
+REASON_NAMES = tuple(r[1] for r in REASONS)
+REASON_STATE = tuple(STATE_NAMES.index(r[2]) for r in REASONS)
+(R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
+ R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
+ R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
+ R_SHUTDOWN) = range(len(REASONS))
+
+NAN = math.nan
+
+
+def reason_code(name_or_code) -> int:
+    """Reason code from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
+    s = str(name_or_code).strip()
+    if s.isdigit() and int(s) < len(REASONS):
+        return int(s)
+    if s.lower() in REASON_NAMES:
+        return REASON_NAMES.index(s.lower())
+    raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(REASON_NAMES)} or 0..{len(REASONS) - 1})")
+
+
+class Interlock:
+    def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
+                 min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
+                 predict_min_s: float = 0.01, slack_rope: float = 0.0, tight_rope: float = math.inf,
+                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0) -> None:
+        """Thresholds as in the [interlock] configuration section (units there). Not RT-safe."""
+        if not (0 < eta_max < 1):
+            raise ValueError(f"interlock: eta_max = {eta_max!r} must be in (0, 1)")
+        if not (0 <= warn_margin and warn_margin + hysteresis < eta_max):
+            raise ValueError(f"interlock: warn_margin = {warn_margin!r} + hysteresis = {hysteresis!r} must be in "
+                             f"[0, eta_max = {eta_max})")
+        if not (0 <= slack_rope < tight_rope):
+            raise ValueError(f"interlock: slack_rope = {slack_rope!r} N must be in [0, tight_rope = {tight_rope!r} N)")
+        for name, v in (("hysteresis", hysteresis), ("warn_min_s", warn_min_s), ("min_total_load", min_total_load),
+                        ("predict_horizon_s", predict_horizon_s), ("predict_min_s", predict_min_s),
+                        ("plausibility_tol", plausibility_tol), ("plausibility_min_s", plausibility_min_s)):
+            if not v >= 0:
+                raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
+        self.eta_max = float(eta_max)
+        self.warn_margin = float(warn_margin)
+        self.hysteresis = float(hysteresis)
+        self.warn_min_s = float(warn_min_s)
+        self.min_total_load = float(min_total_load)
+        self.predict_trip = bool(predict_trip)
+        self.predict_horizon_s = float(predict_horizon_s)
+        self.predict_min_s = float(predict_min_s)
+        self.slack_rope = float(slack_rope)
+        self.tight_rope = float(tight_rope)
+        self.plausibility_tol = float(plausibility_tol)
+        self.plausibility_min_s = float(plausibility_min_s)
+        self.state = FAULT
+        self.reason = R_STARTUP
+        self._below_since = NAN
+        self._pred_since = NAN
+        self._implaus_since = NAN
+        self._cause_active = True
+        self.eta_pred = 0.0
+        self.transitions = 0
+
+    @classmethod
+    def from_config(cls, cfg) -> "Interlock":
+        il = cfg["interlock"]
+        return cls(cfg["safety"]["eta_max"], warn_margin=il["warn_margin"], hysteresis=il["warn_hysteresis"],
+                   warn_min_s=il["warn_min_s"], min_total_load=il["min_total_load"], predict_trip=il["predict_trip"],
+                   predict_horizon_s=il["predict_horizon_s"], predict_min_s=il["predict_min_s"],
+                   slack_rope=il["slack_rope"], tight_rope=il["tight_rope"], plausibility_tol=il["plausibility_tol"],
+                   plausibility_min_s=il["plausibility_min_s"])
+
+    def params(self) -> tuple:
+        """The thresholds in force (the configuration-integrity check hashes them). Allocates."""
+        return (self.eta_max, self.warn_margin, self.hysteresis, self.warn_min_s, self.min_total_load, self.predict_trip,
+                self.predict_horizon_s, self.predict_min_s, self.slack_rope, self.tight_rope, self.plausibility_tol,
+                self.plausibility_min_s)
+
+    def evaluate(self, t: float, eta: float, total_load: float, input_fault: int = R_NONE, eta_dot: float = 0.0,
+                 T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: int = R_NONE) -> int:
+        """Advance the state machine. t [s] (monotonic), eta [1], total_load = T1 + T2 [N], input_fault: a
+        FAULT reason of the inputs (transport or value checks, R_NONE if healthy), eta_dot [1/s], T1, T2 [N]
+        (NaN: the per-rope limits are skipped), w_expected [N] expected T1 + T2 (<= 0: no plausibility
+        check), model_fault: a FAULT reason of the estimator (observer NIS), ranked below the physical
+        limits because an abrupt real change also produces innovation. Returns the state. RT-safe."""
+        gated = total_load >= self.min_total_load
+        eta_max = self.eta_max
+        pred = eta + eta_dot * self.predict_horizon_s
+        self.eta_pred = pred
+        # FAULT-group cause (first reaction priority: inputs, NaN, then plausibility, then the estimator)
+        fcause = input_fault
+        if fcause == R_NONE and gated and not (eta == eta and pred == pred):
+            fcause = R_INPUT_NAN
+        implausible = gated and w_expected > 0.0 and abs(total_load - w_expected) > self.plausibility_tol * w_expected
+        if implausible:
+            if self._implaus_since != self._implaus_since:
+                self._implaus_since = t
+        else:
+            self._implaus_since = NAN
+        late_fault = R_NONE   # ranked after the TRIP conditions
+        if implausible and t - self._implaus_since >= self.plausibility_min_s:
+            late_fault = R_LOAD_IMPLAUSIBLE
+        elif model_fault != R_NONE:
+            late_fault = model_fault
+        # TRIP-group cause
+        tcause = R_NONE
+        if T1 > self.tight_rope or T2 > self.tight_rope:
+            tcause = R_TIGHT_ROPE
+        elif gated and (T1 < self.slack_rope or T2 < self.slack_rope):
+            tcause = R_SLACK_ROPE
+        elif gated and abs(eta) >= eta_max:
+            tcause = R_ETA_LIMIT
+        predicted = self.predict_trip and gated and abs(pred) >= eta_max
+        if predicted:
+            if self._pred_since != self._pred_since:
+                self._pred_since = t
+            if tcause == R_NONE and t - self._pred_since >= self.predict_min_s:
+                tcause = R_ETA_PREDICTED
+        else:
+            self._pred_since = NAN
+        self._cause_active = (fcause != R_NONE or tcause != R_NONE or implausible or model_fault != R_NONE
+                              or predicted)
+        prev = self.state
+        if fcause != R_NONE:
+            if self.state != FAULT:
+                self.state, self.reason = FAULT, fcause
+        elif tcause != R_NONE and self.state < TRIP:
+            self.state, self.reason = TRIP, tcause
+        elif late_fault != R_NONE and self.state != FAULT:
+            self.state, self.reason = FAULT, late_fault
+        if self.state < TRIP:
+            margin = eta_max - abs(eta) if gated else eta_max
+            if margin < self.warn_margin:
+                if self._below_since != self._below_since:
+                    self._below_since = t
+                if self.state == OK and t - self._below_since >= self.warn_min_s:
+                    self.state, self.reason = WARN, R_MARGIN_LOW
+            else:
+                self._below_since = NAN
+                if self.state == WARN and margin > self.warn_margin + self.hysteresis:
+                    self.state, self.reason = OK, R_NONE
+        if self.state != prev:
+            self.transitions += 1
+        return self.state
+
+    def latch_fault(self, reason: int) -> None:
+        """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
+        first reason; the cause counts as active until the next evaluation. RT-safe."""
+        self._cause_active = True
+        if self.state != FAULT:
+            self.state, self.reason = FAULT, reason
+            self.transitions += 1
+
+    def reset(self) -> bool:
+        """Operator acknowledgement of a latched TRIP/FAULT: accepted (True, state OK) only when the latest
+        evaluation found no condition. RT-safe."""
+        if self.state in (TRIP, FAULT) and not self._cause_active:
+            self.state, self.reason = OK, R_NONE
+            self._below_since = self._pred_since = self._implaus_since = NAN
+            self.transitions += 1
+            return True
+        return False
+
+    @property
+    def latched(self) -> bool:
+        return self.state >= TRIP
+
+    @property
+    def cause_active(self) -> bool:
+        return self._cause_active
+
+    @property
+    def name(self) -> str:
+        return STATE_NAMES[self.state]

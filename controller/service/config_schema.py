@@ -1,0 +1,63 @@
+"""Configuration sections owned by the service: the service itself (strategy, rate, fail-safe, real-time
+set-up), the CAN bus and the telemetry, with their cross-field checks. Not RT-safe: validate once at
+start-up."""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from plant_sim.config.fields import ConfigError, Schema, flag, number, path, strings, text
+
+SERVICE_SECTIONS = {
+    "service": {
+        "site": text("site name in the telemetry key expressions"),
+        "unit": text("hoist unit name in the telemetry key expressions"),
+        "strategy": text("control strategy of the service", ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD", "OPD", "UC")),
+        "control_rate_hz": number("Hz", 1, 5000, "fixed control-loop rate", lo_open=False),
+        "failsafe_current_A": number("A", 0, 10, "coil current commanded on FAULT and at stop (docs/runtime.md)"),
+        "fault_policy": text("what the runtime does on an internal fault", ("stop", "hold_failsafe")),
+        "rt_priority": number("1", 0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)", kind=int),
+        "rt_lock_memory": flag("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
+        "rt_cpu": number("1", -1, 1023, "CPU the loop thread is pinned to (-1: no affinity)", kind=int),
+        "rt_helper_priority": number("1", 0, 98, "SCHED_FIFO priority of the service's other Python threads, below "
+                                 "rt_priority (0: leave them SCHED_OTHER)", kind=int),
+        "rt_gil_switch_us": number("us", 0, 100000, "longest a Python thread holds the GIL while the loop waits for it "
+                               "(sys.setswitchinterval; 0: leave CPython's 5000 us)"),
+        "status_period_s": number("s", 0, 60, "period of STATUS= lines and status snapshots", lo_open=True),
+    },
+    "can": {
+        "interface": text("python-can interface", ("socketcan", "virtual", "udp_multicast")),
+        "channel": text("CAN channel (can0 on the hoist, vcan0 on a HIL bench, any name for virtual)"),
+        "bitrate": number("bit/s", 10000, 1000000, "classical CAN bit rate", kind=int),
+    },
+    "telemetry": {
+        "enabled": flag("publish telemetry over Zenoh from hoistctl run / demo (docs/telemetry.md)"),
+        "mode": text("Zenoh session mode of the service", ("peer", "client")),
+        "listen": strings("Zenoh listen endpoints, tcp/<host>:<port> or tls/<host>:<port>"),
+        "connect": strings("Zenoh connect endpoints (routers / peers), tcp/ or tls/"),
+        "loopback_only": flag("reject endpoints whose host is not loopback (turn off on a plant network)"),
+        "decimation": number("1", 1, 10000, "publish every n-th control cycle on the state stream", kind=int),
+        "queue_capacity": number("1", 1, 65536, "state samples the loop may queue for the publisher thread", kind=int),
+        "tls_root_ca": path("PEM CA certificate that signs the peers' certificates (\"\": no TLS)"),
+        "tls_certificate": path("PEM certificate of this node for tls/ endpoints (\"\": none)"),
+        "tls_private_key": path("PEM private key of tls_certificate (\"\": none)"),
+        "tls_mtls": flag("require and present client certificates on tls/ links (mutual TLS)"),
+        "auth_user": path("Zenoh user/password authentication: this node's user name (\"\": none)"),
+        "auth_password_file": path("file holding auth_user's password (\"\": no authentication)"),
+        "auth_dictionary_file": path("user:password lines accepted from connecting nodes (\"\": none)"),
+        "acl_file": path("JSON5 file with a Zenoh access_control object (\"\": no access control)"),
+    },
+}
+
+
+def check_service(v: Mapping[str, Mapping[str, Any]]) -> None:
+    if v["service"]["failsafe_current_A"] > v["actuator"]["Imax"]:
+        raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
+                          f"actuator.Imax = {v['actuator']['Imax']} A")
+    sv = v["service"]
+    if sv["rt_priority"] and sv["rt_helper_priority"] >= sv["rt_priority"]:
+        raise ConfigError(f"service.rt_helper_priority = {sv['rt_helper_priority']} must be < service.rt_priority = "
+                          f"{sv['rt_priority']} (the helper threads must never preempt the loop)")
+
+
+SERVICE_SCHEMA = Schema(SERVICE_SECTIONS, (check_service,))

@@ -1,0 +1,341 @@
+"""The control service: observer + pipeline + interlock behind the fixed-rate loop.
+
+`HoistService` implements the runtime's LoopComponents (read -> update -> enforce limits -> write,
+failsafe). Its I/O goes through a `ServiceIO` (CAN in production and in the demo; see
+controller/service/can_io.py). The control law never handles failures: untrusted inputs skip the control step
+and the interlock (controller/safety/interlock.py, with controller/safety/health.py) latches FAULT, which commands
+the fail-safe currents; the runtime commands `failsafe()` on internal errors and at stop.
+Interlock transitions, acknowledgements and the stop go to the event log (controller/safety/events.py) when
+one is attached (`events`), without blocking. Operator acknowledgement: `request_ack()` (signal-safe:
+sets a flag) is served at the next update; it is accepted only when the cause has cleared.
+Not RT-safe to construct; the four phases are RT-safe (no allocation, no logging, no blocking I/O).
+"""
+from __future__ import annotations
+
+import abc
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from controller.config import Config
+from plant_sim.model.driver import driver_step
+from plant_sim.sim.engine import Plant
+
+from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
+from controller.safety.health import HealthMonitor
+from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
+from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
+from controller.study.reproduce import build_strategy
+from controller.runtime import LoopComponents
+from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
+
+PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = range(5)
+# the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
+# 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
+MAX_SPAN_PERIODS = 10
+
+
+@dataclass
+class Measurement:
+    """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (hoisted
+    distance) and speed sdot [m/s], hoisting phase, receive time [s] and an input-fault reason."""
+
+    T1: float = 0.0
+    T2: float = 0.0
+    xm1: float = 0.0
+    xm2: float = 0.0
+    I1: float = 0.0
+    I2: float = 0.0
+    s: float = 0.0
+    sdot: float = 0.0
+    phase: int = PHASE_IDLE
+    fault: int = R_NONE
+
+
+class ServiceIO(abc.ABC):
+    """Transport of the service: one reader, one writer. Implementations never raise from these
+    methods on bad input; they report it in Measurement.fault (a reason code of controller/safety/interlock.py)."""
+
+    @abc.abstractmethod
+    def read(self, now_s: float, m: Measurement) -> None: ...
+
+    @abc.abstractmethod
+    def write_setpoints(self, I1: float, I2: float, enable: bool) -> None: ...
+
+    @abc.abstractmethod
+    def write_status(self, state: int, reason: int, eta: float, margin: float, overruns: int = 0,
+                     service_state: int = 2) -> None:
+        """Interlock state/reason, eta, margin, loop overruns and the service lifecycle state (2 ACTIVE,
+        1 INACTIVE after a stop). The transport withdraws the PLC heartbeat unless state is OK/WARN and
+        the service is ACTIVE."""
+
+
+class _NoLoopSample:
+    overruns = 0
+
+
+class HoistService(LoopComponents):
+    def __init__(self, cfg: Config, io: ServiceIO, clock_s, events=None) -> None:
+        self.cfg = cfg
+        self.io = io
+        self.clock_s = clock_s  # callable -> seconds (monotonic)
+        self.plant_model = Plant.from_config(cfg)  # internal model (nominal parameters)
+        self.strategy = build_strategy(cfg["service"]["strategy"], cfg)
+        if not hasattr(self.strategy, "params"):
+            raise ValueError(f"service.strategy = {cfg['service']['strategy']!r}: the service runs MRD strategies "
+                             f"(BLF-MRD-FT, BLF-MRD, SMC-MRD)")
+        self.ws = StepWorkspace(self.plant_model, self.strategy, cfg)
+        self.interlock = Interlock.from_config(cfg)
+        self.period = 1.0 / cfg["service"]["control_rate_hz"]
+        self.health = HealthMonitor(cfg, self.period)
+        self.events = events
+        self.m = Measurement()
+        self.Imax = cfg["actuator"]["Imax"]
+        self.I_fail = cfg["service"]["failsafe_current_A"]
+        self.l0 = cfg["rope"]["l0"]
+        self.a_h = cfg["profile"]["a_h"]
+        self.ms = cfg["conveyance"]["ms"]
+        self.g = cfg["environment"]["g"]
+        self.eta_s = self.plant_model.statics.eta_s
+        self.eta_max = cfg["safety"]["eta_max"]
+        self.I_cmd = np.zeros(2)
+        self.eta = 0.0       # measured imbalance of this period
+        self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
+        tau = cfg["interlock"]["eta_filter_s"]
+        self.eta_alpha = 1.0 if tau <= 0.0 else min(1.0, self.period / tau)
+        self._eta_f_init = True
+        self.margin = self.eta_max
+        self.w_expected = self.ms * self.g
+        self.plaus_tol = cfg["interlock"]["plausibility_tol"]
+        self.out = self.ws.out
+        self.steps = 0
+        self.faults = 0
+        self.stepped = False
+        self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
+        self._phase_last = PHASE_IDLE
+        self._pred_valid = False    # the driver-current prediction follows the drivers (see update)
+        self._t_update = math.nan   # clock time of the previous update (skipped periods, see update)
+        self.skips = 0              # updates that followed skipped periods (the estimator spanned them)
+        self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
+        self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
+        self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
+        self._ack_requested = False
+        self._stop_requested = False
+        self._service_state = 2
+        self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
+        self.warm_up()
+
+    def attach_loop(self, loop) -> None:
+        """Read the loop's overrun count (its reused CycleSample) for the overrun-burst check. Not RT-safe."""
+        self.loop_sample = loop.sample
+
+    def warm_up(self) -> None:
+        """Compile (or load from the cache) every kernel of the control step before the loop starts, so
+        the first real-time cycle does not pay for JIT compilation; then reset the estimator. Not RT-safe."""
+        st = self.plant_model.statics
+        self.ws.step(st.T1s, st.T2s, 0.0, 0.0, 0.0, 0.0, self.l0, 0.0, 0.0)
+        self.ws.reset()
+
+    # -- operator / runtime requests (signal-safe: they only set flags) ----------------------------
+    def request_ack(self) -> None:
+        """Operator acknowledgement (SIGUSR1 in hoistctl run); served at the next update."""
+        self._ack_requested = True
+
+    def note_stop(self) -> None:
+        """A stop was requested (SIGTERM/SIGINT): the fail-safe at stop is recorded as R_SHUTDOWN."""
+        self._stop_requested = True
+
+    # -- lifecycle -------------------------------------------------------------------------------
+    def on_activate(self):
+        self.ws.reset()
+        self.health.reset()
+        self._service_state = 2
+        ev = self.events
+        if ev is not None:
+            il = self.interlock
+            ev.emit(EV_START, self.clock_s(), il.state, il.reason)
+        return True
+
+    def on_deactivate(self):
+        self._service_state = 1
+        return True
+
+    # -- the loop phases -----------------------------------------------------------------------
+    def read(self) -> None:
+        self.io.read(self.clock_s(), self.m)
+
+    def update(self) -> None:
+        m = self.m
+        t = self.clock_s()
+        D = m.T1 + m.T2
+        out = self.out
+        il = self.interlock
+        fault = m.fault
+        # expected T1 + T2 = ms (g + conveyance acceleration) from the PLC's hoisting phase (hoisting up)
+        acc = self.a_h if m.phase == PHASE_ACCEL else (-self.a_h if m.phase == PHASE_DECEL else 0.0)
+        self.w_expected = self.ms * (self.g + acc)
+        eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
+        self.eta = eta
+        # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
+        if self._eta_f_init or not eta == eta:
+            self.eta_f = eta
+            self._eta_f_init = not eta == eta
+        else:
+            self.eta_f += (eta - self.eta_f) * self.eta_alpha
+        self.margin = self.eta_max - abs(self.eta_f)
+        fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
+        # periods since the previous update: more than one when the loop skipped periods after an overrun
+        k = int(round((t - self._t_update) / self.period)) if t == t and self._t_update == self._t_update else 1
+        self._t_update = t
+        if k > 1:
+            self.skips += 1
+            # the stored prediction was for one period; the drivers have held the command for k: the
+            # tracking check and the prediction restart from the measured currents
+            self.health.set_prediction(math.nan, math.nan)
+            self._pred_valid = False
+            if k > MAX_SPAN_PERIODS:
+                self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
+        if fresh:
+            fault = self.health.check_inputs(m, self.loop_sample.overruns)
+        if fresh and not self._pred_valid:
+            # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
+            # drivers did not follow the predicted path: restart the prediction from the measured currents
+            out[S_IP1], out[S_IP2] = m.I1, m.I2
+        ip1, ip2 = out[S_IP1], out[S_IP2]   # predicted driver currents for the previous command
+        # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
+        # estimator is considered invalid and restarts from its prior after the acknowledgement
+        run_step = fault == R_NONE and fresh and il.state != FAULT
+        model_fault = R_NONE
+        if run_step:
+            if m.phase == PHASE_IDLE and self._phase_last != PHASE_IDLE:
+                # a new trip: the PLC reports the conveyance at rest at a station (IDLE after the previous
+                # trip's phases); the rope state is quasi-static again, so the estimator restarts from its
+                # static prior at the measured length instead of carrying the old trip's transient
+                self._stepped_last = False
+            if not self._stepped_last:
+                # restart of the estimator: from the rest prior at a station, from the wide prior of a
+                # running transient during a trip (observer.initial_covariance)
+                self.ws.reset(moving=not (m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED) or m.sdot != 0.0)
+                out[S_IP1], out[S_IP2] = ip1, ip2
+                out[K_I1C] = out[K_I2C] = self.I_fail
+                self.health.nis_f = 0.0
+            l = self.l0 - m.s
+            v = -m.sdot
+            # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
+            vdot = -acc
+            # after skipped periods the estimate is propagated over the real interval, not one period
+            # (a correctness fix: in the demo a 1-2 period skip had not visibly raised the NIS)
+            span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
+            if span:
+                self.ws.set_interval(k)
+            self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
+            if span:
+                self.ws.set_interval(1)
+            if not (math.isfinite(out[K_I1C]) and math.isfinite(out[K_I2C])):
+                fault = R_INTERNAL
+            else:
+                # a total load that disagrees with the expected weight is the root cause of the innovation
+                # it produces: the NIS verdict waits for the plausibility check (docs/interlocks.md)
+                implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
+                model_fault = self.health.check_model(out[S_NIS], implausible)
+        else:
+            # the fail-safe current is commanded, not the law's: the previous command and the predicted
+            # driver currents follow what the drivers are really told (the tracking check stays valid)
+            drv = self.ws.drv
+            out[K_I1C] = out[K_I2C] = self.I_fail
+            out[S_IP1] = driver_step(ip1, self.I_fail, self.period, drv[0], drv[2], drv[4])
+            out[S_IP2] = driver_step(ip2, self.I_fail, self.period, drv[1], drv[3], drv[4])
+        if fresh:
+            self.health.set_prediction(out[S_IP1], out[S_IP2])
+        else:
+            self.health.set_prediction(math.nan, math.nan)
+        self._pred_valid = fresh
+        self.stepped = self._stepped_last = run_step
+        self._phase_last = m.phase
+        if not fresh:
+            self._eta_f_init = True   # restart the filter when the inputs come back
+        il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
+                    model_fault)
+        if self._ack_requested:
+            self._ack_requested = False
+            ok = il.reset()
+            ev = self.events
+            if ev is not None:
+                ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
+                        self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
+        elif (self.auto_reset and il.state == FAULT and fault == R_NONE
+              and (il.reason == R_STARTUP or self.rearm_any_fault)):
+            # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
+            # whose cause has cleared. Never in a deployed hoistctl run.
+            il.reset()
+        if il.state == FAULT or not run_step:
+            self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+        else:
+            self.I_cmd[0] = out[K_I1C]
+            self.I_cmd[1] = out[K_I2C]
+        self._note_transition(t)
+        self.steps += 1
+
+    def _note_transition(self, t: float) -> None:
+        il = self.interlock
+        st, rs = il.state, il.reason
+        if st != self._last_state or rs != self._last_reason:
+            self._last_state, self._last_reason = st, rs
+            ev = self.events
+            if ev is not None:
+                m = self.m
+                ev.emit(EV_TRANSITION, t, st, rs, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0], self.I_cmd[1],
+                        self.out[S_NIS])
+
+    def enforce_limits(self) -> None:
+        for i in range(2):
+            c = self.I_cmd[i]
+            if not math.isfinite(c):
+                c = self.I_fail
+            self.I_cmd[i] = min(max(c, 0.0), self.Imax)
+        if self.interlock.state == FAULT:
+            self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+
+    def write(self) -> None:
+        il = self.interlock
+        self.io.write_setpoints(self.I_cmd[0], self.I_cmd[1], True)
+        self.io.write_status(il.state, il.reason, self.eta_f, self.margin, self.loop_sample.overruns,
+                             self._service_state)
+
+    def failsafe(self) -> None:
+        """Fail-safe currents on both drivers and the PLC heartbeat withdrawn (service state FAULT, or
+        INACTIVE at a requested stop). Called by the runtime on a fault, every cycle while holding
+        fail-safe, and at every stop. At a requested stop (note_stop: SIGTERM/SIGINT) the interlock
+        latches FAULT/R_SHUTDOWN (an already latched FAULT keeps its reason) and a stop event is
+        logged; an internal fault latches FAULT/R_INTERNAL in on_error. Idempotent. RT-safe."""
+        self.faults += 1
+        il = self.interlock
+        self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+        t = self.clock_s()
+        if self._stop_requested:
+            il.latch_fault(R_SHUTDOWN)
+            if self._service_state != 1:
+                self._service_state = 1
+                ev = self.events
+                if ev is not None:
+                    ev.emit(EV_STOP, t, il.state, il.reason, self.eta_f, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
+                            self.I_fail, self.out[S_NIS])
+        else:
+            self._service_state = 3
+        self._note_transition(t)
+        eta = self.eta_f if math.isfinite(self.eta_f) else 0.0
+        margin = self.margin if math.isfinite(self.margin) else 0.0
+        self.io.write_setpoints(self.I_fail, self.I_fail, True)
+        self.io.write_status(il.state, il.reason, eta, margin, self.loop_sample.overruns, self._service_state)
+
+    def on_error(self):
+        """The loop entered FAULT (an exception in a phase): latch FAULT/R_INTERNAL."""
+        self.interlock.latch_fault(R_INTERNAL)
+        self._note_transition(self.clock_s())
+        return True
+
+    def status_line(self) -> str:
+        return (f"eta {self.eta:+.4f} margin {self.margin:+.4f} I {self.I_cmd[0]:.3f}/{self.I_cmd[1]:.3f} A "
+                f"Fd {self.out[K_FDNOM] / 1e3:+.1f}->{self.out[K_FDA] / 1e3:+.1f} kN {self.interlock.name} "
+                f"NIS {self.out[S_NIS]:.1f}")

@@ -1,0 +1,125 @@
+"""`hoistctl run`: the control service as deployed (systemd Type=notify).
+
+configure -> activate -> run -> deactivate: open the CAN bus from the configuration, build the
+service, apply the optional real-time set-up (reported, never fatal), notify READY=1, kick the
+watchdog from the loop itself at half of WATCHDOG_USEC, STATUS= lines, and on SIGTERM/SIGINT an
+orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Not RT-safe (set-up).
+"""
+from __future__ import annotations
+
+import json
+import sys
+
+from controller.config import Config
+
+
+def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False,
+                lockstep: bool = False) -> int:
+    """time_scale k > 1: the loop runs on a clock slowed k times (controller/runtime/timescale.py; HIL on slow
+    machines, announced on stderr); lockstep: the loop takes turns with `hoistctl plant --lockstep`, one
+    period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
+    scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
+    counters as one JSON line on stdout at stop."""
+    from io_adapters.sd_notify import SdNotifier, SdNotifyError
+
+    from controller.service.can_io import CanServiceIO
+    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals, promote_helper_threads
+    from controller.service.hoist import HoistService
+    from controller.service.telemetry_tap import open_tap, with_publish
+
+    try:
+        notifier = SdNotifier()
+    except SdNotifyError as exc:
+        print(f"hoistctl run: {exc}", file=sys.stderr)
+        return 1
+    svc_cfg = cfg["service"]
+    chan = None
+    if lockstep:
+        from io_adapters.can.lockstep import ACK_ID, TICK_ID, LockstepChannel
+
+        from controller.runtime.timescale import LockstepClock
+        chan = LockstepChannel(cfg["can"]["interface"], cfg["can"]["channel"], send_id=ACK_ID, wait_id=TICK_ID)
+        clock = LockstepClock(chan)
+        print("hoistctl run: LOCK-STEP with hoistctl plant --lockstep: one period per plant period (HIL only, "
+              "not a real-time run; loop timing figures are zero)", file=sys.stderr)
+    elif time_scale != 1.0:
+        from controller.runtime.timescale import ScaledClock
+        clock = ScaledClock(time_scale)
+        print(f"hoistctl run: TIME-SCALED x{clock.k:g}: 1 s of loop time = {clock.k:g} s wall (HIL only, "
+              f"not a real-time run)", file=sys.stderr)
+    else:
+        clock = MonotonicClock()
+    t0 = clock.now_ns()
+    io = CanServiceIO.from_config(cfg)
+    service = HoistService(cfg, io, lambda: (clock.now_ns() - t0) / 1e9)
+    service.auto_reset = bool(auto_reset)  # deployed: a latched condition is reset by the operator, never by the service
+    service.rearm_any_fault = bool(auto_reset)  # HIL benches only (--hil-auto-reset)
+    from controller.safety.events import EventLog
+    from controller.safety.health import ConfigIntegrity
+    try:   # the event log is part of the safety function: no log, no service
+        events = EventLog.from_config(cfg).start()
+    except (OSError, ValueError) as exc:
+        print(f"hoistctl run: events.log_path = {cfg['events']['log_path']!r}: cannot open the event log ({exc})",
+              file=sys.stderr)
+        io.bus.shutdown()
+        return 2
+    service.events = events
+    integrity = ConfigIntegrity(cfg, service.interlock, service.health, cfg["interlock"]["config_check_period_s"])
+    try:
+        tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
+    except ValueError as exc:
+        print(f"hoistctl run: {exc}", file=sys.stderr)
+        io.bus.shutdown()
+        return 2
+    loop = ControlLoop(with_publish(service, tap), clock=clock,
+                       config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"], fault_policy=svc_cfg["fault_policy"]))
+    # stop hooks run in order: the event log first writes (and forwards to telemetry) the stop record the
+    # fail-safe at stop emitted, then the tap closes the publisher
+    loop.add_stop_hook(lambda: events.flush(2.0))
+    if tap is not None:
+        tap.bind(loop)  # stop hook: final event, drain, close
+        events.add_sink(tap.event_sink)  # every event-log record also goes on the telemetry events channel
+    service.attach_loop(loop)
+    interval = notifier.watchdog_interval_s()
+    if interval:
+        loop.set_watchdog(notifier.watchdog, int(interval * 1e9))
+    loop.set_status(notifier.status, int(svc_cfg["status_period_s"] * 1e9),
+                    formatter=lambda snap: f"{service.status_line()} overruns {snap['overruns']}")
+    rt = RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
+                       cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
+                       gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+    loop.configure()
+    loop.activate()
+    for step, ok, detail in rt.apply():
+        print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
+    loop.add_stop_hook(rt.restore)
+    notifier.ready()
+    if hasattr(service, "request_ack"):
+        import signal
+        # operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
+        # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
+        signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
+    integrity.start()
+    # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
+    # the machine's ordinary load: no priority inversion through the GIL (docs/runtime.md)
+    for step, ok, detail in promote_helper_threads(svc_cfg["rt_helper_priority"] if svc_cfg["rt_priority"] else None):
+        print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
+    with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
+        reason = loop.run()
+    notifier.stopping()
+    integrity.stop()
+    events.close()
+    io.bus.shutdown()
+    print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
+    if chan is not None:
+        chan.close()
+    if stats_json:
+        snap = loop.stats_snapshot()
+        print(json.dumps({"stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
+                          "lockstep": chan.stats() if chan is not None else None,
+                          "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+                          "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
+                          "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
+                                   "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
+                         default=str), flush=True)
+    return 0

@@ -1,0 +1,141 @@
+"""Strategies of one interface: UC and OPD (passive, plant_sim) and the MRD strategies SMC-MRD and
+BLF-MRD (this package). `make_strategy(name, cfg, gains)` builds any of them; `run(plant, strategy)`
+simulates with the right engine (compiled passive loop or compiled closed loop)."""
+from __future__ import annotations
+
+import numpy as np
+
+from plant_sim.model.galerkin import DAMPER_MRD
+from plant_sim.sim.strategies import ActiveStrategy, OptimisedPassive, Uncontrolled
+
+from controller.law.pipeline import LAW_BLF, LAW_FT, LAW_SMC, controller_params
+
+STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD")
+GAIN_SETS = ("paper",)
+#: "paper": the laws on the relative-degree-two model as published; "feedthrough": the BLF output
+#: assigned through the direct feedthrough of the damper forces (docs/control-model.md)
+FORMULATIONS = ("paper", "feedthrough")
+
+
+def gains_from_config(cfg, gain_set: str = "paper") -> dict:
+    """The paper's gains ([blf], [smc] of the configuration) or the documented tuned set."""
+    g = {**cfg["blf"], **cfg["smc"]}
+    if gain_set == "paper":
+        return g
+    raise ValueError(f"gain set {gain_set!r}: allowed {', '.join(GAIN_SETS)}")
+
+
+class MRDStrategy(ActiveStrategy):
+    """An MRD strategy: law + projection + allocation + inverse + driver, run by the closed loop."""
+
+    damper_kind = DAMPER_MRD
+    law = LAW_BLF
+
+    def __init__(self, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
+                 formulation: str = "paper") -> None:
+        if formulation not in FORMULATIONS:
+            raise ValueError(f"formulation {formulation!r}: allowed {', '.join(FORMULATIONS)}")
+        self.cfg = cfg
+        self.gain_set = gain_set
+        self.formulation = formulation
+        self.gains = gains_from_config(cfg, gain_set)
+        if formulation == "feedthrough":
+            if self.law != LAW_BLF:
+                raise ValueError(f"formulation 'feedthrough' is defined for BLF-MRD only (for {self.name} both "
+                                 f"laws reduce to the same inversion; see docs/control-model.md)")
+            self.law = LAW_FT
+            self.gain_set = "none"  # the feedthrough formulation uses no gains (docs/control-model.md)
+        if control_rate_hz is not None and not (control_rate_hz > 0 and np.isfinite(control_rate_hz)):
+            raise ValueError(f"control rate = {control_rate_hz!r} Hz: must be > 0")
+        self.control_rate_hz = control_rate_hz
+        self._p = controller_params(cfg, self.law, self.gains)
+
+    def params(self) -> np.ndarray:
+        return self._p
+
+    def control_every(self, dt: float) -> int:
+        """Integration steps per control period (1 = every step, as the paper)."""
+        if self.control_rate_hz is None:
+            return 1
+        k = int(round(1.0 / (self.control_rate_hz * dt)))
+        if k < 1 or abs(k * dt * self.control_rate_hz - 1.0) > 1e-6:
+            raise ValueError(f"control rate {self.control_rate_hz} Hz is not an integer divisor of 1/dt = {1 / dt:g} Hz")
+        return k
+
+    def reset(self, plant) -> None:
+        """Prepare the per-step hook (the engine's Python path; `controller.study.closed_loop` is the compiled
+        equivalent and the one the studies use). Not RT-safe."""
+        from controller.law.pipeline import N_CTRL
+
+        self._plant = plant
+        self._ctrl = np.zeros(N_CTRL)
+        self._V = np.full(2, plant.mrd.v_floor_mm_s)
+        self._calls = 0
+        self._t_prev = 0.0
+        self._every = None
+
+    def command(self, t, sample, X, out):
+        """Per-step hook, the same sequence as the compiled closed loop: update the excitation-amplitude
+        estimates with the latest stroke rates, run the pipeline every control period on full state with
+        the realised forces of the latest measurement, hold the current commands in between. RT-safe
+        after reset (no allocation)."""
+        from plant_sim.model import galerkin as gk
+        from plant_sim.model.mrd import amplitude_update
+        from plant_sim.model.profile import profile_state
+
+        from controller.law.pipeline import K_I1C, K_I2C, control_step
+
+        p = self._plant
+        b = p.basis
+        if self._calls > 0:
+            dt = t - self._t_prev
+            if self._every is None:
+                self._every = self.control_every(dt)
+            self._V[0] = amplitude_update(self._V[0], sample[gk.R_XMD1], dt, p.mrdp)
+            self._V[1] = amplitude_update(self._V[1], sample[gk.R_XMD2], dt, p.mrdp)
+        if self._calls == 0 or self._calls % self._every == 0:
+            _, _, _, l, v, vdot = profile_state(t, p.prof)
+            Fc = sample[gk.R_FM1] + sample[gk.R_FM2] if self._calls > 0 else 0.0
+            c = self._ctrl
+            control_step(X, sample[gk.R_T1], sample[gk.R_T2], sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1],
+                         sample[gk.R_XMD2], self._V[0], self._V[1], sample[gk.R_FM1], sample[gk.R_FM2], l, v, vdot, Fc,
+                         c[K_I1C], c[K_I2C], p.pp, b.G, b.H, b.K0, b.R, b.phi1, p.mrdp, self._p, c)
+        self._calls += 1
+        self._t_prev = t
+        out[0] = self._ctrl[K_I1C]
+        out[1] = self._ctrl[K_I2C]
+
+
+class BLFMRD(MRDStrategy):
+    name = "BLF-MRD"
+    law = LAW_BLF
+
+
+class SMCMRD(MRDStrategy):
+    name = "SMC-MRD"
+    law = LAW_SMC
+
+
+def make_strategy(name: str, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
+                  formulation: str = "paper"):
+    if name == "UC":
+        return Uncontrolled()
+    if name == "OPD":
+        return OptimisedPassive(cfg["opd"]["cp"])
+    if name == "BLF-MRD":
+        return BLFMRD(cfg, gain_set, control_rate_hz, formulation)
+    if name == "SMC-MRD":
+        return SMCMRD(cfg, gain_set, control_rate_hz, formulation)
+    raise ValueError(f"strategy {name!r}: allowed {', '.join(STRATEGY_NAMES)}")
+
+
+def run(plant, strategy, **kw):
+    """Simulate with the engine the strategy needs."""
+    if isinstance(strategy, MRDStrategy):
+        from controller.study.closed_loop import simulate_closed_loop
+
+        return simulate_closed_loop(plant, strategy, **kw)
+    from plant_sim.sim.engine import simulate
+
+    kw.pop("control_every", None)
+    return simulate(plant, strategy, **kw)

@@ -1,0 +1,246 @@
+"""Typed configuration machinery shared by every owner of a configuration section.
+
+Each entry of the TOML file is `{ value = ..., unit = "...", source = "..." }`. A `Schema` gives every
+field its type, unit, bounds and meaning, plus cross-field checks; unknown sections or keys, wrong units
+and out-of-range values are errors naming the field, the value and what is allowed. Owners define their
+sections (the plant in `plant_sim.config.plant`, the controller and service in `controller.config`) and
+compose them into one schema. Not RT-safe: validate once at start-up.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+INF = math.inf
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown, of the wrong type or unit, or out of range."""
+
+
+@dataclass(frozen=True)
+class Field:
+    unit: str
+    lo: float
+    hi: float
+    description: str
+    kind: type = float
+    lo_open: bool = False  # True: value must be > lo
+    choices: tuple = ()    # allowed values of a str field (empty: any non-empty string)
+    optional: bool = False  # str field: "" allowed and means "not set" (optional file paths)
+
+
+def number(unit, lo, hi, desc, kind=float, lo_open=False) -> Field:
+    return Field(unit, lo, hi, desc, kind, lo_open)
+
+
+def text(desc, choices=()) -> Field:
+    return Field("-", 0, 0, desc, str, False, tuple(choices))
+
+
+def flag(desc) -> Field:
+    return Field("-", 0, 1, desc, bool)
+
+
+def path(desc) -> Field:
+    return Field("-", 0, 0, desc, str, optional=True)
+
+
+def strings(desc, lo=0, hi=16) -> Field:
+    return Field("-", lo, hi, desc, list)
+
+
+Sections = dict[str, dict[str, Field]]
+#: a cross-field check: reads the coerced values of every section, raises ConfigError naming the fields
+Check = Callable[[Mapping[str, Mapping[str, Any]]], None]
+
+
+@dataclass(frozen=True)
+class Schema:
+    """Sections (name -> field -> Field) and the cross-field checks run after every field is coerced."""
+
+    sections: Sections
+    checks: tuple[Check, ...] = field(default=())
+
+    @staticmethod
+    def compose(parts: Sequence["Schema"], order: Sequence[str] = ()) -> "Schema":
+        """One schema from its owners' parts; a section defined twice is a programming error."""
+        sections: Sections = {}
+        for part in parts:
+            for name, fields in part.sections.items():
+                if name in sections:
+                    raise ValueError(f"configuration section [{name}] defined by two owners")
+                sections[name] = fields
+        ordered = {n: sections[n] for n in order if n in sections}
+        ordered.update({n: f for n, f in sections.items() if n not in ordered})
+        return Schema(ordered, tuple(c for part in parts for c in part.checks))
+
+    def __getitem__(self, section: str) -> dict[str, Field]:
+        return self.sections[section]
+
+    def __contains__(self, section: str) -> bool:
+        return section in self.sections
+
+    def __iter__(self):
+        return iter(self.sections)
+
+    def items(self):
+        return self.sections.items()
+
+    def known(self, section: str) -> str:
+        if section in self.sections:
+            return ", ".join(f"{section}.{k}" for k in self.sections[section])
+        return "sections " + ", ".join(self.sections)
+
+    def coerce(self, section: str, key: str, value: Any):
+        return coerce(self.sections[section][key], f"{section}.{key}", value)
+
+    def validate(self, values: dict[str, dict[str, Any]]) -> None:
+        """Check names, coerce every value in place, then run the cross-field checks."""
+        for section in values:
+            if section not in self.sections:
+                raise ConfigError(f"unknown section [{section}] (known: {', '.join(self.sections)})")
+            for key in values[section]:
+                if key not in self.sections[section]:
+                    raise ConfigError(f"unknown field {section}.{key} (known: {self.known(section)})")
+        for section, fields in self.sections.items():
+            for key, f in fields.items():
+                if key not in values.get(section, {}):
+                    raise ConfigError(f"missing field {section}.{key} [{f.unit}]: {f.description}")
+                # keep the coerced value: an integer written for a float field is stored as a float
+                values[section][key] = self.coerce(section, key, values[section][key])
+        for check in self.checks:
+            check(values)
+
+
+def coerce(f: Field, name: str, value: Any):
+    """The value of field `name` in its schema type, or ConfigError naming the field and the range."""
+    if f.kind is list:  # list of non-empty strings, lo..hi entries (content checked by its consumer)
+        if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) and x.strip() for x in value):
+            raise ConfigError(f"{name} = {value!r}: expected a list of non-empty strings ({f.description})")
+        if not f.lo <= len(value) <= f.hi:
+            raise ConfigError(f"{name} = {value!r}: {len(value)} entries, allowed {f.lo:g}..{f.hi:g} ({f.description})")
+        return list(value)
+    if f.kind is str and f.optional:
+        if not isinstance(value, str):
+            raise ConfigError(f"{name} = {value!r}: expected a string (\"\" = not set) ({f.description})")
+        return value
+    if f.kind is str:
+        if not isinstance(value, str) or not value.strip():
+            raise ConfigError(f"{name} = {value!r}: expected a non-empty string ({f.description})")
+        if f.choices and value not in f.choices:
+            raise ConfigError(f"{name} = {value!r}: allowed {', '.join(f.choices)}")
+        return value
+    if f.kind is bool:
+        if not isinstance(value, bool):
+            raise ConfigError(f"{name} = {value!r}: expected true or false ({f.description})")
+        return value
+    if isinstance(value, bool):
+        raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
+    if f.kind is int:
+        if isinstance(value, float) and value.is_integer():
+            value = int(value)
+        if not isinstance(value, int):
+            raise ConfigError(f"{name} = {value!r}: expected an integer")
+    else:
+        if not isinstance(value, (int, float)):
+            raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
+        value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{name} = {value!r}: must be finite")
+    below = value <= f.lo if f.lo_open else value < f.lo
+    if below or value > f.hi:
+        lo_b = "(" if f.lo_open else "["
+        raise ConfigError(f"{name} = {value!r} {f.unit}: allowed range {lo_b}{f.lo:g}, {f.hi:g}] ({f.description})")
+    return value
+
+
+class Config:
+    """Validated configuration: `cfg["rope"]["EA"]` gives the SI value; `cfg.hash` a stable digest.
+    Carries the schema it was validated against, so derived configurations are validated the same way."""
+
+    def __init__(self, values: Mapping[str, Mapping[str, Any]], sources: Mapping[str, Mapping[str, str]] | None = None,
+                 path: str | None = None, *, schema: Schema) -> None:
+        self.schema = schema
+        self._values = {s: dict(v) for s, v in values.items()}
+        self._sources = {s: dict(v) for s, v in (sources or {}).items()}
+        self.path = path
+        schema.validate(self._values)
+
+    def __getitem__(self, section: str) -> Mapping[str, Any]:
+        return self._values[section]
+
+    def get(self, dotted: str):
+        section, key = dotted.split(".", 1)
+        return self._values[section][key]
+
+    def source(self, dotted: str) -> str:
+        section, key = dotted.split(".", 1)
+        return self._sources.get(section, {}).get(key, "")
+
+    def derive(self, values: Mapping[str, Mapping[str, Any]]) -> "Config":
+        """A new configuration of the same schema from plain values (e.g. `as_dict()` edited by a study)."""
+        return Config(values, self._sources, self.path, schema=self.schema)
+
+    def with_overrides(self, overrides: Mapping[str, Any]) -> "Config":
+        """New validated config with `{"section.key": value}` replaced; sources marked 'override'."""
+        values = {s: dict(v) for s, v in self._values.items()}
+        sources = {s: dict(v) for s, v in self._sources.items()}
+        for dotted, value in overrides.items():
+            if "." not in dotted:
+                raise ConfigError(f"override {dotted!r}: expected 'section.key'")
+            section, key = dotted.split(".", 1)
+            if section not in self.schema or key not in self.schema[section]:
+                raise ConfigError(f"override {dotted!r}: unknown field (known: {self.schema.known(section)})")
+            values.setdefault(section, {})[key] = self.schema.coerce(section, key, value)
+            sources.setdefault(section, {})[key] = "override"
+        return Config(values, sources, self.path, schema=self.schema)
+
+    def as_dict(self) -> dict:
+        return {s: dict(v) for s, v in sorted(self._values.items())}
+
+    @property
+    def hash(self) -> str:
+        blob = json.dumps(self.as_dict(), sort_keys=True, separators=(",", ":"))
+        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def read_toml(p: Path, schema: Schema) -> Config:
+    """Read and validate a configuration file against `schema`. Not RT-safe."""
+    try:
+        raw = tomllib.loads(p.read_text())
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file {p} not found") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    values: dict[str, dict[str, Any]] = {}
+    sources: dict[str, dict[str, str]] = {}
+    for section, entries in raw.items():
+        if not isinstance(entries, dict):
+            raise ConfigError(f"{p}: top-level key {section!r} must be a [section] table")
+        if section not in schema:
+            raise ConfigError(f"{p}: unknown section [{section}] (known: {', '.join(schema)})")
+        for key, entry in entries.items():
+            name = f"{section}.{key}"
+            if key not in schema[section]:
+                raise ConfigError(f"{p}: unknown field {name} (known: {schema.known(section)})")
+            unit = schema[section][key].unit
+            if not isinstance(entry, dict) or "value" not in entry or "unit" not in entry:
+                raise ConfigError(f"{p}: {name} must be {{ value = ..., unit = \"{unit}\", source = \"...\" }}")
+            extra = set(entry) - {"value", "unit", "source"}
+            if extra:
+                raise ConfigError(f"{p}: {name} has unknown keys {sorted(extra)} (allowed: value, unit, source)")
+            if entry["unit"] != unit:
+                raise ConfigError(f"{p}: {name} unit {entry['unit']!r} does not match the schema unit {unit!r}")
+            values.setdefault(section, {})[key] = entry["value"]
+            sources.setdefault(section, {})[key] = str(entry.get("source", ""))
+    try:
+        return Config(values, sources, str(p), schema=schema)
+    except ConfigError as exc:
+        raise ConfigError(f"{p}: {exc}") from None

@@ -1,0 +1,140 @@
+"""Configuration sections owned by the plant: the hoist's physical parameters, the hoisting profile, the
+simulation model, the actuator and MRD, the optimised-passive search, the sensors and the disturbance
+channels, with the cross-field physics checks (|e| < a, a reachable v_max, an RK4 step the stiffest
+mode allows, ...). Physically impossible combinations are rejected here, before any simulation starts.
+Not RT-safe: validate once at start-up.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from plant_sim.config.fields import INF, ConfigError, Schema, flag, number
+
+#: RK4 stability limit on the imaginary axis is 2.83; we require omega_max * dt below this margin.
+RK4_OMEGA_DT_LIMIT = 2.0
+
+PLANT_SECTIONS = {
+    "rope": {
+        "EA": number("N", 0, INF, "axial stiffness of each rope", lo_open=True),
+        "rho": number("kg/m", 0, INF, "rope mass per unit length", lo_open=True),
+        "l0": number("m", 0, 1e4, "initial vertical rope length", lo_open=True),
+        "lc": number("m", 0, 1e3, "catenary length, drum to head sheave", lo_open=True),
+        "EA_mismatch": number("1", -0.5, 0.5, "relative axial-stiffness difference, EA_1,2 = EA (1 +/- m/2)"),
+    },
+    "suspension": {
+        "kp1": number("N/m", 0, INF, "suspension spring stiffness, rope 1", lo_open=True),
+        "kp2": number("N/m", 0, INF, "suspension spring stiffness, rope 2", lo_open=True),
+    },
+    "conveyance": {
+        "ms": number("kg", 0, 1e6, "conveyance + payload mass", lo_open=True),
+        "a": number("m", 0, 100, "half spacing of the suspension points", lo_open=True),
+        "e": number("m", -100, 100, "signed eccentricity of the centre of gravity (+ toward rope 1)"),
+    },
+    "environment": {"g": number("m/s^2", 0, 20, "gravitational acceleration", lo_open=True)},
+    "safety": {"eta_max": number("1", 0, 1, "allowed tension-imbalance ratio", lo_open=True)},
+    "profile": {
+        "a_h": number("m/s^2", 0, 5, "hoisting acceleration magnitude", lo_open=True),
+        "v_max": number("m/s", 0, 30, "maximum hoisting speed", lo_open=True),
+        "lift": number("m", 0, 1e4, "total hoisted distance", lo_open=True),
+    },
+    "model": {
+        "N": number("1", 1, 32, "Galerkin modes per rope", kind=int),
+        "N_reference": number("1", 1, 32, "modes of the reference model for convergence checks", kind=int),
+        "N_augmented": number("1", 1, 64, "modes of the rope + catenary augmented reference model", kind=int),
+        "dt": number("s", 0, 0.01, "fixed RK4 step", lo_open=True),
+        "record_every": number("1", 1, 1_000_000, "record one sample every this many steps", kind=int),
+    },
+    "actuator": {
+        "tau1": number("s", 0, 10, "current-driver time constant, damper 1", lo_open=True),
+        "tau2": number("s", 0, 10, "current-driver time constant, damper 2", lo_open=True),
+        "r1max": number("A/s", 0, 1e4, "current slew limit, driver 1", lo_open=True),
+        "r2max": number("A/s", 0, 1e4, "current slew limit, driver 2", lo_open=True),
+        "Imax": number("A", 0, 10, "maximum coil current", lo_open=True),
+        "wc": number("N/A", 0, 1e9, "allocation weight on the common-mode force"),
+        "wu": number("N/A", 0, 1e9, "allocation weight on the individual forces", lo_open=True),
+        "eps_p": number("W", 0, 1e3, "dissipativity power tolerance"),
+    },
+    "mrd": {
+        "dm0": number("N", 0, 1e6, "SEHTFM yield-force amplitude, constant term"),
+        "dm1": number("N/A", -1e6, 1e6, "SEHTFM yield-force amplitude, linear term"),
+        "dm2": number("N/A^2", -1e6, 1e6, "SEHTFM yield-force amplitude, quadratic term"),
+        "am0": number("1", -10, 10, "SEHTFM tanh-slope exponent of V"),
+        "am1": number("s/mm", 0, 1e3, "SEHTFM tanh-slope coefficient", lo_open=True),
+        "bme": number("1", -10, 10, "SEHTFM displacement-sign offset inside tanh"),
+        "cm0": number("N*s/mm", 0, 1e6, "SEHTFM viscous coefficient"),
+        "cm1": number("1/A", -100, 100, "SEHTFM viscous current coefficient, linear"),
+        "cm2": number("1/A^2", -100, 100, "SEHTFM viscous current coefficient, quadratic"),
+        "cm3": number("1", -10, 10, "SEHTFM viscous exponent of V"),
+        "cm4": number("N*s/mm", 0, 1e6, "SEHTFM amplitude-dependent viscous coefficient"),
+        "fm0": number("N", -1e5, 1e5, "SEHTFM force offset"),
+        "x0": number("m", 0, 1, "sgn(x) smoothing length", lo_open=True),
+        "v_floor": number("mm/s", 0, 1e4, "floor of the excitation-amplitude estimate", lo_open=True),
+        "tau_v": number("s", 0, 1e3, "decay time of the excitation-amplitude envelope", lo_open=True),
+    },
+    "opd": {
+        "cp": number("N*s/m", 0, 1e7, "viscous damping of each OPD damper"),
+        "cp_max": number("N*s/m", 0, 1e7, "upper end of the OPD search", lo_open=True),
+        "cp_step": number("N*s/m", 0, 1e6, "resolution of the OPD search", lo_open=True),
+    },
+    "sensors": {
+        "load_cell_fs": number("N", 0, 1e8, "load-cell full scale", lo_open=True),
+        "load_cell_noise_fs": number("1", 0, 1, "load-cell noise std as a fraction of full scale"),
+        "disp_noise": number("m", 0, 1, "displacement-sensor noise std"),
+        "current_noise": number("A", 0, 1, "coil-current measurement noise std"),
+        "delay_in": number("s", 0, 1, "measurement delay (simulated I/O)"),
+        "delay_out": number("s", 0, 1, "command delay (simulated I/O)"),
+        "seed": number("1", 0, 2 ** 31 - 1, "seed of the simulated measurement noise", kind=int),
+        "plant_noise": flag("the CAN-attached simulated plant adds the noise above to the frames it sends "
+                          "(demo, HIL); off: exact values (quantised by the DBC only)"),
+    },
+    "disturbance": {
+        "delta_L": number("1", -0.01, 0.01, "rope-length mismatch per hoisted metre"),
+        "A_w": number("m", -0.1, 0.1, "sheave/drum eccentricity excitation amplitude"),
+        "lambda_w": number("m", 0, 1e3, "wavelength of the sheave/drum excitation along the rope", lo_open=True),
+        "kappa": number("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
+        "omega_g": number("rad/s", 0, 1e3, "ring-down frequency of the guide-contact transient", lo_open=True),
+        "tau_g": number("s", 0, 1e3, "decay time of the guide-contact transient", lo_open=True),
+    },
+}
+
+
+def highest_modal_frequency(N: int, EA: float, rho: float, l_min: float) -> float:
+    """Upper estimate of the highest modal frequency [rad/s] of an N-mode rope at its shortest length
+    (the fixed-free rope frequency (N - 1/2) pi c / l; the soft suspension raises it negligibly)."""
+    return (N - 0.5) * math.pi * math.sqrt(EA / rho) / l_min * 1.01
+
+
+def check_dt(dt: float, N: int, EA: float, rho: float, l_min: float, name: str = "dt") -> None:
+    """Reject a step too large for the stiffest mode (omega_max * dt > RK4_OMEGA_DT_LIMIT)."""
+    w = highest_modal_frequency(N, EA, rho, l_min)
+    if w * dt > RK4_OMEGA_DT_LIMIT:
+        raise ConfigError(
+            f"{name} = {dt:g} s too large for the highest modal frequency {w:.4g} rad/s at l = {l_min:g} m with "
+            f"N = {N}: omega*dt = {w * dt:.3g} > {RK4_OMEGA_DT_LIMIT} (RK4); allowed dt <= {RK4_OMEGA_DT_LIMIT / w:.3g} s")
+
+
+def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
+    a, e = v["conveyance"]["a"], v["conveyance"]["e"]
+    if abs(e) >= a:
+        raise ConfigError(f"conveyance.e = {e} m: |e| must be < conveyance.a = {a} m (Eq. 5)")
+    eta_max = v["safety"]["eta_max"]
+    if abs(e / a) >= eta_max:
+        raise ConfigError(f"conveyance.e = {e} m gives |eta_s| = |e/a| = {abs(e / a):.4g} >= safety.eta_max = "
+                          f"{eta_max}: no residual margin kb (Eq. 10); allowed |e| < {eta_max * a:g} m")
+    l0, lift = v["rope"]["l0"], v["profile"]["lift"]
+    if lift >= l0:
+        raise ConfigError(f"profile.lift = {lift} m must be < rope.l0 = {l0} m")
+    a_h, v_max = v["profile"]["a_h"], v["profile"]["v_max"]
+    if v_max * v_max / a_h > lift:
+        raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
+                          f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
+    if v["opd"]["cp"] > v["opd"]["cp_max"]:
+        raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
+    N = max(v["model"]["N"], v["model"]["N_reference"])
+    check_dt(v["model"]["dt"], N, v["rope"]["EA"] * (1 + abs(v["rope"]["EA_mismatch"]) / 2),
+             v["rope"]["rho"], l0 - lift, name="model.dt")
+
+
+PLANT_SCHEMA = Schema(PLANT_SECTIONS, (check_plant_physics,))
