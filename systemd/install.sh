@@ -139,6 +139,16 @@ elif [ ! -x "$ROOT/usr/local/bin/hoistctl" ]; then
     warn "$ROOT/usr/local/bin/hoistctl is missing: the unit cannot start until the application is installed (--install-app)"
 fi
 
+# numba keys each cached kernel by its own source file only: a kernel that inlines a function from
+# another file (the fused step calls the driver and MRD models) is not invalidated when that file
+# changes, so a deploy must not leave the previous version's compiled kernels behind. The service
+# recompiles them before READY=1 (within TimeoutStartSec; docs/deployment.md).
+NUMBA_CACHE="$ROOT/var/cache/hoistctl/numba"
+if [ -d "$NUMBA_CACHE" ]; then
+    run rm -rf "$NUMBA_CACHE"
+    CHANGED=$((CHANGED + 1))
+fi
+
 # 3. unit, drop-in, documentation ------------------------------------------------------------------
 install_file "$UNIT_SRC/hoistctl.service" "$ROOT/etc/systemd/system/hoistctl.service" 0644
 if [ -n "$IP_ALLOW" ]; then

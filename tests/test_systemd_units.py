@@ -541,6 +541,22 @@ def test_install_dry_run_prints_actions_and_changes_nothing(tmp_path):
     assert list(root.iterdir()) == []
 
 
+def test_install_clears_the_numba_cache_of_the_previous_version(tmp_path):
+    # kernels inlining functions of other files are not invalidated by numba when those files change
+    root = tmp_path / "root"
+    cache = root / "var" / "cache" / "hoistctl" / "numba"
+    cache.mkdir(parents=True)
+    (cache / "step.fused_step-1.py311.nbi").write_bytes(b"stale")
+    result = run_install("--dry-run", "--root", str(root), "--can", "none")
+    assert result.returncode == 0, result.stderr
+    assert f"+ rm -rf {cache}" in result.stdout
+    assert (cache / "step.fused_step-1.py311.nbi").exists()   # a dry run changes nothing
+    cache_free = tmp_path / "fresh"
+    cache_free.mkdir()
+    result = run_install("--dry-run", "--root", str(cache_free), "--can", "none")
+    assert result.returncode == 0 and "rm -rf" not in result.stdout
+
+
 @pytest.mark.parametrize("args, message", [
     (["--can", "wifi"], "--can must be"),
     (["--ip-allow", "10.0.0.0/8;reboot"], "not an IPv4/IPv6 address"),
