@@ -9,7 +9,7 @@ constant), or on the whole cycle with --full-reference. Both are run in the same
 so the ratio is robust to the machine's background load. Agreement of the two is checked on the timed
 reference segment (max relative difference of the dynamic tension).
 
-Targets (issue 2): wall_s <= 2 s, ratio >= 10. closed_loop_wall_s (issue 3): the nominal BLF-MRD cycle
+Targets: wall_s <= 2 s, ratio >= 10. closed_loop_wall_s: the nominal BLF-MRD cycle
 at dt = 0.2 ms with the whole pipeline (model, law, attainable sets, projection, allocation, inverse,
 driver) every step, median of --repeat runs; target <= 3 s. closed_loop_ft_wall_s: the same for the
 feedthrough formulation.

@@ -1,4 +1,4 @@
-"""Current-driver model, Eq. 34 (spec 4.5, Table 2): exact held-command solution.
+"""Current-driver model, Eq. 34 (docs/method.md §4.5, Table 2): exact held-command solution.
 
 Test names read as sentences. All hypothesis tests are derandomised (deterministic).
 """

@@ -1,4 +1,4 @@
-"""Properties of the reconstructed SEHTFM forward model f_MRD (spec 4.1, Table A1).
+"""Properties of the reconstructed SEHTFM forward model f_MRD (docs/method.md §4.1, Table A1).
 
 Test names read as sentences. All hypothesis tests are derandomised (deterministic).
 """
@@ -301,7 +301,7 @@ def test_force_opposes_motion_above_15_mm_s_when_stroke_has_the_velocity_sign(v,
 
 
 def test_force_can_be_non_dissipative_at_low_speed_because_of_the_offset_fm0():
-    # the +110 N offset outweighs a slow negative motion: the attainable-set step (spec 4.3) must
+    # the +110 N offset outweighs a slow negative motion: the attainable-set step (docs/method.md §4.3) must
     # intersect with the dissipative half-line
     xdot = -1e-3  # -1 mm/s
     F = f_mrd(-1e-3, xdot, 0.0, 500.0, P)

@@ -1,4 +1,4 @@
-"""The plant model against independent references (spec §11)."""
+"""The plant model against independent references (docs/method.md §11)."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""The fault-injection matrix (issue 7): one table, used by tests/test_fault_matrix.py and rendered to
+"""The fault-injection matrix: one table, used by tests/test_fault_matrix.py and rendered to
 docs/fault-matrix.md (``python -m controller.faults_matrix > docs/fault-matrix.md``; a test checks the
 document matches).
 

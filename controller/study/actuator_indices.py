@@ -1,4 +1,4 @@
-"""Actuator feasibility indices (spec §8) of a closed-loop run. Not RT-safe (whole series)."""
+"""Actuator feasibility indices (docs/method.md §8) of a closed-loop run. Not RT-safe (whole series)."""
 from __future__ import annotations
 
 import numpy as np
@@ -12,7 +12,7 @@ def actuator_indices(data: dict, eta_max: float, Imax: float, eps_p: float) -> d
     """Rp_pct, Ms_p, I_max_A [2], I_rms_A [2], I_rmse_A [2], sat_pct [2], proj_peak_kN, proj_rms_kN,
     dF_err_peak_kN, dF_rmse_kN (results schema actuator block), plus counters of the guard flags.
 
-    * Projection activation chi_p = 1 when |e_Fa| > eps_p (the spec's eps_p, in N here);
+    * Projection activation chi_p = 1 when |e_Fa| > eps_p (eps_p of docs/method.md §8, in N here);
       Rp = 100/tf int chi_p dt; Ms_p = min over projection samples of eta_max - |eta| (None if never).
     * Current tracking error: commanded minus applied current; saturation ratio: share of time the
       command is at Imax (the upper limit binds).

@@ -1,4 +1,4 @@
-"""`hoistctl reproduce`: the complete numerical study of spec §9 with one command.
+"""`hoistctl reproduce`: the complete numerical study of docs/method.md §9 with one command.
 
 Phases: (1) OPD damping search (coarse to fine; skipped with --quick, which uses opd.cp);
 (2) all independent runs in parallel on every core: the nominal comparison of UC, OPD, SMC-MRD,

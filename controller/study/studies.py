@@ -1,4 +1,4 @@
-"""Additional studies: output feedback (issue 4) — BLF-MRD-FT with full state vs with the Kalman
+"""Additional studies: output feedback (docs/observer.md) — BLF-MRD-FT with full state vs with the Kalman
 observer at the configured control rate, load-cell noise, delays. Not RT-safe."""
 from __future__ import annotations
 

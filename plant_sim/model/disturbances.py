@@ -1,4 +1,4 @@
-"""Disturbance model (spec §10.1): few physically motivated channels, all linear in their amplitudes.
+"""Disturbance model (docs/method.md §10.1): few physically motivated channels, all linear in their amplitudes.
 
 The paper uses d_i(t), db_i(t), dy(t) without specifying them. With identical ropes and springs nothing
 else makes the two ropes respond differently, and because kp (1e4 N/m) is far softer than EA/l, the

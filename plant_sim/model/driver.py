@@ -1,4 +1,4 @@
-"""MRD coil-current driver model (spec 4.5, Eq. 34; Table 2).
+"""MRD coil-current driver model (docs/method.md §4.5, Eq. 34; Table 2).
 
     I_dot = sat_[-rmax, rmax]( ( sat_[0, Imax](Ic) - I ) / tau )                     (Eq. 34)
 

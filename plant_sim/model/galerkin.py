@@ -1,5 +1,5 @@
 """Galerkin discretisation of the two variable-length vertical ropes + suspension + conveyance
-(spec §3, Eq. 12-22). Derivation: docs/model-derivation.md.
+(docs/method.md §3, Eq. 12-22). Derivation: docs/model-derivation.md.
 
 Sign convention: x downward from the head-sheave tangent point, xi = x / l(t); u_i(x, t) downward
 displacement of rope i about the quasi-static state; v = dl/dt (negative while hoisting up);

@@ -1,7 +1,7 @@
-"""Magnetorheological damper (MRD) forward model f_MRD (spec 4.1, Eq. 23, Appendix A Table A1).
+"""Magnetorheological damper (MRD) forward model f_MRD (docs/method.md §4.1, Eq. 23, Appendix A Table A1).
 
 The paper uses the "simplified extended hyperbolic tangent function model" (SEHTFM) of its authors'
-earlier study but publishes only its parameters. This module implements the spec's reconstruction
+earlier study but publishes only its parameters. This module implements the reconstruction of docs/method.md §4.1
 (see docs/mrd-model.md for the reasoning and the tested properties)::
 
     F = c(I, V) * xdot + d(I) * tanh( a(V) * xdot + bme * sgn_s(x) ) + fm0     [N, mm, mm/s, A]
@@ -208,7 +208,7 @@ def _tanh_and_viscous(x, xdot, V, p):
 
 @numba.njit(cache=True)
 def f_mrd(x, xdot, I, V, p):
-    """MRD force f_MRD [N] (spec 4.1, Eq. 23). RT-safe (after first call).
+    """MRD force f_MRD [N] (docs/method.md §4.1, Eq. 23). RT-safe (after first call).
 
     x    damper stroke [m] (relative displacement, sign convention of the plant)
     xdot damper stroke velocity [m/s]
@@ -229,7 +229,7 @@ def mrd_current_coeffs(x, xdot, V, p):
     """Coefficients (A0 [N], A1 [N/A], A2 [N/A^2]) with f_mrd(x, xdot, I, V, p) = A0 + A1 I + A2 I^2. RT-safe.
 
     Exact for fixed (x, xdot, V) because a(V) and bme do not depend on I; the closed-form bounded
-    inverse (spec 4.2) solves this quadratic. Same units and arguments as :func:`f_mrd`.
+    inverse (docs/method.md §4.2) solves this quadratic. Same units and arguments as :func:`f_mrd`.
     """
     v_mm, t, cv = _tanh_and_viscous(x, xdot, V, p)
     A0 = (p[CM0] + cv) * v_mm + p[DM0] * t + p[FM0]

@@ -1,6 +1,6 @@
-"""Trapezoidal hoisting profile (spec §6) and the vertical rope length l(t).
+"""Trapezoidal hoisting profile (docs/method.md §6) and the vertical rope length l(t).
 
-Sign convention (spec §3, fixed by this project): x runs downward from the head-sheave tangent point;
+Sign convention (docs/method.md §3, fixed by this project): x runs downward from the head-sheave tangent point;
 the vertical rope length is l(t) = l0 - s(t), where s(t) >= 0 is the distance hoisted up. The transport
 velocity of rope material along +x is v(t) = dl/dt = -sdot(t), negative while hoisting up, and
 vdot = dv/dt = -sddot. During acceleration (0 <= t < t1) vdot = -a_h; during deceleration vdot = +a_h.
@@ -24,7 +24,7 @@ class HoistingProfile:
 
     Attributes: l0 [m] initial vertical length, lift [m] total hoisted distance, a_h [m/s^2]
     acceleration magnitude, v_max [m/s] maximum speed. Stage times t1 = v_max/a_h, t2 = t1 + t_c,
-    tf = t2 + t1 follow from keeping the lift distance (spec §6).
+    tf = t2 + t1 follow from keeping the lift distance (docs/method.md §6).
     """
 
     l0: float
@@ -122,5 +122,5 @@ def profile_state(t, prof):
         sdd = -a_h
     else:
         s, sd, sdd = 0.5 * a_h * t1 * t1 + v_max * (t2 - t1) + 0.5 * v_max * t1, 0.0, 0.0
-    # l = l0 - s, v = dl/dt = -sdot, vdot = -sddot (spec §3 sign convention)
+    # l = l0 - s, v = dl/dt = -sdot, vdot = -sddot (docs/method.md §3 sign convention)
     return s, sd, sdd, l0 - s, -sd, -sdd

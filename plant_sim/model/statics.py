@@ -1,4 +1,4 @@
-"""Static load sharing of the two ropes (spec §2, Eq. 1-11)."""
+"""Static load sharing of the two ropes (docs/method.md §2, Eq. 1-11)."""
 from __future__ import annotations
 
 from dataclasses import dataclass

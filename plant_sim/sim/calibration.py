@@ -1,4 +1,4 @@
-"""Calibration of the disturbance amplitudes to the paper's uncontrolled figures (spec §9.1).
+"""Calibration of the disturbance amplitudes to the paper's uncontrolled figures (docs/method.md §9.1).
 
 The uncontrolled plant is linear and the fitted channels (rope-length mismatch delta_L, guide-transient
 amplitude kappa) enter linearly, so every case needs only three simulations (base, unit delta_L, unit
@@ -21,7 +21,7 @@ from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.indices import performance_indices
 from plant_sim.sim.strategies import Uncontrolled
 
-#: Table 5/6 (nominal UC) and Table 8 (UC J_eta_max across the sensitivity levels), spec §9.1
+#: Table 5/6 (nominal UC) and Table 8 (UC J_eta_max across the sensitivity levels), docs/method.md §9.1
 PAPER_NOMINAL = {
     "J_eta_max": 0.1380,
     "Tv_s": 3.32,

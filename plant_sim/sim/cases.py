@@ -1,4 +1,4 @@
-"""Named operating cases: `nominal` and the one-factor-at-a-time sensitivity levels of spec §9."""
+"""Named operating cases: `nominal` and the one-factor-at-a-time sensitivity levels of docs/method.md §9."""
 from __future__ import annotations
 
 import re
@@ -14,7 +14,7 @@ FACTORS = {
     "I": ("actuator.Imax", "A"),
 }
 
-#: the 15 sensitivity cases of spec §9 (three levels per factor; the middle level is nominal)
+#: the 15 sensitivity cases of docs/method.md §9 (three levels per factor; the middle level is nominal)
 SENSITIVITY_CASES = (
     "e_0.04", "e_0.06", "e_0.08",
     "m_30000", "m_40000", "m_50000",

@@ -1,4 +1,4 @@
-"""Performance and feasibility indices (spec §8), computed from uniformly sampled time series.
+"""Performance and feasibility indices (docs/method.md §8), computed from uniformly sampled time series.
 
 Integrals use the rectangle rule over samples spaced dt_s on [0, tf) (the sample at tf is excluded),
 which is exact for the piecewise-constant signals of a fixed-step simulation recorded every step.

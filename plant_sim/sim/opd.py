@@ -1,4 +1,4 @@
-"""Optimised passive damping search (spec §7.3), made cheap by coarse-to-fine refinement in parallel.
+"""Optimised passive damping search (docs/method.md §7.3), made cheap by coarse-to-fine refinement in parallel.
 
 J_OPD(cp) = 0.5 J_eta_max(cp) / J_eta_max(0) + 0.5 J_dT_rms(cp) / J_dT_rms(0) on the nominal case.
 Level 0 evaluates a uniform grid over [0, cp_max]; every further level evaluates a grid ten times

@@ -30,14 +30,14 @@ class Strategy(ABC):
 
 
 class Uncontrolled(Strategy):
-    """UC: springs only, no damper force (spec §3, §7.1)."""
+    """UC: springs only, no damper force (docs/method.md §3, §7.1)."""
 
     name = "UC"
     damper_kind = DAMPER_NONE
 
 
 class OptimisedPassive(Strategy):
-    """OPD: identical viscous dampers Fm_i = cp * xm_i_dot at the MRD locations (spec §7.3)."""
+    """OPD: identical viscous dampers Fm_i = cp * xm_i_dot at the MRD locations (docs/method.md §7.3)."""
 
     name = "OPD"
     damper_kind = DAMPER_VISCOUS

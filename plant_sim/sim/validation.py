@@ -1,4 +1,4 @@
-"""Model validation against independent references (spec §11), behind `hoistctl validate-model`.
+"""Model validation against independent references (docs/method.md §11), behind `hoistctl validate-model`.
 
 References: the analytic frequency equation of the fixed-length rope with a spring + mass end and an
 independent finite-difference solver of Eq. 12, both in tests/reference/ (imported from the source tree;

@@ -1,6 +1,6 @@
 """Analytic natural frequencies of the fixed-length double-rope / spring / rigid-mass system.
 
-Independent reference for the modal tests of spec Sec. 11.  Uses only numpy/scipy; nothing here is
+Independent reference for the modal tests of docs/method.md §11.  Uses only numpy/scipy; nothing here is
 shared with ``plant_sim`` or ``controller``.
 
 System (v = 0, fixed length, no damping, no excitation)

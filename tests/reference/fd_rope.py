@@ -1,4 +1,4 @@
-r"""Independent finite-difference reference solver for the double-rope hoist (spec Sec. 3, Sec. 11).
+r"""Independent finite-difference reference solver for the double-rope hoist (docs/method.md §3, §11).
 
 Used only to *prove* the Galerkin plant model; it shares no code with ``plant_sim``/``controller``
 and uses no modal expansion (numpy/scipy only).

@@ -1,8 +1,8 @@
 """Self-checks of the independent reference solvers (analytic modes, FD rope) on their own terms.
 
 These tests prove the *references* (tests/reference/analytic_modes.py, tests/reference/fd_rope.py),
-which in turn are used to prove the Galerkin plant model (spec Sec. 11).  Nothing here imports
-plant_sim or controller.  Nominal numbers (spec Sec. 2-3): EA = 2.96e8 N, rho = 8.6 kg/m,
+which in turn are used to prove the Galerkin plant model (docs/method.md §11).  Nothing here imports
+plant_sim or controller.  Nominal numbers (docs/method.md §2-§3): EA = 2.96e8 N, rho = 8.6 kg/m,
 kp = 1e4 N/m per unit, ms = 40,000 kg, l from 900 m to 68 m.
 """
 
@@ -89,7 +89,7 @@ def test_conveyance_mode_matches_series_spring_estimate(l):
     w0 = math.sqrt(2 * k_ser / MS)
     s = symmetric_frequencies(EA, RHO, KP, MS, l, 1)
     assert abs(s[0] / w0 - 1) < 1e-3
-    assert abs(s[0] - math.sqrt(2 * KP / MS)) / s[0] < 0.02  # spec Sec. 3.1: ~0.71 rad/s
+    assert abs(s[0] - math.sqrt(2 * KP / MS)) / s[0] < 0.02  # docs/method.md §3.1: ~0.71 rad/s
 
 
 @pytest.mark.parametrize("l", LENGTHS)
