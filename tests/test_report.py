@@ -6,7 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from controller.study.report import _band_ylim, render_report
+from controller.study.report import band_ylim, render_report
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 STAGES = ("acceleration", "constant", "deceleration")
@@ -198,8 +198,8 @@ def test_missing_results_raises(tmp_path):
 
 def test_band_ylim_clips_only_far_excursions():
     lo, hi = np.full(5, -3.0), np.full(5, 3.0)
-    (ylo, yhi), clipped = _band_ylim(lo, hi, (np.zeros(5),), np.array([0.0, 1e4, 0, 0, 0]))
+    (ylo, yhi), clipped = band_ylim(lo, hi, (np.zeros(5),), np.array([0.0, 1e4, 0, 0, 0]))
     assert clipped and ylo < -3.0 and 3.0 < yhi < 10.0
-    (ylo, yhi), clipped = _band_ylim(lo, hi, (), np.array([0.0, 7.0, 0, 0, 0]))
+    (ylo, yhi), clipped = band_ylim(lo, hi, (), np.array([0.0, 7.0, 0, 0, 0]))
     assert not clipped and yhi >= 7.0
-    assert _band_ylim(np.full(3, np.nan), np.full(3, np.inf), (), None) == (None, False)
+    assert band_ylim(np.full(3, np.nan), np.full(3, np.inf), (), None) == (None, False)
