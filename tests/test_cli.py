@@ -95,3 +95,58 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
     assert main(["check-config"]) == 0
     out = capsys.readouterr().out
     assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out
+
+
+SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "run", "monitor", "record",
+               "plot", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
+
+
+def _subparsers():
+    from controller.cli import build_parser
+
+    parser = build_parser()
+    return next(a for a in parser._actions if a.dest == "command").choices
+
+
+def test_hoistctl_offers_every_subcommand_in_the_documented_order():
+    assert tuple(_subparsers()) == SUBCOMMANDS
+
+
+def test_the_cli_docstring_has_one_line_for_every_subcommand():
+    import controller.cli
+
+    lines = controller.cli.__doc__.splitlines()
+    for name in SUBCOMMANDS:
+        assert sum(1 for line in lines if line.split()[:1] == [name]) == 1, name
+
+
+def test_every_subcommand_handler_lives_beside_the_code_it_runs():
+    owner = {name: sp.get_default("func").__module__ for name, sp in _subparsers().items()}
+    assert {owner[n] for n in ("run", "check-config", "bus-load")} == {"controller.service.commands"}
+    assert {owner[n] for n in ("monitor", "record", "plot", "events", "ack")} == {"controller.ops.commands"}
+    assert {owner[n] for n in ("reproduce", "study", "simulate", "opd-search", "calibrate",
+                               "validate-model")} == {"controller.study.commands"}
+    assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
+    assert owner["plant"] == "controller.bench.plant_command"
+
+
+FORBIDDEN_IN_RT_PATH = ("controller.study", "controller.ops", "controller.bench", "controller.cli", "matplotlib",
+                        "rich", "scipy.optimize")
+
+
+def _imported_after(code: str) -> list[str]:
+    probe = code + "\nimport sys, json\nprint(json.dumps(sorted(sys.modules)))"
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 0, r.stderr
+    return json.loads(r.stdout)
+
+
+def test_the_service_commands_import_nothing_from_the_offline_and_operator_layers():
+    mods = _imported_after("import controller.service.commands")
+    assert [m for m in mods if m.startswith(FORBIDDEN_IN_RT_PATH)] == []
+
+
+def test_parsing_hoistctl_run_loads_no_simulator_plotting_or_telemetry_library():
+    mods = _imported_after("from controller.cli import build_parser\nbuild_parser().parse_args(['run'])")
+    heavy = ("numpy", "scipy", "numba", "matplotlib", "rich", "zenoh", "can", "mcap")
+    assert [m for m in mods if m.split(".")[0] in heavy] == []

@@ -1,0 +1,112 @@
+"""The `hoistctl` bench sub-commands: `demo` (service + simulated plant in one process over an
+in-process CAN bus) and `soak` (service + CAN plant + telemetry for N minutes). The CAN-attached plant
+node, `hoistctl plant`, is in controller/bench/plant_command.py. Not RT-safe (bench harness).
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from controller.commands import add_config_arg, add_disturbance_arg, fail, load_config_args
+
+
+def cmd_demo(args) -> int:
+    """`hoistctl demo`: service and simulated plant over an in-process CAN bus; indices and loop statistics."""
+    import sys as _sys
+
+    from controller.bench.demo import run_demo
+
+    cfg = load_config_args(args)
+    if args.seconds is not None and not (args.seconds > 0):
+        return fail(f"--seconds = {args.seconds}: must be > 0")
+    live = None
+    if not args.json and not args.quiet:
+        def live(line):
+            _sys.stdout.write("\r" + line[:200].ljust(200))
+            _sys.stdout.flush()
+    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry)
+    if args.json:
+        out = dict(doc["run"])
+        out["loop"] = doc["loop"]
+        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
+        out["demo"]["io"] = doc["io"]["input_faults"]
+        out["demo"]["telemetry"] = doc.get("telemetry")
+        print(json.dumps(out))
+        return 0
+    r, lp = doc["run"], doc["loop"]
+    print()
+    print(f"{doc['strategy']} over CAN ({doc['cycles']} cycles at {lp['rate_hz']:g} Hz, "
+          f"{'real time' if doc['realtime'] else 'simulated clock'}): J_eta_max = {r['J_eta_max']:.4f}  "
+          f"Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s  J_eta_tilde_rms = {r['J_eta_tilde_rms']:.4f}  "
+          f"J_dT_max = {r['J_dT_max_kN']:.2f} kN  J_dT_rms = {r['J_dT_rms_kN']:.2f} kN")
+    fmt = lambda v: "n/a" if v is None else f"{v:.0f}"  # noqa: E731
+    print(f"loop: overruns {lp['overruns']}, step p50/p99/max {fmt(lp['step_p50_us'])}/{fmt(lp['step_p99_us'])}/"
+          f"{fmt(lp['step_max_us'])} us, wake p99 {fmt(lp['wake_p99_us'])} us; interlock {doc['interlock']['state']}")
+    return 0
+
+
+def cmd_soak(args) -> int:
+    """`hoistctl soak`: the long run with RSS, overrun, trip and telemetry figures (text or JSON)."""
+    from controller.bench.soak import run_soak
+
+    if not args.minutes > 0:
+        return fail(f"--minutes = {args.minutes}: must be > 0")
+    if not args.sample > 0:
+        return fail(f"--sample = {args.sample}: must be > 0 s")
+    cfg = load_config_args(args)
+
+    def progress(smp):
+        if not args.json:
+            print(f"t {smp['t_s']:8.1f} s  RSS {smp['rss_kb'] / 1024:7.1f} MiB  cycles {smp['cycles']:9d}  "
+                  f"overruns {smp['overruns']:6d}  trips {smp['trips']:4d}  {smp['interlock']}", flush=True)
+
+    if not (args.rest >= 0 and args.idle >= 0):
+        return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
+    doc = run_soak(cfg, args.minutes, rest_s=args.rest, idle_s=args.idle, sample_s=args.sample, telemetry=not args.no_telemetry,
+                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr))
+    if args.out:
+        Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    if args.json:
+        print(json.dumps(doc))
+        return 0
+    r, lp, tel = doc["rss_kb"], doc["loop"], doc["telemetry"] or {}
+    worst = max((t["J_eta_max"] for t in doc["trips"]), default=float("nan"))
+    print(f"soak {doc['minutes']:g} min: {doc['cycles']} cycles, {doc['trips_started']} trips started, "
+          f"{len(doc['trips'])} finished (worst J_eta_max {worst:.4f})")
+    print(f"  RSS start/after warm-up/end/max {r['start'] / 1024:.1f}/{r['after_warmup'] / 1024:.1f}/"
+          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB)")
+    print(f"  loop: overruns {lp['overruns']}, skipped periods {lp['skipped_periods']}, faults {lp['faults']}, "
+          f"step p50/p99/max {lp['step_p50_us']:.0f}/{lp['step_p99_us']:.0f}/{lp['step_max_us']:.0f} us")
+    print(f"  interlock {doc['interlock']['state']}, transitions {doc['interlock']['transitions']}; telemetry "
+          f"published {tel.get('published')}, dropped {tel.get('dropped_slot')}")
+    return 0
+
+
+def add_demo(sub) -> None:
+    """Register `hoistctl demo`."""
+    d = sub.add_parser("demo", help="service + simulated plant in one process over an in-process CAN bus")
+    add_config_arg(d)
+    add_disturbance_arg(d)
+    d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
+    d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
+    d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
+    d.add_argument("--quiet", action="store_true", help="no live status line")
+    d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
+    d.set_defaults(func=cmd_demo)
+
+
+def add_soak(sub) -> None:
+    """Register `hoistctl soak`."""
+    sk = sub.add_parser("soak", help="service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops")
+    add_config_arg(sk)
+    add_disturbance_arg(sk)
+    sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
+    sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
+    sk.add_argument("--idle", type=float, default=5.0, help="rest at the loading station before a trip [s] (default 5)")
+    sk.add_argument("--sample", type=float, default=10.0, help="sampling period of RSS and counters [s] (default 10)")
+    sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
+    sk.add_argument("--out", default=None, help="also write the JSON report to this file")
+    sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    sk.set_defaults(func=cmd_soak)

@@ -1,0 +1,57 @@
+"""What every `hoistctl` sub-command module shares: the usage-error exit, the `--config` and
+`--disturbance` flags, and loading the configuration with the flags that override it.
+
+Kept free of heavy imports (and of controller.study / ops / bench / cli) so that the real-time
+`controller/service/commands.py` can use it. Not RT-safe (command-line set-up).
+"""
+from __future__ import annotations
+
+import sys
+
+EXIT_USAGE = 2
+
+
+def fail(msg: str) -> int:
+    """Report a bad argument on stderr and return the usage exit status (2). Not RT-safe."""
+    print(f"hoistctl: error: {msg}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def add_config_arg(sp) -> None:
+    """The `--config FILE` flag of the sub-commands that read the product configuration."""
+    sp.add_argument("--config", default=None, help="configuration TOML (default: config/hoist.toml)")
+
+
+def add_disturbance_arg(sp, default: str = "config") -> None:
+    """The `--disturbance NAME` flag of the sub-commands that simulate the plant (docs/disturbance-model.md)."""
+    from plant_sim.sim.disturbance_sets import DISTURBANCE_SETS
+
+    sp.add_argument("--disturbance", default=default, choices=list(DISTURBANCE_SETS),
+                    help=f"disturbance set of the simulated plant (default {default}: "
+                         f"{'the configuration' if default == 'config' else 'calibrated to the paper'}; "
+                         f"docs/disturbance-model.md)")
+
+
+def load_config_args(args):
+    """The configuration of `--config` with the overrides of the flags the sub-command has:
+    `--dt` (model.dt), `--modes` (model.N), `--disturbance` (a named set), `--case` (an operating case).
+    Raises ConfigError naming the field and its allowed range. Not RT-safe."""
+    from controller.config import load_config
+
+    cfg = load_config(args.config)
+    overrides = {}
+    if getattr(args, "dt", None) is not None:
+        overrides["model.dt"] = args.dt
+    if getattr(args, "modes", None) is not None:
+        overrides["model.N"] = args.modes
+    if overrides:
+        cfg = cfg.with_overrides(overrides)
+    if getattr(args, "disturbance", None) is not None:
+        from plant_sim.sim.disturbance_sets import with_disturbance_set
+
+        cfg = with_disturbance_set(cfg, args.disturbance)
+    if getattr(args, "case", None) is not None:
+        from plant_sim.sim.cases import case_config
+
+        cfg = case_config(cfg, args.case)
+    return cfg

@@ -1,0 +1,241 @@
+"""The `hoistctl` sub-commands of the offline study: `simulate` (one case, one strategy), `opd-search`
+(optimised passive damping, docs/method.md §7.3), `calibrate` (fit the disturbance model to the paper's
+uncontrolled figures), `reproduce` (the complete numerical study with report and figures), `study`
+(additional studies) and `validate-model` (the plant model against independent references).
+Each handler imports the simulator, rich and matplotlib when it is called. Not RT-safe.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from controller.commands import add_config_arg, add_disturbance_arg, fail, load_config_args
+
+
+def cmd_simulate(args) -> int:
+    """`hoistctl simulate`: one case with one strategy; the indices, optionally results.json, CSV and plots."""
+    from controller.study.reproduce import build_strategy
+    from controller.study.mrd_strategies import run
+    from plant_sim.sim.engine import Plant
+    from plant_sim.sim.output import plot_run, run_entry, write_results, write_timeseries_csv
+
+    cfg = load_config_args(args)
+    strategy = build_strategy(args.strategy, cfg)
+    if args.control_rate is not None:
+        if not hasattr(strategy, "control_rate_hz"):
+            return fail(f"--control-rate applies to the MRD strategies, not {args.strategy}")
+        strategy.control_rate_hz = args.control_rate
+    plant = Plant.from_config(cfg)
+    result = run(plant, strategy)
+    key = f"{args.case}/{strategy.name}"
+    extra = {"dt_s": result.dt, "modes": plant.N}
+    if "actuator" in result.indices:
+        extra.update(formulation=strategy.formulation, gain_set=strategy.gain_set, actuator=result.indices["actuator"])
+    entry = run_entry(result.indices, **extra)
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        write_results(out / "results.json", cfg.hash, {key: entry})
+        every = max(1, int(round(args.csv_period / result.dt / result.record_every)))
+        write_timeseries_csv(out / f"timeseries_{args.case}_{strategy.name}.csv", result.data, every=every)
+        plot_run(out / f"plots_{args.case}_{strategy.name}", result.data, plant.eta_max, key, plant.profile)
+    if args.json:
+        print(json.dumps(entry))
+    else:
+        ind = result.indices
+        print(f"{key}: J_eta_max = {ind['J_eta_max']:.4f}  Ms = {ind['Ms']:+.4f}  Tv = {ind['Tv_s']:.2f} s  "
+              f"J_eta_tilde_rms = {ind['J_eta_tilde_rms']:.4f}  J_dT_max = {ind['J_dT_max_kN']:.2f} kN  "
+              f"J_dT_rms = {ind['J_dT_rms_kN']:.2f} kN  ({result.wall_s:.2f} s wall, N = {plant.N}, dt = {result.dt:g} s)")
+        for stage, v in ind["stages"].items():
+            print(f"  {stage:13s} J_dT_max = {v['J_dT_max_kN']:7.3f} kN  J_dT_rms = {v['J_dT_rms_kN']:7.3f} kN")
+        if args.out:
+            print(f"wrote {Path(args.out) / 'results.json'}, time series CSV and plots")
+    return 0
+
+
+def cmd_opd_search(args) -> int:
+    """`hoistctl opd-search`: the passive-damping search; writes opd.json and its plot."""
+    from rich.progress import Progress
+
+    from plant_sim.sim.opd import opd_search, write_opd
+
+    cfg = load_config_args(args)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("OPD search", total=None)
+        result = opd_search(cfg, jobs=args.jobs, progress=lambda cp: bar.advance(task))
+    out = Path(args.out)
+    j, png = write_opd(result, out)
+    print(f"cp_opt = {result['cp_opt']:.0f} N*s/m (J_OPD = {result['J_opd_opt']:.4f}, J_eta_max = "
+          f"{result['J_eta_max_opt']:.4f}, J_dT_rms = {result['J_dT_rms_kN_opt']:.3f} kN) from "
+          f"{result['n_simulations']} simulations; paper: 1.0e4 N*s/m")
+    print(f"wrote {j} and {png}")
+    return 0
+
+
+def cmd_calibrate(args) -> int:
+    """`hoistctl calibrate`: the disturbance fit and its figures (table or JSON, optionally calibration.json)."""
+    from rich.console import Console
+    from rich.progress import Progress
+    from rich.table import Table
+
+    from plant_sim.sim.calibration import CASES, build_bases, calibrate_report
+
+    cfg = load_config_args(args)
+    with Progress(transient=True) as bar:
+        task = bar.add_task("basis simulations", total=len(CASES))
+        bases = build_bases(cfg, record_every=args.record_every, progress=lambda c: bar.advance(task), jobs=args.jobs)
+    report = calibrate_report(cfg, bases, verify=not args.no_verify, objective=args.objective)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        con = Console()
+        t = Table(title="Uncontrolled calibration figures (spec §9.1): paper vs model")
+        for col in ("figure", "paper", "model", "rel. error", "fitted"):
+            t.add_column(col, justify="right" if col != "figure" else "left")
+        for row in report["figures"]:
+            t.add_row(row["figure"], f"{row['paper']:.4g}", f"{row['model']:.4g}", f"{row['rel_err'] * 100:+.1f}%",
+                      "yes" if row["fitted"] else "no (prediction)")
+        con.print(t)
+        th = report["fitted"]
+        con.print(f"fitted: delta_L = {th['delta_L']:.6g} (-), kappa = {th['kappa']:.6g} (-); fixed: "
+                  f"A_w = {report['fixed']['A_w']:g} m, lambda_w = {report['fixed']['lambda_w']:g} m, "
+                  f"omega_g = {report['fixed']['omega_g']:g} rad/s, tau_g = {report['fixed']['tau_g']:g} s")
+        con.print(f"objective: {report['objective']}; RMS log-residual {report['rms_log_residual']:.3f}; superposition check vs direct simulation: "
+                  f"{report.get('superposition_rel_err', float('nan')):.2e}")
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "calibration.json").write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def cmd_reproduce(args) -> int:
+    """`hoistctl reproduce`: the complete study; writes results.json, report.md and the figures."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from controller.study.reproduce import reproduce
+
+    cfg = load_config_args(args)
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed} done"),
+                  TimeElapsedColumn(), transient=True) as bar:
+        t_opd = bar.add_task("OPD search", total=None)
+        t_run = bar.add_task("simulations", total=None)
+        doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs,
+                        progress=lambda kind: bar.advance(t_opd if kind == "opd" else t_run),
+                        disturbance_set=args.disturbance)
+    print(f"wrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'report.md'} and figures "
+          f"({doc['meta']['wall_s']:.0f} s)")
+    for key in sorted(k for k in doc["runs"] if k.startswith("nominal/")):
+        r = doc["runs"][key]
+        act = r.get("actuator")
+        rp = f"  Rp = {act['Rp_pct']:.1f}%" if act else ""
+        print(f"  {key:22s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{rp}")
+    return 0
+
+
+def cmd_study(args) -> int:
+    """`hoistctl study output-feedback`: full state vs observer; writes output_feedback.json."""
+    from controller.study.studies import output_feedback_study
+
+    cfg = load_config_args(args)
+    doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs,
+                                disturbance_set=args.disturbance)
+    if args.json:
+        print(json.dumps(doc))
+    else:
+        for key, r in doc["runs"].items():
+            est = r.get("estimation")
+            e = f"  xm_dot err {est['xm_dot_rms_m_s'] * 1e3:.1f} mm/s  NIS {est['nis_mean']:.2f}" if est else ""
+            print(f"{key:40s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{e}")
+        print(f"wrote {Path(args.out) / 'output_feedback.json'}")
+    return 0
+
+
+def cmd_validate_model(args) -> int:
+    """`hoistctl validate-model`: the measured figures of the plant-model checks."""
+    from plant_sim.sim.validation import validate_model
+
+    cfg = load_config_args(args)
+    report = validate_model(cfg, quick=not args.full)
+    if args.json:
+        print(json.dumps(report))
+    else:
+        for k, v in report.items():
+            print(f"{k}: {v}")
+    return 0
+
+
+def add_simulate(sub) -> None:
+    """Register `hoistctl simulate`."""
+    s = sub.add_parser("simulate", help="simulate one case with one strategy")
+    add_config_arg(s)
+    add_disturbance_arg(s)
+    s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
+    s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
+                   help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
+    s.add_argument("--control-rate", type=float, default=None,
+                   help="MRD strategies: control rate [Hz] with zero-order hold (default: every integration step)")
+    s.add_argument("--dt", type=float, default=None, help="RK4 step [s] (default from config: 2e-4)")
+    s.add_argument("--modes", type=int, default=None, help="Galerkin modes per rope (default from config: 4)")
+    s.add_argument("--out", default=None, help="directory for results.json, time-series CSV and PNG plots")
+    s.add_argument("--csv-period", type=float, default=0.01, help="sample period of the CSV [s] (default 0.01)")
+    s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
+    s.set_defaults(func=cmd_simulate)
+
+
+def add_opd_search(sub) -> None:
+    """Register `hoistctl opd-search`."""
+    o = sub.add_parser("opd-search", help="optimised passive damping search (spec §7.3)")
+    add_config_arg(o)
+    add_disturbance_arg(o)
+    o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
+    o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
+    o.set_defaults(func=cmd_opd_search)
+
+
+def add_calibrate(sub) -> None:
+    """Register `hoistctl calibrate`."""
+    c = sub.add_parser("calibrate", help="fit the disturbance model to the paper's uncontrolled figures")
+    add_config_arg(c)
+    c.add_argument("--out", default=None, help="directory for calibration.json")
+    c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
+    c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
+    c.add_argument("--objective", default="eta", choices=["all", "eta"],
+                   help="eta: fit the imbalance figures (J_eta_max of every case, Tv), the dTd figures are "
+                        "predictions (default, gives config/hoist.toml); all: every figure weighs equally")
+    c.add_argument("--jobs", type=int, default=2, help="parallel basis simulations (default 2)")
+    c.add_argument("--json", action="store_true", help="print the report as JSON")
+    c.set_defaults(func=cmd_calibrate)
+
+
+def add_reproduce(sub) -> None:
+    """Register `hoistctl reproduce`."""
+    r = sub.add_parser("reproduce", help="the complete numerical study (spec §9) with report and figures")
+    add_config_arg(r)
+    add_disturbance_arg(r, "paper-fit")
+    r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
+    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
+    r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
+    r.set_defaults(func=cmd_reproduce)
+
+
+def add_study(sub) -> None:
+    """Register `hoistctl study`."""
+    st = sub.add_parser("study", help="additional studies")
+    add_disturbance_arg(st)
+    st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
+    add_config_arg(st)
+    st.add_argument("--out", default="out/study", help="output directory")
+    st.add_argument("--all-cases", action="store_true", help="nominal and all 15 sensitivity cases (default: nominal)")
+    st.add_argument("--jobs", type=int, default=None)
+    st.add_argument("--json", action="store_true")
+    st.set_defaults(func=cmd_study)
+
+
+def add_validate_model(sub) -> None:
+    """Register `hoistctl validate-model`."""
+    v = sub.add_parser("validate-model", help="prove the plant model against independent references")
+    add_config_arg(v)
+    v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
+    v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
+    v.set_defaults(func=cmd_validate_model)
