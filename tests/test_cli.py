@@ -22,7 +22,7 @@ def test_simulate_json_prints_the_run_indices_with_the_schema_keys():
     run = json.loads(r.stdout)
     assert RUN_KEYS <= set(run)
     assert set(run["stages"]) == {"acceleration", "constant", "deceleration"}
-    assert run["J_eta_max"] > 0.1  # the calibrated uncontrolled hoist violates the limit (spec §9)
+    assert run["J_eta_max"] > 0.1  # the calibrated uncontrolled hoist violates the limit (docs/method.md §9)
 
 
 def test_simulate_out_writes_results_timeseries_and_plots(tmp_path):

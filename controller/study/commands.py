@@ -89,7 +89,7 @@ def cmd_calibrate(args) -> int:
         print(json.dumps(report))
     else:
         con = Console()
-        t = Table(title="Uncontrolled calibration figures (spec §9.1): paper vs model")
+        t = Table(title="Uncontrolled calibration figures (docs/method.md §9.1): paper vs model")
         for col in ("figure", "paper", "model", "rel. error", "fitted"):
             t.add_column(col, justify="right" if col != "figure" else "left")
         for row in report["figures"]:
@@ -185,7 +185,7 @@ def add_simulate(sub) -> None:
 
 def add_opd_search(sub) -> None:
     """Register `hoistctl opd-search`."""
-    o = sub.add_parser("opd-search", help="optimised passive damping search (spec §7.3)")
+    o = sub.add_parser("opd-search", help="optimised passive damping search (docs/method.md §7.3)")
     add_config_arg(o)
     add_disturbance_arg(o)
     o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
@@ -210,7 +210,7 @@ def add_calibrate(sub) -> None:
 
 def add_reproduce(sub) -> None:
     """Register `hoistctl reproduce`."""
-    r = sub.add_parser("reproduce", help="the complete numerical study (spec §9) with report and figures")
+    r = sub.add_parser("reproduce", help="the complete numerical study (docs/method.md §9) with report and figures")
     add_config_arg(r)
     add_disturbance_arg(r, "paper-fit")
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
