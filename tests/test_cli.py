@@ -150,3 +150,11 @@ def test_parsing_hoistctl_run_loads_no_simulator_plotting_or_telemetry_library()
     mods = _imported_after("from controller.cli import build_parser\nbuild_parser().parse_args(['run'])")
     heavy = ("numpy", "scipy", "numba", "matplotlib", "rich", "zenoh", "can", "mcap")
     assert [m for m in mods if m.split(".")[0] in heavy] == []
+
+
+@pytest.mark.parametrize("name", SUBCOMMANDS)
+def test_every_subcommand_prints_its_help_and_exits_0(name, capsys):
+    with pytest.raises(SystemExit) as done:
+        main([name, "--help"])
+    assert done.value.code == 0
+    assert capsys.readouterr().out.startswith(f"usage: hoistctl {name} ")

@@ -108,7 +108,7 @@ def full_dir(tmp_path):
     return tmp_path
 
 
-def test_full_report_tables_and_figures(full_dir):
+def test_a_full_results_file_renders_every_table_and_figure(full_dir):
     paths = render_report(full_dir)
     assert paths[0] == full_dir / "report.md"
     md = paths[0].read_text()
@@ -143,7 +143,7 @@ def test_full_report_tables_and_figures(full_dir):
     assert "_Skipped: Figure 7m" in md
 
 
-def test_quick_run_with_missing_blocks(tmp_path):
+def test_a_quick_run_replaces_each_missing_block_by_a_one_line_note(tmp_path):
     doc = {"schema": "hoist-results/1", "config_hash": "q1", "runs": {"nominal/UC": _run(0.127)},
            "gT": {}, "modal": {}, "dt_check": {},
            "opd": {"cp_opt": None, "cp_used": 1e4, "paper_cp": 1e4, "evaluated": []},
@@ -159,7 +159,7 @@ def test_quick_run_with_missing_blocks(tmp_path):
     assert "_Skipped: Figure 8" in md and "_Skipped: Figure 4" in md
 
 
-def test_no_series_and_bare_document(tmp_path):
+def test_a_bare_document_without_series_renders_a_report_without_figures(tmp_path):
     _write(tmp_path, {"runs": {}}, {})
     paths = render_report(tmp_path)
     md = paths[0].read_text()
@@ -169,7 +169,7 @@ def test_no_series_and_bare_document(tmp_path):
     assert _links(md) == []
 
 
-def test_stale_figures_removed_and_bad_series_noted(tmp_path):
+def test_a_new_render_removes_its_stale_figures_and_notes_an_unreadable_series(tmp_path):
     modal = {"replay": {f"N{n}": {"J_eta_max": 0.1, "J_dT_rms_kN": 15.0, "J_dT_max_kN": 36.0} for n in (2, 4)}}
     doc = {"schema": "hoist-results/1", "config_hash": "s1", "modal": modal,
            "runs": {"nominal/UC": _run(0.127), "e_0.04/UC": _run(0.12)}}
@@ -191,12 +191,12 @@ def test_stale_figures_removed_and_bad_series_noted(tmp_path):
         assert (tmp_path / rel).read_bytes()[:8] == PNG_MAGIC
 
 
-def test_missing_results_raises(tmp_path):
+def test_a_missing_results_file_raises_file_not_found(tmp_path):
     with pytest.raises(FileNotFoundError, match="results.json"):
         render_report(tmp_path)
 
 
-def test_band_ylim_clips_only_far_excursions():
+def test_the_feasibility_y_range_clips_only_far_excursions():
     lo, hi = np.full(5, -3.0), np.full(5, 3.0)
     (ylo, yhi), clipped = band_ylim(lo, hi, (np.zeros(5),), np.array([0.0, 1e4, 0, 0, 0]))
     assert clipped and ylo < -3.0 and 3.0 < yhi < 10.0

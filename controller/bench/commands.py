@@ -13,8 +13,6 @@ from controller.commands import add_config_arg, add_disturbance_arg, fail, load_
 
 def cmd_demo(args) -> int:
     """`hoistctl demo`: service and simulated plant over an in-process CAN bus; indices and loop statistics."""
-    import sys as _sys
-
     from controller.bench.demo import run_demo
 
     cfg = load_config_args(args)
@@ -23,8 +21,8 @@ def cmd_demo(args) -> int:
     live = None
     if not args.json and not args.quiet:
         def live(line):
-            _sys.stdout.write("\r" + line[:200].ljust(200))
-            _sys.stdout.flush()
+            sys.stdout.write("\r" + line[:200].ljust(200))
+            sys.stdout.flush()
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry)
     if args.json:
         out = dict(doc["run"])
