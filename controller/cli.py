@@ -66,7 +66,8 @@ def main(argv: list[str] | None = None) -> int:
         val = getattr(args, name, None)
         if val is not None and not (val > 0):
             return fail(f"--{name.replace('_', '-')} = {val}: must be > 0")
-    if (getattr(args, "jobs", 1) or 1) < 1:
+    # None means "all cores" (reproduce, study); 0 or a negative count is a mistake, not a default
+    if getattr(args, "jobs", None) is not None and args.jobs < 1:
         return fail(f"--jobs = {args.jobs}: must be >= 1")
     if getattr(args, "record_every", 1) < 1:
         return fail(f"--record-every = {args.record_every}: must be >= 1")

@@ -44,6 +44,8 @@ def test_simulate_out_writes_results_timeseries_and_plots(tmp_path):
     (["simulate", "--dt", "0.01"], "model.dt = 0.01 s too large"),
     (["simulate", "--dt", "-1"], "--dt = -1.0: must be > 0"),
     (["simulate", "--modes", "0"], "model.N = 0"),
+    (["study", "output-feedback", "--jobs", "0"], "--jobs = 0: must be >= 1"),
+    (["reproduce", "--jobs", "-1"], "--jobs = -1: must be >= 1"),
 ])
 def test_bad_arguments_fail_with_status_2_naming_the_field_and_range(args, needle, capsys):
     assert main(args) == 2
