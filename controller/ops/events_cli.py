@@ -91,7 +91,7 @@ def cmd_ack(args, cfg) -> int:
 
 
 def add_parsers(sub) -> None:
-    """The `events` and `ack` subcommands (controller/cli.py dispatches to cmd_events / cmd_ack)."""
+    """The `events` and `ack` subcommands (controller/ops/commands.py dispatches to cmd_events / cmd_ack)."""
     ev = sub.add_parser("events", help="list and filter the interlock event log")
     ev.add_argument("--config", default=None)
     ev.add_argument("--log", default=None, help="event log (default: events.log_path of the configuration)")
