@@ -108,6 +108,8 @@ class FoxgloveBridge:
         self._alive: bool | None = None
         self._lock = threading.Lock()
         self._subscribed: queue.SimpleQueue = queue.SimpleQueue()
+        self._seen = threading.Condition()
+        self._seen_topics: set[str] = set()
         self._closed = False
         self._ctx = foxglove.Context()
         self.client = TelemetryClient(zcfg, site, unit, on_state=self._on_state, on_event=self._on_event,
@@ -173,6 +175,15 @@ class FoxgloveBridge:
             alive = self._alive
         if topic == self.ch_alive.topic() and alive is not None:
             self._log_alive(alive)
+        with self._seen:
+            self._seen_topics.add(topic)
+            self._seen.notify_all()
+
+    def wait_subscribed(self, topic: str, timeout: float) -> bool:
+        """True once a WebSocket client has subscribed to ``topic`` and ``serve_once`` has answered it
+        (tools and tests; False on timeout)."""
+        with self._seen:
+            return self._seen.wait_for(lambda: topic in self._seen_topics, timeout)
 
     def run_until(self, stop: threading.Event, deadline: float | None = None) -> None:
         """Serve until ``stop`` is set or ``time.monotonic()`` passes ``deadline``."""
