@@ -1,9 +1,12 @@
 """`hoistctl plot FILE.mcap --out DIR`: PNG plots of a `hoistctl record` recording.
 
-eta.png (eta with the +/-eta_max band), tensions.png (T1, T2), currents.png (commands and measured
-coil currents), forces.png (Fd nominal / projected inside [Dmin, Dmax]) and interlock.png (interlock
-state timeline with events and the intervals when the service was gone). The x axis is the receive
-time since the first recorded message, so segments of a restarted service line up. Not RT-safe.
+eta.png (eta with the +/-eta_max band), tensions.png (T1, T2), currents.png (per coil: command and
+measured current), forces.png (Fd nominal / projected inside [Dmin, Dmax]) and interlock.png (state
+timeline, transitions labelled with the reason, events). Every figure: x = trip time (controller clock,
+0 where the conveyance starts moving; controller/ops/plot_data.py), the rope length l (depth) on the top
+axis, the hoisting stages shaded, grey where the service was gone, interlock transitions as vertical
+lines, and a footer with site, unit, recording date and configuration hash. Dense signals are drawn
+as a min/max envelope per pixel-sized bin with the bin mean. Not RT-safe.
 """
 from __future__ import annotations
 
@@ -14,19 +17,25 @@ import numpy as np
 
 from io_adapters.telemetry.codec import STATE_FIELDS, decode_state
 
+from controller.ops import plot_data as pdata
 from controller.safety.interlock import STATE_NAMES
+
+STAGE_COLOURS = {"acceleration": "#fdd9b5", "constant speed": "#d5ecd4", "deceleration": "#d6e4f5"}
+STATE_COLOURS = ("tab:green", "tab:orange", "tab:red", "darkred")
+MAX_LABELS = 14
 
 
 def read_recording(path: str | Path) -> dict:
-    """{"state": {field: array}, "rx_s": array, "events": [(rx_s, dict)], "alive": [(rx_s, bool)]} from an
-    MCAP file written by `hoistctl record`. ValueError if it is not one."""
+    """{"state": {field: array}, "rx_s": array, "events": [(rx_s, dict)], "alive": [(rx_s, bool)],
+    "status": [dict], "meta": {str: str}, "rx0_ns": int | None} from an MCAP file written by
+    `hoistctl record` (rx_s = receive time since the first message). ValueError if it is not one."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"{path}: no such recording")
-    rows, rx, events, alive = [], [], [], []
+    rows, rx, events, alive, status, meta = [], [], [], [], [], {}
     try:
         with open(p, "rb") as f:
             reader = make_reader(f)
@@ -40,14 +49,22 @@ def read_recording(path: str | Path) -> dict:
                     events.append((msg.log_time, json.loads(msg.data)))
                 elif name == "hoist.v1.Alive":
                     alive.append((msg.log_time, bool(json.loads(msg.data)["alive"])))
+                elif name == "hoist.v1.Status":
+                    status.append(json.loads(msg.data))
+            f.seek(0)
+            for rec in make_reader(f).iter_metadata():
+                if rec.name == "hoist":
+                    meta.update(rec.metadata)
     except (McapError, OSError, EOFError) as exc:
         raise ValueError(f"{path}: not a readable MCAP recording: {exc}") from None
-    t_first = min([x for x in rx[:1]] + [e[0] for e in events[:1]] + [a[0] for a in alive[:1]] or [0])
+    firsts = [x for x in rx[:1]] + [e[0] for e in events[:1]] + [a[0] for a in alive[:1]]
+    t_first = min(firsts) if firsts else 0
     arr = np.array(rows, dtype=float) if rows else np.zeros((0, len(STATE_FIELDS)))
     return {"state": {k: arr[:, i] for i, k in enumerate(STATE_FIELDS)},
             "rx_s": (np.array(rx, dtype=float) - t_first) / 1e9,
             "events": [((t - t_first) / 1e9, e) for t, e in events],
-            "alive": [((t - t_first) / 1e9, a) for t, a in alive]}
+            "alive": [((t - t_first) / 1e9, a) for t, a in alive],
+            "status": status, "meta": meta, "rx0_ns": t_first if firsts else None}
 
 
 def _gone_intervals(alive: list, t_end: float) -> list[tuple[float, float]]:
@@ -63,74 +80,146 @@ def _gone_intervals(alive: list, t_end: float) -> list[tuple[float, float]]:
     return out
 
 
+def prepare(rec: dict) -> dict:
+    """Everything the figures draw, on the trip-time axis: x, l, stage spans, service-gone spans,
+    interlock transition markers, events as (x, label), the footer text."""
+    st, rx = rec["state"], rec["rx_s"]
+    x = pdata.trip_axis(st["t"], rx, st["seq"], st["l"])
+
+    def at(rx_s: float) -> float:   # receive time -> trip time
+        return float(np.interp(rx_s, rx, x))
+
+    rx_end = float(max([rx[-1]] + [e[0] for e in rec["events"]] + [a[0] for a in rec["alive"]]))
+    gone = [(at(a), at(b) if b <= rx[-1] else x[-1] + (b - rx[-1]))
+            for a, b in _gone_intervals(rec["alive"], rx_end)]
+    return {"x": x, "l": st["l"], "stages": pdata.stage_spans(x, st["l"]), "gone": gone,
+            "markers": pdata.transition_markers(x, st["interlock_state"], st["interlock_reason"]),
+            "states": st["interlock_state"].astype(int),
+            "events": [(at(t), pdata.event_label(e)) for t, e in rec["events"]],
+            "footer": pdata.footer_text(rec["meta"], [e for _, e in rec["events"]], rec["status"], rec["rx0_ns"])}
+
+
+def _signal(ax, x, y, colour, label, scale=1.0, ls="-"):
+    env = pdata.envelope(x, np.asarray(y, float) / scale)
+    if len(env["x"]) < len(x):     # decimated: band of the bin's min..max and its mean
+        ax.fill_between(env["x"], env["min"], env["max"], color=colour, alpha=0.25, lw=0)
+        ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=f"{label} (mean, band: min..max)")
+    else:
+        ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=label)
+
+
+def _decorate(ax, prep, label_markers: bool) -> None:
+    x = prep["x"]
+    ax.set_xlim(x[0], x[-1] if x[-1] > x[0] else x[0] + 1.0)
+    x0, x1 = ax.get_xlim()
+    for a, b, name in prep["stages"]:
+        ax.axvspan(a, b, color=STAGE_COLOURS[name], alpha=0.6, lw=0, zorder=0)
+        if b - a > 0.06 * (x1 - x0):
+            ax.text(0.5 * (a + b), 0.98, name, transform=ax.get_xaxis_transform(), ha="center", va="top",
+                    fontsize=7, color="dimgray")
+    for a, b in prep["gone"]:
+        ax.axvspan(a, b, facecolor="none", edgecolor="grey", hatch="//", lw=0, zorder=0.5)
+        ax.text(0.5 * (a + b), 0.5, "service gone", transform=ax.get_xaxis_transform(), ha="center",
+                rotation=90, fontsize=7, color="grey")
+    for i, (xm, text) in enumerate(prep["markers"]):
+        state = text.split(":")[0]
+        colour = STATE_COLOURS[STATE_NAMES.index(state)] if state in STATE_NAMES else "black"
+        ax.axvline(xm, color=colour, lw=0.8, alpha=0.8)
+        if label_markers and i < MAX_LABELS:
+            ax.text(xm, 0.02, " " + text, transform=ax.get_xaxis_transform(), rotation=90, fontsize=7,
+                    va="bottom", color=colour)
+    ax.set_xlabel("trip time [s] (0: conveyance starts moving)")
+    ax.grid(True, alpha=0.3)
+    top = ax.twiny()
+    top.set_xlim(ax.get_xlim())
+    ticks = [t for t in ax.get_xticks() if x0 <= t <= x1]
+    top.set_xticks(ticks, [f"{np.interp(t, x, prep['l']):.0f}" for t in ticks], fontsize=8)
+    top.set_xlabel("rope length l (depth) [m]", fontsize=8)
+
+
+def _save(fig, prep, out: Path, name: str, files: list) -> None:
+    fig.text(0.01, 0.008, prep["footer"], fontsize=7, color="dimgray", ha="left", va="bottom")
+    fig.tight_layout(rect=(0, 0.035, 1, 1))
+    f = out / name
+    fig.savefig(f, dpi=110)
+    files.append(str(f))
+
+
 def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     rec = read_recording(path)
-    st, t = rec["state"], rec["rx_s"]
-    if len(t) == 0:
+    st = rec["state"]
+    if len(rec["rx_s"]) == 0:
         raise ValueError(f"{path}: the recording has no state samples to plot")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    t_end = float(max([t[-1]] + [e[0] for e in rec["events"]] + [a[0] for a in rec["alive"]]))
-    gone = _gone_intervals(rec["alive"], t_end)
-    files = []
-
-    def finish(fig, ax, name, ylabel, title):
-        for a, b in gone:
-            ax.axvspan(a, b, color="grey", alpha=0.25, lw=0)
-        ax.set_xlabel("receive time since start of recording [s]")
-        ax.set_ylabel(ylabel)
-        ax.set_title(title + (" (grey: service gone)" if gone else ""))
-        ax.grid(True, alpha=0.3)
-        fig.tight_layout()
-        f = out / name
-        fig.savefig(f, dpi=110)
-        plt.close(fig)
-        files.append(str(f))
+    prep = prepare(rec)
+    x = prep["x"]
+    files: list[str] = []
 
     em = float(np.nanmax(st["eta_max"])) if np.any(st["eta_max"] > 0) else 0.1
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.axhspan(-em, em, color="tab:green", alpha=0.08, label=f"|eta| < {em:g}")
-    ax.axhline(em, color="tab:red", lw=1, ls="--")
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    ax.axhline(em, color="tab:red", lw=1, ls="--", label=f"±eta_max = ±{em:g}")
     ax.axhline(-em, color="tab:red", lw=1, ls="--")
-    ax.plot(t, st["eta"], lw=0.8, label="eta")
-    ax.plot(t, st["eta_tilde"], lw=0.8, alpha=0.7, label="eta_tilde")
-    ax.legend(loc="upper right")
-    finish(fig, ax, "eta.png", "eta [-]", "tension imbalance")
+    _signal(ax, x, st["eta"], "tab:blue", "eta")
+    _signal(ax, x, st["eta_tilde"], "tab:gray", "eta_tilde")
+    ax.set_ylim(-1.25 * em, 1.25 * em)
+    ax.set_ylabel("eta [-]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("tension imbalance eta = (T1 - T2) / (T1 + T2)")
+    _decorate(ax, prep, label_markers=True)
+    _save(fig, prep, out, "eta.png", files)
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.plot(t, st["T1"] / 1e3, lw=0.8, label="T1")
-    ax.plot(t, st["T2"] / 1e3, lw=0.8, label="T2")
-    ax.legend(loc="upper right")
-    finish(fig, ax, "tensions.png", "tension [kN]", "rope tensions")
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    _signal(ax, x, st["T1"], "tab:blue", "T1", 1e3)
+    _signal(ax, x, st["T2"], "tab:orange", "T2", 1e3)
+    ax.set_ylabel("tension [kN]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("rope tensions")
+    _decorate(ax, prep, label_markers=False)
+    _save(fig, prep, out, "tensions.png", files)
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    for i, c in ((1, "tab:blue"), (2, "tab:orange")):
-        ax.plot(t, st[f"I{i}_cmd"], lw=0.8, color=c, label=f"I{i} command")
-        ax.plot(t, st[f"I{i}_meas"], lw=0.8, color=c, ls=":", label=f"I{i} measured")
-    ax.legend(loc="upper right")
-    finish(fig, ax, "currents.png", "coil current [A]", "MRD currents")
+    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    for i, ax in zip((1, 2), axes):
+        _signal(ax, x, st[f"I{i}_cmd"], "tab:blue", f"I{i} command")
+        _signal(ax, x, st[f"I{i}_meas"], "tab:orange", f"I{i} measured")
+        ax.set_ylabel(f"coil {i} current [A]")
+        ax.legend(loc="upper right", fontsize=8)
+        _decorate(ax, prep, label_markers=False)
+    axes[0].set_title("MRD coil currents: command and measurement")
+    _save(fig, prep, out, "currents.png", files)
 
-    fig, ax = plt.subplots(figsize=(10, 4))
-    ax.fill_between(t, st["Dmin"] / 1e3, st["Dmax"] / 1e3, color="tab:green", alpha=0.15, step="post",
-                    label="[Dmin, Dmax]")
-    ax.plot(t, st["Fd_nom"] / 1e3, lw=0.8, label="Fd nominal")
-    ax.plot(t, st["Fd_projected"] / 1e3, lw=0.8, label="Fd projected")
-    ax.legend(loc="upper right")
-    finish(fig, ax, "forces.png", "differential force [kN]", "damper force demand")
+    fig, ax = plt.subplots(figsize=(11, 4.5))
+    dmin, dmax = pdata.envelope(x, st["Dmin"] / 1e3), pdata.envelope(x, st["Dmax"] / 1e3)
+    ax.fill_between(dmin["x"], dmin["min"], dmax["max"], color="tab:green", alpha=0.12, lw=0,
+                    label="attainable [Dmin, Dmax]")
+    _signal(ax, x, st["Fd_nom"], "tab:blue", "Fd nominal", 1e3)
+    _signal(ax, x, st["Fd_projected"], "tab:red", "Fd projected", 1e3, ls="--")
+    ax.set_ylabel("differential force [kN]")
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title("damper force demand")
+    _decorate(ax, prep, label_markers=False)
+    _save(fig, prep, out, "forces.png", files)
 
-    fig, ax = plt.subplots(figsize=(10, 3.5))
-    ax.step(t, st["interlock_state"], where="post", lw=1.2)
+    fig, ax = plt.subplots(figsize=(11, 4))
+    ch = np.flatnonzero(np.diff(prep["states"]) != 0) + 1
+    idx = np.concatenate([[0], ch, [len(x) - 1]])
+    ax.step(x[idx], prep["states"][idx], where="post", lw=1.5, color="black", label="interlock state")
     ax.set_yticks(range(len(STATE_NAMES)), STATE_NAMES)
     ax.set_ylim(-0.5, len(STATE_NAMES) - 0.5)
-    for te, e in rec["events"]:
-        ax.axvline(te, color="tab:purple", lw=0.6, alpha=0.6)
-        label = e.get("to", e.get("state"))  # tap "interlock" events / event-log "transition" records
-        ax.annotate(str(e.get("kind")) + (f" {label}" if label is not None else ""), (te, len(STATE_NAMES) - 0.6),
-                    rotation=90, fontsize=7, va="top")
-    finish(fig, ax, "interlock.png", "interlock state", "interlock timeline (lines: events)")
-    return {"out": str(out), "files": files, "samples": int(len(t)), "events": len(rec["events"]),
-            "service_gone_intervals": len(gone)}
+    for i, (xe, text) in enumerate(prep["events"]):
+        ax.axvline(xe, color="tab:purple", lw=0.6, ls=":", alpha=0.8)
+        if i < MAX_LABELS:
+            ax.text(xe, 0.98, text + " ", transform=ax.get_xaxis_transform(), rotation=90, fontsize=7,
+                    va="top", ha="right", color="tab:purple")
+    ax.set_ylabel("interlock state")
+    ax.set_title("interlock timeline (solid: transitions with reason, dotted: events)")
+    _decorate(ax, prep, label_markers=True)
+    _save(fig, prep, out, "interlock.png", files)
+    plt.close("all")
+    return {"out": str(out), "files": files, "samples": int(len(x)), "events": len(rec["events"]),
+            "service_gone_intervals": len(prep["gone"]), "stages": len(prep["stages"]),
+            "interlock_transitions": len(prep["markers"])}

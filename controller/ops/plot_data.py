@@ -1,0 +1,159 @@
+"""Data preparation of `hoistctl plot`: the trip-time axis, hoisting stages, min/max envelopes, interlock
+marker labels and the figure footer. Pure numpy on recorded arrays; not RT-safe.
+
+* Trip time: the service clock ``t`` of the State stream, continued across service restarts by the
+  receive-time gap (a restarted service numbers ``t`` and ``seq`` from scratch), with 0 where the
+  conveyance first moves (rope length ``l`` changed by more than ``MOTION_EPS_M``).
+* Stages (docs/method.md §6: trapezoidal speed profile): the hoisting speed is the rope-length change
+  over a short window (robust to the quantised length on the bus); every stretch of motion is one trip,
+  its constant-speed stage is where the speed is within ``PLATEAU_FRAC`` of that trip's peak, before it
+  is acceleration and after it deceleration.
+* Envelope: per bin of the x axis the min and max (and mean) of a signal, so a 500 Hz bang-bang current
+  is drawn as the band it fills instead of thousands of overdrawn vertical strokes.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+
+import numpy as np
+
+from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+
+__all__ = ["MOTION_EPS_M", "PLATEAU_FRAC", "STAGES", "service_runs", "trip_axis", "hoisting_speed", "stage_spans",
+           "envelope", "transition_markers", "event_label", "footer_text"]
+
+MOTION_EPS_M = 1e-3        # rope-length change that counts as "the conveyance moves"
+REST_FRAC = 0.02           # speed below this fraction of the peak: at rest
+PLATEAU_FRAC = 0.02        # speed within this fraction of the trip's peak: constant-speed stage
+MIN_SPEED = 0.05           # m/s: below this the hoist is at rest whatever the peak
+STAGES = ("acceleration", "constant speed", "deceleration")
+
+
+def service_runs(t: np.ndarray, seq: np.ndarray) -> list[tuple[int, int]]:
+    """[(i0, i1)) index ranges of one service run each: a new run starts where ``seq`` or ``t`` goes
+    backwards."""
+    n = len(t)
+    if n == 0:
+        return []
+    back = np.flatnonzero((np.diff(seq) <= 0) | (np.diff(t) < 0)) + 1
+    edges = [0, *back.tolist(), n]
+    return [(a, b) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def trip_axis(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np.ndarray) -> np.ndarray:
+    """Trip time [s] per sample: ``t`` made continuous across service runs (later runs placed after the
+    previous by the receive-time gap), 0 at the last sample before the rope length first changes by
+    more than MOTION_EPS_M (at the first sample if it never does, or was moving already)."""
+    x = np.asarray(t, dtype=float).copy()
+    runs = service_runs(t, seq)
+    for (a0, a1), (b0, b1) in zip(runs[:-1], runs[1:]):
+        # shift run b so that its first sample follows run a's last by the receive-time gap
+        x[b0:b1] += (x[a1 - 1] + (rx_s[b0] - rx_s[a1 - 1])) - x[b0]
+    if len(x) == 0:
+        return x
+    moved = np.flatnonzero(np.abs(np.asarray(l, dtype=float) - l[0]) > MOTION_EPS_M)
+    i0 = max(int(moved[0]) - 1, 0) if len(moved) else 0
+    return x - x[i0]
+
+
+def hoisting_speed(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> np.ndarray:
+    """|dl/dt| [m/s] as the rope-length change over ``window_s`` centred on each sample (x increasing)."""
+    if len(x) < 2:
+        return np.zeros(len(x))
+    h = window_s / 2.0
+    lo = np.clip(x - h, x[0], x[-1])
+    hi = np.clip(x + h, x[0], x[-1])
+    span = np.where(hi > lo, hi - lo, np.inf)
+    return np.abs(np.interp(hi, x, l) - np.interp(lo, x, l)) / span
+
+
+def stage_spans(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> list[tuple[float, float, str]]:
+    """[(x_start, x_end, stage)] with stage in STAGES, in time order, for every trip in the data."""
+    speed = hoisting_speed(np.asarray(x, float), np.asarray(l, float), window_s)
+    if len(speed) == 0 or speed.max() < MIN_SPEED:
+        return []
+    moving = speed > max(MIN_SPEED, REST_FRAC * speed.max())
+    edges = np.diff(np.concatenate([[0], moving.astype(np.int8), [0]]))
+    starts, ends = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1) - 1
+    spans = []
+    for i0, i1 in zip(starts, ends):
+        seg = speed[i0:i1 + 1]
+        plateau = np.flatnonzero(seg >= (1.0 - PLATEAU_FRAC) * seg.max())
+        j0, j1 = i0 + plateau[0], i0 + plateau[-1]
+        for a, b, name in ((i0, j0, STAGES[0]), (j0, j1, STAGES[1]), (j1, i1, STAGES[2])):
+            if x[b] > x[a]:
+                spans.append((float(x[a]), float(x[b]), name))
+    return spans
+
+
+def envelope(x: np.ndarray, y: np.ndarray, bins: int = 800) -> dict[str, np.ndarray]:
+    """{"x", "min", "max", "mean"} of ``y`` in ``bins`` equal bins of ``x`` (bin centres; NaN where a
+    bin is empty, so gaps stay gaps). Fewer than 2 * bins samples: the samples themselves."""
+    x = np.asarray(x, float)
+    y = np.asarray(y, float)
+    if len(x) <= 2 * bins:
+        return {"x": x, "min": y, "max": y, "mean": y}
+    edges = np.linspace(x[0], x[-1], bins + 1)
+    k = np.clip(np.searchsorted(edges, x, side="right") - 1, 0, bins - 1)
+    count = np.bincount(k, minlength=bins)
+    out_min = np.full(bins, np.inf)
+    out_max = np.full(bins, -np.inf)
+    np.minimum.at(out_min, k, y)
+    np.maximum.at(out_max, k, y)
+    mean = np.bincount(k, weights=y, minlength=bins) / np.maximum(count, 1)
+    empty = count == 0
+    for a in (out_min, out_max, mean):
+        a[empty] = np.nan
+    return {"x": 0.5 * (edges[:-1] + edges[1:]), "min": out_min, "max": out_max, "mean": mean}
+
+
+def _reason_name(code: int) -> str:
+    return REASON_NAMES[code] if 0 <= code < len(REASON_NAMES) else f"reason {code}"
+
+
+def transition_markers(x: np.ndarray, state: np.ndarray, reason: np.ndarray) -> list[tuple[float, str]]:
+    """[(x, "TRIP: eta_limit")] wherever the interlock state or reason changes (and at the first sample
+    if it is not OK); a return to OK without a reason reads "OK"."""
+    s = np.asarray(state).astype(int)
+    r = np.asarray(reason).astype(int)
+    if len(s) == 0:
+        return []
+    idx = np.flatnonzero((np.diff(s) != 0) | (np.diff(r) != 0)) + 1
+    if s[0] != 0 or r[0] != 0:
+        idx = np.concatenate([[0], idx])
+    out = []
+    for i in idx:
+        name = STATE_NAMES[s[i]] if 0 <= s[i] < len(STATE_NAMES) else f"state {s[i]}"
+        out.append((float(x[i]), name if r[i] == 0 else f"{name}: {_reason_name(int(r[i]))}"))
+    return out
+
+
+def event_label(ev: dict) -> str:
+    """Short label of a telemetry event: kind, the state it leads to and the reason when it has them
+    (the tap's ``interlock`` events carry ``to``, event-log records carry ``state``)."""
+    parts = [str(ev.get("kind", "event"))]
+    to = ev.get("to", ev.get("state"))
+    if to is not None:
+        parts.append(str(to))
+    reason = ev.get("reason")
+    if reason not in (None, "", "none"):
+        parts.append(f"({reason})")
+    return " ".join(parts)
+
+
+def footer_text(meta: dict, events: list[dict], status: list[dict], first_rx_ns: int | None) -> str:
+    """"site S | unit U | recorded <UTC date> | config hash H": from the recording's metadata, the
+    status documents and the event records (``config_hash``); "not recorded" where none says it."""
+    site = meta.get("site") or next((s.get("site") for s in status if s.get("site")), None)
+    unit = meta.get("unit") or next((s.get("unit") for s in status if s.get("unit")), None)
+    started = meta.get("started_unix_s")
+    try:
+        when = float(started) if started is not None else (first_rx_ns / 1e9 if first_rx_ns else None)
+    except ValueError:
+        when = None
+    date = (_dt.datetime.fromtimestamp(when, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+            if when is not None else None)
+    hashes = [s.get("app", {}).get("config_hash") for s in status] + [e.get("config_hash") for e in events]
+    chash = next((h for h in hashes if h), None)
+    return " | ".join(f"{k} {v if v else 'not recorded'}" for k, v in
+                      (("site", site), ("unit", unit), ("recorded", date), ("config hash", chash)))
