@@ -23,6 +23,8 @@ from controller.safety.interlock import STATE_NAMES
 STAGE_COLOURS = {"acceleration": "#fdd9b5", "constant speed": "#d5ecd4", "deceleration": "#d6e4f5"}
 STATE_COLOURS = ("tab:green", "tab:orange", "tab:red", "darkred")
 MAX_LABELS = 14
+BINS = 400            # envelope bins across the width (~3 px each at the figure size and dpi below)
+LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.005, 1.0), "fontsize": 8, "borderaxespad": 0}
 
 
 def read_recording(path: str | Path) -> dict:
@@ -100,15 +102,16 @@ def prepare(rec: dict) -> dict:
 
 
 def _signal(ax, x, y, colour, label, scale=1.0, ls="-"):
-    env = pdata.envelope(x, np.asarray(y, float) / scale)
+    env = pdata.envelope(x, np.asarray(y, float) / scale, BINS)
     if len(env["x"]) < len(x):     # decimated: band of the bin's min..max and its mean
-        ax.fill_between(env["x"], env["min"], env["max"], color=colour, alpha=0.25, lw=0)
-        ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=f"{label} (mean, band: min..max)")
+        ax.fill_between(env["x"], env["min"], env["max"], color=colour, alpha=0.25, lw=0,
+                        label=f"{label}: min..max")
+        ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=f"{label}: mean")
     else:
         ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=label)
 
 
-def _decorate(ax, prep, label_markers: bool) -> None:
+def _decorate(ax, prep, label_markers: bool, depth_axis: bool = True, xlabel: bool = True) -> None:
     x = prep["x"]
     ax.set_xlim(x[0], x[-1] if x[-1] > x[0] else x[0] + 1.0)
     x0, x1 = ax.get_xlim()
@@ -128,8 +131,11 @@ def _decorate(ax, prep, label_markers: bool) -> None:
         if label_markers and i < MAX_LABELS:
             ax.text(xm, 0.02, " " + text, transform=ax.get_xaxis_transform(), rotation=90, fontsize=7,
                     va="bottom", color=colour)
-    ax.set_xlabel("trip time [s] (0: conveyance starts moving)")
+    if xlabel:
+        ax.set_xlabel("trip time [s] (0: conveyance starts moving)")
     ax.grid(True, alpha=0.3)
+    if not depth_axis:
+        return
     top = ax.twiny()
     top.set_xlim(ax.get_xlim())
     ticks = [t for t in ax.get_xticks() if x0 <= t <= x1]
@@ -139,7 +145,7 @@ def _decorate(ax, prep, label_markers: bool) -> None:
 
 def _save(fig, prep, out: Path, name: str, files: list) -> None:
     fig.text(0.01, 0.008, prep["footer"], fontsize=7, color="dimgray", ha="left", va="bottom")
-    fig.tight_layout(rect=(0, 0.035, 1, 1))
+    fig.tight_layout(rect=(0, 0.035, 1, 1))   # leaves the footer its strip
     f = out / name
     fig.savefig(f, dpi=110)
     files.append(str(f))
@@ -161,50 +167,50 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     files: list[str] = []
 
     em = float(np.nanmax(st["eta_max"])) if np.any(st["eta_max"] > 0) else 0.1
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     ax.axhline(em, color="tab:red", lw=1, ls="--", label=f"±eta_max = ±{em:g}")
     ax.axhline(-em, color="tab:red", lw=1, ls="--")
     _signal(ax, x, st["eta"], "tab:blue", "eta")
     _signal(ax, x, st["eta_tilde"], "tab:gray", "eta_tilde")
     ax.set_ylim(-1.25 * em, 1.25 * em)
     ax.set_ylabel("eta [-]")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(**LEGEND)
     ax.set_title("tension imbalance eta = (T1 - T2) / (T1 + T2)")
     _decorate(ax, prep, label_markers=True)
     _save(fig, prep, out, "eta.png", files)
 
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     _signal(ax, x, st["T1"], "tab:blue", "T1", 1e3)
     _signal(ax, x, st["T2"], "tab:orange", "T2", 1e3)
     ax.set_ylabel("tension [kN]")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(**LEGEND)
     ax.set_title("rope tensions")
     _decorate(ax, prep, label_markers=False)
     _save(fig, prep, out, "tensions.png", files)
 
-    fig, axes = plt.subplots(2, 1, figsize=(11, 6.5), sharex=True)
+    fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
     for i, ax in zip((1, 2), axes):
         _signal(ax, x, st[f"I{i}_cmd"], "tab:blue", f"I{i} command")
         _signal(ax, x, st[f"I{i}_meas"], "tab:orange", f"I{i} measured")
         ax.set_ylabel(f"coil {i} current [A]")
-        ax.legend(loc="upper right", fontsize=8)
-        _decorate(ax, prep, label_markers=False)
+        ax.legend(**LEGEND)
+        _decorate(ax, prep, label_markers=False, depth_axis=i == 1, xlabel=i == 2)
     axes[0].set_title("MRD coil currents: command and measurement")
     _save(fig, prep, out, "currents.png", files)
 
-    fig, ax = plt.subplots(figsize=(11, 4.5))
+    fig, ax = plt.subplots(figsize=(12, 4.5))
     dmin, dmax = pdata.envelope(x, st["Dmin"] / 1e3), pdata.envelope(x, st["Dmax"] / 1e3)
     ax.fill_between(dmin["x"], dmin["min"], dmax["max"], color="tab:green", alpha=0.12, lw=0,
                     label="attainable [Dmin, Dmax]")
     _signal(ax, x, st["Fd_nom"], "tab:blue", "Fd nominal", 1e3)
     _signal(ax, x, st["Fd_projected"], "tab:red", "Fd projected", 1e3, ls="--")
     ax.set_ylabel("differential force [kN]")
-    ax.legend(loc="upper right", fontsize=8)
+    ax.legend(**LEGEND)
     ax.set_title("damper force demand")
     _decorate(ax, prep, label_markers=False)
     _save(fig, prep, out, "forces.png", files)
 
-    fig, ax = plt.subplots(figsize=(11, 4))
+    fig, ax = plt.subplots(figsize=(12, 4))
     ch = np.flatnonzero(np.diff(prep["states"]) != 0) + 1
     idx = np.concatenate([[0], ch, [len(x) - 1]])
     ax.step(x[idx], prep["states"][idx], where="post", lw=1.5, color="black", label="interlock state")
@@ -212,9 +218,10 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     ax.set_ylim(-0.5, len(STATE_NAMES) - 0.5)
     for i, (xe, text) in enumerate(prep["events"]):
         ax.axvline(xe, color="tab:purple", lw=0.6, ls=":", alpha=0.8)
-        if i < MAX_LABELS:
-            ax.text(xe, 0.98, text + " ", transform=ax.get_xaxis_transform(), rotation=90, fontsize=7,
-                    va="top", ha="right", color="tab:purple")
+        if i < MAX_LABELS:   # left of its line, unless that would leave the axes
+            left = xe - x[0] > 0.03 * (x[-1] - x[0])
+            ax.text(xe, 0.98, (text + " ") if left else (" " + text), transform=ax.get_xaxis_transform(),
+                    rotation=90, fontsize=7, va="top", ha="right" if left else "left", color="tab:purple")
     ax.set_ylabel("interlock state")
     ax.set_title("interlock timeline (solid: transitions with reason, dotted: events)")
     _decorate(ax, prep, label_markers=True)
