@@ -93,15 +93,14 @@ def test_plot_writes_the_five_pngs_of_a_synthetic_trip(recording, tmp_path):
 
 def test_the_figures_run_on_trip_time_with_the_three_stages_and_labelled_transitions(recording):
     prep = prepare(read_recording(recording))
-    # 0 lags the true start by the time a 1 mm move takes (MOTION_EPS_M, l quantised to 1 mm): ~0.06 s
-    assert prep["x"][0] == pytest.approx(-REST, abs=0.08)
+    assert prep["x"][0] == pytest.approx(-REST, abs=0.02)     # 0 = start of the acceleration
     assert [s[2] for s in prep["stages"]] == list(pdata.STAGES)
     for (a, b, _), (wa, wb) in zip(prep["stages"], ((0, 5), (5, 15), (15, 20))):
-        assert a == pytest.approx(wa, abs=0.4) and b == pytest.approx(wb, abs=0.4)
+        assert a == pytest.approx(wa, abs=0.02) and b == pytest.approx(wb, abs=0.02)
     assert [lbl for _, lbl in prep["markers"]] == ["WARN: margin_low", "TRIP: eta_limit", "OK"]
-    assert [m for m, _ in prep["markers"]] == pytest.approx([8.0, 9.0, 15.0], abs=0.08)
+    assert [m for m, _ in prep["markers"]] == pytest.approx([8.0, 9.0, 15.0], abs=0.02)
     assert [lbl for _, lbl in prep["events"]] == ["start OK", "interlock TRIP (eta_limit)"]
-    assert prep["events"][1][0] == pytest.approx(9.0, abs=0.08)   # receive time mapped onto trip time
+    assert prep["events"][1][0] == pytest.approx(9.0, abs=0.02)   # receive time mapped onto trip time
 
 
 def test_the_footer_names_site_unit_date_and_the_recorded_configuration_hash(recording, tmp_path):
@@ -147,7 +146,16 @@ def test_two_trips_give_two_sets_of_stages_with_rests_between():
     assert [n for _, _, n in spans] == list(pdata.STAGES) * 2
     want = [2, 7, 17, 22, 32, 37, 47, 52]
     got = [spans[0][0]] + [b for _, b, _ in spans[:3]] + [spans[3][0]] + [b for _, b, _ in spans[3:]]
-    assert got == pytest.approx(want, abs=0.4)
+    assert got == pytest.approx(want, abs=0.02)      # the ramps extended to 0 and to the peak: exact
+
+
+def test_the_thresholds_alone_would_cut_the_ramps_short_and_the_extension_restores_them():
+    x = np.arange(0, 25, 0.01)
+    spans = pdata.stage_spans(x, L0 - trapezoid_s(x - 1.0))
+    speed = pdata.hoisting_speed(x, L0 - trapezoid_s(x - 1.0))
+    moving = x[speed > pdata.REST_FRAC * speed.max()]
+    assert moving[0] > 1.05                          # the rest threshold alone starts 2 % of t1 late
+    assert spans[0][0] == pytest.approx(1.0, abs=0.01) and spans[-1][1] == pytest.approx(21.0, abs=0.01)
 
 
 def test_a_hoist_at_rest_has_no_stages():
@@ -176,6 +184,14 @@ def test_transition_markers_name_state_and_reason_and_mark_a_recording_that_star
         (0.0, "TRIP: eta_limit"), (2.0, "OK"), (3.0, "WARN: margin_low"), (4.0, "WARN: reason 99"),
         (5.0, "FAULT: internal")]
     assert pdata.transition_markers(x, np.zeros(6), np.zeros(6)) == []
+
+
+def test_markers_closer_than_the_gap_share_one_label_at_the_first():
+    markers = [(0.0, "FAULT: startup"), (0.01, "OK"), (0.05, "FAULT: overrun_burst"), (5.0, "OK")]
+    assert pdata.group_markers(markers, min_gap=0.1) == [(0.0, "FAULT: startup -> OK -> FAULT: overrun_burst"),
+                                                         (5.0, "OK")]
+    many = [(0.01 * i, f"m{i}") for i in range(5)]
+    assert pdata.group_markers(many, min_gap=0.1, max_labels=3) == [(0.0, "m0 -> m1 -> m2 (+2)")]
 
 
 def test_event_labels_show_kind_target_state_and_reason():

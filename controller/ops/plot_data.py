@@ -3,11 +3,13 @@ marker labels and the figure footer. Pure numpy on recorded arrays; not RT-safe.
 
 * Trip time: the service clock ``t`` of the State stream, continued across service restarts by the
   receive-time gap (a restarted service numbers ``t`` and ``seq`` from scratch), with 0 where the
-  conveyance first moves (rope length ``l`` changed by more than ``MOTION_EPS_M``).
+  first acceleration starts (below), or else where the rope length ``l`` first changed by more than
+  ``MOTION_EPS_M``.
 * Stages (docs/method.md §6: trapezoidal speed profile): the hoisting speed is the rope-length change
   over a short window (robust to the quantised length on the bus); every stretch of motion is one trip,
   its constant-speed stage is where the speed is within ``PLATEAU_FRAC`` of that trip's peak, before it
-  is acceleration and after it deceleration.
+  is acceleration and after it deceleration; the ramps are extended along their mean slope to zero
+  and to the peak speed, so the boundaries of a trapezoidal profile come out exact.
 * Envelope: per bin of the x axis the min and max (and mean) of a signal, so a 500 Hz bang-bang current
   is drawn as the band it fills instead of thousands of overdrawn vertical strokes.
 """
@@ -20,7 +22,7 @@ import numpy as np
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
 
 __all__ = ["MOTION_EPS_M", "PLATEAU_FRAC", "STAGES", "service_runs", "trip_axis", "hoisting_speed", "stage_spans",
-           "envelope", "transition_markers", "event_label", "footer_text"]
+           "trip_time_and_stages", "envelope", "group_markers", "transition_markers", "event_label", "footer_text"]
 
 MOTION_EPS_M = 1e-3        # rope-length change that counts as "the conveyance moves"
 REST_FRAC = 0.02           # speed below this fraction of the peak: at rest
@@ -78,12 +80,42 @@ def stage_spans(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> list[tup
     spans = []
     for i0, i1 in zip(starts, ends):
         seg = speed[i0:i1 + 1]
-        plateau = np.flatnonzero(seg >= (1.0 - PLATEAU_FRAC) * seg.max())
+        vp = seg.max()
+        plateau = np.flatnonzero(seg >= (1.0 - PLATEAU_FRAC) * vp)
         j0, j1 = i0 + plateau[0], i0 + plateau[-1]
-        for a, b, name in ((i0, j0, STAGES[0]), (j0, j1, STAGES[1]), (j1, i1, STAGES[2])):
-            if x[b] > x[a]:
-                spans.append((float(x[a]), float(x[b]), name))
+        # the thresholds cut each ramp short by REST_FRAC / PLATEAU_FRAC of its duration (more where the
+        # speed window rounds the corners): fit each ramp through its 25 % and 75 % of peak speed and
+        # extend it to 0 and to the peak (exact for a trapezoid whose ramps outlast the window)
+        rise, fall = seg[:j0 - i0 + 1], seg[j1 - i0:]
+        u25, u75 = (i0 + np.flatnonzero(rise >= f * vp)[0] for f in (0.25, 0.75))
+        d75, d25 = (j1 + np.flatnonzero(fall >= f * vp)[-1] for f in (0.75, 0.25))
+        t = [*_ramp(x, speed, u25, u75, vp), *_ramp(x, speed, d25, d75, vp)[::-1]]
+        t = np.maximum.accumulate(t)   # may reach beyond the data: a trip already under way when it starts
+        for a, b, name in zip(t[:-1], t[1:], STAGES):
+            if b > a:
+                spans.append((float(a), float(b), name))
     return spans
+
+
+def _ramp(x: np.ndarray, speed: np.ndarray, i_low: int, i_high: int, vp: float) -> tuple[float, float]:
+    """(x at speed 0, x at speed vp) of the straight line through samples i_low (slower) and i_high."""
+    dv = speed[i_high] - speed[i_low]
+    if dv <= 0:
+        return float(x[i_low]), float(x[i_high])
+    k = (x[i_high] - x[i_low]) / dv            # dx per unit speed (negative on a deceleration)
+    return float(x[i_low] - speed[i_low] * k), float(x[i_high] + (vp - speed[i_high]) * k)
+
+
+def trip_time_and_stages(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np.ndarray,
+                         window_s: float = 0.5) -> tuple[np.ndarray, list[tuple[float, float, str]]]:
+    """(trip time per sample, stage spans on it): ``trip_axis`` with its 0 moved to the start of the
+    first acceleration stage (its ramp extended to speed 0) when there is one."""
+    x = trip_axis(t, rx_s, seq, l)
+    spans = stage_spans(x, l, window_s)
+    if not spans:
+        return x, spans
+    x0 = spans[0][0]
+    return x - x0, [(a - x0, b - x0, name) for a, b, name in spans]
 
 
 def envelope(x: np.ndarray, y: np.ndarray, bins: int = 800) -> dict[str, np.ndarray]:
@@ -125,6 +157,23 @@ def transition_markers(x: np.ndarray, state: np.ndarray, reason: np.ndarray) -> 
     for i in idx:
         name = STATE_NAMES[s[i]] if 0 <= s[i] < len(STATE_NAMES) else f"state {s[i]}"
         out.append((float(x[i]), name if r[i] == 0 else f"{name}: {_reason_name(int(r[i]))}"))
+    return out
+
+
+def group_markers(markers: list[tuple[float, str]], min_gap: float, max_labels: int = 3) -> list[tuple[float, str]]:
+    """Markers closer than ``min_gap`` to the previous one share one label at the first one's x:
+    "A -> B -> C" (at most ``max_labels`` names, then "(+n)"), so labels never print over each other."""
+    groups: list[list] = []
+    for xm, text in markers:
+        if groups and xm - groups[-1][-1][0] < min_gap:
+            groups[-1].append((xm, text))
+        else:
+            groups.append([(xm, text)])
+    out = []
+    for g in groups:
+        names = [t for _, t in g]
+        more = f" (+{len(names) - max_labels})" if len(names) > max_labels else ""
+        out.append((g[0][0], " -> ".join(names[:max_labels]) + more))
     return out
 
 

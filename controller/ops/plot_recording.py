@@ -23,6 +23,7 @@ from controller.safety.interlock import STATE_NAMES
 STAGE_COLOURS = {"acceleration": "#fdd9b5", "constant speed": "#d5ecd4", "deceleration": "#d6e4f5"}
 STATE_COLOURS = ("tab:green", "tab:orange", "tab:red", "darkred")
 MAX_LABELS = 14
+LABEL_GAP = 0.02      # fraction of the x range: closer markers share one label
 BINS = 400            # envelope bins across the width (~3 px each at the figure size and dpi below)
 LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.005, 1.0), "fontsize": 8, "borderaxespad": 0}
 
@@ -86,7 +87,7 @@ def prepare(rec: dict) -> dict:
     """Everything the figures draw, on the trip-time axis: x, l, stage spans, service-gone spans,
     interlock transition markers, events as (x, label), the footer text."""
     st, rx = rec["state"], rec["rx_s"]
-    x = pdata.trip_axis(st["t"], rx, st["seq"], st["l"])
+    x, stages = pdata.trip_time_and_stages(st["t"], rx, st["seq"], st["l"])
 
     def at(rx_s: float) -> float:   # receive time -> trip time
         return float(np.interp(rx_s, rx, x))
@@ -94,7 +95,7 @@ def prepare(rec: dict) -> dict:
     rx_end = float(max([rx[-1]] + [e[0] for e in rec["events"]] + [a[0] for a in rec["alive"]]))
     gone = [(at(a), at(b) if b <= rx[-1] else x[-1] + (b - rx[-1]))
             for a, b in _gone_intervals(rec["alive"], rx_end)]
-    return {"x": x, "l": st["l"], "stages": pdata.stage_spans(x, st["l"]), "gone": gone,
+    return {"x": x, "l": st["l"], "stages": stages, "gone": gone,
             "markers": pdata.transition_markers(x, st["interlock_state"], st["interlock_reason"]),
             "states": st["interlock_state"].astype(int),
             "events": [(at(t), pdata.event_label(e)) for t, e in rec["events"]],
@@ -111,6 +112,22 @@ def _signal(ax, x, y, colour, label, scale=1.0, ls="-"):
         ax.plot(env["x"], env["mean"], color=colour, lw=1.0, ls=ls, label=label)
 
 
+def _labels(ax, items, y0: float, dy: float, colour) -> None:
+    """Horizontal labels at their x, in three staggered rows from axes height y0 (step dy), on a white
+    backing; right-aligned in the last fifth of the axis so they stay inside."""
+    x0, x1 = ax.get_xlim()
+    for k, (xm, text) in enumerate(items):
+        right = xm > x0 + 0.8 * (x1 - x0)
+        ax.text(xm, y0 + dy * (k % 3), (text + " ") if right else (" " + text), transform=ax.get_xaxis_transform(),
+                fontsize=7, ha="right" if right else "left", va="center", color=colour(text), zorder=5,
+                bbox={"boxstyle": "round,pad=0.15", "fc": "white", "ec": "none", "alpha": 0.65})
+
+
+def _state_colour(label: str) -> str:
+    state = label.split(":")[0]
+    return STATE_COLOURS[STATE_NAMES.index(state)] if state in STATE_NAMES else "black"
+
+
 def _decorate(ax, prep, label_markers: bool, depth_axis: bool = True, xlabel: bool = True) -> None:
     x = prep["x"]
     ax.set_xlim(x[0], x[-1] if x[-1] > x[0] else x[0] + 1.0)
@@ -122,15 +139,14 @@ def _decorate(ax, prep, label_markers: bool, depth_axis: bool = True, xlabel: bo
                     fontsize=7, color="dimgray")
     for a, b in prep["gone"]:
         ax.axvspan(a, b, facecolor="none", edgecolor="grey", hatch="//", lw=0, zorder=0.5)
-        ax.text(0.5 * (a + b), 0.5, "service gone", transform=ax.get_xaxis_transform(), ha="center",
-                rotation=90, fontsize=7, color="grey")
-    for i, (xm, text) in enumerate(prep["markers"]):
-        state = text.split(":")[0]
-        colour = STATE_COLOURS[STATE_NAMES.index(state)] if state in STATE_NAMES else "black"
-        ax.axvline(xm, color=colour, lw=0.8, alpha=0.8)
-        if label_markers and i < MAX_LABELS:
-            ax.text(xm, 0.02, " " + text, transform=ax.get_xaxis_transform(), rotation=90, fontsize=7,
-                    va="bottom", color=colour)
+        if b - a > LABEL_GAP * (x1 - x0):
+                ax.text(0.5 * (a + b), 0.5, "service gone", transform=ax.get_xaxis_transform(), ha="center",
+                    rotation=90, fontsize=7, color="grey")
+    for xm, text in prep["markers"]:
+        ax.axvline(xm, color=_state_colour(text), lw=0.8, alpha=0.8)
+    if label_markers:
+        groups = pdata.group_markers(prep["markers"], LABEL_GAP * (x1 - x0))[:MAX_LABELS]
+        _labels(ax, groups, 0.06, 0.1, lambda text: _state_colour(text.split(" -> ")[-1]))
     if xlabel:
         ax.set_xlabel("trip time [s] (0: conveyance starts moving)")
     ax.grid(True, alpha=0.3)
@@ -216,14 +232,13 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     ax.step(x[idx], prep["states"][idx], where="post", lw=1.5, color="black", label="interlock state")
     ax.set_yticks(range(len(STATE_NAMES)), STATE_NAMES)
     ax.set_ylim(-0.5, len(STATE_NAMES) - 0.5)
-    for i, (xe, text) in enumerate(prep["events"]):
+    for xe, _ in prep["events"]:
         ax.axvline(xe, color="tab:purple", lw=0.6, ls=":", alpha=0.8)
-        if i < MAX_LABELS:   # left of its line, unless that would leave the axes
-            left = xe - x[0] > 0.03 * (x[-1] - x[0])
-            ax.text(xe, 0.98, (text + " ") if left else (" " + text), transform=ax.get_xaxis_transform(),
-                    rotation=90, fontsize=7, va="top", ha="right" if left else "left", color="tab:purple")
+    span = max(x[-1] - x[0], 1e-9)
+    _labels(ax, pdata.group_markers(prep["events"], LABEL_GAP * span)[:MAX_LABELS], 0.93, -0.1,
+            lambda text: "tab:purple")
     ax.set_ylabel("interlock state")
-    ax.set_title("interlock timeline (solid: transitions with reason, dotted: events)")
+    ax.set_title("interlock timeline (solid lines, labels below: transitions; dotted, labels above: events)")
     _decorate(ax, prep, label_markers=True)
     _save(fig, prep, out, "interlock.png", files)
     plt.close("all")
