@@ -60,7 +60,8 @@ class FoxgloveClient:
         sid = self._next_sub
         self._next_sub += 1
         self._subs[sid] = topic
-        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": self.channels[topic]["id"]}]}))
+        sub = {"id": sid, "channelId": self.channels[topic]["id"]}
+        self.ws.send(json.dumps({"op": "subscribe", "subscriptions": [sub]}))
         return sid
 
     def messages(self, sid: int, n: int) -> list[tuple[int, bytes]]:

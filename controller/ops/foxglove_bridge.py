@@ -32,9 +32,6 @@ from controller.ops.telemetry_client import TelemetryClient
 
 __all__ = ["FoxgloveBridge", "BridgeCounters", "check_host", "channel_specs"]
 
-DEFAULT_HOST = "127.0.0.1"
-DEFAULT_PORT = 8765
-
 
 def check_host(host: str, allow_remote: bool) -> str:
     """``host`` if it is a loopback address (or ``localhost``), or any address when ``allow_remote``;
@@ -97,7 +94,7 @@ class FoxgloveBridge:
     """Zenoh subscriptions of one unit -> Foxglove WebSocket server. ``run_until(stop)`` serves until
     the event is set; ``close()`` stops everything (idempotent). Not RT-safe."""
 
-    def __init__(self, zcfg, site: str, unit: str, *, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT,
+    def __init__(self, zcfg, site: str, unit: str, *, host: str, port: int,
                  allow_remote: bool = False, backlog: int = 1024) -> None:
         import foxglove
 

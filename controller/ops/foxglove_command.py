@@ -29,7 +29,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--config", default=None, help="configuration file (site/unit; default config/hoist.toml)")
     add_client_arguments(p)
     p.add_argument("--host", default=DEFAULT_HOST, help=f"WebSocket address to serve on (default {DEFAULT_HOST})")
-    p.add_argument("--port", type=int, default=DEFAULT_PORT, help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
+    p.add_argument("--port", type=int, default=DEFAULT_PORT,
+                   help=f"WebSocket port (default {DEFAULT_PORT}; 0: any free port)")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a non-loopback --host (the Foxglove WebSocket has no authentication)")
     p.add_argument("--seconds", type=float, default=None, help="serve this long (default: until Ctrl-C / SIGTERM)")
