@@ -25,7 +25,7 @@ DEFAULT_PORT = 8765
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    """The flags of `hoistctl foxglove` (connection flags shared with monitor/record)."""
+    """The flags of `hoistctl foxglove` (connection flags shared with monitor/record). Not RT-safe."""
     p.add_argument("--config", default=None, help="configuration file (site/unit; default config/hoist.toml)")
     add_client_arguments(p)
     p.add_argument("--host", default=DEFAULT_HOST, help=f"WebSocket address to serve on (default {DEFAULT_HOST})")
@@ -39,7 +39,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Register ``foxglove`` on a ``hoistctl`` sub-parsers object; the handler is ``run``."""
+    """Register ``foxglove`` on a ``hoistctl`` sub-parsers object; the handler is ``run``. Not RT-safe."""
     p = subparsers.add_parser("foxglove", help="live Foxglove view: WebSocket server bridging the Zenoh telemetry")
     add_arguments(p)
     p.set_defaults(func=run)
@@ -57,7 +57,7 @@ def _site_unit(args) -> tuple[str, str]:
 
 
 def run(args) -> int:
-    """Handler of `hoistctl foxglove`. ValueError (a bad flag) propagates to the caller."""
+    """Handler of `hoistctl foxglove`. ValueError (a bad flag) propagates to the caller. Not RT-safe."""
     from controller.ops.foxglove_bridge import check_host
     from controller.ops.telemetry_client import client_config_from_args, json_line
 

@@ -23,12 +23,12 @@ _QUOTED_TOPIC = re.compile(r'^"((?:[^"\\]|\\.)*)"')
 
 
 def message_path(topic: str, field: str) -> str:
-    """``"<topic>".<field>``: the topic quoted, as Foxglove needs for names outside [A-Za-z0-9_/-]."""
+    """``"<topic>".<field>``: the topic quoted, as Foxglove needs for names outside [A-Za-z0-9_/-]. Not RT-safe."""
     return '"' + topic.replace("\\", "\\\\").replace('"', '\\"') + '".' + field
 
 
 def build_layout(site: str, unit: str):
-    """``foxglove.layouts.Layout`` for the unit's telemetry topics."""
+    """``foxglove.layouts.Layout`` for the unit's telemetry topics. Not RT-safe."""
     import foxglove.layouts as fl
 
     prefix = key_prefix(site, unit)
@@ -74,12 +74,12 @@ def build_layout(site: str, unit: str):
 
 
 def layout_json(site: str, unit: str) -> str:
-    """The layout as the JSON text Foxglove imports (indented, one trailing newline)."""
+    """The layout as the JSON text Foxglove imports (indented, one trailing newline). Not RT-safe."""
     return json.dumps(json.loads(build_layout(site, unit).to_json()), indent=2) + "\n"
 
 
 def referenced_topics(layout: dict) -> set[str]:
-    """Every topic a layout's message paths read (``value``, ``topicPath``, ... strings anywhere)."""
+    """Every topic a layout's message paths read (``value``, ``topicPath``, ... strings anywhere). Not RT-safe."""
     found: set[str] = set()
 
     def walk(v):

@@ -33,7 +33,7 @@ STAGES = ("acceleration", "constant speed", "deceleration")
 
 def service_runs(t: np.ndarray, seq: np.ndarray) -> list[tuple[int, int]]:
     """[(i0, i1)) index ranges of one service run each: a new run starts where ``seq`` or ``t`` goes
-    backwards."""
+    backwards. Not RT-safe."""
     n = len(t)
     if n == 0:
         return []
@@ -45,7 +45,7 @@ def service_runs(t: np.ndarray, seq: np.ndarray) -> list[tuple[int, int]]:
 def trip_axis(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np.ndarray) -> np.ndarray:
     """Trip time [s] per sample: ``t`` made continuous across service runs (later runs placed after the
     previous by the receive-time gap), 0 at the last sample before the rope length first changes by
-    more than MOTION_EPS_M (at the first sample if it never does, or was moving already)."""
+    more than MOTION_EPS_M (at the first sample if it never does, or was moving already). Not RT-safe."""
     x = np.asarray(t, dtype=float).copy()
     runs = service_runs(t, seq)
     for (a0, a1), (b0, b1) in zip(runs[:-1], runs[1:]):
@@ -59,7 +59,7 @@ def trip_axis(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np.ndarray) -
 
 
 def hoisting_speed(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> np.ndarray:
-    """|dl/dt| [m/s] as the rope-length change over ``window_s`` centred on each sample (x increasing)."""
+    """|dl/dt| [m/s] as the rope-length change over ``window_s`` centred on each sample (x increasing). Not RT-safe."""
     if len(x) < 2:
         return np.zeros(len(x))
     h = window_s / 2.0
@@ -70,7 +70,7 @@ def hoisting_speed(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> np.nd
 
 
 def stage_spans(x: np.ndarray, l: np.ndarray, window_s: float = 0.5) -> list[tuple[float, float, str]]:
-    """[(x_start, x_end, stage)] with stage in STAGES, in time order, for every trip in the data."""
+    """[(x_start, x_end, stage)] with stage in STAGES, in time order, for every trip in the data. Not RT-safe."""
     speed = hoisting_speed(np.asarray(x, float), np.asarray(l, float), window_s)
     if len(speed) == 0 or speed.max() < MIN_SPEED:
         return []
@@ -109,7 +109,7 @@ def _ramp(x: np.ndarray, speed: np.ndarray, i_low: int, i_high: int, vp: float) 
 def trip_time_and_stages(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np.ndarray,
                          window_s: float = 0.5) -> tuple[np.ndarray, list[tuple[float, float, str]]]:
     """(trip time per sample, stage spans on it): ``trip_axis`` with its 0 moved to the start of the
-    first acceleration stage (its ramp extended to speed 0) when there is one."""
+    first acceleration stage (its ramp extended to speed 0) when there is one. Not RT-safe."""
     x = trip_axis(t, rx_s, seq, l)
     spans = stage_spans(x, l, window_s)
     if not spans:
@@ -120,7 +120,7 @@ def trip_time_and_stages(t: np.ndarray, rx_s: np.ndarray, seq: np.ndarray, l: np
 
 def envelope(x: np.ndarray, y: np.ndarray, bins: int = 800) -> dict[str, np.ndarray]:
     """{"x", "min", "max", "mean"} of ``y`` in ``bins`` equal bins of ``x`` (bin centres; NaN where a
-    bin is empty, so gaps stay gaps). Fewer than 2 * bins samples: the samples themselves."""
+    bin is empty, so gaps stay gaps). Fewer than 2 * bins samples: the samples themselves. Not RT-safe."""
     x = np.asarray(x, float)
     y = np.asarray(y, float)
     if len(x) <= 2 * bins:
@@ -145,7 +145,7 @@ def _reason_name(code: int) -> str:
 
 def transition_markers(x: np.ndarray, state: np.ndarray, reason: np.ndarray) -> list[tuple[float, str]]:
     """[(x, "TRIP: eta_limit")] wherever the interlock state or reason changes (and at the first sample
-    if it is not OK); a return to OK without a reason reads "OK"."""
+    if it is not OK); a return to OK without a reason reads "OK". Not RT-safe."""
     s = np.asarray(state).astype(int)
     r = np.asarray(reason).astype(int)
     if len(s) == 0:
@@ -162,7 +162,7 @@ def transition_markers(x: np.ndarray, state: np.ndarray, reason: np.ndarray) -> 
 
 def group_markers(markers: list[tuple[float, str]], min_gap: float, max_labels: int = 3) -> list[tuple[float, str]]:
     """Markers closer than ``min_gap`` to the previous one share one label at the first one's x:
-    "A -> B -> C" (at most ``max_labels`` names, then "(+n)"), so labels never print over each other."""
+    "A -> B -> C" (at most ``max_labels`` names, then "(+n)"), so labels never print over each other. Not RT-safe."""
     groups: list[list] = []
     for xm, text in markers:
         if groups and xm - groups[-1][-1][0] < min_gap:
@@ -179,7 +179,7 @@ def group_markers(markers: list[tuple[float, str]], min_gap: float, max_labels: 
 
 def event_label(ev: dict) -> str:
     """Short label of a telemetry event: kind, the state it leads to and the reason when it has them
-    (the tap's ``interlock`` events carry ``to``, event-log records carry ``state``)."""
+    (the tap's ``interlock`` events carry ``to``, event-log records carry ``state``). Not RT-safe."""
     parts = [str(ev.get("kind", "event"))]
     to = ev.get("to", ev.get("state"))
     if to is not None:
@@ -192,7 +192,7 @@ def event_label(ev: dict) -> str:
 
 def footer_text(meta: dict, events: list[dict], status: list[dict], first_rx_ns: int | None) -> str:
     """"site S | unit U | recorded <UTC date> | config hash H": from the recording's metadata, the
-    status documents and the event records (``config_hash``); "not recorded" where none says it."""
+    status documents and the event records (``config_hash``); "not recorded" where none says it. Not RT-safe."""
     site = meta.get("site") or next((s.get("site") for s in status if s.get("site")), None)
     unit = meta.get("unit") or next((s.get("unit") for s in status if s.get("unit")), None)
     started = meta.get("started_unix_s")

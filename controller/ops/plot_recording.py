@@ -31,7 +31,7 @@ LEGEND = {"loc": "upper left", "bbox_to_anchor": (1.005, 1.0), "fontsize": 8, "b
 def read_recording(path: str | Path) -> dict:
     """{"state": {field: array}, "rx_s": array, "events": [(rx_s, dict)], "alive": [(rx_s, bool)],
     "status": [dict], "meta": {str: str}, "rx0_ns": int | None} from an MCAP file written by
-    `hoistctl record` (rx_s = receive time since the first message). ValueError if it is not one."""
+    `hoistctl record` (rx_s = receive time since the first message). ValueError if it is not one. Not RT-safe."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
 
@@ -85,7 +85,7 @@ def _gone_intervals(alive: list, t_end: float) -> list[tuple[float, float]]:
 
 def prepare(rec: dict) -> dict:
     """Everything the figures draw, on the trip-time axis: x, l, stage spans, service-gone spans,
-    interlock transition markers, events as (x, label), the footer text."""
+    interlock transition markers, events as (x, label), the footer text. Not RT-safe."""
     st, rx = rec["state"], rec["rx_s"]
     x, stages = pdata.trip_time_and_stages(st["t"], rx, st["seq"], st["l"])
 
@@ -168,6 +168,9 @@ def _save(fig, prep, out: Path, name: str, files: list) -> None:
 
 
 def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
+    """Write the five PNGs of the recording at ``path`` into ``out_dir``; returns {"out", "files",
+    "samples", "events", "service_gone_intervals", "stages", "interlock_transitions"}. ValueError for a
+    file that is not a recording or has no state samples. Not RT-safe."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -215,9 +218,10 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     _save(fig, prep, out, "currents.png", files)
 
     fig, ax = plt.subplots(figsize=(12, 4.5))
-    dmin, dmax = pdata.envelope(x, st["Dmin"] / 1e3), pdata.envelope(x, st["Dmax"] / 1e3)
-    ax.fill_between(dmin["x"], dmin["min"], dmax["max"], color="tab:green", alpha=0.12, lw=0,
-                    label="attainable [Dmin, Dmax]")
+    dmin, dmax = pdata.envelope(x, st["Dmin"] / 1e3, BINS), pdata.envelope(x, st["Dmax"] / 1e3, BINS)
+    ax.fill_between(dmin["x"], dmin["min"], dmax["max"], color="tab:purple", alpha=0.08, lw=0)
+    ax.plot(dmin["x"], dmin["min"], color="tab:purple", lw=1.0, label="attainable [Dmin, Dmax]")
+    ax.plot(dmax["x"], dmax["max"], color="tab:purple", lw=1.0)
     _signal(ax, x, st["Fd_nom"], "tab:blue", "Fd nominal", 1e3)
     _signal(ax, x, st["Fd_projected"], "tab:red", "Fd projected", 1e3, ls="--")
     ax.set_ylabel("differential force [kN]")
