@@ -171,8 +171,11 @@ def test_events_arrive_as_published_and_alive_is_told_to_a_late_subscriber_and_o
             "schema": "hoist.v1.Event", "kind": "interlock", "t": 12.5, "frm": "OK", "to": "TRIP",
             "reason": "ETA_LIMIT", "eta": 0.093}
         pub.close()
-        [(_, gone)] = client.messages(alive_sid, 1)
-        assert json.loads(gone) == {"alive": False}
+        # a repeat of "true" may precede it if the token arrived while this client was subscribing
+        seen = [json.loads(client.messages(alive_sid, 1)[0][1])["alive"]]
+        while seen[-1] is not False:
+            seen.append(json.loads(client.messages(alive_sid, 1)[0][1])["alive"])
+        assert set(seen[:-1]) <= {True}
     finally:
         client.close()
     assert bridge.counters.alive_history == [True, False]

@@ -111,6 +111,26 @@ def test_the_footer_names_site_unit_date_and_the_recorded_configuration_hash(rec
         "site not recorded | unit not recorded | recorded 2026-12-17 09:33 UTC | config hash not recorded")
 
 
+def test_a_restarted_service_continues_on_trip_time_with_the_gone_span_between_the_runs(tmp_path):
+    keys = SimpleNamespace(key_state="s", key_events="e", key_alive="a")
+    sink = McapSink(tmp_path / "restart.mcap", keys, {"site": "s1", "unit": "u1"})
+    rx0 = int(STARTED * 1e9)
+    for run, (t_first, rx_first) in enumerate(((T_SERVICE0, 0.0), (0.0, 13.0))):   # run 2: clock and seq from 0
+        sink.write(("alive", rx0 + int(rx_first * 1e9), b'{"alive": true}', 0))
+        for k in range(1001):
+            r = {f: 0.0 for f in STATE_FIELDS}
+            r.update(seq=k, t=t_first + k / RATE, l=L0, eta_max=0.1)
+            sink.write(("state", rx0 + int((rx_first + k / RATE) * 1e9), encode_state(r), k))
+        if run == 0:
+            sink.write(("alive", rx0 + int(10.5e9), b'{"alive": false}', 0))
+    sink.close()
+    prep = prepare(read_recording(tmp_path / "restart.mcap"))
+    x = prep["x"]
+    assert np.all(np.diff(x) > 0) and x[1000] == pytest.approx(10.0) and x[1001] == pytest.approx(13.0)
+    assert prep["gone"] == [pytest.approx((10.5, 13.0))]
+    assert prep["stages"] == [] and prep["footer"].startswith("site s1 | unit u1 |")
+
+
 def test_a_file_that_is_not_an_mcap_recording_is_refused_by_name(tmp_path):
     bad = tmp_path / "x.mcap"
     bad.write_bytes(b"not mcap at all")

@@ -140,7 +140,7 @@ def _decorate(ax, prep, label_markers: bool, depth_axis: bool = True, xlabel: bo
     for a, b in prep["gone"]:
         ax.axvspan(a, b, facecolor="none", edgecolor="grey", hatch="//", lw=0, zorder=0.5)
         if b - a > LABEL_GAP * (x1 - x0):
-                ax.text(0.5 * (a + b), 0.5, "service gone", transform=ax.get_xaxis_transform(), ha="center",
+            ax.text(0.5 * (a + b), 0.5, "service gone", transform=ax.get_xaxis_transform(), ha="center",
                     rotation=90, fontsize=7, color="grey")
     for xm, text in prep["markers"]:
         ax.axvline(xm, color=_state_colour(text), lw=0.8, alpha=0.8)
