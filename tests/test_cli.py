@@ -100,7 +100,7 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
 
 
 SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "run", "monitor", "record",
-               "plot", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
+               "plot", "foxglove", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
 
 
 def _subparsers():
@@ -126,6 +126,7 @@ def test_every_subcommand_handler_lives_beside_the_code_it_runs():
     owner = {name: sp.get_default("func").__module__ for name, sp in _subparsers().items()}
     assert {owner[n] for n in ("run", "check-config", "bus-load")} == {"controller.service.commands"}
     assert {owner[n] for n in ("monitor", "record", "plot", "events", "ack")} == {"controller.ops.commands"}
+    assert owner["foxglove"] == "controller.ops.foxglove_command"
     assert {owner[n] for n in ("reproduce", "study", "simulate", "opd-search", "calibrate",
                                "validate-model")} == {"controller.study.commands"}
     assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
