@@ -46,9 +46,8 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from controller.study.reproduce import build_strategy  # noqa: E402
 from controller.law.step import ReferenceStep, StepWorkspace  # noqa: E402
-from controller.study.mrd_strategies import run  # noqa: E402
+from controller.study.mrd_strategies import make_strategy, run  # noqa: E402
 from controller.config import load_config  # noqa: E402
 from plant_sim.sim.engine import Plant  # noqa: E402
 from plant_sim.model.profile import profile_state  # noqa: E402
@@ -113,9 +112,9 @@ def _run_repeats(args, plant, strat, cfg, U, starts, warm):
     worst = 0.0
     p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
     for start in starts:
-        fast = StepWorkspace(plant, strat, cfg)
-        ref = ReferenceStep(plant, strat, cfg, exact=False)
-        refx = ReferenceStep(plant, strat, cfg, exact=True)
+        fast = StepWorkspace(plant, strat.law_params, cfg)
+        ref = ReferenceStep(plant, strat.law_params, cfg, exact=False)
+        refx = ReferenceStep(plant, strat.law_params, cfg, exact=True)
         tf, tr, tx = time_window(fast, ref, refx, U, start, args.steps, warm)
         per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
                     "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
@@ -142,7 +141,7 @@ def main() -> int:
         ap.error(f"--steps must be >= 100 (got {args.steps}) and --repeats >= 1 (got {args.repeats})")
     cfg = load_config()
     plant = Plant.from_config(cfg)
-    strat = build_strategy("BLF-MRD-FT", cfg)
+    strat = make_strategy("BLF-MRD-FT", cfg)
     U = recorded_inputs(plant, strat, cfg, args.seed)
     warm = 20
     n = U.shape[0]
@@ -175,7 +174,7 @@ def main() -> int:
                               "ratio": med["ratio_expm"]},
            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in keys},
            "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N,
-           "observer_states": int(StepWorkspace(plant, strat, cfg).xo.size),
+           "observer_states": int(StepWorkspace(plant, strat.law_params, cfg).xo.size),
            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "rt": rt_report,
            "loadavg_1min": [load0[0], load1[0]], "cpus": os.cpu_count(),
            "targets": {"p99_us_max": TARGET_P99_US, "ratio_min": TARGET_RATIO},

@@ -6,9 +6,8 @@ import pytest
 from controller.law.observer import (KalmanObserver, build_model, discretize, discretize_reference, kf_step,
                                  observer_scratch)
 from controller.law.pipeline import K_AFLAGS, K_LFLAGS, control_step
-from controller.study.reproduce import build_strategy
 from controller.law.step import N_STEP_OUT, S_NIS, ReferenceStep, StepWorkspace
-from controller.study.mrd_strategies import run
+from controller.study.mrd_strategies import make_strategy, run
 from controller.config import load_config
 from plant_sim.sim.engine import Plant
 from plant_sim.model.profile import profile_state
@@ -18,7 +17,7 @@ from plant_sim.model.profile import profile_state
 def setup():
     cfg = load_config()
     plant = Plant.from_config(cfg)
-    strat = build_strategy("BLF-MRD-FT", cfg)
+    strat = make_strategy("BLF-MRD-FT", cfg)
     return cfg, plant, strat
 
 
@@ -86,8 +85,8 @@ def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
 @pytest.mark.slow
 def test_fused_step_matches_the_reference_step_over_a_full_hoisting_cycle(setup, cycle):
     cfg, plant, strat = setup
-    fast = StepWorkspace(plant, strat, cfg)
-    ref = ReferenceStep(plant, strat, cfg, exact=False, pipeline=control_step)
+    fast = StepWorkspace(plant, strat.law_params, cfg)
+    ref = ReferenceStep(plant, strat.law_params, cfg, exact=False, pipeline=control_step)
     rng = np.random.default_rng(11)
     n = cycle["t"].size
     # every 4th control period of the whole cycle (50 m -> bottom -> 50 m): the observer sees 8 ms
@@ -116,7 +115,7 @@ def test_fused_step_matches_the_reference_step_over_a_full_hoisting_cycle(setup,
 def test_kalman_observer_and_fused_step_carry_the_same_estimate(setup, cycle):
     cfg, plant, strat = setup
     s, o = cfg["sensors"], cfg["observer"]
-    ws = StepWorkspace(plant, strat, cfg)
+    ws = StepWorkspace(plant, strat.law_params, cfg)
     ko = KalmanObserver(plant, ws.h, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"], o["q_acc"],
                         o["q_d"], o["q_db"], int(o["nsub"]), o["q_F"])
     rng = np.random.default_rng(5)
@@ -133,7 +132,7 @@ import json, numba
 from numba.core.runtime import rtsys
 from controller.config import load_config
 from plant_sim.sim.engine import Plant
-from controller.study.reproduce import build_strategy
+from controller.law.params import law_params
 from controller.law.step import StepWorkspace, fused_step_arena
 
 @numba.njit
@@ -143,7 +142,7 @@ def many(R, arena, lay, nsub):
 
 cfg = load_config()
 plant = Plant.from_config(cfg)
-ws = StepWorkspace(plant, build_strategy("BLF-MRD-FT", cfg), cfg)
+ws = StepWorkspace(plant, law_params("BLF-MRD-FT", cfg), cfg)
 many(1, ws.arena, ws.lay, ws.nsub)
 ws.step(1.2e6, 1.19e6, 0.01, 0.012, 1.0, 0.8, 500.0, 10.0, 0.2)
 a0 = rtsys.get_allocation_stats().alloc
@@ -179,7 +178,7 @@ def test_the_compiled_step_allocates_nothing_and_the_python_entry_only_its_two_a
 
 def test_building_the_step_limits_the_process_blas_to_one_thread(setup):
     cfg, plant, strat = setup
-    ws = StepWorkspace(plant, strat, cfg)
+    ws = StepWorkspace(plant, strat.law_params, cfg)
     # scipy's OpenBLAS (the one numba's np.dot calls) must be among the libraries limited
     assert any("scipy" in p for p in ws.blas_threads), ws.blas_threads
     assert all(n == 1 for n in ws.blas_threads.values()), ws.blas_threads
@@ -188,11 +187,11 @@ def test_building_the_step_limits_the_process_blas_to_one_thread(setup):
 def test_a_step_over_two_periods_after_a_skip_matches_the_reference_observer_at_half_the_rate(setup, cycle):
     cfg, plant, strat = setup
     nsub = int(cfg["observer"]["nsub"])
-    fast = StepWorkspace(plant, strat, cfg)
+    fast = StepWorkspace(plant, strat.law_params, cfg)
     period0, qk0 = fast.period.copy(), fast.Qk.copy()
     # the independent reference: filterpy at 250 Hz with twice the RK4 sub-steps (the same sub-step length)
     cfg2 = cfg.with_overrides({"service.control_rate_hz": 250.0, "observer.nsub": 2 * nsub})
-    ref = ReferenceStep(plant, strat, cfg2, exact=False, pipeline=control_step)
+    ref = ReferenceStep(plant, strat.law_params, cfg2, exact=False, pipeline=control_step)
     rng = np.random.default_rng(5)
     fast.set_interval(2)
     assert fast.period[0] == pytest.approx(2 * period0[0]) and fast.period[1] == period0[1]

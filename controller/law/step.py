@@ -150,11 +150,11 @@ def fused_step_arena(arena, lay, nsub, T1, T2, xm1, xm2, I1, I2, l, v, vdot):
 
 class StepWorkspace:
     """All state and working memory of the fused step (observer + pipeline), in one float64 arena;
-    the attributes (xo, Po, out, drv, ...) are views into it. The plant's and the strategy's parameter
-    arrays are copied in at construction (they are constants of a configured service). Not RT-safe to
+    the attributes (xo, Po, out, drv, ...) are views into it. The plant's arrays and the law's parameter
+    vector (`law`: a `controller.law.params.LawParams`) are copied in at construction (they are constants of a configured service). Not RT-safe to
     build; `step()` is RT-safe."""
 
-    def __init__(self, plant, strategy, cfg) -> None:
+    def __init__(self, plant, law, cfg) -> None:
         b = plant.basis
         self.plant = plant
         self.b = b
@@ -172,7 +172,7 @@ class StepWorkspace:
         Hm = np.zeros((4, no))
         measurement_matrix(plant.pp, b.phi1, Hm)
         init = {"meas": np.zeros(6), "pp": plant.pp, "G": b.G, "H": b.H, "K0": b.K0, "P": b.P, "R": b.R,
-                "phi1": b.phi1, "mrdp": plant.mrdp, "cp": strategy.params(),
+                "phi1": b.phi1, "mrdp": plant.mrdp, "cp": law.vector,
                 "drv": np.array([a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"]]), "xo": np.zeros(no),
                 "Po": initial_covariance(N), "A": np.zeros((no, no)), "Bu": np.zeros((no, 1)),
                 "Phi": np.zeros((no, no)), "Gam": np.zeros((no, 1)), "Hm": Hm, "Qk": Qc * self.h, "Rm": Rm,
@@ -241,12 +241,12 @@ class ReferenceStep:
     stage functions are compiled, which only favours the reference) and the driver prediction. No
     precomputation; the output row has the layout of `StepWorkspace.out`. Not RT-safe."""
 
-    def __init__(self, plant, strategy, cfg, exact: bool = True, pipeline=None) -> None:
+    def __init__(self, plant, law, cfg, exact: bool = True, pipeline=None) -> None:
         from controller.law.observer import FilterpyObserver
 
         s, o = cfg["sensors"], cfg["observer"]
         self.plant = plant
-        self.cp = strategy.params()
+        self.cp = law.vector
         self.h = 1.0 / cfg["service"]["control_rate_hz"]
         self.obs = FilterpyObserver(plant, self.h, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"],
                                     o["q_acc"], o["q_d"], o["q_db"], exact=exact, nsub=int(o["nsub"]), q_F=o["q_F"])

@@ -26,7 +26,7 @@ from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START
 from controller.safety.health import HealthMonitor
 from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
-from controller.study.reproduce import build_strategy
+from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 
@@ -81,11 +81,11 @@ class HoistService(LoopComponents):
         self.io = io
         self.clock_s = clock_s  # callable -> seconds (monotonic)
         self.plant_model = Plant.from_config(cfg)  # internal model (nominal parameters)
-        self.strategy = build_strategy(cfg["service"]["strategy"], cfg)
-        if not hasattr(self.strategy, "params"):
+        if cfg["service"]["strategy"] not in MRD_STRATEGIES:
             raise ValueError(f"service.strategy = {cfg['service']['strategy']!r}: the service runs MRD strategies "
-                             f"(BLF-MRD-FT, BLF-MRD, SMC-MRD)")
-        self.ws = StepWorkspace(self.plant_model, self.strategy, cfg)
+                             f"({', '.join(MRD_STRATEGIES)})")
+        self.law_params = law_params(cfg["service"]["strategy"], cfg)
+        self.ws = StepWorkspace(self.plant_model, self.law_params, cfg)
         self.interlock = Interlock.from_config(cfg)
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
         self.health = HealthMonitor(cfg, self.period)

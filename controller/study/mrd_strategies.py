@@ -1,6 +1,7 @@
-"""Strategies of one interface: UC and OPD (passive, plant_sim) and the MRD strategies SMC-MRD and
-BLF-MRD (this package). `make_strategy(name, cfg, gains)` builds any of them; `run(plant, strategy)`
-simulates with the right engine (compiled passive loop or compiled closed loop)."""
+"""Strategies of one interface: UC and OPD (passive, plant_sim) and the MRD strategies SMC-MRD,
+BLF-MRD and BLF-MRD-FT (their parameters: `controller.law.params`). `make_strategy(name, cfg, gains)`
+builds any of them; `run(plant, strategy)` simulates with the right engine (compiled passive loop or
+compiled closed loop)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,47 +9,30 @@ import numpy as np
 from plant_sim.model.galerkin import DAMPER_MRD
 from plant_sim.sim.strategies import ActiveStrategy, OptimisedPassive, Uncontrolled
 
-from controller.law.pipeline import LAW_BLF, LAW_FT, LAW_SMC, controller_params
+from controller.law.params import gains_from_config, law_params
 
-STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD")
-GAIN_SETS = ("paper",)
-#: "paper": the laws on the relative-degree-two model as published; "feedthrough": the BLF output
-#: assigned through the direct feedthrough of the damper forces (docs/control-model.md)
-FORMULATIONS = ("paper", "feedthrough")
-
-
-def gains_from_config(cfg, gain_set: str = "paper") -> dict:
-    """The paper's gains ([blf], [smc] of the configuration) or the documented tuned set."""
-    g = {**cfg["blf"], **cfg["smc"]}
-    if gain_set == "paper":
-        return g
-    raise ValueError(f"gain set {gain_set!r}: allowed {', '.join(GAIN_SETS)}")
+STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
 
 
 class MRDStrategy(ActiveStrategy):
     """An MRD strategy: law + projection + allocation + inverse + driver, run by the closed loop."""
 
     damper_kind = DAMPER_MRD
-    law = LAW_BLF
+    name = "BLF-MRD"
 
     def __init__(self, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
-                 formulation: str = "paper") -> None:
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation {formulation!r}: allowed {', '.join(FORMULATIONS)}")
+                 formulation: str | None = None) -> None:
+        lp = law_params(self.name, cfg, gain_set, formulation)
         self.cfg = cfg
-        self.gain_set = gain_set
-        self.formulation = formulation
+        self.law_params = lp
+        self.law = lp.law
+        self.gain_set = lp.gain_set
+        self.formulation = lp.formulation
         self.gains = gains_from_config(cfg, gain_set)
-        if formulation == "feedthrough":
-            if self.law != LAW_BLF:
-                raise ValueError(f"formulation 'feedthrough' is defined for BLF-MRD only (for {self.name} both "
-                                 f"laws reduce to the same inversion; see docs/control-model.md)")
-            self.law = LAW_FT
-            self.gain_set = "none"  # the feedthrough formulation uses no gains (docs/control-model.md)
         if control_rate_hz is not None and not (control_rate_hz > 0 and np.isfinite(control_rate_hz)):
             raise ValueError(f"control rate = {control_rate_hz!r} Hz: must be > 0")
         self.control_rate_hz = control_rate_hz
-        self._p = controller_params(cfg, self.law, self.gains)
+        self._p = lp.vector
 
     def params(self) -> np.ndarray:
         return self._p
@@ -108,16 +92,21 @@ class MRDStrategy(ActiveStrategy):
 
 class BLFMRD(MRDStrategy):
     name = "BLF-MRD"
-    law = LAW_BLF
 
 
 class SMCMRD(MRDStrategy):
     name = "SMC-MRD"
-    law = LAW_SMC
+
+
+class BLFMRDFT(BLFMRD):
+    """BLF-MRD in the feedthrough formulation (the study's BLF-MRD-FT)."""
+
+    name = "BLF-MRD-FT"
 
 
 def make_strategy(name: str, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
-                  formulation: str = "paper"):
+                  formulation: str | None = None):
+    """UC, OPD, or an MRD strategy (`formulation` None: the strategy's own). Not RT-safe."""
     if name == "UC":
         return Uncontrolled()
     if name == "OPD":
@@ -126,6 +115,8 @@ def make_strategy(name: str, cfg, gain_set: str = "paper", control_rate_hz: floa
         return BLFMRD(cfg, gain_set, control_rate_hz, formulation)
     if name == "SMC-MRD":
         return SMCMRD(cfg, gain_set, control_rate_hz, formulation)
+    if name == "BLF-MRD-FT":
+        return BLFMRDFT(cfg, gain_set, control_rate_hz, formulation)
     raise ValueError(f"strategy {name!r}: allowed {', '.join(STRATEGY_NAMES)}")
 
 

@@ -30,12 +30,10 @@ PAPER_GT_PER_KN_S2 = (6.5e-4, 2.05e-2)
 
 
 def build_strategy(name: str, cfg: Config):
+    """Strategy `name` of STRATEGIES (the MRD ones with their own formulation and the paper gains,
+    parameters from `controller.law.params`). Not RT-safe."""
     from controller.study.mrd_strategies import make_strategy
 
-    if name == "BLF-MRD-FT":
-        s = make_strategy("BLF-MRD", cfg, formulation="feedthrough")
-        s.name = "BLF-MRD-FT"
-        return s
     return make_strategy(name, cfg)
 
 
