@@ -5,12 +5,12 @@ step beside a straightforward reference, interleaved step by step in one run.
 Prints one JSON object: {"p50_us", "p99_us", "max_us", "reference_p50_us", "reference_p99_us", "ratio",
 ...}. p50/p99/ratio are medians over `--repeats` repeats (per repeat: percentiles over its steps,
 ratio = reference p99 / fast p99); "spread" gives [min, max] over the repeats; max_us is the largest
-single step seen in any repeat. Targets (issue 4): p99 <= 100 us, ratio >= 5.
+single step seen in any repeat. Targets: p99 <= 100 us, ratio >= 5.
 
 Fast: `controller.law.step.StepWorkspace.step`, exactly what the service calls (one compiled call per
-step). Reference (`controller.law.step.ReferenceStep`): filterpy's KalmanFilter on the model rebuilt and
+step). Reference (`tests.oracles.reference_step.ReferenceStep`): filterpy's KalmanFilter on the model rebuilt and
 discretised every step, numpy for the stroke estimates, the pipeline as plain Python
-(`control_step.py_func`), no precomputation. Two discretisations, both timed: "reference" (the headline
+(`control_period.py_func`), no precomputation. Two discretisations, both timed: "reference" (the headline
 ratio) uses the same RK4 transition as the fast step written as dense numpy products (same numerics,
 and cheaper than the next one, so the stricter comparison); "reference_expm" uses scipy's matrix
 exponential of the augmented system (what the benchmark timed before; more work than the fast step
@@ -26,6 +26,14 @@ for whole 4-8 ms scheduler slices when the second core is busy, which would infl
 collected and disabled while timing (the service runs with gc frozen and disabled). `--rt-priority P
 --cpu C` runs the timed loops under SCHED_FIFO pinned to one CPU, as the service runs (reported in "rt");
 without it, on a shared machine, p99 measures preemption by other processes as much as the code.
+
+`--baseline [REV]` (default REV: BASELINE) times the fast step of this tree against the fast step of
+git revision REV instead of the references: controller/law/*.py of REV that its step imports are
+extracted into a temporary package (`_baseline_law`, kept in BASELINE_DIR so numba's cache survives
+between runs) and both run in this process on the same plant, inputs and law parameters, interleaved
+step by step (which one goes first alternates every step). Prints {"new": {p50_us, p99_us, max_us},
+"baseline": {...}, "ratio_p99", "ratio_p50" (new / baseline, medians over the repeats), "identical"
+(every output row, estimate and covariance bit-equal over every timed step)}.
 """
 from __future__ import annotations
 
@@ -36,24 +44,56 @@ for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 
 import argparse  # noqa: E402
 import gc  # noqa: E402
+import importlib  # noqa: E402
 import json  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
 import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
+from types import SimpleNamespace  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from controller.law.step import ReferenceStep, StepWorkspace  # noqa: E402
+from controller.law.step import StepWorkspace  # noqa: E402
 from controller.study.mrd_strategies import make_strategy, run  # noqa: E402
 from controller.config import load_config  # noqa: E402
 from plant_sim.sim.engine import Plant  # noqa: E402
 from plant_sim.model.profile import profile_state  # noqa: E402
+from tests.oracles.reference_step import ReferenceStep  # noqa: E402
 
 TARGET_P99_US = 100.0
 TARGET_RATIO = 5.0
+BASELINE = "e7e28b5"   # the step before its kernels took bundled arguments
+BASELINE_DIR = Path(tempfile.gettempdir()) / "bench_step_baseline"
+
+
+def load_baseline(rev: str):
+    """controller/law/step.py of `rev` and the controller.law modules it imports (transitively), as the
+    package `_baseline_law`; returns its step module. Files are rewritten only when their text changes,
+    so numba's on-disk cache of an unchanged baseline stays valid. Not RT-safe."""
+    pkg = BASELINE_DIR / rev / "_baseline_law"
+    pkg.mkdir(parents=True, exist_ok=True)
+    (pkg / "__init__.py").touch()
+    todo, done = ["step"], set()
+    while todo:
+        m = todo.pop()
+        if m in done:
+            continue
+        done.add(m)
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:controller/law/{m}.py"], check=True,
+                             capture_output=True, text=True).stdout
+        todo += re.findall(r"^from controller\.law\.(\w+) import", src, flags=re.M)
+        src = src.replace("from controller.law.", "from _baseline_law.")
+        f = pkg / f"{m}.py"
+        if not f.exists() or f.read_text() != src:
+            f.write_text(src)
+    sys.path.insert(0, str(pkg.parent))
+    return importlib.import_module("_baseline_law.step")
 
 
 def recorded_inputs(plant, strat, cfg, seed: int) -> np.ndarray:
@@ -76,46 +116,51 @@ def recorded_inputs(plant, strat, cfg, seed: int) -> np.ndarray:
     return U
 
 
-def time_window(fast, ref, refx, U: np.ndarray, start: int, steps: int, warm: int):
-    """Per-step times [us] of fast, reference and expm reference, interleaved, over U[start:start+steps]."""
-    tf = np.empty(steps)
-    tr = np.empty(steps)
-    tx = np.empty(steps)
+def time_window(steppers, U: np.ndarray, start: int, steps: int, warm: int, alternate: bool = False,
+                compare: bool = False):
+    """Per-step times [us] of each stepper over U[start:start+steps], interleaved step by step (in the
+    given order, or with the order reversed every other step if `alternate`). `compare`: also whether
+    every stepper's output row, estimate `xo` and covariance `Po` are bit-equal to the first's after
+    every step (checked outside the timed calls)."""
+    times = [np.empty(steps) for _ in steppers]
     rows = [tuple(float(v) for v in U[k]) for k in range(start - warm, start + steps)]
+    order = list(range(len(steppers)))
     clock = time.perf_counter_ns
+    identical = True
     for row in rows[:warm]:
-        fast.step(*row)
-        ref.step(*row)
-        refx.step(*row)
+        for st in steppers:
+            st.step(*row)
     gc.collect()
     gc.disable()
     try:
         for j, row in enumerate(rows[warm:]):
-            t0 = clock()
-            fast.step(*row)
-            t1 = clock()
-            ref.step(*row)
-            t2 = clock()
-            refx.step(*row)
-            t3 = clock()
-            tf[j] = (t1 - t0) / 1e3
-            tr[j] = (t2 - t1) / 1e3
-            tx[j] = (t3 - t2) / 1e3
+            for i in (order[::-1] if alternate and j % 2 else order):
+                t0 = clock()
+                steppers[i].step(*row)
+                times[i][j] = (clock() - t0) / 1e3
+            if compare:
+                a = steppers[0]
+                identical &= all(np.array_equal(a.out, b.out) and np.array_equal(a.xo, b.xo)
+                                 and np.array_equal(a.Po, b.Po) for b in steppers[1:])
     finally:
         gc.enable()
-    return tf, tr, tx
+    return times, identical
 
 
-def _run_repeats(args, plant, strat, cfg, U, starts, warm):
+def _pct(a, q) -> float:
+    return float(np.percentile(a, q))
+
+
+def _run_repeats(args, plant, law, cfg, U, starts, warm):
     """One timed window per start step; returns (per-repeat statistics, largest fast step [us])."""
     per = []
     worst = 0.0
-    p = lambda a, q: float(np.percentile(a, q))  # noqa: E731
+    p = _pct
     for start in starts:
-        fast = StepWorkspace(plant, strat.law_params, cfg)
-        ref = ReferenceStep(plant, strat.law_params, cfg, exact=False)
-        refx = ReferenceStep(plant, strat.law_params, cfg, exact=True)
-        tf, tr, tx = time_window(fast, ref, refx, U, start, args.steps, warm)
+        fast = StepWorkspace(plant, law, cfg)
+        ref = ReferenceStep(plant, law, cfg, exact=False)
+        refx = ReferenceStep(plant, law, cfg, exact=True)
+        (tf, tr, tx), _ = time_window([fast, ref, refx], U, start, args.steps, warm)
         per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
                     "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
                     "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
@@ -124,6 +169,32 @@ def _run_repeats(args, plant, strat, cfg, U, starts, warm):
                     "ratio_expm": p(tx, 99) / p(tf, 99)})
         worst = max(worst, float(tf.max()))
     return per, worst
+
+
+def _run_baseline(args, plant, law, cfg, U, starts, warm) -> dict:
+    """New fast step against the baseline revision's, interleaved; medians over the repeats."""
+    old = load_baseline(args.baseline)
+    old_strategy = SimpleNamespace(params=lambda: law.vector)   # what the baseline StepWorkspace reads
+    per = []
+    identical = True
+    for start in starts:
+        new_ws = StepWorkspace(plant, law, cfg)
+        old_ws = old.StepWorkspace(plant, old_strategy, cfg)
+        (tn, to), same = time_window([new_ws, old_ws], U, start, args.steps, warm, alternate=True, compare=True)
+        identical &= same
+        per.append({"start_step": start, "new_p50_us": _pct(tn, 50), "new_p99_us": _pct(tn, 99),
+                    "new_max_us": float(tn.max()), "baseline_p50_us": _pct(to, 50), "baseline_p99_us": _pct(to, 99),
+                    "baseline_max_us": float(to.max()), "ratio_p99": _pct(tn, 99) / _pct(to, 99),
+                    "ratio_p50": _pct(tn, 50) / _pct(to, 50)})
+    med = {k: float(np.median([r[k] for r in per])) for k in per[0] if k != "start_step"}
+    return {"baseline_rev": args.baseline,
+            "new": {"p50_us": med["new_p50_us"], "p99_us": med["new_p99_us"],
+                    "max_us": max(r["new_max_us"] for r in per)},
+            "baseline": {"p50_us": med["baseline_p50_us"], "p99_us": med["baseline_p99_us"],
+                         "max_us": max(r["baseline_max_us"] for r in per)},
+            "ratio_p99": med["ratio_p99"], "ratio_p50": med["ratio_p50"],
+            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in ("ratio_p99", "ratio_p50")},
+            "identical": bool(identical), "per_repeat": per}
 
 
 def main() -> int:
@@ -136,12 +207,16 @@ def main() -> int:
                     help="run the timed loops under SCHED_FIFO at this priority, as the service does (default: off; "
                          "on a shared machine this takes most of one core for the run)")
     ap.add_argument("--cpu", type=int, default=None, help="pin to this CPU (default: not pinned)")
+    ap.add_argument("--baseline", nargs="?", const=BASELINE, default=None, metavar="REV",
+                    help=f"time the fast step against the one of git revision REV (default {BASELINE}) instead of "
+                         "the references")
     args = ap.parse_args()
     if args.steps < 100 or args.repeats < 1:
         ap.error(f"--steps must be >= 100 (got {args.steps}) and --repeats >= 1 (got {args.repeats})")
     cfg = load_config()
     plant = Plant.from_config(cfg)
     strat = make_strategy("BLF-MRD-FT", cfg)
+    law = strat.law_params
     U = recorded_inputs(plant, strat, cfg, args.seed)
     warm = 20
     n = U.shape[0]
@@ -159,11 +234,20 @@ def main() -> int:
         rt_report = [{"step": a, "ok": b, "detail": c} for a, b, c in rt.apply()]
     load0 = os.getloadavg()
     try:
-        per, worst = _run_repeats(args, plant, strat, cfg, U, starts, warm)
+        if args.baseline is not None:
+            base = _run_baseline(args, plant, law, cfg, U, starts, warm)
+        else:
+            per, worst = _run_repeats(args, plant, law, cfg, U, starts, warm)
     finally:
         if rt is not None:
             rt.restore()
     load1 = os.getloadavg()
+    if args.baseline is not None:
+        base.update({"repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N,
+                     "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "rt": rt_report,
+                     "loadavg_1min": [load0[0], load1[0]], "cpus": os.cpu_count()})
+        print(json.dumps(base))
+        return 0
     keys = ("p50_us", "p99_us", "reference_p50_us", "reference_p99_us", "ratio", "ratio_p50",
             "reference_expm_p50_us", "reference_expm_p99_us", "ratio_expm")
     med = {k: float(np.median([r[k] for r in per])) for k in keys}
@@ -174,7 +258,7 @@ def main() -> int:
                               "ratio": med["ratio_expm"]},
            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in keys},
            "repeats": args.repeats, "steps_per_repeat": args.steps, "N": plant.N,
-           "observer_states": int(StepWorkspace(plant, strat.law_params, cfg).xo.size),
+           "observer_states": int(StepWorkspace(plant, law, cfg).xo.size),
            "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"), "rt": rt_report,
            "loadavg_1min": [load0[0], load1[0]], "cpus": os.cpu_count(),
            "targets": {"p99_us_max": TARGET_P99_US, "ratio_min": TARGET_RATIO},

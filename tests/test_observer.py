@@ -3,11 +3,12 @@ import numpy as np
 import pytest
 
 from controller.study.closed_loop import simulate_output_feedback
-from controller.law.observer import FilterpyObserver, KalmanObserver
+from controller.law.observer import KalmanObserver
 from controller.study.mrd_strategies import make_strategy, run
 from controller.config import load_config
 from plant_sim.sim.engine import Plant
 from plant_sim.model.profile import profile_state
+from tests.oracles.filterpy_observer import FilterpyObserver
 
 
 @pytest.fixture(scope="module")

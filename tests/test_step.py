@@ -3,14 +3,20 @@ same RK4 discretisation written as dense numpy products) over a whole hoisting c
 import numpy as np
 import pytest
 
-from controller.law.observer import (KalmanObserver, build_model, discretize, discretize_reference, kf_step,
-                                 observer_scratch)
-from controller.law.pipeline import K_AFLAGS, K_LFLAGS, control_step
-from controller.law.step import N_STEP_OUT, S_NIS, ReferenceStep, StepWorkspace
+from controller.law import observer as positional
+from controller.law.bundles import GalerkinModel, KalmanArrays
+from controller.law.kalman import kalman_step, observer_scratch, transition
+from controller.law.observer import KalmanObserver
+from controller.law.observer_model import model_matrices
+from controller.law.params import law_params
+from controller.law.pipeline import K_AFLAGS, K_LFLAGS, control_period
+from controller.law.step import N_STEP_OUT, S_NIS, StepWorkspace
 from controller.study.mrd_strategies import make_strategy, run
 from controller.config import load_config
 from plant_sim.sim.engine import Plant
 from plant_sim.model.profile import profile_state
+from tests.oracles.filterpy_observer import discretize_reference
+from tests.oracles.reference_step import ReferenceStep
 
 
 @pytest.fixture(scope="module")
@@ -37,18 +43,27 @@ def test_structured_discretisation_equals_the_dense_numpy_products_over_the_rope
     cfg, plant, _ = setup
     b = plant.basis
     no = 2 * (2 * b.N + 1) + 6
-    A, Bu = np.zeros((no, no)), np.zeros((no, 1))
-    Phi, Gam, W1, W2, Sc = np.zeros((no, no)), np.zeros((no, 1)), np.zeros((no, no)), np.zeros((no, no)), \
-        observer_scratch(no)
+    gm = GalerkinModel(plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1)
+    kf = KalmanArrays(np.zeros(no), np.eye(no), np.zeros(4), np.ones(1), np.zeros((no, no)), np.zeros((no, 1)),
+                      np.zeros((no, no)), np.zeros((no, 1)), np.zeros((4, no)), np.eye(no), np.eye(4),
+                      np.zeros((no, no)), np.zeros((no, no)), observer_scratch(no))
+    Phi2, Gam2, A2, Bu2 = np.zeros((no, no)), np.zeros((no, 1)), np.zeros((no, no)), np.zeros((no, 1))
     for l, v, vdot in [(50.0, 0.0, 0.0), (120.0, 13.0, 0.75), (600.0, 13.0, 0.0), (1000.0, -2.0, -0.75)]:
         for nsub in (1, 2, 3):
-            build_model(l, v, vdot, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, A, Bu)
-            discretize(A, Bu, 2e-3, nsub, Phi, Gam, W1, W2, Sc)
-            Pr, Gr = discretize_reference(A, Bu, 2e-3, nsub)
-            np.testing.assert_allclose(Phi, Pr, rtol=0, atol=1e-13 * np.abs(Pr).max())
-            np.testing.assert_allclose(Gam, Gr, rtol=0, atol=1e-13 * np.abs(Gr).max())
+            model_matrices(l, v, vdot, gm, kf.A, kf.Bu)
+            transition(kf, 2e-3, nsub)
+            Pr, Gr = discretize_reference(kf.A, kf.Bu, 2e-3, nsub)
+            np.testing.assert_allclose(kf.Phi, Pr, rtol=0, atol=1e-13 * np.abs(Pr).max())
+            np.testing.assert_allclose(kf.Gam, Gr, rtol=0, atol=1e-13 * np.abs(Gr).max())
             # the random-walk rows stay exact identity rows (what the fast products rely on)
-            np.testing.assert_array_equal(Phi[-6:], np.eye(no)[-6:])
+            np.testing.assert_array_equal(kf.Phi[-6:], np.eye(no)[-6:])
+            # the positional forms (separate arrays) run the same code
+            positional.build_model(l, v, vdot, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, A2, Bu2)
+            positional.discretize(A2, Bu2, 2e-3, nsub, Phi2, Gam2, np.zeros((no, no)), np.zeros((no, no)),
+                                  observer_scratch(no))
+            np.testing.assert_array_equal(A2, kf.A)
+            np.testing.assert_array_equal(Phi2, kf.Phi)
+            np.testing.assert_array_equal(Gam2, kf.Gam)
 
 
 def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
@@ -75,18 +90,27 @@ def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
     P_ref = 0.5 * (P_ref + P_ref.T)
     nis_ref = y @ np.linalg.solve(S, y)
     Pm, xm = P.copy(), x.copy()
-    nis = kf_step(xm, Pm, z, u, Phi, Gam, Hm, Q, Rm, np.zeros((no, no)), np.zeros((no, no)), observer_scratch(no))
+    kf = KalmanArrays(xm, Pm, z, u, np.zeros((no, no)), np.zeros((no, 1)), Phi, Gam, Hm, Q, Rm, np.zeros((no, no)),
+                      np.zeros((no, no)), observer_scratch(no))
+    nis = kalman_step(kf)
     np.testing.assert_allclose(xm, x_ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(Pm, P_ref, rtol=1e-12, atol=1e-12)
     assert nis == pytest.approx(nis_ref, rel=1e-12)
     np.testing.assert_array_equal(Pm, Pm.T)
+    # the positional form (separate arrays) runs the same code
+    Pm2, xm2 = P.copy(), x.copy()
+    nis2 = positional.kf_step(xm2, Pm2, z, u, Phi, Gam, Hm, Q, Rm, np.zeros((no, no)), np.zeros((no, no)),
+                              observer_scratch(no))
+    np.testing.assert_array_equal(xm2, xm)
+    np.testing.assert_array_equal(Pm2, Pm)
+    assert nis2 == nis
 
 
 @pytest.mark.slow
 def test_fused_step_matches_the_reference_step_over_a_full_hoisting_cycle(setup, cycle):
     cfg, plant, strat = setup
     fast = StepWorkspace(plant, strat.law_params, cfg)
-    ref = ReferenceStep(plant, strat.law_params, cfg, exact=False, pipeline=control_step)
+    ref = ReferenceStep(plant, strat.law_params, cfg, exact=False, pipeline=control_period)
     rng = np.random.default_rng(11)
     n = cycle["t"].size
     # every 4th control period of the whole cycle (50 m -> bottom -> 50 m): the observer sees 8 ms
@@ -116,7 +140,7 @@ def test_kalman_observer_and_fused_step_carry_the_same_estimate(setup, cycle):
     cfg, plant, strat = setup
     s, o = cfg["sensors"], cfg["observer"]
     ws = StepWorkspace(plant, strat.law_params, cfg)
-    ko = KalmanObserver(plant, ws.h, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"], o["q_acc"],
+    ko = KalmanObserver(plant, ws.control_period_s, s["load_cell_noise_fs"] * s["load_cell_fs"], s["disp_noise"], o["q_acc"],
                         o["q_d"], o["q_db"], int(o["nsub"]), o["q_F"])
     rng = np.random.default_rng(5)
     for k in range(500):
@@ -191,7 +215,7 @@ def test_a_step_over_two_periods_after_a_skip_matches_the_reference_observer_at_
     period0, qk0 = fast.period.copy(), fast.Qk.copy()
     # the independent reference: filterpy at 250 Hz with twice the RK4 sub-steps (the same sub-step length)
     cfg2 = cfg.with_overrides({"service.control_rate_hz": 250.0, "observer.nsub": 2 * nsub})
-    ref = ReferenceStep(plant, strat.law_params, cfg2, exact=False, pipeline=control_step)
+    ref = ReferenceStep(plant, strat.law_params, cfg2, exact=False, pipeline=control_period)
     rng = np.random.default_rng(5)
     fast.set_interval(2)
     assert fast.period[0] == pytest.approx(2 * period0[0]) and fast.period[1] == period0[1]
@@ -209,3 +233,18 @@ def test_a_step_over_two_periods_after_a_skip_matches_the_reference_observer_at_
     np.testing.assert_array_equal(fast.period, period0)
     np.testing.assert_array_equal(fast.Qk, qk0)
     assert fast._nsub_k == nsub
+
+
+def test_the_study_strategies_carry_exactly_the_law_parameters_the_service_builds(setup):
+    cfg = setup[0]
+    for name in ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD"):
+        np.testing.assert_array_equal(make_strategy(name, cfg).params(), law_params(name, cfg).vector)
+    ft = law_params("BLF-MRD-FT", cfg)
+    assert (ft.formulation, ft.gain_set) == ("feedthrough", "none")
+    np.testing.assert_array_equal(ft.vector, make_strategy("BLF-MRD", cfg, formulation="feedthrough").params())
+
+
+@pytest.mark.parametrize("name", ["UC", "OPD"])
+def test_the_law_parameters_refuse_a_passive_strategy_naming_the_mrd_ones(setup, name):
+    with pytest.raises(ValueError, match=f"strategy '{name}'.*BLF-MRD-FT, BLF-MRD, SMC-MRD"):
+        law_params(name, setup[0])

@@ -15,13 +15,14 @@ import numpy as np
 from controller.law.allocation import allocate
 from controller.law.attainable import damper_bounds, differential_bounds
 from controller.law.blf import blf_law
+from controller.law.bundles import Dampers, GalerkinModel, Motion, Previous
 from controller.law.inverse import invert
 from controller.law.model import feedthrough_demand, output_terms
 from controller.law.projection import project
 from controller.law.smc import smc_law
 
 LAW_BLF = 0   # Eq. 58-64 on the relative-degree-two model (paper formulation)
-LAW_SMC = 1   # spec §7.2 on the same model (paper formulation)
+LAW_SMC = 1   # docs/method.md §7.2 on the same model (paper formulation)
 LAW_FT = 2    # feedthrough formulation: exact inversion of the relative-degree-zero output map
 
 # controller parameter vector
@@ -62,31 +63,33 @@ def controller_params(cfg, law: int, gains: dict) -> np.ndarray:
 
 
 @numba.njit(cache=True)
-def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2, l, v, vdot, Fc_prev, I1_prev,
-                 I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out):
+def control_period(X, T1, T2, dampers, motion, prev, gm, mrdp, cp, out):
     """One control period; writes the CTRL_CHANNELS row `out`. RT-safe.
 
-    X modal state estimate; T1, T2 measured tensions [N]; xm_i [m], xmd_i [m/s] damper strokes and
-    rates; V_i [mm/s] excitation-amplitude estimates; Fm_i [N] realised damper forces (full state: the
-    MRD model at the measured stroke, rate and coil current; output feedback: the observer's estimate);
-    l, v, vdot from the encoder; Fc_prev [N] previous realised common-mode force; I_i_prev [A] previous
-    commands."""
-    eta, eta_dot, fT, gT = output_terms(X, T1, T2, l, v, vdot, Fc_prev, pp, G, H, K0, R, phi1)
+    X modal state estimate; T1, T2 measured tensions [N]; `dampers` (a bundles.Dampers): strokes and
+    rates, excitation-amplitude estimates V_i [mm/s] and realised forces Fm_i [N] (full state: the MRD
+    model at the measured stroke, rate and coil current; output feedback: the observer's estimate);
+    `motion` (bundles.Motion) from the encoder; `prev` (bundles.Previous): the previous realised
+    common-mode force and current commands; gm the GalerkinModel, mrdp the MRD parameters, cp the
+    controller parameter vector (C_*)."""
+    xm1, xm2, xmd1, xmd2, V1, V2 = dampers.xm1, dampers.xm2, dampers.xmd1, dampers.xmd2, dampers.V1, dampers.V2
+    eta, eta_dot, fT, gT = output_terms(X, T1, T2, motion.l, motion.v, motion.vdot, prev.Fc, gm.pp, gm.G, gm.H, gm.K0,
+                                        gm.R, gm.phi1)
     x1 = eta - cp[C_ETAS]
     if cp[C_LAW] == LAW_BLF:
         Fd_nom, lflags = blf_law(x1, eta_dot, fT, gT, cp[C_KB], cp[C_C1], cp[C_C2], cp[C_KR], cp[C_EPS])
     elif cp[C_LAW] == LAW_SMC:
         Fd_nom, lflags = smc_law(x1, eta_dot, fT, gT, cp[C_LAMBDA], cp[C_KS1], cp[C_KS2], cp[C_EPSS])
     else:
-        Fd_nom, lflags = feedthrough_demand(T1, T2, Fm1, Fm2, Fc_prev, cp[C_ETAS], cp[C_KB])
+        Fd_nom, lflags = feedthrough_demand(T1, T2, dampers.Fm1, dampers.Fm2, prev.Fc, cp[C_ETAS], cp[C_KB])
     Imax = cp[C_IMAX]
     F1min, F1max, e1 = damper_bounds(xm1, xmd1, V1, Imax, cp[C_EPSP], mrdp)
     F2min, F2max, e2 = damper_bounds(xm2, xmd2, V2, Imax, cp[C_EPSP], mrdp)
     Dmin, Dmax = differential_bounds(F1min, F1max, F2min, F2max)
     Fd_a, e_Fa = project(Fd_nom, Dmin, Dmax)
     F1s, F2s = allocate(Fd_a, F1min, F1max, F2min, F2max, cp[C_WC], cp[C_WU])
-    I1c, s1 = invert(F1s, xm1, xmd1, V1, I1_prev, Imax, mrdp)
-    I2c, s2 = invert(F2s, xm2, xmd2, V2, I2_prev, Imax, mrdp)
+    I1c, s1 = invert(F1s, xm1, xmd1, V1, prev.I1, Imax, mrdp)
+    I2c, s2 = invert(F2s, xm2, xmd2, V2, prev.I2, Imax, mrdp)
     aflags = 0
     if e1 == 1:
         aflags |= ACT_EMPTY_1
@@ -118,3 +121,13 @@ def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2, l, v, vdot, 
     out[K_F1MAX] = F1max
     out[K_F2MIN] = F2min
     out[K_F2MAX] = F2max
+
+
+@numba.njit(cache=True)
+def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2, l, v, vdot, Fc_prev, I1_prev,
+                 I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out):
+    """`control_period` with every quantity a separate argument, for compiled callers that hold them
+    unbundled (controller/study/closed_loop.py); the same code. RT-safe."""
+    # the pipeline does not read the Galerkin vector P: R fills its place
+    control_period(X, T1, T2, Dampers(xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2), Motion(l, v, vdot),
+                   Previous(Fc_prev, I1_prev, I2_prev), GalerkinModel(pp, G, H, K0, R, R, phi1), mrdp, cp, out)
