@@ -1,4 +1,4 @@
-"""Allocation of the attainable differential force to the two MRDs (spec 4.4, Eq. 33), closed form.
+"""Allocation of the attainable differential force to the two MRDs (docs/method.md §4.4, Eq. 33), closed form.
 
     (F1*, F2*) = argmin  J = wc (F1 + F2)^2 + wu (F1^2 + F2^2)                        (Eq. 33)
                  s.t.    F1 - F2 = Fd_a*,   F_i in [F_i,min, F_i,max]

@@ -1,4 +1,4 @@
-"""State-dependent attainable force sets of the two MRDs (spec 4.3, Eq. 26-31).
+"""State-dependent attainable force sets of the two MRDs (docs/method.md §4.3, Eq. 26-31).
 
 For fixed damper state (x, xdot) and excitation amplitude V the SEHTFM force is exactly quadratic in
 the coil current (plant_sim.model.mrd.mrd_current_coeffs)::
@@ -12,7 +12,7 @@ Raw set over the admissible current (Eq. 26-27), a closed interval because f_MRD
 whose extremes are attained at I = 0, I = Imax, or at the vertex I_v = -A1 / (2 A2) when it lies
 inside (0, Imax). Semi-active dissipativity with the paper's force convention (Eq. 28)::
 
-    F * xdot >= -eps_P          (eps_P: power tolerance [W], spec value 1e-6 W)
+    F * xdot >= -eps_P          (eps_P: power tolerance [W], 1e-6 W in docs/method.md §4.3)
 
 i.e. F >= -eps_P / xdot for xdot > 0, F <= -eps_P / xdot for xdot < 0, no constraint for xdot == 0.
 Attainable set (Eq. 29): F_i(t) = [F_i,min, F_i,max] = F_raw intersected with that half-line.
@@ -120,7 +120,7 @@ def damper_bounds(x, xdot, V, Imax, eps_p, p):
     xdot   damper stroke velocity [m/s]
     V      excitation velocity amplitude [mm/s] (floored inside the model)
     Imax   current limit [A]
-    eps_p  dissipativity power tolerance eps_P [W] (spec: 1e-6)
+    eps_p  dissipativity power tolerance eps_P [W] (docs/method.md §4.3: 1e-6)
     p      MRD parameter vector (plant_sim.model.mrd.MRDParams.as_array())
     Returns (F_min [N], F_max [N], flag):
         flag 0: [F_min, F_max] = F_raw intersected with {F : F xdot >= -eps_P}, non-empty;

@@ -1,4 +1,4 @@
-"""BLF robust backstepping law (spec §5, Eq. 58-64).
+"""BLF robust backstepping law (docs/method.md §5, Eq. 58-64).
 
     z1 = x1 = eta_tilde,  alpha1 = -c1 z1,  z2 = x2 - alpha1
     Fd_nom = (1/gT) ( -fT + alpha1_dot - c2 z2 - z1/(kb^2 - z1^2) - kr tanh(z2/eps) ),  alpha1_dot = -c1 x2

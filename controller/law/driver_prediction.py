@@ -1,4 +1,4 @@
-"""Current-driver prediction and realised force errors (spec 4.5, Eq. 34-37).
+"""Current-driver prediction and realised force errors (docs/method.md §4.5, Eq. 34-37).
 
 Driver model (Eq. 34), evaluated exactly for a command held over one control period by
 plant_sim.model.driver.driver_step::

@@ -1,4 +1,4 @@
-"""Bounded inverse of the MRD model: force target -> current command (spec 4.2, Eq. 24-25).
+"""Bounded inverse of the MRD model: force target -> current command (docs/method.md §4.2, Eq. 24-25).
 
     J_i = { I in [0, Imax] : f_MRD(xm, xm_dot, I) = F* }                             (Eq. 24)
     I_c* = the element of J_i nearest the previous command I_prev;

@@ -1,7 +1,7 @@
-"""Control-oriented model (spec §5, Eq. 45-51): eta = h(chi), its rate, fT and gT from the Galerkin
+"""Control-oriented model (docs/method.md §5, Eq. 45-51): eta = h(chi), its rate, fT and gT from the Galerkin
 model at the current rope length.
 
-Decisions (spec §10.5-10.6, docs/control-model.md):
+Decisions (docs/method.md §10.5-10.6, docs/control-model.md):
 
 * Output and feedthrough. T_i = T_is + kp_i xm_i + Fm_i + db_i contains the damper force itself. The
   regulated output x1 = eta_tilde is computed from the *measured* tensions (feedthrough included: that is

@@ -1,4 +1,4 @@
-"""Projection of the nominal differential force onto the attainable interval (spec 4.4, Eq. 32).
+"""Projection of the nominal differential force onto the attainable interval (docs/method.md §4.4, Eq. 32).
 
     Fd_a* = clip(Fd_nom, Dmin, Dmax)                                                 (Eq. 32)
     e_Fa  = Fd_a* - Fd_nom                                   projection error [N]

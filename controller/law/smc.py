@@ -1,4 +1,4 @@
-"""SMC-MRD law (spec §7.2) on the same actuator chain: no barrier term.
+"""SMC-MRD law (docs/method.md §7.2) on the same actuator chain: no barrier term.
 
     s = eta_hat_dot + lambda_s eta_hat
     Fd_SMC = (1/gT) ( -fT - lambda_s eta_hat_dot - k_s1 s - k_s2 s / (|s| + eps_s) )

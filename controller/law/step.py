@@ -148,9 +148,9 @@ class StepWorkspace:
                 "phi1": b.phi1, "mrdp": plant.mrdp, "cp": law.vector,
                 "drv": np.array([a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"]]), "xo": np.zeros(no),
                 "Po": initial_covariance(N), "A": np.zeros((no, no)), "Bu": np.zeros((no, 1)),
-                "Phi": np.zeros((no, no)), "Gam": np.zeros((no, 1)), "Hm": Hm, "Qk": Qc * self.control_period_s, "Rm": Rm,
-                "W1": np.zeros((no, no)), "W2": np.zeros((no, no)), "Sc": observer_scratch(no), "u": np.ones(1),
-                "z": np.zeros(4), "out": np.zeros(N_STEP_OUT),
+                "Phi": np.zeros((no, no)), "Gam": np.zeros((no, 1)), "Hm": Hm, "Qk": Qc * self.control_period_s,
+                "Rm": Rm, "W1": np.zeros((no, no)), "W2": np.zeros((no, no)), "Sc": observer_scratch(no),
+                "u": np.ones(1), "z": np.zeros(4), "out": np.zeros(N_STEP_OUT),
                 "period": np.full(2, self.control_period_s)}   # [time since the previous step, control period]
         lay = np.zeros((len(_SEGMENTS), 3), dtype=np.int64)
         off = 0
