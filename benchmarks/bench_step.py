@@ -32,8 +32,10 @@ git revision REV instead of the references: controller/law/*.py of REV that its 
 extracted into a temporary package (`_baseline_law`, kept in BASELINE_DIR so numba's cache survives
 between runs) and both run in this process on the same plant, inputs and law parameters, interleaved
 step by step (which one goes first alternates every step). Prints {"new": {p50_us, p99_us, max_us},
-"baseline": {...}, "ratio_p99", "ratio_p50" (new / baseline, medians over the repeats), "identical"
-(every output row, estimate and covariance bit-equal over every timed step)}.
+"baseline": {...}, "ratio_p99", "ratio_p50" (new / baseline, medians over the repeats), "cpu" (the
+same from the thread's CPU time of each call, which leaves out preemption by other processes: the
+figure to compare on a loaded machine), "identical" (every output row, estimate and covariance
+bit-equal over every timed step)}.
 """
 from __future__ import annotations
 
@@ -119,13 +121,16 @@ def recorded_inputs(plant, strat, cfg, seed: int) -> np.ndarray:
 def time_window(steppers, U: np.ndarray, start: int, steps: int, warm: int, alternate: bool = False,
                 compare: bool = False):
     """Per-step times [us] of each stepper over U[start:start+steps], interleaved step by step (in the
-    given order, or with the order reversed every other step if `alternate`). `compare`: also whether
-    every stepper's output row, estimate `xo` and covariance `Po` are bit-equal to the first's after
-    every step (checked outside the timed calls)."""
+    given order, or with the order reversed every other step if `alternate`): wall-clock times, and the
+    thread's CPU times of the same calls (which leave out the time other processes held the core).
+    `compare`: also whether every stepper's output row, estimate `xo` and covariance `Po` are bit-equal
+    to the first's after every step (checked outside the timed calls)."""
     times = [np.empty(steps) for _ in steppers]
+    cpu = [np.empty(steps) for _ in steppers]
     rows = [tuple(float(v) for v in U[k]) for k in range(start - warm, start + steps)]
     order = list(range(len(steppers)))
     clock = time.perf_counter_ns
+    cpu_clock = time.thread_time_ns
     identical = True
     for row in rows[:warm]:
         for st in steppers:
@@ -135,16 +140,20 @@ def time_window(steppers, U: np.ndarray, start: int, steps: int, warm: int, alte
     try:
         for j, row in enumerate(rows[warm:]):
             for i in (order[::-1] if alternate and j % 2 else order):
+                c0 = cpu_clock()
                 t0 = clock()
                 steppers[i].step(*row)
-                times[i][j] = (clock() - t0) / 1e3
+                t1 = clock()
+                c1 = cpu_clock()
+                times[i][j] = (t1 - t0) / 1e3
+                cpu[i][j] = (c1 - c0) / 1e3
             if compare:
                 a = steppers[0]
                 identical &= all(np.array_equal(a.out, b.out) and np.array_equal(a.xo, b.xo)
                                  and np.array_equal(a.Po, b.Po) for b in steppers[1:])
     finally:
         gc.enable()
-    return times, identical
+    return times, cpu, identical
 
 
 def _pct(a, q) -> float:
@@ -160,7 +169,7 @@ def _run_repeats(args, plant, law, cfg, U, starts, warm):
         fast = StepWorkspace(plant, law, cfg)
         ref = ReferenceStep(plant, law, cfg, exact=False)
         refx = ReferenceStep(plant, law, cfg, exact=True)
-        (tf, tr, tx), _ = time_window([fast, ref, refx], U, start, args.steps, warm)
+        (tf, tr, tx), _, _ = time_window([fast, ref, refx], U, start, args.steps, warm)
         per.append({"start_step": start, "l_m": [float(U[start, 6]), float(U[start + args.steps - 1, 6])],
                     "p50_us": p(tf, 50), "p99_us": p(tf, 99), "max_us": float(tf.max()),
                     "reference_p50_us": p(tr, 50), "reference_p99_us": p(tr, 99),
@@ -171,21 +180,25 @@ def _run_repeats(args, plant, law, cfg, U, starts, warm):
     return per, worst
 
 
-def _run_baseline(args, plant, law, cfg, U, starts, warm) -> dict:
-    """New fast step against the baseline revision's, interleaved; medians over the repeats."""
-    old = load_baseline(args.baseline)
+def _run_baseline(args, old, plant, law, cfg, U, starts, warm) -> dict:
+    """New fast step against the baseline revision's step module `old`, interleaved; medians over the
+    repeats."""
     old_strategy = SimpleNamespace(params=lambda: law.vector)   # what the baseline StepWorkspace reads
     per = []
     identical = True
     for start in starts:
         new_ws = StepWorkspace(plant, law, cfg)
         old_ws = old.StepWorkspace(plant, old_strategy, cfg)
-        (tn, to), same = time_window([new_ws, old_ws], U, start, args.steps, warm, alternate=True, compare=True)
+        (tn, to), (cn, co), same = time_window([new_ws, old_ws], U, start, args.steps, warm, alternate=True,
+                                               compare=True)
         identical &= same
         per.append({"start_step": start, "new_p50_us": _pct(tn, 50), "new_p99_us": _pct(tn, 99),
                     "new_max_us": float(tn.max()), "baseline_p50_us": _pct(to, 50), "baseline_p99_us": _pct(to, 99),
                     "baseline_max_us": float(to.max()), "ratio_p99": _pct(tn, 99) / _pct(to, 99),
-                    "ratio_p50": _pct(tn, 50) / _pct(to, 50)})
+                    "ratio_p50": _pct(tn, 50) / _pct(to, 50),
+                    "new_cpu_p50_us": _pct(cn, 50), "new_cpu_p99_us": _pct(cn, 99),
+                    "baseline_cpu_p50_us": _pct(co, 50), "baseline_cpu_p99_us": _pct(co, 99),
+                    "ratio_cpu_p99": _pct(cn, 99) / _pct(co, 99), "ratio_cpu_p50": _pct(cn, 50) / _pct(co, 50)})
     med = {k: float(np.median([r[k] for r in per])) for k in per[0] if k != "start_step"}
     return {"baseline_rev": args.baseline,
             "new": {"p50_us": med["new_p50_us"], "p99_us": med["new_p99_us"],
@@ -193,7 +206,11 @@ def _run_baseline(args, plant, law, cfg, U, starts, warm) -> dict:
             "baseline": {"p50_us": med["baseline_p50_us"], "p99_us": med["baseline_p99_us"],
                          "max_us": max(r["baseline_max_us"] for r in per)},
             "ratio_p99": med["ratio_p99"], "ratio_p50": med["ratio_p50"],
-            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)] for k in ("ratio_p99", "ratio_p50")},
+            "cpu": {"new": {"p50_us": med["new_cpu_p50_us"], "p99_us": med["new_cpu_p99_us"]},
+                    "baseline": {"p50_us": med["baseline_cpu_p50_us"], "p99_us": med["baseline_cpu_p99_us"]},
+                    "ratio_p99": med["ratio_cpu_p99"], "ratio_p50": med["ratio_cpu_p50"]},
+            "spread": {k: [min(r[k] for r in per), max(r[k] for r in per)]
+                       for k in ("ratio_p99", "ratio_p50", "ratio_cpu_p99", "ratio_cpu_p50")},
             "identical": bool(identical), "per_repeat": per}
 
 
@@ -224,6 +241,12 @@ def main() -> int:
         ap.error(f"--steps {args.steps} exceeds the cycle ({n - warm} steps of {n})")
     last = n - args.steps
     starts = [warm + (last - warm) * r // max(args.repeats - 1, 1) for r in range(args.repeats)]
+    old = None
+    if args.baseline is not None:
+        # compiled (or loaded from numba's cache) before any real-time set-up
+        old = load_baseline(args.baseline)
+        old.StepWorkspace(plant, SimpleNamespace(params=lambda: law.vector), cfg).step(*U[warm])
+        StepWorkspace(plant, law, cfg).step(*U[warm])
     rt = None
     rt_report = []
     if args.rt_priority is not None or args.cpu is not None:
@@ -235,7 +258,7 @@ def main() -> int:
     load0 = os.getloadavg()
     try:
         if args.baseline is not None:
-            base = _run_baseline(args, plant, law, cfg, U, starts, warm)
+            base = _run_baseline(args, old, plant, law, cfg, U, starts, warm)
         else:
             per, worst = _run_repeats(args, plant, law, cfg, U, starts, warm)
     finally:

@@ -23,7 +23,6 @@ import numpy as np
 
 from plant_sim.model.galerkin import P_T1S
 
-from controller.law.blas_threads import single_thread_blas  # noqa: F401  (part of this module's interface)
 from controller.law.bundles import GalerkinModel, KalmanArrays, Motion
 from controller.law.kalman import (SCRATCH_COLS, kalman_step, observer_scratch,  # noqa: F401
                                    observer_update, transition)

@@ -67,10 +67,10 @@ class MRDStrategy(ActiveStrategy):
         from plant_sim.model.mrd import amplitude_update
         from plant_sim.model.profile import profile_state
 
-        from controller.law.pipeline import K_I1C, K_I2C, control_step
+        from controller.law.bundles import Dampers, Motion, Previous
+        from controller.law.pipeline import K_I1C, K_I2C, control_period
 
         p = self._plant
-        b = p.basis
         if self._calls > 0:
             dt = t - self._t_prev
             if self._every is None:
@@ -81,9 +81,10 @@ class MRDStrategy(ActiveStrategy):
             _, _, _, l, v, vdot = profile_state(t, p.prof)
             Fc = sample[gk.R_FM1] + sample[gk.R_FM2] if self._calls > 0 else 0.0
             c = self._ctrl
-            control_step(X, sample[gk.R_T1], sample[gk.R_T2], sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1],
-                         sample[gk.R_XMD2], self._V[0], self._V[1], sample[gk.R_FM1], sample[gk.R_FM2], l, v, vdot, Fc,
-                         c[K_I1C], c[K_I2C], p.pp, b.G, b.H, b.K0, b.R, b.phi1, p.mrdp, self._p, c)
+            dampers = Dampers(sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1], sample[gk.R_XMD2], self._V[0],
+                              self._V[1], sample[gk.R_FM1], sample[gk.R_FM2])
+            control_period(X, sample[gk.R_T1], sample[gk.R_T2], dampers, Motion(l, v, vdot),
+                           Previous(Fc, c[K_I1C], c[K_I2C]), self._gm, p.mrdp, self._p, c)
         self._calls += 1
         self._t_prev = t
         out[0] = self._ctrl[K_I1C]
