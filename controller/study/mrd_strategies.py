@@ -49,9 +49,12 @@ class MRDStrategy(ActiveStrategy):
     def reset(self, plant) -> None:
         """Prepare the per-step hook (the engine's Python path; `controller.study.closed_loop` is the compiled
         equivalent and the one the studies use). Not RT-safe."""
+        from controller.law.bundles import GalerkinModel
         from controller.law.pipeline import N_CTRL
 
+        b = plant.basis
         self._plant = plant
+        self._gm = GalerkinModel(plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1)
         self._ctrl = np.zeros(N_CTRL)
         self._V = np.full(2, plant.mrd.v_floor_mm_s)
         self._calls = 0
