@@ -47,6 +47,7 @@ def discretize(A, Bu, dt, nsub, Phi, Gam, W1, W2, Sc):
 @numba.njit(cache=True)
 def kf_step(x, P, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
     """`kalman.kalman_step` with the filter's arrays as separate arguments; returns NIS. RT-safe."""
+    # kalman_step does not read the continuous model (A, Bu): W1 and Gam fill those fields
     return kalman_step(KalmanArrays(x, P, z, u, W1, Gam, Phi, Gam, Hm, Q, Rm, W1, W2, Sc))
 
 
