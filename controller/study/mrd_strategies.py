@@ -1,6 +1,7 @@
-"""Strategies of one interface: UC and OPD (passive, plant_sim) and the MRD strategies SMC-MRD and
-BLF-MRD (this package). `make_strategy(name, cfg, gains)` builds any of them; `run(plant, strategy)`
-simulates with the right engine (compiled passive loop or compiled closed loop)."""
+"""Strategies of one interface: UC and OPD (passive, plant_sim) and the MRD strategies SMC-MRD,
+BLF-MRD and BLF-MRD-FT (their parameters: `controller.law.params`). `make_strategy(name, cfg, gains)`
+builds any of them; `run(plant, strategy)` simulates with the right engine (compiled passive loop or
+compiled closed loop)."""
 from __future__ import annotations
 
 import numpy as np
@@ -8,47 +9,30 @@ import numpy as np
 from plant_sim.model.galerkin import DAMPER_MRD
 from plant_sim.sim.strategies import ActiveStrategy, OptimisedPassive, Uncontrolled
 
-from controller.law.pipeline import LAW_BLF, LAW_FT, LAW_SMC, controller_params
+from controller.law.params import gains_from_config, law_params
 
-STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD")
-GAIN_SETS = ("paper",)
-#: "paper": the laws on the relative-degree-two model as published; "feedthrough": the BLF output
-#: assigned through the direct feedthrough of the damper forces (docs/control-model.md)
-FORMULATIONS = ("paper", "feedthrough")
-
-
-def gains_from_config(cfg, gain_set: str = "paper") -> dict:
-    """The paper's gains ([blf], [smc] of the configuration) or the documented tuned set."""
-    g = {**cfg["blf"], **cfg["smc"]}
-    if gain_set == "paper":
-        return g
-    raise ValueError(f"gain set {gain_set!r}: allowed {', '.join(GAIN_SETS)}")
+STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
 
 
 class MRDStrategy(ActiveStrategy):
     """An MRD strategy: law + projection + allocation + inverse + driver, run by the closed loop."""
 
     damper_kind = DAMPER_MRD
-    law = LAW_BLF
+    name = "BLF-MRD"
 
     def __init__(self, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
-                 formulation: str = "paper") -> None:
-        if formulation not in FORMULATIONS:
-            raise ValueError(f"formulation {formulation!r}: allowed {', '.join(FORMULATIONS)}")
+                 formulation: str | None = None) -> None:
+        lp = law_params(self.name, cfg, gain_set, formulation)
         self.cfg = cfg
-        self.gain_set = gain_set
-        self.formulation = formulation
+        self.law_params = lp
+        self.law = lp.law
+        self.gain_set = lp.gain_set
+        self.formulation = lp.formulation
         self.gains = gains_from_config(cfg, gain_set)
-        if formulation == "feedthrough":
-            if self.law != LAW_BLF:
-                raise ValueError(f"formulation 'feedthrough' is defined for BLF-MRD only (for {self.name} both "
-                                 f"laws reduce to the same inversion; see docs/control-model.md)")
-            self.law = LAW_FT
-            self.gain_set = "none"  # the feedthrough formulation uses no gains (docs/control-model.md)
         if control_rate_hz is not None and not (control_rate_hz > 0 and np.isfinite(control_rate_hz)):
             raise ValueError(f"control rate = {control_rate_hz!r} Hz: must be > 0")
         self.control_rate_hz = control_rate_hz
-        self._p = controller_params(cfg, self.law, self.gains)
+        self._p = lp.vector
 
     def params(self) -> np.ndarray:
         return self._p
@@ -65,9 +49,12 @@ class MRDStrategy(ActiveStrategy):
     def reset(self, plant) -> None:
         """Prepare the per-step hook (the engine's Python path; `controller.study.closed_loop` is the compiled
         equivalent and the one the studies use). Not RT-safe."""
+        from controller.law.bundles import GalerkinModel
         from controller.law.pipeline import N_CTRL
 
+        b = plant.basis
         self._plant = plant
+        self._gm = GalerkinModel(plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1)
         self._ctrl = np.zeros(N_CTRL)
         self._V = np.full(2, plant.mrd.v_floor_mm_s)
         self._calls = 0
@@ -83,10 +70,10 @@ class MRDStrategy(ActiveStrategy):
         from plant_sim.model.mrd import amplitude_update
         from plant_sim.model.profile import profile_state
 
-        from controller.law.pipeline import K_I1C, K_I2C, control_step
+        from controller.law.bundles import Dampers, Motion, Previous
+        from controller.law.pipeline import K_I1C, K_I2C, control_period
 
         p = self._plant
-        b = p.basis
         if self._calls > 0:
             dt = t - self._t_prev
             if self._every is None:
@@ -97,9 +84,10 @@ class MRDStrategy(ActiveStrategy):
             _, _, _, l, v, vdot = profile_state(t, p.prof)
             Fc = sample[gk.R_FM1] + sample[gk.R_FM2] if self._calls > 0 else 0.0
             c = self._ctrl
-            control_step(X, sample[gk.R_T1], sample[gk.R_T2], sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1],
-                         sample[gk.R_XMD2], self._V[0], self._V[1], sample[gk.R_FM1], sample[gk.R_FM2], l, v, vdot, Fc,
-                         c[K_I1C], c[K_I2C], p.pp, b.G, b.H, b.K0, b.R, b.phi1, p.mrdp, self._p, c)
+            dampers = Dampers(sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1], sample[gk.R_XMD2], self._V[0],
+                              self._V[1], sample[gk.R_FM1], sample[gk.R_FM2])
+            control_period(X, sample[gk.R_T1], sample[gk.R_T2], dampers, Motion(l, v, vdot),
+                           Previous(Fc, c[K_I1C], c[K_I2C]), self._gm, p.mrdp, self._p, c)
         self._calls += 1
         self._t_prev = t
         out[0] = self._ctrl[K_I1C]
@@ -108,16 +96,21 @@ class MRDStrategy(ActiveStrategy):
 
 class BLFMRD(MRDStrategy):
     name = "BLF-MRD"
-    law = LAW_BLF
 
 
 class SMCMRD(MRDStrategy):
     name = "SMC-MRD"
-    law = LAW_SMC
+
+
+class BLFMRDFT(BLFMRD):
+    """BLF-MRD in the feedthrough formulation (the study's BLF-MRD-FT)."""
+
+    name = "BLF-MRD-FT"
 
 
 def make_strategy(name: str, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
-                  formulation: str = "paper"):
+                  formulation: str | None = None):
+    """UC, OPD, or an MRD strategy (`formulation` None: the strategy's own). Not RT-safe."""
     if name == "UC":
         return Uncontrolled()
     if name == "OPD":
@@ -126,6 +119,8 @@ def make_strategy(name: str, cfg, gain_set: str = "paper", control_rate_hz: floa
         return BLFMRD(cfg, gain_set, control_rate_hz, formulation)
     if name == "SMC-MRD":
         return SMCMRD(cfg, gain_set, control_rate_hz, formulation)
+    if name == "BLF-MRD-FT":
+        return BLFMRDFT(cfg, gain_set, control_rate_hz, formulation)
     raise ValueError(f"strategy {name!r}: allowed {', '.join(STRATEGY_NAMES)}")
 
 
