@@ -360,7 +360,7 @@ _WORKLOAD = r"""
 import ctypes, json, os, socket, sys
 # the service's runtime dependencies (pyproject), not every project module: other modules are work in
 # progress and not part of the service path yet
-import numpy, scipy.linalg, numba, can, cantools, filterpy.kalman, rich, zenoh
+import numpy, scipy.linalg, numba, can, cantools, rich, zenoh
 numba.njit(lambda x: 2.0 * x)(1.0)                       # JIT
 from controller.law.smc import smc_law                       # a project kernel, cache=True: compiled and
 smc_law(0.01, 0.0, 1.0, 2.0, 1.0, 1.0, 1.0, 0.01)        # written to NUMBA_CACHE_DIR

@@ -214,7 +214,7 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
                  "command": "hoistctl reproduce" + (" --quick" if quick else "")
                             + ("" if disturbance_set == "paper-fit" else f" --disturbance {disturbance_set}"),
                  "strategies": {"BLF-MRD": "paper formulation, paper gains (Eq. 58-64)",
-                                "SMC-MRD": "paper formulation, paper gains (spec §7.2)",
+                                "SMC-MRD": "paper formulation, paper gains (docs/method.md §7.2)",
                                 "BLF-MRD-FT": "ours: feedthrough formulation (docs/control-model.md)",
                                 "OPD": f"cp = {opd['cp_used']:g} N*s/m from the search" if not quick else "cp from config",
                                 "UC": "springs only"}},
