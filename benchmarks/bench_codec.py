@@ -52,14 +52,19 @@ NOMINAL = {
 
 
 def load_baseline(rev: str, tmp: Path):
-    """The io_adapters/can modules of ``rev`` as the package ``_baseline_can``."""
+    """The io_adapters/can package of ``rev`` as the package ``_baseline_can``: every module of it, with
+    its absolute ``io_adapters.can`` imports pointed at the copy (else the copy would run this tree's
+    modules). Modules outside io_adapters/can are this tree's."""
     pkg = tmp / "_baseline_can"
     pkg.mkdir()
-    (pkg / "__init__.py").write_text("")
-    for m in MODULES:
-        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:io_adapters/can/{m}.py"],
+    names = subprocess.run(["git", "-C", str(ROOT), "ls-tree", "--name-only", f"{rev}:io_adapters/can/"],
+                           check=True, capture_output=True, text=True).stdout.split()
+    for name in names:
+        if not name.endswith(".py"):
+            continue
+        src = subprocess.run(["git", "-C", str(ROOT), "show", f"{rev}:io_adapters/can/{name}"],
                              check=True, capture_output=True, text=True).stdout
-        (pkg / f"{m}.py").write_text(src)
+        (pkg / name).write_text(src.replace("io_adapters.can", "_baseline_can"))
     sys.path.insert(0, str(tmp))
     return SimpleNamespace(**{m: importlib.import_module(f"_baseline_can.{m}") for m in MODULES})
 

@@ -46,7 +46,7 @@ class Trivial(LoopComponents):
     def read(self) -> None:
         self.x += 1.0
 
-    def update(self) -> None:
+    def update(self, t_ns: int, periods: int) -> None:
         self.cmd = 0.5 * self.x
 
     def enforce_limits(self) -> None:

@@ -37,7 +37,8 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock  # noqa: E402
-from controller.service.hoist import HoistService, Measurement, ServiceIO  # noqa: E402
+from controller.service.hoist import HoistService  # noqa: E402
+from controller.service.ports import Measurement, ServiceIO  # noqa: E402
 from controller.service.telemetry_tap import TelemetryTap  # noqa: E402
 from io_adapters.telemetry import TelemetryPublisher, zenoh_config  # noqa: E402
 from controller.config import load_config  # noqa: E402
@@ -88,7 +89,7 @@ class Bench(LoopComponents):
         self.i = 0
 
     def read(self): ...  # noqa: E704  (shadowed by the instance attributes)
-    def update(self): ...  # noqa: E704
+    def update(self, t_ns, periods): ...  # noqa: E704
     def enforce_limits(self): ...  # noqa: E704
     def write(self): ...  # noqa: E704
     def failsafe(self): ...  # noqa: E704

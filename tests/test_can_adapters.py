@@ -9,7 +9,9 @@ import pytest
 
 from io_adapters.can import (IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, CanBus, Code, DriverAdapter, FaultInjector,
                              FrameCodec, PlantDriverRx, PlantSensorTx, PlcAdapter, SensorAdapter, SignalTable, open_bus)
-from io_adapters.can.adapters import IN_BUS
+from io_adapters.can.adapters import IN_BUS, DRV_OVERTEMP
+from io_adapters.can.codec import REJECT_REASONS
+from io_adapters.can.status import REJECT_CLASSES, STATUS, InputStatus
 
 
 def chan(tag):
@@ -134,7 +136,7 @@ def test_sensor_adapter_drains_everything_into_the_table_and_fills_the_measureme
     assert sens.fill(m, 0.0081) == IN_STALE   # nothing more arrived
 
 
-def test_fill_reports_rejections_device_faults_and_bus_problems(pair):
+def test_fill_reports_rejections_device_faults_and_bus_problems_as_a_typed_status(pair):
     cb, pb = pair
     sens, = up(SensorAdapter(cb, FrameCodec()))
     tx, = up(PlantSensorTx(pb, FrameCodec()))
@@ -142,18 +144,35 @@ def test_fill_reports_rejections_device_faults_and_bus_problems(pair):
     tx.write(0.0)
     sens.read(0.0)
     m = SimpleNamespace()
-    assert sens.fill(m, 0.0) == 0
+    assert sens.fill(m, 0.0) == InputStatus(0)
     pb.send(can.Message(arbitration_id=0x100, data=bytes(3), is_extended_id=False))   # wrong DLC
     assert sens.read(0.001).code == Code.DEGRADED
-    assert sens.fill(m, 0.001) == IN_REJECTED
-    assert sens.fill(m, 0.001) == 0           # reported once
+    st = sens.fill(m, 0.001)
+    assert st is InputStatus.INVALID and st & IN_REJECTED and sens.new_rejects == [0, 0, 0, 1]
+    assert sens.fill(m, 0.001) == 0 and sens.new_rejects == [0, 0, 0, 0]   # reported once
     tx.set("LC2_Tension", Status=4)           # sensor fault bit
     tx.write(0.002)
     sens.read(0.002)
-    assert sens.fill(m, 0.002) == IN_DEVICE_FAULT
+    assert sens.fill(m, 0.002) is InputStatus.SENSOR_STATUS
+    tx.set("LC2_Tension", Status=0)
+    tx.set("MRD1_Status", FaultBits=DRV_OVERTEMP)
+    for k in range(2, 6):                     # the driver status goes out every 5th write
+        tx.write(0.002 * k)
+    sens.read(0.010)
+    assert sens.fill(m, 0.010) is InputStatus.DRIVER_FAULT
     pb.send(can.Message(arbitration_id=0x040, is_error_frame=True, data=bytes(8)))
-    assert sens.read(0.003).code == Code.ERROR   # bus off
-    assert sens.fill(m, 0.003) & IN_BUS
+    assert sens.read(0.011).code == Code.ERROR   # bus off
+    assert sens.fill(m, 0.011) & InputStatus.BUS
+
+
+def test_reject_classes_partition_the_codec_reject_reasons():
+    reasons = [r for _, rs in REJECT_CLASSES for r in rs]
+    assert sorted(reasons) == sorted(REJECT_REASONS) and len(set(reasons)) == len(reasons)
+
+
+def test_the_status_table_holds_every_input_status_at_its_own_index():
+    assert len(STATUS) == 1 << len(InputStatus)
+    assert all(int(s) == i and isinstance(s, InputStatus) for i, s in enumerate(STATUS))
 
 
 def test_drain_is_bounded_per_read(pair):

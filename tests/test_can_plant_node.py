@@ -6,7 +6,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from io_adapters.can import (IN_DEVICE_FAULT, IN_STALE, DriverAdapter, FrameCodec, PlcAdapter, SensorAdapter,
+from io_adapters.can import (IN_DEVICE_FAULT, IN_STALE, DriverAdapter, InputStatus, FrameCodec, PlcAdapter, SensorAdapter,
                              open_bus)
 from io_adapters.can.adapters import DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC_UNDERLOAD
 from plant_sim.model import galerkin as gk
@@ -89,7 +89,7 @@ def test_one_second_closed_loop_at_500_hz_with_constant_setpoints(hil, plant):
     assert node.codec.decoded == 500 * 2 + 100 + 10           # setpoints, interlock, heartbeat
     # healthy inputs once the drivers have reported a status with a fresh setpoint (t >= 10 ms)
     assert np.all(rec[6:, 8] == 0)
-    assert rec[0, 8] == IN_DEVICE_FAULT                       # t = 0: the drivers had no setpoint yet
+    assert rec[0, 8] == InputStatus.DRIVER_FAULT               # t = 0: the drivers had no setpoint yet
     # currents applied through the driver model (ramp 10 A/s, then tau = 40 ms)
     ref = [0.0, 0.0]
     a = plant.cfg["actuator"]

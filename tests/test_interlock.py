@@ -9,7 +9,7 @@ from controller.safety.interlock import (FAULT, OK, R_DRIVER_TRACKING, R_ETA_LIM
                                   R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
                                   R_OBSERVER_NIS, R_OVERRUN_BURST, R_SLACK_ROPE, R_STARTUP, R_TIGHT_ROPE, REASONS,
                                   TRIP, WARN, Interlock, reason_code)
-from controller.service.hoist import Measurement
+from controller.service.ports import Measurement
 from controller.config import load_config
 
 ROOT = Path(__file__).resolve().parent.parent

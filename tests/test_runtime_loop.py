@@ -40,6 +40,7 @@ class Recorder(LoopComponents):
         self.events: list = []
         self.cycle = -1
         self.samples: list[dict] = []
+        self.updates: list[tuple[int, int]] = []   # (t_ns, periods) of every update
 
     def _phase(self, phase: str) -> None:
         if phase == "read":
@@ -57,7 +58,8 @@ class Recorder(LoopComponents):
     def read(self):
         self._phase("read")
 
-    def update(self):
+    def update(self, t_ns, periods):
+        self.updates.append((t_ns, periods))
         self._phase("update")
 
     def enforce_limits(self):
@@ -159,6 +161,18 @@ def test_long_cycle_counts_an_overrun_and_skips_whole_periods_onto_the_grid():
     assert comp.samples[6]["overruns"] == 1 and comp.samples[6]["skipped_periods"] == 3
     assert comp.samples[6]["wake_latency_ns"] == 0
     assert loop.stats_snapshot()["overruns"] == 1
+
+
+def test_update_gets_the_deadline_and_the_periods_since_the_previous_update_including_skipped_ones():
+    clock = SimulatedClock(0)
+    loop, comp, _ = make_loop(Recorder(clock, work={(5, "update"): 3_500 * US}), clock)
+    loop.run(max_cycles=8)
+    # cycle 5 overran to 8.5 ms: the next update, at the 9 ms grid point, spans 9 - 5 = 4 periods
+    assert comp.updates == [(0, 1), (1 * MS, 1), (2 * MS, 1), (3 * MS, 1), (4 * MS, 1), (5 * MS, 1), (9 * MS, 4),
+                            (10 * MS, 1)]
+    loop.activate()
+    loop.run(max_cycles=2)
+    assert [p for _, p in comp.updates[-2:]] == [1, 1]   # a new run knows no earlier update: one period
 
 
 def test_cycle_ending_exactly_on_a_deadline_runs_at_that_deadline():
@@ -468,7 +482,7 @@ def test_interval_configured_without_a_callable_is_an_error():
 def test_hot_path_does_not_accumulate_memory():
     class Nop(LoopComponents):
         def read(self): pass
-        def update(self): pass
+        def update(self, t_ns, periods): pass
         def enforce_limits(self): pass
         def write(self): pass
         def failsafe(self): pass

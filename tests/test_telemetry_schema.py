@@ -123,7 +123,7 @@ def test_event_log_records_become_publisher_events_with_clashing_keys_renamed():
 def test_the_tap_never_overwrites_a_queued_record_and_counts_drops():
     """Ring of capacity + 2 records, advanced only on acceptance: records still queued keep their values."""
     from controller.runtime.loop import CycleSample
-    from controller.service.hoist import Measurement
+    from controller.service.ports import Measurement
 
     class Svc:
         class interlock:  # noqa: N801
@@ -155,7 +155,7 @@ def test_the_tap_never_overwrites_a_queued_record_and_counts_drops():
 
 def test_an_attached_event_log_feeds_the_events_channel_instead_of_the_taps_own_transitions():
     from controller.runtime.loop import CycleSample
-    from controller.service.hoist import Measurement
+    from controller.service.ports import Measurement
 
     class Log:
         def __init__(self):

@@ -51,8 +51,8 @@ class DemoComponents(LoopComponents):
             self.rec[self.k] = self.node.sample
         self.service.read()
 
-    def update(self) -> None:
-        self.service.update()
+    def update(self, t_ns: int, periods: int) -> None:
+        self.service.update(t_ns, periods)
 
     def enforce_limits(self) -> None:
         self.service.enforce_limits()

@@ -71,8 +71,8 @@ class Rig(DemoComponents):
             fn(self)
         super().read()
 
-    def update(self) -> None:
-        super().update()
+    def update(self, t_ns: int, periods: int) -> None:
+        super().update(t_ns, periods)
         il = self.service.interlock
         self.trace.append((self.k, il.state, il.reason))
 

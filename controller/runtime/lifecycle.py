@@ -8,32 +8,27 @@ States and transitions::
     UNCONFIGURED | INACTIVE | ACTIVE --fault--> FAULT     (taken by the runtime on an error)
     FAULT --recover--> UNCONFIGURED
 
-Anything else raises ``LifecycleError`` naming the current state, the requested transition and the
-transitions allowed from that state.
+Any other transition raises ``LifecycleError`` naming the current state, the requested transition and
+the transitions allowed from that state. ``State`` is ``io_adapters.states.ServiceState``: the
+lifecycle state is what the PLC heartbeat carries (CTRL_Heartbeat.ServiceState).
 
 ``StopSignals`` installs SIGTERM/SIGINT handlers that call a ``request_stop`` callable (main thread
 only) and puts the previous handlers back on ``restore()`` / context exit.
 """
 from __future__ import annotations
 
-import enum
 import signal
 import threading
 from collections.abc import Callable, Iterable
 
+from io_adapters.states import ServiceState
+
 __all__ = ["State", "LifecycleError", "Lifecycle", "TRANSITIONS", "StopSignals", "install_stop_signals"]
 
 
-class State(enum.Enum):
-    UNCONFIGURED = "UNCONFIGURED"
-    INACTIVE = "INACTIVE"
-    ACTIVE = "ACTIVE"
-    FINALIZED = "FINALIZED"
-    FAULT = "FAULT"
-
-    def __str__(self) -> str:
-        return self.value
-
+#: the lifecycle states are the service states the PLC heartbeat carries (CTRL_Heartbeat.ServiceState):
+#: one enum for both; it prints as its name
+State = ServiceState
 
 _U, _I, _A, _F, _X = State.UNCONFIGURED, State.INACTIVE, State.ACTIVE, State.FINALIZED, State.FAULT
 

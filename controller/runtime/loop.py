@@ -1,7 +1,9 @@
 """The fixed-rate control loop (after ros2_control's controller-manager loop).
 
-Each cycle calls, on one ``LoopComponents`` object, ``read() -> update() -> enforce_limits() ->
-write()`` and then sleeps to the next ABSOLUTE deadline ``t0 + k * period`` of the loop's clock.
+Each cycle calls, on one ``LoopComponents`` object (controller/runtime/components.py), ``read() ->
+update(t_ns, periods) -> enforce_limits() -> write()`` and then sleeps to the next ABSOLUTE deadline
+``t0 + k * period`` of the loop's clock. ``update`` gets the cycle's deadline and the number of periods
+since the previous update (the loop's own count: components do not time the loop again).
 
 Timing semantics (see docs/runtime.md):
 
@@ -32,168 +34,25 @@ cycle's deadline has reached their due time (first on cycle 0, then every interv
 therefore delays them -- which is what makes an external watchdog (systemd WatchdogSec) meaningful.
 
 Hot path: no logging, locals bound once, reused sample object, preallocated statistics.
+
+Settings: controller/runtime/loop_config.py; periodic hooks: controller/runtime/hooks.py. Callers import
+LoopComponents, LoopConfig, FaultPolicy, CycleSample and PHASES from here too (re-exported).
 """
 from __future__ import annotations
 
-import abc
-import enum
 import logging
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from controller.runtime.clock import Clock, MonotonicClock
+from controller.runtime.components import PHASES, CycleSample, LoopComponents
+from controller.runtime.hooks import PeriodicHook
 from controller.runtime.lifecycle import Lifecycle, LifecycleError, State
+from controller.runtime.loop_config import FaultPolicy, LoopConfig
 from controller.runtime.timing import LatencyHistogram, PhaseStat
 
 __all__ = ["LoopComponents", "ControlLoop", "LoopConfig", "FaultPolicy", "CycleSample", "PHASES"]
 
 log = logging.getLogger(__name__)
-
-PHASES = ("read", "update", "limits", "write")
-
-
-class LoopComponents(abc.ABC):
-    """What the loop drives. The four phases and ``failsafe`` are required.
-
-    ``failsafe()`` must command the fail-safe coil currents (and be idempotent: the runtime calls it on
-    a fault, every cycle while holding fail-safe, and on every stop). ``publish(sample)`` is optional:
-    it receives the loop's reused ``CycleSample`` (copy what you keep). The ``on_*`` lifecycle callbacks
-    are optional; returning False refuses the transition, raising sends the loop to FAULT.
-    """
-
-    @abc.abstractmethod
-    def read(self) -> None:
-        """Acquire inputs (load cells, coil currents)."""
-
-    @abc.abstractmethod
-    def update(self) -> None:
-        """Run the control law."""
-
-    @abc.abstractmethod
-    def enforce_limits(self) -> None:
-        """Clamp / check the command against the actuator and safety limits."""
-
-    @abc.abstractmethod
-    def write(self) -> None:
-        """Send the command."""
-
-    @abc.abstractmethod
-    def failsafe(self) -> None:
-        """Command the fail-safe currents."""
-
-    def publish(self, sample: "CycleSample") -> None:  # optional
-        """Telemetry of one cycle; default: none (the loop then does not call it)."""
-
-    def on_configure(self) -> bool | None:
-        return None
-
-    def on_activate(self) -> bool | None:
-        return None
-
-    def on_deactivate(self) -> bool | None:
-        return None
-
-    def on_cleanup(self) -> bool | None:
-        return None
-
-    def on_shutdown(self) -> bool | None:
-        return None
-
-    def on_error(self) -> bool | None:
-        """Called once when the loop enters FAULT (after failsafe())."""
-        return None
-
-
-class FaultPolicy(enum.Enum):
-    STOP = "stop"
-    HOLD_FAILSAFE = "hold_failsafe"
-
-
-@dataclass
-class LoopConfig:
-    """Loop settings. Give ``period_ns`` or ``rate_hz`` (default 1 kHz)."""
-
-    rate_hz: float | None = None
-    period_ns: int | None = None
-    fault_policy: FaultPolicy | str = FaultPolicy.STOP
-    watchdog_interval_ns: int | None = None
-    status_interval_ns: int | None = None
-    kick_watchdog_in_fault: bool = True   # the loop is alive and commanding fail-safe; STATUS says FAULT
-    publish_every: int = 1                # call publish() every n-th cycle
-    histogram_min_ns: int = 100
-    histogram_max_ns: int = 10_000_000_000
-    histogram_buckets_per_decade: int = 50
-
-    def __post_init__(self) -> None:
-        if self.period_ns is None:
-            rate = 1000.0 if self.rate_hz is None else float(self.rate_hz)
-            if rate <= 0:
-                raise ValueError("rate_hz must be > 0")
-            self.period_ns = int(round(1e9 / rate))
-        self.period_ns = int(self.period_ns)
-        if self.period_ns <= 0:
-            raise ValueError("period_ns must be > 0")
-        self.rate_hz = 1e9 / self.period_ns
-        self.fault_policy = FaultPolicy(self.fault_policy)
-        if self.publish_every < 1:
-            raise ValueError("publish_every must be >= 1")
-        for name in ("watchdog_interval_ns", "status_interval_ns"):
-            v = getattr(self, name)
-            if v is not None and v <= 0:
-                raise ValueError(f"{name} must be > 0")
-
-
-class CycleSample:
-    """Timing of the cycle just run; one object, overwritten every cycle (ns unless noted)."""
-
-    __slots__ = ("cycle", "grid_index", "deadline_ns", "wake_ns", "wake_latency_ns", "read_ns", "update_ns",
-                 "limits_ns", "write_ns", "step_ns", "overruns", "skipped_periods", "faulted")
-
-    def __init__(self) -> None:
-        self.cycle = 0            # cycles run so far in this run(), 0-based index of this one
-        self.grid_index = 0       # k of the deadline t0 + k * period
-        self.deadline_ns = 0
-        self.wake_ns = 0
-        self.wake_latency_ns = 0
-        self.read_ns = 0
-        self.update_ns = 0
-        self.limits_ns = 0
-        self.write_ns = 0
-        self.step_ns = 0
-        self.overruns = 0
-        self.skipped_periods = 0
-        self.faulted = False
-
-    def as_dict(self) -> dict:
-        return {k: getattr(self, k) for k in self.__slots__}
-
-
-class _PeriodicHook:
-    __slots__ = ("name", "fn", "interval_ns", "due_ns", "calls", "failures", "errors", "last_ns", "last_gap_ns",
-                 "max_gap_ns", "formatter")
-
-    def __init__(self, name: str, fn: Callable | None, interval_ns: int, formatter: Callable | None = None) -> None:
-        if interval_ns is None or interval_ns <= 0:
-            raise ValueError(f"{name} interval must be > 0 ns")
-        self.name = name
-        self.fn = fn
-        self.interval_ns = int(interval_ns)
-        self.formatter = formatter
-        self.reset()
-
-    def reset(self) -> None:
-        self.due_ns = None
-        self.calls = 0
-        self.failures = 0     # returned False
-        self.errors = 0       # raised
-        self.last_ns = None
-        self.last_gap_ns = None
-        self.max_gap_ns = 0
-
-    def snapshot(self) -> dict:
-        return {"interval_ms": self.interval_ns / 1e6, "calls": self.calls, "failures": self.failures,
-                "errors": self.errors, "last_gap_ms": None if self.last_gap_ns is None else self.last_gap_ns / 1e6,
-                "max_gap_ms": self.max_gap_ns / 1e6}
 
 
 class ControlLoop:
@@ -226,12 +85,12 @@ class ControlLoop:
         self.lifecycle = Lifecycle()
         self.sample = CycleSample()
         self._stop_hooks: list[Callable[[], object]] = []
-        self._watchdog: _PeriodicHook | None = None
-        self._status: _PeriodicHook | None = None
+        self._watchdog: PeriodicHook | None = None
+        self._status: PeriodicHook | None = None
         if config.watchdog_interval_ns is not None:   # callable given later by set_watchdog()
-            self._watchdog = _PeriodicHook("watchdog", None, config.watchdog_interval_ns)
+            self._watchdog = PeriodicHook("watchdog", None, config.watchdog_interval_ns)
         if config.status_interval_ns is not None:     # callable given later by set_status()
-            self._status = _PeriodicHook("status", None, config.status_interval_ns)
+            self._status = PeriodicHook("status", None, config.status_interval_ns)
         pub = getattr(components, "publish", None)
         base_pub = LoopComponents.publish
         if pub is not None and getattr(type(components), "publish", None) is base_pub:
@@ -276,14 +135,14 @@ class ControlLoop:
         """Call ``fn()`` from the loop every ``interval_ns`` (e.g. sd_notify WATCHDOG=1 at half
         WATCHDOG_USEC). A False return or an exception is counted, never raised."""
         interval_ns = interval_ns if interval_ns is not None else self.config.watchdog_interval_ns
-        self._watchdog = _PeriodicHook("watchdog", fn, interval_ns)
+        self._watchdog = PeriodicHook("watchdog", fn, interval_ns)
 
     def set_status(self, fn: Callable[[str], object], interval_ns: int | None = None,
                    formatter: Callable[[dict], str] | None = None) -> None:
         """Call ``fn(text)`` from the loop every ``interval_ns`` (e.g. sd_notify STATUS=...); ``text`` is
         ``formatter(stats_snapshot())`` (default: ``status_text``)."""
         interval_ns = interval_ns if interval_ns is not None else self.config.status_interval_ns
-        self._status = _PeriodicHook("status", fn, interval_ns, formatter)
+        self._status = PeriodicHook("status", fn, interval_ns, formatter)
 
     def add_stop_hook(self, fn: Callable[[], object]) -> None:
         """Called (in order, errors counted) at the end of every run, after failsafe() and deactivate."""
@@ -377,7 +236,7 @@ class ControlLoop:
         self._enter_fault(f"{name}: {exc!r}")
 
     # -- periodic hooks --------------------------------------------------------------------------------
-    def _run_hook(self, hook: _PeriodicHook, deadline: int) -> None:
+    def _run_hook(self, hook: PeriodicHook, deadline: int) -> None:
         """Call a due hook (the caller checked ``deadline >= hook.due_ns``) and schedule the next call."""
         now = self.clock.now_ns()
         if hook.last_ns is not None:
@@ -466,6 +325,7 @@ class ControlLoop:
         if st is not None:
             st.due_ns = t0
         k = 0
+        k_update = -1   # grid index of the previous update of this run: the first one spans one period
         deadline = t0
         wake = t0
         cycle = 0
@@ -482,7 +342,9 @@ class ControlLoop:
                     read()
                     t1 = now()
                     phase = 1
-                    update()
+                    periods = k - k_update
+                    k_update = k
+                    update(deadline, periods)
                     t2 = now()
                     phase = 2
                     limits()

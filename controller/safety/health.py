@@ -1,7 +1,9 @@
-"""Input health of the service beyond what the transport reports (docs/interlocks.md).
+"""Input health of the service (docs/interlocks.md): the transport's verdict as an interlock reason, and
+the checks beyond it.
 
 The transport (controller/service/can_io.py) reports staleness, E2E errors, rejected frames, device status
-bits and bus state in ``Measurement.fault``. ``HealthMonitor.check`` adds the checks on the values
+bits and bus state as an ``InputStatus`` in ``Measurement.inputs``; ``input_reason`` is the one mapping of
+that status to an interlock reason. ``HealthMonitor`` adds the checks on the values
 themselves and on the service (``check_inputs``: configuration-integrity flag, non-finite values, sensor
 ranges, stuck signals, driver current-tracking error, bursts of loop overruns) and on the estimator
 (``check_model``: the observer's normalised innovation squared). Each returns one reason code
@@ -10,7 +12,8 @@ ranges, stuck signals, driver current-tracking error, bursts of loop overruns) a
 ``WindowCounter`` counts events over the last n control periods (E2E errors, overruns).
 ``ConfigIntegrity`` recomputes the hash of the running configuration and of the interlock thresholds
 (not RT-safe: run it from a thread or between cycles; it only sets a flag the loop reads).
-RT-safe: ``check_inputs``, ``set_prediction``, ``check_model`` and ``WindowCounter.add`` allocate nothing (beyond Python floats) and never log.
+RT-safe: ``input_reason``, ``check_inputs``, ``set_prediction``, ``check_model`` and ``WindowCounter.add``
+allocate nothing (beyond Python floats) and never log.
 """
 from __future__ import annotations
 
@@ -19,12 +22,46 @@ import json
 import math
 import threading
 
-from controller.safety.interlock import (R_CONFIG_INTEGRITY, R_DRIVER_TRACKING, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STUCK, R_NONE,
-                        R_OBSERVER_NIS, R_OVERRUN_BURST)
+from io_adapters.can.status import STATUS, InputStatus
+from io_adapters.states import HoistingPhase, Reason
 
-#: hoisting phases in which the signals must move (HOIST_Encoder.Phase 1..3)
-MOVING_PHASES = (1, 2, 3)
+from controller.safety.interlock import (R_BUS_ERROR, R_CONFIG_INTEGRITY, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
+                                         R_E2E_CRC, R_INPUT_INVALID, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STALE,
+                                         R_INPUT_STUCK, R_NONE, R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS)
+
+#: hoisting phases in which the signals must move
+MOVING_PHASES = (HoistingPhase.ACCELERATION, HoistingPhase.CONSTANT, HoistingPhase.DECELERATION)
 _STUCK_ATTRS = ("T1", "T2", "xm1", "xm2")
+
+#: transport finding -> interlock reason, most specific cause first: a bus problem explains rejected and
+#: stale frames, a device that reports its own fault explains odd values, and a lasting loss (stale)
+#: is named only when nothing more specific was seen
+INPUT_REASONS = (
+    (InputStatus.BUS, R_BUS_ERROR),
+    (InputStatus.DRIVER_FAULT, R_DRIVER_FAULT),
+    (InputStatus.SENSOR_STATUS, R_SENSOR_STATUS),
+    (InputStatus.E2E_CRC, R_E2E_CRC),
+    (InputStatus.E2E_COUNTER, R_E2E_COUNTER),
+    (InputStatus.RANGE, R_INPUT_RANGE),
+    (InputStatus.INVALID, R_INPUT_INVALID),
+    (InputStatus.STALE, R_INPUT_STALE),
+)
+
+
+def _first_reason(status: int) -> Reason:
+    for flag, reason in INPUT_REASONS:
+        if status & flag:
+            return reason
+    return R_NONE
+
+
+_REASON_OF_STATUS = tuple(_first_reason(s) for s in STATUS)
+
+
+def input_reason(status: InputStatus) -> Reason:
+    """The interlock reason of a transport's ``InputStatus`` (R_NONE when healthy): the first cause of
+    INPUT_REASONS present. RT-safe (a tuple index)."""
+    return _REASON_OF_STATUS[status]
 
 
 class WindowCounter:
@@ -84,7 +121,7 @@ class HealthMonitor:
         self._ip_prev[0] = self._ip_prev[1] = math.nan
         self.nis_f = 0.0
 
-    def check_inputs(self, m, overruns_total: int) -> int:
+    def check_inputs(self, m, overruns_total: int) -> Reason:
         """Verdict on the values of this period (the transport already found them fresh and intact):
         configuration integrity, NaN, sensor ranges, stuck signals while hoisting, driver current tracking
         against the prediction stored by ``set_prediction`` last period, bursts of loop overruns
@@ -130,7 +167,7 @@ class HealthMonitor:
         if ip1 != ip1:
             self._track[0] = self._track[1] = 0
 
-    def check_model(self, nis: float, implausible: bool = False) -> int:
+    def check_model(self, nis: float, implausible: bool = False) -> Reason:
         """Estimator verdict after a control step: the NIS low-pass filtered with nis_tau_s above nis_max.
         While the total load is implausible the interlock's plausibility check owns the case (the
         innovation is its consequence) and the NIS verdict is held back. RT-safe."""

@@ -22,61 +22,65 @@ active control during the TRIP are no longer trusted); nothing de-escalates by i
 (instantaneous, without the persistence timers). A new instance starts latched in FAULT/STARTUP, so a
 restart never resumes a latched condition: the first reset after one healthy evaluation arms it.
 
-Reason codes are stable integers (they travel on the PLC frame CTRL_Interlock.Reason, config/hoist.dbc
-VAL_ table); REASONS is the documented table (docs/interlocks.md is checked against it by a test).
+States and reasons are the wire enums ``InterlockState`` and ``Reason`` (io_adapters/states.py: they
+travel on the PLC frame CTRL_Interlock, config/hoist.dbc VAL_ tables); the module-level names OK ..
+FAULT and R_* are their members. REASONS is the documented table (docs/interlocks.md is checked against
+it by a test).
 RT-safe: ``evaluate``, ``reset`` and ``latch_fault`` allocate nothing and do not log.
 """
 from __future__ import annotations
 
 import math
 
-OK, WARN, TRIP, FAULT = 0, 1, 2, 3
-STATE_NAMES = ("OK", "WARN", "TRIP", "FAULT")
+from io_adapters.states import InterlockState, Reason
+
+OK, WARN, TRIP, FAULT = InterlockState
+STATE_NAMES = tuple(st.name for st in InterlockState)
 
 #: (code, name, state it leads to, meaning) -- the order is the code
 REASONS = (
-    (0, "none", "OK", "no condition"),
-    (1, "margin_low", "WARN", "eta margin below interlock.warn_margin for warn_min_s"),
-    (2, "eta_limit", "TRIP", "|eta| >= safety.eta_max above the empty-conveyance gate"),
-    (3, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles) or never received"),
-    (4, "input_invalid", "FAULT", "frames rejected (DLC, enum, decode) at interlock.e2e_error_limit per window"),
-    (5, "internal", "FAULT", "non-finite control output or an exception in a loop phase (runtime fail-safe)"),
-    (6, "startup", "FAULT", "start-up / restart: latched until the first acknowledged healthy evaluation"),
-    (7, "eta_predicted", "TRIP", "|eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s"),
-    (8, "slack_rope", "TRIP", "T1 or T2 below interlock.slack_rope above the gate"),
-    (9, "tight_rope", "TRIP", "T1 or T2 above interlock.tight_rope"),
-    (10, "load_implausible", "FAULT", "T1 + T2 differs from the expected suspended weight by more than plausibility_tol"),
-    (11, "input_stuck", "FAULT", "a tension or displacement repeated exactly for stuck_cycles periods while hoisting"),
-    (12, "input_range", "FAULT", "a value outside its sensor range (tension > load_cell_fs, current outside [-tol, Imax + tol]) or DBC range rejects"),
-    (13, "input_nan", "FAULT", "a non-finite measurement reached the service"),
-    (14, "e2e_crc", "FAULT", "E2E CRC errors: e2e_error_limit within e2e_window_s"),
-    (15, "e2e_counter", "FAULT", "E2E alive-counter errors (repeated, skipped, invalid): e2e_error_limit within e2e_window_s"),
-    (16, "sensor_status", "FAULT", "a load-cell or displacement-sensor status bit (overload, underload, sensor fault, not calibrated)"),
-    (17, "driver_fault", "FAULT", "a current-driver fault bit (setpoint timeout/E2E, overcurrent, open coil, overtemperature, undervoltage, internal)"),
-    (18, "driver_tracking", "FAULT", "|I measured - I predicted| > current_tol for tracking_min_s"),
-    (19, "bus_error", "FAULT", "CAN controller error-passive or bus-off, or receive errors"),
-    (20, "overrun_burst", "FAULT", "overrun_limit loop overruns within overrun_window_s"),
-    (21, "observer_nis", "FAULT", "filtered observer NIS above nis_max (observer diverged or a sensor is biased)"),
-    (22, "config_integrity", "FAULT", "the running configuration no longer hashes to its start-up hash"),
-    (23, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
+    (Reason.NONE, "none", "OK", "no condition"),
+    (Reason.MARGIN_LOW, "margin_low", "WARN", "eta margin below interlock.warn_margin for warn_min_s"),
+    (Reason.ETA_LIMIT, "eta_limit", "TRIP", "|eta| >= safety.eta_max above the empty-conveyance gate"),
+    (Reason.INPUT_STALE, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles) or never received"),
+    (Reason.INPUT_INVALID, "input_invalid", "FAULT", "frames rejected (DLC, enum, decode) at interlock.e2e_error_limit per window"),
+    (Reason.INTERNAL, "internal", "FAULT", "non-finite control output or an exception in a loop phase (runtime fail-safe)"),
+    (Reason.STARTUP, "startup", "FAULT", "start-up / restart: latched until the first acknowledged healthy evaluation"),
+    (Reason.ETA_PREDICTED, "eta_predicted", "TRIP", "|eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s"),
+    (Reason.SLACK_ROPE, "slack_rope", "TRIP", "T1 or T2 below interlock.slack_rope above the gate"),
+    (Reason.TIGHT_ROPE, "tight_rope", "TRIP", "T1 or T2 above interlock.tight_rope"),
+    (Reason.LOAD_IMPLAUSIBLE, "load_implausible", "FAULT", "T1 + T2 differs from the expected suspended weight by more than plausibility_tol"),
+    (Reason.INPUT_STUCK, "input_stuck", "FAULT", "a tension or displacement repeated exactly for stuck_cycles periods while hoisting"),
+    (Reason.INPUT_RANGE, "input_range", "FAULT", "a value outside its sensor range (tension > load_cell_fs, current outside [-tol, Imax + tol]) or DBC range rejects"),
+    (Reason.INPUT_NAN, "input_nan", "FAULT", "a non-finite measurement reached the service"),
+    (Reason.E2E_CRC, "e2e_crc", "FAULT", "E2E CRC errors: e2e_error_limit within e2e_window_s"),
+    (Reason.E2E_COUNTER, "e2e_counter", "FAULT", "E2E alive-counter errors (repeated, skipped, invalid): e2e_error_limit within e2e_window_s"),
+    (Reason.SENSOR_STATUS, "sensor_status", "FAULT", "a load-cell or displacement-sensor status bit (overload, underload, sensor fault, not calibrated)"),
+    (Reason.DRIVER_FAULT, "driver_fault", "FAULT", "a current-driver fault bit (setpoint timeout/E2E, overcurrent, open coil, overtemperature, undervoltage, internal)"),
+    (Reason.DRIVER_TRACKING, "driver_tracking", "FAULT", "|I measured - I predicted| > current_tol for tracking_min_s"),
+    (Reason.BUS_ERROR, "bus_error", "FAULT", "CAN controller error-passive or bus-off, or receive errors"),
+    (Reason.OVERRUN_BURST, "overrun_burst", "FAULT", "overrun_limit loop overruns within overrun_window_s"),
+    (Reason.OBSERVER_NIS, "observer_nis", "FAULT", "filtered observer NIS above nis_max (observer diverged or a sensor is biased)"),
+    (Reason.CONFIG_INTEGRITY, "config_integrity", "FAULT", "the running configuration no longer hashes to its start-up hash"),
+    (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
 )
 REASON_NAMES = tuple(r[1] for r in REASONS)
-REASON_STATE = tuple(STATE_NAMES.index(r[2]) for r in REASONS)
+REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN) = range(len(REASONS))
+ R_SHUTDOWN) = Reason
 
 NAN = math.nan
 
 
-def reason_code(name_or_code) -> int:
-    """Reason code from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
+def reason_code(name_or_code) -> Reason:
+    """Reason from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
     s = str(name_or_code).strip()
     if s.isdigit() and int(s) < len(REASONS):
-        return int(s)
+        return Reason(int(s))
     if s.lower() in REASON_NAMES:
-        return REASON_NAMES.index(s.lower())
+        return Reason(REASON_NAMES.index(s.lower()))
     raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(REASON_NAMES)} or 0..{len(REASONS) - 1})")
 
 
@@ -134,8 +138,8 @@ class Interlock:
                 self.predict_horizon_s, self.predict_min_s, self.slack_rope, self.tight_rope, self.plausibility_tol,
                 self.plausibility_min_s)
 
-    def evaluate(self, t: float, eta: float, total_load: float, input_fault: int = R_NONE, eta_dot: float = 0.0,
-                 T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: int = R_NONE) -> int:
+    def evaluate(self, t: float, eta: float, total_load: float, input_fault: Reason = R_NONE, eta_dot: float = 0.0,
+                 T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE) -> InterlockState:
         """Advance the state machine. t [s] (monotonic), eta [1], total_load = T1 + T2 [N], input_fault: a
         FAULT reason of the inputs (transport or value checks, R_NONE if healthy), eta_dot [1/s], T1, T2 [N]
         (NaN: the per-rope limits are skipped), w_expected [N] expected T1 + T2 (<= 0: no plausibility
@@ -201,7 +205,7 @@ class Interlock:
             self.transitions += 1
         return self.state
 
-    def latch_fault(self, reason: int) -> None:
+    def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
         first reason; the cause counts as active until the next evaluation. RT-safe."""
         self._cause_active = True

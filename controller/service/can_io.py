@@ -1,32 +1,33 @@
 """The service's CAN transport: SensorAdapter (load cells, displacements, encoder, driver status),
 DriverAdapter (current setpoints) and PlcAdapter (interlock/status + heartbeat) on one bus.
 
-``read`` classifies the input health of the period into one reason code (controller/safety/interlock.py),
-most specific cause first: bus error-passive/bus-off/receive errors (R_BUS_ERROR), driver fault bits
-(R_DRIVER_FAULT), sensor status bits (R_SENSOR_STATUS), E2E CRC errors and alive-counter errors at
-``e2e_error_limit`` within ``e2e_window_s`` (R_E2E_CRC, R_E2E_COUNTER), DBC range rejects and other
-rejected frames at the same limit (R_INPUT_RANGE, R_INPUT_INVALID), stale or never-received signals
-(R_INPUT_STALE). A single corrupted frame is discarded (its signals keep their previous value and age)
-and tolerated; staleness catches a lasting loss.
+``read`` fills the Measurement and reports the input health of the period in ``Measurement.inputs``, the
+``InputStatus`` the sensor adapter decoded (io_adapters/can/status.py), with one policy applied here:
+rejected frames count only at ``e2e_error_limit`` within ``e2e_window_s`` per class (E2E CRC, alive
+counter, DBC range, other), so a single corrupted frame is discarded (its signals keep their previous
+value and age) and tolerated; staleness catches a lasting loss. The service turns the status into an
+interlock reason (controller/safety/health.py ``input_reason``).
 
 ``write_status`` also sets the heartbeat permit: CTRL_Heartbeat is sent only while the interlock is OK or
-WARN (de-energise-to-trip: a missing heartbeat is a trip at the PLC; docs/interlocks.md).
+WARN and the service ACTIVE (de-energise-to-trip: a missing heartbeat is a trip at the PLC;
+docs/interlocks.md).
 RT-safe phases (non-blocking drain and send; faults are counted, never raised).
 """
 from __future__ import annotations
 
-from io_adapters.can import (IN_BUS, IN_STALE, CanBus, DriverAdapter, FrameCodec, PlcAdapter, SensorAdapter,
-                             open_bus)
+from io_adapters.can import REJECT_CLASSES, CanBus, DriverAdapter, FrameCodec, InputStatus, PlcAdapter, SensorAdapter, open_bus
+from io_adapters.can.status import STATUS
+from io_adapters.states import InterlockState, Reason, ServiceState
 
-from controller.safety.health import WindowCounter
-from controller.safety.interlock import (R_BUS_ERROR, R_DRIVER_FAULT, R_E2E_COUNTER, R_E2E_CRC, R_INPUT_INVALID, R_INPUT_RANGE,
-                        R_INPUT_STALE, R_NONE, R_SENSOR_STATUS, TRIP)
-from controller.service.hoist import Measurement, ServiceIO
+from controller.safety.health import WindowCounter, input_reason
+from controller.service.ports import Measurement, ServiceIO
 
-_COUNTER_REASONS = ("counter_invalid", "counter_repeated", "counter_skipped")
-_RANGE_REASONS = ("out_of_range", "non_finite")
-_OTHER_REASONS = ("wrong_dlc", "decode_error", "invalid_enum", "unknown_id", "remote_frame", "fd_frame", "extended_id")
-SERVICE_ACTIVE = 2
+_STALE = int(InputStatus.STALE)
+_DEVICE = int(InputStatus.SENSOR_STATUS | InputStatus.DRIVER_FAULT)
+_BUS = int(InputStatus.BUS)
+_TRIP = InterlockState.TRIP
+_ACTIVE = ServiceState.ACTIVE
+SERVICE_ACTIVE = ServiceState.ACTIVE
 
 
 class CanServiceIO(ServiceIO):
@@ -44,20 +45,13 @@ class CanServiceIO(ServiceIO):
             a.activate()
         n = max(1, int(round(e2e_window_s * control_rate_hz)))
         self.e2e_limit = int(e2e_error_limit)
-        self._crc = WindowCounter(n)
-        self._ctr = WindowCounter(n)
-        self._rng = WindowCounter(n)
-        self._oth = WindowCounter(n)
-        self._rej = self.codec.rejects
-        self._seen = [0, 0, 0, 0]
-        t = self.sensor.table
-        self._sens_status = tuple(t.index(k) for k in ("LC1_Tension.Status", "LC2_Tension.Status",
-                                                       "SUSP1_Displacement.Status", "SUSP2_Displacement.Status"))
-        self._drv_status = (t.index("MRD1_Status.FaultBits"), t.index("MRD2_Status.FaultBits"))
-        self._val = t.value
+        # one window per rejected-frame class, in the order of REJECT_CLASSES (SensorAdapter.new_rejects)
+        self._windows = tuple((int(flag), WindowCounter(n)) for flag, _ in REJECT_CLASSES)
+        self._reject_mask = 0
+        for flag, _ in REJECT_CLASSES:
+            self._reject_mask |= int(flag)
         self.now = 0.0
-        self.input_flags = 0
-        self.reason = R_NONE
+        self.status = InputStatus(0)
         self.faults_seen = {"stale": 0, "rejected": 0, "device": 0, "bus": 0}
 
     @classmethod
@@ -68,73 +62,44 @@ class CanServiceIO(ServiceIO):
         return cls(bus, cfg["service"]["control_rate_hz"], cfg["actuator"]["Imax"], il["e2e_error_limit"],
                    il["e2e_window_s"])
 
-    def _delta(self, i: int, names) -> int:
-        rej = self._rej
-        tot = 0
-        for n in names:
-            tot += rej[n]
-        d = tot - self._seen[i]
-        self._seen[i] = tot
-        return d
+    @property
+    def reason(self) -> Reason:
+        """The interlock reason of the latest input status."""
+        return input_reason(self.status)
 
     def read(self, now_s: float, m: Measurement) -> None:
         self.now = now_s
-        self.sensor.read(now_s)
-        f = self.sensor.fill(m, now_s)
-        self.input_flags = f
+        sensor = self.sensor
+        sensor.read(now_s)
+        f = int(sensor.fill(m, now_s)) & ~self._reject_mask
         lim = self.e2e_limit
-        crc = self._crc.add(self._delta(0, ("crc",))) >= lim
-        ctr = self._ctr.add(self._delta(1, _COUNTER_REASONS)) >= lim
-        rng = self._rng.add(self._delta(2, _RANGE_REASONS)) >= lim
-        oth = self._oth.add(self._delta(3, _OTHER_REASONS)) >= lim
-        val = self._val
-        drv = sens = False
-        for i in self._drv_status:
-            v = val[i]
-            if v == v and int(v) & 0xFF:
-                drv = True
-        for i in self._sens_status:
-            v = val[i]
-            if v == v and int(v) & 0xF:
-                sens = True
-        if f & IN_BUS:
-            r = R_BUS_ERROR
-            self.faults_seen["bus"] += 1
-        elif drv:
-            r = R_DRIVER_FAULT
-        elif sens:
-            r = R_SENSOR_STATUS
-        elif crc:
-            r = R_E2E_CRC
-        elif ctr:
-            r = R_E2E_COUNTER
-        elif rng:
-            r = R_INPUT_RANGE
-        elif oth:
-            r = R_INPUT_INVALID
-        elif f & IN_STALE:
-            r = R_INPUT_STALE
-        else:
-            r = R_NONE
-        if f & IN_STALE:
-            self.faults_seen["stale"] += 1
-        if drv or sens:
-            self.faults_seen["device"] += 1
-        if crc or ctr or rng or oth:
-            self.faults_seen["rejected"] += 1
-        self.reason = r
-        m.fault = r
+        counts = sensor.new_rejects
+        for i, (flag, window) in enumerate(self._windows):
+            if window.add(counts[i]) >= lim:
+                f |= flag
+        seen = self.faults_seen
+        if f & _BUS:
+            seen["bus"] += 1
+        if f & _STALE:
+            seen["stale"] += 1
+        if f & _DEVICE:
+            seen["device"] += 1
+        if f & self._reject_mask:
+            seen["rejected"] += 1
+        st = STATUS[f]
+        self.status = st
+        m.inputs = st
 
     def write_setpoints(self, I1: float, I2: float, enable: bool) -> None:
         self.driver.command(I1, I2, enable)
         self.driver.write(self.now)
 
-    def write_status(self, state: int, reason: int, eta: float, margin: float, overruns: int = 0,
-                     service_state: int = SERVICE_ACTIVE) -> None:
+    def write_status(self, state: InterlockState, reason: Reason, eta: float, margin: float, overruns: int = 0,
+                     service_state: ServiceState = ServiceState.ACTIVE) -> None:
         plc = self.plc
         plc.set_status(state, reason, eta, margin)
         plc.set_service(service_state, overruns)
-        plc.permit = state < TRIP and service_state == SERVICE_ACTIVE
+        plc.permit = state < _TRIP and service_state == _ACTIVE
         plc.write(self.now)
 
     def stats(self) -> dict:

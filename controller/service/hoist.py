@@ -12,63 +12,29 @@ Not RT-safe to construct; the four phases are RT-safe (no allocation, no logging
 """
 from __future__ import annotations
 
-import abc
 import math
-from dataclasses import dataclass
 
 import numpy as np
+
+from io_adapters.states import ServiceState
 
 from controller.config import Config
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
-from controller.safety.health import HealthMonitor
+from controller.safety.health import HealthMonitor, input_reason
 from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.study.reproduce import build_strategy
 from controller.runtime import LoopComponents
+from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
+                                      Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 
-PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = range(5)
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
 MAX_SPAN_PERIODS = 10
-
-
-@dataclass
-class Measurement:
-    """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (hoisted
-    distance) and speed sdot [m/s], hoisting phase, receive time [s] and an input-fault reason."""
-
-    T1: float = 0.0
-    T2: float = 0.0
-    xm1: float = 0.0
-    xm2: float = 0.0
-    I1: float = 0.0
-    I2: float = 0.0
-    s: float = 0.0
-    sdot: float = 0.0
-    phase: int = PHASE_IDLE
-    fault: int = R_NONE
-
-
-class ServiceIO(abc.ABC):
-    """Transport of the service: one reader, one writer. Implementations never raise from these
-    methods on bad input; they report it in Measurement.fault (a reason code of controller/safety/interlock.py)."""
-
-    @abc.abstractmethod
-    def read(self, now_s: float, m: Measurement) -> None: ...
-
-    @abc.abstractmethod
-    def write_setpoints(self, I1: float, I2: float, enable: bool) -> None: ...
-
-    @abc.abstractmethod
-    def write_status(self, state: int, reason: int, eta: float, margin: float, overruns: int = 0,
-                     service_state: int = 2) -> None:
-        """Interlock state/reason, eta, margin, loop overruns and the service lifecycle state (2 ACTIVE,
-        1 INACTIVE after a stop). The transport withdraws the PLC heartbeat unless state is OK/WARN and
-        the service is ACTIVE."""
 
 
 class _NoLoopSample:
@@ -115,14 +81,13 @@ class HoistService(LoopComponents):
         self._stepped_last = True   # the workspace is fresh (warm_up / on_activate reset it)
         self._phase_last = PHASE_IDLE
         self._pred_valid = False    # the driver-current prediction follows the drivers (see update)
-        self._t_update = math.nan   # clock time of the previous update (skipped periods, see update)
         self.skips = 0              # updates that followed skipped periods (the estimator spanned them)
         self.auto_reset = True  # demo/HIL: arm after start-up once inputs are healthy (a real hoist: operator)
         self.rearm_any_fault = False  # HIL benches (hoistctl run --hil-auto-reset): re-arm any cleared FAULT
         self.loop_sample = _NoLoopSample()  # the loop's CycleSample (attach_loop): overrun count
         self._ack_requested = False
         self._stop_requested = False
-        self._service_state = 2
+        self._service_state = ServiceState.ACTIVE
         self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
         self.warm_up()
 
@@ -150,7 +115,7 @@ class HoistService(LoopComponents):
     def on_activate(self):
         self.ws.reset()
         self.health.reset()
-        self._service_state = 2
+        self._service_state = ServiceState.ACTIVE
         ev = self.events
         if ev is not None:
             il = self.interlock
@@ -158,20 +123,25 @@ class HoistService(LoopComponents):
         return True
 
     def on_deactivate(self):
-        self._service_state = 1
+        self._service_state = ServiceState.INACTIVE
         return True
 
     # -- the loop phases -----------------------------------------------------------------------
     def read(self) -> None:
         self.io.read(self.clock_s(), self.m)
 
-    def update(self) -> None:
+    def update(self, t_ns: int, periods: int) -> None:
+        """One control period: input health, the control step (observer + law) on trusted inputs, the
+        interlock (docs/interlocks.md), the command. ``periods`` (the loop's
+        count since the previous update) sets the interval the estimator is propagated over; the event
+        and interlock times are the service clock's (``clock_s``, which the plant and the event log share),
+        so ``t_ns`` (the loop's deadline) is not used. RT-safe."""
         m = self.m
         t = self.clock_s()
         D = m.T1 + m.T2
         out = self.out
         il = self.interlock
-        fault = m.fault
+        fault = input_reason(m.inputs)
         # expected T1 + T2 = ms (g + conveyance acceleration) from the PLC's hoisting phase (hoisting up)
         acc = self.a_h if m.phase == PHASE_ACCEL else (-self.a_h if m.phase == PHASE_DECEL else 0.0)
         self.w_expected = self.ms * (self.g + acc)
@@ -185,9 +155,7 @@ class HoistService(LoopComponents):
             self.eta_f += (eta - self.eta_f) * self.eta_alpha
         self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
-        # periods since the previous update: more than one when the loop skipped periods after an overrun
-        k = int(round((t - self._t_update) / self.period)) if t == t and self._t_update == self._t_update else 1
-        self._t_update = t
+        k = periods   # more than one when the loop skipped periods after an overrun
         if k > 1:
             self.skips += 1
             # the stored prediction was for one period; the drivers have held the command for k: the
@@ -224,8 +192,8 @@ class HoistService(LoopComponents):
             v = -m.sdot
             # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
             vdot = -acc
-            # after skipped periods the estimate is propagated over the real interval, not one period
-            # (a correctness fix: in the demo a 1-2 period skip had not visibly raised the NIS)
+            # after skipped periods the estimate is propagated over the real interval k periods long (k times
+            # the RK4 sub-steps, process noise over k periods; StepWorkspace.set_interval), not one period
             span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
             if span:
                 self.ws.set_interval(k)
@@ -315,14 +283,14 @@ class HoistService(LoopComponents):
         t = self.clock_s()
         if self._stop_requested:
             il.latch_fault(R_SHUTDOWN)
-            if self._service_state != 1:
-                self._service_state = 1
+            if self._service_state != ServiceState.INACTIVE:
+                self._service_state = ServiceState.INACTIVE
                 ev = self.events
                 if ev is not None:
                     ev.emit(EV_STOP, t, il.state, il.reason, self.eta_f, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
                             self.I_fail, self.out[S_NIS])
         else:
-            self._service_state = 3
+            self._service_state = ServiceState.FAULT
         self._note_transition(t)
         eta = self.eta_f if math.isfinite(self.eta_f) else 0.0
         margin = self.margin if math.isfinite(self.margin) else 0.0

@@ -1,4 +1,4 @@
-"""Bridge from the control loop to the Zenoh telemetry publisher (issue 6).
+"""Bridge from the control loop to the Zenoh telemetry publisher.
 
 ``TelemetryTap.publish(sample)`` is the loop's ``publish`` hook: it fills one preallocated state record
 (a list in ``STATE_FIELDS`` order) from the service's current values and the loop's ``CycleSample`` and
@@ -301,8 +301,8 @@ class _Published(LoopComponents):
     def read(self) -> None:
         self.inner.read()
 
-    def update(self) -> None:
-        self.inner.update()
+    def update(self, t_ns: int, periods: int) -> None:
+        self.inner.update(t_ns, periods)
 
     def enforce_limits(self) -> None:
         self.inner.enforce_limits()

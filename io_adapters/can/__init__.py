@@ -4,25 +4,30 @@
 * ``codec``    cantools-based FrameCodec over config/hoist.dbc (never raises; counted rejections)
 * ``bus``      interface registry, open_bus(), CanBus (non-blocking send/poll, filters, error frames)
 * ``table``    SignalTable: latest value + receive time per signal, staleness
-* ``adapters`` SensorAdapter, DriverAdapter, PlcAdapter (controller) and PlantSensorTx, PlantDriverRx (plant)
+* ``adapters`` SensorAdapter, DriverAdapter, PlcAdapter (controller_adapters) and PlantSensorTx,
+  PlantDriverRx (plant_adapters) over the base classes of adapter_base
+* ``status``   InputStatus, the input health SensorAdapter.fill reports, and the device status bits
 * ``faults``   FaultInjector, the plant-side transmitter's fault-injection hook
 * ``busload``  bus-load budget from the DBC cycle times
 
-Imports nothing from controller/ or plant_sim/.
+Imports nothing from controller/ or plant_sim/; the state enums both sides share are io_adapters/states.py.
 """
-from io_adapters.can.adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES, SENSOR_FRAMES, SERVICE_STATES,
-                       SETPOINT_FRAMES, CanAdapter, Code, DriverAdapter, PlantDriverRx, PlantSensorTx, PlcAdapter,
-                       Result, RxAdapter, SensorAdapter)
+from io_adapters.can.adapters import (IN_BUS, IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, MEASUREMENT, PLC_FRAMES,
+                                      SENSOR_FRAMES, SERVICE_STATES, SETPOINT_FRAMES, CanAdapter, Code, DriverAdapter,
+                                      PlantDriverRx, PlantSensorTx, PlcAdapter, Result, RxAdapter, SensorAdapter,
+                                      TxAdapter)
 from io_adapters.can.bus import INTERFACES, CanBus, InterfaceSpec, decode_error_frame, open_bus, register_interface
 from io_adapters.can.busload import budget, format_table, frame_bits
 from io_adapters.can.codec import DEFAULT_DBC_PATH, FrameCodec, FrameSpec, SignalSpec, frame_specs, load_dbc
 from io_adapters.can.e2e import CounterCheck, crc8_sae_j1850, e2e_crc
 from io_adapters.can.faults import FaultInjector
+from io_adapters.can.status import REJECT_CLASSES, DriverFault, InputStatus, LoadCellStatus, SuspensionStatus
 from io_adapters.can.table import SignalTable
 
 __all__ = ["IN_BUS", "IN_DEVICE_FAULT", "IN_REJECTED", "IN_STALE", "MEASUREMENT", "PLC_FRAMES", "SENSOR_FRAMES", "SERVICE_STATES",
            "SETPOINT_FRAMES", "CanAdapter", "Code", "DriverAdapter", "PlantDriverRx", "PlantSensorTx", "PlcAdapter",
-           "Result", "RxAdapter", "SensorAdapter", "INTERFACES", "CanBus", "InterfaceSpec", "decode_error_frame",
+           "Result", "RxAdapter", "SensorAdapter", "TxAdapter", "InputStatus", "REJECT_CLASSES", "LoadCellStatus",
+           "SuspensionStatus", "DriverFault", "INTERFACES", "CanBus", "InterfaceSpec", "decode_error_frame",
            "open_bus", "register_interface", "budget", "format_table", "frame_bits", "DEFAULT_DBC_PATH",
            "FrameCodec", "FrameSpec", "SignalSpec", "frame_specs", "load_dbc", "CounterCheck", "crc8_sae_j1850",
            "e2e_crc", "FaultInjector", "SignalTable"]

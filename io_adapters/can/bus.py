@@ -26,6 +26,8 @@ from typing import Iterable, Mapping
 
 import can
 
+from io_adapters.states import BusState
+
 __all__ = ["InterfaceSpec", "INTERFACES", "register_interface", "open_bus", "CanBus", "decode_error_frame",
            "ERR_CLASSES", "ERR_CRTL_BITS"]
 
@@ -56,7 +58,7 @@ ERR_CRTL_BITS = ((CAN_ERR_CRTL_RX_OVERFLOW, "rx_overflow"), (CAN_ERR_CRTL_TX_OVE
                  (CAN_ERR_CRTL_RX_WARNING, "rx_warning"), (CAN_ERR_CRTL_TX_WARNING, "tx_warning"),
                  (CAN_ERR_CRTL_RX_PASSIVE, "rx_passive"), (CAN_ERR_CRTL_TX_PASSIVE, "tx_passive"),
                  (CAN_ERR_CRTL_ACTIVE, "back_to_active"))
-BUS_STATES = ("error_active", "error_warning", "error_passive", "bus_off")
+BUS_STATES = tuple(s.value for s in BusState)
 
 
 @dataclass(frozen=True)
@@ -121,23 +123,23 @@ def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: I
 def decode_error_frame(msg) -> dict:
     """Decode a SocketCAN error frame (linux/can/error.h): {"classes": [...], "controller": [...],
     "protocol_type": int, "protocol_location": int, "transceiver": int, "tx_errors": int|None,
-    "rx_errors": int|None, "state": str|None}. Never raises (missing bytes read as 0)."""
+    "rx_errors": int|None, "state": BusState|None} (a BusState is a str). Never raises (missing bytes read as 0)."""
     cls = msg.arbitration_id if isinstance(getattr(msg, "arbitration_id", None), int) else 0
     data = bytes(msg.data or b"")[:8].ljust(8, b"\x00")
     classes = [name for bit, name in ERR_CLASSES if cls & bit]
     ctrl = [name for bit, name in ERR_CRTL_BITS if (cls & CAN_ERR_CRTL) and data[1] & bit]
     state = None
     if cls & CAN_ERR_BUSOFF:
-        state = "bus_off"
+        state = BusState.BUS_OFF
     elif cls & CAN_ERR_RESTARTED:
-        state = "error_active"
+        state = BusState.ERROR_ACTIVE
     elif cls & CAN_ERR_CRTL:
         if data[1] & (CAN_ERR_CRTL_RX_PASSIVE | CAN_ERR_CRTL_TX_PASSIVE):
-            state = "error_passive"
+            state = BusState.ERROR_PASSIVE
         elif data[1] & (CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING):
-            state = "error_warning"
+            state = BusState.ERROR_WARNING
         elif data[1] & CAN_ERR_CRTL_ACTIVE:
-            state = "error_active"
+            state = BusState.ERROR_ACTIVE
     has_cnt = bool(cls & CAN_ERR_CNT)
     return {"classes": classes, "controller": ctrl, "protocol_type": data[2], "protocol_location": data[3],
             "transceiver": data[4], "tx_errors": data[6] if has_cnt else None,
@@ -149,7 +151,7 @@ class CanBus:
 
     Counters: ``tx_ok``, ``tx_faults`` {"buffer_full", "bus_closed", "tx_error"}, ``rx_frames``,
     ``rx_filtered``, ``rx_errors`` (recv raised), ``error_frames`` (total), ``errors`` {class or
-    controller-bit name: count}, ``bus_state`` (error_active | error_warning | error_passive | bus_off),
+    controller-bit name: count}, ``bus_state`` (a ``BusState``: error_active | error_warning | error_passive | bus_off),
     ``tx_error_count`` / ``rx_error_count`` (last reported by the controller), ``last_error``.
     """
 
@@ -170,7 +172,7 @@ class CanBus:
         self.error_frames = 0
         self.errors = {name: 0 for _, name in ERR_CLASSES}
         self.errors.update({name: 0 for _, name in ERR_CRTL_BITS})
-        self.bus_state = "error_active"
+        self.bus_state = BusState.ERROR_ACTIVE
         self.tx_error_count = 0
         self.rx_error_count = 0
         self.last_error: dict | None = None

@@ -38,6 +38,7 @@ from io_adapters.can.adapters import (DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
+from io_adapters.states import HoistingPhase
 
 from plant_sim.model import galerkin as gk
 from plant_sim.config import Config, check_dt
@@ -49,7 +50,7 @@ from plant_sim.model.profile import profile_state
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
 
-PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = range(5)
+PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = HoistingPhase
 
 T_MAX_N = 1.0e6
 XM_MAX_M = 5.0
@@ -58,8 +59,8 @@ V_MAX_M_S = 20.0
 I_MAX_FRAME_A = 2.0
 
 
-def hoisting_phase(t: float, prof: np.ndarray) -> int:
-    """Phase code of config/hoist.dbc HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array())."""
+def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
+    """HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array())."""
     if t <= 0.0:
         return PHASE_IDLE
     if t < prof[3]:

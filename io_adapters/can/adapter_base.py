@@ -1,0 +1,241 @@
+"""CAN adapters in the manner of python-can's BusABC: one small interface, configure / activate /
+read / write / deactivate, each returning a ``Result``. The node-specific adapters build on these:
+io_adapters/can/controller_adapters.py (the service's side) and io_adapters/can/plant_adapters.py (the
+CAN-attached plant's mirrors).
+
+Adapters of one node share one ``CanBus`` and one ``FrameCodec``; exactly one adapter per bus receives
+(it sets the bus's acceptance filter to its frames), the others only send. ``write`` is meant to be
+called once per control period: frames slower than the control period are sent every n-th call,
+n = round(cycle / control period) (deterministic, no clock needed). ``read(now)`` drains everything
+queued with ``recv(timeout=0)`` (bounded by ``max_frames``) and stamps it with ``now`` (the loop clock,
+seconds; time.monotonic() if omitted), which the staleness test uses.
+
+RT notes: read/write allocate only cantools' small dicts and the can.Message objects; they never block
+and never raise (faults are counted and reflected in the returned Result).
+"""
+from __future__ import annotations
+
+import enum
+import time
+from dataclasses import dataclass
+
+from io_adapters.can.bus import CanBus
+from io_adapters.can.codec import FrameCodec
+from io_adapters.can.table import SignalTable
+from io_adapters.states import AdapterState, BusState
+
+__all__ = ["Code", "Result", "CanAdapter", "RxAdapter", "TxAdapter", "SENSOR_FRAMES", "SETPOINT_FRAMES",
+           "PLC_FRAMES"]
+
+SENSOR_FRAMES = ("LC1_Tension", "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder",
+                 "MRD1_Status", "MRD2_Status")
+SETPOINT_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint")
+PLC_FRAMES = ("CTRL_Interlock", "CTRL_Heartbeat")
+
+
+class Code(enum.IntEnum):
+    OK = 0
+    DEGRADED = 1     # the call worked but something was counted (rejects, tx faults, error frames)
+    ERROR = 2        # bus off, receive error, or a lifecycle call that failed
+    NOT_ACTIVE = 3   # read/write outside the active state (nothing done)
+
+
+@dataclass(frozen=True)
+class Result:
+    code: Code
+    detail: str = ""
+
+    @property
+    def ok(self) -> bool:
+        return self.code == Code.OK
+
+    def __bool__(self) -> bool:
+        return self.code == Code.OK
+
+
+R_OK = Result(Code.OK)
+R_DEGRADED = Result(Code.DEGRADED, "faults counted; see stats()")
+R_NOT_ACTIVE = Result(Code.NOT_ACTIVE, "adapter not active")
+R_BUS_OFF = Result(Code.ERROR, "bus off")
+R_RX_ERROR = Result(Code.ERROR, "receive error")
+
+
+def _now(now):
+    return time.monotonic() if now is None else now
+
+
+class CanAdapter:
+    """Base adapter: lifecycle unconfigured -> (configure) -> inactive -> (activate) -> active ->
+    (deactivate) -> inactive. Subclasses set ``rx_frames``/``tx_frames`` and override ``_read``/``_write``
+    and the ``_on_*`` hooks."""
+
+    rx_frames: tuple = ()
+    tx_frames: tuple = ()
+
+    def __init__(self, bus: CanBus, codec: FrameCodec) -> None:
+        self.bus = bus
+        self.codec = codec
+        self.state = AdapterState.UNCONFIGURED
+        self.reads = 0
+        self.writes = 0
+
+    # ---- lifecycle -------------------------------------------------------------------------------
+    def configure(self) -> Result:
+        if self.state not in (AdapterState.UNCONFIGURED, AdapterState.INACTIVE):
+            return Result(Code.ERROR, f"configure from state {self.state}")
+        missing = [f for f in self.rx_frames + self.tx_frames if f not in self.codec.frames]
+        if missing:
+            return Result(Code.ERROR, f"frames not in the DBC: {', '.join(missing)}")
+        try:
+            self._on_configure()
+        except Exception as exc:
+            return Result(Code.ERROR, f"configure failed: {exc}")
+        self.state = AdapterState.INACTIVE
+        return R_OK
+
+    def activate(self) -> Result:
+        if self.state is not AdapterState.INACTIVE:
+            return Result(Code.ERROR, f"activate from state {self.state}")
+        self._on_activate()
+        self.state = AdapterState.ACTIVE
+        return R_OK
+
+    def deactivate(self) -> Result:
+        if self.state is not AdapterState.ACTIVE:
+            return Result(Code.ERROR, f"deactivate from state {self.state}")
+        self._on_deactivate()
+        self.state = AdapterState.INACTIVE
+        return R_OK
+
+    def _on_configure(self) -> None:
+        pass
+
+    def _on_activate(self) -> None:
+        pass
+
+    def _on_deactivate(self) -> None:
+        pass
+
+    # ---- RT path ---------------------------------------------------------------------------------
+    def read(self, now: float | None = None) -> Result:
+        if self.state is not AdapterState.ACTIVE:
+            return R_NOT_ACTIVE
+        self.reads += 1
+        return self._read(_now(now))
+
+    def write(self, now: float | None = None) -> Result:
+        if self.state is not AdapterState.ACTIVE:
+            return R_NOT_ACTIVE
+        self.writes += 1
+        return self._write(_now(now))
+
+    def _read(self, now: float) -> Result:
+        return R_OK
+
+    def _write(self, now: float) -> Result:
+        return R_OK
+
+    def stats(self) -> dict:
+        return {"state": self.state.value, "reads": self.reads, "writes": self.writes}
+
+
+class RxAdapter(CanAdapter):
+    """Drains the bus into a SignalTable of ``rx_frames`` (latest value + receive time per signal)."""
+
+    def __init__(self, bus: CanBus, codec: FrameCodec, stale_cycles: float = 3.0,
+                 stale_overrides_s: dict | None = None, max_frames: int = 256, reset_e2e_on_activate: bool = True) -> None:
+        super().__init__(bus, codec)
+        self.stale_cycles = stale_cycles
+        self.stale_overrides_s = stale_overrides_s
+        self.max_frames = max_frames
+        self.reset_e2e_on_activate = reset_e2e_on_activate
+        self.table: SignalTable | None = None
+        self.drained = 0
+        self.last_drained = 0
+        self.drain_limit_hits = 0
+        self.unexpected = 0
+
+    def _on_configure(self) -> None:
+        self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s)
+        self.bus.set_acceptance(self.codec.ids(self.rx_frames))
+
+    def _on_activate(self) -> None:
+        if self.reset_e2e_on_activate:
+            for f in self.rx_frames:
+                self.codec.reset_e2e(f)
+
+    def _read(self, now: float) -> Result:
+        bus = self.bus
+        codec = self.codec
+        table = self.table
+        rej0 = codec.rejected
+        err0 = bus.error_frames
+        rxe0 = bus.rx_errors
+        poll = bus.poll
+        decode = codec.decode
+        update = table.update
+        n = 0
+        limit = self.max_frames
+        while n < limit:
+            msg = poll()
+            if msg is None:
+                break
+            n += 1
+            r = decode(msg)
+            if r is not None and not update(r[0], r[1], now, msg.timestamp):
+                self.unexpected += 1
+        self.last_drained = n
+        self.drained += n
+        if n >= limit:
+            self.drain_limit_hits += 1
+        if bus.rx_errors != rxe0:
+            return R_RX_ERROR
+        if bus.bus_state is BusState.BUS_OFF:
+            return R_BUS_OFF
+        if codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
+            return R_DEGRADED
+        return R_OK
+
+    def stale(self, now: float | None = None) -> list[str]:
+        return self.table.stale(_now(now))
+
+    def any_stale(self, now: float | None = None) -> bool:
+        return self.table.any_stale(_now(now))
+
+    def stats(self) -> dict:
+        d = super().stats()
+        d.update({"drained": self.drained, "last_drained": self.last_drained,
+                  "drain_limit_hits": self.drain_limit_hits, "unexpected": self.unexpected})
+        return d
+
+
+class TxAdapter(CanAdapter):
+    """Sends ``tx_frames``: ``_send`` encodes and sends one frame, failures counted in ``tx_failed``."""
+
+    def __init__(self, bus: CanBus, codec: FrameCodec) -> None:
+        super().__init__(bus, codec)
+        self.sent = 0
+        self.tx_failed = 0      # encode rejected or send failed
+        self._k = 0
+
+    def _on_configure(self) -> None:
+        rate = self.codec.control_rate_hz
+        self._every = {f: self.codec.frames[f].periods(rate) for f in self.tx_frames}
+
+    def _on_activate(self) -> None:
+        self._k = 0
+
+    def _send(self, frame: str, values: dict, now: float) -> bool:
+        msg = self.codec.encode(frame, values, timestamp=now)
+        if msg is None or not self.bus.send(msg):
+            self.tx_failed += 1
+            return False
+        self.sent += 1
+        return True
+
+    def stats(self) -> dict:
+        d = super().stats()
+        d.update({"sent": self.sent, "tx_failed": self.tx_failed})
+        return d
+
+

@@ -1,0 +1,228 @@
+"""The service's CAN adapters: ``SensorAdapter`` (drains load cells, displacements, encoder/PLC state and
+driver status into a ``SignalTable`` and decodes their health once into an ``InputStatus``),
+``DriverAdapter`` (the two current-setpoint frames) and ``PlcAdapter`` (interlock/status and heartbeat).
+Lifecycle, timing and RT notes: io_adapters/can/adapter_base.py.
+"""
+from __future__ import annotations
+
+import math
+
+from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK, Result,
+                                          RxAdapter, TxAdapter, _now)
+from io_adapters.can.bus import CanBus
+from io_adapters.can.codec import FrameCodec
+from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
+from io_adapters.states import BusState, HoistingPhase, InterlockState, Reason, ServiceState
+
+__all__ = ["SensorAdapter", "DriverAdapter", "PlcAdapter", "MEASUREMENT", "SERVICE_STATES"]
+
+#: attribute of the service's Measurement -> table key (SensorAdapter.fill)
+MEASUREMENT = (("T1", "LC1_Tension.Tension"), ("T2", "LC2_Tension.Tension"),
+               ("xm1", "SUSP1_Displacement.Displacement"), ("xm2", "SUSP2_Displacement.Displacement"),
+               ("I1", "MRD1_Status.Current"), ("I2", "MRD2_Status.Current"),
+               ("s", "HOIST_Encoder.Position"), ("sdot", "HOIST_Encoder.Velocity"), ("phase", "HOIST_Encoder.Phase"))
+#: CTRL_Heartbeat.ServiceState names, by code
+SERVICE_STATES = tuple(s.name for s in ServiceState)
+#: the hoisting phase by its code: a tuple index per period instead of an enum call
+_PHASES = tuple(HoistingPhase)
+# code -> member lookups (a dict get per frame; calling the enum costs ~50 times more)
+_INTERLOCK_STATES = {int(s): s for s in InterlockState}
+_REASONS = {int(r): r for r in Reason}
+_SERVICE_STATES = {int(s): s for s in ServiceState}
+_ERROR_BUS_STATES = (BusState.ERROR_PASSIVE, BusState.BUS_OFF)
+_STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatus.BUS, InputStatus.SENSOR_STATUS,
+                                                   InputStatus.DRIVER_FAULT))
+
+
+class SensorAdapter(RxAdapter):
+    """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
+
+    ``new_rejects``: frames rejected since the previous fill, per class of REJECT_CLASSES (the counts behind
+    the E2E_CRC / E2E_COUNTER / RANGE / INVALID flags; the service counts them over its E2E window)."""
+
+    rx_frames = SENSOR_FRAMES
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        t = self.table
+        self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
+        self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
+        self._driver_status = tuple((t.index(k), mask) for k, mask in DRIVER_STATUS_SIGNALS)
+        self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
+        self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
+        self.new_rejects = [0] * len(REJECT_CLASSES)
+        self._rej_seen = self.codec.rejected
+        self._rxe_seen = self.bus.rx_errors
+
+    def _class_total(self, reasons) -> int:
+        rejects = self.codec.rejects
+        n = 0
+        for r in reasons:
+            n += rejects[r]
+        return n
+
+    def fill(self, m, now: float | None = None) -> InputStatus:
+        """Copy the latest values into the attributes of ``m`` (T1, T2 [N], xm1, xm2 [m], I1, I2 [A],
+        s [m], sdot [m/s], phase [HoistingPhase]; see MEASUREMENT; a signal never received leaves its
+        attribute as it was) and return the input health of this period as an ``InputStatus`` (0 =
+        healthy): stale signals, bus errors, device status bits and, per class, frames rejected since the
+        previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the
+        table's values)."""
+        now = _now(now)
+        # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
+        val = self.table.value.tolist()
+        for attr, idx, is_phase in self._meas:
+            v = val[idx]
+            if v == v:
+                setattr(m, attr, _PHASES[int(v)] if is_phase else v)   # the codec admits listed phases only
+        flags = 0
+        if self.table.any_stale(now):
+            flags |= _STALE
+        for idx, mask in self._sensor_status:
+            v = val[idx]
+            if v == v and int(v) & mask:
+                flags |= _SENSOR
+                break
+        for idx, mask in self._driver_status:
+            v = val[idx]
+            if v == v and int(v) & mask:
+                flags |= _DRIVER
+                break
+        bus = self.bus
+        if bus.bus_state in _ERROR_BUS_STATES or bus.rx_errors != self._rxe_seen:
+            flags |= _BUS
+            self._rxe_seen = bus.rx_errors
+        counts = self.new_rejects
+        rej = self.codec.rejected
+        if rej != self._rej_seen:
+            self._rej_seen = rej
+            seen = self._class_seen
+            for i, (flag, reasons) in enumerate(self._reject_classes):
+                tot = self._class_total(reasons)
+                counts[i] = tot - seen[i]
+                seen[i] = tot
+                if counts[i]:
+                    flags |= flag
+        else:
+            for i in range(len(counts)):
+                counts[i] = 0
+        return STATUS[flags]
+
+
+class DriverAdapter(TxAdapter):
+    """Controller side: MRD1/MRD2 current setpoints, both sent on every write (once per control period).
+
+    ``command(I1, I2, enable1=True, enable2=None)`` stores the setpoints: a non-finite current is
+    sent as 0 A with Enable = 0 (fail-passive), others are clipped to [0, i_max] (i_max defaults to the
+    DBC maximum, 2 A); both are counted in ``sanitized``."""
+
+    tx_frames = SETPOINT_FRAMES
+
+    def __init__(self, bus: CanBus, codec: FrameCodec, i_max: float | None = None) -> None:
+        super().__init__(bus, codec)
+        dbc_max = min(s.maximum for f in SETPOINT_FRAMES for s in codec.frames[f].signals if s.name == "Current")
+        self.i_max = dbc_max if i_max is None else min(float(i_max), dbc_max)
+        self._v = ({"Enable": 0, "Current": 0.0}, {"Enable": 0, "Current": 0.0})
+        self.sanitized = 0
+
+    def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
+        en = (enable1, enable1 if enable2 is None else enable2)
+        for i, c in enumerate((I1, I2)):
+            v = self._v[i]
+            e = 1 if en[i] else 0
+            try:
+                c = float(c)
+            except (TypeError, ValueError):
+                c = math.nan
+            if not math.isfinite(c):
+                c, e = 0.0, 0
+                self.sanitized += 1
+            elif c < 0.0 or c > self.i_max:
+                c = min(max(c, 0.0), self.i_max)
+                self.sanitized += 1
+            v["Current"] = c
+            v["Enable"] = e
+
+    def _write(self, now: float) -> Result:
+        ok = self._send("MRD1_Setpoint", self._v[0], now)
+        ok = self._send("MRD2_Setpoint", self._v[1], now) and ok
+        return R_OK if ok else R_DEGRADED
+
+    def stats(self) -> dict:
+        d = super().stats()
+        d["sanitized"] = self.sanitized
+        return d
+
+
+class PlcAdapter(TxAdapter):
+    """Controller side: interlock/status frame (every n-th write, 10 ms by default) and heartbeat
+    (100 ms). Both are sent on the first write after activate; the interlock frame also at once when the
+    state or reason changes.
+
+    ``permit``: the heartbeat is sent only while True (de-energise-to-trip: the service withdraws it on
+    TRIP/FAULT and the PLC trips on its timeout, exactly as when the controller dies). The interlock frame
+    keeps going, so the PLC also learns the state and reason. ``heartbeats`` counts heartbeats sent."""
+
+    tx_frames = PLC_FRAMES
+
+    def __init__(self, bus: CanBus, codec: FrameCodec) -> None:
+        super().__init__(bus, codec)
+        # a controller that has not told its state yet is in FAULT / startup: the PLC must not run on it
+        self._il = {"State": InterlockState.FAULT, "Reason": Reason.STARTUP, "Eta": 0.0, "Margin": 0.0}
+        self._hb = {"ServiceState": ServiceState.UNCONFIGURED, "Overruns": 0}
+        self.sanitized = 0
+        self.permit = True
+        self.heartbeats = 0
+        self._sent = [InterlockState.FAULT, Reason.STARTUP]   # state, reason last sent on CTRL_Interlock
+
+    @staticmethod
+    def _ratio(x: float) -> tuple[float, bool]:
+        try:
+            x = float(x)
+        except (TypeError, ValueError):
+            return 0.0, True
+        if not math.isfinite(x):
+            return 0.0, True
+        if x < -1.0 or x > 1.0:
+            return min(max(x, -1.0), 1.0), True
+        return x, False
+
+    def set_status(self, state: InterlockState, reason: Reason, eta: float, margin: float) -> None:
+        """Interlock state and reason (io_adapters/states.py; their meaning: docs/interlocks.md), eta and
+        margin [1] (non-finite -> 0, clipped to [-1, 1], counted in ``sanitized``). A state or reason that is
+        not a member of its enum is left to the encoder, which refuses the frame and counts it. RT-safe."""
+        il = self._il
+        il["State"] = _INTERLOCK_STATES.get(state, state)
+        il["Reason"] = _REASONS.get(reason, reason)
+        il["Eta"], s1 = self._ratio(eta)
+        il["Margin"], s2 = self._ratio(margin)
+        self.sanitized += s1 + s2
+
+    def set_service(self, state: ServiceState, overruns: int = 0) -> None:
+        """Service lifecycle state (``ServiceState``) and loop overruns (saturating at 65535). RT-safe."""
+        self._hb["ServiceState"] = _SERVICE_STATES.get(state, state)
+        self._hb["Overruns"] = min(max(int(overruns), 0), 0xFFFF)
+
+    def _write(self, now: float) -> Result:
+        k = self._k
+        self._k = k + 1
+        ok = True
+        il = self._il
+        # cyclic, and at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period)
+        if k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0] or il["Reason"] != self._sent[1]:
+            ok = self._send("CTRL_Interlock", il, now)
+            self._sent[0], self._sent[1] = il["State"], il["Reason"]   # a failed send is retried cyclically
+        if self.permit and k % self._every["CTRL_Heartbeat"] == 0:
+            hb = self._send("CTRL_Heartbeat", self._hb, now)
+            self.heartbeats += hb
+            ok = hb and ok
+        return R_OK if ok else R_DEGRADED
+
+    def stats(self) -> dict:
+        d = super().stats()
+        d["sanitized"] = self.sanitized
+        d["heartbeats"] = self.heartbeats
+        d["permit"] = self.permit
+        return d
+
+
