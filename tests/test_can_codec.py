@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 from io_adapters.can import FrameCodec, load_dbc, open_bus
 from io_adapters.can.codec import REJECT_REASONS
 from io_adapters.can.e2e import e2e_crc
+from io_adapters.states import HoistingPhase, InterlockState, Reason, ServiceState
 
 DB = load_dbc()
 CODEC_FRAMES = FrameCodec(DB).frames
@@ -432,3 +433,21 @@ def test_mutated_valid_frames_never_raise_and_accepted_values_are_in_range(name,
     assert rx.decoded + rx.rejected == len(seq)
     if kind == "reorder":
         assert rx.rejects["counter_skipped"] + rx.rejects["counter_repeated"] >= 1
+
+
+@pytest.mark.parametrize("key, enum_cls", [("CTRL_Interlock.State", InterlockState),
+                                            ("CTRL_Interlock.Reason", Reason),
+                                            ("CTRL_Heartbeat.ServiceState", ServiceState),
+                                            ("HOIST_Encoder.Phase", HoistingPhase)])
+def test_each_wire_state_enum_is_the_dbc_value_table_of_its_signal(key, enum_cls):
+    frame, signal = key.split(".")
+    choices = FrameCodec().frames[frame].message.get_signal_by_name(signal).choices
+    assert {int(v): str(c).lower() for v, c in choices.items()} == {int(m): m.name.lower() for m in enum_cls}
+
+
+def test_a_wire_state_member_is_encoded_as_its_code_and_decoded_back_to_it():
+    tx, rx = FrameCodec(), FrameCodec()
+    msg = tx.encode("CTRL_Interlock", {"State": InterlockState.TRIP, "Reason": Reason.SLACK_ROPE, "Eta": 0.1,
+                                       "Margin": 0.05})
+    name, v = rx.decode(msg)
+    assert (v["State"], v["Reason"]) == (2, 8) and InterlockState(v["State"]) is InterlockState.TRIP

@@ -4,11 +4,14 @@ from pathlib import Path
 
 import pytest
 
-from controller.safety.health import ConfigIntegrity, HealthMonitor, WindowCounter
-from controller.safety.interlock import (FAULT, OK, R_DRIVER_TRACKING, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_NAN,
-                                  R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
-                                  R_OBSERVER_NIS, R_OVERRUN_BURST, R_SLACK_ROPE, R_STARTUP, R_TIGHT_ROPE, REASONS,
-                                  TRIP, WARN, Interlock, reason_code)
+from controller.safety.health import INPUT_REASONS, ConfigIntegrity, HealthMonitor, WindowCounter, input_reason
+from controller.safety.interlock import (FAULT, OK, R_BUS_ERROR, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
+                                         R_E2E_CRC, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_INVALID, R_INPUT_NAN,
+                                         R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
+                                         R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS, R_SLACK_ROPE, R_STARTUP,
+                                         R_TIGHT_ROPE, REASONS, TRIP, WARN, Interlock, reason_code)
+from io_adapters.can.status import InputStatus
+from io_adapters.states import Reason
 from controller.service.ports import Measurement
 from controller.config import load_config
 
@@ -185,3 +188,18 @@ def test_config_integrity_notices_a_changed_running_configuration():
     assert not ci.check() and not h.config_ok
     il.slack_rope = cfg["interlock"]["slack_rope"]
     assert not ci.check()             # latched: a corrupted configuration is never trusted again
+
+
+def test_each_transport_finding_maps_to_its_reason_and_the_most_specific_one_wins():
+    assert input_reason(InputStatus(0)) == R_NONE
+    for flag, reason in INPUT_REASONS:
+        assert input_reason(flag) == reason
+    assert input_reason(InputStatus.BUS | InputStatus.STALE | InputStatus.E2E_CRC) == R_BUS_ERROR
+    assert input_reason(InputStatus.STALE | InputStatus.INVALID) == R_INPUT_INVALID
+    assert input_reason(InputStatus.E2E_COUNTER | InputStatus.RANGE) == R_E2E_COUNTER
+    assert [r for _, r in INPUT_REASONS] == [R_BUS_ERROR, R_DRIVER_FAULT, R_SENSOR_STATUS, R_E2E_CRC, R_E2E_COUNTER,
+                                            R_INPUT_RANGE, R_INPUT_INVALID, R_INPUT_STALE]
+
+
+def test_the_reason_table_is_the_reason_enum_in_code_order():
+    assert [r[0] for r in REASONS] == list(Reason) and [r[1] for r in REASONS] == [m.label for m in Reason]

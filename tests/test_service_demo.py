@@ -49,6 +49,36 @@ def test_the_service_arms_after_start_up_and_commands_currents_in_range():
     io.bus.shutdown()
 
 
+def test_after_skipped_periods_the_service_spans_the_loops_period_count_and_restarts_past_the_limit():
+    cfg = load_config()
+    node, io, svc, comp, loop = _setup(cfg, 2.0)
+    clock = loop.clock
+    period_ns = loop.period_ns
+    stall = {600: 3 * period_ns + period_ns // 2, 700: 15 * period_ns + period_ns // 2}   # overruns by cycle
+
+    def write():   # the write of cycle k overruns the loop's grid by the stall of k
+        k = comp.k
+        DemoComponents.write(comp)
+        clock.advance(stall.get(k, 0))
+    comp.write = write
+    intervals = []
+    set_interval = svc.ws.set_interval
+    svc.ws.set_interval = lambda k: (intervals.append(k), set_interval(k))
+    resets = []
+    reset = svc.ws.reset
+    svc.ws.reset = lambda **kw: (resets.append(comp.k), reset(**kw))
+    loop.configure()
+    loop.activate()
+    loop.run(max_cycles=800)
+    assert loop.skipped_periods == 3 + 15 and svc.skips == 2
+    # 4 periods since the previous update: propagated over 4 and back to 1; 16 > MAX_SPAN_PERIODS: restarted
+    assert intervals == [4, 1]
+    assert 701 in resets
+    assert svc.interlock.state == OK
+    node.bus.shutdown()
+    io.bus.shutdown()
+
+
 def test_a_sensor_stream_that_stops_drives_fault_and_the_failsafe_currents():
     cfg = load_config()
     node, io, svc, comp, loop = _setup(cfg, 3.0)

@@ -1,8 +1,10 @@
 """The control service: observer + pipeline + interlock behind the fixed-rate loop.
 
-`HoistService` implements the runtime's LoopComponents (read -> update -> enforce limits -> write,
-failsafe). Its I/O goes through a `ServiceIO` (CAN in production and in the demo; see
-controller/service/can_io.py). The control law never handles failures: untrusted inputs skip the control step
+`HoistService` implements the runtime's LoopComponents (read -> update(t_ns, periods) -> enforce limits ->
+write, failsafe). Its I/O goes through a `ServiceIO` and arrives as a `Measurement` (controller/service/ports.py;
+CAN in production and in the demo: controller/service/can_io.py). The transport's input health is mapped to an
+interlock reason by controller/safety/health.py `input_reason`. The control law never handles failures:
+untrusted inputs skip the control step
 and the interlock (controller/safety/interlock.py, with controller/safety/health.py) latches FAULT, which commands
 the fail-safe currents; the runtime commands `failsafe()` on internal errors and at stop.
 Interlock transitions, acknowledgements and the stop go to the event log (controller/safety/events.py) when
@@ -28,6 +30,7 @@ from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.study.reproduce import build_strategy
 from controller.runtime import LoopComponents
+# Measurement, ServiceIO and the PHASE_* names are importable from here too (tests, benches)
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
@@ -132,10 +135,10 @@ class HoistService(LoopComponents):
 
     def update(self, t_ns: int, periods: int) -> None:
         """One control period: input health, the control step (observer + law) on trusted inputs, the
-        interlock (docs/interlocks.md), the command. ``periods`` (the loop's
-        count since the previous update) sets the interval the estimator is propagated over; the event
-        and interlock times are the service clock's (``clock_s``, which the plant and the event log share),
-        so ``t_ns`` (the loop's deadline) is not used. RT-safe."""
+        interlock (docs/interlocks.md), the command. ``periods``, the loop's count since the previous
+        update, is the interval the estimator is propagated over. Interlock and event times are the
+        service clock's (``clock_s``, which the plant and the event log share), so ``t_ns`` (the loop's
+        deadline) is not used. RT-safe."""
         m = self.m
         t = self.clock_s()
         D = m.T1 + m.T2

@@ -26,27 +26,24 @@ Not RT-safe to build (parses the DBC); encode/decode allocate small Python objec
 Per-period cost: both directions run every 2 ms (in a software-emulated VM, ~29x slower than native), so
 everything that depends only on the DBC is worked out once when the codec is built: per frame a tuple of
 the signal checks (limits already widened, names bound), the dict handed to cantools (reused: cantools
-does not keep it), and cantools' own compiled signal codecs of the message.
+does not keep it), and cantools' own compiled signal codecs of the message (io_adapters/can/plans.py).
+The DBC side (frame specs, cycle times, E2E layout) is io_adapters/can/dbc.py; its names are re-exported.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Iterable, Mapping
 
 import can
-import cantools
 
 from io_adapters.can import e2e
+from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
+                                 frame_specs, load_dbc)
+from io_adapters.can.plans import RxPlan, TxPlan
 
 __all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
            "REJECT_REASONS", "TX_REJECT_REASONS", "CONTROL_PERIOD", "FIXED"]
-
-DEFAULT_DBC_PATH = Path(__file__).resolve().parents[2] / "config" / "hoist.dbc"
-
-FIXED = "Fixed"
-CONTROL_PERIOD = "ControlPeriod"
 
 REJECT_REASONS = ("not_a_message", "error_frame", "remote_frame", "fd_frame", "extended_id", "unknown_id",
                   "wrong_dlc", "decode_error", "crc", "counter_invalid", "counter_repeated", "counter_skipped",
@@ -56,228 +53,6 @@ TX_REJECT_REASONS = ("unknown_frame", "missing_signal", "non_finite", "invalid_e
 
 _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
                e2e.WRONG_SEQUENCE: "counter_skipped"}
-
-
-def load_dbc(path: str | Path | None = None):
-    """Parse a DBC file (default config/hoist.dbc) with cantools (strict). Not RT-safe."""
-    p = Path(path) if path is not None else DEFAULT_DBC_PATH
-    return cantools.database.load_file(str(p), database_format="dbc", strict=True)
-
-
-@dataclass(frozen=True)
-class SignalSpec:
-    """One data signal of a frame (CRC and Counter are not data signals)."""
-
-    name: str
-    key: str            # "Frame.Signal", the SignalTable key
-    unit: str
-    minimum: float
-    maximum: float
-    scale: float
-    offset: float
-    bits: int
-    signed: bool
-    is_float: bool
-    choices: frozenset | None
-    comment: str
-
-    @property
-    def allowed(self) -> str:
-        if self.choices is not None:
-            return "{" + ", ".join(str(c) for c in sorted(self.choices)) + "}"
-        u = f" {self.unit}" if self.unit else ""
-        return f"[{self.minimum:g}, {self.maximum:g}]{u}"
-
-
-@dataclass
-class FrameSpec:
-    """A DBC frame with its effective cycle time and E2E layout."""
-
-    name: str
-    frame_id: int
-    dlc: int
-    extended: bool
-    message: object = field(repr=False)      # cantools Message
-    cycle_ms_dbc: float                      # GenMsgCycleTime
-    cycle_mode: str                          # FIXED | CONTROL_PERIOD
-    cycle_s: float                           # effective cycle at the configured loop rate / overrides
-    data_id: int | None                      # E2E Data ID (None: not protected)
-    crc_index: int                           # byte index of the CRC (E2E frames), else -1
-    signals: tuple                           # data SignalSpecs (DBC order)
-    senders: tuple
-    receivers: tuple
-    comment: str
-
-    @property
-    def protected(self) -> bool:
-        return self.data_id is not None
-
-    def periods(self, control_rate_hz: float) -> int:
-        """Send this frame every n-th control period (n >= 1) at control_rate_hz."""
-        return max(1, int(round(self.cycle_s * control_rate_hz)))
-
-
-def _attr(msg, name, default=None):
-    a = msg.dbc.attributes.get(name) if msg.dbc is not None else None
-    return default if a is None else a.value
-
-
-def _enum_attr(db, msg, name, default):
-    """Value of an ENUM message attribute as its label (cantools gives the index)."""
-    value = _attr(msg, name, None)
-    if value is None:
-        d = db.dbc.attribute_definitions.get(name)
-        return default if d is None or d.default_value is None else d.default_value
-    d = db.dbc.attribute_definitions.get(name)
-    if d is not None and d.choices and isinstance(value, int) and 0 <= value < len(d.choices):
-        return d.choices[value]
-    return value
-
-
-def frame_specs(db, control_rate_hz: float = 500.0, cycle_overrides_ms: Mapping[str, float] | None = None) -> dict:
-    """FrameSpec per frame name. Effective cycle: override [ms] if given, else 1/control_rate_hz for
-    CycleMode = ControlPeriod frames, else GenMsgCycleTime. Raises ValueError on a layout the codec cannot
-    protect or a frame without a positive cycle. Not RT-safe."""
-    if not (isinstance(control_rate_hz, (int, float)) and math.isfinite(control_rate_hz) and control_rate_hz > 0):
-        raise ValueError(f"control_rate_hz = {control_rate_hz!r}: must be finite and > 0")
-    overrides = dict(cycle_overrides_ms or {})
-    names = {m.name for m in db.messages}
-    for k, v in overrides.items():
-        if k not in names:
-            raise ValueError(f"cycle override for unknown frame {k!r} (frames: {', '.join(sorted(names))})")
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-            raise ValueError(f"cycle override {k} = {v!r} ms: must be finite and > 0")
-    out = {}
-    for m in db.messages:
-        mode = _enum_attr(db, m, "CycleMode", FIXED)
-        cyc = m.cycle_time or 0
-        if m.name in overrides:
-            cycle_ms = float(overrides[m.name])
-        elif mode == CONTROL_PERIOD:
-            cycle_ms = 1000.0 / float(control_rate_hz)
-        else:
-            cycle_ms = float(cyc)
-        if not cycle_ms > 0:
-            raise ValueError(f"frame {m.name}: no cycle time (GenMsgCycleTime) and no override")
-        profile = _enum_attr(db, m, "E2EProfile", "None")
-        data_id = None
-        crc_index = -1
-        sigs = []
-        for s in m.signals:
-            if profile == "P01" and s.name in ("CRC", "Counter"):
-                continue
-            choices = frozenset(int(k) for k in s.choices) if s.choices else None
-            lo = -math.inf if s.minimum is None else float(s.minimum)
-            hi = math.inf if s.maximum is None else float(s.maximum)
-            sigs.append(SignalSpec(s.name, f"{m.name}.{s.name}", s.unit or "", lo, hi, float(s.scale), float(s.offset),
-                                   int(s.length), bool(s.is_signed), bool(s.is_float), choices, s.comment or ""))
-        if profile == "P01":
-            data_id = int(_attr(m, "E2EDataID", 0))
-            crc = m.get_signal_by_name("CRC")
-            ctr = m.get_signal_by_name("Counter")
-            if not (crc.length == 8 and crc.start % 8 == 0 and crc.byte_order == "little_endian"):
-                raise ValueError(f"frame {m.name}: CRC must be a byte-aligned 8-bit little-endian signal")
-            if not (ctr.length == 4 and not ctr.is_signed):
-                raise ValueError(f"frame {m.name}: Counter must be a 4-bit unsigned signal")
-            if not 0 < data_id <= 0xFFFF:
-                raise ValueError(f"frame {m.name}: E2EDataID = {data_id} must be in [1, 65535]")
-            crc_index = crc.start // 8
-        out[m.name] = FrameSpec(m.name, m.frame_id, m.length, bool(m.is_extended_frame), m, float(cyc), mode,
-                                cycle_ms / 1000.0, data_id, crc_index, tuple(sigs), tuple(m.senders or ()),
-                                tuple(sorted(m.receivers or ())), m.comment or "")
-    return out
-
-
-#: integer signals up to this many bits have their cantools conversion checked for identity on every raw value
-_IDENTITY_CHECK_BITS = 8
-
-
-def _simple_codecs(m):
-    """cantools' compiled codecs of a message without multiplexers (None for multiplexed or container
-    messages, which keep going through Message.encode / Message.decode with scaling)."""
-    codecs = getattr(m, "_codecs", None)
-    if codecs is None or codecs["multiplexers"] or m.is_container:
-        return None
-    return codecs
-
-
-class _TxPlan:
-    """What encode needs of one frame, resolved when the codec is built (see the module docstring).
-
-    For a frame without multiplexers encode does what cantools' ``encode_data`` does for numeric values,
-    with the message's own objects: ``conversion.numeric_scaled_to_raw`` per signal (looked up in a table
-    evaluated at build time for the E2E fields and enumerations), then the message's compiled bitstruct
-    formats pack the raw values. The bit packing stays cantools'; what is saved is its per-signal type
-    dispatch, two call layers and the dicts it allocates."""
-
-    __slots__ = ("spec", "checks", "vals", "raw", "to_raw", "crc_raw", "counter_raw", "pack_be", "pack_le", "length")
-
-    def __init__(self, spec: FrameSpec) -> None:
-        m = spec.message
-        self.spec = spec
-        # (name, choices, minimum, maximum, SignalSpec): the spec only for the reject text
-        self.checks = tuple((s.name, s.choices, s.minimum, s.maximum, s) for s in spec.signals)
-        self.vals = {s.name: 0 for s in spec.signals}     # validated physical values (fallback path)
-        if spec.protected:
-            self.vals["CRC"] = 0
-            self.vals["Counter"] = 0
-        self.length = m.length
-        codecs = _simple_codecs(m)
-        self.pack_be = self.pack_le = None
-        if codecs is None:
-            return
-        conv = {s.name: s.conversion for s in m.signals}
-        to_raw = []
-        for s in spec.signals:
-            f = conv[s.name].numeric_scaled_to_raw
-            # an enumeration carries one of a few integers: cantools' conversion of each, evaluated once
-            to_raw.append((s.name, {c: f(c) for c in s.choices} if s.choices is not None else None, f))
-        self.to_raw = tuple(to_raw)
-        if spec.protected:
-            self.crc_raw = conv["CRC"].numeric_scaled_to_raw(0)
-            self.counter_raw = tuple(conv["Counter"].numeric_scaled_to_raw(c) for c in range(16))
-        self.raw = dict.fromkeys(conv, 0)
-        self.pack_be = codecs["formats"].big_endian.pack
-        self.pack_le = codecs["formats"].little_endian.pack
-
-
-class _RxPlan:
-    """What decode needs of one frame, resolved when the codec is built.
-
-    For a frame without multiplexers decode asks ``Message.decode`` for the raw values (scaling=False)
-    and applies each signal's ``conversion.raw_to_scaled`` itself, except where that conversion was
-    checked at build time, over every raw value, to be the identity (integer signals of up to 8 bits with
-    scale 1 and offset 0: the E2E fields, enums, status bits). The result is what
-    ``Message.decode(scaling=True)`` returns, value for value and type for type. Message.decode itself
-    stays in the path (it is the cantools entry point the decode_error contract is tested on)."""
-
-    __slots__ = ("spec", "name", "dlc", "checks", "data_id", "crc_index", "chk", "scalers")
-
-    def __init__(self, spec: FrameSpec, chk) -> None:
-        m = spec.message
-        self.spec = spec
-        self.name = spec.name
-        self.dlc = spec.dlc
-        checks = []
-        for s in spec.signals:
-            tol = 0.5 * abs(s.scale)   # same expression as the check it replaces: identical floats
-            checks.append((s.name, s.choices, s.minimum - tol, s.maximum + tol, s))
-        self.checks = tuple(checks)
-        self.data_id = spec.data_id
-        self.crc_index = spec.crc_index
-        self.chk = chk
-        self.scalers = None            # None: Message.decode(scaling=True)
-        if _simple_codecs(m) is None:
-            return
-        scalers = []
-        for s in m.signals:
-            f = s.conversion.raw_to_scaled
-            if not s.is_float and s.length <= _IDENTITY_CHECK_BITS:
-                lo, hi = (-(1 << (s.length - 1)), 1 << (s.length - 1)) if s.is_signed else (0, 1 << s.length)
-                if all(type(f(r, False)) is int and f(r, False) == r for r in range(lo, hi)):
-                    continue   # checked for every raw value: the raw value is the scaled one
-            scalers.append((s.name, f))
-        self.scalers = tuple(scalers)
 
 
 class FrameCodec:
@@ -308,8 +83,8 @@ class FrameCodec:
         self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
         self._tx_next = {n: 0 for n, f in self.frames.items() if f.protected}
         self._tx_last = {n: -1 for n, f in self.frames.items() if f.protected}
-        self._tx_plan = {n: _TxPlan(f) for n, f in self.frames.items()}
-        self._rx_plan = {i: _RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
+        self._tx_plan = {n: TxPlan(f) for n, f in self.frames.items()}
+        self._rx_plan = {i: RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
         self.rejects = {r: 0 for r in REJECT_REASONS}
         self.frame_rejects = {n: 0 for n in self.frames}
         self.tx_rejects = {r: 0 for r in TX_REJECT_REASONS}

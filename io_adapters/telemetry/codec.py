@@ -21,6 +21,7 @@ from typing import Any
 import zenoh
 
 from io_adapters.telemetry.schema import STATE_FIELD_SPECS, State
+from io_adapters.states import InterlockState
 
 STATE_SCHEMA = "hoist.v1.State"
 EVENT_SCHEMA = "hoist.v1.Event"
@@ -35,7 +36,9 @@ _U64_MAX = 0xFFFFFFFFFFFFFFFF
 _I64_MIN, _I64_MAX = -(1 << 63), (1 << 63) - 1
 _RANGES = {n: ((0, _U32_MAX) if t == "uint32" else (_I64_MIN, _I64_MAX) if t == "int64" else (0, _U64_MAX))
            for n, _, t in STATE_FIELD_SPECS if t in ("uint32", "uint64", "int64")}
-_ENUM_RANGES = {"interlock_state": (0, 3), "interlock_reason": (0, _U32_MAX)}  # reasons: open set of codes
+# the interlock state is the closed wire enum; reasons are an open set of codes (a newer controller may
+# send one this decoder does not name yet)
+_ENUM_RANGES = {"interlock_state": (min(InterlockState), max(InterlockState)), "interlock_reason": (0, _U32_MAX)}
 
 
 def state_encoding() -> zenoh.Encoding:
