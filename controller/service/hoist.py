@@ -38,6 +38,7 @@ from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
 MAX_SPAN_PERIODS = 10
+_INACTIVE, _FAULT_STATE = ServiceState.INACTIVE, ServiceState.FAULT
 
 
 class _NoLoopSample:
@@ -286,14 +287,14 @@ class HoistService(LoopComponents):
         t = self.clock_s()
         if self._stop_requested:
             il.latch_fault(R_SHUTDOWN)
-            if self._service_state != ServiceState.INACTIVE:
-                self._service_state = ServiceState.INACTIVE
+            if self._service_state != _INACTIVE:
+                self._service_state = _INACTIVE
                 ev = self.events
                 if ev is not None:
                     ev.emit(EV_STOP, t, il.state, il.reason, self.eta_f, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
                             self.I_fail, self.out[S_NIS])
         else:
-            self._service_state = ServiceState.FAULT
+            self._service_state = _FAULT_STATE
         self._note_transition(t)
         eta = self.eta_f if math.isfinite(self.eta_f) else 0.0
         margin = self.margin if math.isfinite(self.margin) else 0.0

@@ -27,6 +27,10 @@ from io_adapters.states import AdapterState, BusState
 __all__ = ["Code", "Result", "CanAdapter", "RxAdapter", "TxAdapter", "SENSOR_FRAMES", "SETPOINT_FRAMES",
            "PLC_FRAMES"]
 
+# bound once: an enum member read through its class costs several times a module global
+_ACTIVE = AdapterState.ACTIVE
+_BUS_OFF = BusState.BUS_OFF
+
 SENSOR_FRAMES = ("LC1_Tension", "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder",
                  "MRD1_Status", "MRD2_Status")
 SETPOINT_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint")
@@ -118,13 +122,13 @@ class CanAdapter:
 
     # ---- RT path ---------------------------------------------------------------------------------
     def read(self, now: float | None = None) -> Result:
-        if self.state is not AdapterState.ACTIVE:
+        if self.state is not _ACTIVE:
             return R_NOT_ACTIVE
         self.reads += 1
         return self._read(_now(now))
 
     def write(self, now: float | None = None) -> Result:
-        if self.state is not AdapterState.ACTIVE:
+        if self.state is not _ACTIVE:
             return R_NOT_ACTIVE
         self.writes += 1
         return self._write(_now(now))
@@ -190,7 +194,7 @@ class RxAdapter(CanAdapter):
             self.drain_limit_hits += 1
         if bus.rx_errors != rxe0:
             return R_RX_ERROR
-        if bus.bus_state is BusState.BUS_OFF:
+        if bus.bus_state == _BUS_OFF:
             return R_BUS_OFF
         if codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
             return R_DEGRADED

@@ -29,7 +29,7 @@ _PHASES = tuple(HoistingPhase)
 _INTERLOCK_STATES = {int(s): s for s in InterlockState}
 _REASONS = {int(r): r for r in Reason}
 _SERVICE_STATES = {int(s): s for s in ServiceState}
-_ERROR_BUS_STATES = (BusState.ERROR_PASSIVE, BusState.BUS_OFF)
+_PASSIVE, _BUS_OFF = BusState.ERROR_PASSIVE, BusState.BUS_OFF
 _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatus.BUS, InputStatus.SENSOR_STATUS,
                                                    InputStatus.DRIVER_FAULT))
 
@@ -51,6 +51,7 @@ class SensorAdapter(RxAdapter):
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
         self.new_rejects = [0] * len(REJECT_CLASSES)
+        self._counts_set = False   # new_rejects holds counts of the previous fill (zeroed at the next)
         self._rej_seen = self.codec.rejected
         self._rxe_seen = self.bus.rx_errors
 
@@ -89,13 +90,14 @@ class SensorAdapter(RxAdapter):
                 flags |= _DRIVER
                 break
         bus = self.bus
-        if bus.bus_state in _ERROR_BUS_STATES or bus.rx_errors != self._rxe_seen:
+        bs = bus.bus_state
+        if bs == _PASSIVE or bs == _BUS_OFF or bus.rx_errors != self._rxe_seen:
             flags |= _BUS
             self._rxe_seen = bus.rx_errors
-        counts = self.new_rejects
         rej = self.codec.rejected
         if rej != self._rej_seen:
             self._rej_seen = rej
+            counts = self.new_rejects
             seen = self._class_seen
             for i, (flag, reasons) in enumerate(self._reject_classes):
                 tot = self._class_total(reasons)
@@ -103,9 +105,12 @@ class SensorAdapter(RxAdapter):
                 seen[i] = tot
                 if counts[i]:
                     flags |= flag
-        else:
+            self._counts_set = True
+        elif self._counts_set:
+            counts = self.new_rejects
             for i in range(len(counts)):
                 counts[i] = 0
+            self._counts_set = False
         return STATUS[flags]
 
 

@@ -15,6 +15,8 @@ import json
 import math
 from pathlib import Path
 
+from io_adapters.states import InterlockState, Reason
+
 from plant_sim.model import galerkin as gk
 
 __all__ = ["FaultSchedule", "PlantRecord", "ScheduleError", "FAULT_KINDS", "run_lockstep"]
@@ -145,9 +147,9 @@ class PlantRecord:
         self._tab = tab
         self._i_state = tab.index("CTRL_Interlock.State")
         self._i_reason = tab.index("CTRL_Interlock.Reason")
-        msg = node.codec.db.get_message_by_name("CTRL_Interlock")
-        self._state_names = {int(k): str(v) for k, v in msg.get_signal_by_name("State").choices.items()}
-        self._reason_names = {int(k): str(v) for k, v in msg.get_signal_by_name("Reason").choices.items()}
+        # the DBC labels of CTRL_Interlock.State / .Reason (io_adapters/states.py; a test checks they agree)
+        self._state_names = {int(s): s.name for s in InterlockState}
+        self._reason_names = {int(r): r.label for r in Reason}
         self.max_abs_eta = 0.0
         self.t_max_abs_eta = 0.0
         self.interlock: list[list] = []   # [t, state, reason] at every change
