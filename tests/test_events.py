@@ -153,10 +153,13 @@ def test_hoistctl_ack_reaches_a_running_service_and_is_refused_while_the_cause_p
 
     log = tmp_path / "events.jsonl"
     text = (ROOT / "config" / "hoist.toml").read_text()
-    text = text.replace("rt_priority    = { value = 45,", "rt_priority    = { value = 0,")
-    text = text.replace("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,")
-    text = text.replace('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",')
-    text = text.replace('enabled   = { value = true, unit = "-", source = "issue 6', 'enabled   = { value = false, unit = "-", source = "issue 6')
+    for old, new in (("rt_priority    = { value = 45,", "rt_priority    = { value = 0,"),
+                     ("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,"),
+                     ('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",'),
+                     ('enabled   = { value = true, unit = "-", source = "decision: operators watch',
+                      'enabled   = { value = false, unit = "-", source = "decision: operators watch')):
+        assert text.count(old) == 1, f"config/hoist.toml no longer has {old!r}: the test would run a different service"
+        text = text.replace(old, new)
     cfg = tmp_path / "svc.toml"
     cfg.write_text(text)
     sock_path = str(tmp_path / "notify.sock")
