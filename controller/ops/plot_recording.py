@@ -167,6 +167,17 @@ def _save(fig, prep, out: Path, name: str, files: list) -> None:
     files.append(str(f))
 
 
+def _finish(fig, ax, prep, out: Path, name: str, files: list, ylabel: str, title: str, *,
+            label_markers: bool, legend: bool = True) -> None:
+    """Label, decorate and save a one-panel figure."""
+    ax.set_ylabel(ylabel)
+    if legend:
+        ax.legend(**LEGEND)
+    ax.set_title(title)
+    _decorate(ax, prep, label_markers=label_markers)
+    _save(fig, prep, out, name, files)
+
+
 def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     """Write the five PNGs of the recording at ``path`` into ``out_dir``; returns {"out", "files",
     "samples", "events", "service_gone_intervals", "stages", "interlock_transitions"}. ValueError for a
@@ -192,20 +203,13 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     _signal(ax, x, st["eta"], "tab:blue", "eta")
     _signal(ax, x, st["eta_tilde"], "tab:gray", "eta_tilde")
     ax.set_ylim(-1.25 * em, 1.25 * em)
-    ax.set_ylabel("eta [-]")
-    ax.legend(**LEGEND)
-    ax.set_title("tension imbalance eta = (T1 - T2) / (T1 + T2)")
-    _decorate(ax, prep, label_markers=True)
-    _save(fig, prep, out, "eta.png", files)
+    _finish(fig, ax, prep, out, "eta.png", files, "eta [-]", "tension imbalance eta = (T1 - T2) / (T1 + T2)",
+            label_markers=True)
 
     fig, ax = plt.subplots(figsize=(12, 4.5))
     _signal(ax, x, st["T1"], "tab:blue", "T1", 1e3)
     _signal(ax, x, st["T2"], "tab:orange", "T2", 1e3)
-    ax.set_ylabel("tension [kN]")
-    ax.legend(**LEGEND)
-    ax.set_title("rope tensions")
-    _decorate(ax, prep, label_markers=False)
-    _save(fig, prep, out, "tensions.png", files)
+    _finish(fig, ax, prep, out, "tensions.png", files, "tension [kN]", "rope tensions", label_markers=False)
 
     fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
     for i, ax in zip((1, 2), axes):
@@ -224,11 +228,8 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     ax.plot(dmax["x"], dmax["max"], color="tab:purple", lw=1.0)
     _signal(ax, x, st["Fd_nom"], "tab:blue", "Fd nominal", 1e3)
     _signal(ax, x, st["Fd_projected"], "tab:red", "Fd projected", 1e3, ls="--")
-    ax.set_ylabel("differential force [kN]")
-    ax.legend(**LEGEND)
-    ax.set_title("damper force demand")
-    _decorate(ax, prep, label_markers=False)
-    _save(fig, prep, out, "forces.png", files)
+    _finish(fig, ax, prep, out, "forces.png", files, "differential force [kN]", "damper force demand",
+            label_markers=False)
 
     fig, ax = plt.subplots(figsize=(12, 4))
     ch = np.flatnonzero(np.diff(prep["states"]) != 0) + 1
@@ -241,10 +242,9 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     span = max(x[-1] - x[0], 1e-9)
     _labels(ax, pdata.group_markers(prep["events"], LABEL_GAP * span)[:MAX_LABELS], 0.93, -0.1,
             lambda text: "tab:purple")
-    ax.set_ylabel("interlock state")
-    ax.set_title("interlock timeline (solid lines, labels below: transitions; dotted, labels above: events)")
-    _decorate(ax, prep, label_markers=True)
-    _save(fig, prep, out, "interlock.png", files)
+    _finish(fig, ax, prep, out, "interlock.png", files, "interlock state",
+            "interlock timeline (solid lines, labels below: transitions; dotted, labels above: events)",
+            label_markers=True, legend=False)
     plt.close("all")
     return {"out": str(out), "files": files, "samples": int(len(x)), "events": len(rec["events"]),
             "service_gone_intervals": len(prep["gone"]), "stages": len(prep["stages"]),

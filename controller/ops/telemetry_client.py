@@ -110,14 +110,16 @@ class TelemetryClient:
         self.site, self.unit = site, unit
         self.key_state, self.key_events = f"{prefix}/state", f"{prefix}/events"
         self.key_status, self.key_alive = f"{prefix}/status", f"{prefix}/alive"
-        self._on_state, self._on_event, self._on_alive, self._on_bad = on_state, on_event, on_alive, on_bad
+        self._on_alive, self._on_bad = on_alive, on_bad
         self.bad_payloads = 0
         self.alive = False
         self._lock = threading.Lock()
         self.session = zenoh.open(zcfg)
         try:
-            self._subs = [self.session.declare_subscriber(self.key_state, self._state_cb),
-                          self.session.declare_subscriber(self.key_events, self._event_cb),
+            self._subs = [self.session.declare_subscriber(self.key_state,
+                                                         self._decoding_cb("state", decode_state, on_state)),
+                          self.session.declare_subscriber(self.key_events,
+                                                         self._decoding_cb("event", decode_event, on_event)),
                           self.session.liveliness().declare_subscriber(self.key_alive, self._alive_cb, history=True)]
         except BaseException:
             self.session.close()
@@ -128,27 +130,20 @@ class TelemetryClient:
         if self._on_bad is not None:
             self._on_bad(kind, str(exc))
 
-    def _state_cb(self, sample: zenoh.Sample) -> None:
-        rx = time.time_ns()
-        data = sample.payload.to_bytes()
-        try:
-            st = decode_state(data)
-        except ValueError as exc:
-            self._bad("state", exc)
-            return
-        if self._on_state is not None:
-            self._on_state(st, data, rx)
-
-    def _event_cb(self, sample: zenoh.Sample) -> None:
-        rx = time.time_ns()
-        data = sample.payload.to_bytes()
-        try:
-            ev = decode_event(data)
-        except ValueError as exc:
-            self._bad("event", exc)
-            return
-        if self._on_event is not None:
-            self._on_event(ev, data, rx)
+    def _decoding_cb(self, kind: str, decode: Callable, deliver: Callable | None) -> Callable:
+        """A Zenoh callback that decodes each payload with ``decode`` and hands it to ``deliver``;
+        an undecodable payload is counted and reported as ``kind``."""
+        def cb(sample: zenoh.Sample) -> None:
+            rx = time.time_ns()
+            data = sample.payload.to_bytes()
+            try:
+                msg = decode(data)
+            except ValueError as exc:
+                self._bad(kind, exc)
+                return
+            if deliver is not None:
+                deliver(msg, data, rx)
+        return cb
 
     def _alive_cb(self, sample: zenoh.Sample) -> None:
         alive = sample.kind == zenoh.SampleKind.PUT

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from plant_sim.sim.calibration import PAPER_SENSITIVITY_J_ETA_MAX, paper_figures
+from plant_sim.sim.calibration import PAPER_SENSITIVITY_J_ETA_MAX, nominal_figures, paper_figures
 from plant_sim.sim.cases import SENSITIVITY_CASES, case_config
 from controller.config import Config
 from plant_sim.sim.engine import Plant, replay_forces
@@ -115,15 +115,10 @@ def job_modal(args):
 
 def _calibration_block(cfg: Config, runs: dict) -> dict:
     paper = paper_figures()
-    model = {}
     nom = runs.get("nominal/UC")
     if nom is None:
         return {}
-    model["J_eta_max"] = nom["J_eta_max"]
-    model["Tv_s"] = nom["Tv_s"]
-    for stage in ("acceleration", "constant", "deceleration"):
-        for k in ("J_dT_max_kN", "J_dT_rms_kN"):
-            model[f"{stage}.{k}"] = nom["stages"][stage][k]
+    model = nominal_figures(nom)
     for case in PAPER_SENSITIVITY_J_ETA_MAX:
         r = runs.get(f"{case}/UC")
         if r is not None:

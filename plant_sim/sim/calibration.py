@@ -72,15 +72,18 @@ class Basis:
         return performance_indices(self.t, eta, eta - eta_s, dTd, self.stage, self.eta_max)
 
 
-def figures(bases: dict, delta_L: float, kappa: float) -> dict:
-    """Model values of every calibration figure, keyed like PAPER_NOMINAL / 'J_eta_max@<case>'."""
-    out = {}
-    nom = bases["nominal"].indices(delta_L, kappa)
-    out["J_eta_max"] = nom["J_eta_max"]
-    out["Tv_s"] = nom["Tv_s"]
+def nominal_figures(nom: dict) -> dict:
+    """The nominal-case calibration figures of one run's indices, keyed like PAPER_NOMINAL."""
+    out = {"J_eta_max": nom["J_eta_max"], "Tv_s": nom["Tv_s"]}
     for stage in ("acceleration", "constant", "deceleration"):
         for k in ("J_dT_max_kN", "J_dT_rms_kN"):
             out[f"{stage}.{k}"] = nom["stages"][stage][k]
+    return out
+
+
+def figures(bases: dict, delta_L: float, kappa: float) -> dict:
+    """Model values of every calibration figure, keyed like PAPER_NOMINAL / 'J_eta_max@<case>'."""
+    out = nominal_figures(bases["nominal"].indices(delta_L, kappa))
     for case in PAPER_SENSITIVITY_J_ETA_MAX:
         out[f"J_eta_max@{case}"] = bases[case].indices(delta_L, kappa)["J_eta_max"]
     return out

@@ -23,7 +23,8 @@ SENSITIVITY_CASES = (
     "I_0.6", "I_1.0", "I_1.6",
 )
 
-_CASE_RE = re.compile(r"^([emavI])_([0-9]+(?:\.[0-9]+)?)$")
+#: a sensitivity case name: factor prefix and level
+CASE_RE = re.compile(r"^([emavI])_([0-9]+(?:\.[0-9]+)?)$")
 
 
 def case_overrides(case: str) -> dict[str, float]:
@@ -31,7 +32,7 @@ def case_overrides(case: str) -> dict[str, float]:
     Raises ConfigError naming the case and the allowed forms."""
     if case == "nominal":
         return {}
-    m = _CASE_RE.match(case)
+    m = CASE_RE.match(case)
     if not m:
         raise ConfigError(f"case {case!r}: expected 'nominal' or <factor>_<value> with factor in "
                           f"{{e (eccentricity m), m (mass kg), a (acceleration m/s^2), v (max speed m/s), I (Imax A)}}, "

@@ -57,59 +57,46 @@ def plot_run(out_dir: Path, data: dict, eta_max: float, title: str, profile=None
     t = data["t"]
     paths = []
 
-    def stage_lines(ax):
+    def label(ax, ylabel, heading=None, legend=False, xlabel=True):
+        """Stage boundaries, axis labels, the heading and the grid of one panel."""
         if profile is not None:
             for ts in (profile.t1, profile.t2):
                 ax.axvline(ts, color="0.6", lw=0.8, ls=":")
+        if xlabel:
+            ax.set_xlabel("t [s]")
+        ax.set_ylabel(ylabel)
+        if heading is not None:
+            ax.set_title(f"{heading} - {title}")
+        if legend:
+            ax.legend(loc="best")
+        ax.grid(alpha=0.3)
+
+    def save(fig, name):
+        fig.tight_layout()
+        p = out_dir / name
+        fig.savefig(p, dpi=120)
+        plt.close(fig)
+        paths.append(p)
 
     fig, ax = plt.subplots(figsize=(8, 3.6))
     ax.plot(t, data["T1"] / 1e3, label="T1 (rope 1)", lw=0.9)
     ax.plot(t, data["T2"] / 1e3, label="T2 (rope 2)", lw=0.9)
-    stage_lines(ax)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("tension [kN]")
-    ax.set_title(f"Rope tensions - {title}")
-    ax.legend(loc="best")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out_dir / "tensions.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    label(ax, "tension [kN]", "Rope tensions", legend=True)
+    save(fig, "tensions.png")
 
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(8, 5.2), sharex=True)
     ax1.plot(t, data["eta"], lw=0.9, label="eta")
     ax1.axhline(eta_max, color="r", ls="--", lw=0.9, label=f"+/-{eta_max:g} limit")
     ax1.axhline(-eta_max, color="r", ls="--", lw=0.9)
     ax1.fill_between(t, -eta_max, eta_max, color="g", alpha=0.06)
-    stage_lines(ax1)
-    ax1.set_ylabel("eta [-]")
-    ax1.set_title(f"Tension imbalance - {title}")
-    ax1.legend(loc="best")
-    ax1.grid(alpha=0.3)
-    margin = eta_max - np.abs(data["eta"])
-    ax2.plot(t, margin, lw=0.9, color="C2")
+    label(ax1, "eta [-]", "Tension imbalance", legend=True, xlabel=False)
+    ax2.plot(t, eta_max - np.abs(data["eta"]), lw=0.9, color="C2")
     ax2.axhline(0.0, color="r", lw=0.8)
-    stage_lines(ax2)
-    ax2.set_xlabel("t [s]")
-    ax2.set_ylabel("margin eta_max - |eta| [-]")
-    ax2.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out_dir / "eta.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    label(ax2, "margin eta_max - |eta| [-]")
+    save(fig, "eta.png")
 
     fig, ax = plt.subplots(figsize=(8, 3.4))
     ax.plot(t, data["dTd"] / 1e3, lw=0.9, color="C3")
-    stage_lines(ax)
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("dTd = T1d - T2d [kN]")
-    ax.set_title(f"Dynamic tension difference - {title}")
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    p = out_dir / "dTd.png"
-    fig.savefig(p, dpi=120)
-    plt.close(fig)
-    paths.append(p)
+    label(ax, "dTd = T1d - T2d [kN]", "Dynamic tension difference")
+    save(fig, "dTd.png")
     return paths

@@ -7,6 +7,7 @@ import math
 import re
 
 from controller.study.report.format import as_dict
+from plant_sim.sim.cases import CASE_RE, SENSITIVITY_CASES
 
 SCHEMA = "hoist-results/1"
 STRATEGIES = ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
@@ -22,7 +23,7 @@ STRATEGY_DESC = {
     "BLF-MRD-FT": "ours: feedthrough formulation (docs/control-model.md)",
 }
 
-#: sensitivity factors: prefix -> (description, symbol, unit); canonical levels (docs/method.md §9)
+#: sensitivity factors: prefix -> (description, symbol, unit); their levels: SENSITIVITY_CASES (docs/method.md §9)
 FACTORS = {
     "e": ("payload eccentricity", "e", "m"),
     "m": ("payload mass", "ms", "kg"),
@@ -30,14 +31,6 @@ FACTORS = {
     "v": ("maximum hoisting speed", "v_max", "m/s"),
     "I": ("maximum damper current", "Imax", "A"),
 }
-SENSITIVITY_CASES = (
-    "e_0.04", "e_0.06", "e_0.08",
-    "m_30000", "m_40000", "m_50000",
-    "a_0.50", "a_0.65", "a_0.80",
-    "v_9", "v_11", "v_13",
-    "I_0.6", "I_1.0", "I_1.6",
-)
-CASE_RE = re.compile(r"^([emavI])_([0-9]+(?:\.[0-9]+)?)$")
 
 
 def strategy_order(names) -> list[str]:
