@@ -1,5 +1,6 @@
 """What every `hoistctl` sub-command module shares: the usage-error exit, the `--config` and
-`--disturbance` flags, and loading the configuration with the flags that override it.
+`--disturbance` flags, registering a sub-command that reads the configuration, and loading the
+configuration with the flags that override it.
 
 Kept free of heavy imports (and of controller.study / ops / bench / cli) so that the real-time
 `controller/service/commands.py` can use it. Not RT-safe (command-line set-up).
@@ -30,6 +31,18 @@ def add_disturbance_arg(sp, default: str = "config") -> None:
                     help=f"disturbance set of the simulated plant (default {default}: "
                          f"{'the configuration' if default == 'config' else 'calibrated to the paper'}; "
                          f"docs/disturbance-model.md)")
+
+
+def add_command(sub, name: str, func, help: str, *, disturbance: str | None = None):
+    """Register the sub-command `name` that reads the product configuration: its parser with `--config`
+    (and `--disturbance` with this default when it simulates the plant), dispatching to `func`.
+    Returns the parser for the sub-command's own flags. Not RT-safe."""
+    sp = sub.add_parser(name, help=help)
+    add_config_arg(sp)
+    if disturbance is not None:
+        add_disturbance_arg(sp, disturbance)
+    sp.set_defaults(func=func)
+    return sp
 
 
 def load_config_args(args):

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from controller.commands import add_config_arg, add_disturbance_arg, fail, load_config_args
+from controller.commands import add_command, fail, load_config_args
 
 
 def cmd_demo(args) -> int:
@@ -84,22 +84,19 @@ def cmd_soak(args) -> int:
 
 def add_demo(sub) -> None:
     """Register `hoistctl demo`."""
-    d = sub.add_parser("demo", help="service + simulated plant in one process over an in-process CAN bus")
-    add_config_arg(d)
-    add_disturbance_arg(d)
+    d = add_command(sub, "demo", cmd_demo,
+                    "service + simulated plant in one process over an in-process CAN bus", disturbance="config")
     d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
     d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
     d.add_argument("--quiet", action="store_true", help="no live status line")
     d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
-    d.set_defaults(func=cmd_demo)
 
 
 def add_soak(sub) -> None:
     """Register `hoistctl soak`."""
-    sk = sub.add_parser("soak", help="service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops")
-    add_config_arg(sk)
-    add_disturbance_arg(sk)
+    sk = add_command(sub, "soak", cmd_soak,
+                     "service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops", disturbance="config")
     sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
     sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
     sk.add_argument("--idle", type=float, default=5.0, help="rest at the loading station before a trip [s] (default 5)")
@@ -107,4 +104,3 @@ def add_soak(sub) -> None:
     sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
     sk.add_argument("--out", default=None, help="also write the JSON report to this file")
     sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
-    sk.set_defaults(func=cmd_soak)

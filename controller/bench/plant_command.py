@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.commands import add_config_arg, add_disturbance_arg, fail, load_config_args
+from controller.commands import add_command, fail, load_config_args
 
 
 def _apply_faults(node, args) -> list[str]:
@@ -139,9 +139,8 @@ def cmd_plant(args) -> int:
 
 def add_plant(sub) -> None:
     """Register `hoistctl plant`."""
-    pl = sub.add_parser("plant", help="the CAN-attached simulated plant in real time, with fault injection")
-    add_config_arg(pl)
-    add_disturbance_arg(pl)
+    pl = add_command(sub, "plant", cmd_plant,
+                     "the CAN-attached simulated plant in real time, with fault injection", disturbance="config")
     pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
     pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")
@@ -159,4 +158,3 @@ def add_plant(sub) -> None:
                     help="take turns with `hoistctl run --lockstep`, one control period each (HIL on slow machines)")
     pl.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="SCHED_FIFO priority N, mlockall and gc freeze for the plant process (HIL; 0: off)")
-    pl.set_defaults(func=cmd_plant)

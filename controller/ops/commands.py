@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import json
 
-from controller.commands import add_config_arg, fail, load_config_args
+from controller.commands import add_command, fail, load_config_args
 
 
 def cmd_monitor(args) -> int:
@@ -54,28 +54,24 @@ def add_monitor(sub) -> None:
     """Register `hoistctl monitor`."""
     from controller.ops.telemetry_args import add_client_arguments
 
-    mo = sub.add_parser("monitor", help="live terminal dashboard of a hoist over Zenoh telemetry (read-only)")
-    add_config_arg(mo)
+    mo = add_command(sub, "monitor", cmd_monitor, "live terminal dashboard of a hoist over Zenoh telemetry (read-only)")
     add_client_arguments(mo)
     mo.add_argument("--seconds", type=float, default=None, help="exit after this many seconds (default: Ctrl-C)")
     mo.add_argument("--json", action="store_true", help="JSON lines (alive changes, events, snapshots, summary)")
     mo.add_argument("--once", action="store_true", help="print one JSON snapshot after the first sample and exit")
     mo.add_argument("--interval", type=float, default=1.0, help="--json snapshot period [s] (default 1)")
     mo.add_argument("--timeout", type=float, default=10.0, help="--once: wait this long for a sample [s]")
-    mo.set_defaults(func=cmd_monitor)
 
 
 def add_record(sub) -> None:
     """Register `hoistctl record`."""
     from controller.ops.telemetry_args import add_client_arguments
 
-    rc = sub.add_parser("record", help="record a hoist's telemetry (state, events, liveliness) to MCAP")
-    add_config_arg(rc)
+    rc = add_command(sub, "record", cmd_record, "record a hoist's telemetry (state, events, liveliness) to MCAP")
     add_client_arguments(rc)
     rc.add_argument("--out", required=True, help="output file FILE.mcap")
     rc.add_argument("--seconds", type=float, default=None, help="record this long (default: until Ctrl-C)")
     rc.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    rc.set_defaults(func=cmd_record)
 
 
 def add_plot(sub) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from controller.commands import add_config_arg, fail, load_config_args
+from controller.commands import add_command, fail, load_config_args
 
 
 def cmd_run(args) -> int:
@@ -59,8 +59,7 @@ def cmd_bus_load(args) -> int:
 
 def add_run(sub) -> None:
     """Register `hoistctl run`."""
-    rn = sub.add_parser("run", help="the control service (systemd unit ExecStart)")
-    add_config_arg(rn)
+    rn = add_command(sub, "run", cmd_run, "the control service (systemd unit ExecStart)")
     rn.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="HIL on slow machines: K wall seconds per loop second (same K as `hoistctl plant`)")
     rn.add_argument("--lockstep", action="store_true",
@@ -70,7 +69,6 @@ def add_run(sub) -> None:
                     help="HIL bench only: re-arm a FAULT by itself once the inputs are healthy (default: operator)")
     rn.add_argument("--stats-json", action="store_true",
                     help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
-    rn.set_defaults(func=cmd_run)
 
 
 def add_bus_load(sub) -> None:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import add_config_arg, add_disturbance_arg, fail, load_config_args
+from controller.commands import add_command, add_config_arg, add_disturbance_arg, fail, load_config_args
 
 
 def cmd_simulate(args) -> int:
@@ -167,9 +167,7 @@ def cmd_validate_model(args) -> int:
 
 def add_simulate(sub) -> None:
     """Register `hoistctl simulate`."""
-    s = sub.add_parser("simulate", help="simulate one case with one strategy")
-    add_config_arg(s)
-    add_disturbance_arg(s)
+    s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config")
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -180,23 +178,19 @@ def add_simulate(sub) -> None:
     s.add_argument("--out", default=None, help="directory for results.json, time-series CSV and PNG plots")
     s.add_argument("--csv-period", type=float, default=0.01, help="sample period of the CSV [s] (default 0.01)")
     s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
-    s.set_defaults(func=cmd_simulate)
 
 
 def add_opd_search(sub) -> None:
     """Register `hoistctl opd-search`."""
-    o = sub.add_parser("opd-search", help="optimised passive damping search (docs/method.md §7.3)")
-    add_config_arg(o)
-    add_disturbance_arg(o)
+    o = add_command(sub, "opd-search", cmd_opd_search,
+                    "optimised passive damping search (docs/method.md §7.3)", disturbance="config")
     o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
     o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
-    o.set_defaults(func=cmd_opd_search)
 
 
 def add_calibrate(sub) -> None:
     """Register `hoistctl calibrate`."""
-    c = sub.add_parser("calibrate", help="fit the disturbance model to the paper's uncontrolled figures")
-    add_config_arg(c)
+    c = add_command(sub, "calibrate", cmd_calibrate, "fit the disturbance model to the paper's uncontrolled figures")
     c.add_argument("--out", default=None, help="directory for calibration.json")
     c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
     c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
@@ -205,18 +199,15 @@ def add_calibrate(sub) -> None:
                         "predictions (default, gives config/hoist.toml); all: every figure weighs equally")
     c.add_argument("--jobs", type=int, default=2, help="parallel basis simulations (default 2)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
-    c.set_defaults(func=cmd_calibrate)
 
 
 def add_reproduce(sub) -> None:
     """Register `hoistctl reproduce`."""
-    r = sub.add_parser("reproduce", help="the complete numerical study (docs/method.md §9) with report and figures")
-    add_config_arg(r)
-    add_disturbance_arg(r, "paper-fit")
+    r = add_command(sub, "reproduce", cmd_reproduce,
+                    "the complete numerical study (docs/method.md §9) with report and figures", disturbance="paper-fit")
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
-    r.set_defaults(func=cmd_reproduce)
 
 
 def add_study(sub) -> None:
@@ -234,8 +225,6 @@ def add_study(sub) -> None:
 
 def add_validate_model(sub) -> None:
     """Register `hoistctl validate-model`."""
-    v = sub.add_parser("validate-model", help="prove the plant model against independent references")
-    add_config_arg(v)
+    v = add_command(sub, "validate-model", cmd_validate_model, "prove the plant model against independent references")
     v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
     v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
-    v.set_defaults(func=cmd_validate_model)
