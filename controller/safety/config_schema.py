@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from plant_sim.config.fields import ConfigError, Schema, flag, number, text
+from plant_sim.config.fields import ConfigError, Schema, flag, integer, number, positive, text
 
 SAFETY_SECTIONS = {
     "interlock": {  # docs/interlocks.md: thresholds of controller/safety/interlock.py and controller/safety/health.py
@@ -18,25 +18,25 @@ SAFETY_SECTIONS = {
         "predict_min_s": number("s", 0, 10, "the prediction must stay at/over eta_max this long before TRIP"),
         "min_total_load": number("N", 0, 1e8, "empty-conveyance gate: imbalance, slack and plausibility checks only above this T1 + T2"),
         "slack_rope": number("N", 0, 1e8, "slack-rope limit per rope: TRIP when T1 or T2 falls below (above the gate)"),
-        "tight_rope": number("N", 0, 1e8, "tight-rope limit per rope: TRIP when T1 or T2 exceeds", lo_open=True),
-        "plausibility_tol": number("1", 0, 10, "FAULT when |T1 + T2 - W_expected| > tol * W_expected", lo_open=True),
+        "tight_rope": positive("N", 1e8, "tight-rope limit per rope: TRIP when T1 or T2 exceeds"),
+        "plausibility_tol": positive("1", 10, "FAULT when |T1 + T2 - W_expected| > tol * W_expected"),
         "plausibility_min_s": number("s", 0, 10, "the implausible total load must persist this long before FAULT"),
-        "stuck_cycles": number("1", 2, 100000, "FAULT when a tension or displacement repeats exactly this many control periods while hoisting", kind=int),
-        "current_tol": number("A", 0, 10, "out of range: a measured coil current outside [-tol, Imax + tol]; tracking-error bound", lo_open=True),
+        "stuck_cycles": integer(2, 100000, "FAULT when a tension or displacement repeats exactly this many control periods while hoisting"),
+        "current_tol": positive("A", 10, "out of range: a measured coil current outside [-tol, Imax + tol]; tracking-error bound"),
         "tracking_min_s": number("s", 0, 10, "current-tracking error above current_tol this long before FAULT"),
-        "nis_max": number("1", 0, 1e9, "FAULT when the filtered observer NIS exceeds this", lo_open=True),
-        "nis_tau_s": number("s", 0, 100, "time constant of the NIS filter", lo_open=True),
-        "e2e_error_limit": number("1", 1, 1000, "FAULT at this many E2E CRC (or counter) errors within e2e_window_s", kind=int),
-        "e2e_window_s": number("s", 0, 100, "window of the E2E error count", lo_open=True),
-        "overrun_limit": number("1", 1, 100000, "FAULT at this many loop overruns within overrun_window_s", kind=int),
-        "overrun_window_s": number("s", 0, 3600, "window of the overrun count", lo_open=True),
-        "config_check_period_s": number("s", 0, 3600, "period of the configuration-integrity (hash) check", lo_open=True),
+        "nis_max": positive("1", 1e9, "FAULT when the filtered observer NIS exceeds this"),
+        "nis_tau_s": positive("s", 100, "time constant of the NIS filter"),
+        "e2e_error_limit": integer(1, 1000, "FAULT at this many E2E CRC (or counter) errors within e2e_window_s"),
+        "e2e_window_s": positive("s", 100, "window of the E2E error count"),
+        "overrun_limit": integer(1, 100000, "FAULT at this many loop overruns within overrun_window_s"),
+        "overrun_window_s": positive("s", 3600, "window of the overrun count"),
+        "config_check_period_s": positive("s", 3600, "period of the configuration-integrity (hash) check"),
     },
     "events": {
         "log_path": text("append-only event log of hoistctl run (JSON lines, fsynced per event)"),
         "max_bytes": number("B", 1024, 1e12, "rotate the event log when it would exceed this size", kind=int),
-        "keep_files": number("1", 1, 1000, "rotated event-log files kept (events.jsonl.1 .. .N)", kind=int),
-        "queue_len": number("1", 1, 1000000, "events the loop may queue for the writer thread (drops counted)", kind=int),
+        "keep_files": integer(1, 1000, "rotated event-log files kept (events.jsonl.1 .. .N)"),
+        "queue_len": integer(1, 1000000, "events the loop may queue for the writer thread (drops counted)"),
     },
 }
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from plant_sim.config.fields import ConfigError, Schema, flag, number, path, strings, text
+from plant_sim.config.fields import ConfigError, Schema, flag, integer, number, path, positive, strings, text
 
 SERVICE_SECTIONS = {
     "service": {
@@ -16,14 +16,14 @@ SERVICE_SECTIONS = {
         "control_rate_hz": number("Hz", 1, 5000, "fixed control-loop rate", lo_open=False),
         "failsafe_current_A": number("A", 0, 10, "coil current commanded on FAULT and at stop (docs/runtime.md)"),
         "fault_policy": text("what the runtime does on an internal fault", ("stop", "hold_failsafe")),
-        "rt_priority": number("1", 0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)", kind=int),
+        "rt_priority": integer(0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)"),
         "rt_lock_memory": flag("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
-        "rt_cpu": number("1", -1, 1023, "CPU the loop thread is pinned to (-1: no affinity)", kind=int),
+        "rt_cpu": integer(-1, 1023, "CPU the loop thread is pinned to (-1: no affinity)"),
         "rt_helper_priority": number("1", 0, 98, "SCHED_FIFO priority of the service's other Python threads, below "
                                  "rt_priority (0: leave them SCHED_OTHER)", kind=int),
         "rt_gil_switch_us": number("us", 0, 100000, "longest a Python thread holds the GIL while the loop waits for it "
                                "(sys.setswitchinterval; 0: leave CPython's 5000 us)"),
-        "status_period_s": number("s", 0, 60, "period of STATUS= lines and status snapshots", lo_open=True),
+        "status_period_s": positive("s", 60, "period of STATUS= lines and status snapshots"),
     },
     "can": {
         "interface": text("python-can interface", ("socketcan", "virtual", "udp_multicast")),
@@ -36,8 +36,8 @@ SERVICE_SECTIONS = {
         "listen": strings("Zenoh listen endpoints, tcp/<host>:<port> or tls/<host>:<port>"),
         "connect": strings("Zenoh connect endpoints (routers / peers), tcp/ or tls/"),
         "loopback_only": flag("reject endpoints whose host is not loopback (turn off on a plant network)"),
-        "decimation": number("1", 1, 10000, "publish every n-th control cycle on the state stream", kind=int),
-        "queue_capacity": number("1", 1, 65536, "state samples the loop may queue for the publisher thread", kind=int),
+        "decimation": integer(1, 10000, "publish every n-th control cycle on the state stream"),
+        "queue_capacity": integer(1, 65536, "state samples the loop may queue for the publisher thread"),
         "tls_root_ca": path("PEM CA certificate that signs the peers' certificates (\"\": no TLS)"),
         "tls_certificate": path("PEM certificate of this node for tls/ endpoints (\"\": none)"),
         "tls_private_key": path("PEM private key of tls_certificate (\"\": none)"),

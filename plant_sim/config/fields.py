@@ -40,6 +40,16 @@ def number(unit, lo, hi, desc, kind=float, lo_open=False) -> Field:
     return Field(unit, lo, hi, desc, kind, lo_open)
 
 
+def positive(unit, hi, desc, kind=float) -> Field:
+    """A quantity that must be > 0 and <= hi."""
+    return Field(unit, 0, hi, desc, kind, lo_open=True)
+
+
+def integer(lo, hi, desc) -> Field:
+    """A dimensionless whole number in [lo, hi]."""
+    return Field("1", lo, hi, desc, int)
+
+
 def text(desc, choices=()) -> Field:
     return Field("-", 0, 0, desc, str, False, tuple(choices))
 

@@ -10,50 +10,50 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from plant_sim.config.fields import INF, ConfigError, Schema, flag, number
+from plant_sim.config.fields import INF, ConfigError, Schema, flag, integer, number, positive
 
 #: RK4 stability limit on the imaginary axis is 2.83; we require omega_max * dt below this margin.
 RK4_OMEGA_DT_LIMIT = 2.0
 
 PLANT_SECTIONS = {
     "rope": {
-        "EA": number("N", 0, INF, "axial stiffness of each rope", lo_open=True),
-        "rho": number("kg/m", 0, INF, "rope mass per unit length", lo_open=True),
-        "l0": number("m", 0, 1e4, "initial vertical rope length", lo_open=True),
-        "lc": number("m", 0, 1e3, "catenary length, drum to head sheave", lo_open=True),
+        "EA": positive("N", INF, "axial stiffness of each rope"),
+        "rho": positive("kg/m", INF, "rope mass per unit length"),
+        "l0": positive("m", 1e4, "initial vertical rope length"),
+        "lc": positive("m", 1e3, "catenary length, drum to head sheave"),
         "EA_mismatch": number("1", -0.5, 0.5, "relative axial-stiffness difference, EA_1,2 = EA (1 +/- m/2)"),
     },
     "suspension": {
-        "kp1": number("N/m", 0, INF, "suspension spring stiffness, rope 1", lo_open=True),
-        "kp2": number("N/m", 0, INF, "suspension spring stiffness, rope 2", lo_open=True),
+        "kp1": positive("N/m", INF, "suspension spring stiffness, rope 1"),
+        "kp2": positive("N/m", INF, "suspension spring stiffness, rope 2"),
     },
     "conveyance": {
-        "ms": number("kg", 0, 1e6, "conveyance + payload mass", lo_open=True),
-        "a": number("m", 0, 100, "half spacing of the suspension points", lo_open=True),
+        "ms": positive("kg", 1e6, "conveyance + payload mass"),
+        "a": positive("m", 100, "half spacing of the suspension points"),
         "e": number("m", -100, 100, "signed eccentricity of the centre of gravity (+ toward rope 1)"),
     },
-    "environment": {"g": number("m/s^2", 0, 20, "gravitational acceleration", lo_open=True)},
-    "safety": {"eta_max": number("1", 0, 1, "allowed tension-imbalance ratio", lo_open=True)},
+    "environment": {"g": positive("m/s^2", 20, "gravitational acceleration")},
+    "safety": {"eta_max": positive("1", 1, "allowed tension-imbalance ratio")},
     "profile": {
-        "a_h": number("m/s^2", 0, 5, "hoisting acceleration magnitude", lo_open=True),
-        "v_max": number("m/s", 0, 30, "maximum hoisting speed", lo_open=True),
-        "lift": number("m", 0, 1e4, "total hoisted distance", lo_open=True),
+        "a_h": positive("m/s^2", 5, "hoisting acceleration magnitude"),
+        "v_max": positive("m/s", 30, "maximum hoisting speed"),
+        "lift": positive("m", 1e4, "total hoisted distance"),
     },
     "model": {
-        "N": number("1", 1, 32, "Galerkin modes per rope", kind=int),
-        "N_reference": number("1", 1, 32, "modes of the reference model for convergence checks", kind=int),
-        "N_augmented": number("1", 1, 64, "modes of the rope + catenary augmented reference model", kind=int),
-        "dt": number("s", 0, 0.01, "fixed RK4 step", lo_open=True),
-        "record_every": number("1", 1, 1_000_000, "record one sample every this many steps", kind=int),
+        "N": integer(1, 32, "Galerkin modes per rope"),
+        "N_reference": integer(1, 32, "modes of the reference model for convergence checks"),
+        "N_augmented": integer(1, 64, "modes of the rope + catenary augmented reference model"),
+        "dt": positive("s", 0.01, "fixed RK4 step"),
+        "record_every": integer(1, 1_000_000, "record one sample every this many steps"),
     },
     "actuator": {
-        "tau1": number("s", 0, 10, "current-driver time constant, damper 1", lo_open=True),
-        "tau2": number("s", 0, 10, "current-driver time constant, damper 2", lo_open=True),
-        "r1max": number("A/s", 0, 1e4, "current slew limit, driver 1", lo_open=True),
-        "r2max": number("A/s", 0, 1e4, "current slew limit, driver 2", lo_open=True),
-        "Imax": number("A", 0, 10, "maximum coil current", lo_open=True),
+        "tau1": positive("s", 10, "current-driver time constant, damper 1"),
+        "tau2": positive("s", 10, "current-driver time constant, damper 2"),
+        "r1max": positive("A/s", 1e4, "current slew limit, driver 1"),
+        "r2max": positive("A/s", 1e4, "current slew limit, driver 2"),
+        "Imax": positive("A", 10, "maximum coil current"),
         "wc": number("N/A", 0, 1e9, "allocation weight on the common-mode force"),
-        "wu": number("N/A", 0, 1e9, "allocation weight on the individual forces", lo_open=True),
+        "wu": positive("N/A", 1e9, "allocation weight on the individual forces"),
         "eps_p": number("W", 0, 1e3, "dissipativity power tolerance"),
     },
     "mrd": {
@@ -61,7 +61,7 @@ PLANT_SECTIONS = {
         "dm1": number("N/A", -1e6, 1e6, "SEHTFM yield-force amplitude, linear term"),
         "dm2": number("N/A^2", -1e6, 1e6, "SEHTFM yield-force amplitude, quadratic term"),
         "am0": number("1", -10, 10, "SEHTFM tanh-slope exponent of V"),
-        "am1": number("s/mm", 0, 1e3, "SEHTFM tanh-slope coefficient", lo_open=True),
+        "am1": positive("s/mm", 1e3, "SEHTFM tanh-slope coefficient"),
         "bme": number("1", -10, 10, "SEHTFM displacement-sign offset inside tanh"),
         "cm0": number("N*s/mm", 0, 1e6, "SEHTFM viscous coefficient"),
         "cm1": number("1/A", -100, 100, "SEHTFM viscous current coefficient, linear"),
@@ -69,33 +69,33 @@ PLANT_SECTIONS = {
         "cm3": number("1", -10, 10, "SEHTFM viscous exponent of V"),
         "cm4": number("N*s/mm", 0, 1e6, "SEHTFM amplitude-dependent viscous coefficient"),
         "fm0": number("N", -1e5, 1e5, "SEHTFM force offset"),
-        "x0": number("m", 0, 1, "sgn(x) smoothing length", lo_open=True),
-        "v_floor": number("mm/s", 0, 1e4, "floor of the excitation-amplitude estimate", lo_open=True),
-        "tau_v": number("s", 0, 1e3, "decay time of the excitation-amplitude envelope", lo_open=True),
+        "x0": positive("m", 1, "sgn(x) smoothing length"),
+        "v_floor": positive("mm/s", 1e4, "floor of the excitation-amplitude estimate"),
+        "tau_v": positive("s", 1e3, "decay time of the excitation-amplitude envelope"),
     },
     "opd": {
         "cp": number("N*s/m", 0, 1e7, "viscous damping of each OPD damper"),
-        "cp_max": number("N*s/m", 0, 1e7, "upper end of the OPD search", lo_open=True),
-        "cp_step": number("N*s/m", 0, 1e6, "resolution of the OPD search", lo_open=True),
+        "cp_max": positive("N*s/m", 1e7, "upper end of the OPD search"),
+        "cp_step": positive("N*s/m", 1e6, "resolution of the OPD search"),
     },
     "sensors": {
-        "load_cell_fs": number("N", 0, 1e8, "load-cell full scale", lo_open=True),
+        "load_cell_fs": positive("N", 1e8, "load-cell full scale"),
         "load_cell_noise_fs": number("1", 0, 1, "load-cell noise std as a fraction of full scale"),
         "disp_noise": number("m", 0, 1, "displacement-sensor noise std"),
         "current_noise": number("A", 0, 1, "coil-current measurement noise std"),
         "delay_in": number("s", 0, 1, "measurement delay (simulated I/O)"),
         "delay_out": number("s", 0, 1, "command delay (simulated I/O)"),
-        "seed": number("1", 0, 2 ** 31 - 1, "seed of the simulated measurement noise", kind=int),
+        "seed": integer(0, 2 ** 31 - 1, "seed of the simulated measurement noise"),
         "plant_noise": flag("the CAN-attached simulated plant adds the noise above to the frames it sends "
                           "(demo, HIL); off: exact values (quantised by the DBC only)"),
     },
     "disturbance": {
         "delta_L": number("1", -0.01, 0.01, "rope-length mismatch per hoisted metre"),
         "A_w": number("m", -0.1, 0.1, "sheave/drum eccentricity excitation amplitude"),
-        "lambda_w": number("m", 0, 1e3, "wavelength of the sheave/drum excitation along the rope", lo_open=True),
+        "lambda_w": positive("m", 1e3, "wavelength of the sheave/drum excitation along the rope"),
         "kappa": number("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
-        "omega_g": number("rad/s", 0, 1e3, "ring-down frequency of the guide-contact transient", lo_open=True),
-        "tau_g": number("s", 0, 1e3, "decay time of the guide-contact transient", lo_open=True),
+        "omega_g": positive("rad/s", 1e3, "ring-down frequency of the guide-contact transient"),
+        "tau_g": positive("s", 1e3, "decay time of the guide-contact transient"),
     },
 }
 
