@@ -204,7 +204,8 @@ def add_calibrate(sub) -> None:
 def add_reproduce(sub) -> None:
     """Register `hoistctl reproduce`."""
     r = add_command(sub, "reproduce", cmd_reproduce,
-                    "the complete numerical study (docs/method.md §9) with report and figures", disturbance="paper-fit")
+                    "the complete numerical study (docs/method.md §9) with report and figures",
+                    disturbance="paper-fit")
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
