@@ -95,7 +95,8 @@ def add_demo(sub) -> None:
 
 def add_soak(sub) -> None:
     """Register `hoistctl soak`."""
-    sk = add_command(sub, "soak", cmd_soak, "service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops",
+    sk = add_command(sub, "soak", cmd_soak,
+                     "service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops",
                      disturbance="config")
     sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
     sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
