@@ -110,14 +110,27 @@ class ReadOnlyRuleset(PermissionRuleset):
         return user is not None and user.role in (UserRole.User, UserRole.Anonymous) and action_type_id in READ_ONLY_TYPES
 
 
+def file_format(path: str) -> str:
+    """"pem" or "der" by content (asyncua guesses from the file name, and ``server.key`` is usually PEM)."""
+    return "pem" if b"-----BEGIN" in Path(path).read_bytes()[:4096] else "der"
+
+
 def check_key_file(path: str, option: str) -> None:
-    """The private key must exist and not be readable by group or others."""
+    """The private key must be readable, unencrypted PEM/DER and not readable by group or others."""
+    from cryptography.hazmat.primitives import serialization
+
     try:
         mode = os.stat(path).st_mode
+        data = Path(path).read_bytes()
     except OSError as exc:
         raise OptionError(f"{option} {path!r}: {exc.strerror or exc}") from None
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
         raise OptionError(f"{option} {path!r}: mode {stat.S_IMODE(mode):o} lets group/others read the key; chmod 600 it")
+    load = serialization.load_pem_private_key if file_format(path) == "pem" else serialization.load_der_private_key
+    try:
+        load(data, password=None)
+    except (ValueError, TypeError) as exc:
+        raise OptionError(f"{option} {path!r}: not an unencrypted PEM or DER private key ({exc})") from None
 
 
 def certificate_uri(path: str) -> str | None:

@@ -21,7 +21,7 @@ from asyncua import Server, ua
 
 from controller.ops.opcua_bridge import TelemetryBridge, now_ns, values
 from controller.ops.opcua_nodes import NAMESPACE_URI, VARIABLES, build_address_space
-from controller.ops.opcua_security import ReadOnlyRuleset, ReadOnlyUserManager
+from controller.ops.opcua_security import ReadOnlyRuleset, ReadOnlyUserManager, file_format
 
 DEFAULT_ENDPOINT = "opc.tcp://127.0.0.1:4840"
 DEFAULT_APPLICATION_URI = "urn:hoistctl:opcua"
@@ -61,8 +61,8 @@ async def configure_server(opts: ServerOptions) -> Server:
     await server.set_application_uri(opts.application_uri)
     policies, tokens = [], []
     if opts.certificate:
-        await server.load_certificate(opts.certificate)
-        await server.load_private_key(opts.private_key)
+        await server.load_certificate(opts.certificate, format=file_format(opts.certificate))
+        await server.load_private_key(opts.private_key, format=file_format(opts.private_key))
         policies.append(ua.SecurityPolicyType.Basic256Sha256_SignAndEncrypt)
     if opts.users:
         tokens.append(ua.UserNameIdentityToken)
