@@ -355,10 +355,12 @@ def test_an_anonymous_client_is_refused_by_default(secure_server):
         async with client:
             await client.get_namespace_index(NAMESPACE_URI)
 
-    for attempt in (plain, encrypted_but_anonymous):
-        with pytest.raises(Exception) as err:
-            asyncio.run(attempt())
-        assert not isinstance(err.value, AssertionError), attempt.__name__
+    # no unencrypted endpoint is offered at all ...
+    with pytest.raises(ua.UaError, match="No matching endpoints"):
+        asyncio.run(plain())
+    # ... and on the encrypted one the server rejects an anonymous identity
+    with pytest.raises(ua.uaerrors.BadIdentityTokenRejected):
+        asyncio.run(encrypted_but_anonymous())
 
 
 def test_the_secure_endpoint_serves_a_user_with_certificates_and_refuses_a_wrong_password(secure_server):
@@ -432,3 +434,47 @@ def test_the_ready_and_summary_lines_are_json(publisher):
     summary = stop_server(proc, lines)
     assert ready["namespace_uri"] == NAMESPACE_URI and ready["variables"] == len(VARIABLES)
     assert summary["opcua"] == "stopped" and json.dumps(summary)
+
+
+def test_the_documented_variable_table_is_the_address_space():
+    text = (ROOT / "docs" / "opcua.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| `2:")]
+    documented = [(r.split("|")[2].strip(" `"), r.split("|")[3].strip()) for r in rows]
+    assert documented == [(v.node_id, v.dtype) for v in VARIABLES]
+    assert NAMESPACE_URI in text
+
+
+def test_trusted_clients_admits_a_listed_client_certificate_and_refuses_another(publisher, tmp_path):
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not installed")
+    pub, zport = publisher
+    scert, skey = openssl_cert(tmp_path, "server", "urn:hoistctl:opcua:test")
+    good = openssl_cert(tmp_path, "client", CLIENT_URI, "-key.pem")
+    other = openssl_cert(tmp_path, "stranger", CLIENT_URI, "-key.pem")
+    trusted = tmp_path / "trusted"
+    trusted.mkdir()
+    shutil.copy(good[0], trusted / "client.pem")
+    users = tmp_path / "users"
+    users.write_text("scada:pw1\n")
+    os.chmod(users, 0o600)
+    oport = free_port()
+    proc, lines, _ = start_server(zport, oport, "--certificate", str(scert), "--private-key", str(skey),
+                                  "--users-file", str(users), "--trusted-clients", str(trusted))
+    url = f"opc.tcp://127.0.0.1:{oport}"
+
+    async def session(cert, key):
+        client = Client(url)
+        client.application_uri = CLIENT_URI
+        await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key), server_certificate=str(scert))
+        client.set_user("scada")
+        client.set_password("pw1")
+        async with client:
+            ns = await client.get_namespace_index(NAMESPACE_URI)
+            return await node(client, ns, "Service/Alive").read_value()
+
+    try:
+        assert isinstance(asyncio.run(session(*good)), bool)   # the listed client gets a session and reads
+        with pytest.raises(ua.uaerrors.BadCertificateUntrusted):
+            asyncio.run(session(*other))
+    finally:
+        stop_server(proc, lines)
