@@ -478,3 +478,45 @@ def test_trusted_clients_admits_a_listed_client_certificate_and_refuses_another(
             asyncio.run(session(*other))
     finally:
         stop_server(proc, lines)
+
+
+def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_when_it_stops(tmp_path):
+    from controller.config import load_config as _load
+    from tests.telemetry_helpers import hoistctl, write_config
+
+    zport, oport = free_port(), free_port()
+    cfgp = write_config(tmp_path, zport)
+    cfg = _load(cfgp)
+    proc, lines, _ = start_server(zport, oport, "--config", str(cfgp), "--site", cfg["service"]["site"],
+                                  "--unit", cfg["service"]["unit"], "--allow-anonymous-loopback")
+    demo = hoistctl("demo", "--config", str(cfgp), "--seconds", "6", "--quiet", "--json")
+
+    async def run():
+        async with Client(f"opc.tcp://127.0.0.1:{oport}") as client:
+            ns = await client.get_namespace_index(NAMESPACE_URI)
+            changes = await subscribe(client, ns, ["Service/Lifecycle", "Service/Alive"])
+            await changes.wait_for(lambda nid, v, dv: nid == "Hoist/Service/Lifecycle" and v == "ACTIVE", 90)
+            paths = ["Tension/T1", "Tension/T2", "Tension/Eta", "Force/FdProjected", "Force/Dmin", "Force/Dmax",
+                     "Interlock/State", "Service/Seq", "Service/ConfigHash"]
+            dvs = await client.read_attributes([node(client, ns, p) for p in paths])
+            got = dict(zip(paths, (dv.Value.Value for dv in dvs)))
+            good = all(dv.StatusCode.is_good() for dv in dvs)
+            await changes.wait_for(lambda nid, v, dv: nid == "Hoist/Service/Alive" and v is False, 60)
+            after = await node(client, ns, "Tension/Eta").read_data_value(raise_on_bad_status=False)
+            return got, good, after.StatusCode.value
+
+    try:
+        got, good, after = asyncio.run(run())
+        out, err = demo.communicate(timeout=TIMEOUT)
+        assert demo.returncode == 0, err
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+        stop_server(proc, lines)
+    assert good, got
+    t1, t2 = got["Tension/T1"], got["Tension/T2"]
+    assert t1 > 0 and t2 > 0 and got["Tension/Eta"] == pytest.approx((t1 - t2) / (t1 + t2), abs=1e-9)
+    assert got["Force/Dmin"] - 1e-6 <= got["Force/FdProjected"] <= got["Force/Dmax"] + 1e-6
+    assert got["Interlock/State"] in ("OK", "WARN") and got["Service/Seq"] > 0
+    assert got["Service/ConfigHash"] == json.loads(out.strip().splitlines()[-1])["demo"]["config_hash"]
+    assert after == NO_COMMUNICATION

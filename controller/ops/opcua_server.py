@@ -116,7 +116,7 @@ def _status_poller(client, bridge: TelemetryBridge, period_s: float, stop: threa
     while not stop.is_set():
         bridge.alive_changed.clear()
         if bridge.alive:
-            doc = client.query_status(timeout=min(2.0, period_s))
+            doc = client.query_status(timeout=2.0)   # a loaded service answers late; nothing waits on this thread
             if doc is not None:
                 bridge.set_status(doc, now_ns())
         bridge.alive_changed.wait(period_s)   # a period, not synchronisation: returns early on liveliness change
