@@ -1,9 +1,8 @@
 """The read-only OPC UA server (``python -m controller.ops.opcua_command``, to be ``hoistctl opcua``).
 
-A TelemetryPublisher in the test process publishes known records on a private loopback port; the server
-runs as a subprocess on another private port; an asyncua client in the test reads and subscribes.
-Synchronisation: the server's ready line, the publisher's matching listener and OPC UA data-change
-notifications, each awaited with a timeout (no sleeps). Certificates are made with openssl in tmp_path.
+A TelemetryPublisher in the test (or a `hoistctl demo`) publishes on a private loopback port, the server
+runs as a subprocess on another, an asyncua client reads and subscribes. Synchronisation: the ready line,
+the publisher's matching listener and data-change notifications, with timeouts (no sleeps).
 """
 from __future__ import annotations
 
@@ -21,13 +20,15 @@ import pytest
 
 asyncua = pytest.importorskip("asyncua")
 from asyncua import Client, ua  # noqa: E402
+from asyncua.crypto.permission_rules import User, UserRole  # noqa: E402
 from asyncua.crypto.security_policies import SecurityPolicyBasic256Sha256  # noqa: E402
 
 from controller.config import load_config  # noqa: E402
 from controller.ops.opcua_bridge import (LAST_USABLE, NO_COMMUNICATION, WAITING, Snapshot, values)  # noqa: E402
-from controller.ops.opcua_nodes import NAMESPACE_URI, VARIABLES, unit_id  # noqa: E402
+from controller.ops.opcua_nodes import NAMESPACE_URI, VARIABLES, build_address_space, unit_id  # noqa: E402
+from controller.ops.opcua_server import ServerOptions, configure_server  # noqa: E402
 from io_adapters.telemetry import STATE_FIELDS, TelemetryPublisher, zenoh_config  # noqa: E402
-from tests.telemetry_helpers import Lines, free_port  # noqa: E402
+from tests.telemetry_helpers import Lines, free_port, hoistctl, write_config  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
 TIMEOUT = 30.0
@@ -47,11 +48,9 @@ def record(seq: int) -> dict:
 def status_doc() -> dict:
     return {"lifecycle": "ACTIVE", "config_hash": "abc123", "uptime_s": 12.5, "strategy": "blf",
             "interlock": {"state": "OK", "reason": "none", "transitions": 4},
-            "loop": {"rate_hz": 500.0, "skipped_periods": 1, "late_wakeups": 2,
-                     "step": {"p50_us": 40.0, "p99_us": 90.0, "max_us": 300.0},
-                     "wake_latency": {"p99_us": 70.0, "max_us": 200.0}},
-            "faults": {"loop_faults": 0, "phase_errors": 0, "failsafe_errors": 0, "publish_errors": 0,
-                       "service_failsafe_calls": 0, "last_error": None}}
+            "loop": {"rate_hz": 500.0, "skipped_periods": 1, "late_wakeups": 2, "step": {"p99_us": 90.0},
+                     "wake_latency": {"max_us": 200.0}},
+            "faults": {"loop_faults": 0, "last_error": None}}
 
 
 # ---- processes ------------------------------------------------------------------------------------
@@ -78,7 +77,9 @@ def stop_server(proc: subprocess.Popen, lines: Lines) -> dict:
             proc.kill()
     lines.join()
     assert proc.returncode == 0, proc.stderr.read()[-2000:]
-    return lines.all[-1]
+    summary = lines.all[-1]
+    assert summary["opcua"] == "stopped", summary
+    return summary
 
 
 @pytest.fixture
@@ -139,6 +140,17 @@ def secure_server(publisher, tmp_path):
 
 
 # ---- client helpers -------------------------------------------------------------------------------
+async def secure_client(url: str, server_cert, cert, key, user: str | None = None, password: str = "") -> Client:
+    """A Basic256Sha256 Sign&Encrypt client (not connected yet), with user/password if ``user``."""
+    client = Client(url)
+    client.application_uri = CLIENT_URI
+    await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key), server_certificate=str(server_cert))
+    if user is not None:
+        client.set_user(user)
+        client.set_password(password)
+    return client
+
+
 def node(client: Client, ns: int, path: str):
     return client.get_node(ua.NodeId(f"Hoist/{path}", ns))
 
@@ -153,17 +165,14 @@ class Changes:
         self.q.put_nowait((n.nodeid.Identifier, val, data.monitored_item.Value, time.monotonic()))
 
     async def wait_for(self, pred, timeout: float = TIMEOUT):
-        end = time.monotonic() + timeout
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                raise AssertionError(f"no matching data change within {timeout} s")
-            try:
-                item = await asyncio.wait_for(self.q.get(), left)
-            except asyncio.TimeoutError:
-                continue
-            if pred(*item[:3]):
-                return item
+        """First notification (node id, value, DataValue, arrival time) satisfying ``pred``."""
+        try:
+            async with asyncio.timeout(timeout):
+                while not pred(*(item := await self.q.get())[:3]):
+                    pass
+        except TimeoutError:
+            raise AssertionError(f"no matching data change within {timeout} s") from None
+        return item
 
 
 async def subscribe(client: Client, ns: int, paths: list[str]) -> Changes:
@@ -283,11 +292,6 @@ def test_a_write_is_refused_and_every_variable_is_read_only(anonymous_server):
 
 def test_the_address_space_itself_refuses_a_write_by_a_user_session():
     # second layer, below the permission rules: CurrentRead-only AccessLevel refuses a non-admin write
-    from asyncua.crypto.permission_rules import User, UserRole
-
-    from controller.ops.opcua_nodes import build_address_space
-    from controller.ops.opcua_server import ServerOptions, configure_server
-
     async def run():
         opts = ServerOptions(endpoint=f"opc.tcp://127.0.0.1:{free_port()}", cfg=load_config(None), site=SITE,
                              unit=UNIT, allow_anonymous=True)
@@ -324,9 +328,9 @@ def test_the_values_turn_bad_and_alive_false_when_the_service_goes_away(anonymou
 
 def test_the_status_codes_follow_first_sample_staleness_and_liveliness():
     st = record(1)
+    counters = dict.fromkeys(("received", "lost", "restarts", "events_received", "bad_payloads"), 0)
     base = dict(state=st, state_rx_ns=10_000_000_000, alive=True, status=None, status_rx_ns=0, event=None,
-                event_json="", counters={"received": 1, "lost": 0, "restarts": 0, "events_received": 0,
-                                         "bad_payloads": 0})
+                event_json="", counters=counters)
     fresh = values(Snapshot(**base), 10_500_000_000, 1.0, 3.0)
     old = values(Snapshot(**base), 11_500_000_000, 1.0, 3.0)
     gone = values(Snapshot(**{**base, "alive": False}), 10_500_000_000, 1.0, 3.0)
@@ -349,10 +353,7 @@ def test_an_anonymous_client_is_refused_by_default(secure_server):
             await client.get_namespace_index(NAMESPACE_URI)
 
     async def encrypted_but_anonymous():
-        client = Client(url)
-        client.application_uri = CLIENT_URI
-        await client.set_security(SecurityPolicyBasic256Sha256, str(ccert), str(ckey), server_certificate=str(scert))
-        async with client:
+        async with await secure_client(url, scert, ccert, ckey) as client:
             await client.get_namespace_index(NAMESPACE_URI)
 
     # no unencrypted endpoint is offered at all ...
@@ -367,12 +368,7 @@ def test_the_secure_endpoint_serves_a_user_with_certificates_and_refuses_a_wrong
     pub, url, _, (scert, ccert, ckey) = secure_server
 
     async def session(password: str):
-        client = Client(url)
-        client.application_uri = CLIENT_URI
-        await client.set_security(SecurityPolicyBasic256Sha256, str(ccert), str(ckey), server_certificate=str(scert))
-        client.set_user("scada")
-        client.set_password(password)
-        async with client:
+        async with await secure_client(url, scert, ccert, ckey, "scada", password) as client:
             ns = await client.get_namespace_index(NAMESPACE_URI)
             changes = await subscribe(client, ns, ["Service/Seq"])
             assert pub.submit(record(4))
@@ -426,16 +422,6 @@ def test_a_users_file_readable_by_others_is_refused(tmp_path):
     assert r.returncode == 2 and "--private-key" in r.stderr, r.stderr
 
 
-def test_the_ready_and_summary_lines_are_json(publisher):
-    pub, zport = publisher
-    proc, lines, ready = start_server(zport, free_port(), "--allow-anonymous-loopback")
-    assert pub.wait_for_subscriber(TIMEOUT)
-    assert pub.submit(record(1))
-    summary = stop_server(proc, lines)
-    assert ready["namespace_uri"] == NAMESPACE_URI and ready["variables"] == len(VARIABLES)
-    assert summary["opcua"] == "stopped" and json.dumps(summary)
-
-
 def test_the_documented_variable_table_is_the_address_space():
     text = (ROOT / "docs" / "opcua.md").read_text()
     rows = [line for line in text.splitlines() if line.startswith("| `2:")]
@@ -463,12 +449,7 @@ def test_trusted_clients_admits_a_listed_client_certificate_and_refuses_another(
     url = f"opc.tcp://127.0.0.1:{oport}"
 
     async def session(cert, key):
-        client = Client(url)
-        client.application_uri = CLIENT_URI
-        await client.set_security(SecurityPolicyBasic256Sha256, str(cert), str(key), server_certificate=str(scert))
-        client.set_user("scada")
-        client.set_password("pw1")
-        async with client:
+        async with await secure_client(url, scert, cert, key, "scada", "pw1") as client:
             ns = await client.get_namespace_index(NAMESPACE_URI)
             return await node(client, ns, "Service/Alive").read_value()
 
@@ -481,12 +462,9 @@ def test_trusted_clients_admits_a_listed_client_certificate_and_refuses_another(
 
 
 def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_when_it_stops(tmp_path):
-    from controller.config import load_config as _load
-    from tests.telemetry_helpers import hoistctl, write_config
-
     zport, oport = free_port(), free_port()
     cfgp = write_config(tmp_path, zport)
-    cfg = _load(cfgp)
+    cfg = load_config(cfgp)
     proc, lines, _ = start_server(zport, oport, "--config", str(cfgp), "--site", cfg["service"]["site"],
                                   "--unit", cfg["service"]["unit"], "--allow-anonymous-loopback")
     demo = hoistctl("demo", "--config", str(cfgp), "--seconds", "6", "--quiet", "--json")
@@ -508,11 +486,11 @@ def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_wh
     try:
         got, good, after = asyncio.run(run())
         out, err = demo.communicate(timeout=TIMEOUT)
-        assert demo.returncode == 0, err
     finally:
         if demo.poll() is None:
             demo.kill()
         stop_server(proc, lines)
+    assert demo.returncode == 0, err
     assert good, got
     t1, t2 = got["Tension/T1"], got["Tension/T2"]
     assert t1 > 0 and t2 > 0 and got["Tension/Eta"] == pytest.approx((t1 - t2) / (t1 + t2), abs=1e-9)

@@ -68,17 +68,20 @@ class TelemetryBridge:
         self.alive_changed = threading.Event()   # wakes the status poller: a new service run is queried at once
 
     def on_state(self, st: dict, data: bytes, rx_ns: int) -> None:
+        """TelemetryClient state callback (Zenoh thread): keep the newest sample. Not RT-safe."""
         with self._lock:
             self._state, self._state_rx = st, rx_ns
             self.seq.add(int(st["seq"]))
 
     def on_event(self, ev: dict, data: bytes, rx_ns: int) -> None:
+        """TelemetryClient event callback (Zenoh thread): keep the last event. Not RT-safe."""
         text = bytes(data).decode("utf-8", "replace")
         with self._lock:
             self._event, self._event_json = ev, text
             self.events_received += 1
 
     def on_alive(self, alive: bool, rx_ns: int) -> None:
+        """TelemetryClient liveliness callback (Zenoh thread). Not RT-safe."""
         with self._lock:
             self._alive = alive
             if not alive:
@@ -86,10 +89,12 @@ class TelemetryBridge:
         self.alive_changed.set()
 
     def on_bad(self, kind: str, text: str) -> None:
+        """TelemetryClient callback for an undecodable payload: count it. Not RT-safe."""
         with self._lock:
             self.bad_payloads += 1
 
     def set_status(self, doc: dict | None, rx_ns: int) -> None:
+        """Store a status reply (poller thread); None (no reply) keeps the previous one. Not RT-safe."""
         if doc is None:
             return
         with self._lock:
@@ -97,10 +102,12 @@ class TelemetryBridge:
 
     @property
     def alive(self) -> bool:
+        """The service's liveliness token is present. Not RT-safe."""
         with self._lock:
             return self._alive
 
     def snapshot(self) -> Snapshot:
+        """A consistent copy for the updater. Not RT-safe."""
         with self._lock:
             return Snapshot(self._state, self._state_rx, self._alive, self._status, self._status_rx, self._event,
                             self._event_json, {"received": self.seq.received, "lost": self.seq.lost,
@@ -109,6 +116,7 @@ class TelemetryBridge:
 
 
 def state_quality(snap: Snapshot, now_ns: int, stale_s: float) -> int:
+    """Status code of the state values for ``snap`` at ``now_ns``. Not RT-safe."""
     if snap.state is None:
         return WAITING
     if not snap.alive:
@@ -119,6 +127,7 @@ def state_quality(snap: Snapshot, now_ns: int, stale_s: float) -> int:
 
 
 def status_quality(snap: Snapshot, now_ns: int, stale_s: float) -> int:
+    """Status code of the status values for ``snap`` at ``now_ns``. Not RT-safe."""
     if not snap.alive:
         return NO_COMMUNICATION
     if snap.status is None:
@@ -143,7 +152,7 @@ def _name(names: tuple, code: Any) -> str:
 
 def convert(var: Var, raw: Any) -> tuple[Any, bool]:
     """(value of the variable's type, True if ``raw`` was usable). None/NaN/wrong types give the type's
-    initial value and False."""
+    initial value and False. Not RT-safe."""
     try:
         if raw is None:
             raise TypeError
@@ -172,7 +181,7 @@ def _state_raw(st: dict, name: str) -> Any:
 
 def values(snap: Snapshot, now_ns: int, stale_s: float, status_stale_s: float,
            variables: tuple[Var, ...] = VARIABLES) -> dict[str, tuple[Any, int, int]]:
-    """(value, status code, source timestamp ns) per variable path for one snapshot."""
+    """(value, status code, source timestamp ns) per variable path for one snapshot. Not RT-safe."""
     sq = state_quality(snap, now_ns, stale_s)
     tq = status_quality(snap, now_ns, status_stale_s)
     out: dict[str, tuple[Any, int, int]] = {}
@@ -202,4 +211,5 @@ def values(snap: Snapshot, now_ns: int, stale_s: float, status_stale_s: float,
 
 
 def now_ns() -> int:
+    """Wall-clock time [ns] (SourceTimestamps are wall-clock). Not RT-safe."""
     return time.time_ns()

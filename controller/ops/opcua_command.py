@@ -18,30 +18,35 @@ HELP = "read-only OPC UA server for SCADA, fed by the service's Zenoh telemetry"
 
 
 def add_arguments(sp: argparse.ArgumentParser) -> None:
-    sp.add_argument("--config", default=None, help="configuration file (site, unit, EURange bounds; default config/hoist.toml)")
+    """The flags of ``hoistctl opcua`` (kept free of asyncua/zenoh imports). Not RT-safe."""
+    sp.add_argument("--config", default=None,
+                    help="configuration file (site, unit, EURange bounds; default config/hoist.toml)")
     add_client_arguments(sp)
     sp.add_argument("--endpoint", default=DEFAULT_ENDPOINT, metavar="opc.tcp://HOST:PORT",
                     help=f"OPC UA endpoint to listen on (default {DEFAULT_ENDPOINT})")
     sp.add_argument("--certificate", default=None, metavar="CERT",
                     help="server application certificate (PEM or DER; subjectAltName URI = ApplicationUri)")
-    sp.add_argument("--private-key", default=None, metavar="KEY", help="private key of --certificate (PEM, mode 600)")
+    sp.add_argument("--private-key", default=None, metavar="KEY",
+                    help="private key of --certificate (PEM or DER, mode 600)")
     sp.add_argument("--users-file", default=None, metavar="FILE",
                     help="user:password lines of the OPC UA users (mode 600); all users are read-only")
     sp.add_argument("--trusted-clients", default=None, metavar="DIR",
                     help="accept only client application certificates issued by / listed in DIR (PEM or DER)")
     sp.add_argument("--allow-anonymous-loopback", action="store_true",
-                    help="also allow anonymous read-only access without encryption; the endpoint must be 127.0.0.1 or ::1")
+                    help="also allow anonymous read-only access without encryption "
+                         "(the endpoint must be 127.0.0.1 or ::1)")
     sp.add_argument("--period", type=float, default=0.1, metavar="S",
                     help="address-space update period [s] (default 0.1; 0.01..10)")
     sp.add_argument("--stale", type=float, default=1.0, metavar="S",
                     help="state values turn Uncertain when the newest sample is older than this [s] (default 1)")
     sp.add_argument("--status-period", type=float, default=2.0, metavar="S",
                     help="status query period [s] (default 2)")
-    sp.add_argument("--seconds", type=float, default=None, metavar="S", help="exit after this many seconds (default: SIGINT/SIGTERM)")
+    sp.add_argument("--seconds", type=float, default=None, metavar="S",
+                    help="exit after this many seconds (default: SIGINT/SIGTERM)")
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
-    """Add the ``opcua`` sub-command (handler in ``func``)."""
+    """Add the ``opcua`` sub-command (handler in ``func``). Not RT-safe."""
     sp = subparsers.add_parser("opcua", help=HELP, description=HELP)
     add_arguments(sp)
     sp.set_defaults(func=cmd_opcua)
@@ -58,7 +63,8 @@ def _check(args, flag: str) -> None:
 
 
 def build_options(args):
-    """(ServerOptions, zenoh config) from parsed flags; OptionError / ValueError name the bad option."""
+    """(ServerOptions, zenoh config) from parsed flags; OptionError / ValueError name the bad option.
+    Not RT-safe."""
     import os
 
     from controller.config import load_config
@@ -85,7 +91,8 @@ def build_options(args):
             raise OptionError(f"{', '.join(missing)} required: the server offers only Basic256Sha256 Sign&Encrypt "
                               f"with user/password (or pass --allow-anonymous-loopback on 127.0.0.1 for a demo)")
     if args.users_file and not args.certificate:
-        raise OptionError("--users-file needs --certificate and --private-key (passwords only over an encrypted channel)")
+        raise OptionError("--users-file needs --certificate and --private-key "
+                          "(passwords only over an encrypted channel)")
     app_uri = DEFAULT_APPLICATION_URI
     if args.certificate:
         app_uri = certificate_uri(args.certificate) or DEFAULT_APPLICATION_URI
@@ -105,7 +112,8 @@ def build_options(args):
 
 
 def cmd_opcua(args) -> int:
-    """Handler of ``hoistctl opcua``: exit 2 on a bad option, 1 if the endpoint cannot be served."""
+    """Handler of ``hoistctl opcua``: exit 2 on a bad option, 1 if the endpoint cannot be served.
+    Not RT-safe."""
     from controller.config import ConfigError
 
     try:
@@ -119,6 +127,7 @@ def cmd_opcua(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
+    """``python -m controller.ops.opcua_command [flags]``; returns the exit status. Not RT-safe."""
     p = argparse.ArgumentParser(prog="hoistctl opcua", description=HELP)
     add_arguments(p)
     return cmd_opcua(p.parse_args(argv))

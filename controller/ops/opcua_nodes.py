@@ -49,14 +49,17 @@ class Var:
 
     @property
     def node_id(self) -> str:
+        """String node id (in the hoist namespace)."""
         return f"{ROOT_NAME}/{self.path}"
 
     @property
     def variant(self) -> ua.VariantType:
+        """asyncua VariantType of ``dtype``."""
         return _VARIANT[self.dtype]
 
     @property
     def initial(self):
+        """Value before the first update (NaN, 0, "" or False)."""
         return _INITIAL[self.dtype]
 
 
@@ -138,7 +141,8 @@ VARIABLES: tuple[Var, ...] = (
 
 
 def eu_ranges(cfg) -> dict[str, tuple[float, float]]:
-    """EURange of the quantities whose normal operating range the configuration bounds (docs/opcua.md)."""
+    """EURange of the quantities whose normal operating range the configuration bounds (docs/opcua.md).
+    Not RT-safe."""
     eta_max = float(cfg["safety"]["eta_max"])
     ilk = cfg["interlock"]
     l0, lift = float(cfg["rope"]["l0"]), float(cfg["profile"]["lift"])
@@ -148,7 +152,7 @@ def eu_ranges(cfg) -> dict[str, tuple[float, float]]:
 
 
 def unit_id(code: str) -> int:
-    """OPC UA UnitId of a UNECE common code: the code's ASCII bytes as a big-endian integer."""
+    """OPC UA UnitId of a UNECE common code: its ASCII bytes as a big-endian integer. Not RT-safe."""
     out = 0
     for ch in code:
         out = (out << 8) | ord(ch)
@@ -156,6 +160,7 @@ def unit_id(code: str) -> int:
 
 
 def eu_information(code: str) -> ua.EUInformation:
+    """EUInformation of a UNECE code of ``UNITS``. Not RT-safe."""
     name, desc = UNITS[code]
     return ua.EUInformation(NamespaceUri=UNECE_NAMESPACE, UnitId=unit_id(code), DisplayName=ua.LocalizedText(name),
                             Description=ua.LocalizedText(desc))

@@ -24,7 +24,8 @@ class OptionError(ValueError):
 
 
 def parse_endpoint(url: str) -> tuple[str, int]:
-    """(host, port) of ``opc.tcp://HOST:PORT[/path]``; OptionError naming --endpoint otherwise."""
+    """(host, port) of ``opc.tcp://HOST:PORT[/path]``; OptionError naming --endpoint otherwise.
+    Not RT-safe."""
     try:
         u = urlparse(url)
         port = u.port
@@ -38,7 +39,8 @@ def parse_endpoint(url: str) -> tuple[str, int]:
 
 
 def is_loopback(host: str) -> bool:
-    """True for an IP literal in 127.0.0.0/8 or ::1 (names are not trusted: they resolve elsewhere)."""
+    """True for an IP literal in 127.0.0.0/8 or ::1 (names are not trusted: they may resolve
+    elsewhere). Not RT-safe."""
     try:
         return ipaddress.ip_address(host).is_loopback
     except ValueError:
@@ -47,7 +49,8 @@ def is_loopback(host: str) -> bool:
 
 def load_users(path: str) -> dict[str, str]:
     """``user:password`` lines (``#`` comments, blank lines ignored), the same format as the Zenoh
-    ``auth_dictionary_file`` (docs/telemetry.md). The file must not be readable by group or others."""
+    ``auth_dictionary_file`` (docs/telemetry.md). The file must not be readable by group or others.
+    Not RT-safe."""
     p = Path(path)
     try:
         mode = p.stat().st_mode
@@ -85,6 +88,7 @@ class ReadOnlyUserManager:
     def get_user(self, iserver, username=None, password=None, certificate=None) -> User | None:
         # ``certificate`` is the channel's application certificate for every token type; X509 identity
         # tokens are never offered (configure_server), so no user name means an anonymous token here
+        """asyncua UserManager hook: the session's User, or None to refuse it. Not RT-safe."""
         if username is None:
             return User(role=UserRole.Anonymous) if self._allow_anonymous else None
         if password is None:
@@ -107,16 +111,19 @@ class ReadOnlyRuleset(PermissionRuleset):
     a second time)."""
 
     def check_validity(self, user, action_type_id, body) -> bool:
-        return user is not None and user.role in (UserRole.User, UserRole.Anonymous) and action_type_id in READ_ONLY_TYPES
+        """asyncua PermissionRuleset hook: may ``user`` send a request of this type. Not RT-safe."""
+        return (user is not None and user.role in (UserRole.User, UserRole.Anonymous)
+                and action_type_id in READ_ONLY_TYPES)
 
 
 def file_format(path: str) -> str:
-    """"pem" or "der" by content (asyncua guesses from the file name, and ``server.key`` is usually PEM)."""
+    """"pem" or "der" by content (asyncua guesses from the file name; ``server.key`` is usually PEM).
+    Not RT-safe."""
     return "pem" if b"-----BEGIN" in Path(path).read_bytes()[:4096] else "der"
 
 
 def check_key_file(path: str, option: str) -> None:
-    """The private key must be readable, unencrypted PEM/DER and not readable by group or others."""
+    """The private key must be readable, unencrypted PEM/DER and not readable by group or others. Not RT-safe."""
     from cryptography.hazmat.primitives import serialization
 
     try:
@@ -125,7 +132,8 @@ def check_key_file(path: str, option: str) -> None:
     except OSError as exc:
         raise OptionError(f"{option} {path!r}: {exc.strerror or exc}") from None
     if mode & (stat.S_IRWXG | stat.S_IRWXO):
-        raise OptionError(f"{option} {path!r}: mode {stat.S_IMODE(mode):o} lets group/others read the key; chmod 600 it")
+        raise OptionError(f"{option} {path!r}: mode {stat.S_IMODE(mode):o} lets group/others read the key; "
+                          f"chmod 600 it")
     load = serialization.load_pem_private_key if file_format(path) == "pem" else serialization.load_der_private_key
     try:
         load(data, password=None)
@@ -135,7 +143,7 @@ def check_key_file(path: str, option: str) -> None:
 
 def certificate_uri(path: str) -> str | None:
     """The URI in the certificate's subjectAltName (the OPC UA ApplicationUri), or None. OptionError
-    naming --certificate if the file is not a PEM/DER certificate."""
+    naming --certificate if the file is not a PEM/DER certificate. Not RT-safe."""
     from cryptography import x509
 
     try:

@@ -52,7 +52,7 @@ def _dt_from_ns(ns: int) -> _dt.datetime:
 
 
 async def configure_server(opts: ServerOptions) -> Server:
-    """An asyncua Server with the security of ``opts`` and the hoist address space (not started)."""
+    """An asyncua Server with the security of ``opts`` and the hoist address space (not started). Not RT-safe."""
     server = Server(user_manager=ReadOnlyUserManager(opts.users or {}, opts.allow_anonymous))
     await server.init()
     server.allow_remote_admin(False)
@@ -96,6 +96,7 @@ class AddressSpaceWriter:
         self.writes = 0
 
     async def write(self, bridge: TelemetryBridge) -> None:
+        """Write one snapshot of ``bridge`` (changed variables only). Not RT-safe."""
         t = now_ns()
         server_ts = _dt_from_ns(t)
         vals = values(bridge.snapshot(), t, self.stale_s, self.status_stale_s)
@@ -124,7 +125,7 @@ def _status_poller(client, bridge: TelemetryBridge, period_s: float, stop: threa
 
 async def serve(opts: ServerOptions, zcfg, *, ready=None, stop: asyncio.Event | None = None) -> dict:
     """Run until ``stop`` is set, SIGINT/SIGTERM or ``opts.seconds``; returns a summary. ``ready(info)``
-    is called once the endpoint is listening. Raises OSError if the endpoint cannot be bound."""
+    is called once the endpoint is listening. Raises OSError if the endpoint cannot be bound. Not RT-safe."""
     from controller.ops.telemetry_client import TelemetryClient
 
     stop = stop or asyncio.Event()
@@ -173,11 +174,12 @@ async def serve(opts: ServerOptions, zcfg, *, ready=None, stop: asyncio.Event | 
 
 
 def print_json(obj: dict) -> None:
+    """One compact JSON line on stdout, flushed. Not RT-safe."""
     print(json.dumps(obj, separators=(",", ":")), flush=True)
 
 
 def run(opts: ServerOptions, zcfg) -> int:
-    """Blocking entry of the command: serve, print the ready line and the summary as JSON on stdout."""
+    """Blocking entry of the command: serve, print the ready line and the summary as JSON on stdout. Not RT-safe."""
     import logging
 
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="opcua: %(levelname)s %(name)s: %(message)s")
