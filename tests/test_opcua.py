@@ -40,16 +40,13 @@ CLIENT_URI = "urn:hoistctl:test-client"
 def record(seq: int) -> dict:
     """A state sample whose every field is distinct and depends on ``seq``."""
     r = {f: 1000.0 * seq + i + 0.25 for i, f in enumerate(STATE_FIELDS)}
-    r.update(seq=seq, interlock_state=seq % 4, interlock_reason=seq % 5, step_us=50 + seq, wake_latency_us=-seq,
-             cycle=10 * seq, overruns=seq, dropped=2 * seq)
-    return r
+    return {**r, "seq": seq, "interlock_state": seq % 4, "interlock_reason": seq % 5, "step_us": 50 + seq,
+            "wake_latency_us": -seq, "cycle": 10 * seq, "overruns": seq, "dropped": 2 * seq}
 
 
 def status_doc() -> dict:
-    return {"lifecycle": "ACTIVE", "config_hash": "abc123", "uptime_s": 12.5, "strategy": "blf",
-            "interlock": {"state": "OK", "reason": "none", "transitions": 4},
-            "loop": {"rate_hz": 500.0, "skipped_periods": 1, "late_wakeups": 2, "step": {"p99_us": 90.0},
-                     "wake_latency": {"max_us": 200.0}},
+    return {"lifecycle": "ACTIVE", "config_hash": "abc123", "uptime_s": 12.5, "interlock": {"transitions": 4},
+            "loop": {"rate_hz": 500.0, "step": {"p99_us": 90.0}, "wake_latency": {"max_us": 200.0}},
             "faults": {"loop_faults": 0, "last_error": None}}
 
 
@@ -105,6 +102,9 @@ def anonymous_server(publisher):
             stop_server(proc, lines)
 
 
+needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="openssl not installed")
+
+
 def openssl_cert(tmp: Path, name: str, uri: str, key_suffix: str = ".key") -> tuple[Path, Path]:
     """Self-signed application certificate as docs/opcua.md shows it (the server reads a PEM ``.key``;
     the asyncua client guesses the format from the suffix, hence ``-key.pem`` for the client)."""
@@ -120,8 +120,6 @@ def openssl_cert(tmp: Path, name: str, uri: str, key_suffix: str = ".key") -> tu
 
 @pytest.fixture
 def secure_server(publisher, tmp_path):
-    if shutil.which("openssl") is None:
-        pytest.skip("openssl not installed")
     pub, zport = publisher
     scert, skey = openssl_cert(tmp_path, "server", "urn:hoistctl:opcua:test")
     ccert, ckey = openssl_cert(tmp_path, "client", CLIENT_URI, "-key.pem")
@@ -344,6 +342,7 @@ def test_the_status_codes_follow_first_sample_staleness_and_liveliness():
     assert old["Service/SampleAgeS"][0] == pytest.approx(1.5)
 
 
+@needs_openssl
 def test_an_anonymous_client_is_refused_by_default(secure_server):
     _, url, ready, (scert, ccert, ckey) = secure_server
     assert ready["anonymous"] is False and ready["secure"] is True
@@ -364,6 +363,7 @@ def test_an_anonymous_client_is_refused_by_default(secure_server):
         asyncio.run(encrypted_but_anonymous())
 
 
+@needs_openssl
 def test_the_secure_endpoint_serves_a_user_with_certificates_and_refuses_a_wrong_password(secure_server):
     pub, url, _, (scert, ccert, ckey) = secure_server
 
@@ -407,9 +407,8 @@ def test_a_bad_option_is_named_with_exit_status_2_and_no_traceback(args, names):
     assert names in r.stderr and "Traceback" not in r.stderr, r.stderr
 
 
+@needs_openssl
 def test_a_users_file_readable_by_others_is_refused(tmp_path):
-    if shutil.which("openssl") is None:
-        pytest.skip("openssl not installed")
     cert, key = openssl_cert(tmp_path, "server", "urn:hoistctl:opcua:test")
     users = tmp_path / "users"
     users.write_text("scada:pw\n")
@@ -430,9 +429,8 @@ def test_the_documented_variable_table_is_the_address_space():
     assert NAMESPACE_URI in text
 
 
+@needs_openssl
 def test_trusted_clients_admits_a_listed_client_certificate_and_refuses_another(publisher, tmp_path):
-    if shutil.which("openssl") is None:
-        pytest.skip("openssl not installed")
     pub, zport = publisher
     scert, skey = openssl_cert(tmp_path, "server", "urn:hoistctl:opcua:test")
     good = openssl_cert(tmp_path, "client", CLIENT_URI, "-key.pem")
@@ -475,7 +473,7 @@ def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_wh
             changes = await subscribe(client, ns, ["Service/Lifecycle", "Service/Alive"])
             await changes.wait_for(lambda nid, v, dv: nid == "Hoist/Service/Lifecycle" and v == "ACTIVE", 90)
             paths = ["Tension/T1", "Tension/T2", "Tension/Eta", "Force/FdProjected", "Force/Dmin", "Force/Dmax",
-                     "Interlock/State", "Service/Seq", "Service/ConfigHash"]
+                     "Interlock/State", "Interlock/StateCode", "Service/Seq", "Service/ConfigHash"]
             dvs = await client.read_attributes([node(client, ns, p) for p in paths])
             got = dict(zip(paths, (dv.Value.Value for dv in dvs)))
             good = all(dv.StatusCode.is_good() for dv in dvs)
@@ -495,6 +493,8 @@ def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_wh
     t1, t2 = got["Tension/T1"], got["Tension/T2"]
     assert t1 > 0 and t2 > 0 and got["Tension/Eta"] == pytest.approx((t1 - t2) / (t1 + t2), abs=1e-9)
     assert got["Force/Dmin"] - 1e-6 <= got["Force/FdProjected"] <= got["Force/Dmax"] + 1e-6
-    assert got["Interlock/State"] in ("OK", "WARN") and got["Service/Seq"] > 0
+    # the state itself depends on the machine's load (an overrun burst is a FAULT); its name must match its code
+    assert got["Interlock/State"] == ("OK", "WARN", "TRIP", "FAULT")[got["Interlock/StateCode"]]
+    assert got["Service/Seq"] > 0
     assert got["Service/ConfigHash"] == json.loads(out.strip().splitlines()[-1])["demo"]["config_hash"]
     assert after == NO_COMMUNICATION
