@@ -173,6 +173,12 @@ async def serve(opts: ServerOptions, zcfg, *, ready=None, stop: asyncio.Event | 
     return {"opcua": "stopped", "writes": writer.writes, **snap.counters, "alive": snap.alive}
 
 
+def _no_traceback(record) -> bool:
+    """asyncua logs a bind failure with its traceback; ``run`` reports it in one line instead."""
+    record.exc_info = record.exc_text = None
+    return True
+
+
 def print_json(obj: dict) -> None:
     """One compact JSON line on stdout, flushed. Not RT-safe."""
     print(json.dumps(obj, separators=(",", ":")), flush=True)
@@ -183,10 +189,16 @@ def run(opts: ServerOptions, zcfg) -> int:
     import logging
 
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr, format="opcua: %(levelname)s %(name)s: %(message)s")
+    logging.getLogger("asyncua.server.server").addFilter(_no_traceback)
+    import zenoh
+
     try:
         summary = asyncio.run(serve(opts, zcfg, ready=print_json))
     except OSError as exc:
         print(f"hoistctl opcua: cannot serve {opts.endpoint}: {exc.strerror or exc}", file=sys.stderr)
+        return 1
+    except zenoh.ZError as exc:   # e.g. an unreadable TLS file: the Zenoh session does not open
+        print(f"hoistctl opcua: cannot open the Zenoh session: {exc}", file=sys.stderr)
         return 1
     print_json(summary)
     return 0
