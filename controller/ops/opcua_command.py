@@ -117,6 +117,12 @@ def cmd_opcua(args) -> int:
     from controller.config import ConfigError
 
     try:
+        import asyncua  # noqa: F401
+    except ImportError:
+        print("hoistctl opcua: error: asyncua is not installed (pip install 'hoist-tension-control[opcua]')",
+              file=sys.stderr)
+        return 2
+    try:
         opts, zcfg = build_options(args)
     except (ValueError, ConfigError) as exc:   # OptionError, EndpointError and config errors name their field
         print(f"hoistctl opcua: error: {exc}", file=sys.stderr)
