@@ -130,7 +130,8 @@ VARIABLES: tuple[Var, ...] = (
     _v("Health/BadPayloads", "bridge:bad_payloads", UINT64, "C62", doc="undecodable payloads received"),
     # -- the service as seen by this server --
     _v("Service/Alive", "bridge:alive", BOOL, doc="the service's liveliness token is present"),
-    _v("Service/SampleAgeS", "bridge:age_s", DOUBLE, "SEC", None, "time since the last state sample (+inf before the first)"),
+    _v("Service/SampleAgeS", "bridge:age_s", DOUBLE, "SEC", None,
+       "time since the last state sample (+inf before the first)"),
     _v("Service/Seq", "state:seq", UINT64, "C62", doc="seq of the sample the values come from"),
     _v("Service/Restarts", "bridge:restarts", UINT64, "C62", doc="service restarts seen (seq went backwards)"),
     _v("Service/Lifecycle", "status:app.lifecycle", STRING, doc="UNCONFIGURED/INACTIVE/ACTIVE/FAULT..."),
