@@ -13,6 +13,7 @@ Sub-commands, each defined beside the code it runs:
   record          record a hoist's telemetry to MCAP (controller/ops/commands.py)
   plot            PNG plots of a `hoistctl record` MCAP file (controller/ops/commands.py)
   foxglove        live Foxglove view: WebSocket server bridging the telemetry (controller/ops/foxglove_command.py)
+  opcua           read-only OPC UA server for SCADA, fed by the telemetry (controller/ops/opcua_command.py)
   bus-load        CAN bus-load budget at the configured rate (controller/service/commands.py)
   check-config    validate a configuration file; print it with its hash (controller/service/commands.py)
   study           additional studies: output-feedback (controller/study/commands.py)
@@ -34,7 +35,7 @@ from controller.bench import commands as bench
 from controller.bench import plant_command
 from controller.commands import fail
 from controller.ops import commands as ops
-from controller.ops import foxglove_command
+from controller.ops import foxglove_command, opcua_command
 from controller.service import commands as service
 from controller.study import commands as study
 
@@ -42,7 +43,7 @@ from controller.study import commands as study
 _PARSERS = (
     study.add_simulate, study.add_opd_search, study.add_calibrate, study.add_reproduce,
     bench.add_demo, plant_command.add_plant, service.add_run,
-    ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser,
+    ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser, opcua_command.add_parser,
     service.add_bus_load, service.add_check_config, study.add_study, bench.add_soak,
     ops.add_events_and_ack, study.add_validate_model,
 )

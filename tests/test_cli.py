@@ -100,7 +100,7 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
 
 
 SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "run", "monitor", "record",
-               "plot", "foxglove", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
+               "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
 
 
 def _subparsers():
@@ -127,6 +127,7 @@ def test_every_subcommand_handler_lives_beside_the_code_it_runs():
     assert {owner[n] for n in ("run", "check-config", "bus-load")} == {"controller.service.commands"}
     assert {owner[n] for n in ("monitor", "record", "plot", "events", "ack")} == {"controller.ops.commands"}
     assert owner["foxglove"] == "controller.ops.foxglove_command"
+    assert owner["opcua"] == "controller.ops.opcua_command"
     assert {owner[n] for n in ("reproduce", "study", "simulate", "opd-search", "calibrate",
                                "validate-model")} == {"controller.study.commands"}
     assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
