@@ -138,7 +138,7 @@ def test_a_full_results_file_renders_every_table_and_figure(full_dir):
     names = _assert_figures_valid(full_dir, md, paths)
     assert {"fig01_profile.png", "fig02_tensions.png", "fig03_eta_margin_dTd.png", "fig04_force_feasibility.png",
             "fig05_currents.png", "fig06_forces.png", "fig07_sensitivity_e.png", "fig07_sensitivity_I.png",
-            "fig08_opd.png", "fig09_modal.png"} <= names
+            "fig08_opd.png", "fig09_modal.png", "fig10_stage_dT.png", "fig11_sensitivity_summary.png"} <= names
     assert "fig07_sensitivity_m.png" not in names  # no m_* series
     assert "_Skipped: Figure 7m" in md
 
@@ -155,8 +155,8 @@ def test_a_quick_run_replaces_each_missing_block_by_a_one_line_note(tmp_path):
                  "no sensitivity runs", "no run carries an `actuator` block", "no `meta.disturbance`"):
         assert f"_Skipped: {note}" in md, note
     names = _assert_figures_valid(tmp_path, md, paths)
-    assert names == {"fig01_profile.png", "fig02_tensions.png", "fig03_eta_margin_dTd.png"}
-    assert "_Skipped: Figure 8" in md and "_Skipped: Figure 4" in md
+    assert names == {"fig01_profile.png", "fig02_tensions.png", "fig03_eta_margin_dTd.png", "fig10_stage_dT.png"}
+    assert "_Skipped: Figure 8" in md and "_Skipped: Figure 4" in md and "_Skipped: Figure 11" in md
 
 
 def test_a_bare_document_without_series_renders_a_report_without_figures(tmp_path):
@@ -203,3 +203,23 @@ def test_the_feasibility_y_range_clips_only_far_excursions():
     (ylo, yhi), clipped = band_ylim(lo, hi, (), np.array([0.0, 7.0, 0, 0, 0]))
     assert not clipped and yhi >= 7.0
     assert band_ylim(np.full(3, np.nan), np.full(3, np.inf), (), None) == (None, False)
+
+
+def test_the_stage_bars_take_every_nominal_strategy_with_its_own_stage_figures():
+    from controller.study.report.summary_figures import stage_table
+
+    runs = {"nominal/BLF-MRD-FT": _run(0.09), "nominal/UC": _run(0.127), "e_0.04/UC": _run(0.12),
+            "nominal/SMC-MRD": {"J_eta_max": 0.1, "stages": {"acceleration": {"J_dT_max_kN": float("nan")}}}}
+    table = stage_table(runs)
+    assert list(table) == ["UC", "BLF-MRD-FT"]          # canonical order; SMC-MRD has no finite stage data
+    assert table["UC"]["deceleration"] == {"J_dT_max_kN": 100 * 0.127 * 3, "J_dT_rms_kN": 50 * 0.127 * 3}
+
+
+def test_the_sensitivity_summary_sorts_each_factor_by_level_and_ignores_other_cases():
+    from controller.study.report.summary_figures import sensitivity_table
+
+    runs = {"e_0.06/UC": _run(0.13), "e_0.02/UC": _run(0.11), "e_0.04/BLF-MRD-FT": _run(0.08),
+            "I_0.6/BLF-MRD-FT": _run(0.095), "nominal/UC": _run(0.127), "e_0.04/SMC-MRD": {"J_eta_max": None}}
+    table = sensitivity_table(runs)
+    assert table == {"e": {"UC": [(0.02, 0.11), (0.06, 0.13)], "BLF-MRD-FT": [(0.04, 0.08)]},
+                     "I": {"BLF-MRD-FT": [(0.6, 0.095)]}}

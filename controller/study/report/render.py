@@ -8,6 +8,7 @@ import re
 from pathlib import Path
 
 from controller.study.report import figures as fg
+from controller.study.report import summary_figures as sf
 from controller.study.report import tables as tb
 from controller.study.report.format import as_dict, cell, isnum
 from controller.study.report.runs import (FACTORS, MRD_STRATEGIES, SCHEMA, SENSITIVITY_CASES, case_level,
@@ -15,8 +16,8 @@ from controller.study.report.runs import (FACTORS, MRD_STRATEGIES, SCHEMA, SENSI
 from controller.study.report.series import has_channels, load_series
 
 ETA_MAX_DEFAULT = 0.1
-#: file names this package writes (fig01_profile.png ... fig09_modal.png); stale ones are removed
-OWN_FIGURE = re.compile(r"^fig0[1-9]_[A-Za-z0-9_]+\.png$")
+#: file names this package writes (fig01_profile.png ... fig11_sensitivity_summary.png); stale ones are removed
+OWN_FIGURE = re.compile(r"^fig(0[1-9]|1[01])_[A-Za-z0-9_]+\.png$")
 
 
 def render_report(out_dir: Path) -> list[Path]:
@@ -135,6 +136,8 @@ def _draw_figures(out_dir: Path, fdir: Path, doc: dict, runs: dict, labels: dict
     add("Figure 8: OPD search J_OPD(cp)", fg.fig_opd(fdir, opd) if opd else (None, "no `opd` block"))
     modal = as_dict(doc.get("modal"))
     add("Figure 9: modal convergence", fg.fig_modal(fdir, modal) if modal else (None, "no `modal` block"))
+    add("Figure 10: stage-wise dynamic tension difference per strategy", sf.fig_stage_bars(fdir, runs, labels))
+    add("Figure 11: J_eta_max against each sensitivity factor", sf.fig_sensitivity_summary(fdir, runs, labels, eta_max))
     return figures, skipped
 
 
