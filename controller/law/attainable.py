@@ -71,6 +71,17 @@ def sanitize_imax(Imax):
     return 0.0
 
 
+@numba.njit(cache=True, inline="always")
+def _scan(R_min, I_min, R_max, I_max, F, I):
+    """The running extremes after the candidate F = F(I): strict improvement only (ties keep the lower
+    current, scanned first). RT-safe."""
+    if F < R_min:
+        R_min, I_min = F, I
+    if F > R_max:
+        R_max, I_max = F, I
+    return R_min, I_min, R_max, I_max
+
+
 @numba.njit(cache=True)
 def raw_force_range(A0, A1, A2, Imax):
     """Extremes of F(I) = A0 + A1 I + A2 I^2 over I in [0, Imax] (Eq. 26-27). RT-safe.
@@ -82,30 +93,15 @@ def raw_force_range(A0, A1, A2, Imax):
     extreme is non-finite (the other outputs are then meaningless but finite).
     """
     ok = (A0 - A0 == 0.0) and (A1 - A1 == 0.0) and (A2 - A2 == 0.0)
-    # F(0) = A0
-    R_min = A0
-    I_min = 0.0
-    R_max = A0
-    I_max = 0.0
+    R_min, I_min, R_max, I_max = A0, 0.0, A0, 0.0      # F(0) = A0
     # vertex of the parabola: dF/dI = A1 + 2 A2 I = 0
     if A2 != 0.0:
         I_v = -A1 / (2.0 * A2)
         if I_v > 0.0 and I_v < Imax:
-            F_v = A0 + I_v * (A1 + A2 * I_v)
-            if F_v < R_min:
-                R_min = F_v
-                I_min = I_v
-            if F_v > R_max:
-                R_max = F_v
-                I_max = I_v
+            R_min, I_min, R_max, I_max = _scan(R_min, I_min, R_max, I_max, A0 + I_v * (A1 + A2 * I_v), I_v)
     # F(Imax) = A0 + A1 Imax + A2 Imax^2
     F_I = A0 + Imax * (A1 + A2 * Imax)
-    if F_I < R_min:
-        R_min = F_I
-        I_min = Imax
-    if F_I > R_max:
-        R_max = F_I
-        I_max = Imax
+    R_min, I_min, R_max, I_max = _scan(R_min, I_min, R_max, I_max, F_I, Imax)
     ok = ok and (F_I - F_I == 0.0) and (R_min - R_min == 0.0) and (R_max - R_max == 0.0)
     if not ok:
         return 0.0, 0.0, 0.0, 0.0, False

@@ -47,24 +47,12 @@ class LoopComponents(abc.ABC):
     def publish(self, sample: "CycleSample") -> None:  # optional
         """Telemetry of one cycle; default: none (the loop then does not call it)."""
 
-    def on_configure(self) -> bool | None:
+    def _accept(self) -> bool | None:
+        """Default lifecycle callback: nothing to do, the transition goes ahead."""
         return None
 
-    def on_activate(self) -> bool | None:
-        return None
-
-    def on_deactivate(self) -> bool | None:
-        return None
-
-    def on_cleanup(self) -> bool | None:
-        return None
-
-    def on_shutdown(self) -> bool | None:
-        return None
-
-    def on_error(self) -> bool | None:
-        """Called once when the loop enters FAULT (after failsafe())."""
-        return None
+    # on_error: called once when the loop enters FAULT (after failsafe())
+    on_configure = on_activate = on_deactivate = on_cleanup = on_shutdown = on_error = _accept
 
 
 class CycleSample:
@@ -79,11 +67,8 @@ class CycleSample:
         self.deadline_ns = 0
         self.wake_ns = 0
         self.wake_latency_ns = 0
-        self.read_ns = 0
-        self.update_ns = 0
-        self.limits_ns = 0
-        self.write_ns = 0
-        self.step_ns = 0
+        self.read_ns = self.update_ns = self.limits_ns = self.write_ns = 0   # the phases' durations
+        self.step_ns = 0          # read start .. write end
         self.overruns = 0
         self.skipped_periods = 0
         self.faulted = False

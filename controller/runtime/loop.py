@@ -357,18 +357,18 @@ class ControlLoop:
                     self._phase_fault(phase, exc)
                     sample.read_ns = sample.update_ns = sample.limits_ns = sample.write_ns = 0
                 else:
-                    d = t1 - wake
-                    rec_read(d)
-                    sample.read_ns = d
-                    d = t2 - t1
-                    rec_update(d)
-                    sample.update_ns = d
-                    d = t3 - t2
-                    rec_limits(d)
-                    sample.limits_ns = d
-                    d = t4 - t3
-                    rec_write(d)
-                    sample.write_ns = d
+                    d_read = t1 - wake
+                    d_update = t2 - t1
+                    d_limits = t3 - t2
+                    d_write = t4 - t3
+                    rec_read(d_read)
+                    rec_update(d_update)
+                    rec_limits(d_limits)
+                    rec_write(d_write)
+                    sample.read_ns = d_read
+                    sample.update_ns = d_update
+                    sample.limits_ns = d_limits
+                    sample.write_ns = d_write
                 d = t4 - wake
                 rec_step(d)
                 rec_step_hist(d)

@@ -107,12 +107,27 @@ class RealtimeSetup:
         log.warning("real-time set-up step %s not applied: %s; continuing", step, detail)
         rep.append((step, False, detail))
 
-    # -- steps -------------------------------------------------------------------------------------------
-    def _sched_fifo(self, rep: Report) -> None:
-        step = "sched_fifo"
-        if self.priority is None:
-            rep.append((step, True, "not requested"))
-            return
+    def _libc_call(self, rep: Report, step: str, name: str, *args, want_zero: bool = True) -> tuple[bool, object]:
+        """``(True, libc.<name>(*args))``, or ``(False, None)`` after reporting the step failed: the function
+        is not available, it raised, or (``want_zero``) it returned non-zero (errno in the detail)."""
+        libc = self.libc
+        fn = getattr(libc, name, None) if libc is not None else None
+        if fn is None:
+            self._fail(rep, step, f"{name} not available")
+            return False, None
+        try:
+            rc = fn(*args)
+        except Exception as exc:
+            self._fail(rep, step, exc)
+            return False, None
+        if want_zero and rc != 0:
+            err = ctypes.get_errno()
+            self._fail(rep, step, f"errno {err} ({os.strerror(err) if err else 'unknown'})")
+            return False, None
+        return True, rc
+
+    # -- steps: each is called only when requested (see apply) ------------------------------------------
+    def _sched_fifo(self, rep: Report, step: str) -> None:
         try:
             lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
             if not lo <= self.priority <= hi:
@@ -125,33 +140,13 @@ class RealtimeSetup:
         except (OSError, AttributeError, ValueError) as exc:
             self._fail(rep, step, exc)
 
-    def _mlockall(self, rep: Report) -> None:
-        step = "mlockall"
-        if not self.lock_memory:
-            rep.append((step, True, "not requested"))
-            return
-        libc = self.libc
-        fn = getattr(libc, "mlockall", None) if libc is not None else None
-        if fn is None:
-            self._fail(rep, step, "mlockall not available")
-            return
-        try:
-            rc = fn(MCL_CURRENT | MCL_FUTURE)
-        except Exception as exc:
-            self._fail(rep, step, exc)
-            return
-        if rc != 0:
-            err = ctypes.get_errno()
-            self._fail(rep, step, f"errno {err} ({os.strerror(err) if err else 'unknown'})")
-            return
-        self._locked = True
-        rep.append((step, True, "MCL_CURRENT|MCL_FUTURE"))
+    def _mlockall(self, rep: Report, step: str) -> None:
+        ok, _ = self._libc_call(rep, step, "mlockall", MCL_CURRENT | MCL_FUTURE)
+        if ok:
+            self._locked = True
+            rep.append((step, True, "MCL_CURRENT|MCL_FUTURE"))
 
-    def _affinity(self, rep: Report) -> None:
-        step = "cpu_affinity"
-        if self.cpus is None:
-            rep.append((step, True, "not requested"))
-            return
+    def _affinity(self, rep: Report, step: str) -> None:
         try:
             prev = os.sched_getaffinity(0)
             os.sched_setaffinity(0, self.cpus)
@@ -160,34 +155,19 @@ class RealtimeSetup:
         except (OSError, AttributeError, ValueError) as exc:
             self._fail(rep, step, exc)
 
-    def _timer_slack(self, rep: Report) -> None:
-        step = "timer_slack"
-        if self.timer_slack_ns is None:
-            rep.append((step, True, "not requested"))
-            return
-        libc = self.libc
-        fn = getattr(libc, "prctl", None) if libc is not None else None
-        if fn is None:
-            self._fail(rep, step, "prctl not available")
-            return
-        try:
-            prev = self._slack_before if self._slack_before is not None else fn(PR_GET_TIMERSLACK, 0, 0, 0, 0)
-            rc = fn(PR_SET_TIMERSLACK, ctypes.c_ulong(int(self.timer_slack_ns)), 0, 0, 0)
-        except Exception as exc:
-            self._fail(rep, step, exc)
-            return
-        if rc != 0:
-            err = ctypes.get_errno()
-            self._fail(rep, step, f"errno {err} ({os.strerror(err) if err else 'unknown'})")
-            return
-        self._prev_slack = prev if isinstance(prev, int) and prev > 0 else None
-        rep.append((step, True, f"{self.timer_slack_ns} ns (was {prev} ns)"))
+    def _timer_slack(self, rep: Report, step: str) -> None:
+        prev = self._slack_before
+        if prev is None:
+            ok, prev = self._libc_call(rep, step, "prctl", PR_GET_TIMERSLACK, 0, 0, 0, 0, want_zero=False)
+            if not ok:
+                return
+        ok, _ = self._libc_call(rep, step, "prctl", PR_SET_TIMERSLACK, ctypes.c_ulong(int(self.timer_slack_ns)),
+                                0, 0, 0)
+        if ok:
+            self._prev_slack = prev if isinstance(prev, int) and prev > 0 else None
+            rep.append((step, True, f"{self.timer_slack_ns} ns (was {prev} ns)"))
 
-    def _dma_latency(self, rep: Report) -> None:
-        step = "cpu_dma_latency"
-        if self.dma_latency_us is None:
-            rep.append((step, True, "not requested"))
-            return
+    def _dma_latency(self, rep: Report, step: str) -> None:
         if self._dma_fd is not None:
             rep.append((step, True, f"{self.dma_latency_us} us (already held)"))
             return
@@ -205,11 +185,7 @@ class RealtimeSetup:
         self._dma_fd = fd
         rep.append((step, True, f"{self.dma_latency_us} us (held open)"))
 
-    def _gc(self, rep: Report) -> None:
-        step = "gc_freeze"
-        if not self.freeze_gc:
-            rep.append((step, True, "not requested"))
-            return
+    def _gc(self, rep: Report, step: str) -> None:
         try:
             self._gc_was_enabled = gc.isenabled()
             collected = gc.collect()
@@ -220,11 +196,7 @@ class RealtimeSetup:
         except Exception as exc:  # pragma: no cover - gc calls do not fail in CPython
             self._fail(rep, step, exc)
 
-    def _gil_switch(self, rep: Report) -> None:
-        step = "gil_switch"
-        if self.gil_switch_s is None:
-            rep.append((step, True, "not requested"))
-            return
+    def _gil_switch(self, rep: Report, step: str) -> None:
         try:
             prev = sys.getswitchinterval()
             sys.setswitchinterval(self.gil_switch_s)
@@ -235,7 +207,7 @@ class RealtimeSetup:
 
     # -- public ------------------------------------------------------------------------------------------
     def apply(self) -> Report:
-        """Run every step; return [(step, ok, detail)]. Never raises."""
+        """Run every requested step; report the others ``ok, "not requested"``. Never raises."""
         rep: Report = []
         self._slack_before = None
         if self.timer_slack_ns is not None:   # read before SCHED_FIFO, which zeroes the slack of RT threads
@@ -243,12 +215,21 @@ class RealtimeSetup:
                 self._slack_before = self.libc.prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
             except Exception:
                 self._slack_before = None
-        for fn in (self._sched_fifo, self._mlockall, self._affinity, self._timer_slack, self._dma_latency,
-                   self._gc, self._gil_switch):
+        steps = (("sched_fifo", self.priority is not None, self._sched_fifo),
+                 ("mlockall", self.lock_memory, self._mlockall),
+                 ("cpu_affinity", self.cpus is not None, self._affinity),
+                 ("timer_slack", self.timer_slack_ns is not None, self._timer_slack),
+                 ("cpu_dma_latency", self.dma_latency_us is not None, self._dma_latency),
+                 ("gc_freeze", self.freeze_gc, self._gc),
+                 ("gil_switch", self.gil_switch_s is not None, self._gil_switch))
+        for step, requested, fn in steps:
+            if not requested:
+                rep.append((step, True, "not requested"))
+                continue
             try:
-                fn(rep)
+                fn(rep, step)
             except Exception as exc:  # belt and braces: nothing fails the process
-                self._fail(rep, fn.__name__.lstrip("_"), exc)
+                self._fail(rep, step, exc)
         self.report = rep
         return rep
 

@@ -98,17 +98,17 @@ class CanAdapter:
         return R_OK
 
     def activate(self) -> Result:
-        if self.state is not AdapterState.INACTIVE:
-            return Result(Code.ERROR, f"activate from state {self.state}")
-        self._on_activate()
-        self.state = AdapterState.ACTIVE
-        return R_OK
+        return self._switch("activate", AdapterState.INACTIVE, AdapterState.ACTIVE, self._on_activate)
 
     def deactivate(self) -> Result:
-        if self.state is not AdapterState.ACTIVE:
-            return Result(Code.ERROR, f"deactivate from state {self.state}")
-        self._on_deactivate()
-        self.state = AdapterState.INACTIVE
+        return self._switch("deactivate", AdapterState.ACTIVE, AdapterState.INACTIVE, self._on_deactivate)
+
+    def _switch(self, name: str, from_state: AdapterState, to_state: AdapterState, hook) -> Result:
+        """``from_state`` -> ``to_state`` through ``hook()``; an ERROR result from any other state."""
+        if self.state is not from_state:
+            return Result(Code.ERROR, f"{name} from state {self.state}")
+        hook()
+        self.state = to_state
         return R_OK
 
     def _on_configure(self) -> None:

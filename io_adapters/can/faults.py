@@ -53,6 +53,18 @@ class _Rule:
         return True
 
 
+def _fires(rules: dict, key) -> _Rule | None:
+    """The rule of ``key`` if it affects this frame (consuming one of its frames); an expired rule is
+    dropped."""
+    r = rules.get(key)
+    if r is None:
+        return None
+    if r.take():
+        return r
+    del rules[key]
+    return None
+
+
 @dataclass
 class FaultInjector:
     seed: int = 0
@@ -129,20 +141,17 @@ class FaultInjector:
         action (drop / counter to reuse / CRC corruption / delay)."""
         a = self._action
         a.drop, a.counter, a.crc_xor, a.delay_s = False, None, 0, 0.0
-        r = self._drop.get(frame)
-        if r is not None:
-            if r.take():
-                a.drop = True
-                self.applied["drop"] += 1
-                return a
-            del self._drop[frame]
+        if _fires(self._drop, frame) is not None:
+            a.drop = True
+            self.applied["drop"] += 1
+            return a
         if self._freeze:
             last = self._last_sent.get(frame)
-            for (f, sig), rule in list(self._freeze.items()):
+            for f, sig in list(self._freeze):
                 if f != frame:
                     continue
-                if not rule.take():
-                    del self._freeze[(f, sig)]
+                rule = _fires(self._freeze, (f, sig))
+                if rule is None:
                     continue
                 if rule.value is None and last is not None and sig in last:
                     rule.value = last[sig]
@@ -150,27 +159,17 @@ class FaultInjector:
                     values[sig] = rule.value
                     self.applied["freeze"] += 1
         self._last_sent[frame] = dict(values)
-        r = self._repeat.get(frame)
-        if r is not None:
+        if frame in self._repeat:
             last_ctr = codec.last_tx_counter(frame)
-            if last_ctr >= 0:
-                if r.take():
-                    a.counter = last_ctr
-                    self.applied["repeat_counter"] += 1
-                else:
-                    del self._repeat[frame]
-        r = self._crc.get(frame)
+            if last_ctr >= 0 and _fires(self._repeat, frame) is not None:
+                a.counter = last_ctr
+                self.applied["repeat_counter"] += 1
+        r = _fires(self._crc, frame)
         if r is not None:
-            if r.take():
-                a.crc_xor = int(r.value)
-                self.applied["corrupt_crc"] += 1
-            else:
-                del self._crc[frame]
-        r = self._delay.get(frame)
+            a.crc_xor = int(r.value)
+            self.applied["corrupt_crc"] += 1
+        r = _fires(self._delay, frame)
         if r is not None:
-            if r.take():
-                a.delay_s = r.value + (self._rng.uniform(0.0, r.extra) if r.extra > 0 else 0.0)
-                self.applied["delay"] += 1
-            else:
-                del self._delay[frame]
+            a.delay_s = r.value + (self._rng.uniform(0.0, r.extra) if r.extra > 0 else 0.0)
+            self.applied["delay"] += 1
         return a
