@@ -116,9 +116,7 @@ class Interlock:
         self.plausibility_min_s = float(plausibility_min_s)
         self.state = FAULT
         self.reason = R_STARTUP
-        self._below_since = NAN
-        self._pred_since = NAN
-        self._implaus_since = NAN
+        self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
         self._cause_active = True
         self.eta_pred = 0.0
         self.transitions = 0

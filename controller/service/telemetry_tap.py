@@ -20,14 +20,13 @@ when a components class overrides it, so the service classes stay unchanged.
 """
 from __future__ import annotations
 
-import math
 import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from io_adapters.telemetry import (FIELD_INDEX, AuthOptions, TelemetryPublisher, TlsOptions, new_record,
+from io_adapters.telemetry import (FIELD_INDEX, AuthOptions, TelemetryPublisher, TlsOptions, json_safe, new_record,
                                    zenoh_config)
 
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
@@ -37,7 +36,9 @@ from controller.runtime import LoopComponents
 __all__ = ["TelemetryTap", "with_publish", "zenoh_config_from", "open_tap", "event_to_publisher"]
 
 _F = FIELD_INDEX
-_LIFECYCLE_PHASES = ("on_configure", "on_activate", "on_deactivate", "on_cleanup", "on_shutdown", "on_error")
+# what the wrapper takes from the wrapped components: the phases and the lifecycle callbacks
+_DELEGATED = ("read", "update", "enforce_limits", "write", "failsafe", "on_configure", "on_activate", "on_deactivate",
+              "on_cleanup", "on_shutdown", "on_error")
 
 
 def _resolve(path: str, base: Path | None) -> str:
@@ -89,17 +90,6 @@ def zenoh_config_from(tcfg: Mapping[str, Any], base_dir: str | Path | None = Non
                             tls=tls, auth=auth, access_control=acl)
     except ValueError as exc:
         raise ValueError(f"[telemetry] {exc}") from None
-
-
-def _finite(v: Any) -> Any:
-    """JSON-safe copy of a status document (NaN/inf -> None)."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): _finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_finite(x) for x in v]
-    return v
 
 
 class TelemetryTap:
@@ -248,7 +238,7 @@ class TelemetryTap:
         doc["faults"] = faults
         if self.extra_status is not None:
             doc.update(self.extra_status())
-        return _finite(doc)
+        return json_safe(doc)
 
     # -- shutdown ---------------------------------------------------------------------------------------
     def close(self) -> None:
@@ -283,38 +273,17 @@ def event_to_publisher(publisher: TelemetryPublisher, record: Mapping[str, Any])
     return publisher.event(kind, t, **fields)
 
 
-class _Published(LoopComponents):
-    """Components wrapper: phases and lifecycle callbacks are the wrapped object's bound methods set as
-    instance attributes (they shadow these class methods, so the loop calls them directly)."""
+@LoopComponents.register
+class _Published:
+    """Components wrapper, a virtual ``LoopComponents``: its phases, lifecycle callbacks and ``publish``
+    are instance attributes holding the wrapped object's bound methods and the tap's ``publish``, so the
+    loop calls them directly (no extra call per phase)."""
 
     def __init__(self, inner: LoopComponents, publish: Callable) -> None:
         self.inner = inner
-        self.read = inner.read
-        self.update = inner.update
-        self.enforce_limits = inner.enforce_limits
-        self.write = inner.write
-        self.failsafe = inner.failsafe
-        for name in _LIFECYCLE_PHASES:
+        for name in _DELEGATED:
             setattr(self, name, getattr(inner, name))
-        self._pub = publish
-
-    def read(self) -> None:
-        self.inner.read()
-
-    def update(self, t_ns: int, periods: int) -> None:
-        self.inner.update(t_ns, periods)
-
-    def enforce_limits(self) -> None:
-        self.inner.enforce_limits()
-
-    def write(self) -> None:
-        self.inner.write()
-
-    def failsafe(self) -> None:
-        self.inner.failsafe()
-
-    def publish(self, sample) -> None:
-        self._pub(sample)
+        self.publish = publish
 
     def __getattr__(self, name: str):  # anything else (service, node, now, ...) from the wrapped object
         return getattr(self.__dict__["inner"], name)
@@ -325,9 +294,7 @@ def with_publish(components: LoopComponents, tap: "TelemetryTap | None") -> Loop
     Not RT-safe (set-up)."""
     if tap is None:
         return components
-    w = _Published(components, tap.publish)
-    w.publish = tap.publish   # instance attribute: the loop calls the tap directly
-    return w
+    return _Published(components, tap.publish)
 
 
 def open_tap(cfg, service, *, force: bool = False, warn=None) -> TelemetryTap | None:

@@ -114,6 +114,18 @@ def decode_state(data: bytes | bytearray | memoryview) -> dict[str, Any]:
     return {name: getattr(msg, name) for name in STATE_FIELDS}
 
 
+def json_safe(v: Any) -> Any:
+    """JSON-safe copy of a document (NaN/inf -> None; keys as strings; tuples as lists): the events and
+    status replies go out with ``allow_nan=False``. Not RT-safe (allocates)."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {str(k): json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    return v
+
+
 def encode_event(seq: int, t: float, kind: str, fields: Mapping[str, Any] | None = None) -> bytes:
     body = {"schema": EVENT_SCHEMA, "v": 1, "seq": int(seq), "t": float(t), "kind": str(kind)}
     if fields:
