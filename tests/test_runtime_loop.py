@@ -688,3 +688,15 @@ def test_a_helper_priority_not_below_the_loop_priority_is_a_configuration_error(
 
     with pytest.raises(ConfigError, match=r"service.rt_helper_priority = 45 must be < service.rt_priority = 45"):
         load_config().with_overrides({"service.rt_helper_priority": 45})
+
+
+def test_rt_setup_reports_a_libc_without_the_function_as_not_available():
+    from types import SimpleNamespace
+
+    setup = RealtimeSetup(priority=None, cpus=None, timer_slack_ns=1, dma_latency_us=None, freeze_gc=False,
+                          libc=SimpleNamespace())
+    steps = {s: (ok, d) for s, ok, d in setup.apply()}
+    assert steps["mlockall"] == (False, "mlockall not available (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK "
+                                        "(systemd LimitMEMLOCK=infinity))")
+    assert steps["timer_slack"][0] is False and steps["timer_slack"][1].startswith("prctl not available")
+    assert steps["sched_fifo"] == (True, "not requested")

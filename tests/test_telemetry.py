@@ -205,3 +205,11 @@ def test_state_codec_roundtrip_and_errors():
     assert decode_state(encode_state(dict(s, step_us=2 ** 40)))["step_us"] == 2 ** 32 - 1  # saturates
     with pytest.raises(ValueError, match="missing field 'T1'"):
         encode_state({k: v for k, v in s.items() if k != "T1"})
+
+
+def test_json_safe_turns_non_finite_floats_into_none_keys_into_strings_and_tuples_into_lists():
+    from io_adapters.telemetry import json_safe
+
+    doc = {1: [float("nan"), 1.5, (float("inf"), -float("inf"))], "a": {"b": "x", "c": None, "d": 2}}
+    assert json_safe(doc) == {"1": [None, 1.5, [None, None]], "a": {"b": "x", "c": None, "d": 2}}
+    json.dumps(json_safe(doc), allow_nan=False)

@@ -292,14 +292,9 @@ class ControlLoop:
         return reason
 
     def _loop(self, max_cycles: int | None, duration_ns: int | None) -> str:
-        clock = self.clock
-        now = clock.now_ns
-        sleep_until = clock.sleep_until
+        now, sleep_until = self.clock.now_ns, self.clock.sleep_until
         comp = self.components
-        read = comp.read
-        update = comp.update
-        limits = comp.enforce_limits
-        write = comp.write
+        read, update, limits, write = comp.read, comp.update, comp.enforce_limits, comp.write   # the phases
         publish = self._publish
         pub_every = self.config.publish_every
         pub_count = 0

@@ -154,10 +154,7 @@ class RxAdapter(CanAdapter):
         self.max_frames = max_frames
         self.reset_e2e_on_activate = reset_e2e_on_activate
         self.table: SignalTable | None = None
-        self.drained = 0
-        self.last_drained = 0
-        self.drain_limit_hits = 0
-        self.unexpected = 0
+        self.drained = self.last_drained = self.drain_limit_hits = self.unexpected = 0   # see stats()
 
     def _on_configure(self) -> None:
         self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s)
