@@ -98,17 +98,17 @@ class CanAdapter:
         return R_OK
 
     def activate(self) -> Result:
-        if self.state is not AdapterState.INACTIVE:
-            return Result(Code.ERROR, f"activate from state {self.state}")
-        self._on_activate()
-        self.state = AdapterState.ACTIVE
-        return R_OK
+        return self._switch("activate", AdapterState.INACTIVE, AdapterState.ACTIVE, self._on_activate)
 
     def deactivate(self) -> Result:
-        if self.state is not AdapterState.ACTIVE:
-            return Result(Code.ERROR, f"deactivate from state {self.state}")
-        self._on_deactivate()
-        self.state = AdapterState.INACTIVE
+        return self._switch("deactivate", AdapterState.ACTIVE, AdapterState.INACTIVE, self._on_deactivate)
+
+    def _switch(self, name: str, from_state: AdapterState, to_state: AdapterState, hook) -> Result:
+        """``from_state`` -> ``to_state`` through ``hook()``; an ERROR result from any other state."""
+        if self.state is not from_state:
+            return Result(Code.ERROR, f"{name} from state {self.state}")
+        hook()
+        self.state = to_state
         return R_OK
 
     def _on_configure(self) -> None:
@@ -154,10 +154,7 @@ class RxAdapter(CanAdapter):
         self.max_frames = max_frames
         self.reset_e2e_on_activate = reset_e2e_on_activate
         self.table: SignalTable | None = None
-        self.drained = 0
-        self.last_drained = 0
-        self.drain_limit_hits = 0
-        self.unexpected = 0
+        self.drained = self.last_drained = self.drain_limit_hits = self.unexpected = 0   # see stats()
 
     def _on_configure(self) -> None:
         self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s)
