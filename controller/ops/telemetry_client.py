@@ -9,7 +9,6 @@ numbers into loss counts and detects a restarted service (seq goes backwards). N
 from __future__ import annotations
 
 import json
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -18,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from io_adapters.telemetry import AuthOptions, TlsOptions, decode_event, decode_state, key_prefix, zenoh_config
+from io_adapters.telemetry import AuthOptions, TlsOptions, decode_event, decode_state, json_safe, key_prefix, zenoh_config
 
 from controller.ops.telemetry_args import DEFAULT_CONNECT, add_client_arguments  # noqa: F401  (re-exported)
 
@@ -174,16 +173,5 @@ class TelemetryClient:
         self.session.close()
 
 
-def finite(v: Any) -> Any:
-    """JSON-safe copy (NaN/inf -> None)."""
-    if isinstance(v, float):
-        return v if math.isfinite(v) else None
-    if isinstance(v, dict):
-        return {str(k): finite(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [finite(x) for x in v]
-    return v
-
-
 def json_line(obj: dict[str, Any]) -> str:
-    return json.dumps(finite(obj), allow_nan=False, default=str, separators=(",", ":"))
+    return json.dumps(json_safe(obj), allow_nan=False, default=str, separators=(",", ":"))
