@@ -3,7 +3,6 @@ same RK4 discretisation written as dense numpy products) over a whole hoisting c
 import numpy as np
 import pytest
 
-from controller.law import observer as positional
 from controller.law.bundles import GalerkinModel, KalmanArrays
 from controller.law.kalman import kalman_step, observer_scratch, transition
 from controller.law.observer import KalmanObserver
@@ -47,7 +46,6 @@ def test_structured_discretisation_equals_the_dense_numpy_products_over_the_rope
     kf = KalmanArrays(np.zeros(no), np.eye(no), np.zeros(4), np.ones(1), np.zeros((no, no)), np.zeros((no, 1)),
                       np.zeros((no, no)), np.zeros((no, 1)), np.zeros((4, no)), np.eye(no), np.eye(4),
                       np.zeros((no, no)), np.zeros((no, no)), observer_scratch(no))
-    Phi2, Gam2, A2, Bu2 = np.zeros((no, no)), np.zeros((no, 1)), np.zeros((no, no)), np.zeros((no, 1))
     for l, v, vdot in [(50.0, 0.0, 0.0), (120.0, 13.0, 0.75), (600.0, 13.0, 0.0), (1000.0, -2.0, -0.75)]:
         for nsub in (1, 2, 3):
             model_matrices(l, v, vdot, gm, kf.A, kf.Bu)
@@ -57,13 +55,6 @@ def test_structured_discretisation_equals_the_dense_numpy_products_over_the_rope
             np.testing.assert_allclose(kf.Gam, Gr, rtol=0, atol=1e-13 * np.abs(Gr).max())
             # the random-walk rows stay exact identity rows (what the fast products rely on)
             np.testing.assert_array_equal(kf.Phi[-6:], np.eye(no)[-6:])
-            # the positional forms (separate arrays) run the same code
-            positional.build_model(l, v, vdot, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, A2, Bu2)
-            positional.discretize(A2, Bu2, 2e-3, nsub, Phi2, Gam2, np.zeros((no, no)), np.zeros((no, no)),
-                                  observer_scratch(no))
-            np.testing.assert_array_equal(A2, kf.A)
-            np.testing.assert_array_equal(Phi2, kf.Phi)
-            np.testing.assert_array_equal(Gam2, kf.Gam)
 
 
 def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
@@ -97,13 +88,6 @@ def test_kalman_step_matches_the_textbook_equations_for_a_dense_transition():
     np.testing.assert_allclose(Pm, P_ref, rtol=1e-12, atol=1e-12)
     assert nis == pytest.approx(nis_ref, rel=1e-12)
     np.testing.assert_array_equal(Pm, Pm.T)
-    # the positional form (separate arrays) runs the same code
-    Pm2, xm2 = P.copy(), x.copy()
-    nis2 = positional.kf_step(xm2, Pm2, z, u, Phi, Gam, Hm, Q, Rm, np.zeros((no, no)), np.zeros((no, no)),
-                              observer_scratch(no))
-    np.testing.assert_array_equal(xm2, xm)
-    np.testing.assert_array_equal(Pm2, Pm)
-    assert nis2 == nis
 
 
 @pytest.mark.slow

@@ -12,43 +12,18 @@ Taylor of exp(A h)) over `nsub` sub-steps. eta comes from the measured tensions;
 estimate (never from differentiating the tension signals).
 
 `KalmanObserver` is the observer on its own (compiled step, RT-safe); `controller.law.step` fuses the
-same kernels with the control pipeline. `build_model`, `discretize` and `kf_step` are the kernels with
-every array a separate argument, for compiled callers that hold the arrays unbundled
-(controller/study/closed_loop.py); they run the same code.
+same kernels with the control pipeline.
 """
 from __future__ import annotations
 
-import numba
 import numpy as np
 
 from plant_sim.model.galerkin import P_T1S
 
 from controller.law.bundles import GalerkinModel, KalmanArrays, Motion
-from controller.law.kalman import (SCRATCH_COLS, kalman_step, observer_scratch,  # noqa: F401
-                                   observer_update, transition)
+from controller.law.kalman import observer_scratch, observer_update
 from controller.law.observer_model import (initial_covariance, measurement_matrix, model_matrices,  # noqa: F401
                                            noise_matrices)
-
-
-@numba.njit(cache=True)
-def build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu):
-    """`observer_model.model_matrices` with the Galerkin arrays as separate arguments. RT-safe."""
-    model_matrices(l, v, vdot, GalerkinModel(pp, G, H, K0, P, R, phi1), A, Bu)
-
-
-@numba.njit(cache=True)
-def discretize(A, Bu, dt, nsub, Phi, Gam, W1, W2, Sc):
-    """`kalman.transition` of A, Bu over the interval dt [s] into Phi, Gam, with separate work arrays.
-    RT-safe."""
-    # the fields transition does not read (x, P, z, u, Hm, Q, Rm) are filled with arrays of the right rank
-    transition(KalmanArrays(Gam[:, 0], W1, Gam[:, 0], Gam[:, 0], A, Bu, Phi, Gam, W1, W1, W1, W1, W2, Sc), dt, nsub)
-
-
-@numba.njit(cache=True)
-def kf_step(x, P, z, u, Phi, Gam, Hm, Q, Rm, W1, W2, Sc):
-    """`kalman.kalman_step` with the filter's arrays as separate arguments; returns NIS. RT-safe."""
-    # kalman_step does not read the continuous model (A, Bu): W1 and Gam fill those fields
-    return kalman_step(KalmanArrays(x, P, z, u, W1, Gam, Phi, Gam, Hm, Q, Rm, W1, W2, Sc))
 
 
 class KalmanObserver:

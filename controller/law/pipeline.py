@@ -15,7 +15,6 @@ import numpy as np
 from controller.law.allocation import allocate
 from controller.law.attainable import damper_bounds, differential_bounds
 from controller.law.blf import blf_law
-from controller.law.bundles import Dampers, GalerkinModel, Motion, Previous
 from controller.law.inverse import invert
 from controller.law.model import feedthrough_demand, output_terms
 from controller.law.projection import project
@@ -122,12 +121,3 @@ def control_period(X, T1, T2, dampers, motion, prev, gm, mrdp, cp, out):
     out[K_F2MIN] = F2min
     out[K_F2MAX] = F2max
 
-
-@numba.njit(cache=True)
-def control_step(X, T1, T2, xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2, l, v, vdot, Fc_prev, I1_prev,
-                 I2_prev, pp, G, H, K0, R, phi1, mrdp, cp, out):
-    """`control_period` with every quantity a separate argument, for compiled callers that hold them
-    unbundled (controller/study/closed_loop.py); the same code. RT-safe."""
-    # the pipeline does not read the Galerkin vector P: R fills its place
-    control_period(X, T1, T2, Dampers(xm1, xm2, xmd1, xmd2, V1, V2, Fm1, Fm2), Motion(l, v, vdot),
-                   Previous(Fc_prev, I1_prev, I2_prev), GalerkinModel(pp, G, H, K0, R, R, phi1), mrdp, cp, out)

@@ -1,6 +1,6 @@
 """Closed-loop simulation of the MRD strategies against the plant, entirely in compiled code.
 
-Per integration step (ros2_control order): read (the latest measurement row) -> update (control_step,
+Per integration step (ros2_control order): read (the latest measurement row) -> update (control_period,
 every `control_every` steps; zero-order hold in between) -> enforce limits (the driver model keeps the
 current in [0, Imax] and slew-limited) -> write (applied currents into the plant's MRDs) -> integrate.
 The controller runs on full state here, as the paper does; the observer comes with the service.
@@ -18,9 +18,11 @@ from plant_sim.sim.engine import Plant, SimResult, _finish
 from plant_sim.model.mrd import amplitude_update, f_mrd
 from plant_sim.model.profile import profile_state
 
+from controller.law.bundles import Dampers, GalerkinModel, KalmanArrays, Motion, Previous
+from controller.law.kalman import SCRATCH_COLS, observer_update
 from controller.law.model import output_terms
-from controller.law.observer import SCRATCH_COLS, build_model, discretize, kf_step, measurement_matrix
-from controller.law.pipeline import CTRL_CHANNELS, K_ETAD, K_F1S, K_F2S, K_I1C, K_I2C, N_CTRL, control_step
+from controller.law.observer_model import measurement_matrix
+from controller.law.pipeline import CTRL_CHANNELS, K_ETAD, K_I1C, K_I2C, N_CTRL, control_period
 
 
 @numba.njit(cache=True)
@@ -39,6 +41,7 @@ def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P,
     dpar[3] = mrdp[13]
     Vc1 = mrdp[13]      # controller-side estimates (same estimator on the measured stroke rates)
     Vc2 = mrdp[13]
+    gm = GalerkinModel(pp, G, H, K0, P, R, phi1)
     gk.measure(0.0, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
     Fc_prev = 0.0
     k = 0
@@ -47,10 +50,10 @@ def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P,
         # read -> update
         if (step - 1) % control_every == 0:
             s, sd, sdd, l, v, vdot = profile_state(t, prof)
-            control_step(X, sample[gk.R_T1], sample[gk.R_T2], sample[gk.R_XM1], sample[gk.R_XM2],
-                         sample[gk.R_XMD1], sample[gk.R_XMD2], Vc1, Vc2, sample[gk.R_FM1], sample[gk.R_FM2],
-                         l, v, vdot, Fc_prev,
-                         ctrl[K_I1C], ctrl[K_I2C], pp, G, H, K0, R, phi1, mrdp, cp, ctrl)
+            dampers = Dampers(sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1], sample[gk.R_XMD2], Vc1, Vc2,
+                              sample[gk.R_FM1], sample[gk.R_FM2])
+            control_period(X, sample[gk.R_T1], sample[gk.R_T2], dampers, Motion(l, v, vdot),
+                           Previous(Fc_prev, ctrl[K_I1C], ctrl[K_I2C]), gm, mrdp, cp, ctrl)
         if step == 1:
             rec[0] = sample
             crec[0] = ctrl
@@ -144,6 +147,8 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
     z = np.zeros(4)
     Xh = np.zeros(m)
     measurement_matrix(pp, phi1, Hm)
+    gm = GalerkinModel(pp, G, H, K0, P, R, phi1)
+    kf = KalmanArrays(xo, Po, z, u, A, Bu, Phi, Gam, Hm, Qk, Rm, W1, W2, Sc)
     h = control_every * dt
     gk.measure(0.0, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
     for j in range(d_in + 1):
@@ -167,13 +172,12 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
                 meas[j] = val
             kc += 1
             s_, sd_, sdd_, l, v, vdot = profile_state(t, prof)
-            build_model(l, v, vdot, pp, G, H, K0, P, R, phi1, A, Bu)
-            discretize(A, Bu, h, 2, Phi, Gam, W1, W2, Sc)
+            motion = Motion(l, v, vdot)
             z[0] = meas[0] - pp[gk.P_T1S]
             z[1] = meas[1] - pp[gk.P_T2S]
             z[2] = meas[2]
             z[3] = meas[3]
-            nis = kf_step(xo, Po, z, u, Phi, Gam, Hm, Qk, Rm, W1, W2, Sc)
+            nis = observer_update(kf, gm, motion, h, 2)
             for j in range(m):
                 Xh[j] = xo[j]
             xmd1_h = xo[n + 2 * N]
@@ -191,8 +195,8 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
             # coil currents (open-loop use; the observer keeps its own force states)
             Fl1 = f_mrd(xm1_h, xmd1_h, meas[4], Vc1, mrdp)
             Fl2 = f_mrd(xm2_h, xmd2_h, meas[5], Vc2, mrdp)
-            control_step(Xh, meas[0], meas[1], xm1_h, xm2_h, xmd1_h, xmd2_h, Vc1, Vc2, Fl1, Fl2, l, v, vdot,
-                         Fl1 + Fl2, Icmd[0], Icmd[1], pp, G, H, K0, R, phi1, mrdp, cp, ctrl)
+            control_period(Xh, meas[0], meas[1], Dampers(xm1_h, xm2_h, xmd1_h, xmd2_h, Vc1, Vc2, Fl1, Fl2), motion,
+                           Previous(Fl1 + Fl2, Icmd[0], Icmd[1]), gm, mrdp, cp, ctrl)
             Icmd[0] = ctrl[K_I1C]
             Icmd[1] = ctrl[K_I2C]
         if step == 1:
@@ -244,7 +248,7 @@ def simulate_output_feedback(plant: Plant, strategy, *, control_rate_hz: float =
     disp_noise_m, currents current_noise_A; bias and quantisation per channel [T1, T2, xm1, xm2, I1, I2];
     delays in/out). Deterministic for a given seed. Results carry the estimation errors in
     data['est_err'] (rows: chi (n), chi_dot (n), eta_dot, xmd1, xmd2, NIS). Not RT-safe (allocates)."""
-    from controller.law.observer import initial_covariance, noise_matrices
+    from controller.law.observer_model import initial_covariance, noise_matrices
 
     cfg = plant.cfg
     dt = cfg["model"]["dt"] if dt is None else float(dt)
