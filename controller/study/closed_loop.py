@@ -3,7 +3,10 @@
 Per integration step (ros2_control order): read (the latest measurement row) -> update (control_period,
 every `control_every` steps; zero-order hold in between) -> enforce limits (the driver model keeps the
 current in [0, Imax] and slew-limited) -> write (applied currents into the plant's MRDs) -> integrate.
-The controller runs on full state here, as the paper does; the observer comes with the service.
+`run_closed_loop` runs the controller on full state, as the paper does; `run_output_feedback` on the
+Kalman observer's estimate from delayed, noisy measurements. Both call the law kernels with their
+bundles (controller.law.bundles): GalerkinModel and KalmanArrays built once per run; Motion, Dampers
+and Previous per period, compiled structs that allocate nothing.
 """
 from __future__ import annotations
 
