@@ -72,7 +72,7 @@ def matmul_thin(A, B, C):
 @numba.njit(cache=True)
 def zero_tail_rows(A):
     """Index m such that rows i >= m of A are zero (the random-walk disturbance and force states have
-    no dynamics). build_model gives m = 2n; checked rather than assumed so that any A stays correct.
+    no dynamics). observer_model.model_matrices gives m = 2n; checked rather than assumed so that any A stays correct.
     RT-safe."""
     no = A.shape[0]
     m = no
