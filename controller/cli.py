@@ -23,17 +23,20 @@ Sub-commands, each defined beside the code it runs:
   validate-model  prove the plant model against independent references (controller/study/commands.py)
 
 Every error in a configuration file or an argument is reported on stderr with the field and the allowed
-range, and the command exits with status 2 before any simulation starts. Building the parser imports no
+range, and the command exits with status 2 before any simulation starts. When stdout is a pipe closed
+early (`hoistctl events --json | head -1`) the command ends quietly with status 141 (128 + SIGPIPE, as
+a shell reports a process killed by SIGPIPE), so `set -o pipefail` still sees the truncated output. Building the parser imports no
 simulator, plotting or telemetry library: each handler imports what it runs when it is called.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 
 from controller.bench import commands as bench
 from controller.bench import plant_command
-from controller.commands import fail
+from controller.commands import fail, package_version
 from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
 from controller.service import commands as service
@@ -51,14 +54,33 @@ _PARSERS = (
 
 def build_parser() -> argparse.ArgumentParser:
     """The `hoistctl` parser with every sub-command. Not RT-safe."""
-    p = argparse.ArgumentParser(prog="hoistctl", description=__doc__.splitlines()[0])
-    sub = p.add_subparsers(dest="command", required=True)
+    p = argparse.ArgumentParser(prog="hoistctl", description=__doc__.splitlines()[0],
+                                epilog="`hoistctl COMMAND --help` describes a command, its exit statuses and examples.")
+    p.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
     for add in _PARSERS:
         add(sub)
     return p
 
 
+#: exit status after stdout's reader went away: 128 + SIGPIPE, what a shell reports for a killed writer
+EXIT_BROKEN_PIPE = 141
+
+
 def main(argv: list[str] | None = None) -> int:
+    """Run `hoistctl` (see `_main`); a broken stdout pipe ends it quietly with EXIT_BROKEN_PIPE. Not RT-safe."""
+    try:
+        status = _main(argv)
+        sys.stdout.flush()  # inside the try: the interpreter's own flush at exit would print a traceback
+        return status
+    except BrokenPipeError:
+        # later writes (and the flush at exit) go to /dev/null instead of raising again
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str] | None = None) -> int:
     """Parse `argv`, check the flags shared by several sub-commands and run the handler; a ConfigError or
     ValueError becomes a one-line message and exit status 2. Not RT-safe."""
     from controller.config import ConfigError

@@ -7,15 +7,32 @@ Kept free of heavy imports (and of controller.study / ops / bench / cli) so that
 """
 from __future__ import annotations
 
+import argparse
 import sys
 
 EXIT_USAGE = 2
+#: the exit statuses every sub-command shares; each description adds its own
+EXITS = "exit status: 0 done, 2 bad argument or configuration (one line on stderr naming the field)"
 
 
 def fail(msg: str) -> int:
     """Report a bad argument on stderr and return the usage exit status (2). Not RT-safe."""
     print(f"hoistctl: error: {msg}", file=sys.stderr)
     return EXIT_USAGE
+
+
+def package_version() -> str:
+    """The installed package's version, or pyproject.toml's when the tree runs uninstalled. Not RT-safe."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("hoist-tension-control")
+    except metadata.PackageNotFoundError:
+        import tomllib
+        from pathlib import Path
+
+        pyproject = Path(__file__).resolve().parent.parent / "pyproject.toml"
+        return tomllib.loads(pyproject.read_text())["project"]["version"]
 
 
 def add_config_arg(sp) -> None:
@@ -33,11 +50,25 @@ def add_disturbance_arg(sp, default: str = "config") -> None:
                          f"docs/disturbance-model.md)")
 
 
-def add_command(sub, name: str, func, help: str, *, disturbance: str | None = None):
+def described(description: str, *examples: str) -> dict:
+    """The `add_parser` keywords of a sub-command's `--help`: the description (what it does, what it prints
+    or writes, its exit statuses) and an "examples:" epilog, both kept as written. Not RT-safe."""
+    epilog = "examples:\n" + "\n".join(f"  {e}" for e in examples) if examples else None
+    return {"description": description, "epilog": epilog, "formatter_class": argparse.RawDescriptionHelpFormatter}
+
+
+def describe(sp, description: str, *examples: str) -> None:
+    """Give an already registered parser `sp` the description and examples of `described`. Not RT-safe."""
+    for key, value in described(description, *examples).items():
+        setattr(sp, key, value)
+
+
+def add_command(sub, name: str, func, help: str, *, disturbance: str | None = None, **parser_kw):
     """Register the sub-command `name` that reads the product configuration: its parser with `--config`
-    (and `--disturbance` with this default when it simulates the plant), dispatching to `func`.
+    (and `--disturbance` with this default when it simulates the plant), dispatching to `func`;
+    `parser_kw` goes to `add_parser` (e.g. the keywords of `described`).
     Returns the parser for the sub-command's own flags. Not RT-safe."""
-    sp = sub.add_parser(name, help=help)
+    sp = sub.add_parser(name, help=help, **parser_kw)
     add_config_arg(sp)
     if disturbance is not None:
         add_disturbance_arg(sp, disturbance)

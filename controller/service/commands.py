@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import json
 
-from controller.commands import add_command, fail, load_config_args
+from controller.commands import EXITS, add_command, described, fail, load_config_args
 
 
 def cmd_run(args) -> int:
     """`hoistctl run`: the control service until SIGTERM. Not RT-safe (set-up, then hands over)."""
+    from controller.service.journal_log import setup_logging
     from controller.service.runner import run_service
 
+    setup_logging()  # at start-up: journald priorities for the loop's and the RT set-up's log records
     cfg = load_config_args(args)
     try:
         if args.lockstep and args.time_scale != 1.0:
@@ -57,9 +59,21 @@ def cmd_bus_load(args) -> int:
     return 0 if b["within_limit"] else 1
 
 
+_RUN = described(
+    "Run the control service until SIGTERM: the 500 Hz loop over the CAN bus of [can], the interlock, the\n"
+    "event log and the Zenoh telemetry; systemd Type=notify (READY, WATCHDOG), SIGUSR1 = operator\n"
+    "acknowledgement. Messages go to stderr (with syslog priority prefixes under systemd); --stats-json\n"
+    "prints one JSON object on stdout at stop.\n"
+    "exit status: 0 stopped by SIGTERM, 1 the systemd notification socket is unusable, 2 bad argument,\n"
+    "configuration or CAN set-up.",
+    "hoistctl run --config /etc/hoist/hoist.toml",
+    "hoistctl run --time-scale 10 --hil-auto-reset --stats-json",
+    "hoistctl run --lockstep")
+
+
 def add_run(sub) -> None:
     """Register `hoistctl run`."""
-    rn = add_command(sub, "run", cmd_run, "the control service (systemd unit ExecStart)")
+    rn = add_command(sub, "run", cmd_run, "the control service (systemd unit ExecStart)", **_RUN)
     rn.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="HIL on slow machines: K wall seconds per loop second (same K as `hoistctl plant`)")
     rn.add_argument("--lockstep", action="store_true",
@@ -71,17 +85,35 @@ def add_run(sub) -> None:
                     help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
 
 
+_BUS_LOAD = described(
+    "Compute the CAN bus load from the DBC cycle times at the configured control rate and bitrate; prints\n"
+    "a table per frame (or JSON with --json).\n"
+    "exit status: 0 within the limit, 1 the load exceeds the limit, 2 bad configuration.",
+    "hoistctl bus-load",
+    "hoistctl bus-load --config config/hoist.toml --json")
+
+
 def add_bus_load(sub) -> None:
     """Register `hoistctl bus-load`."""
-    bl = sub.add_parser("bus-load", help="CAN bus-load budget from the DBC cycle times at the configured rate")
+    bl = sub.add_parser("bus-load", help="CAN bus-load budget from the DBC cycle times at the configured rate",
+                        **_BUS_LOAD)
     bl.add_argument("--config", default=None)
     bl.add_argument("--json", action="store_true")
     bl.set_defaults(func=cmd_bus_load)
 
 
+_CHECK_CONFIG = described(
+    "Validate a configuration file and print every field with its value, unit and source (file or default)\n"
+    "under a line with the path and the configuration hash; --json prints {path, hash, config}.\n"
+    + EXITS + ".",
+    "hoistctl check-config",
+    "hoistctl check-config /etc/hoist/hoist.toml --json")
+
+
 def add_check_config(sub) -> None:
     """Register `hoistctl check-config`."""
-    cc = sub.add_parser("check-config", help="validate a configuration file; print it with its hash")
+    cc = sub.add_parser("check-config", help="validate a configuration file; print it with its hash",
+                        **_CHECK_CONFIG)
     cc.add_argument("file", nargs="?", default=None, help="configuration TOML (default: config/hoist.toml)")
     cc.add_argument("--json", action="store_true")
     cc.set_defaults(func=cmd_check_config)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import add_command, add_config_arg, add_disturbance_arg, fail, load_config_args
+from controller.commands import EXITS, add_command, add_config_arg, add_disturbance_arg, described, fail, load_config_args
 
 
 def cmd_simulate(args) -> int:
@@ -55,14 +55,14 @@ def cmd_simulate(args) -> int:
 
 def cmd_opd_search(args) -> int:
     """`hoistctl opd-search`: the passive-damping search; writes opd.json and its plot."""
-    from rich.progress import Progress
-
+    from controller.progress import progress
     from plant_sim.sim.opd import opd_search, write_opd
 
     cfg = load_config_args(args)
-    with Progress(transient=True) as bar:
-        task = bar.add_task("OPD search", total=None)
-        result = opd_search(cfg, jobs=args.jobs, progress=lambda cp: bar.advance(task))
+    with progress("opd-search") as board:
+        # no total: the coarse-to-fine search picks each level's points from the previous level's optimum
+        tick = board.add("simulations")
+        result = opd_search(cfg, jobs=args.jobs, progress=tick)
     out = Path(args.out)
     j, png = write_opd(result, out)
     print(f"cp_opt = {result['cp_opt']:.0f} N*s/m (J_OPD = {result['J_opd_opt']:.4f}, J_eta_max = "
@@ -75,15 +75,15 @@ def cmd_opd_search(args) -> int:
 def cmd_calibrate(args) -> int:
     """`hoistctl calibrate`: the disturbance fit and its figures (table or JSON, optionally calibration.json)."""
     from rich.console import Console
-    from rich.progress import Progress
     from rich.table import Table
 
+    from controller.progress import progress
     from plant_sim.sim.calibration import CASES, build_bases, calibrate_report
 
     cfg = load_config_args(args)
-    with Progress(transient=True) as bar:
-        task = bar.add_task("basis simulations", total=len(CASES))
-        bases = build_bases(cfg, record_every=args.record_every, progress=lambda c: bar.advance(task), jobs=args.jobs)
+    with progress("calibrate") as board:
+        tick = board.add("basis simulations", total=len(CASES))
+        bases = build_bases(cfg, record_every=args.record_every, progress=tick, jobs=args.jobs)
     report = calibrate_report(cfg, bases, verify=not args.no_verify, objective=args.objective)
     if args.json:
         print(json.dumps(report))
@@ -111,17 +111,21 @@ def cmd_calibrate(args) -> int:
 
 def cmd_reproduce(args) -> int:
     """`hoistctl reproduce`: the complete study; writes results.json, report.md and the figures."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
+    from controller.progress import progress
     from controller.study.reproduce import reproduce
 
     cfg = load_config_args(args)
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed} done"),
-                  TimeElapsedColumn(), transient=True) as bar:
-        t_opd = bar.add_task("OPD search", total=None)
-        t_run = bar.add_task("simulations", total=None)
-        doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs,
-                        progress=lambda kind: bar.advance(t_opd if kind == "opd" else t_run),
+    with progress("reproduce") as board:
+        ticks = {}
+
+        def tick(kind):
+            # each phase is timed from the end of the previous one, so the run phase's ETA leaves out the search
+            if kind not in ticks:
+                ticks[kind] = (board.add("OPD search simulations") if kind == "opd"
+                               else board.add("runs", total=_reproduce_runs(args.quick), start=board.last_tick_t))
+            ticks[kind]()
+
+        doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs, progress=tick,
                         disturbance_set=args.disturbance)
     print(f"wrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'report.md'} and figures "
           f"({doc['meta']['wall_s']:.0f} s)")
@@ -131,6 +135,17 @@ def cmd_reproduce(args) -> int:
         rp = f"  Rp = {act['Rp_pct']:.1f}%" if act else ""
         print(f"  {key:22s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{rp}")
     return 0
+
+
+def _reproduce_runs(quick: bool) -> int:
+    """How many independent runs `reproduce` submits (its phase 2 task list): the nominal comparison, and
+    without --quick every sensitivity case (UC left out of the Imax cases), the dt check of every strategy
+    and the modal convergence. Not RT-safe."""
+    from controller.study.reproduce import SENSITIVITY_CASES, STRATEGIES
+
+    if quick:
+        return len(STRATEGIES)
+    return len(STRATEGIES) + sum(2 if c.startswith("I_") else 3 for c in SENSITIVITY_CASES) + len(STRATEGIES) + 1
 
 
 def cmd_study(args) -> int:
@@ -165,9 +180,18 @@ def cmd_validate_model(args) -> int:
     return 0
 
 
+_SIMULATE = described(
+    "Simulate one hoisting cycle of one operating case with one strategy and print its indices (J_eta_max, Ms,\n"
+    "Tv, J_dT_max, J_dT_rms and per stage); --json prints them as one JSON object, --out also writes\n"
+    "results.json, a time-series CSV and PNG plots.\n" + EXITS + ".",
+    "hoistctl simulate --case nominal --strategy BLF-MRD",
+    "hoistctl simulate --case e_0.04 --strategy UC --json",
+    "hoistctl simulate --strategy OPD --dt 4e-4 --out out/sim")
+
+
 def add_simulate(sub) -> None:
     """Register `hoistctl simulate`."""
-    s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config")
+    s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config", **_SIMULATE)
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -180,17 +204,35 @@ def add_simulate(sub) -> None:
     s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
 
 
+_OPD_SEARCH = described(
+    "Search the passive damping coefficient cp that minimises J_OPD (docs/method.md §7.3), coarse to fine\n"
+    "with parallel simulations; prints the optimum and writes opd.json and opd_search.png into --out.\n"
+    "Progress on stderr.\n" + EXITS + ".",
+    "hoistctl opd-search",
+    "hoistctl opd-search --out out/opd --jobs 2")
+
+
 def add_opd_search(sub) -> None:
     """Register `hoistctl opd-search`."""
     o = add_command(sub, "opd-search", cmd_opd_search,
-                    "optimised passive damping search (docs/method.md §7.3)", disturbance="config")
+                    "optimised passive damping search (docs/method.md §7.3)", disturbance="config", **_OPD_SEARCH)
     o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
     o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
 
 
+_CALIBRATE = described(
+    "Fit the disturbance model (delta_L, kappa) to the paper's uncontrolled figures and print paper / model /\n"
+    "error for every figure (a table, or JSON with --json); --out also writes calibration.json.\n"
+    "Progress on stderr.\n" + EXITS + ".",
+    "hoistctl calibrate",
+    "hoistctl calibrate --objective all --json",
+    "hoistctl calibrate --out out/calibration --no-verify")
+
+
 def add_calibrate(sub) -> None:
     """Register `hoistctl calibrate`."""
-    c = add_command(sub, "calibrate", cmd_calibrate, "fit the disturbance model to the paper's uncontrolled figures")
+    c = add_command(sub, "calibrate", cmd_calibrate, "fit the disturbance model to the paper's uncontrolled figures",
+                    **_CALIBRATE)
     c.add_argument("--out", default=None, help="directory for calibration.json")
     c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
     c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
@@ -201,19 +243,37 @@ def add_calibrate(sub) -> None:
     c.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
+_REPRODUCE = described(
+    "Run the complete numerical study (docs/method.md §9): OPD search, every strategy on the nominal and the\n"
+    "sensitivity cases, the dt and modal checks; writes results.json, report.md, series/ and figures/ into\n"
+    "--out and prints the nominal indices. --quick runs the nominal comparison only. Progress on stderr.\n"
+    + EXITS + ".",
+    "hoistctl reproduce --quick --out out/quick",
+    "hoistctl reproduce --jobs 2",
+    "hoistctl reproduce --disturbance config --out out/config")
+
+
 def add_reproduce(sub) -> None:
     """Register `hoistctl reproduce`."""
     r = add_command(sub, "reproduce", cmd_reproduce,
                     "the complete numerical study (docs/method.md §9) with report and figures",
-                    disturbance="paper-fit")
+                    disturbance="paper-fit", **_REPRODUCE)
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
 
 
+_STUDY = described(
+    "Additional studies. output-feedback: BLF-MRD-FT with the full state vs with the observer at 500 Hz;\n"
+    "prints the indices and estimation errors per run (or JSON with --json) and writes output_feedback.json.\n"
+    + EXITS + ".",
+    "hoistctl study output-feedback",
+    "hoistctl study output-feedback --all-cases --jobs 2 --json")
+
+
 def add_study(sub) -> None:
     """Register `hoistctl study`."""
-    st = sub.add_parser("study", help="additional studies")
+    st = sub.add_parser("study", help="additional studies", **_STUDY)
     add_disturbance_arg(st)
     st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
     add_config_arg(st)
@@ -224,8 +284,18 @@ def add_study(sub) -> None:
     st.set_defaults(func=cmd_study)
 
 
+_VALIDATE_MODEL = described(
+    "Check the plant model against independent references (analytic modes, a finite-difference reference,\n"
+    "energy balance, dt halving, modal convergence, the augmented model) and print the measured figures\n"
+    "(one JSON object with --json).\n" + EXITS + ".",
+    "hoistctl validate-model",
+    "hoistctl validate-model --json",
+    "hoistctl validate-model --full --json")
+
+
 def add_validate_model(sub) -> None:
     """Register `hoistctl validate-model`."""
-    v = add_command(sub, "validate-model", cmd_validate_model, "prove the plant model against independent references")
+    v = add_command(sub, "validate-model", cmd_validate_model, "prove the plant model against independent references",
+                    **_VALIDATE_MODEL)
     v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
     v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
