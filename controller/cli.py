@@ -25,8 +25,9 @@ Sub-commands, each defined beside the code it runs:
 Every error in a configuration file or an argument is reported on stderr with the field and the allowed
 range, and the command exits with status 2 before any simulation starts. When stdout is a pipe closed
 early (`hoistctl events --json | head -1`) the command ends quietly with status 141 (128 + SIGPIPE, as
-a shell reports a process killed by SIGPIPE), so `set -o pipefail` still sees the truncated output. Building the parser imports no
-simulator, plotting or telemetry library: each handler imports what it runs when it is called.
+a shell reports a process killed by SIGPIPE), so `set -o pipefail` still sees the truncated output.
+Building the parser imports no simulator, plotting or telemetry library: each handler imports what it
+runs when it is called.
 """
 from __future__ import annotations
 

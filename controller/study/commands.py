@@ -9,7 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import EXITS, add_command, add_config_arg, add_disturbance_arg, described, fail, load_config_args
+from controller.commands import (EXITS, add_command, add_config_arg, add_disturbance_arg, described, fail,
+                                 load_config_args)
 
 
 def cmd_simulate(args) -> int:
@@ -191,7 +192,8 @@ _SIMULATE = described(
 
 def add_simulate(sub) -> None:
     """Register `hoistctl simulate`."""
-    s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config", **_SIMULATE)
+    s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config",
+                    **_SIMULATE)
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -259,7 +261,8 @@ def add_reproduce(sub) -> None:
                     "the complete numerical study (docs/method.md §9) with report and figures",
                     disturbance="paper-fit", **_REPRODUCE)
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
-    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, < 30 s)")
+    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62 s on an idle 2-core "
+                                                           "machine, 245 s at load 7)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
 
 
