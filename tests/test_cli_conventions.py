@@ -99,6 +99,14 @@ def test_events_json_into_a_closed_pipe_ends_quietly_with_status_141(tmp_path):
     assert proc.returncode == 141, proc.stderr
 
 
+def test_monitor_json_into_a_closed_pipe_ends_quietly_with_status_141_before_its_seconds_run_out():
+    pytest.importorskip("zenoh")
+    # no service on this endpoint: the monitor still writes its first snapshot at once
+    proc = _run_with_stdout_closed_early(["monitor", "--json", "--seconds", "30", "--connect", "tcp/127.0.0.1:17999"])
+    assert "Traceback" not in proc.stderr
+    assert proc.returncode == 141, proc.stderr
+
+
 def test_a_reader_taking_one_line_leaves_no_traceback():
     # what `hoistctl check-config | head -1` does: the reader goes away after the first line
     proc = subprocess.Popen([sys.executable, "-m", "controller.cli", "check-config"], stdout=subprocess.PIPE,
