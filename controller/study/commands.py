@@ -261,8 +261,8 @@ def add_reproduce(sub) -> None:
                     "the complete numerical study (docs/method.md §9) with report and figures",
                     disturbance="paper-fit", **_REPRODUCE)
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
-    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62 s on an idle 2-core "
-                                                           "machine, 245 s at load 7)")
+    r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62-87 s on a 2-core "
+                                                           "machine, 245 s while compiling the numba cache)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
 
 
