@@ -1,4 +1,4 @@
-"""The protobuf schema of record (config/hoist_state.proto) and the descriptor the code builds agree;
+"""The protobuf schema of record (config/hoist_state.proto) and the generated module the code uses agree;
 the [telemetry] configuration section turns into the Zenoh configuration it describes."""
 from __future__ import annotations
 

@@ -1,83 +1,64 @@
-"""The ``hoist.v1`` protobuf schema, built as a descriptor in Python (no protoc at install time).
+"""The ``hoist.v1`` protobuf schema: the module protoc generates from ``config/hoist_state.proto``.
 
-``config/hoist_state.proto`` is the schema of record; this module declares the same messages field by
-field so the project needs only the ``protobuf`` runtime. ``tests/test_telemetry_schema.py`` parses the
-.proto and checks names, numbers and types against ``STATE_FIELD_SPECS``. ``file_descriptor_set()``
-is what a recorder embeds in MCAP so Foxglove can decode the messages. Not RT-safe (import time).
+``config/hoist_state.proto`` is the schema of record; ``hoist_state_pb2.py`` beside this module is
+generated from it by ``tools/gen-proto`` (protoc from grpcio-tools, a development-time tool: at run time
+the project needs only the ``protobuf`` runtime) and committed. ``tests/test_telemetry_protoc.py`` fails
+when the committed module is stale and checks the wire contract (field names, numbers, types, enum
+values). This module names what the rest of the code uses: the message classes, the field table the
+codec encodes from, and ``file_descriptor_set()``, which a recorder embeds in MCAP so Foxglove can decode
+the messages. Not RT-safe (import time).
 """
 from __future__ import annotations
 
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf import descriptor_pb2
+from google.protobuf.descriptor import Descriptor, FieldDescriptor
 
-PACKAGE = "hoist.v1"
-FILE_NAME = "hoist_state.proto"
-STATE_MESSAGE = f"{PACKAGE}.State"
+from io_adapters.telemetry import hoist_state_pb2 as _pb
 
-INTERLOCK_STATE_VALUES = ("INTERLOCK_OK", "INTERLOCK_WARN", "INTERLOCK_TRIP", "INTERLOCK_FAULT")
-#: controller/safety/interlock.py REASONS codes, in order (tests/test_telemetry_schema.py checks both)
-INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT", "REASON_INPUT_STALE",
-                           "REASON_INPUT_INVALID", "REASON_INTERNAL", "REASON_STARTUP", "REASON_ETA_PREDICTED",
-                           "REASON_SLACK_ROPE", "REASON_TIGHT_ROPE", "REASON_LOAD_IMPLAUSIBLE",
-                           "REASON_INPUT_STUCK", "REASON_INPUT_RANGE", "REASON_INPUT_NAN", "REASON_E2E_CRC",
-                           "REASON_E2E_COUNTER", "REASON_SENSOR_STATUS", "REASON_DRIVER_FAULT",
-                           "REASON_DRIVER_TRACKING", "REASON_BUS_ERROR", "REASON_OVERRUN_BURST",
-                           "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN")
+PACKAGE = _pb.DESCRIPTOR.package
+FILE_NAME = _pb.DESCRIPTOR.name
+STATE_MESSAGE = _pb.State.DESCRIPTOR.full_name
 
-_T = descriptor_pb2.FieldDescriptorProto
-#: (name, number, proto type name) in field-number order; the .proto must match exactly.
-STATE_FIELD_SPECS: tuple[tuple[str, int, str], ...] = (
-    ("seq", 1, "uint64"), ("t", 2, "double"), ("l", 3, "double"), ("T1", 4, "double"), ("T2", 5, "double"),
-    ("eta", 6, "double"), ("eta_tilde", 7, "double"), ("margin", 8, "double"), ("Fd_nom", 9, "double"),
-    ("Fd_projected", 10, "double"), ("Dmin", 11, "double"), ("Dmax", 12, "double"), ("F1_star", 13, "double"),
-    ("F2_star", 14, "double"), ("I1_cmd", 15, "double"), ("I2_cmd", 16, "double"), ("I1_meas", 17, "double"),
-    ("I2_meas", 18, "double"), ("interlock_state", 19, "InterlockState"), ("step_us", 20, "uint32"),
-    ("interlock_reason", 21, "InterlockReason"), ("wake_latency_us", 22, "int64"), ("cycle", 23, "uint64"),
-    ("overruns", 24, "uint64"), ("dropped", 25, "uint64"), ("eta_max", 26, "double"),
-)
-EVENT_FIELD_SPECS = (("seq", 1, "uint64"), ("t", 2, "double"), ("kind", 3, "string"),
-                     ("fields", 4, "map<string, string>"))
-
-_SCALARS = {"double": _T.TYPE_DOUBLE, "uint64": _T.TYPE_UINT64, "uint32": _T.TYPE_UINT32, "int64": _T.TYPE_INT64,
-            "string": _T.TYPE_STRING}
-_ENUMS = {"InterlockState": INTERLOCK_STATE_VALUES, "InterlockReason": INTERLOCK_REASON_VALUES}
+State = _pb.State
+Event = _pb.Event
+STATE_DESCRIPTOR: Descriptor = State.DESCRIPTOR
 
 
-def _file_proto() -> descriptor_pb2.FileDescriptorProto:
-    fp = descriptor_pb2.FileDescriptorProto(name=FILE_NAME, package=PACKAGE, syntax="proto3")
-    for ename, values in _ENUMS.items():
-        e = fp.enum_type.add(name=ename)
-        for i, v in enumerate(values):
-            e.value.add(name=v, number=i)
-    st = fp.message_type.add(name="State")
-    for name, num, typ in STATE_FIELD_SPECS:
-        f = st.field.add(name=name, number=num, label=_T.LABEL_OPTIONAL, json_name=name)
-        if typ in _ENUMS:
-            f.type = _T.TYPE_ENUM
-            f.type_name = f".{PACKAGE}.{typ}"
-        else:
-            f.type = _SCALARS[typ]
-    ev = fp.message_type.add(name="Event")
-    for name, num, typ in EVENT_FIELD_SPECS[:3]:
-        ev.field.add(name=name, number=num, label=_T.LABEL_OPTIONAL, type=_SCALARS[typ], json_name=name)
-    entry = ev.nested_type.add(name="FieldsEntry")
-    entry.options.map_entry = True
-    entry.field.add(name="key", number=1, label=_T.LABEL_OPTIONAL, type=_T.TYPE_STRING, json_name="key")
-    entry.field.add(name="value", number=2, label=_T.LABEL_OPTIONAL, type=_T.TYPE_STRING, json_name="value")
-    ev.field.add(name="fields", number=4, label=_T.LABEL_REPEATED, type=_T.TYPE_MESSAGE,
-                 type_name=f".{PACKAGE}.Event.FieldsEntry", json_name="fields")
-    return fp
+def _enum_values(name: str) -> tuple[str, ...]:
+    return tuple(v.name for v in _pb.DESCRIPTOR.enum_types_by_name[name].values)
 
 
-_FILE_PROTO = _file_proto()
-_POOL = descriptor_pool.DescriptorPool()
-_POOL.Add(_FILE_PROTO)
-STATE_DESCRIPTOR = _POOL.FindMessageTypeByName(STATE_MESSAGE)
-State = message_factory.GetMessageClass(STATE_DESCRIPTOR)
-Event = message_factory.GetMessageClass(_POOL.FindMessageTypeByName(f"{PACKAGE}.Event"))
+#: value names in number order (controller/safety/interlock.py STATE_NAMES / REASON_NAMES, checked by tests)
+INTERLOCK_STATE_VALUES = _enum_values("InterlockState")
+INTERLOCK_REASON_VALUES = _enum_values("InterlockReason")
+
+_SCALAR_NAMES = {FieldDescriptor.TYPE_DOUBLE: "double", FieldDescriptor.TYPE_UINT64: "uint64",
+                 FieldDescriptor.TYPE_UINT32: "uint32", FieldDescriptor.TYPE_INT64: "int64",
+                 FieldDescriptor.TYPE_STRING: "string"}
+
+
+def _type_name(f: FieldDescriptor) -> str:
+    """The field's type as the .proto spells it (scalar, enum name or map<K, V>)."""
+    if f.type == FieldDescriptor.TYPE_ENUM:
+        return f.enum_type.name
+    if f.message_type is not None and f.message_type.GetOptions().map_entry:
+        k, v = (_type_name(f.message_type.fields_by_name[n]) for n in ("key", "value"))
+        return f"map<{k}, {v}>"
+    return _SCALAR_NAMES[f.type]
+
+
+def _field_specs(msg: Descriptor) -> tuple[tuple[str, int, str], ...]:
+    return tuple((f.name, f.number, _type_name(f)) for f in sorted(msg.fields, key=lambda f: f.number))
+
+
+#: (name, number, proto type name) in field-number order: what the codec encodes and decodes.
+STATE_FIELD_SPECS: tuple[tuple[str, int, str], ...] = _field_specs(STATE_DESCRIPTOR)
+EVENT_FIELD_SPECS: tuple[tuple[str, int, str], ...] = _field_specs(Event.DESCRIPTOR)
 
 
 def file_descriptor_set() -> bytes:
-    """Serialized ``FileDescriptorSet`` of hoist_state.proto (the MCAP/Foxglove ``protobuf`` schema data)."""
+    """Serialized ``FileDescriptorSet`` of hoist_state.proto (the MCAP/Foxglove ``protobuf`` schema data).
+    Self-contained: the file imports nothing. Not RT-safe."""
     fds = descriptor_pb2.FileDescriptorSet()
-    fds.file.append(_FILE_PROTO)
+    fds.file.append(descriptor_pb2.FileDescriptorProto.FromString(_pb.DESCRIPTOR.serialized_pb))
     return fds.SerializeToString()
