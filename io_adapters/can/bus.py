@@ -102,8 +102,8 @@ def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: I
     """Open a registered interface with explicit parameters (ignore_config=True) and wrap it.
     ``kw`` overrides the registry defaults (e.g. rx_queue_size for virtual). ``accept_ids``: acceptance
     filter IDs (can also be set later with CanBus.set_acceptance). Raises ValueError for an unknown
-    interface; errors of python-can's constructor (no such device, missing msgpack, ...) propagate
-    (start-up, not RT)."""
+    interface, can.CanInterfaceNotImplementedError naming the ``hil`` extra when udp_multicast lacks
+    msgpack; errors of python-can's constructor (no such device, ...) propagate (start-up, not RT)."""
     spec = INTERFACES.get(interface)
     if spec is None:
         raise ValueError(f"unknown CAN interface {interface!r} (registered: {', '.join(INTERFACES)})")
@@ -113,11 +113,24 @@ def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: I
     kwargs.update(kw)
     if spec.pass_bitrate:
         kwargs["bitrate"] = bitrate
+    if interface == "udp_multicast":
+        _require_msgpack()
     raw = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
     bus = CanBus(raw, interface=interface, channel=channel, bitrate=bitrate, kernel_filters=spec.kernel_filters)
     if accept_ids is not None:
         bus.set_acceptance(accept_ids)
     return bus
+
+
+def _require_msgpack() -> None:
+    """python-can's udp_multicast packs frames with msgpack, an optional dependency of this project
+    (pyproject.toml extra ``hil``); say so instead of python-can's bare "msgpack not installed"."""
+    try:
+        import msgpack  # noqa: F401
+    except ImportError:
+        raise can.CanInterfaceNotImplementedError(
+            "CAN interface 'udp_multicast' needs the msgpack package, which is not installed: "
+            "install the hil extra (pip install 'hoist-tension-control[hil]')") from None
 
 
 def decode_error_frame(msg) -> dict:
