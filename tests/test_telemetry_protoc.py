@@ -44,10 +44,21 @@ def _without_json_names(fp: descriptor_pb2.FileDescriptorProto) -> descriptor_pb
     return fp
 
 
+def _json_names(fp: descriptor_pb2.FileDescriptorProto) -> dict[str, str]:
+    """Effective JSON name of every field: the declared one, else protoc's default (underscores removed,
+    the next letter upper-cased)."""
+    def default(name: str) -> str:
+        head, *rest = name.split("_")
+        return head + "".join(p[:1].upper() + p[1:] for p in rest)
+    return {f"{m.name}.{f.name}": (f.json_name or default(f.name)) for m in fp.message_type for f in m.field}
+
+
 def test_the_generated_descriptor_declares_exactly_the_hand_built_contract():
     generated = descriptor_pb2.FileDescriptorSet.FromString(schema.file_descriptor_set())
     assert len(generated.file) == 1 and not generated.file[0].dependency
-    assert generated.file[0] == _without_json_names(oracle.file_proto())
+    assert _without_json_names(generated.file[0]) == _without_json_names(oracle.file_proto())
+    # JSON views (Foxglove, protobuf JSON) show every field under its own name, as the hand-built one did
+    assert _json_names(generated.file[0]) == _json_names(oracle.file_proto())
     assert schema.STATE_FIELD_SPECS == oracle.STATE_FIELD_SPECS
     assert schema.EVENT_FIELD_SPECS == oracle.EVENT_FIELD_SPECS
     assert schema.INTERLOCK_STATE_VALUES == oracle.INTERLOCK_STATE_VALUES

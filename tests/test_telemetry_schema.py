@@ -24,7 +24,7 @@ def _proto_block(kind: str, name: str) -> str:
 
 
 def test_the_proto_file_declares_exactly_the_state_fields_the_code_encodes():
-    fields = re.findall(r"^\s*([A-Za-z0-9_<>, ]+?)\s+(\w+)\s*=\s*(\d+);", _proto_block("message", "State"), re.M)
+    fields = re.findall(r"^\s*([A-Za-z0-9_<>, ]+?)\s+(\w+)\s*=\s*(\d+)(?:\s*\[[^]]*\])?;", _proto_block("message", "State"), re.M)
     assert [(n, int(i), t) for t, n, i in fields] == list(STATE_FIELD_SPECS)
     ev = re.findall(r"^\s*([A-Za-z0-9_<>, ]+?)\s+(\w+)\s*=\s*(\d+);", _proto_block("message", "Event"), re.M)
     assert [(n, int(i), t) for t, n, i in ev] == list(EVENT_FIELD_SPECS)

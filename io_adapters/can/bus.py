@@ -4,7 +4,7 @@ filters, error-frame decoding and fault counters. No exception escapes ``send``/
 * Buses are always opened with explicit parameters and ``ignore_config=True`` (no ~/.canrc, no
   environment variables). Interfaces: ``socketcan`` (can0 on the hoist, vcan0 on a HIL bench),
   ``virtual`` (in-process tests), ``udp_multicast`` (registered; use it only inside a network namespace
-  the test created: it needs ``msgpack`` and a multicast route).
+  the test created: it needs ``msgpack``, the ``hil`` extra, and a multicast route).
 * ``send`` calls ``bus.send(msg, timeout=0.0)``: for socketcan this is a zero-timeout ``select`` for
   writability, then one ``send``; a full transmit queue raises ``CanOperationError`` ("Transmit buffer
   full", or ENOBUFS), which is counted in ``tx_faults["buffer_full"]`` and returned as False.
