@@ -71,6 +71,10 @@ def test_the_simulator_never_imports_the_controller():
     assert _violations(("plant_sim",), ("controller",)) == []
 
 
+def test_the_transports_import_neither_the_controller_nor_the_simulator():
+    assert _violations(("io_adapters",), ("controller", "plant_sim")) == []
+
+
 def test_the_real_time_path_imports_nothing_from_study_ops_bench_cli_plotting_or_the_optimiser():
     assert _violations(REALTIME_PACKAGES + REALTIME_MODULES, FORBIDDEN_IN_REALTIME) == []
 
