@@ -15,7 +15,7 @@ __all__ = ["SCHEMA", "DEFAULT_CONFIG_PATH", "Config", "ConfigError", "Field", "c
 
 DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "hoist.toml"
 
-#: section order of config/hoist.toml (check-config prints in this order)
+#: the order in which check-config lists the sections
 SECTION_ORDER = ("rope", "suspension", "conveyance", "environment", "safety", "interlock", "events", "profile", "model",
                  "blf", "smc", "actuator", "mrd", "opd", "service", "observer", "sensors", "can", "telemetry",
                  "disturbance")

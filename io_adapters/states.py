@@ -9,13 +9,14 @@ CAN-attached plant (plant_sim/hil/can_node.py) compare against the same names:
 * ``ServiceState``    CTRL_Heartbeat.ServiceState: the service lifecycle (docs/runtime.md)
 * ``HoistingPhase``   HOIST_Encoder.Phase: the hoisting phase the PLC reports
 
-The first three print as integers, as the bare codes they replace did (event log, telemetry and CSV
-values are unchanged); ``ServiceState`` prints as its name, as the lifecycle state always has.
+``InterlockState``, ``Reason`` and ``HoistingPhase`` print as integers, as the bare codes they replace
+did (event log, telemetry and CSV values are unchanged); ``ServiceState`` prints as its name, as the
+lifecycle state always has.
 
 States that stay inside a node are string enums (their value is what ``stats()`` reports):
 
 * ``BusState``        the CAN controller's error state (io_adapters/can/bus.py)
-* ``AdapterState``    the lifecycle of one CAN adapter (io_adapters/can/adapters.py)
+* ``AdapterState``    the lifecycle of one CAN adapter (io_adapters/can/adapter_base.py)
 
 Imports nothing from controller/ or plant_sim/ (both sides import it; it pulls in neither python-can
 nor cantools).

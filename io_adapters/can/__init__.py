@@ -1,7 +1,8 @@
 """CAN I/O of the hoist controller and of the CAN-attached plant (docs/can-bus.md).
 
 * ``e2e``      CRC-8/SAE-J1850 and the E2E Profile-1 style counter/CRC checks
-* ``codec``    cantools-based FrameCodec over config/hoist.dbc (never raises; counted rejections)
+* ``codec``    cantools-based FrameCodec over config/hoist.dbc (never raises; counted rejections), on
+  ``dbc`` (the DBC's frame and signal specs) and ``plans`` (per-frame encode/decode plans built once)
 * ``bus``      interface registry, open_bus(), CanBus (non-blocking send/poll, filters, error frames)
 * ``table``    SignalTable: latest value + receive time per signal, staleness
 * ``adapters`` SensorAdapter, DriverAdapter, PlcAdapter (controller_adapters) and PlantSensorTx,
@@ -9,6 +10,7 @@
 * ``status``   InputStatus, the input health SensorAdapter.fill reports, and the device status bits
 * ``faults``   FaultInjector, the plant-side transmitter's fault-injection hook
 * ``busload``  bus-load budget from the DBC cycle times
+* ``lockstep`` the tick/ack channel of lock-step HIL runs (service and plant take turns per period)
 
 Imports nothing from controller/ or plant_sim/; the state enums both sides share are io_adapters/states.py.
 """
