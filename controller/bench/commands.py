@@ -23,7 +23,13 @@ def cmd_demo(args) -> int:
         def live(line):
             sys.stdout.write("\r" + line[:200].ljust(200))
             sys.stdout.flush()
-    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry)
+    if args.can_log is not None:
+        from io_adapters.can.buslog import check_log_path
+        check_log_path(args.can_log)
+    doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
+                   can_log=args.can_log)
+    if doc.get("can_log") is not None and doc["can_log"]["dropped"]:
+        print(f"hoistctl demo: --can-log dropped {doc['can_log']['dropped']} frames", file=sys.stderr)
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]
@@ -91,6 +97,8 @@ def add_demo(sub) -> None:
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
     d.add_argument("--quiet", action="store_true", help="no live status line")
     d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
+    d.add_argument("--can-log", metavar="FILE", default=None,
+                   help="log every bus frame to FILE, format from the extension (.log candump, .asc, .blf; docs/replay.md)")
 
 
 def add_soak(sub) -> None:

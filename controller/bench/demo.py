@@ -88,6 +88,7 @@ class Demo:
     loop: ControlLoop
     tap: object
     rt: object = None   # RealtimeSetup of a real-time demo (GIL switch interval), restored by close()
+    buslog: object = None   # BusLogger of --can-log (io_adapters/can/buslog.py), closed by close()
 
     def close(self) -> None:
         if self.rt is not None:
@@ -95,23 +96,33 @@ class Demo:
             self.rt = None
         if self.tap is not None:
             self.tap.close()  # idempotent (normally done by the loop's stop hook)
+        if self.buslog is not None:
+            self.buslog.close()  # idempotent; drains the frames of the last cycles into the file
         self.io.bus.shutdown()
         self.node.bus.shutdown()
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None) -> Demo:
+               components=None, can_log=None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
-    components (default DemoComponents recording ``nrec`` samples). Compiles every kernel before it
-    returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
+    channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
+    their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
+    it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant = Plant.from_config(cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"]), cfg,
+    buslog = None
+    bus_kw = {}
+    if can_log is not None:
+        from io_adapters.can.buslog import BusLogger
+        buslog = BusLogger(can_log, "virtual", channel)
+        bus_kw = {"preserve_timestamps": True}
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
-    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"]), rate, cfg["actuator"]["Imax"],
+    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None
@@ -132,18 +143,19 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         rt = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, freeze_gc=False,
                            gil_switch_s=us / 1e6 if us > 0 else None)
         rt.apply()
-    return Demo(plant, node, io, service, comp, loop, tap, rt)
+    return Demo(plant, node, io, service, comp, loop, tap, rt, buslog)
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None) -> dict:
+             warn=None, can_log=None) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
-    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched)."""
+    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
+    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
     ncycles = int(round(tf / period))
-    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1)
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
     if status is not None:
@@ -171,7 +183,8 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
-            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state)}
+            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
+            "can_log": None if demo.buslog is None else demo.buslog.stats()}
 
 
 def _us(ns):
