@@ -8,6 +8,7 @@ Sub-commands, each defined beside the code it runs:
   reproduce       the complete numerical study with report and figures (controller/study/commands.py)
   demo            service + simulated plant in one process over an in-process CAN bus (controller/bench/commands.py)
   plant           the CAN-attached simulated plant, with fault injection (controller/bench/plant_command.py)
+  replay          a recorded CAN log run back through the control service, offline (controller/bench/replay_command.py)
   run             the control service, systemd ExecStart (controller/service/commands.py)
   monitor         live terminal dashboard over Zenoh telemetry, read-only (controller/ops/commands.py)
   record          record a hoist's telemetry to MCAP (controller/ops/commands.py)
@@ -32,7 +33,7 @@ import argparse
 import sys
 
 from controller.bench import commands as bench
-from controller.bench import plant_command
+from controller.bench import plant_command, replay_command
 from controller.commands import fail
 from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
@@ -42,7 +43,7 @@ from controller.study import commands as study
 #: parser registrations in the order `hoistctl --help` lists the sub-commands
 _PARSERS = (
     study.add_simulate, study.add_opd_search, study.add_calibrate, study.add_reproduce,
-    bench.add_demo, plant_command.add_plant, service.add_run,
+    bench.add_demo, plant_command.add_plant, replay_command.add_replay, service.add_run,
     ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser, opcua_command.add_parser,
     service.add_bus_load, service.add_check_config, study.add_study, bench.add_soak,
     ops.add_events_and_ack, study.add_validate_model,

@@ -99,8 +99,8 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
     assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out
 
 
-SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "run", "monitor", "record",
-               "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
+SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "replay", "run", "monitor",
+               "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
 
 
 def _subparsers():
@@ -132,6 +132,7 @@ def test_every_subcommand_handler_lives_beside_the_code_it_runs():
                                "validate-model")} == {"controller.study.commands"}
     assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
     assert owner["plant"] == "controller.bench.plant_command"
+    assert owner["replay"] == "controller.bench.replay_command"
 
 
 FORBIDDEN_IN_RT_PATH = ("controller.study", "controller.ops", "controller.bench", "controller.cli", "matplotlib",
