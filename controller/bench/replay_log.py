@@ -120,6 +120,11 @@ def read_log(path: str | Path, codec, period: float) -> LogFrames:
         if stop is not None:
             stop()
     out.frames = n
+    declared = getattr(reader, "file_size", None)   # BLF: the header's file size (the reader stops silently)
+    size = Path(path).stat().st_size
+    if isinstance(declared, int) and declared > size:
+        raise ReplayError(f"{path}: truncated: {size} of the {declared} bytes its header declares; unreadable after "
+                          f"frame {n}")
     if not out.rx:
         raise ReplayError(f"{path}: no sensor frames of the DBC to replay ({n} frames read, {out.unknown} with "
                           f"unknown IDs)")
