@@ -109,6 +109,14 @@ def cmd_plant(args) -> int:
     except ValueError as exc:
         node.bus.shutdown()
         return fail(str(exc))
+    buslog = None
+    if args.can_log is not None:
+        from io_adapters.can.buslog import BusLogger
+        try:
+            buslog = BusLogger(args.can_log, c["interface"], args.channel or c["channel"])
+        except ValueError as exc:
+            node.bus.shutdown()
+            return fail(str(exc))
     print(f"plant on {c['interface']}:{args.channel or c['channel']} for {duration:g} s; faults: "
           f"{'; '.join(faults) or 'none'}{hil['banner']}", file=sys.stderr)
     chan = None
@@ -128,11 +136,13 @@ def cmd_plant(args) -> int:
         if chan is not None:
             chan.close()
         node.bus.shutdown()
+        if buslog is not None:
+            buslog.close()
     out = {"run": r, "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
                                                                              "setpoint_fresh")}, "faults": faults,
            "time_scale": args.time_scale, "record": hil["record"].summary(),
            "schedule": hil["schedule"].log if hil["schedule"] is not None else [],
-           "injected": dict(node.injector.applied)}
+           "injected": dict(node.injector.applied), "can_log": buslog.stats() if buslog is not None else None}
     print(json.dumps(out))
     return 0
 
@@ -158,3 +168,5 @@ def add_plant(sub) -> None:
                     help="take turns with `hoistctl run --lockstep`, one control period each (HIL on slow machines)")
     pl.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="SCHED_FIFO priority N, mlockall and gc freeze for the plant process (HIL; 0: off)")
+    pl.add_argument("--can-log", metavar="FILE", default=None,
+                    help="log every frame of the bus to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")

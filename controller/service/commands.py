@@ -20,8 +20,11 @@ def cmd_run(args) -> int:
     try:
         if args.lockstep and args.time_scale != 1.0:
             return fail(f"--lockstep with --time-scale {args.time_scale:g}: choose one (lock-step has no time scale)")
+        if args.can_log is not None:
+            from io_adapters.can.buslog import check_log_path
+            check_log_path(args.can_log)
         return run_service(cfg, time_scale=args.time_scale, auto_reset=args.hil_auto_reset,
-                           stats_json=args.stats_json, lockstep=args.lockstep)
+                           stats_json=args.stats_json, lockstep=args.lockstep, can_log=args.can_log)
     except ValueError as exc:
         return fail(str(exc))
 
@@ -69,6 +72,8 @@ def add_run(sub) -> None:
                     help="HIL bench only: re-arm a FAULT by itself once the inputs are healthy (default: operator)")
     rn.add_argument("--stats-json", action="store_true",
                     help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
+    rn.add_argument("--can-log", metavar="FILE", default=None,
+                    help="log every frame of the bus to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 
 
 def add_bus_load(sub) -> None:

@@ -14,12 +14,13 @@ from controller.config import Config
 
 
 def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False,
-                lockstep: bool = False) -> int:
+                lockstep: bool = False, can_log: str | None = None) -> int:
     """time_scale k > 1: the loop runs on a clock slowed k times (controller/runtime/timescale.py; HIL on slow
     machines, announced on stderr); lockstep: the loop takes turns with `hoistctl plant --lockstep`, one
     period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
     scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
-    counters as one JSON line on stdout at stop."""
+    counters as one JSON line on stdout at stop; can_log: log every frame of the [can] bus to this file
+    from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
     from controller.service.can_io import CanServiceIO
@@ -71,6 +72,16 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         print(f"hoistctl run: {exc}", file=sys.stderr)
         io.bus.shutdown()
         return 2
+    buslog = None
+    if can_log is not None:   # a second handle on the bus, read by a notifier thread: never the loop's
+        from io_adapters.can.buslog import BusLogger
+        try:
+            buslog = BusLogger(can_log, cfg["can"]["interface"], cfg["can"]["channel"])
+        except ValueError as exc:
+            print(f"hoistctl run: {exc}", file=sys.stderr)
+            events.close()
+            io.bus.shutdown()
+            return 2
     loop = ControlLoop(with_publish(service, tap), clock=clock,
                        config=LoopConfig(rate_hz=svc_cfg["control_rate_hz"], fault_policy=svc_cfg["fault_policy"]))
     # stop hooks run in order: the event log first writes (and forwards to telemetry) the stop record the
@@ -110,6 +121,10 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     integrity.stop()
     events.close()
     io.bus.shutdown()
+    if buslog is not None:
+        buslog.close()
+        print(f"hoistctl run: CAN log {buslog.path}: {buslog.written} frames, {buslog.listener.dropped} dropped",
+              file=sys.stderr)
     print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
     if chan is not None:
         chan.close()
@@ -119,6 +134,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
                           "lockstep": chan.stats() if chan is not None else None,
                           "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
                           "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
+                          "can_log": buslog.stats() if buslog is not None else None,
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
                                    "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
                          default=str), flush=True)

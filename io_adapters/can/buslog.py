@@ -61,19 +61,23 @@ class BusLogger:
 
     ``open_raw(interface, channel)`` opens the tap (python-can bus); by default
     ``can.Bus(interface=..., channel=..., ignore_config=True)`` with an unbounded queue on ``virtual``.
-    ``stats()``: {"path", "frames", "dropped", "written"}. ``close()`` stops the notifier, drains what the
+    ``stats()``: {"path", "frames", "dropped", "written"}. A path, bus or file that cannot be used is a
+    ValueError naming the path. ``close()`` stops the notifier, drains what the
     tap still holds, flushes and closes the file (idempotent). Not RT-safe."""
 
     def __init__(self, path: str | Path, interface: str, channel, queue_size: int = 65536, open_raw=None) -> None:
         self.path = check_log_path(path)
         kw = {"rx_queue_size": 0, "preserve_timestamps": False} if interface == "virtual" else {}
-        self.tap = (open_raw(interface, channel) if open_raw is not None
-                    else can.Bus(interface=interface, channel=channel, ignore_config=True, **kw))
+        try:
+            self.tap = (open_raw(interface, channel) if open_raw is not None
+                        else can.Bus(interface=interface, channel=channel, ignore_config=True, **kw))
+        except Exception as exc:
+            raise ValueError(f"--can-log {path}: cannot open a second handle on {interface}:{channel}: {exc}") from None
         try:
             self.writer = can.Logger(str(self.path))
-        except Exception:
+        except Exception as exc:
             self.tap.shutdown()
-            raise
+            raise ValueError(f"--can-log {path}: cannot write the log: {exc}") from None
         self.q: queue.Queue = queue.Queue(maxsize=queue_size)
         self.listener = _QueueListener(self.q)
         self.written = 0
