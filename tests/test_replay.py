@@ -66,6 +66,7 @@ def test_a_replayed_demo_log_reproduces_every_setpoint_and_interlock_frame_of_th
     assert cmp_["count_mismatch"] == []
     assert cmp_["max_abs_dI_A"] == {"coil1": 0.0, "coil2": 0.0}
     assert cmp_["current_mismatches"] == 0 and cmp_["interlock_mismatches"] == 0
+    assert cmp_["heartbeat_mismatches"] == 0 and cmp_["frames"]["CTRL_Heartbeat"]["logged"] > 0
     assert cmp_["frames_compared"] >= 2 * (cycles + 1) + len(ilk)
     assert doc["cycles"] == cycles and doc["interlock"]["state"] == live["demo"]["interlock"]["state"]
     assert doc["log"]["unknown_ids"] == 0
@@ -154,3 +155,19 @@ def test_replay_out_writes_the_figures_of_hoistctl_plot(demo_logs, tmp_path, cap
     assert main(["replay", str(demo_logs[".log"][0]), "--out", str(tmp_path / "fig")]) == 0
     names = {f.name for f in (tmp_path / "fig").iterdir()}
     assert {"eta.png", "tensions.png", "currents.png", "forces.png", "interlock.png", "replay.mcap"} <= names
+
+
+def test_a_replay_with_a_wider_warning_band_reports_the_interlock_differences(demo_logs):
+    path, _ = demo_logs[".log"]
+    cfg = load_config(None).with_overrides({"interlock.warn_margin": 0.09})
+    cmp_ = run_replay(cfg, path)["comparison"]
+    assert cmp_["interlock_mismatches"] > 0 and cmp_["first_interlock_mismatch"]["logged"][0] == 0
+
+
+def test_a_timestamp_going_backwards_is_an_error_naming_the_frame(demo_logs, tmp_path):
+    lines = Path(demo_logs[".log"][0]).read_text().splitlines()
+    chan = lines[0].split()[1]
+    lines.insert(30, f"(0.000000) {chan} 7AB#00 R")
+    p = _bad(tmp_path, "back.log", text="\n".join(lines) + "\n")
+    with pytest.raises(ReplayError, match=r"back\.log: frame 31: timestamp 0\.000000 s is before"):
+        run_replay(load_config(None), p)

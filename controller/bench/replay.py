@@ -128,37 +128,40 @@ class ReplayComponents(LoopComponents):
 
 def compare(logged: dict, sent: dict) -> dict:
     """The replayed service frames against the logged ones, pairwise in order per frame: counts, max
-    |I_cmd replay - I_cmd logged| per coil [A], interlock state/reason mismatches (with the first one)."""
+    |I_cmd replay - I_cmd logged| per coil [A], current mismatches (more than half the DBC resolution
+    apart, or another Enable), interlock state/reason and heartbeat service-state mismatches, the first
+    current and interlock mismatch. Not RT-safe."""
     counts = {n: {"logged": len(logged[n]), "replayed": len(sent[n])} for n in SERVICE_TX_FRAMES}
-    compared, dI, first_current = 0, [0.0, 0.0], None
+    compared, dI, cur_mism, first_current = 0, [0.0, 0.0], 0, None
     for c, name in enumerate(("MRD1_Setpoint", "MRD2_Setpoint")):
-        for (k_log, a), (k_rep, b) in zip(logged[name], sent[name]):
+        for (_, a), (k, b) in zip(logged[name], sent[name]):
             compared += 1
             d = abs(a["Current"] - b["Current"])
             dI[c] = max(dI[c], d)
-            if (d > 0.5 * I_RESOLUTION or a["Enable"] != b["Enable"]) and first_current is None:
-                first_current = {"frame": name, "period": k_rep, "logged_A": a["Current"], "replayed_A": b["Current"]}
-    mism, first_ilk = 0, None
-    for (k_log, a), (k_rep, b) in zip(logged["CTRL_Interlock"], sent["CTRL_Interlock"]):
+            if d > 0.5 * I_RESOLUTION or a["Enable"] != b["Enable"]:
+                cur_mism += 1
+                if first_current is None:
+                    first_current = {"frame": name, "period": k, "logged_A": a["Current"], "replayed_A": b["Current"]}
+    ilk_mism, first_ilk = 0, None
+    for (_, a), (k, b) in zip(logged["CTRL_Interlock"], sent["CTRL_Interlock"]):
         compared += 1
         if a["State"] != b["State"] or a["Reason"] != b["Reason"]:
-            mism += 1
+            ilk_mism += 1
             if first_ilk is None:
-                first_ilk = {"period": k_rep, "logged": [a["State"], a["Reason"]], "replayed": [b["State"], b["Reason"]]}
+                first_ilk = {"period": k, "logged": [a["State"], a["Reason"]], "replayed": [b["State"], b["Reason"]]}
+    hb_mism = 0
     for (_, a), (_, b) in zip(logged["CTRL_Heartbeat"], sent["CTRL_Heartbeat"]):
         compared += 1
+        hb_mism += a["ServiceState"] != b["ServiceState"]
     return {"frames_compared": compared, "max_abs_dI_A": {"coil1": dI[0], "coil2": dI[1]},
-            "current_mismatches": sum(1 for name in ("MRD1_Setpoint", "MRD2_Setpoint")
-                                      for (_, a), (_, b) in zip(logged[name], sent[name])
-                                      if abs(a["Current"] - b["Current"]) > 0.5 * I_RESOLUTION
-                                      or a["Enable"] != b["Enable"]),
-            "interlock_mismatches": mism, "first_current_mismatch": first_current,
+            "current_mismatches": cur_mism, "interlock_mismatches": ilk_mism, "heartbeat_mismatches": hb_mism,
+            "first_current_mismatch": first_current,
             "first_interlock_mismatch": first_ilk, "frames": counts,
             "count_mismatch": sorted(n for n, c in counts.items() if c["logged"] and c["logged"] != c["replayed"])}
 
 
 def measured_indices(rows: np.ndarray, eta_max: float) -> dict:
-    """The demo's indices (plant_sim/sim/indices.py) from the measured series (module docstring)."""
+    """The demo's indices (plant_sim/sim/indices.py) from the measured series (module docstring). Not RT-safe."""
     from plant_sim.sim.indices import performance_indices
 
     col = {c: rows[:, i] for i, c in enumerate(COLS)}

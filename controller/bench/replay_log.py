@@ -46,7 +46,7 @@ class LogFrames:
 
 
 def open_reader(path: str | Path):
-    """``can.LogReader`` of an existing file with a known extension; ReplayError otherwise."""
+    """``can.LogReader`` of an existing file with a known extension; ReplayError otherwise. Not RT-safe."""
     p = Path(path)
     if not p.is_file():
         raise ReplayError(f"{path}: no such CAN log file")
@@ -61,7 +61,7 @@ def open_reader(path: str | Path):
 
 
 def period_of(ts: float, t0: float, period: float) -> int:
-    """Index k of the period whose read the frame at ``ts`` precedes (the module docstring)."""
+    """Index k of the period whose read the frame at ``ts`` precedes (the module docstring). RT-safe."""
     return max(0, math.ceil((ts - t0) / period - TS_TOLERANCE))
 
 

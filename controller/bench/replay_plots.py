@@ -17,7 +17,8 @@ from controller.bench.replay import COLS
 
 
 def write_replay_mcap(doc: dict, cfg, path: Path) -> int:
-    """The replay's samples (``doc["rows"]``) as hoist.v1.State messages in an MCAP file; returns the count."""
+    """The replay's samples (``doc["rows"]``) as hoist.v1.State messages in an MCAP file; returns the count.
+    Not RT-safe."""
     from mcap.writer import Writer
 
     rows, t0 = doc["rows"], doc["log"]["t0"]
