@@ -28,8 +28,10 @@ def cmd_demo(args) -> int:
         check_log_path(args.can_log)
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
                    can_log=args.can_log)
-    if doc.get("can_log") is not None and doc["can_log"]["dropped"]:
-        print(f"hoistctl demo: --can-log dropped {doc['can_log']['dropped']} frames", file=sys.stderr)
+    lg = doc.get("can_log")
+    if lg is not None and (lg["dropped"] or lg["write_errors"]):
+        print(f"hoistctl demo: --can-log dropped {lg['dropped']} frames, {lg['write_errors']} not written "
+              f"({lg['last_error']})", file=sys.stderr)
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]

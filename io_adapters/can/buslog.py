@@ -47,6 +47,10 @@ class _QueueListener(can.Listener):
         self.q = q
         self.received = 0
         self.dropped = 0
+        self.rx_errors = 0
+
+    def on_error(self, exc: Exception) -> None:
+        self.rx_errors += 1   # the tap's recv failed (e.g. the bus went down): the notifier stops, counted
 
     def on_message_received(self, msg: can.Message) -> None:
         self.received += 1
@@ -61,7 +65,7 @@ class BusLogger:
 
     ``open_raw(interface, channel)`` opens the tap (python-can bus); by default
     ``can.Bus(interface=..., channel=..., ignore_config=True)`` with an unbounded queue on ``virtual``.
-    ``stats()``: {"path", "frames", "dropped", "written"}. A path, bus or file that cannot be used is a
+    ``stats()``: {"path", "frames", "dropped", "written", "write_errors", "last_error"}. A path, bus or file that cannot be used is a
     ValueError naming the path. ``close()`` stops the notifier, drains what the
     tap still holds, flushes and closes the file (idempotent). Not RT-safe."""
 
@@ -81,6 +85,8 @@ class BusLogger:
         self.q: queue.Queue = queue.Queue(maxsize=queue_size)
         self.listener = _QueueListener(self.q)
         self.written = 0
+        self.write_errors = 0
+        self.last_error: str | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._drain, name="can-log-writer", daemon=True)
         self._thread.start()
@@ -94,14 +100,21 @@ class BusLogger:
                 msg = q.get(timeout=0.05)
             except queue.Empty:
                 continue
-            write(msg)
+            try:
+                write(msg)
+            except Exception as exc:   # a frame the format cannot hold: counted, the log goes on
+                self.write_errors += 1
+                self.last_error = repr(exc)[:200]
+                continue
             self.written += 1
 
     def close(self) -> None:
         if not self._open:
             return
         self._open = False
-        self.notifier.stop(timeout=2.0)
+        # wait for the notifier thread to be out of recv (long on a starved machine): the tap is drained
+        # below by this thread alone and shut down only after that, so no frame is lost or reordered
+        self.notifier.stop(timeout=30.0)
         # frames already queued on the tap when the notifier stopped: the end of the run belongs in the log
         while True:
             try:
@@ -118,7 +131,7 @@ class BusLogger:
 
     def stats(self) -> dict:
         return {"path": str(self.path), "frames": self.listener.received, "dropped": self.listener.dropped,
-                "written": self.written}
+                "written": self.written, "write_errors": self.write_errors, "last_error": self.last_error}
 
     def __enter__(self) -> "BusLogger":
         return self
