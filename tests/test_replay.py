@@ -171,3 +171,32 @@ def test_a_timestamp_going_backwards_is_an_error_naming_the_frame(demo_logs, tmp
     p = _bad(tmp_path, "back.log", text="\n".join(lines) + "\n")
     with pytest.raises(ReplayError, match=r"back\.log: frame 31: timestamp 0\.000000 s is before"):
         run_replay(load_config(None), p)
+
+
+def test_the_log_queue_drops_and_counts_frames_when_full_instead_of_waiting():
+    import queue
+
+    from io_adapters.can.buslog import _QueueListener
+
+    q = queue.Queue(maxsize=2)
+    listener = _QueueListener(q)
+    for i in range(5):
+        listener.on_message_received(can.Message(arbitration_id=i))
+    assert (listener.received, listener.dropped, q.qsize()) == (5, 3, 2)
+
+
+def test_plant_can_log_writes_every_frame_the_plant_sent(tmp_path, capsys):
+    import uuid
+
+    p = tmp_path / "plant.asc"
+    assert main(["plant", "--seconds", "0.1", "--channel", f"t-{uuid.uuid4().hex[:8]}", "--can-log", str(p)]) == 0
+    lg = json.loads(capsys.readouterr().out)["can_log"]
+    frames = list(can.LogReader(str(p)))
+    assert lg["dropped"] == 0 and lg["written"] == lg["frames"] == len(frames) > 0
+    assert {m.arbitration_id for m in frames} >= {0x100, 0x101, 0x110, 0x111, 0x120}
+
+
+@pytest.mark.parametrize("cmd", (["demo", "--fast", "--seconds", "0.1"], ["plant", "--seconds", "0.1"], ["run"]))
+def test_can_log_with_an_unknown_format_is_refused_before_anything_runs(cmd, tmp_path, capsys):
+    assert main(cmd + ["--can-log", str(tmp_path / "bus.xyz")]) == 2
+    assert "unknown log format '.xyz'" in capsys.readouterr().err
