@@ -100,7 +100,7 @@ def add_demo(sub) -> None:
     d.add_argument("--quiet", action="store_true", help="no live status line")
     d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
     d.add_argument("--can-log", metavar="FILE", default=None,
-                   help="log every bus frame to FILE, format from the extension (.log candump, .asc, .blf; docs/replay.md)")
+                   help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 
 
 def add_soak(sub) -> None:

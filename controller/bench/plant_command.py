@@ -169,4 +169,4 @@ def add_plant(sub) -> None:
     pl.add_argument("--rt-priority", type=int, default=0, metavar="N",
                     help="SCHED_FIFO priority N, mlockall and gc freeze for the plant process (HIL; 0: off)")
     pl.add_argument("--can-log", metavar="FILE", default=None,
-                    help="log every frame of the bus to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
+                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")

@@ -42,7 +42,8 @@ def cmd_replay(args) -> int:
     dI = cmp_["max_abs_dI_A"]
     print(f"compared {cmp_['frames_compared']} service frames: max |dI| coil 1 {dI['coil1']:.4f} A, coil 2 "
           f"{dI['coil2']:.4f} A; {cmp_['current_mismatches']} current and {cmp_['interlock_mismatches']} interlock "
-          f"mismatches" + (f"; frame counts differ: {', '.join(cmp_['count_mismatch'])}" if cmp_["count_mismatch"] else ""))
+          f"mismatches" + (f"; frame counts differ: {', '.join(cmp_['count_mismatch'])}"
+                           if cmp_["count_mismatch"] else ""))
     if plots is not None:
         print(f"plots in {plots['out']}: {', '.join(plots['files'])}", file=sys.stderr)
     return 0

@@ -73,7 +73,7 @@ def add_run(sub) -> None:
     rn.add_argument("--stats-json", action="store_true",
                     help="at stop, print one JSON object: interlock, input-fault and bus counters, loop statistics")
     rn.add_argument("--can-log", metavar="FILE", default=None,
-                    help="log every frame of the bus to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
+                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 
 
 def add_bus_load(sub) -> None:

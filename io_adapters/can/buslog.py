@@ -65,8 +65,8 @@ class BusLogger:
 
     ``open_raw(interface, channel)`` opens the tap (python-can bus); by default
     ``can.Bus(interface=..., channel=..., ignore_config=True)`` with an unbounded queue on ``virtual``.
-    ``stats()``: {"path", "frames", "dropped", "written", "write_errors", "last_error"}. A path, bus or file that cannot be used is a
-    ValueError naming the path. ``close()`` stops the notifier, drains what the
+    ``stats()``: {"path", "frames", "dropped", "written", "write_errors", "last_error"}. A path, bus or
+    file that cannot be used is a ValueError naming the path. ``close()`` stops the notifier, drains what the
     tap still holds, flushes and closes the file (idempotent). Not RT-safe."""
 
     def __init__(self, path: str | Path, interface: str, channel, queue_size: int = 65536, open_raw=None) -> None:
