@@ -33,7 +33,8 @@ import argparse
 import sys
 
 from controller.bench import commands as bench
-from controller.bench import plant_command, replay_command
+from controller.bench import replay_command
+from controller.bench import plant_command
 from controller.commands import fail
 from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
