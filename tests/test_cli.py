@@ -100,7 +100,8 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
 
 
 SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "replay", "run", "monitor",
-               "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack", "validate-model")
+               "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack",
+               "validate-model")
 
 
 def _subparsers():
