@@ -52,12 +52,12 @@ FAULTS = [
 T_FIRST = 0.5
 
 
-def fault_schedule(path: Path, t_first: float = T_FIRST) -> tuple[Path, list[tuple[float, float, dict, set]]]:
-    """Write the schedule (first fault at t_first [s] of plant time); returns it with
-    [(t_start, t_end, entry, allowed reasons)]."""
+def fault_schedule(path: Path, t_first: float = T_FIRST, faults=FAULTS) -> tuple[Path, list[tuple[float, float, dict, set]]]:
+    """Write the schedule of ``faults`` (entries of FAULTS; first fault at t_first [s] of plant time);
+    returns it with [(t_start, t_end, entry, allowed reasons)]."""
     entries, windows = [], []
     t = t_first
-    for e, reasons in FAULTS:
+    for e, reasons in faults:
         d = dict(e, t=round(t, 6))
         if d["fault"] == "error_frame":
             d.pop("duration")
@@ -78,19 +78,35 @@ T_MID_TRIP = 30.0
 
 
 def run_cycle_with_faults(tmp_path: Path, interface: str, channel: str, *, netns: bool, time_scale: float,
-                          timeout: float, lockstep: bool = False) -> dict:
-    """One full hoisting cycle with every fault of the injection API injected mid-trip (one cross-process
-    run instead of two: in the emulated VM each run costs minutes of start-up). Asserts both the
-    full-cycle checks outside the fault span and the per-fault checks inside it; returns the run's JSON."""
+                          timeout: float, lockstep: bool = False, seconds: float | None = None,
+                          t_first: float = T_MID_TRIP, faults=FAULTS) -> dict:
+    """One hoisting cycle (the full cycle, or its first ``seconds``) with ``faults`` (default: every
+    fault of the injection API) injected mid-trip from t_first (one cross-process run instead of two: in
+    the emulated VM each run costs minutes of start-up). Asserts both the full-cycle checks outside the
+    fault span and the per-fault checks inside it, and in lock-step that every period took its turn
+    with no handshake timeout; returns the run's JSON."""
     cfg = hil_config(tmp_path, interface, channel)
-    sched, windows = fault_schedule(tmp_path / "faults-mid-trip.json", t_first=T_MID_TRIP)
-    doc = run_hil(cfg, netns=netns, schedule=sched, ack_every=0.1, time_scale=time_scale, timeout=timeout,
-                  lockstep=lockstep)
+    sched, windows = fault_schedule(tmp_path / "faults-mid-trip.json", t_first=t_first, faults=faults)
+    doc = run_hil(cfg, netns=netns, seconds=seconds, schedule=sched, ack_every=0.1, time_scale=time_scale,
+                  timeout=timeout, lockstep=lockstep)
+    periods = 42000 if seconds is None else round(seconds * 500)   # 84 s (or the segment) at 500 Hz
     rec = check_full_cycle(doc, injected=(windows[0][0], windows[-1][1] + GAP))
-    assert rec["periods"] == 42000   # one full cycle of 84 s at 500 Hz, every period integrated
+    assert rec["periods"] == periods, f"{rec['periods']} periods integrated, expected {periods}"
     seen = check_faults(doc, windows)
-    assert [f for f, _ in seen] == [e["fault"] for e, _ in FAULTS]
+    assert [f for f, _ in seen] == [e["fault"] for e, _ in faults]
+    if lockstep:
+        check_lockstep(doc, periods)
     return doc
+
+
+def check_lockstep(doc: dict, periods: int) -> None:
+    """Lock-step: every period took its turn (the plant's ticks all reached the service and were
+    acknowledged within the bounded wait) and loop time advanced one period per turn (no overrun)."""
+    assert doc["lockstep"] is True, doc.get("lockstep")
+    ls = doc["plant"]["run"]["lockstep"]
+    assert ls["timeouts"] == 0 and ls["received"] == periods, ls
+    assert doc["service"]["lockstep"]["peer_seq"] == periods, doc["service"]["lockstep"]
+    assert doc["service"]["loop"]["overruns"] == 0, doc["service"]["loop"]
 
 
 def schedule_seconds(windows) -> float:
@@ -215,12 +231,18 @@ def check_faults(doc: dict, windows) -> list:
         assert hit, f"{e['fault']} in [{t0:.2f}, {t1:.2f}] s not reported on CTRL_Interlock: {changes}"
         assert hit[0][2] in reasons, f"{e['fault']}: reason {hit[0][2]!r}, expected one of {sorted(reasons)}"
         seen.append((e["fault"], hit[0]))
+    # the service's counters carry the signature of each kind of fault the schedule injected
+    kinds = {e["fault"] for _, _, e, _ in windows}
     svc = doc["service"]
     rej = svc["io"]["codec_rejects"]
-    assert rej["crc"] > 0, f"corrupt CRC not counted: {rej}"
-    assert rej["counter_repeated"] > 0, f"repeated counter not counted: {rej}"
+    if "corrupt_crc" in kinds:
+        assert rej["crc"] > 0, f"corrupt CRC not counted: {rej}"
+    if "repeat_counter" in kinds:
+        assert rej["counter_repeated"] > 0, f"repeated counter not counted: {rej}"
     errs = svc["bus"]["errors"]
-    assert errs.get("bus_off", 0) >= 1 and errs.get("restarted", 0) >= 1, f"error frames not decoded: {errs}"
+    if "error_frame" in kinds:
+        assert errs.get("bus_off", 0) >= 1 and errs.get("restarted", 0) >= 1, f"error frames not decoded: {errs}"
     inj = doc["plant"]["injected"]
-    assert all(inj[k] > 0 for k in ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame")), inj
+    counted = kinds & {"drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame"}
+    assert all(inj[k] > 0 for k in counted), inj
     return seen
