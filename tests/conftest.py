@@ -1,7 +1,9 @@
-"""Marker ``realtime`` for the tests that run against the wall clock: loop timing and wake-up latency,
-real-time sleeps and timers, the service, plant or demo in real time as processes, anything asserting on
-overruns or latency in wall time. They run serially, after the parallel part (README, "On a fresh
-machine"; .ci/run): beside other pytest workers they would measure the machine's load, not the code.
+"""Marker ``serial`` for the tests that must not share the machine with other pytest workers: those that
+run against the wall clock (loop timing and wake-up latency, real-time sleeps and timers, the service,
+plant or demo in real time as processes, anything asserting on overruns or latency in wall time), and
+those on a host-wide bus (SocketCAN vcan0: one test's frames would reach another's sockets). They run
+serially, after the parallel part (README, "On a fresh machine"; .ci/run): beside other workers they
+would measure the machine's load, not the code.
 
 The marker is applied here, by module or by test id, so the test files need no edits. An entry that no
 longer names a test function of its module is a collection error (a renamed test must not silently
@@ -17,13 +19,13 @@ import pytest
 
 TESTS = Path(__file__).resolve().parent
 
-# every test of these modules runs the demo or the service as a real-time process
-REALTIME_MODULES = {
+SERIAL_MODULES = {
     "test_telemetry_service.py",     # demo/run processes in real time; a slow subscriber must not slow the loop
+    "test_vcan_socketcan.py",        # vcan0 is one bus for the whole host; natively the cross-process runs are x1
 }
 
 # module -> test functions (all parametrisations of each)
-REALTIME_TESTS = {
+SERIAL_TESTS = {
     "test_can_bus.py": [
         "test_a_full_virtual_receiver_queue_fails_the_send_immediately_and_is_counted",   # < 0.1 s wall
     ],
@@ -53,11 +55,6 @@ REALTIME_TESTS = {
     "test_netns_cycle.py": [
         "test_every_injected_fault_is_reported_on_the_plc_frame_and_counted_by_the_service_over_udp_multicast",
     ],
-    "test_vcan_socketcan.py": [   # natively these run in real time (in the VM they run serially anyway)
-        "test_every_injected_fault_is_reported_by_the_service_process_over_vcan",
-        "test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit",
-        "test_a_full_hoisting_cycle_over_vcan_keeps_eta_below_the_limit_and_every_fault_injected_mid_trip_is_reported",
-    ],
 }
 
 
@@ -68,13 +65,13 @@ def _functions(module: str) -> frozenset[str]:
 
 
 def _check_lists() -> None:
-    for module in sorted(REALTIME_MODULES | set(REALTIME_TESTS)):
+    for module in sorted(SERIAL_MODULES | set(SERIAL_TESTS)):
         if not (TESTS / module).is_file():
-            raise pytest.UsageError(f"tests/conftest.py: realtime entry names a missing module tests/{module}")
-    for module, names in REALTIME_TESTS.items():
+            raise pytest.UsageError(f"tests/conftest.py: serial entry names a missing module tests/{module}")
+    for module, names in SERIAL_TESTS.items():
         missing = [n for n in names if n not in _functions(module)]
         if missing:
-            raise pytest.UsageError(f"tests/conftest.py: realtime entries {missing} are not test functions of "
+            raise pytest.UsageError(f"tests/conftest.py: serial entries {missing} are not test functions of "
                                     f"tests/{module}")
 
 
@@ -84,9 +81,9 @@ def pytest_configure(config):
 
 @pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    wanted = {m: set(names) for m, names in REALTIME_TESTS.items()}
+    wanted = {m: set(names) for m, names in SERIAL_TESTS.items()}
     for item in items:
         module = item.path.name
         name = getattr(item, "originalname", None) or item.name.split("[")[0]
-        if module in REALTIME_MODULES or name in wanted.get(module, ()):
-            item.add_marker(pytest.mark.realtime)
+        if module in SERIAL_MODULES or name in wanted.get(module, ()):
+            item.add_marker(pytest.mark.serial)

@@ -51,11 +51,12 @@ _COVERED = ("in the VM the lock-step runs with the mid-trip fault schedule cover
             "costs minutes of emulated start-up)")
 _ON_REQUEST = ("the full cycle with every fault takes ~28 min in the VM: run it with tools/vcan-vm --full-cycle "
                "(docs/can-bus.md §10)")
-# the lock-step segment: the first seconds of the cycle with two faults mid-trip, one on the E2E path
-# (corrupt CRC) and one only the SocketCAN stack delivers as such (bus-off error frame, then restarted)
-SEGMENT_FAULTS = [f for f in hh.FAULTS if f[0]["fault"] in ("corrupt_crc", "error_frame")]
-SEGMENT_T_FIRST = 2.0
-SEGMENT_SECONDS = SEGMENT_T_FIRST + sum(e["duration"] + hh.GAP for e, _ in SEGMENT_FAULTS)
+# the lock-step segment: the first seconds of the cycle with a fault mid-trip that only the SocketCAN
+# stack delivers as such (a bus-off error frame, restarted 0.3 s later; the kernel's CAN_RAW_ERR_FILTER
+# path). Short because every period costs ~34 ms of emulation, and each process ~1 min of start-up.
+SEGMENT_FAULTS = [f for f in hh.FAULTS if f[0]["fault"] == "error_frame"]
+SEGMENT_T_FIRST = 1.0
+SEGMENT_SECONDS = 2.1    # the schedule's end (1.3 s) + 0.8 s to re-arm, as hh.schedule_seconds
 _SCALED = " (TIME-SCALED: not a real-time run)" if TIME_SCALE != 1 else ""
 
 
@@ -206,10 +207,10 @@ def test_service_and_plant_processes_hoist_over_vcan_with_eta_below_the_limit(tm
 
 def test_the_first_seconds_of_the_cycle_in_lock_step_over_vcan_keep_eta_below_the_limit_and_report_the_faults_injected_mid_trip(
         tmp_path):
-    """The service and plant processes over socketcan:vcan0 in LOCK-STEP for the first 4.6 s of the
-    cycle, with a corrupt CRC at 2.0 s and a bus-off error frame at 3.3 s (restarted 0.3 s later): each
-    reported on the PLC frame with an expected reason and counted by the service, the interlock re-armed
-    after each, |eta| < 0.1 on the plant's true record, every period's turn taken without a timeout."""
+    """The service and plant processes over socketcan:vcan0 in LOCK-STEP for the first 2.1 s of the
+    cycle, with a bus-off error frame at 1.0 s (restarted at 1.3 s): reported on the PLC frame with an
+    expected reason and decoded by the service, the interlock armed before it and re-armed after it,
+    |eta| < 0.1 on the plant's true record, every period's turn taken without a timeout."""
     doc = hh.run_cycle_with_faults(tmp_path, "socketcan", "vcan0", netns=False, time_scale=10.0 if IN_VM else 1.0,
                                    timeout=1200.0, lockstep=True, seconds=SEGMENT_SECONDS,
                                    t_first=SEGMENT_T_FIRST, faults=SEGMENT_FAULTS)
