@@ -193,6 +193,19 @@ def test_the_journal_formatter_prefixes_the_syslog_priority_of_each_level(level,
     assert line == prefix + "step mlockall not applied"
 
 
+def test_the_services_own_messages_carry_their_priority_in_the_journal_and_stay_plain_elsewhere(tmp_path):
+    from controller.service.journal_log import say
+
+    with open(tmp_path / "stderr", "w+") as f:
+        st = os.fstat(f.fileno())
+        say(logging.ERROR, "events.log_path = '/x': cannot open the event log", f,
+            {"JOURNAL_STREAM": f"{st.st_dev}:{st.st_ino}"})
+        say(logging.INFO, "stopped (stop_requested)", f, {})
+        f.seek(0)
+        assert f.read().splitlines() == ["<3>hoistctl run: events.log_path = '/x': cannot open the event log",
+                                         "hoistctl run: stopped (stop_requested)"]
+
+
 def test_the_journal_formatter_prefixes_every_line_of_a_multi_line_record():
     text = JournalFormatter("%(message)s").format(_record(logging.ERROR, "first %s\nsecond"))
     assert text.splitlines() == ["<3>first mlockall", "<3>second"]

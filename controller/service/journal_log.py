@@ -65,3 +65,14 @@ def setup_logging(stream=None, environ=None, level: int = logging.WARNING) -> lo
     root.addHandler(handler)
     root.setLevel(level)
     return handler
+
+
+def say(levelno: int, text: str, stream=None, environ=None) -> None:
+    """One operator message of `hoistctl run` ("hoistctl run: <text>") on `stream` (default stderr): as
+    written on a terminal, a pipe or a file, and prefixed with its syslog priority when the stream is the
+    journal, so `journalctl -p err` shows the start-up refusals. Not RT-safe (start-up and stop only)."""
+    stream = sys.stderr if stream is None else stream
+    line = f"hoistctl run: {text}"
+    if stderr_is_journal(stream, environ):
+        line = "\n".join(f"<{priority(levelno)}>{part}" for part in line.splitlines())
+    print(line, file=stream, flush=True)

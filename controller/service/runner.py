@@ -8,9 +8,10 @@ orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Not RT-safe (s
 from __future__ import annotations
 
 import json
-import sys
+import logging
 
 from controller.config import Config
+from controller.service.journal_log import say
 
 
 def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, stats_json: bool = False,
@@ -31,7 +32,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     try:
         notifier = SdNotifier()
     except SdNotifyError as exc:
-        print(f"hoistctl run: {exc}", file=sys.stderr)
+        say(logging.ERROR, str(exc))
         return 1
     svc_cfg = cfg["service"]
     chan = None
@@ -41,13 +42,13 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         from controller.runtime.timescale import LockstepClock
         chan = LockstepChannel(cfg["can"]["interface"], cfg["can"]["channel"], send_id=ACK_ID, wait_id=TICK_ID)
         clock = LockstepClock(chan)
-        print("hoistctl run: LOCK-STEP with hoistctl plant --lockstep: one period per plant period (HIL only, "
-              "not a real-time run; loop timing figures are zero)", file=sys.stderr)
+        say(logging.WARNING, "LOCK-STEP with hoistctl plant --lockstep: one period per plant period (HIL only, "
+            "not a real-time run; loop timing figures are zero)")
     elif time_scale != 1.0:
         from controller.runtime.timescale import ScaledClock
         clock = ScaledClock(time_scale)
-        print(f"hoistctl run: TIME-SCALED x{clock.k:g}: 1 s of loop time = {clock.k:g} s wall (HIL only, "
-              f"not a real-time run)", file=sys.stderr)
+        say(logging.WARNING, f"TIME-SCALED x{clock.k:g}: 1 s of loop time = {clock.k:g} s wall (HIL only, "
+            f"not a real-time run)")
     else:
         clock = MonotonicClock()
     t0 = clock.now_ns()
@@ -60,8 +61,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     try:   # the event log is part of the safety function: no log, no service
         events = EventLog.from_config(cfg).start()
     except (OSError, ValueError) as exc:
-        print(f"hoistctl run: events.log_path = {cfg['events']['log_path']!r}: cannot open the event log ({exc})",
-              file=sys.stderr)
+        say(logging.ERROR, f"events.log_path = {cfg['events']['log_path']!r}: cannot open the event log ({exc})")
         io.bus.shutdown()
         return 2
     service.events = events
@@ -69,7 +69,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     try:
         tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
     except ValueError as exc:
-        print(f"hoistctl run: {exc}", file=sys.stderr)
+        say(logging.ERROR, str(exc))
         io.bus.shutdown()
         return 2
     buslog = None
@@ -78,7 +78,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         try:
             buslog = BusLogger(can_log, cfg["can"]["interface"], cfg["can"]["channel"])
         except ValueError as exc:
-            print(f"hoistctl run: {exc}", file=sys.stderr)
+            say(logging.ERROR, str(exc))
             events.close()
             io.bus.shutdown()
             return 2
@@ -102,7 +102,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     loop.configure()
     loop.activate()
     for step, ok, detail in rt.apply():
-        print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
+        say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
     loop.add_stop_hook(rt.restore)
     notifier.ready()
     if hasattr(service, "request_ack"):
@@ -114,7 +114,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
     # the machine's ordinary load: no priority inversion through the GIL (docs/runtime.md)
     for step, ok, detail in promote_helper_threads(svc_cfg["rt_helper_priority"] if svc_cfg["rt_priority"] else None):
-        print(f"hoistctl run: rt {step}: {'ok' if ok else 'not applied'} ({detail})", file=sys.stderr)
+        say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
     with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
         reason = loop.run()
     notifier.stopping()
@@ -123,9 +123,9 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     io.bus.shutdown()
     if buslog is not None:
         buslog.close()
-        print(f"hoistctl run: CAN log {buslog.path}: {buslog.written} frames, {buslog.listener.dropped} dropped",
-              file=sys.stderr)
-    print(f"hoistctl run: stopped ({reason})", file=sys.stderr)
+        say(logging.WARNING if buslog.listener.dropped else logging.INFO,
+            f"CAN log {buslog.path}: {buslog.written} frames, {buslog.listener.dropped} dropped")
+    say(logging.INFO, f"stopped ({reason})")
     if chan is not None:
         chan.close()
     if stats_json:
