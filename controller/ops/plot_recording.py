@@ -155,7 +155,11 @@ def _decorate(ax, prep, label_markers: bool, depth_axis: bool = True, xlabel: bo
     top = ax.twiny()
     top.set_xlim(ax.get_xlim())
     ticks = [t for t in ax.get_xticks() if x0 <= t <= x1]
-    top.set_xticks(ticks, [f"{np.interp(t, x, prep['l']):.0f}" for t in ticks], fontsize=8)
+    depth = [float(np.interp(t, x, prep["l"])) for t in ticks]
+    span = max(depth) - min(depth) if depth else 0.0
+    # as many decimals as tell neighbouring ticks apart (a few seconds of a trip move the rope < 10 m)
+    digits = 0 if span >= 20 else 1 if span >= 2 else 2
+    top.set_xticks(ticks, [f"{d:.{digits}f}" for d in depth], fontsize=8)
     top.set_xlabel("rope length l (depth) [m]", fontsize=8)
 
 
@@ -214,7 +218,7 @@ def plot_recording(path: str | Path, out_dir: str | Path) -> dict:
     fig, axes = plt.subplots(2, 1, figsize=(12, 6.5), sharex=True)
     for i, ax in zip((1, 2), axes):
         _signal(ax, x, st[f"I{i}_cmd"], "tab:blue", f"I{i} command")
-        _signal(ax, x, st[f"I{i}_meas"], "tab:orange", f"I{i} measured")
+        _signal(ax, x, st[f"I{i}_meas"], "tab:red", f"I{i} measured")  # not orange: the acceleration shading
         ax.set_ylabel(f"coil {i} current [A]")
         ax.legend(**LEGEND)
         _decorate(ax, prep, label_markers=False, depth_axis=i == 1, xlabel=i == 2)
