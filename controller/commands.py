@@ -8,10 +8,14 @@ Kept free of heavy imports (and of controller.study / ops / bench / cli) so that
 from __future__ import annotations
 
 import argparse
+import functools
 import sys
+import tomllib
+from pathlib import Path
 
 EXIT_USAGE = 2
 #: the exit statuses every sub-command shares; each description adds its own
+HELP_CATALOGUE = Path(__file__).with_name("cli_help.toml")
 EXITS = "exit status: 0 done, 2 bad argument or configuration (one line on stderr naming the field)"
 
 
@@ -57,9 +61,22 @@ def described(description: str, *examples: str) -> dict:
     return {"description": description, "epilog": epilog, "formatter_class": argparse.RawDescriptionHelpFormatter}
 
 
-def describe(sp, description: str, *examples: str) -> None:
-    """Give an already registered parser `sp` the description and examples of `described`. Not RT-safe."""
-    for key, value in described(description, *examples).items():
+@functools.lru_cache(maxsize=1)
+def _catalogue() -> dict:
+    with HELP_CATALOGUE.open("rb") as fh:
+        return tomllib.load(fh)
+
+
+def help_for(name: str) -> dict:
+    """The `add_parser` keywords of sub-command `name`'s `--help`, from controller/cli_help.toml (one
+    place that holds every sub-command's description, exit statuses and examples). Not RT-safe."""
+    entry = _catalogue()[name]
+    return described(entry["description"], *entry["examples"])
+
+
+def describe(sp, name: str) -> None:
+    """Give an already registered parser `sp` the `--help` of sub-command `name`. Not RT-safe."""
+    for key, value in help_for(name).items():
         setattr(sp, key, value)
 
 

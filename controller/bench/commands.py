@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from controller.commands import EXITS, add_command, described, fail, load_config_args
+from controller.commands import add_command, help_for, fail, load_config_args
 
 
 def cmd_demo(args) -> int:
@@ -90,20 +90,11 @@ def cmd_soak(args) -> int:
     return 0
 
 
-_DEMO = described(
-    "Run the service and the simulated plant in one process over an in-process CAN bus for one cycle (or\n"
-    "--seconds), in real time or with --fast on a simulated clock; shows a live status line, then prints\n"
-    "the indices and loop statistics (one JSON object with --json). Publishes telemetry per [telemetry].\n"
-    + EXITS + ".",
-    "hoistctl demo --fast",
-    "hoistctl demo --seconds 20 --json --no-telemetry")
-
-
 def add_demo(sub) -> None:
     """Register `hoistctl demo`."""
     d = add_command(sub, "demo", cmd_demo,
                     "service + simulated plant in one process over an in-process CAN bus", disturbance="config",
-                    **_DEMO)
+                    **help_for("demo"))
     d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
     d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
@@ -113,19 +104,11 @@ def add_demo(sub) -> None:
                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 
 
-_SOAK = described(
-    "Run the service, the CAN plant and the telemetry for --minutes of back-to-back trips; prints a sample\n"
-    "line every --sample seconds, then RSS over time, overruns, interlock transitions, telemetry drops and\n"
-    "the worst J_eta_max (one JSON object with --json; --out also writes it to a file).\n" + EXITS + ".",
-    "hoistctl soak --minutes 10",
-    "hoistctl soak --minutes 60 --sample 30 --out out/soak.json")
-
-
 def add_soak(sub) -> None:
     """Register `hoistctl soak`."""
     sk = add_command(sub, "soak", cmd_soak,
                      "service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops",
-                     disturbance="config", **_SOAK)
+                     disturbance="config", **help_for("soak"))
     sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
     sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
     sk.add_argument("--idle", type=float, default=5.0, help="rest at the loading station before a trip [s] (default 5)")

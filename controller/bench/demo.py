@@ -28,11 +28,15 @@ from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
 from controller.service.hoist import HoistService
 from controller.service.telemetry_tap import open_tap, with_publish
+from controller.bench.service_driver import ServiceDriver
 
 
-class DemoComponents(LoopComponents):
+class DemoComponents(ServiceDriver):
+    """One period: the plant node steps (receives the setpoints, integrates, sends its frames), then the
+    service's phases; the plant's sample of each period is recorded."""
+
     def __init__(self, service: HoistService, node: CanPlantNode, period: float, nrec: int) -> None:
-        self.service = service
+        super().__init__(service)
         self.node = node
         self.period = period
         self.k = 0
@@ -42,37 +46,16 @@ class DemoComponents(LoopComponents):
     def now(self) -> float:
         return self.k * self.period
 
-    def read(self) -> None:
+    def before_read(self) -> None:
         if self.k == 0:
             self.node.start()
         else:
             self.node.step()
         if self.k < self.nrec:
             self.rec[self.k] = self.node.sample
-        self.service.read()
 
-    def update(self, t_ns: int, periods: int) -> None:
-        self.service.update(t_ns, periods)
-
-    def enforce_limits(self) -> None:
-        self.service.enforce_limits()
-
-    def write(self) -> None:
-        self.service.write()
+    def after_write(self) -> None:
         self.k += 1
-
-    def failsafe(self) -> None:
-        self.service.failsafe()
-
-    # lifecycle callbacks are the service's (estimator/health reset, start/stop events, internal faults)
-    def on_activate(self):
-        return self.service.on_activate()
-
-    def on_deactivate(self):
-        return self.service.on_deactivate()
-
-    def on_error(self):
-        return self.service.on_error()
 
 
 @dataclass

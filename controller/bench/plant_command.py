@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.commands import EXITS, add_command, described, fail, load_config_args
+from controller.commands import add_command, help_for, fail, load_config_args
 
 
 def _apply_faults(node, args) -> list[str]:
@@ -147,22 +147,11 @@ def cmd_plant(args) -> int:
     return 0
 
 
-_PLANT = described(
-    "Run the simulated plant as a CAN node in real time (or --time-scale K slower, or --lockstep with the\n"
-    "service): it sends the sensor frames and applies the setpoints it receives, with fault injection\n"
-    "(dropped, frozen, corrupted, repeated or delayed frames, error frames, silenced nodes, a timed\n"
-    "--schedule). Prints one JSON object at the end: the run's indices, counters and the faults applied.\n"
-    + EXITS + ".",
-    "hoistctl plant --seconds 30",
-    "hoistctl plant --drop LC1_Tension --delay SUSP1_Displacement=0.05 --time-scale 10",
-    "hoistctl plant --schedule faults.json --lockstep")
-
-
 def add_plant(sub) -> None:
     """Register `hoistctl plant`."""
     pl = add_command(sub, "plant", cmd_plant,
                      "the CAN-attached simulated plant in real time, with fault injection", disturbance="config",
-                     **_PLANT)
+                     **help_for("plant"))
     pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
     pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")

@@ -26,7 +26,8 @@ from io_adapters.states import HoistingPhase
 from controller.bench.replay_log import SERVICE_TX_FRAMES, ReplayError, read_log  # noqa: F401
 from controller.config import Config
 from controller.law.pipeline import K_DMAX, K_DMIN, K_F1S, K_F2S, K_FDA, K_FDNOM
-from controller.runtime import ControlLoop, LoopComponents, LoopConfig, SimulatedClock
+from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
+from controller.bench.service_driver import ServiceDriver
 from controller.service.can_io import CanServiceIO
 from controller.service.hoist import HoistService
 
@@ -59,12 +60,12 @@ class ReplayBus:
         pass
 
 
-class ReplayComponents(LoopComponents):
+class ReplayComponents(ServiceDriver):
     """One period: deliver the log's frames of the period, service read/update/limits/write, keep the
     frames the service sent and the period's sample. Not RT-safe (records into Python lists)."""
 
     def __init__(self, service: HoistService, raw: ReplayBus, log, period: float) -> None:
-        self.service = service
+        super().__init__(service)
         self.raw = raw
         self.rx = log.rx
         self.t0 = log.t0
@@ -77,22 +78,14 @@ class ReplayComponents(LoopComponents):
     def now(self) -> float:
         return self.t0 + self.k * self.period
 
-    def read(self) -> None:
+    def before_read(self) -> None:
         rx, i, k, q = self.rx, self._i, self.k, self.raw.rx
         while i < len(rx) and rx[i][0] <= k:
             q.append(rx[i][1])
             i += 1
         self._i = i
-        self.service.read()
 
-    def update(self, t_ns: int, periods: int) -> None:
-        self.service.update(t_ns, periods)
-
-    def enforce_limits(self) -> None:
-        self.service.enforce_limits()
-
-    def write(self) -> None:
-        self.service.write()
+    def after_write(self) -> None:
         self._collect()
         if self.k < len(self.rows):
             self._sample(self.rows[self.k])
@@ -101,15 +94,6 @@ class ReplayComponents(LoopComponents):
     def failsafe(self) -> None:
         self.service.failsafe()
         self._collect()
-
-    def on_activate(self):
-        return self.service.on_activate()
-
-    def on_deactivate(self):
-        return self.service.on_deactivate()
-
-    def on_error(self):
-        return self.service.on_error()
 
     def _collect(self) -> None:
         by_id = self.service.io.codec.by_id

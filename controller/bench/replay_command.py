@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.commands import EXITS, add_command, described, fail, load_config_args
+from controller.commands import add_command, help_for, fail, load_config_args
 
 
 def cmd_replay(args) -> int:
@@ -49,22 +49,10 @@ def cmd_replay(args) -> int:
     return 0
 
 
-_REPLAY = described(
-    "Run a recorded CAN log (candump .log, .asc, .blf, ... as python-can's LogReader reads them) back through\n"
-    "the control service offline, as fast as the machine runs, with the log's timestamps as the clock: the\n"
-    "service's setpoint and PLC status frames are computed and compared with the logged ones. Prints the\n"
-    "indices and the comparison (one JSON object with --json: the keys of `hoistctl demo --json` plus\n"
-    "`replay`); --out DIR writes the `hoistctl plot` figures of the replay. A bad file is named with the\n"
-    "frame number. " + EXITS + ".",
-    "hoistctl replay trip.log",
-    "hoistctl replay trip.asc --json",
-    "hoistctl replay trip.blf --out plots/")
-
-
 def add_replay(sub) -> None:
     """Register `hoistctl replay`."""
     rp = add_command(sub, "replay", cmd_replay, "run a recorded CAN log back through the control service, offline",
-                     **_REPLAY)
+                     **help_for("replay"))
     rp.add_argument("file", help="CAN log: candump .log, .asc, .blf, ... (python-can LogReader; docs/replay.md)")
     rp.add_argument("--out", default=None, metavar="DIR", help="write the plots of `hoistctl plot` for the replay")
     rp.add_argument("--json", action="store_true",

@@ -18,7 +18,7 @@ import threading
 import time
 from pathlib import Path
 
-from controller.commands import described
+from controller.commands import help_for
 from controller.ops.telemetry_args import add_client_arguments
 
 DEFAULT_HOST = "127.0.0.1"
@@ -39,20 +39,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="write the Foxglove layout for this site/unit to FILE and exit")
 
 
-_DESCRIPTION = (
-    "Serve a live Foxglove view: a WebSocket server (loopback only unless --allow-remote) bridging the\n"
-    "Zenoh telemetry on the recorder's topics and schemas, until Ctrl-C, SIGTERM or --seconds; prints one\n"
-    "JSON line of counters at the end. --layout-out writes the Foxglove layout and exits.\n"
-    "exit status: 0 done, 2 bad argument or configuration.")
-_EXAMPLES = ("hoistctl foxglove --connect tcp/127.0.0.1:7447",
-             "hoistctl foxglove --port 0 --seconds 60",
-             "hoistctl foxglove --layout-out layout.json")
-
-
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``foxglove`` on a ``hoistctl`` sub-parsers object; the handler is ``run``. Not RT-safe."""
     p = subparsers.add_parser("foxglove", help="live Foxglove view: WebSocket server bridging the Zenoh telemetry",
-                              **described(_DESCRIPTION, *_EXAMPLES))
+                              **help_for("foxglove"))
     add_arguments(p)
     p.set_defaults(func=run)
     return p

@@ -11,19 +11,11 @@ import argparse
 import math
 import sys
 
-from controller.commands import described
+from controller.commands import help_for
 from controller.ops.telemetry_args import add_client_arguments
 
 DEFAULT_ENDPOINT = "opc.tcp://127.0.0.1:4840"
 HELP = "read-only OPC UA server for SCADA, fed by the service's Zenoh telemetry"
-_DESCRIPTION = (
-    HELP + ": eta, margin, tensions, forces, currents, interlock\n"
-    "state and reason, health and loop statistics, Bad/Uncertain when the service goes away (docs/opcua.md).\n"
-    "Basic256Sha256 Sign&Encrypt with user/password unless --allow-anonymous-loopback. Serves until\n"
-    "SIGINT/SIGTERM or --seconds.\n"
-    "exit status: 0 done, 1 the endpoint cannot be served, 2 bad argument, configuration or missing asyncua.")
-_EXAMPLES = ("hoistctl opcua --certificate server.pem --private-key server.key --users-file users.txt",
-             "hoistctl opcua --allow-anonymous-loopback --seconds 60")
 
 
 def add_arguments(sp: argparse.ArgumentParser) -> None:
@@ -56,7 +48,7 @@ def add_arguments(sp: argparse.ArgumentParser) -> None:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Add the ``opcua`` sub-command (handler in ``func``). Not RT-safe."""
-    sp = subparsers.add_parser("opcua", help=HELP, **described(_DESCRIPTION, *_EXAMPLES))
+    sp = subparsers.add_parser("opcua", help=HELP, **help_for("opcua"))
     add_arguments(sp)
     sp.set_defaults(func=cmd_opcua)
     return sp

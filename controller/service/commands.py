@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 
-from controller.commands import EXITS, add_command, described, fail, load_config_args
+from controller.commands import add_command, help_for, fail, load_config_args
 
 
 def cmd_run(args) -> int:
@@ -62,21 +62,9 @@ def cmd_bus_load(args) -> int:
     return 0 if b["within_limit"] else 1
 
 
-_RUN = described(
-    "Run the control service until SIGTERM: the 500 Hz loop over the CAN bus of [can], the interlock, the\n"
-    "event log and the Zenoh telemetry; systemd Type=notify (READY, WATCHDOG), SIGUSR1 = operator\n"
-    "acknowledgement. Messages go to stderr (with syslog priority prefixes under systemd); --stats-json\n"
-    "prints one JSON object on stdout at stop.\n"
-    "exit status: 0 stopped by SIGTERM, 1 the systemd notification socket is unusable, 2 bad argument,\n"
-    "configuration or CAN set-up.",
-    "hoistctl run --config /etc/hoist/hoist.toml",
-    "hoistctl run --time-scale 10 --hil-auto-reset --stats-json",
-    "hoistctl run --lockstep")
-
-
 def add_run(sub) -> None:
     """Register `hoistctl run`."""
-    rn = add_command(sub, "run", cmd_run, "the control service (systemd unit ExecStart)", **_RUN)
+    rn = add_command(sub, "run", cmd_run, "the control service (systemd unit ExecStart)", **help_for("run"))
     rn.add_argument("--time-scale", type=float, default=1.0, metavar="K",
                     help="HIL on slow machines: K wall seconds per loop second (same K as `hoistctl plant`)")
     rn.add_argument("--lockstep", action="store_true",
@@ -90,35 +78,19 @@ def add_run(sub) -> None:
                     help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 
 
-_BUS_LOAD = described(
-    "Compute the CAN bus load from the DBC cycle times at the configured control rate and bitrate; prints\n"
-    "a table per frame (or JSON with --json).\n"
-    "exit status: 0 within the limit, 1 the load exceeds the limit, 2 bad configuration.",
-    "hoistctl bus-load",
-    "hoistctl bus-load --config config/hoist.toml --json")
-
-
 def add_bus_load(sub) -> None:
     """Register `hoistctl bus-load`."""
     bl = sub.add_parser("bus-load", help="CAN bus-load budget from the DBC cycle times at the configured rate",
-                        **_BUS_LOAD)
+                        **help_for("bus-load"))
     bl.add_argument("--config", default=None)
     bl.add_argument("--json", action="store_true")
     bl.set_defaults(func=cmd_bus_load)
 
 
-_CHECK_CONFIG = described(
-    "Validate a configuration file and print every field with its value, unit and source (file or default)\n"
-    "under a line with the path and the configuration hash; --json prints {path, hash, config}.\n"
-    + EXITS + ".",
-    "hoistctl check-config",
-    "hoistctl check-config /etc/hoist/hoist.toml --json")
-
-
 def add_check_config(sub) -> None:
     """Register `hoistctl check-config`."""
     cc = sub.add_parser("check-config", help="validate a configuration file; print it with its hash",
-                        **_CHECK_CONFIG)
+                        **help_for("check-config"))
     cc.add_argument("file", nargs="?", default=None, help="configuration TOML (default: config/hoist.toml)")
     cc.add_argument("--json", action="store_true")
     cc.set_defaults(func=cmd_check_config)

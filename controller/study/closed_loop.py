@@ -29,19 +29,22 @@ from controller.law.pipeline import CTRL_CHANNELS, K_ETAD, K_I1C, K_I2C, N_CTRL,
 
 
 @numba.njit(cache=True)
+def _loop_buffers(m, mrdp):
+    """Working arrays of one closed-loop run, allocated once before its step loop: RK4 work rows,
+    disturbance state, recorded sample, controller row, applied currents, damper parameters (the
+    plant-side excitation amplitude estimates start at the floor mrdp[13]). Not RT-safe (allocates)."""
+    dpar = np.zeros(4)
+    dpar[2] = mrdp[13]
+    dpar[3] = mrdp[13]
+    return (np.zeros((6, max(m, 9))), np.zeros(9), np.zeros(gk.N_REC), np.zeros(N_CTRL), np.zeros(2), dpar)
+
+
+@numba.njit(cache=True)
 def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, cp,
                     tau1, tau2, r1max, r2max, Imax, rec, crec):
     """Integrate nsteps with the MRD pipeline in the loop. rec: plant rows (galerkin.REC_CHANNELS),
     crec: controller rows (pipeline.CTRL_CHANNELS), one every record_every steps. RT-safe."""
-    m = X.shape[0]
-    work = np.zeros((6, max(m, 9)))
-    dist = np.zeros(9)
-    sample = np.zeros(gk.N_REC)
-    ctrl = np.zeros(N_CTRL)
-    I_applied = np.zeros(2)
-    dpar = np.zeros(4)
-    dpar[2] = mrdp[13]  # plant-side excitation amplitude estimates start at the floor
-    dpar[3] = mrdp[13]
+    work, dist, sample, ctrl, I_applied, dpar = _loop_buffers(X.shape[0], mrdp)
     Vc1 = mrdp[13]      # controller-side estimates (same estimator on the measured stroke rates)
     Vc2 = mrdp[13]
     gm = GalerkinModel(pp, G, H, K0, P, R, phi1)
@@ -121,14 +124,7 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
     N = phi1.shape[0]
     n = 2 * N + 1
     no = 2 * n + 6
-    work = np.zeros((6, max(m, 9)))
-    dist = np.zeros(9)
-    sample = np.zeros(gk.N_REC)
-    ctrl = np.zeros(N_CTRL)
-    I_applied = np.zeros(2)
-    dpar = np.zeros(4)
-    dpar[2] = mrdp[13]
-    dpar[3] = mrdp[13]
+    work, dist, sample, ctrl, I_applied, dpar = _loop_buffers(m, mrdp)
     Vc1 = mrdp[13]
     Vc2 = mrdp[13]
     hist = np.zeros((d_in + 1, gk.N_REC))   # ring buffer of true samples (measurement delay)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import (EXITS, add_command, add_config_arg, add_disturbance_arg, described, fail,
+from controller.commands import (add_command, add_config_arg, add_disturbance_arg, help_for, fail,
                                  load_config_args)
 
 
@@ -181,19 +181,10 @@ def cmd_validate_model(args) -> int:
     return 0
 
 
-_SIMULATE = described(
-    "Simulate one hoisting cycle of one operating case with one strategy and print its indices (J_eta_max, Ms,\n"
-    "Tv, J_dT_max, J_dT_rms and per stage); --json prints them as one JSON object, --out also writes\n"
-    "results.json, a time-series CSV and PNG plots.\n" + EXITS + ".",
-    "hoistctl simulate --case nominal --strategy BLF-MRD",
-    "hoistctl simulate --case e_0.04 --strategy UC --json",
-    "hoistctl simulate --strategy OPD --dt 4e-4 --out out/sim")
-
-
 def add_simulate(sub) -> None:
     """Register `hoistctl simulate`."""
     s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config",
-                    **_SIMULATE)
+                    **help_for("simulate"))
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -206,35 +197,18 @@ def add_simulate(sub) -> None:
     s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
 
 
-_OPD_SEARCH = described(
-    "Search the passive damping coefficient cp that minimises J_OPD (docs/method.md §7.3), coarse to fine\n"
-    "with parallel simulations; prints the optimum and writes opd.json and opd_search.png into --out.\n"
-    "Progress on stderr.\n" + EXITS + ".",
-    "hoistctl opd-search",
-    "hoistctl opd-search --out out/opd --jobs 2")
-
-
 def add_opd_search(sub) -> None:
     """Register `hoistctl opd-search`."""
     o = add_command(sub, "opd-search", cmd_opd_search,
-                    "optimised passive damping search (docs/method.md §7.3)", disturbance="config", **_OPD_SEARCH)
+                    "optimised passive damping search (docs/method.md §7.3)", disturbance="config", **help_for("opd-search"))
     o.add_argument("--out", default="out/opd", help="output directory (opd.json, opd_search.png)")
     o.add_argument("--jobs", type=int, default=2, help="parallel simulations (default 2)")
-
-
-_CALIBRATE = described(
-    "Fit the disturbance model (delta_L, kappa) to the paper's uncontrolled figures and print paper / model /\n"
-    "error for every figure (a table, or JSON with --json); --out also writes calibration.json.\n"
-    "Progress on stderr.\n" + EXITS + ".",
-    "hoistctl calibrate",
-    "hoistctl calibrate --objective all --json",
-    "hoistctl calibrate --out out/calibration --no-verify")
 
 
 def add_calibrate(sub) -> None:
     """Register `hoistctl calibrate`."""
     c = add_command(sub, "calibrate", cmd_calibrate, "fit the disturbance model to the paper's uncontrolled figures",
-                    **_CALIBRATE)
+                    **help_for("calibrate"))
     c.add_argument("--out", default=None, help="directory for calibration.json")
     c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
     c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
@@ -245,38 +219,20 @@ def add_calibrate(sub) -> None:
     c.add_argument("--json", action="store_true", help="print the report as JSON")
 
 
-_REPRODUCE = described(
-    "Run the complete numerical study (docs/method.md §9): OPD search, every strategy on the nominal and the\n"
-    "sensitivity cases, the dt and modal checks; writes results.json, report.md, series/ and figures/ into\n"
-    "--out and prints the nominal indices. --quick runs the nominal comparison only. Progress on stderr.\n"
-    + EXITS + ".",
-    "hoistctl reproduce --quick --out out/quick",
-    "hoistctl reproduce --jobs 2",
-    "hoistctl reproduce --disturbance config --out out/config")
-
-
 def add_reproduce(sub) -> None:
     """Register `hoistctl reproduce`."""
     r = add_command(sub, "reproduce", cmd_reproduce,
                     "the complete numerical study (docs/method.md §9) with report and figures",
-                    disturbance="paper-fit", **_REPRODUCE)
+                    disturbance="paper-fit", **help_for("reproduce"))
     r.add_argument("--out", default="out/reproduce", help="output directory (default out/reproduce)")
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62-87 s on a 2-core "
                                                            "machine, 245 s while compiling the numba cache)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
 
 
-_STUDY = described(
-    "Additional studies. output-feedback: BLF-MRD-FT with the full state vs with the observer at 500 Hz;\n"
-    "prints the indices and estimation errors per run (or JSON with --json) and writes output_feedback.json.\n"
-    + EXITS + ".",
-    "hoistctl study output-feedback",
-    "hoistctl study output-feedback --all-cases --jobs 2 --json")
-
-
 def add_study(sub) -> None:
     """Register `hoistctl study`."""
-    st = sub.add_parser("study", help="additional studies", **_STUDY)
+    st = sub.add_parser("study", help="additional studies", **help_for("study"))
     add_disturbance_arg(st)
     st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
     add_config_arg(st)
@@ -287,18 +243,9 @@ def add_study(sub) -> None:
     st.set_defaults(func=cmd_study)
 
 
-_VALIDATE_MODEL = described(
-    "Check the plant model against independent references (analytic modes, a finite-difference reference,\n"
-    "energy balance, dt halving, modal convergence, the augmented model) and print the measured figures\n"
-    "(one JSON object with --json).\n" + EXITS + ".",
-    "hoistctl validate-model",
-    "hoistctl validate-model --json",
-    "hoistctl validate-model --full --json")
-
-
 def add_validate_model(sub) -> None:
     """Register `hoistctl validate-model`."""
     v = add_command(sub, "validate-model", cmd_validate_model, "prove the plant model against independent references",
-                    **_VALIDATE_MODEL)
+                    **help_for("validate-model"))
     v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
     v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
