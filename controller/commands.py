@@ -80,13 +80,23 @@ def describe(sp, name: str) -> None:
         setattr(sp, key, value)
 
 
-def add_command(sub, name: str, func, help: str, *, disturbance: str | None = None, **parser_kw):
+def add_plant_config_arg(sp) -> None:
+    """The `--plant-config FILE` flag of the sub-commands that simulate the plant (docs/plant-config.md)."""
+    sp.add_argument("--plant-config", default=None, metavar="FILE",
+                    help="the simulated plant's configuration: plant sections laid over --config for the plant "
+                         "only (model mismatch; docs/plant-config.md); default: the plant is --config")
+
+
+def add_command(sub, name: str, func, help: str, *, disturbance: str | None = None, plant_config: bool = False,
+                **parser_kw):
     """Register the sub-command `name` that reads the product configuration: its parser with `--config`
-    (and `--disturbance` with this default when it simulates the plant), dispatching to `func`;
-    `parser_kw` goes to `add_parser` (e.g. the keywords of `described`).
-    Returns the parser for the sub-command's own flags. Not RT-safe."""
+    (and `--disturbance` with this default when it simulates the plant, `--plant-config` when
+    `plant_config`), dispatching to `func`; `parser_kw` goes to `add_parser` (e.g. the keywords of
+    `described`). Returns the parser for the sub-command's own flags. Not RT-safe."""
     sp = sub.add_parser(name, help=help, **parser_kw)
     add_config_arg(sp)
+    if plant_config:
+        add_plant_config_arg(sp)
     if disturbance is not None:
         add_disturbance_arg(sp, disturbance)
     sp.set_defaults(func=func)
@@ -99,7 +109,32 @@ def load_config_args(args):
     Raises ConfigError naming the field and its allowed range. Not RT-safe."""
     from controller.config import load_config
 
-    cfg = load_config(args.config)
+    return _with_flags(load_config(args.config), args)
+
+
+def load_configs_args(args):
+    """(controller configuration, plant configuration) of `--config` and `--plant-config`, each with the
+    overrides of the sub-command's flags (`--dt`, `--modes`, `--disturbance`, `--case` act on both). Without
+    `--plant-config` the plant's is the controller's, the same object. Raises ConfigError. Not RT-safe."""
+    from controller.config import load_config, load_plant_config
+
+    base = load_config(args.config)
+    cfg = _with_flags(base, args)
+    path = getattr(args, "plant_config", None)
+    if path is None:
+        return cfg, cfg
+    return cfg, _with_flags(load_plant_config(path, base), args)
+
+
+def config_ids(cfg, plant_cfg, args) -> dict:
+    """The JSON keys naming both configurations: `config_hash` (the controller's), `plant_config` (the
+    `--plant-config` path, or None) and `plant_config_hash` (the plant's; equal to `config_hash` without
+    a plant configuration). Not RT-safe."""
+    return {"config_hash": cfg.hash, "plant_config": getattr(args, "plant_config", None),
+            "plant_config_hash": plant_cfg.hash}
+
+
+def _with_flags(cfg, args):
     overrides = {}
     if getattr(args, "dt", None) is not None:
         overrides["model.dt"] = args.dt

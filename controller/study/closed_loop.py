@@ -40,14 +40,16 @@ def _loop_buffers(m, mrdp):
 
 
 @numba.njit(cache=True)
-def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, cp,
-                    tau1, tau2, r1max, r2max, Imax, rec, crec):
-    """Integrate nsteps with the MRD pipeline in the loop. rec: plant rows (galerkin.REC_CHANNELS),
-    crec: controller rows (pipeline.CTRL_CHANNELS), one every record_every steps. RT-safe."""
+def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, pp_c,
+                    mrdp_c, cp, tau1, tau2, r1max, r2max, Imax, rec, crec):
+    """Integrate nsteps with the MRD pipeline in the loop. The plant runs on pp, mrdp and the drivers tau,
+    r max, Imax; the controller on its own model pp_c, mrdp_c (the same arrays when plant and controller
+    share one configuration). rec: plant rows (galerkin.REC_CHANNELS), crec: controller rows
+    (pipeline.CTRL_CHANNELS), one every record_every steps. RT-safe."""
     work, dist, sample, ctrl, I_applied, dpar = _loop_buffers(X.shape[0], mrdp)
-    Vc1 = mrdp[13]      # controller-side estimates (same estimator on the measured stroke rates)
-    Vc2 = mrdp[13]
-    gm = GalerkinModel(pp, G, H, K0, P, R, phi1)
+    Vc1 = mrdp_c[13]    # controller-side estimates (its estimator on the measured stroke rates)
+    Vc2 = mrdp_c[13]
+    gm = GalerkinModel(pp_c, G, H, K0, P, R, phi1)
     gk.measure(0.0, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
     Fc_prev = 0.0
     k = 0
@@ -59,7 +61,7 @@ def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P,
             dampers = Dampers(sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1], sample[gk.R_XMD2], Vc1, Vc2,
                               sample[gk.R_FM1], sample[gk.R_FM2])
             control_period(X, sample[gk.R_T1], sample[gk.R_T2], dampers, Motion(l, v, vdot),
-                           Previous(Fc_prev, ctrl[K_I1C], ctrl[K_I2C]), gm, mrdp, cp, ctrl)
+                           Previous(Fc_prev, ctrl[K_I1C], ctrl[K_I2C]), gm, mrdp_c, cp, ctrl)
         if step == 1:
             rec[0] = sample
             crec[0] = ctrl
@@ -67,8 +69,8 @@ def run_closed_loop(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P,
         # then follow the held commands (Eq. 34, exact) and the plant's amplitude estimates update
         gk.advance_mrd(X, step - 1, 1, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, I_applied, ctrl[K_I1C:K_I2C + 1],
                        dpar, tau1, tau2, r1max, r2max, Imax, work, dist, sample)
-        Vc1 = amplitude_update(Vc1, sample[gk.R_XMD1], dt, mrdp)
-        Vc2 = amplitude_update(Vc2, sample[gk.R_XMD2], dt, mrdp)
+        Vc1 = amplitude_update(Vc1, sample[gk.R_XMD1], dt, mrdp_c)
+        Vc2 = amplitude_update(Vc2, sample[gk.R_XMD2], dt, mrdp_c)
         Fc_prev = sample[gk.R_FM1] + sample[gk.R_FM2]
         if step % record_every == 0:
             k += 1
@@ -83,6 +85,7 @@ def simulate_closed_loop(plant: Plant, strategy, dt: float | None = None, record
     the controller channels added to `data` and the actuator indices under indices["actuator"].
     Not RT-safe (allocates the records)."""
     cfg = plant.cfg
+    model = strategy.model(plant)
     dt = cfg["model"]["dt"] if dt is None else float(dt)
     record_every = cfg["model"]["record_every"] if record_every is None else int(record_every)
     control_every = strategy.control_every(dt) if control_every is None else int(control_every)
@@ -98,8 +101,8 @@ def simulate_closed_loop(plant: Plant, strategy, dt: float | None = None, record
     cp = strategy.params()
     t0 = time.perf_counter()
     run_closed_loop(X, dt, nsteps, record_every, control_every, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1,
-                    plant.prof, plant.dp, plant.mrdp, cp, a["tau1"], a["tau2"], a["r1max"], a["r2max"], a["Imax"],
-                    rec, crec)
+                    plant.prof, plant.dp, plant.mrdp, model.pp, model.mrdp, cp, a["tau1"], a["tau2"], a["r1max"],
+                    a["r2max"], a["Imax"], rec, crec)
     wall = time.perf_counter() - t0
     res = _finish(plant, strategy, dt, record_every, rec, wall, X)
     for j, name in enumerate(CTRL_CHANNELS):
@@ -111,22 +114,23 @@ def simulate_closed_loop(plant: Plant, strategy, dt: float | None = None, record
 
 
 @numba.njit(cache=True)
-def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, cp,
-                        tau1, tau2, r1max, r2max, Imax, d_in, d_out, noise, bias, quant, Qk, Rm, x0_obs, P0_obs,
+def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, pp_c,
+                        mrdp_c, cp, tau1, tau2, r1max, r2max, Imax, d_in, d_out, noise, bias, quant, Qk, Rm, x0_obs, P0_obs,
                         rec, crec, erec):
     """Output-feedback closed loop (multi-rate co-simulation): the plant integrates at dt; every
     control_every steps the controller samples measurements delayed by d_in steps, with additive noise
     (pre-drawn, noise[k] = [T1, T2, xm1, xm2, I1, I2]), bias and quantisation (quant > 0: step size),
     runs the Kalman observer and the pipeline on the estimate, and its command reaches the drivers
     d_out steps later (zero-order hold). erec: estimation-error rows [chi err (n), chi_dot err (n),
-    eta_dot err, xmd1 err, xmd2 err, NIS]. RT-safe."""
+    eta_dot err, xmd1 err, xmd2 err, NIS]. The plant runs on pp, mrdp, the observer and the law on the
+    controller's model pp_c, mrdp_c. RT-safe."""
     m = X.shape[0]
     N = phi1.shape[0]
     n = 2 * N + 1
     no = 2 * n + 6
     work, dist, sample, ctrl, I_applied, dpar = _loop_buffers(m, mrdp)
-    Vc1 = mrdp[13]
-    Vc2 = mrdp[13]
+    Vc1 = mrdp_c[13]
+    Vc2 = mrdp_c[13]
     hist = np.zeros((d_in + 1, gk.N_REC))   # ring buffer of true samples (measurement delay)
     cmd_hist = np.zeros((d_out + 1, 2))     # ring buffer of commands (output delay)
     Icmd = np.zeros(2)
@@ -145,8 +149,8 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
     u = np.ones(1)
     z = np.zeros(4)
     Xh = np.zeros(m)
-    measurement_matrix(pp, phi1, Hm)
-    gm = GalerkinModel(pp, G, H, K0, P, R, phi1)
+    measurement_matrix(pp_c, phi1, Hm)
+    gm = GalerkinModel(pp_c, G, H, K0, P, R, phi1)
     kf = KalmanArrays(xo, Po, z, u, A, Bu, Phi, Gam, Hm, Qk, Rm, W1, W2, Sc)
     h = control_every * dt
     gk.measure(0.0, X, pp, phi1, prof, dp, gk.DAMPER_MRD, I_applied, dpar, mrdp, dist, sample)
@@ -172,8 +176,8 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
             kc += 1
             s_, sd_, sdd_, l, v, vdot = profile_state(t, prof)
             motion = Motion(l, v, vdot)
-            z[0] = meas[0] - pp[gk.P_T1S]
-            z[1] = meas[1] - pp[gk.P_T2S]
+            z[0] = meas[0] - pp_c[gk.P_T1S]
+            z[1] = meas[1] - pp_c[gk.P_T2S]
             z[2] = meas[2]
             z[3] = meas[3]
             nis = observer_update(kf, gm, motion, h, 2)
@@ -188,14 +192,14 @@ def run_output_feedback(X, dt, nsteps, record_every, control_every, pp, G, H, K0
                 xmd2_h -= phi1[r] * xo[n + N + r]
                 xm1_h -= phi1[r] * xo[r]
                 xm2_h -= phi1[r] * xo[N + r]
-            Vc1 = amplitude_update(Vc1, xmd1_h, h, mrdp)
-            Vc2 = amplitude_update(Vc2, xmd2_h, h, mrdp)
+            Vc1 = amplitude_update(Vc1, xmd1_h, h, mrdp_c)
+            Vc2 = amplitude_update(Vc2, xmd2_h, h, mrdp_c)
             # realised forces for the law: the MRD model at the estimated stroke state and the measured
             # coil currents (open-loop use; the observer keeps its own force states)
-            Fl1 = f_mrd(xm1_h, xmd1_h, meas[4], Vc1, mrdp)
-            Fl2 = f_mrd(xm2_h, xmd2_h, meas[5], Vc2, mrdp)
+            Fl1 = f_mrd(xm1_h, xmd1_h, meas[4], Vc1, mrdp_c)
+            Fl2 = f_mrd(xm2_h, xmd2_h, meas[5], Vc2, mrdp_c)
             control_period(Xh, meas[0], meas[1], Dampers(xm1_h, xm2_h, xmd1_h, xmd2_h, Vc1, Vc2, Fl1, Fl2), motion,
-                           Previous(Fl1 + Fl2, Icmd[0], Icmd[1]), gm, mrdp, cp, ctrl)
+                           Previous(Fl1 + Fl2, Icmd[0], Icmd[1]), gm, mrdp_c, cp, ctrl)
             Icmd[0] = ctrl[K_I1C]
             Icmd[1] = ctrl[K_I2C]
         if step == 1:
@@ -250,6 +254,7 @@ def simulate_output_feedback(plant: Plant, strategy, *, control_rate_hz: float =
     from controller.law.observer_model import initial_covariance, noise_matrices
 
     cfg = plant.cfg
+    model = strategy.model(plant)
     dt = cfg["model"]["dt"] if dt is None else float(dt)
     k = int(round(1.0 / (control_rate_hz * dt)))
     if k < 1 or abs(k * dt * control_rate_hz - 1.0) > 1e-6:
@@ -263,7 +268,7 @@ def simulate_output_feedback(plant: Plant, strategy, *, control_rate_hz: float =
     n = 2 * b.N + 1
     sigma_T = load_cell_noise_fs * load_cell_fs_N
     tune = {"q_acc": 1e-3, "q_d": 1e-4, "q_db": 1e6, "q_F": 1e10, **(observer_tuning or {})}
-    Qc, Rm = noise_matrices(b.N, plant.pp, sigma_T, disp_noise_m, tune["q_acc"], tune["q_d"], tune["q_db"],
+    Qc, Rm = noise_matrices(b.N, model.pp, sigma_T, disp_noise_m, tune["q_acc"], tune["q_d"], tune["q_db"],
                             tune["q_F"])
     Qk = Qc * (k * dt)
     rng = np.random.default_rng(seed)
@@ -282,7 +287,7 @@ def simulate_output_feedback(plant: Plant, strategy, *, control_rate_hz: float =
     a = cfg["actuator"]
     t0 = time.perf_counter()
     run_output_feedback(X, dt, nsteps, record_every, k, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, plant.prof,
-                        plant.dp, plant.mrdp, strategy.params(), a["tau1"], a["tau2"], a["r1max"], a["r2max"],
+                        plant.dp, plant.mrdp, model.pp, model.mrdp, strategy.params(), a["tau1"], a["tau2"], a["r1max"], a["r2max"],
                         a["Imax"], d_in, d_out, noise, bias, quant, Qk, Rm, x0, P0, rec, crec, erec)
     wall = time.perf_counter() - t0
     res = _finish(plant, strategy, dt, record_every, rec, wall, X)

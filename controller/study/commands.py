@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import (add_command, add_config_arg, add_disturbance_arg, help_for, fail,
-                                 load_config_args)
+from controller.commands import (add_command, add_config_arg, add_disturbance_arg, add_plant_config_arg, config_ids,
+                                 help_for, fail, load_config_args, load_configs_args)
 
 
 def cmd_simulate(args) -> int:
@@ -20,14 +20,15 @@ def cmd_simulate(args) -> int:
     from plant_sim.sim.engine import Plant
     from plant_sim.sim.output import plot_run, run_entry, write_results, write_timeseries_csv
 
-    cfg = load_config_args(args)
+    cfg, plant_cfg = load_configs_args(args)
     strategy = build_strategy(args.strategy, cfg)
     if args.control_rate is not None:
         if not hasattr(strategy, "control_rate_hz"):
             return fail(f"--control-rate applies to the MRD strategies, not {args.strategy}")
         strategy.control_rate_hz = args.control_rate
-    plant = Plant.from_config(cfg)
+    plant = Plant.from_config(plant_cfg)
     result = run(plant, strategy)
+    ids = config_ids(cfg, plant_cfg, args)
     key = f"{args.case}/{strategy.name}"
     extra = {"dt_s": result.dt, "modes": plant.N}
     if "actuator" in result.indices:
@@ -36,12 +37,13 @@ def cmd_simulate(args) -> int:
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_results(out / "results.json", cfg.hash, {key: entry})
+        write_results(out / "results.json", cfg.hash, {key: entry}, plant_config=ids["plant_config"],
+                      plant_config_hash=ids["plant_config_hash"])
         every = max(1, int(round(args.csv_period / result.dt / result.record_every)))
         write_timeseries_csv(out / f"timeseries_{args.case}_{strategy.name}.csv", result.data, every=every)
         plot_run(out / f"plots_{args.case}_{strategy.name}", result.data, plant.eta_max, key, plant.profile)
     if args.json:
-        print(json.dumps(entry))
+        print(json.dumps({**entry, **ids}))
     else:
         ind = result.indices
         print(f"{key}: J_eta_max = {ind['J_eta_max']:.4f}  Ms = {ind['Ms']:+.4f}  Tv = {ind['Tv_s']:.2f} s  "
@@ -153,9 +155,10 @@ def cmd_study(args) -> int:
     """`hoistctl study output-feedback`: full state vs observer; writes output_feedback.json."""
     from controller.study.studies import output_feedback_study
 
-    cfg = load_config_args(args)
+    cfg, plant_cfg = load_configs_args(args)
     doc = output_feedback_study(cfg, Path(args.out), cases=None if args.all_cases else ("nominal",), jobs=args.jobs,
-                                disturbance_set=args.disturbance)
+                                disturbance_set=args.disturbance, plant_cfg=plant_cfg,
+                                plant_config=getattr(args, "plant_config", None))
     if args.json:
         print(json.dumps(doc))
     else:
@@ -184,7 +187,7 @@ def cmd_validate_model(args) -> int:
 def add_simulate(sub) -> None:
     """Register `hoistctl simulate`."""
     s = add_command(sub, "simulate", cmd_simulate, "simulate one case with one strategy", disturbance="config",
-                    **help_for("simulate"))
+                    plant_config=True, **help_for("simulate"))
     s.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, m_30000, a_0.80, v_9, I_0.6")
     s.add_argument("--strategy", default="UC", choices=["UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="UC, OPD, SMC-MRD, BLF-MRD (paper formulation) or BLF-MRD-FT (feedthrough formulation)")
@@ -236,6 +239,7 @@ def add_study(sub) -> None:
     add_disturbance_arg(st)
     st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
     add_config_arg(st)
+    add_plant_config_arg(st)
     st.add_argument("--out", default="out/study", help="output directory")
     st.add_argument("--all-cases", action="store_true", help="nominal and all 15 sensitivity cases (default: nominal)")
     st.add_argument("--jobs", type=int, default=None)

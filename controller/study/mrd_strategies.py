@@ -9,6 +9,7 @@ import numpy as np
 from plant_sim.model.galerkin import DAMPER_MRD
 from plant_sim.sim.strategies import ActiveStrategy, OptimisedPassive, Uncontrolled
 
+from controller.config import check_controller_model
 from controller.law.params import gains_from_config, law_params
 
 STRATEGY_NAMES = ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
@@ -22,6 +23,7 @@ class MRDStrategy(ActiveStrategy):
 
     def __init__(self, cfg, gain_set: str = "paper", control_rate_hz: float | None = None,
                  formulation: str | None = None) -> None:
+        check_controller_model(cfg)
         lp = law_params(self.name, cfg, gain_set, formulation)
         self.cfg = cfg
         self.law_params = lp
@@ -33,6 +35,17 @@ class MRDStrategy(ActiveStrategy):
             raise ValueError(f"control rate = {control_rate_hz!r} Hz: must be > 0")
         self.control_rate_hz = control_rate_hz
         self._p = lp.vector
+        self._model = None
+
+    def model(self, plant):
+        """The controller's model of `plant`: a Plant from this strategy's configuration with the plant's
+        number of modes (the law runs on the plant's state), built once per N. The motion (l, v, vdot)
+        stays the plant's: in the service it is measured (encoder), not modelled. Not RT-safe."""
+        if self._model is None or self._model.N != plant.N:
+            from plant_sim.sim.engine import Plant
+
+            self._model = Plant.from_config(self.cfg, N=plant.N)
+        return self._model
 
     def params(self) -> np.ndarray:
         return self._p
@@ -54,9 +67,11 @@ class MRDStrategy(ActiveStrategy):
 
         b = plant.basis
         self._plant = plant
-        self._gm = GalerkinModel(plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1)
+        m = self.model(plant)
+        self._mrdp_c = m.mrdp
+        self._gm = GalerkinModel(m.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1)
         self._ctrl = np.zeros(N_CTRL)
-        self._V = np.full(2, plant.mrd.v_floor_mm_s)
+        self._V = np.full(2, m.mrd.v_floor_mm_s)
         self._calls = 0
         self._t_prev = 0.0
         self._every = None
@@ -78,8 +93,8 @@ class MRDStrategy(ActiveStrategy):
             dt = t - self._t_prev
             if self._every is None:
                 self._every = self.control_every(dt)
-            self._V[0] = amplitude_update(self._V[0], sample[gk.R_XMD1], dt, p.mrdp)
-            self._V[1] = amplitude_update(self._V[1], sample[gk.R_XMD2], dt, p.mrdp)
+            self._V[0] = amplitude_update(self._V[0], sample[gk.R_XMD1], dt, self._mrdp_c)
+            self._V[1] = amplitude_update(self._V[1], sample[gk.R_XMD2], dt, self._mrdp_c)
         if self._calls == 0 or self._calls % self._every == 0:
             _, _, _, l, v, vdot = profile_state(t, p.prof)
             Fc = sample[gk.R_FM1] + sample[gk.R_FM2] if self._calls > 0 else 0.0
@@ -87,7 +102,7 @@ class MRDStrategy(ActiveStrategy):
             dampers = Dampers(sample[gk.R_XM1], sample[gk.R_XM2], sample[gk.R_XMD1], sample[gk.R_XMD2], self._V[0],
                               self._V[1], sample[gk.R_FM1], sample[gk.R_FM2])
             control_period(X, sample[gk.R_T1], sample[gk.R_T2], dampers, Motion(l, v, vdot),
-                           Previous(Fc, c[K_I1C], c[K_I2C]), self._gm, p.mrdp, self._p, c)
+                           Previous(Fc, c[K_I1C], c[K_I2C]), self._gm, self._mrdp_c, self._p, c)
         self._calls += 1
         self._t_prev = t
         out[0] = self._ctrl[K_I1C]

@@ -34,6 +34,7 @@ class Field:
     lo_open: bool = False  # True: value must be > lo
     choices: tuple = ()    # allowed values of a str field (empty: any non-empty string)
     optional: bool = False  # str field: "" allowed and means "not set" (optional file paths)
+    per_rope: bool = False  # number field: a scalar (both ropes) or [rope 1, rope 2]
 
 
 def number(unit, lo, hi, desc, kind=float, lo_open=False) -> Field:
@@ -43,6 +44,19 @@ def number(unit, lo, hi, desc, kind=float, lo_open=False) -> Field:
 def positive(unit, hi, desc, kind=float) -> Field:
     """A quantity that must be > 0 and <= hi."""
     return Field(unit, 0, hi, desc, kind, lo_open=True)
+
+
+def per_rope(f: Field) -> Field:
+    """The number field `f` as a per-rope value: a scalar means both ropes, `[v1, v2]` gives rope 1 and
+    rope 2 (each checked against the range of `f`). Read it with `rope_pair`."""
+    return Field(f.unit, f.lo, f.hi, f.description, f.kind, f.lo_open, per_rope=True)
+
+
+def rope_pair(value) -> tuple[float, float]:
+    """The (rope 1, rope 2) values of a per-rope field's coerced value (a scalar means both ropes)."""
+    if isinstance(value, tuple):
+        return value
+    return (value, value)
 
 
 def integer(lo, hi, desc) -> Field:
@@ -151,6 +165,14 @@ def coerce(f: Field, name: str, value: Any):
         if not isinstance(value, bool):
             raise ConfigError(f"{name} = {value!r}: expected true or false ({f.description})")
         return value
+    if f.per_rope and isinstance(value, (list, tuple)):
+        if len(value) != 2:
+            raise ConfigError(f"{name} = {list(value)!r}: {len(value)} entries; a per-rope value is a number "
+                              f"(both ropes) or [rope 1, rope 2] ({f.description})")
+        scalar = Field(f.unit, f.lo, f.hi, f.description, f.kind, f.lo_open)
+        pair = (coerce(scalar, f"{name}[0] (rope 1)", value[0]), coerce(scalar, f"{name}[1] (rope 2)", value[1]))
+        # equal entries are the scalar: the same physics gives the same configuration hash
+        return pair[0] if pair[0] == pair[1] else pair
     if isinstance(value, bool):
         raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
     if f.kind is int:
@@ -221,6 +243,24 @@ class Config:
         return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 
+def entry_value(p: Path, schema: Schema, section: str, key: str, entry: Any):
+    """The raw value of the file entry `{ value = ..., unit = "...", source = "..." }` of `section.key`, after
+    checking the field exists and the unit is the schema's (the value is coerced by the schema later).
+    Not RT-safe."""
+    name = f"{section}.{key}"
+    if key not in schema[section]:
+        raise ConfigError(f"{p}: unknown field {name} (known: {schema.known(section)})")
+    unit = schema[section][key].unit
+    if not isinstance(entry, dict) or "value" not in entry or "unit" not in entry:
+        raise ConfigError(f"{p}: {name} must be {{ value = ..., unit = \"{unit}\", source = \"...\" }}")
+    extra = set(entry) - {"value", "unit", "source"}
+    if extra:
+        raise ConfigError(f"{p}: {name} has unknown keys {sorted(extra)} (allowed: value, unit, source)")
+    if entry["unit"] != unit:
+        raise ConfigError(f"{p}: {name} unit {entry['unit']!r} does not match the schema unit {unit!r}")
+    return entry["value"]
+
+
 def read_toml(p: Path, schema: Schema) -> Config:
     """Read and validate a configuration file against `schema`. Not RT-safe."""
     try:
@@ -237,18 +277,7 @@ def read_toml(p: Path, schema: Schema) -> Config:
         if section not in schema:
             raise ConfigError(f"{p}: unknown section [{section}] (known: {', '.join(schema)})")
         for key, entry in entries.items():
-            name = f"{section}.{key}"
-            if key not in schema[section]:
-                raise ConfigError(f"{p}: unknown field {name} (known: {schema.known(section)})")
-            unit = schema[section][key].unit
-            if not isinstance(entry, dict) or "value" not in entry or "unit" not in entry:
-                raise ConfigError(f"{p}: {name} must be {{ value = ..., unit = \"{unit}\", source = \"...\" }}")
-            extra = set(entry) - {"value", "unit", "source"}
-            if extra:
-                raise ConfigError(f"{p}: {name} has unknown keys {sorted(extra)} (allowed: value, unit, source)")
-            if entry["unit"] != unit:
-                raise ConfigError(f"{p}: {name} unit {entry['unit']!r} does not match the schema unit {unit!r}")
-            values.setdefault(section, {})[key] = entry["value"]
+            values.setdefault(section, {})[key] = entry_value(p, schema, section, key, entry)
             sources.setdefault(section, {})[key] = str(entry.get("source", ""))
     try:
         return Config(values, sources, str(p), schema=schema)

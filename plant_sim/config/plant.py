@@ -10,18 +10,18 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from plant_sim.config.fields import INF, ConfigError, Schema, flag, integer, number, positive
+from plant_sim.config.fields import INF, ConfigError, Schema, flag, integer, number, per_rope, positive, rope_pair
 
 #: RK4 stability limit on the imaginary axis is 2.83; we require omega_max * dt below this margin.
 RK4_OMEGA_DT_LIMIT = 2.0
 
 PLANT_SECTIONS = {
     "rope": {
-        "EA": positive("N", INF, "axial stiffness of each rope"),
+        "EA": per_rope(positive("N", INF, "axial stiffness: one value (both ropes) or [rope 1, rope 2]")),
         "rho": positive("kg/m", INF, "rope mass per unit length"),
         "l0": positive("m", 1e4, "initial vertical rope length"),
-        "lc": positive("m", 1e3, "catenary length, drum to head sheave"),
-        "EA_mismatch": number("1", -0.5, 0.5, "relative axial-stiffness difference, EA_1,2 = EA (1 +/- m/2)"),
+        "lc": positive("m", 1e3, "catenary length, drum to head sheave (augmented reference model only)"),
+        "EA_mismatch": number("1", -0.5, 0.5, "relative axial-stiffness difference on top of EA: EA_1,2 = EA[1,2] (1 +/- m/2)"),
     },
     "suspension": {
         "kp1": positive("N/m", INF, "suspension spring stiffness, rope 1"),
@@ -57,18 +57,18 @@ PLANT_SECTIONS = {
         "eps_p": number("W", 0, 1e3, "dissipativity power tolerance"),
     },
     "mrd": {
-        "dm0": number("N", 0, 1e6, "SEHTFM yield-force amplitude, constant term"),
-        "dm1": number("N/A", -1e6, 1e6, "SEHTFM yield-force amplitude, linear term"),
-        "dm2": number("N/A^2", -1e6, 1e6, "SEHTFM yield-force amplitude, quadratic term"),
-        "am0": number("1", -10, 10, "SEHTFM tanh-slope exponent of V"),
-        "am1": positive("s/mm", 1e3, "SEHTFM tanh-slope coefficient"),
-        "bme": number("1", -10, 10, "SEHTFM displacement-sign offset inside tanh"),
-        "cm0": number("N*s/mm", 0, 1e6, "SEHTFM viscous coefficient"),
-        "cm1": number("1/A", -100, 100, "SEHTFM viscous current coefficient, linear"),
-        "cm2": number("1/A^2", -100, 100, "SEHTFM viscous current coefficient, quadratic"),
-        "cm3": number("1", -10, 10, "SEHTFM viscous exponent of V"),
-        "cm4": number("N*s/mm", 0, 1e6, "SEHTFM amplitude-dependent viscous coefficient"),
-        "fm0": number("N", -1e5, 1e5, "SEHTFM force offset"),
+        "dm0": per_rope(number("N", 0, 1e6, "SEHTFM yield-force amplitude, constant term")),
+        "dm1": per_rope(number("N/A", -1e6, 1e6, "SEHTFM yield-force amplitude, linear term")),
+        "dm2": per_rope(number("N/A^2", -1e6, 1e6, "SEHTFM yield-force amplitude, quadratic term")),
+        "am0": per_rope(number("1", -10, 10, "SEHTFM tanh-slope exponent of V")),
+        "am1": per_rope(positive("s/mm", 1e3, "SEHTFM tanh-slope coefficient")),
+        "bme": per_rope(number("1", -10, 10, "SEHTFM displacement-sign offset inside tanh")),
+        "cm0": per_rope(number("N*s/mm", 0, 1e6, "SEHTFM viscous coefficient")),
+        "cm1": per_rope(number("1/A", -100, 100, "SEHTFM viscous current coefficient, linear")),
+        "cm2": per_rope(number("1/A^2", -100, 100, "SEHTFM viscous current coefficient, quadratic")),
+        "cm3": per_rope(number("1", -10, 10, "SEHTFM viscous exponent of V")),
+        "cm4": per_rope(number("N*s/mm", 0, 1e6, "SEHTFM amplitude-dependent viscous coefficient")),
+        "fm0": per_rope(number("N", -1e5, 1e5, "SEHTFM force offset")),
         "x0": positive("m", 1, "sgn(x) smoothing length"),
         "v_floor": positive("mm/s", 1e4, "floor of the excitation-amplitude estimate"),
         "tau_v": positive("s", 1e3, "decay time of the excitation-amplitude envelope"),
@@ -98,6 +98,14 @@ PLANT_SECTIONS = {
         "tau_g": positive("s", 1e3, "decay time of the guide-contact transient"),
     },
 }
+
+
+def rope_EA(rope: Mapping[str, Any]) -> tuple[float, float]:
+    """Axial stiffness (EA_1, EA_2) [N] of the two ropes from the [rope] section: the per-rope EA with the
+    relative mismatch on top, EA_i = EA[i] (1 +/- EA_mismatch / 2)."""
+    EA1, EA2 = rope_pair(rope["EA"])
+    m = rope["EA_mismatch"]
+    return EA1 * (1 + m / 2), EA2 * (1 - m / 2)
 
 
 def highest_modal_frequency(N: int, EA: float, rho: float, l_min: float) -> float:
@@ -133,7 +141,7 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])
-    check_dt(v["model"]["dt"], N, v["rope"]["EA"] * (1 + abs(v["rope"]["EA_mismatch"]) / 2),
+    check_dt(v["model"]["dt"], N, max(rope_EA(v["rope"])),
              v["rope"]["rho"], l0 - lift, name="model.dt")
 
 

@@ -32,7 +32,7 @@ import numpy as np
 
 from plant_sim.model.disturbances import disturbance_state
 from plant_sim.model.driver import driver_step
-from plant_sim.model.mrd import amplitude_update, f_mrd
+from plant_sim.model.mrd import N_MRD_PARAMS, amplitude_update, f_mrd
 from plant_sim.model.profile import profile_state
 
 # damper kinds understood by the kernels
@@ -40,6 +40,7 @@ DAMPER_NONE = 0      # uncontrolled: springs only, Fm = 0
 DAMPER_VISCOUS = 1   # OPD: Fm_i = c_i * xm_i_dot, c in dpar[0:2]
 DAMPER_FORCE = 2     # ideal force actuator: Fm_i = cmd_i held over the step
 DAMPER_MRD = 3       # MRD at applied current cmd_i [A] with excitation amplitude V_i (dpar[2:4]), params mrdp
+                     # (one model, or [damper 1 | damper 2]: `damper2`)
 
 # packed plant parameters
 P_RHO = 0
@@ -189,8 +190,17 @@ def _damper_forces(kind, xm1, xm2, xmd1, xmd2, cmd, dpar, mrdp):
     if kind == DAMPER_FORCE:
         return cmd[0], cmd[1]
     if kind == DAMPER_MRD:
-        return f_mrd(xm1, xmd1, cmd[0], dpar[2], mrdp), f_mrd(xm2, xmd2, cmd[1], dpar[3], mrdp)
+        return f_mrd(xm1, xmd1, cmd[0], dpar[2], mrdp), f_mrd(xm2, xmd2, cmd[1], dpar[3], damper2(mrdp))
     return 0.0, 0.0
+
+
+@numba.njit(cache=True)
+def damper2(mrdp):
+    """Damper 2's SEHTFM parameters: the second block of a per-damper vector [damper 1 | damper 2]
+    (engine.Plant.mrdp), or `mrdp` itself when it holds one model for both. RT-safe (a view)."""
+    if mrdp.shape[0] >= 2 * N_MRD_PARAMS:
+        return mrdp[N_MRD_PARAMS:2 * N_MRD_PARAMS]
+    return mrdp[:N_MRD_PARAMS]
 
 
 @numba.njit(cache=True)

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from plant_sim.model import galerkin as gk
-from plant_sim.config import Config, check_dt
+from plant_sim.config import Config, check_dt, rope_pair
+from plant_sim.config.plant import rope_EA
 from plant_sim.model.disturbances import DisturbanceParams
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.indices import performance_indices
@@ -36,6 +37,7 @@ class Plant:
     disturbance: DisturbanceParams
     mrd: MRDParams
     eta_max: float
+    mrd2: MRDParams | None = None  # damper 2 when it differs from damper 1 (`mrd`)
     pp: np.ndarray = field(init=False)
     prof: np.ndarray = field(init=False)
     dp: np.ndarray = field(init=False)
@@ -45,27 +47,25 @@ class Plant:
         self.pp = self.rope.as_array()
         self.prof = self.profile.as_array()
         self.dp = self.disturbance.as_array(self.rope.ms)
-        self.mrdp = self.mrd.as_array()
+        # [damper 1 | damper 2], N_MRD_PARAMS each: the plant's kernels give damper i its own block; a
+        # consumer of one damper model reads the first block
+        self.mrdp = np.concatenate((self.mrd.as_array(), (self.mrd2 or self.mrd).as_array()))
 
     @classmethod
     def from_config(cls, cfg: Config, N: int | None = None, disturbance: DisturbanceParams | None = None) -> "Plant":
         N = cfg["model"]["N"] if N is None else int(N)
         c = cfg["conveyance"]
         st = static_sharing(c["ms"], cfg["environment"]["g"], c["a"], c["e"], cfg["safety"]["eta_max"])
-        EA, mis = cfg["rope"]["EA"], cfg["rope"]["EA_mismatch"]
-        rope = gk.RopeSystem(rho=cfg["rope"]["rho"], EA=(EA * (1 + mis / 2), EA * (1 - mis / 2)),
+        rope = gk.RopeSystem(rho=cfg["rope"]["rho"], EA=rope_EA(cfg["rope"]),
                              kp=(cfg["suspension"]["kp1"], cfg["suspension"]["kp2"]), ms=c["ms"],
                              T1s=st.T1s, T2s=st.T2s)
         prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"])
         d = cfg["disturbance"]
         dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
-        m = cfg["mrd"]
-        mrd = MRDParams(dm0_N=m["dm0"], dm1_N_per_A=m["dm1"], dm2_N_per_A2=m["dm2"], am0=m["am0"],
-                        am1_s_per_mm=m["am1"], bme=m["bme"], cm0_Ns_per_mm=m["cm0"], cm1_per_A=m["cm1"],
-                        cm2_per_A2=m["cm2"], cm3=m["cm3"], cm4_Ns_per_mm=m["cm4"], fm0_N=m["fm0"],
-                        x0_m=m["x0"], v_floor_mm_s=m["v_floor"], tau_v_s=m["tau_v"])
+        mrd1, mrd2 = (mrd_params(cfg["mrd"], i) for i in (0, 1))
         return cls(cfg=cfg, basis=gk.ModalBasis.build(N), rope=rope, profile=prof, statics=st,
-                   disturbance=dist, mrd=mrd, eta_max=cfg["safety"]["eta_max"])
+                   disturbance=dist, mrd=mrd1, eta_max=cfg["safety"]["eta_max"],
+                   mrd2=None if mrd2 == mrd1 else mrd2)
 
     @property
     def N(self) -> int:
@@ -78,6 +78,18 @@ class Plant:
     def initial_state(self) -> np.ndarray:
         """Quasi-static rest state at t = 0: chi = 0, chi_dot = 0 (static tensions T_is, Eq. 3)."""
         return np.zeros(self.n_state)
+
+
+def mrd_params(m, i: int) -> MRDParams:
+    """The SEHTFM parameters of damper i (0: rope 1, 1: rope 2) from the [mrd] section (per-rope
+    coefficients; x0, v_floor, tau_v are shared). Not RT-safe."""
+    def c(key):
+        return rope_pair(m[key])[i]
+
+    return MRDParams(dm0_N=c("dm0"), dm1_N_per_A=c("dm1"), dm2_N_per_A2=c("dm2"), am0=c("am0"),
+                     am1_s_per_mm=c("am1"), bme=c("bme"), cm0_Ns_per_mm=c("cm0"), cm1_per_A=c("cm1"),
+                     cm2_per_A2=c("cm2"), cm3=c("cm3"), cm4_Ns_per_mm=c("cm4"), fm0_N=c("fm0"),
+                     x0_m=m["x0"], v_floor_mm_s=m["v_floor"], tau_v_s=m["tau_v"])
 
 
 @dataclass

@@ -24,7 +24,9 @@ def write_results(path: Path, config_hash: str, runs: dict, **top) -> dict:
     doc = {"schema": RESULTS_SCHEMA, "config_hash": config_hash, "runs": {}}
     if path.exists():
         old = json.loads(path.read_text())
-        if old.get("schema") == RESULTS_SCHEMA and old.get("config_hash") == config_hash:
+        # runs of another plant configuration are not merged either (plant_config_hash, when given)
+        if (old.get("schema") == RESULTS_SCHEMA and old.get("config_hash") == config_hash
+                and old.get("plant_config_hash") == top.get("plant_config_hash")):
             doc = old
     doc["runs"].update(runs)
     doc.update(top)
