@@ -8,14 +8,14 @@ import json
 import sys
 from pathlib import Path
 
-from controller.commands import add_command, help_for, fail, load_config_args
+from controller.commands import add_command, config_ids, help_for, fail, load_configs_args
 
 
 def cmd_demo(args) -> int:
     """`hoistctl demo`: service and simulated plant over an in-process CAN bus; indices and loop statistics."""
     from controller.bench.demo import run_demo
 
-    cfg = load_config_args(args)
+    cfg, plant_cfg = load_configs_args(args)
     if args.seconds is not None and not (args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     live = None
@@ -27,7 +27,7 @@ def cmd_demo(args) -> int:
         from io_adapters.can.buslog import check_log_path
         check_log_path(args.can_log)
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
-                   can_log=args.can_log)
+                   can_log=args.can_log, plant_cfg=plant_cfg)
     lg = doc.get("can_log")
     if lg is not None and (lg["dropped"] or lg["write_errors"]):
         print(f"hoistctl demo: --can-log dropped {lg['dropped']} frames, {lg['write_errors']} not written "
@@ -35,7 +35,8 @@ def cmd_demo(args) -> int:
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]
-        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
+        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy")}
+        out["demo"].update(config_ids(cfg, plant_cfg, args))
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")
         print(json.dumps(out))
@@ -60,7 +61,7 @@ def cmd_soak(args) -> int:
         return fail(f"--minutes = {args.minutes}: must be > 0")
     if not args.sample > 0:
         return fail(f"--sample = {args.sample}: must be > 0 s")
-    cfg = load_config_args(args)
+    cfg, plant_cfg = load_configs_args(args)
 
     def progress(smp):
         if not args.json:
@@ -70,7 +71,9 @@ def cmd_soak(args) -> int:
     if not (args.rest >= 0 and args.idle >= 0):
         return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     doc = run_soak(cfg, args.minutes, rest_s=args.rest, idle_s=args.idle, sample_s=args.sample, telemetry=not args.no_telemetry,
-                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr))
+                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr),
+                   plant_cfg=plant_cfg)
+    doc.update(config_ids(cfg, plant_cfg, args))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
@@ -94,6 +97,7 @@ def add_demo(sub) -> None:
     """Register `hoistctl demo`."""
     d = add_command(sub, "demo", cmd_demo,
                     "service + simulated plant in one process over an in-process CAN bus", disturbance="config",
+                    plant_config=True,
                     **help_for("demo"))
     d.add_argument("--seconds", type=float, default=None, help="simulated seconds (default: one full cycle)")
     d.add_argument("--fast", action="store_true", help="simulated clock: as fast as the machine runs (no sleeping)")
@@ -108,7 +112,7 @@ def add_soak(sub) -> None:
     """Register `hoistctl soak`."""
     sk = add_command(sub, "soak", cmd_soak,
                      "service + CAN plant + telemetry for N minutes: RSS, overruns, faults, drops",
-                     disturbance="config", **help_for("soak"))
+                     disturbance="config", plant_config=True, **help_for("soak"))
     sk.add_argument("--minutes", type=float, required=True, help="wall-clock duration [min]")
     sk.add_argument("--rest", type=float, default=5.0, help="rest at the top after a trip [s] (default 5)")
     sk.add_argument("--idle", type=float, default=5.0, help="rest at the loading station before a trip [s] (default 5)")

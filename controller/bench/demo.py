@@ -86,15 +86,17 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None) -> Demo:
+               components=None, can_log=None, plant_cfg: Config | None = None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
-    their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
-    it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
+    plant's configuration (default ``cfg``; the service always runs on ``cfg``). Compiles every kernel
+    before it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    plant = Plant.from_config(cfg)
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    plant = Plant.from_config(plant_cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
     bus_kw = {}
@@ -102,7 +104,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         from io_adapters.can.buslog import BusLogger
         buslog = BusLogger(can_log, "virtual", channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
@@ -130,15 +132,18 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None, can_log=None) -> dict:
+             warn=None, can_log=None, plant_cfg: Config | None = None) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
     ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
-    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters)."""
+    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
+    the simulated plant's configuration (default ``cfg``)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
     ncycles = int(round(tf / period))
-    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log)
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
+                      plant_cfg=plant_cfg)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
     if status is not None:
@@ -166,6 +171,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.commands import add_command, help_for, fail, load_config_args
+from controller.commands import add_command, config_ids, help_for, fail, load_configs_args
 
 
 def _apply_faults(node, args) -> list[str]:
@@ -92,11 +92,12 @@ def cmd_plant(args) -> int:
     from io_adapters.can import FrameCodec, open_bus
     from plant_sim.hil.can_node import CanPlantNode
 
-    cfg = load_config_args(args)
+    # the bus, the control rate and the frames are --config's; the physics the node simulates is the plant's
+    cfg, plant_cfg = load_configs_args(args)
     if not (args.seconds is None or args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     c = cfg["can"]
-    node = CanPlantNode(open_bus(c["interface"], args.channel or c["channel"], c["bitrate"]), cfg,
+    node = CanPlantNode(open_bus(c["interface"], args.channel or c["channel"], c["bitrate"]), plant_cfg,
                         codec=FrameCodec(control_rate_hz=cfg["service"]["control_rate_hz"]))
     try:
         faults = _apply_faults(node, args)
@@ -142,7 +143,8 @@ def cmd_plant(args) -> int:
                                                                              "setpoint_fresh")}, "faults": faults,
            "time_scale": args.time_scale, "record": hil["record"].summary(),
            "schedule": hil["schedule"].log if hil["schedule"] is not None else [],
-           "injected": dict(node.injector.applied), "can_log": buslog.stats() if buslog is not None else None}
+           "injected": dict(node.injector.applied), "can_log": buslog.stats() if buslog is not None else None,
+           **config_ids(cfg, plant_cfg, args)}
     print(json.dumps(out))
     return 0
 
@@ -151,7 +153,7 @@ def add_plant(sub) -> None:
     """Register `hoistctl plant`."""
     pl = add_command(sub, "plant", cmd_plant,
                      "the CAN-attached simulated plant in real time, with fault injection", disturbance="config",
-                     **help_for("plant"))
+                     plant_config=True, **help_for("plant"))
     pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
     pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")

@@ -92,8 +92,9 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
-             progress=None, warn=None, events_dir=None, idle_s: float = 5.0) -> dict:
-    """Run the soak for `minutes` of wall time; returns the report dict (see module docstring)."""
+             progress=None, warn=None, events_dir=None, idle_s: float = 5.0, plant_cfg: Config | None = None) -> dict:
+    """Run the soak for `minutes` of wall time against the plant of `plant_cfg` (default `cfg`); returns the
+    report dict (see module docstring)."""
     if not minutes > 0:
         raise ValueError(f"minutes = {minutes}: must be > 0")
     if not rest_s >= 0:
@@ -105,7 +106,7 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
                       components=lambda service, node, plant: SoakComponents(
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
-                          int(round(idle_s / period))))
+                          int(round(idle_s / period))), plant_cfg=plant_cfg)
     comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
     samples: list[dict] = []
     done = threading.Event()
@@ -194,4 +195,5 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "telemetry": None if tap is None else tap.publisher.counters(),
         "samples": samples,
         "config_hash": cfg.hash,
+        "plant_config_hash": (cfg if plant_cfg is None else plant_cfg).hash,
     }
