@@ -10,7 +10,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
-from plant_sim.config.fields import INF, ConfigError, Schema, flag, integer, number, positive
+from plant_sim.config.fields import INF, ConfigError, Schema, flag, integer, number, positive, text
 
 #: RK4 stability limit on the imaginary axis is 2.83; we require omega_max * dt below this margin.
 RK4_OMEGA_DT_LIMIT = 2.0
@@ -19,7 +19,7 @@ PLANT_SECTIONS = {
     "rope": {
         "EA": positive("N", INF, "axial stiffness of each rope"),
         "rho": positive("kg/m", INF, "rope mass per unit length"),
-        "l0": positive("m", 1e4, "initial vertical rope length"),
+        "l0": positive("m", 1e4, "longest vertical rope length (conveyance at the bottom of the shaft)"),
         "lc": positive("m", 1e3, "catenary length, drum to head sheave"),
         "EA_mismatch": number("1", -0.5, 0.5, "relative axial-stiffness difference, EA_1,2 = EA (1 +/- m/2)"),
     },
@@ -37,7 +37,9 @@ PLANT_SECTIONS = {
     "profile": {
         "a_h": positive("m/s^2", 5, "hoisting acceleration magnitude"),
         "v_max": positive("m/s", 30, "maximum hoisting speed"),
-        "lift": positive("m", 1e4, "total hoisted distance"),
+        "lift": positive("m", 1e4, "trip distance (rope.l0 -> l0 - lift hoisting up, back lowering)"),
+        "direction": text("trip direction: up (hoisting, the vertical rope shortens from rope.l0) or down "
+                          "(lowering, it lengthens to rope.l0)", ("up", "down")),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),

@@ -1,9 +1,15 @@
 """Trapezoidal hoisting profile (docs/method.md §6) and the vertical rope length l(t).
 
 Sign convention (docs/method.md §3, fixed by this project): x runs downward from the head-sheave tangent point;
-the vertical rope length is l(t) = l0 - s(t), where s(t) >= 0 is the distance hoisted up. The transport
-velocity of rope material along +x is v(t) = dl/dt = -sdot(t), negative while hoisting up, and
-vdot = dv/dt = -sddot. During acceleration (0 <= t < t1) vdot = -a_h; during deceleration vdot = +a_h.
+s(t) >= 0 is the distance travelled along the trip and direction d = +1 hoists up (the vertical rope
+shortens from l0 to l0 - lift), d = -1 lowers (it lengthens from l0 - lift to l0). l0 is always the
+longest vertical length (conveyance at the bottom of the shaft). The vertical length is
+
+    l(t) = l_start - d s(t),      l_start = l0 (d = +1),  l0 - lift (d = -1)
+
+and the transport velocity of rope material along +x is v(t) = dl/dt = -d sdot(t) (negative while
+hoisting up, positive while lowering), vdot = dv/dt = -d sddot. Hoisting up, vdot = -a_h during
+acceleration (0 <= t < t1) and +a_h during deceleration; lowering, the signs swap.
 """
 from __future__ import annotations
 
@@ -17,22 +23,52 @@ STAGE_CONSTANT = 1
 STAGE_DECELERATION = 2
 STAGE_NAMES = ("acceleration", "constant", "deceleration")
 
+#: Trip directions: +1 hoists up (rope shortens), -1 lowers (rope lengthens).
+DIRECTION_UP = 1
+DIRECTION_DOWN = -1
+DIRECTION_TEXT = {"up": DIRECTION_UP, "down": DIRECTION_DOWN}
+
+#: Layout of HoistingProfile.as_array(), the packed profile the compiled kernels take.
+P_L0, P_A_H, P_V_MAX, P_T1, P_T2, P_TF, P_DIRECTION, P_L_START = range(8)
+
+
+def direction_from_text(text: str) -> int:
+    """"up" -> +1, "down" -> -1 (config field profile.direction, --direction flags). Not RT-safe."""
+    try:
+        return DIRECTION_TEXT[text]
+    except (KeyError, TypeError):
+        raise ValueError(f"direction = {text!r}: allowed values are 'up' (hoisting, rope shortens) "
+                         f"and 'down' (lowering, rope lengthens)") from None
+
+
+def direction_to_text(direction: int) -> str:
+    """+1 -> "up", -1 -> "down" (the "direction" key of JSON outputs). Not RT-safe."""
+    for name, d in DIRECTION_TEXT.items():
+        if d == direction:
+            return name
+    raise ValueError(f"direction = {direction!r}: allowed values are +1 (up) and -1 (down)")
+
 
 @dataclass(frozen=True)
 class HoistingProfile:
     """Trapezoidal velocity profile.
 
-    Attributes: l0 [m] initial vertical length, lift [m] total hoisted distance, a_h [m/s^2]
-    acceleration magnitude, v_max [m/s] maximum speed. Stage times t1 = v_max/a_h, t2 = t1 + t_c,
-    tf = t2 + t1 follow from keeping the lift distance (docs/method.md §6).
+    Attributes: l0 [m] longest vertical length (conveyance at the bottom), lift [m] trip distance,
+    a_h [m/s^2] acceleration magnitude, v_max [m/s] maximum speed, direction +1 (hoisting up: l runs
+    l0 -> l0 - lift) or -1 (lowering: l runs l0 - lift -> l0). Stage times t1 = v_max/a_h,
+    t2 = t1 + t_c, tf = t2 + t1 follow from keeping the lift distance (docs/method.md §6) and do not
+    depend on the direction.
     """
 
     l0: float
     lift: float
     a_h: float
     v_max: float
+    direction: int = DIRECTION_UP
 
     def __post_init__(self) -> None:
+        if isinstance(self.direction, bool) or self.direction not in (DIRECTION_UP, DIRECTION_DOWN):
+            raise ValueError(f"profile.direction = {self.direction!r}: allowed values are +1 (up) and -1 (down)")
         for name in ("l0", "lift", "a_h", "v_max"):
             value = getattr(self, name)
             if not np.isfinite(value) or value <= 0.0:
@@ -52,12 +88,16 @@ class HoistingProfile:
         return cls(l0=l0, lift=v_max * t_acc + v_max * t_const, a_h=a_h, v_max=v_max)
 
     def with_v_max(self, v_max: float) -> "HoistingProfile":
-        """Same lift distance and acceleration, other maximum speed (stage durations follow)."""
-        return HoistingProfile(self.l0, self.lift, self.a_h, v_max)
+        """Same lift distance, acceleration and direction, other maximum speed (stage durations follow)."""
+        return HoistingProfile(self.l0, self.lift, self.a_h, v_max, self.direction)
 
     def with_acceleration(self, a_h: float) -> "HoistingProfile":
-        """Same lift distance and maximum speed, other acceleration (stage durations follow)."""
-        return HoistingProfile(self.l0, self.lift, a_h, self.v_max)
+        """Same lift distance, maximum speed and direction, other acceleration (stage durations follow)."""
+        return HoistingProfile(self.l0, self.lift, a_h, self.v_max, self.direction)
+
+    def with_direction(self, direction: int) -> "HoistingProfile":
+        """Same shaft and speeds, trip in the other (or the same) direction: +1 up, -1 down."""
+        return HoistingProfile(self.l0, self.lift, self.a_h, self.v_max, direction)
 
     @property
     def t1(self) -> float:
@@ -76,12 +116,29 @@ class HoistingProfile:
 
     @property
     def l_min(self) -> float:
-        """Shortest vertical rope length, at the end of the cycle [m]."""
+        """Shortest vertical rope length, conveyance at the top [m] (end of a hoisting trip, start of a lowering trip)."""
         return self.l0 - self.lift
 
+    @property
+    def l_start(self) -> float:
+        """Vertical rope length at the start of the trip [m]: l0 hoisting up, l0 - lift lowering."""
+        return self.l0 if self.direction == DIRECTION_UP else self.l_min
+
+    @property
+    def l_end(self) -> float:
+        """Vertical rope length at the end of the trip [m]: l0 - lift hoisting up, l0 lowering."""
+        return self.l_min if self.direction == DIRECTION_UP else self.l0
+
+    @property
+    def direction_text(self) -> str:
+        """"up" or "down"."""
+        return direction_to_text(self.direction)
+
     def as_array(self) -> np.ndarray:
-        """Packed parameters for the numba kernels: [l0, a_h, v_max, t1, t2, tf]."""
-        return np.array([self.l0, self.a_h, self.v_max, self.t1, self.t2, self.tf])
+        """Packed parameters for the numba kernels, float64 shape (8,):
+        [l0, a_h, v_max, t1, t2, tf, direction, l_start] (indices P_L0 .. P_L_START)."""
+        return np.array([self.l0, self.a_h, self.v_max, self.t1, self.t2, self.tf,
+                         float(self.direction), self.l_start])
 
     def evaluate(self, t):
         """s, sdot, sddot, l, v, vdot at time(s) t (numpy, not RT-safe for arrays). Units m, m/s, m/s^2."""
@@ -99,16 +156,18 @@ class HoistingProfile:
 def profile_state(t, prof):
     """Closed-form profile at time t. RT-safe.
 
-    prof = [l0, a_h, v_max, t1, t2, tf]. Returns (s, sdot, sddot, l, v, vdot): hoisted distance [m] and
-    its rates, vertical length l = l0 - s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the
+    prof = [l0, a_h, v_max, t1, t2, tf, direction, l_start] (HoistingProfile.as_array()). Returns
+    (s, sdot, sddot, l, v, vdot): distance travelled along the trip [m] and its rates (s >= 0, sdot >= 0),
+    vertical length l = l_start - direction s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the
     conveyance is at rest.
     """
-    l0 = prof[0]
     a_h = prof[1]
     v_max = prof[2]
     t1 = prof[3]
     t2 = prof[4]
     tf = prof[5]
+    d = prof[6]
+    l_start = prof[7]
     if t <= 0.0:
         s, sd, sdd = 0.0, 0.0, 0.0
     elif t < t1:
@@ -122,5 +181,5 @@ def profile_state(t, prof):
         sdd = -a_h
     else:
         s, sd, sdd = 0.5 * a_h * t1 * t1 + v_max * (t2 - t1) + 0.5 * v_max * t1, 0.0, 0.0
-    # l = l0 - s, v = dl/dt = -sdot, vdot = -sddot (docs/method.md §3 sign convention)
-    return s, sd, sdd, l0 - s, -sd, -sdd
+    # l = l_start - d s, v = dl/dt = -d sdot, vdot = -d sddot (docs/method.md §3 sign convention)
+    return s, sd, sdd, l_start - d * s, -d * sd, -d * sdd

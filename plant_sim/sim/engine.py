@@ -19,7 +19,7 @@ from plant_sim.model.disturbances import DisturbanceParams
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.indices import performance_indices
 from plant_sim.model.mrd import MRDParams, amplitude_update
-from plant_sim.model.profile import HoistingProfile
+from plant_sim.model.profile import HoistingProfile, direction_from_text
 from plant_sim.model.statics import StaticSharing, static_sharing
 from plant_sim.sim.strategies import Strategy
 
@@ -56,7 +56,8 @@ class Plant:
         rope = gk.RopeSystem(rho=cfg["rope"]["rho"], EA=(EA * (1 + mis / 2), EA * (1 - mis / 2)),
                              kp=(cfg["suspension"]["kp1"], cfg["suspension"]["kp2"]), ms=c["ms"],
                              T1s=st.T1s, T2s=st.T2s)
-        prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"])
+        prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"],
+                               direction_from_text(cfg["profile"]["direction"]))
         d = cfg["disturbance"]
         dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
         m = cfg["mrd"]
