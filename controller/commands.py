@@ -54,6 +54,14 @@ def add_disturbance_arg(sp, default: str = "config") -> None:
                          f"docs/disturbance-model.md)")
 
 
+def add_direction_arg(sp) -> None:
+    """The `--direction up|down` flag of the sub-commands that run a trip (overrides profile.direction;
+    docs/method.md §3 sign convention)."""
+    sp.add_argument("--direction", default=None, choices=["up", "down"],
+                    help="trip direction: up hoists (the vertical rope shortens from rope.l0), down lowers "
+                         "(it lengthens to rope.l0) (default from config: profile.direction)")
+
+
 def described(description: str, *examples: str) -> dict:
     """The `add_parser` keywords of a sub-command's `--help`: the description (what it does, what it prints
     or writes, its exit statuses) and an "examples:" epilog, both kept as written. Not RT-safe."""
@@ -95,7 +103,8 @@ def add_command(sub, name: str, func, help: str, *, disturbance: str | None = No
 
 def load_config_args(args):
     """The configuration of `--config` with the overrides of the flags the sub-command has:
-    `--dt` (model.dt), `--modes` (model.N), `--disturbance` (a named set), `--case` (an operating case).
+    `--dt` (model.dt), `--modes` (model.N), `--direction` (profile.direction), `--disturbance` (a named set),
+    `--case` (an operating case).
     Raises ConfigError naming the field and its allowed range. Not RT-safe."""
     from controller.config import load_config
 
@@ -105,6 +114,8 @@ def load_config_args(args):
         overrides["model.dt"] = args.dt
     if getattr(args, "modes", None) is not None:
         overrides["model.N"] = args.modes
+    if getattr(args, "direction", None) is not None:
+        overrides["profile.direction"] = args.direction
     if overrides:
         cfg = cfg.with_overrides(overrides)
     if getattr(args, "disturbance", None) is not None:

@@ -25,7 +25,7 @@ def test_rest_state_stays_at_rest_without_motion_or_disturbance(cfg):
     plant = Plant.from_config(cfg, disturbance=DisturbanceParams())
     b = plant.basis
     X = plant.initial_state()
-    prof = np.array([900.0, 1.0, 1.0, 0.0, 0.0, 0.0])  # stationary at l = 900 m
+    prof = np.array([900.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 900.0])  # stationary at l = 900 m (HoistingProfile.as_array() layout)
     work = np.zeros((6, max(X.size, 9)))
     for k in range(1000):
         gk.rk4_step(1.0 + k * 2e-4, X, 2e-4, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, prof, plant.dp,

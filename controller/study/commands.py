@@ -9,8 +9,8 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from controller.commands import (add_command, add_config_arg, add_disturbance_arg, help_for, fail,
-                                 load_config_args)
+from controller.commands import (add_command, add_config_arg, add_direction_arg, add_disturbance_arg, help_for,
+                                 fail, load_config_args)
 
 
 def cmd_simulate(args) -> int:
@@ -29,14 +29,14 @@ def cmd_simulate(args) -> int:
     plant = Plant.from_config(cfg)
     result = run(plant, strategy)
     key = f"{args.case}/{strategy.name}"
-    extra = {"dt_s": result.dt, "modes": plant.N}
+    extra = {"dt_s": result.dt, "modes": plant.N, "direction": plant.profile.direction_text}
     if "actuator" in result.indices:
         extra.update(formulation=strategy.formulation, gain_set=strategy.gain_set, actuator=result.indices["actuator"])
     entry = run_entry(result.indices, **extra)
     if args.out:
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
-        write_results(out / "results.json", cfg.hash, {key: entry})
+        write_results(out / "results.json", cfg.hash, {key: entry}, direction=plant.profile.direction_text)
         every = max(1, int(round(args.csv_period / result.dt / result.record_every)))
         write_timeseries_csv(out / f"timeseries_{args.case}_{strategy.name}.csv", result.data, every=every)
         plot_run(out / f"plots_{args.case}_{strategy.name}", result.data, plant.eta_max, key, plant.profile)
@@ -44,7 +44,7 @@ def cmd_simulate(args) -> int:
         print(json.dumps(entry))
     else:
         ind = result.indices
-        print(f"{key}: J_eta_max = {ind['J_eta_max']:.4f}  Ms = {ind['Ms']:+.4f}  Tv = {ind['Tv_s']:.2f} s  "
+        print(f"{key} ({plant.profile.direction_text}): J_eta_max = {ind['J_eta_max']:.4f}  Ms = {ind['Ms']:+.4f}  Tv = {ind['Tv_s']:.2f} s  "
               f"J_eta_tilde_rms = {ind['J_eta_tilde_rms']:.4f}  J_dT_max = {ind['J_dT_max_kN']:.2f} kN  "
               f"J_dT_rms = {ind['J_dT_rms_kN']:.2f} kN  ({result.wall_s:.2f} s wall, N = {plant.N}, dt = {result.dt:g} s)")
         for stage, v in ind["stages"].items():
@@ -162,7 +162,7 @@ def cmd_study(args) -> int:
         for key, r in doc["runs"].items():
             est = r.get("estimation")
             e = f"  xm_dot err {est['xm_dot_rms_m_s'] * 1e3:.1f} mm/s  NIS {est['nis_mean']:.2f}" if est else ""
-            print(f"{key:40s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{e}")
+            print(f"{key:40s} ({doc['direction']}) J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{e}")
         print(f"wrote {Path(args.out) / 'output_feedback.json'}")
     return 0
 
@@ -192,6 +192,7 @@ def add_simulate(sub) -> None:
                    help="MRD strategies: control rate [Hz] with zero-order hold (default: every integration step)")
     s.add_argument("--dt", type=float, default=None, help="RK4 step [s] (default from config: 2e-4)")
     s.add_argument("--modes", type=int, default=None, help="Galerkin modes per rope (default from config: 4)")
+    add_direction_arg(s)
     s.add_argument("--out", default=None, help="directory for results.json, time-series CSV and PNG plots")
     s.add_argument("--csv-period", type=float, default=0.01, help="sample period of the CSV [s] (default 0.01)")
     s.add_argument("--json", action="store_true", help="print the run's indices as one JSON object")
@@ -236,6 +237,7 @@ def add_study(sub) -> None:
     add_disturbance_arg(st)
     st.add_argument("name", choices=["output-feedback"], help="output-feedback: full state vs observer at 500 Hz")
     add_config_arg(st)
+    add_direction_arg(st)
     st.add_argument("--out", default="out/study", help="output directory")
     st.add_argument("--all-cases", action="store_true", help="nominal and all 15 sensitivity cases (default: nominal)")
     st.add_argument("--jobs", type=int, default=None)

@@ -51,7 +51,8 @@ def output_feedback_study(cfg: Config, out: Path, cases=None, jobs=None, disturb
         a, b = runs[f"{c}/BLF-MRD-FT/full"], runs[f"{c}/BLF-MRD-FT/observer"]
         shrink[c] = {"Ms_full": a["Ms"], "Ms_observer": b["Ms"], "margin_shrink": a["Ms"] - b["Ms"],
                      "Tv_full_s": a["Tv_s"], "Tv_observer_s": b["Tv_s"]}
-    doc = {"schema": "hoist-results/1", "config_hash": cfg.hash, "runs": runs, "margin": shrink,
+    doc = {"schema": "hoist-results/1", "config_hash": cfg.hash, "direction": cfg["profile"]["direction"],
+           "runs": runs, "margin": shrink,
            "settings": observer_options(cfg), "disturbance_set": disturbance_set,
            "disturbance": dict(cfg["disturbance"])}
     out = Path(out)

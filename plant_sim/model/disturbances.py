@@ -6,17 +6,27 @@ dynamic tension difference is governed by the suspension:
 dTd = kp (u2(l) - u1(l)) + (Fm1 - Fm2) + (db1 - db2). The channels below are the ones that can reach
 kN-level dTd without absurd rope strains (see docs/disturbance-model.md):
 
+Both rope channels are functions of the drum position, measured as the rope wound in since the
+conveyance was at the bottom, w(t) = l0 - l(t) = w0 + d s(t) (w0 = l0 - l_start: 0 for a hoisting trip,
+lift for a lowering trip; d = +1 up, -1 down; s >= 0 the distance travelled). The preload mechanisms are
+locked at the start of each trip, so every channel is counted from its value at w0:
+
 1. Rope-length mismatch (differential effective winding radius, rope-diameter tolerance/creep) while the
-   preload mechanisms are locked: the two ropes pay out different lengths, so the head-sheave end of
-   rope i is displaced by d_i = +/- 0.5 * delta_L * s(t) (s = hoisted distance). Parameter delta_L [-].
+   preload mechanisms are locked: the two ropes are wound in (hoisting) or paid out (lowering) by
+   different lengths, so the head-sheave end of rope i is displaced by
+   d_i = +/- 0.5 * delta_L * (w - w0) = +/- 0.5 * delta_L * d s(t). Lowering reverses the sign of the
+   creep: the rope that gained length while hoisting loses it while lowering. Parameter delta_L [-].
 2. Sheave/drum eccentricity excitation at the rope-path wavelength lambda_w (one drum or sheave
-   circumference): d_i = +/- 0.5 * A_w * sin(2 pi s / lambda_w). Parameters A_w [m], lambda_w [m]
-   (lambda_w fixed by geometry, not fitted).
-3. Guide-contact transients at the stage transitions: every jump Delta_k of the hoisting acceleration
-   (jerk at t_k = 0, t1, t2, tf) makes the eccentric conveyance pitch against its guide rollers; the
-   roller contact rings down and feeds an antisymmetric axial force pair into the rope attachments,
+   circumference), phase fixed by the drum angle: d_i = +/- 0.5 * A_w * (sin(2 pi w / lambda_w) -
+   sin(2 pi w0 / lambda_w)). Parameters A_w [m], lambda_w [m] (lambda_w fixed by geometry, not fitted).
+3. Guide-contact transients at the stage transitions: every jump Delta_k of the conveyance's upward
+   acceleration d * sddot (jerk at t_k = 0, t1, t2, tf; hoisting +a_h, -a_h, -a_h, +a_h, lowering the
+   opposite signs) makes the eccentric conveyance pitch against its guide rollers; the roller contact
+   rings down and feeds an antisymmetric axial force pair into the rope attachments,
    db_i = +/- 0.5 * F_g(t), F_g = kappa * ms * sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)).
    Parameters kappa [-] (fitted), omega_g [rad/s] and tau_g [s] (guide-roller contact dynamics, fixed).
+For a hoisting trip (w0 = 0, d = +1) these are d_i = +/- 0.5 (delta_L s + A_w sin(2 pi s / lambda_w)),
+bit for bit.
 
 Antisymmetric channels (rope 1 +, rope 2 -) leave the common mode untouched, so the response is a
 linear combination of unit-amplitude responses; the calibration script exploits this.
@@ -27,6 +37,8 @@ from dataclasses import dataclass
 
 import numba
 import numpy as np
+
+from plant_sim.model.profile import P_A_H, P_DIRECTION, P_L0, P_L_START
 
 # packed layout of the disturbance parameter vector used by the numba kernels
 D_DELTA_L = 0
@@ -84,8 +96,9 @@ class DisturbanceParams:
 
 @numba.njit(cache=True)
 def disturbance_state(t, s, sd, sdd, prof, dp, out):
-    """Evaluate the disturbances at time t [s], hoisted distance s [m], speed sd [m/s], acceleration
-    sdd [m/s^2] of the profile prof (profile.HoistingProfile.as_array()).
+    """Evaluate the disturbances at time t [s], distance travelled s [m], speed sd [m/s], acceleration
+    sdd [m/s^2] of the profile prof (profile.HoistingProfile.as_array(): direction and l_start decide
+    the drum position w = w0 + direction s, see the module docstring).
 
     Writes out[0:2] = d_i [m], out[2:4] = d_i_dot [m/s], out[4:6] = d_i_ddot [m/s^2],
     out[6:8] = db_i [N], out[8] = dy [N]. RT-safe (no allocation).
@@ -93,17 +106,24 @@ def disturbance_state(t, s, sd, sdd, prof, dp, out):
     k = 2.0 * np.pi / dp[D_LAMBDA_W]
     half_dl = 0.5 * dp[D_DELTA_L]
     half_aw = 0.5 * dp[D_A_W]
-    sn = np.sin(k * s)
-    cs = np.cos(k * s)
-    # d = dL/2 s + Aw/2 sin(k s) and its time derivatives along the profile
-    d = half_dl * s + half_aw * sn
-    dd = half_dl * sd + half_aw * k * cs * sd
-    ddd = half_dl * sdd + half_aw * (k * cs * sdd - k * k * sn * sd * sd)
-    # F_g = kappa ms sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)); db1 = -db2 = F_g / 2
-    a_h = prof[1]
+    direction = prof[P_DIRECTION]
+    # drum position w = w0 + direction s (rope wound in since the bottom), its rates along the profile
+    w0 = prof[P_L0] - prof[P_L_START]
+    w = w0 + direction * s
+    wd = direction * sd
+    wdd = direction * sdd
+    sn = np.sin(k * w)
+    cs = np.cos(k * w)
+    # d = dL/2 (w - w0) + Aw/2 (sin(k w) - sin(k w0)) and its time derivatives
+    d = half_dl * (w - w0) + half_aw * (sn - np.sin(k * w0))
+    dd = half_dl * wd + half_aw * k * cs * wd
+    ddd = half_dl * wdd + half_aw * (k * cs * wdd - k * k * sn * wd * wd)
+    # F_g = kappa ms sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)); db1 = -db2 = F_g / 2,
+    # Delta_k the jumps of the upward acceleration direction * sddot
+    a_h = direction * prof[P_A_H]
     Fg = 0.0
     for k in range(4):
-        tk = 0.0 if k == 0 else prof[2 + k]
+        tk = 0.0 if k == 0 else prof[P_A_H + 1 + k]
         if t > tk:
             jump = a_h if (k == 0 or k == 3) else -a_h
             tau = t - tk

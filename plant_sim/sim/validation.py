@@ -74,7 +74,8 @@ def energy_drift(cfg: Config, l: float = 900.0, duration: float = 10.0, dt: floa
     b = plant.basis
     N = b.N
     n = 2 * N + 1
-    prof = np.array([l, 1.0, 1.0, 0.0, 0.0, 0.0])  # t1 = t2 = tf = 0: at rest with length l for t > 0
+    # t1 = t2 = tf = 0: at rest with length l for t > 0 (layout of HoistingProfile.as_array())
+    prof = np.array([l, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, l])
     X = np.zeros(2 * n)
     X[0] = 0.05
     X[N + 1] = -0.02
@@ -155,7 +156,7 @@ def augmented_plant(cfg: Config) -> Plant:
     excitation. Implemented as the same Galerkin model with l0 -> l0 + lc and N -> N_augmented."""
     plant = Plant.from_config(cfg, N=cfg["model"]["N_augmented"])
     prof = plant.profile
-    plant.profile = HoistingProfile(prof.l0 + cfg["rope"]["lc"], prof.lift, prof.a_h, prof.v_max)
+    plant.profile = HoistingProfile(prof.l0 + cfg["rope"]["lc"], prof.lift, prof.a_h, prof.v_max, prof.direction)
     plant.prof = plant.profile.as_array()
     return plant
 
