@@ -20,7 +20,7 @@ from plant_sim.model.disturbances import DisturbanceParams
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.indices import performance_indices
 from plant_sim.model.mrd import MRDParams, amplitude_update
-from plant_sim.model.profile import HoistingProfile
+from plant_sim.model.profile import HoistingProfile, direction_from_text
 from plant_sim.model.statics import StaticSharing, static_sharing
 from plant_sim.sim.strategies import Strategy
 
@@ -59,7 +59,8 @@ class Plant:
         rope = gk.RopeSystem(rho=cfg["rope"]["rho"], EA=rope_EA(cfg["rope"]),
                              kp=(cfg["suspension"]["kp1"], cfg["suspension"]["kp2"]), ms=c["ms"],
                              T1s=st.T1s, T2s=st.T2s)
-        prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"])
+        prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"],
+                               direction_from_text(cfg["profile"]["direction"]))
         d = cfg["disturbance"]
         dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
         mrd1, mrd2 = (mrd_params(cfg["mrd"], i) for i in (0, 1))
