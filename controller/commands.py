@@ -123,8 +123,9 @@ def load_config_args(args):
 
 def load_configs_args(args):
     """(controller configuration, plant configuration) of `--config` and `--plant-config`, each with the
-    overrides of the sub-command's flags (`--dt`, `--modes`, `--disturbance`, `--case` act on both). Without
-    `--plant-config` the plant's is the controller's, the same object. Raises ConfigError. Not RT-safe."""
+    overrides of the sub-command's flags (`--dt`, `--modes`, `--direction`, `--disturbance`, `--case` act on
+    both). Without `--plant-config` the plant's is the controller's, the same object. Raises ConfigError.
+    Not RT-safe."""
     from controller.config import load_config, load_plant_config
 
     base = load_config(args.config)

@@ -229,3 +229,9 @@ def test_a_mismatched_plant_changes_the_run_while_the_controller_keeps_the_confi
     lag_c = [driver_step(b["I1"][k - 1], b["I1_cmd"][k], dt, ca["tau1"], ca["r1max"], ca["Imax"])
              for k in range(1, len(b["I1"]))]
     assert np.max(np.abs(np.array(lag_c) - b["I1"][1:])) > 1e-4
+
+
+def test_a_plant_file_cannot_change_the_trip_direction_the_controller_is_told(tmp_path):
+    p = _plant_file(tmp_path, {"profile": {"a_h": (0.5, "m/s^2"), "direction": ("down", "-")}})
+    with pytest.raises(ConfigError, match=r"profile\.direction is the trip's direction.*--direction"):
+        load_plant_config(p, load_config())

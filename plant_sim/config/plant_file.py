@@ -24,7 +24,7 @@ PLANT_FILE_FIELDS: dict[str, tuple[str, ...] | None] = {
     "suspension": None,
     "conveyance": None,
     "environment": None,
-    "profile": None,
+    "profile": ("a_h", "v_max", "lift"),
     "actuator": ("tau1", "tau2", "r1max", "r2max", "Imax"),
     "mrd": None,
     "opd": ("cp",),
@@ -45,6 +45,7 @@ NOT_PLANT: dict[str, str] = {
     "service": "the controller's (service)",
     "can": "the controller's (service)",
     "telemetry": "the controller's (service)",
+    "profile.direction": "the trip's direction, one value for plant and controller; use --direction",
     "actuator.wc": "the controller's allocation weight",
     "actuator.wu": "the controller's allocation weight",
     "actuator.eps_p": "the controller's dissipativity tolerance",
@@ -63,7 +64,8 @@ def _refusal(p: Path, what: str, kind: str) -> ConfigError:
     allowed = ", ".join(f"[{s}]" for s in PLANT_FILE_FIELDS)
     why = NOT_PLANT.get(what, "not part of the plant")
     return ConfigError(f"plant config {p}: {kind} {what} is {why}; it stays in --config. A plant configuration "
-                       f"holds only plant physics: {allowed} (actuator: tau1, tau2, r1max, r2max, Imax; opd: cp)")
+                       f"holds only plant physics: {allowed} (profile: a_h, v_max, lift; actuator: tau1, tau2, r1max, r2max, "
+                       f"Imax; opd: cp)")
 
 
 def read_plant_file(p: Path, base: Config) -> Config:
