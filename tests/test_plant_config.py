@@ -235,3 +235,26 @@ def test_a_plant_file_cannot_change_the_trip_direction_the_controller_is_told(tm
     p = _plant_file(tmp_path, {"profile": {"a_h": (0.5, "m/s^2"), "direction": ("down", "-")}})
     with pytest.raises(ConfigError, match=r"profile\.direction is the trip's direction.*--direction"):
         load_plant_config(p, load_config())
+
+
+def test_the_demo_runs_the_service_on_the_config_and_the_can_plant_node_on_the_plant_config(tmp_path):
+    from controller.bench.demo import build_demo
+
+    cfg = load_config()
+    plant_cfg = load_plant_config(_mismatch_file(tmp_path, cfg), cfg)
+    demo = build_demo(cfg, realtime=False, telemetry=False, plant_cfg=plant_cfg)
+    try:
+        assert np.array_equal(demo.service.plant_model.mrdp, Plant.from_config(cfg).mrdp)
+        assert np.array_equal(demo.node.plant.mrdp, Plant.from_config(plant_cfg).mrdp)
+        assert demo.node.cfg["actuator"]["tau1"] == 2 * demo.service.cfg["actuator"]["tau1"]
+    finally:
+        demo.close()
+
+
+def test_hoistctl_plant_names_both_configurations_in_its_json(tmp_path, capsys):
+    import json
+
+    p = _mismatch_file(tmp_path, load_config())
+    assert main(["plant", "--seconds", "0.1", "--plant-config", str(p)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["plant_config"] == str(p) and out["plant_config_hash"] != out["config_hash"] == load_config().hash
