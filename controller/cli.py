@@ -22,6 +22,7 @@ Sub-commands, each defined beside the code it runs:
   events          list and filter the interlock event log (controller/ops/commands.py)
   ack             acknowledge a latched TRIP/FAULT of a running service (controller/ops/commands.py)
   validate-model  prove the plant model against independent references (controller/study/commands.py)
+  envelope        safe operating envelope swept on Dask distributed (controller/study/envelope/commands.py)
 
 Every error in a configuration file or an argument is reported on stderr with the field and the allowed
 range, and the command exits with status 2 before any simulation starts. When stdout is a pipe closed
@@ -44,6 +45,7 @@ from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
 from controller.service import commands as service
 from controller.study import commands as study
+from controller.study.envelope import commands as envelope
 
 #: parser registrations in the order `hoistctl --help` lists the sub-commands
 _PARSERS = (
@@ -51,7 +53,7 @@ _PARSERS = (
     bench.add_demo, plant_command.add_plant, replay_command.add_replay, service.add_run,
     ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser, opcua_command.add_parser,
     service.add_bus_load, service.add_check_config, study.add_study, bench.add_soak,
-    ops.add_events_and_ack, study.add_validate_model,
+    ops.add_events_and_ack, study.add_validate_model, envelope.add_envelope,
 )
 
 

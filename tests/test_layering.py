@@ -21,7 +21,8 @@ REALTIME_MODULES = ("controller/config.py",)
 #: plotting and terminal UI, the optimiser, the simulator's offline studies, test oracles
 FORBIDDEN_IN_REALTIME = ("controller.study", "controller.ops", "controller.bench", "controller.cli", "controller.hil",
                          "controller.faults_matrix", "controller.progress", "matplotlib", "rich", "scipy.optimize", "plant_sim.sim.calibration",
-                         "plant_sim.sim.opd", "plant_sim.sim.validation", "plant_sim.sim.output", "filterpy", "tests")
+                         "plant_sim.sim.opd", "plant_sim.sim.validation", "plant_sim.sim.output", "filterpy", "tests",
+                         "dask", "distributed", "pyarrow")
 #: modules the service imports at start-up (the deployed composition)
 SERVICE_ENTRY_MODULES = ("controller.service.hoist", "controller.service.runner", "controller.service.can_io",
                          "controller.service.telemetry_tap", "controller.config")
