@@ -77,6 +77,11 @@ def _check_points(spec, cfg, pcfg) -> None:
                                   f"not have")
             if f.mode == "scale" and not isinstance(target[section][name], float):
                 raise ConfigError(f"{spec.path}: [factors] {f.name}: scales {key}, which is not a number")
+            if f.mode.startswith("add:"):
+                bs, bk = f.mode.removeprefix("add:").split(".", 1)
+                if bs not in target.schema or bk not in target.schema[bs]:
+                    raise ConfigError(f"{spec.path}: [factors] {f.name}: adds to {bs}.{bk}, which the configuration "
+                                      f"does not have")
     for key in spec.fixed:
         section, _, name = key.removeprefix("plant.").partition(".")
         if section not in cfg.schema or name not in cfg.schema[section]:

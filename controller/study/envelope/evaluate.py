@@ -19,7 +19,8 @@ INDEX_COLUMNS = ("J_eta_max", "Ms", "Tv_s", "J_eta_tilde_rms", "J_dT_max_kN", "J
 def point_overrides(spec: EnvelopeSpec, values: dict, ctrl_values: dict, plant_values: dict) -> tuple[dict, dict]:
     """The (controller, plant) config overrides of a point: [fixed] first, then every factor. A factor on
     side "both" sets both configurations, one on side "plant" only the plant's; a "scale" factor multiplies
-    the configured value of each of its keys. Not RT-safe."""
+    the configured value of each of its keys, an "add:<key>" factor sets them to the value plus the
+    configured <key> (payload: ms = mass_kg + payload). Not RT-safe."""
     ctrl, plant = {}, {}
     for key, value in spec.fixed.items():
         if key.startswith("plant."):
@@ -34,6 +35,11 @@ def point_overrides(spec: EnvelopeSpec, values: dict, ctrl_values: dict, plant_v
                 plant[key] = plant_values[section][name] * v
                 if f.side == "both":
                     ctrl[key] = ctrl_values[section][name] * v
+            elif f.mode.startswith("add:"):
+                bs, bk = f.mode.removeprefix("add:").split(".", 1)
+                plant[key] = plant_values[bs][bk] + v
+                if f.side == "both":
+                    ctrl[key] = ctrl_values[bs][bk] + v
             else:
                 plant[key] = v
                 if f.side == "both":

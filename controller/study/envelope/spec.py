@@ -33,7 +33,8 @@ SAMPLINGS = ("grid", "lhs")
 #: not know). A scale factor multiplies the configured values of its keys.
 FACTOR_ALIASES: dict[str, tuple[tuple[str, ...], str, str, str]] = {
     "direction": (("profile.direction",), "both", "-", "set"),
-    "payload": (("conveyance.payload_kg",), "both", "kg", "set"),
+    # the payload rides on the empty conveyance: total suspended mass ms = mass_kg + payload
+    "payload": (("conveyance.ms",), "both", "kg", "add:conveyance.mass_kg"),
     "mass": (("conveyance.ms",), "both", "kg", "set"),
     "e": (("conveyance.e",), "both", "m", "set"),
     "a_h": (("profile.a_h",), "both", "m/s^2", "set"),
