@@ -36,6 +36,12 @@ import argparse
 import os
 import sys
 
+if sys.argv[1:2] == ["run"]:
+    # the control service: SIGUSR1 blocked and the stop signals noted from the first line on, before the
+    # imports and the kernel compilation below (controller/service/signals.py)
+    from controller.service.signals import hold_at_start
+    hold_at_start()
+
 from controller.bench import commands as bench
 from controller.bench import replay_command
 from controller.bench import plant_command

@@ -52,8 +52,15 @@ def cmd_events(args, cfg) -> int:
     else:
         for r in recs:
             print(_fmt(r))
+    for line in stats.get("problems", ()):
+        print(f"hoistctl events: {line}", file=sys.stderr)
     if stats.get("torn"):
-        print(f"hoistctl events: skipped {stats['torn']} torn record(s) (a crash while writing)", file=sys.stderr)
+        print(f"hoistctl events: skipped {stats['torn']} torn or malformed line(s) (a crash or a full disk while "
+              f"writing, or a foreign line)", file=sys.stderr)
+    if stats.get("seq_errors"):
+        print(f"hoistctl events: {stats['seq_errors']} sequence error(s): records out of order, repeated or missing "
+              f"(a second writer, forged lines or lost records); the log is not trustworthy", file=sys.stderr)
+        return 3
     return 0
 
 

@@ -8,16 +8,29 @@ as one JSON line with ``os.write`` on an O_APPEND descriptor and ``fsync``s it b
 so every record the writer has finished survives a kill -9 or a power loss; a crash can only tear the
 record being written, which the reader skips (``torn``). Then the record goes to the sinks
 (``add_sink(callable(record: dict))``, e.g. the telemetry events channel); a failing sink is counted,
-never fatal. The file is bounded: before a record would push it past ``max_bytes`` it is rotated
+never fatal.
+
+A failing disk never tears a record into the next one: when a write ends short (ENOSPC, EIO, a short
+``os.write``) or its ``fsync`` fails, the record is counted lost (``lost``, ``write_errors``, ``last_error``)
+and the file is truncated back to the end of the last complete record before anything else is written
+(or, if truncation fails too, the torn tail is ended with a newline so the reader skips it as one torn
+line). ``degraded`` is True from a loss until the next record is on disk: the service raises the
+interlock WARN reason ``event_log`` from it. A single-writer lock (``flock`` on ``<log>.lock``, which holds
+the writer's pid) keeps a second instance from appending to the same log: ``start()`` refuses, naming the
+holder's pid. The file is bounded: before a record would push it past ``max_bytes`` it is rotated
 (``events.jsonl`` -> ``.1`` -> ... -> ``.keep_files``, the oldest deleted; directory fsynced).
 
 Record: {"seq", "t" (service clock, s), "wall" (Unix time, s), "time" (UTC ISO 8601), "kind"
 ("transition", "ack", "stop", "start"), "state", "reason", "code", "values" {eta, eta_pred, T1, T2,
-I1, I2, nis}, "ack" (null, "accepted", "refused"), "config_hash"}.
+I1, I2, nis}, "ack" (null, "accepted", "refused"), "config_hash"}. ``read_events`` checks that ``seq`` increases by one
+from record to record (across the rotated files): a repeat, a step back or a gap is reported with the file
+and line, as is every torn or malformed line.
 """
 from __future__ import annotations
 
 import datetime as _dt
+import errno
+import fcntl
 import json
 import math
 import os
@@ -28,7 +41,7 @@ from typing import Callable, Iterable, Iterator
 
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
 
-__all__ = ["EventLog", "read_events", "filter_events", "parse_since", "log_files", "KINDS", "ACKS", "EV_TRANSITION",
+__all__ = ["EventLog", "EventLogLocked", "lock_holder", "read_events", "filter_events", "parse_since", "log_files", "KINDS", "ACKS", "EV_TRANSITION",
            "EV_ACK", "EV_STOP", "EV_START", "ACK_NONE", "ACK_ACCEPTED", "ACK_REFUSED"]
 
 KINDS = ("transition", "ack", "stop", "start")
@@ -38,6 +51,34 @@ ACK_NONE, ACK_ACCEPTED, ACK_REFUSED = range(len(ACKS))
 _VALUE_KEYS = ("eta", "eta_pred", "T1", "T2", "I1", "I2", "nis")
 # slot layout: kind, t, wall, state, reason, ack, then the values
 _NSLOT = 6 + len(_VALUE_KEYS)
+
+
+class EventLogLocked(OSError):
+    """Another process holds the event log's single-writer lock."""
+
+
+def _lock_path(path: Path) -> Path:
+    return path.with_name(path.name + ".lock")
+
+
+def lock_holder(path: str | os.PathLike) -> int | None:
+    """The pid of the process holding the single-writer lock of event log `path`, or None when it is
+    free (0 when held by a process that wrote no pid). Not RT-safe."""
+    lp = _lock_path(Path(path))
+    try:
+        fd = os.open(lp, os.O_RDONLY)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            return int(text) if text.isdigit() else 0
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        return None
+    finally:
+        os.close(fd)
 
 
 def _num(x: float):
@@ -67,12 +108,19 @@ class EventLog:
         self.written = 0
         self.rotations = 0
         self.write_errors = 0
+        self.lost = 0            # records not on disk: write or fsync failed (each one counted once)
+        self.truncations = 0     # torn tails removed before the next record
+        self.degraded = False    # True from a loss until the next record is complete on disk
         self.sink_errors = 0
         self.last_error: str | None = None
         self._seq = 0
         self._sinks: list[Callable[[dict], object]] = []
         self._fd = -1
-        self._size = 0
+        self._lock_fd = -1
+        self._size = 0           # bytes of complete records in the file
+        self._torn = False       # bytes past _size may be on disk (a failed write): repair before the next
+        self._os_write = os.write   # the write boundary (a test injects ENOSPC, EIO and short writes here)
+        self._os_fsync = os.fsync
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._done = 0                        # events written and handed to the sinks (writer only)
@@ -128,7 +176,12 @@ class EventLog:
         if self._thread is not None:
             return self
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._open()
+        self._lock()
+        try:
+            self._open()
+        except OSError:
+            self._unlock()
+            raise
         self._seq = _last_seq(self.path)
         self._stop.clear()
         self._thread = threading.Thread(target=self._run, name="hoist-event-log", daemon=True)
@@ -143,6 +196,24 @@ class EventLog:
             os.write(self._fd, b"\n")
             os.fsync(self._fd)
             self._size += 1
+
+    def _lock(self) -> None:
+        fd = os.open(_lock_path(self.path), os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            text = os.pread(fd, 32, 0).decode("ascii", "replace").strip()
+            os.close(fd)
+            raise EventLogLocked(errno.EAGAIN, f"event log {self.path} is in use by another process (pid "
+                                 f"{text or '?'}): one writer per log, one instance per hoist") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        self._lock_fd = fd
+
+    def _unlock(self) -> None:
+        if self._lock_fd >= 0:
+            os.close(self._lock_fd)   # closing the descriptor releases the flock
+            self._lock_fd = -1
 
     def _run(self) -> None:
         while not self._stop.wait(self.poll_s):
@@ -191,17 +262,17 @@ class EventLog:
     def _write(self, rec: dict) -> None:
         line = (json.dumps(rec, separators=(",", ":"), allow_nan=False) + "\n").encode()
         try:
+            if self._torn:
+                self._repair()
             if self._size > 0 and self._size + len(line) > self.max_bytes:
                 self._rotate()
-            view = memoryview(line)
-            while view:
-                k = os.write(self._fd, view)
-                view = view[k:]
-            os.fsync(self._fd)
-            self._size += len(line)
+            self._append(line)
             self.written += 1
-        except OSError as exc:   # disk full, I/O error: counted; the loop is not affected
+            self.degraded = False
+        except OSError as exc:   # disk full, I/O error, short write: counted; the loop is not affected
             self.write_errors += 1
+            self.lost += 1
+            self.degraded = True
             self.last_error = repr(exc)[:200]
         for sink in self._sinks:
             try:
@@ -209,6 +280,38 @@ class EventLog:
             except Exception as exc:
                 self.sink_errors += 1
                 self.last_error = f"sink: {exc!r}"[:200]
+
+    def _append(self, line: bytes) -> None:
+        """One complete record on disk, or OSError with the file marked torn (bytes past ``_size``)."""
+        view = memoryview(line)
+        try:
+            while view:
+                k = self._os_write(self._fd, view)
+                if k <= 0:   # a write that makes no progress: treat as the disk refusing more
+                    raise OSError(errno.ENOSPC, "write made no progress")
+                view = view[k:]
+            self._os_fsync(self._fd)
+        except OSError:
+            self._torn = True
+            raise
+        self._size += len(line)
+
+    def _repair(self) -> None:
+        """Remove the torn tail of a failed write (truncate to the last complete record); if the file cannot
+        be truncated, end the tail with a newline so that it is one torn line and the next record starts on
+        its own line. Raises OSError when neither worked (the next write tries again)."""
+        try:
+            os.ftruncate(self._fd, self._size)
+            self._os_fsync(self._fd)
+        except OSError:
+            end = os.fstat(self._fd).st_size
+            if end > self._size and os.pread(self._fd, 1, end - 1) != b"\n":
+                if self._os_write(self._fd, b"\n") != 1:
+                    raise
+                self._os_fsync(self._fd)
+            self._size = os.fstat(self._fd).st_size
+        self._torn = False
+        self.truncations += 1
 
     def _rotate(self) -> None:
         os.fsync(self._fd)
@@ -236,10 +339,12 @@ class EventLog:
             self.drain()
             os.close(self._fd)
             self._fd = -1
+        self._unlock()
 
     def stats(self) -> dict:
         return {"path": str(self.path), "written": self.written, "dropped": self.dropped, "pending": self.pending,
-                "rotations": self.rotations, "write_errors": self.write_errors, "sink_errors": self.sink_errors,
+                "rotations": self.rotations, "write_errors": self.write_errors, "lost": self.lost,
+                "truncations": self.truncations, "degraded": self.degraded, "sink_errors": self.sink_errors,
                 "last_error": self.last_error}
 
 
@@ -267,29 +372,51 @@ def log_files(path: str | os.PathLike) -> list[Path]:
     return [q for _, q in sorted(rotated, reverse=True)] + ([p] if p.exists() else [])
 
 
+#: at most this many problems are itemised in ``stats["problems"]`` (all are counted)
+MAX_PROBLEMS = 20
+
+
+def _problem(stats: dict | None, key: str, text: str) -> None:
+    if stats is None:
+        return
+    stats[key] += 1
+    if len(stats["problems"]) < MAX_PROBLEMS:
+        stats["problems"].append(text)
+
+
 def read_events(path: str | os.PathLike, stats: dict | None = None) -> Iterator[dict]:
     """Records of the log and its rotated files, oldest first. A line that is not a complete JSON object
-    (the record torn by a crash) is skipped and counted in ``stats["torn"]``. Not RT-safe."""
+    with an integer ``seq`` (the record torn by a crash or a full disk, or a foreign line) is skipped and
+    counted in ``stats["torn"]``; a ``seq`` that is not the previous record's + 1 (a repeat or a step back:
+    a second writer or a forged line; a gap: records lost or removed) is counted in ``stats["seq_errors"]``.
+    ``stats["problems"]`` names the file and line of the first MAX_PROBLEMS of either. Not RT-safe."""
     if stats is not None:
-        stats.setdefault("torn", 0)
-        stats.setdefault("files", 0)
+        for k in ("torn", "files", "seq_errors"):
+            stats.setdefault(k, 0)
+        stats.setdefault("problems", [])
+    prev = None
     for f in log_files(path):
         if stats is not None:
             stats["files"] += 1
         with open(f, "rb") as fh:
-            for raw in fh:
+            for lineno, raw in enumerate(fh, 1):
                 if not raw.endswith(b"\n"):
-                    if stats is not None:
-                        stats["torn"] += 1
+                    _problem(stats, "torn", f"{f}:{lineno}: torn record (no end of line)")
                     continue
                 try:
                     rec = json.loads(raw)
-                except (ValueError, UnicodeDecodeError):
+                except (ValueError, UnicodeDecodeError, RecursionError):
                     rec = None
-                if not isinstance(rec, dict) or "seq" not in rec:
-                    if stats is not None:
-                        stats["torn"] += 1
+                seq = rec.get("seq") if isinstance(rec, dict) else None
+                if not isinstance(seq, int) or isinstance(seq, bool):
+                    _problem(stats, "torn", f"{f}:{lineno}: not a record (torn, or not JSON with an integer seq)")
                     continue
+                if prev is not None and seq != prev + 1:
+                    what = ("repeated" if seq == prev else "goes back" if seq < prev
+                            else f"skips {seq - prev - 1} record(s)")
+                    _problem(stats, "seq_errors", f"{f}:{lineno}: seq {seq} after {prev}: {what} "
+                             f"(a second writer, a forged line, or lost records)")
+                prev = seq if prev is None else max(prev, seq)
                 yield rec
 
 

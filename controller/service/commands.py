@@ -32,10 +32,13 @@ def cmd_run(args) -> int:
 
 
 def cmd_check_config(args) -> int:
-    """`hoistctl check-config`: the validated configuration with its hash and each value's source."""
+    """`hoistctl check-config`: the validated configuration with its hash and each value's source, after the
+    same start-up checks `hoistctl run` makes (controller/service/preflight.py `check_start`)."""
     from controller.config import SCHEMA, load_config
+    from controller.service.preflight import check_start
 
     cfg = load_config(args.file)
+    check_start(cfg)
     if args.json:
         print(json.dumps({"path": cfg.path, "hash": cfg.hash, "config": cfg.as_dict()}))
         return 0

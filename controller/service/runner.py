@@ -3,7 +3,9 @@
 configure -> activate -> run -> deactivate: open the CAN bus from the configuration, build the
 service, apply the optional real-time set-up (reported, never fatal), notify READY=1, kick the
 watchdog from the loop itself at half of WATCHDOG_USEC, STATUS= lines, and on SIGTERM/SIGINT an
-orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Not RT-safe (set-up).
+orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Before anything is opened, the start-up
+checks `hoistctl check-config` also runs (controller/service/preflight.py): a refusal exits 2 with the
+field named and nothing to shut down. Signals: controller/service/signals.py. Not RT-safe (set-up).
 """
 from __future__ import annotations
 
@@ -24,9 +26,12 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
+    from controller.config import ConfigError
     from controller.service.can_io import CanServiceIO
-    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals, promote_helper_threads
+    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, promote_helper_threads
     from controller.service.hoist import HoistService
+    from controller.service.preflight import check_start
+    from controller.service.signals import RunSignals
     from controller.service.telemetry_tap import open_tap, with_publish
 
     try:
@@ -34,6 +39,11 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     except SdNotifyError as exc:
         say(logging.ERROR, str(exc))
         return 1
+    try:   # the same checks as hoistctl check-config, before the bus, the log or a session is opened
+        check_start(cfg)
+    except ConfigError as exc:
+        say(logging.ERROR, f"refused: {exc}")
+        return 2
     svc_cfg = cfg["service"]
     chan = None
     if lockstep:
@@ -90,6 +100,8 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close
         events.add_sink(tap.event_sink)  # every event-log record also goes on the telemetry events channel
+        if tap.extra_status is None:   # the status reply shows the event log's losses beside the loop's figures
+            tap.extra_status = lambda: {"events": events.stats()}
     service.attach_loop(loop)
     interval = notifier.watchdog_interval_s()
     if interval:
@@ -104,19 +116,20 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     for step, ok, detail in rt.apply():
         say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
     loop.add_stop_hook(rt.restore)
-    notifier.ready()
-    if hasattr(service, "request_ack"):
-        import signal
-        # operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
-        # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
-        signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
+    # SIGUSR1: operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
+    # cause persists); SIGTERM/SIGINT: orderly stop; SIGHUP/SIGUSR2: counted, ignored. Handlers set flags.
+    signals = RunSignals(lambda: (service.note_stop(), loop.request_stop()), getattr(service, "request_ack", None))
+    signals.install()
+    notifier.ready()   # after the handlers: a signal sent once systemd saw READY=1 is always served
     integrity.start()
     # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
     # the machine's ordinary load: no priority inversion through the GIL (docs/runtime.md)
     for step, ok, detail in promote_helper_threads(svc_cfg["rt_helper_priority"] if svc_cfg["rt_priority"] else None):
         say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
-    with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
+    try:
         reason = loop.run()
+    finally:
+        signals.settle()   # from here to exit, no signal can end the process before its orderly stop
     notifier.stopping()
     integrity.stop()
     events.close()
@@ -125,6 +138,12 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         buslog.close()
         say(logging.WARNING if buslog.listener.dropped else logging.INFO,
             f"CAN log {buslog.path}: {buslog.written} frames, {buslog.listener.dropped} dropped")
+    sig = signals.stats()
+    if any(sig["ignored"].values()) or sig["acks_discarded"]:
+        say(logging.WARNING, f"signals ignored while running: {sig['ignored']} (SIGHUP does not reload: check-config "
+            f"and restart between trips); acknowledgements sent before ready, discarded: {sig['acks_discarded']}")
+    if events.lost:
+        say(logging.ERROR, f"event log {events.path}: {events.lost} record(s) lost ({events.last_error})")
     say(logging.INFO, f"stopped ({reason})")
     if chan is not None:
         chan.close()
@@ -135,6 +154,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
                           "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
                           "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
                           "can_log": buslog.stats() if buslog is not None else None,
+                          "events": events.stats(), "signals": signals.stats(),
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
                                    "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
                          default=str), flush=True)

@@ -11,6 +11,9 @@ from __future__ import annotations
 import hashlib
 import json
 import math
+import re
+import reprlib
+import stat
 import tomllib
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -19,9 +22,33 @@ from typing import Any
 
 INF = math.inf
 
+#: the largest configuration file read (config/hoist.toml is ~25 kB): a bigger file is refused unread
+MAX_FILE_BYTES = 1 << 20
+#: the longest error message: a huge array or string in the file is never echoed whole
+MAX_MESSAGE_CHARS = 600
+
+_SHOW = reprlib.Repr()
+_SHOW.maxlist = _SHOW.maxtuple = _SHOW.maxdict = 6
+_SHOW.maxstring = _SHOW.maxother = 80
+_SHOW.maxlevel = 3
+_SHOW.maxlong = 40
+
+
+def show(value: Any) -> str:
+    """repr() of a configuration value for an error message: bounded in length and nesting depth (a
+    200,000-entry or 10,000-deep array prints as a few entries and '...'). Not RT-safe."""
+    return _SHOW.repr(value)
+
 
 class ConfigError(ValueError):
-    """A configuration value is missing, unknown, of the wrong type or unit, or out of range."""
+    """A configuration value is missing, unknown, of the wrong type or unit, or out of range. The message is
+    bounded (MAX_MESSAGE_CHARS): whatever a file holds, the error stays one readable line."""
+
+    def __init__(self, message: object = "") -> None:
+        text = str(message)
+        if len(text) > MAX_MESSAGE_CHARS:
+            text = text[:MAX_MESSAGE_CHARS - 20] + " ... (message cut)"
+        super().__init__(text)
 
 
 @dataclass(frozen=True)
@@ -133,41 +160,45 @@ def coerce(f: Field, name: str, value: Any):
     """The value of field `name` in its schema type, or ConfigError naming the field and the range."""
     if f.kind is list:  # list of non-empty strings, lo..hi entries (content checked by its consumer)
         if not isinstance(value, (list, tuple)) or not all(isinstance(x, str) and x.strip() for x in value):
-            raise ConfigError(f"{name} = {value!r}: expected a list of non-empty strings ({f.description})")
+            raise ConfigError(f"{name} = {show(value)}: expected a list of non-empty strings ({f.description})")
         if not f.lo <= len(value) <= f.hi:
-            raise ConfigError(f"{name} = {value!r}: {len(value)} entries, allowed {f.lo:g}..{f.hi:g} ({f.description})")
+            raise ConfigError(f"{name} = {show(value)}: {len(value)} entries, allowed {f.lo:g}..{f.hi:g} ({f.description})")
         return list(value)
     if f.kind is str and f.optional:
         if not isinstance(value, str):
-            raise ConfigError(f"{name} = {value!r}: expected a string (\"\" = not set) ({f.description})")
+            raise ConfigError(f"{name} = {show(value)}: expected a string (\"\" = not set) ({f.description})")
         return value
     if f.kind is str:
         if not isinstance(value, str) or not value.strip():
-            raise ConfigError(f"{name} = {value!r}: expected a non-empty string ({f.description})")
+            raise ConfigError(f"{name} = {show(value)}: expected a non-empty string ({f.description})")
         if f.choices and value not in f.choices:
-            raise ConfigError(f"{name} = {value!r}: allowed {', '.join(f.choices)}")
+            raise ConfigError(f"{name} = {show(value)}: allowed {', '.join(f.choices)}")
         return value
     if f.kind is bool:
         if not isinstance(value, bool):
-            raise ConfigError(f"{name} = {value!r}: expected true or false ({f.description})")
+            raise ConfigError(f"{name} = {show(value)}: expected true or false ({f.description})")
         return value
     if isinstance(value, bool):
-        raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
+        raise ConfigError(f"{name} = {show(value)}: expected a number in {f.unit}")
     if f.kind is int:
         if isinstance(value, float) and value.is_integer():
             value = int(value)
         if not isinstance(value, int):
-            raise ConfigError(f"{name} = {value!r}: expected an integer")
+            raise ConfigError(f"{name} = {show(value)}: expected an integer")
     else:
         if not isinstance(value, (int, float)):
-            raise ConfigError(f"{name} = {value!r}: expected a number in {f.unit}")
-        value = float(value)
-    if not math.isfinite(value):
-        raise ConfigError(f"{name} = {value!r}: must be finite")
+            raise ConfigError(f"{name} = {show(value)}: expected a number in {f.unit}")
+        try:
+            value = float(value)
+        except OverflowError:   # a 400-digit integer: no float holds it
+            raise ConfigError(f"{name} = {show(value)}: too large for a number in {f.unit} "
+                              f"(allowed range {f.lo:g}..{f.hi:g})") from None
+    if isinstance(value, float) and not math.isfinite(value):
+        raise ConfigError(f"{name} = {show(value)}: must be finite")
     below = value <= f.lo if f.lo_open else value < f.lo
     if below or value > f.hi:
         lo_b = "(" if f.lo_open else "["
-        raise ConfigError(f"{name} = {value!r} {f.unit}: allowed range {lo_b}{f.lo:g}, {f.hi:g}] ({f.description})")
+        raise ConfigError(f"{name} = {show(value)} {f.unit}: allowed range {lo_b}{f.lo:g}, {f.hi:g}] ({f.description})")
     return value
 
 
@@ -222,18 +253,15 @@ class Config:
 
 
 def read_toml(p: Path, schema: Schema) -> Config:
-    """Read and validate a configuration file against `schema`. Not RT-safe."""
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"configuration file {p} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    """Read and validate a configuration file against `schema`. Every problem is a ConfigError naming the
+    file (and its line, or the field): missing, a directory, unreadable, a symlink loop, too large, not
+    UTF-8, not TOML, nested too deeply, or a bad value. Not RT-safe."""
+    raw = parse_toml_file(Path(p))
     values: dict[str, dict[str, Any]] = {}
     sources: dict[str, dict[str, str]] = {}
     for section, entries in raw.items():
         if not isinstance(entries, dict):
-            raise ConfigError(f"{p}: top-level key {section!r} must be a [section] table")
+            raise ConfigError(f"{p}: top-level key {show(section)} must be a [section] table")
         if section not in schema:
             raise ConfigError(f"{p}: unknown section [{section}] (known: {', '.join(schema)})")
         for key, entry in entries.items():
@@ -247,10 +275,58 @@ def read_toml(p: Path, schema: Schema) -> Config:
             if extra:
                 raise ConfigError(f"{p}: {name} has unknown keys {sorted(extra)} (allowed: value, unit, source)")
             if entry["unit"] != unit:
-                raise ConfigError(f"{p}: {name} unit {entry['unit']!r} does not match the schema unit {unit!r}")
+                raise ConfigError(f"{p}: {name} unit {show(entry['unit'])} does not match the schema unit {unit!r}")
             values.setdefault(section, {})[key] = entry["value"]
             sources.setdefault(section, {})[key] = str(entry.get("source", ""))
     try:
         return Config(values, sources, str(p), schema=schema)
     except ConfigError as exc:
         raise ConfigError(f"{p}: {exc}") from None
+    except RecursionError:   # a value nested thousands deep reached a check that walks it
+        raise ConfigError(f"{p}: a value is nested too deeply") from None
+
+
+def _read_bytes(p: Path) -> bytes:
+    try:
+        st = p.stat()
+    except FileNotFoundError:
+        raise ConfigError(f"configuration file {p} not found") from None
+    except OSError as exc:   # ELOOP (symlink loop), EACCES on a parent, ENAMETOOLONG, ...
+        raise ConfigError(f"{p}: cannot read the configuration file: {exc.strerror or exc}") from None
+    if not stat.S_ISREG(st.st_mode):
+        kind = "a directory" if stat.S_ISDIR(st.st_mode) else "not a regular file"
+        raise ConfigError(f"{p}: cannot read the configuration file: {kind}")
+    if st.st_size > MAX_FILE_BYTES:
+        raise ConfigError(f"{p}: configuration file is {st.st_size} bytes, more than the {MAX_FILE_BYTES} allowed")
+    try:
+        with open(p, "rb") as fh:
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:   # EACCES, EIO, ...
+        raise ConfigError(f"{p}: cannot read the configuration file: {exc.strerror or exc}") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise ConfigError(f"{p}: configuration file is more than the {MAX_FILE_BYTES} bytes allowed")
+    return data
+
+
+def parse_toml_file(p: Path) -> dict[str, Any]:
+    """The parsed TOML document of file `p`, or ConfigError naming the file and, where there is one, the line
+    (file:line: ...). Not RT-safe."""
+    data = _read_bytes(p)
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        col = exc.start - (data.rfind(b"\n", 0, exc.start) + 1) + 1
+        raise ConfigError(f"{p}:{line}:{col}: not UTF-8 (byte 0x{data[exc.start]:02x}); "
+                          f"the configuration file must be UTF-8 text") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"\(at line (\d+), column (\d+)\)", str(exc))
+        where = f"{p}:{m.group(1)}:{m.group(2)}" if m else str(p)
+        what = re.sub(r" \(at line \d+, column \d+\)$", "", str(exc))
+        raise ConfigError(f"{where}: not valid TOML: {what}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: not valid TOML for this loader: arrays or tables nested too deeply") from None
+    except ValueError as exc:   # e.g. an integer literal beyond Python's int-to-str digit limit
+        raise ConfigError(f"{p}: not valid TOML for this loader: {exc}") from None
