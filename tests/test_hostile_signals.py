@@ -1,0 +1,130 @@
+"""Hostile signals to `hoistctl run` (controller/service/signals.py): SIGUSR1 before the handler runs, SIGHUP
+and SIGUSR2 at any time, a SIGUSR1 storm across SIGTERM, SIGTERM during start-up: the service never dies
+of a signal; every terminating path writes the stop record and exits 0.
+
+The service runs without a plant on its bus (it stays in the start-up FAULT); the test waits for
+conditions (the blocked-signal mask in /proc, READY=1 on the notify socket, the process's exit), never
+for a fixed time."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+from controller.safety.events import read_events
+
+pytestmark = pytest.mark.hostile
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def _service_config(tmp_path: Path) -> Path:
+    text = (ROOT / "config" / "hoist.toml").read_text()
+    for old, new in (("rt_priority    = { value = 45,", "rt_priority    = { value = 0,"),
+                     ("rt_lock_memory = { value = true,", "rt_lock_memory = { value = false,"),
+                     ('"/var/lib/hoistctl/events.jsonl"', f'"{tmp_path / "events.jsonl"}"'),
+                     ('enabled   = { value = true, unit = "-", source = "decision: operators watch',
+                      'enabled   = { value = false, unit = "-", source = "decision: operators watch')):
+        assert text.count(old) == 1, f"config/hoist.toml no longer has {old!r}: the test would run another service"
+        text = text.replace(old, new)
+    cfg = tmp_path / "svc.toml"
+    cfg.write_text(text)
+    return cfg
+
+
+def _start(tmp_path: Path):
+    sock_path = str(tmp_path / "notify.sock")
+    rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
+    rx.bind(sock_path)
+    rx.settimeout(180.0)
+    env = dict(os.environ, NOTIFY_SOCKET=sock_path, PYTHONPATH=str(ROOT))
+    p = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config", str(_service_config(tmp_path)),
+                          "--stats-json"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    return p, rx
+
+
+def _wait_usr1_blocked(p: subprocess.Popen, timeout_s: float = 60.0) -> None:
+    """Until /proc/<pid>/status shows SIGUSR1 in the blocked mask of the main thread (hold_at_start ran)."""
+    bit = 1 << (signal.SIGUSR1 - 1)
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        assert p.poll() is None, f"the service died during start-up: rc {p.returncode}"
+        try:
+            status = Path(f"/proc/{p.pid}/status").read_text()
+        except FileNotFoundError:
+            continue
+        blk = next(int(x.split()[1], 16) for x in status.splitlines() if x.startswith("SigBlk:"))
+        if blk & bit:
+            return
+        time.sleep(0.001)   # polling a condition of another process, not timing it
+    pytest.fail("SIGUSR1 was never blocked during start-up: a SIGUSR1 then would kill the service")
+
+
+def _wait_ready(rx: socket.socket) -> None:
+    while b"READY=1" not in rx.recv(4096):
+        pass
+
+
+def _stats(out: str) -> dict:
+    return json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+
+
+def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_orderly_stop(tmp_path):
+    p, rx = _start(tmp_path)
+    storm_stop = threading.Event()
+
+    def storm():
+        while not storm_stop.is_set() and p.poll() is None:
+            try:
+                os.kill(p.pid, signal.SIGUSR1)
+            except ProcessLookupError:
+                return
+
+    t = threading.Thread(target=storm)
+    try:
+        _wait_usr1_blocked(p)
+        for s in (signal.SIGUSR1, signal.SIGHUP, signal.SIGUSR2):   # during start-up, before any handler of the loop
+            os.kill(p.pid, s)
+        _wait_ready(rx)
+        os.kill(p.pid, signal.SIGHUP)      # no reload: counted and ignored
+        os.kill(p.pid, signal.SIGUSR2)
+        t.start()                          # a SIGUSR1 storm, before, across and after SIGTERM
+        os.kill(p.pid, signal.SIGTERM)
+        out, err = p.communicate(timeout=120)
+    finally:
+        storm_stop.set()
+        if t.is_alive():
+            t.join()
+        if p.poll() is None:
+            p.kill()
+        rx.close()
+    assert p.returncode == 0, err[-2000:]
+    recs = list(read_events(tmp_path / "events.jsonl"))
+    assert recs[0]["kind"] == "start" and recs[-1]["kind"] == "stop"
+    sig = _stats(out)["signals"]
+    assert sig["ignored"] == {"SIGHUP": 2, "SIGUSR2": 2} and sig["acks_discarded"] == 1 and sig["stop"] == ["SIGTERM"]
+    assert "SIGHUP does not reload" in err
+
+
+def test_a_sigterm_during_start_up_ends_in_an_orderly_stop_with_status_0(tmp_path):
+    p, rx = _start(tmp_path)
+    try:
+        _wait_usr1_blocked(p)
+        os.kill(p.pid, signal.SIGTERM)     # long before READY=1 (imports, kernels)
+        out, err = p.communicate(timeout=180)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        rx.close()
+    assert p.returncode == 0, err[-2000:]
+    kinds = [r["kind"] for r in read_events(tmp_path / "events.jsonl")]
+    assert kinds[0] == "start" and kinds[-1] == "stop"
+    assert _stats(out)["signals"]["stop"] == ["SIGTERM"]
