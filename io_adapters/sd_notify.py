@@ -41,6 +41,7 @@ import os
 import re
 import socket
 import stat
+import threading
 from collections.abc import Mapping
 
 __all__ = [
@@ -238,6 +239,11 @@ class SdNotifier:
         """``STOPPING=1``: shutdown has begun. RT-safe."""
         return self.try_send(_STOPPING)
 
+    def extend_timeout(self, usec: int) -> bool:
+        """``EXTEND_TIMEOUT_USEC=usec``: the start-up (or stop) may take ``usec`` more from now; systemd moves
+        ``TimeoutStartSec`` on as long as these keep coming (systemd >= 236). Not RT-safe (allocates)."""
+        return self.try_send(f"EXTEND_TIMEOUT_USEC={int(usec)}".encode())
+
     def watchdog(self) -> bool:
         """``WATCHDOG=1``: keep-alive ping; send every :meth:`watchdog_interval_s` from the loop. RT-safe."""
         return self.try_send(_WATCHDOG)
@@ -274,6 +280,13 @@ class SdNotifier:
             raise ValueError(f"sd_notify datagram of {len(payload)} bytes exceeds {MAX_DATAGRAM_BYTES}")
         return self.try_send(payload)
 
+    def keep_starting(self, period_s: float = 10.0, extend_s: float = 30.0,
+                      status: str = "starting: loading and compiling the control kernels") -> "StartupExtension":
+        """Start a thread that sends ``EXTEND_TIMEOUT_USEC`` (extend_s) and ``STATUS`` every period_s until
+        ``.stop()``: a cold kernel compile longer than ``TimeoutStartSec`` does not fail the start, while a
+        start-up that hangs for good still times out (the thread dies with the process). Not RT-safe."""
+        return StartupExtension(self, period_s, extend_s, status).start()
+
     # -- lifetime ----------------------------------------------------------------------------------------
     def close(self) -> None:
         """Close the socket; later sends return False and count as failures. Not RT-safe."""
@@ -290,3 +303,40 @@ class SdNotifier:
     def __repr__(self) -> str:
         state = "disabled" if not self.enabled else ("closed" if self._sock is None else "open")
         return f"SdNotifier({self.socket_name!r}, {state}, failures={self.failures})"
+
+
+class StartupExtension:
+    """The thread of :meth:`SdNotifier.keep_starting`. Not RT-safe."""
+
+    def __init__(self, notifier: "SdNotifier", period_s: float, extend_s: float, status: str) -> None:
+        if not 0 < period_s < extend_s:
+            raise ValueError(f"keep_starting: period_s = {period_s!r} must be in (0, extend_s = {extend_s!r})")
+        self.notifier = notifier
+        self.period_s = float(period_s)
+        self.usec = int(extend_s * 1e6)
+        self.status = status
+        self.sent = 0
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> "StartupExtension":
+        if self.notifier.enabled:
+            self._send()
+            self._thread = threading.Thread(target=self._run, name="sd-notify-extend", daemon=True)
+            self._thread.start()
+        return self
+
+    def _send(self) -> None:
+        self.notifier.extend_timeout(self.usec)
+        self.notifier.status(self.status)
+        self.sent += 1
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.period_s):
+            self._send()
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None

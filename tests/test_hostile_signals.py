@@ -68,9 +68,12 @@ def _wait_usr1_blocked(p: subprocess.Popen, timeout_s: float = 60.0) -> None:
     pytest.fail("SIGUSR1 was never blocked during start-up: a SIGUSR1 then would kill the service")
 
 
-def _wait_ready(rx: socket.socket) -> None:
-    while b"READY=1" not in rx.recv(4096):
-        pass
+def _wait_ready(rx: socket.socket) -> list[bytes]:
+    """The notifications up to and including READY=1."""
+    got = [rx.recv(4096)]
+    while b"READY=1" not in got[-1]:
+        got.append(rx.recv(4096))
+    return got
 
 
 def _stats(out: str) -> dict:
@@ -93,7 +96,7 @@ def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_
         _wait_usr1_blocked(p)
         for s in (signal.SIGUSR1, signal.SIGHUP, signal.SIGUSR2):   # during start-up, before any handler of the loop
             os.kill(p.pid, s)
-        _wait_ready(rx)
+        before_ready = _wait_ready(rx)
         os.kill(p.pid, signal.SIGHUP)      # no reload: counted and ignored
         os.kill(p.pid, signal.SIGUSR2)
         t.start()                          # a SIGUSR1 storm, before, across and after SIGTERM
@@ -112,6 +115,8 @@ def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_
     sig = _stats(out)["signals"]
     assert sig["ignored"] == {"SIGHUP": 2, "SIGUSR2": 2} and sig["acks_discarded"] == 1 and sig["stop"] == ["SIGTERM"]
     assert "SIGHUP does not reload" in err
+    # systemd's TimeoutStartSec is extended from the first notification on, while the kernels load
+    assert before_ready[0].startswith(b"EXTEND_TIMEOUT_USEC=30000000"), before_ready[:3]
 
 
 def test_a_sigterm_during_start_up_ends_in_an_orderly_stop_with_status_0(tmp_path):

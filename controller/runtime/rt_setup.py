@@ -2,7 +2,8 @@
 
 ``RealtimeSetup(...).apply()`` returns a list of ``(step, ok, detail)``:
 
-* ``sched_fifo``   -- ``os.sched_setscheduler(0, SCHED_FIFO, priority)`` for the calling thread (call it
+* ``sched_fifo``   -- ``os.sched_setscheduler(0, SCHED_FIFO | SCHED_RESET_ON_FORK, priority)`` for the calling
+  thread (a forked child starts SCHED_OTHER; call it
   from the loop thread). Needs CAP_SYS_NICE or an RTPRIO rlimit (systemd: ``LimitRTPRIO=``,
   ``CPUSchedulingPolicy=fifo``).
 * ``mlockall``     -- ``mlockall(MCL_CURRENT | MCL_FUTURE)`` via ctypes: no page faults on the loop's
@@ -43,6 +44,8 @@ MCL_CURRENT = 1
 MCL_FUTURE = 2
 PR_SET_TIMERSLACK = 29
 PR_GET_TIMERSLACK = 30
+#: sched_setscheduler flag (Linux): children of a real-time thread start with the default policy
+RESET_ON_FORK = getattr(os, "SCHED_RESET_ON_FORK", 0x40000000)
 
 Report = list[tuple[str, bool, str]]
 
@@ -134,9 +137,11 @@ class RealtimeSetup:
                 self._fail(rep, step, f"priority {self.priority} outside [{lo}, {hi}]")
                 return
             prev = (os.sched_getscheduler(0), os.sched_getparam(0).sched_priority)
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.priority))
+            # SCHED_RESET_ON_FORK: a child the service forks (a helper tool, a crash handler) starts SCHED_OTHER,
+            # never a real-time process nobody configured
+            os.sched_setscheduler(0, os.SCHED_FIFO | RESET_ON_FORK, os.sched_param(self.priority))
             self._prev_sched = prev
-            rep.append((step, True, f"SCHED_FIFO priority {self.priority}"))
+            rep.append((step, True, f"SCHED_FIFO|SCHED_RESET_ON_FORK priority {self.priority}"))
         except (OSError, AttributeError, ValueError) as exc:
             self._fail(rep, step, exc)
 
@@ -303,7 +308,7 @@ def promote_helper_threads(priority: int | None) -> Report:
         if th.ident == me or tid is None or not th.is_alive():
             continue
         try:
-            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(tid, os.SCHED_FIFO | RESET_ON_FORK, os.sched_param(priority))
             done.append(th.name)
         except (OSError, AttributeError, ValueError) as exc:
             failed.append(f"{th.name}: {type(exc).__name__}: {exc}")

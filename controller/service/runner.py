@@ -26,19 +26,42 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
-    from controller.config import ConfigError
-    from controller.service.can_io import CanServiceIO
-    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, promote_helper_threads
-    from controller.service.hoist import HoistService
-    from controller.service.preflight import check_start
-    from controller.service.signals import RunSignals
-    from controller.service.telemetry_tap import open_tap, with_publish
-
     try:
         notifier = SdNotifier()
     except SdNotifyError as exc:
         say(logging.ERROR, str(exc))
         return 1
+    # the imports below load (or, cold, compile) the numba kernels: systemd's TimeoutStartSec moves on while
+    # this thread keeps sending EXTEND_TIMEOUT_USEC, until READY=1
+    starting = notifier.keep_starting()
+    try:
+        return _run(notifier, starting, cfg, time_scale, auto_reset, stats_json, lockstep, can_log)
+    finally:
+        starting.stop()   # a refusal: no more extensions
+
+
+def realtime_setup(svc_cfg):
+    """The RealtimeSetup of the [service] section: SCHED_FIFO, mlockall, affinity, GIL switch interval as
+    configured; the PM-QoS request (/dev/cpu_dma_latency, which keeps every core out of deep idle states
+    machine-wide) only when real time is on (service.rt_priority > 0). Not RT-safe."""
+    from controller.runtime import RealtimeSetup
+
+    rt_on = bool(svc_cfg["rt_priority"])
+    return RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
+                         cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
+                         dma_latency_us=0 if rt_on else None, gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+
+
+def _run(notifier, starting, cfg: Config, time_scale: float, auto_reset: bool, stats_json: bool, lockstep: bool,
+         can_log: str | None) -> int:
+    from controller.config import ConfigError
+    from controller.service.can_io import CanServiceIO
+    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, promote_helper_threads
+    from controller.service.hoist import HoistService
+    from controller.service.preflight import check_start
+    from controller.service.signals import RunSignals
+    from controller.service.telemetry_tap import open_tap, with_publish
+
     try:   # the same checks as hoistctl check-config, before the bus, the log or a session is opened
         check_start(cfg)
     except ConfigError as exc:
@@ -108,9 +131,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         loop.set_watchdog(notifier.watchdog, int(interval * 1e9))
     loop.set_status(notifier.status, int(svc_cfg["status_period_s"] * 1e9),
                     formatter=lambda snap: f"{service.status_line()} overruns {snap['overruns']}")
-    rt = RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
-                       cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
-                       gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+    rt = realtime_setup(svc_cfg)
     loop.configure()
     loop.activate()
     for step, ok, detail in rt.apply():
@@ -120,6 +141,7 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     # cause persists); SIGTERM/SIGINT: orderly stop; SIGHUP/SIGUSR2: counted, ignored. Handlers set flags.
     signals = RunSignals(lambda: (service.note_stop(), loop.request_stop()), getattr(service, "request_ack", None))
     signals.install()
+    starting.stop()
     notifier.ready()   # after the handlers: a signal sent once systemd saw READY=1 is always served
     integrity.start()
     # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
