@@ -48,7 +48,8 @@ HOSTILE_FILES = {
 }
 WHAT = {"deeply_nested_array": "nested too deeply", "400_digit_float_field": "service.control_rate_hz",
         "400_digit_integer_field": "service.rt_priority", "200000_entry_array": "service.control_rate_hz",
-        "5000_digit_integer": "digits", "syntax_error": ":127:"}
+        "5000_digit_integer": "digits",
+        "syntax_error": f":{next(i for i, x in enumerate(BASE.splitlines(), 1) if RATE in x)}:38: not valid TOML"}
 
 
 @pytest.mark.parametrize("case", sorted(HOSTILE_FILES))
