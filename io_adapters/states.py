@@ -29,12 +29,16 @@ __all__ = ["InterlockState", "Reason", "ServiceState", "HoistingPhase", "BusStat
 
 
 class InterlockState(enum.IntEnum):
-    """CTRL_Interlock.State. Ordered: a state >= TRIP is latched."""
+    """CTRL_Interlock.State. A state >= TRIP is latched (no PLC heartbeat); a state >= FAULT commands
+    the fail-safe currents. STARTUP is the latch of a new process until the first acknowledged healthy
+    evaluation: not a fault (no cause has been seen), and replaced by TRIP/FAULT with the cause as
+    soon as a condition is found."""
 
     OK = 0
     WARN = 1
     TRIP = 2
     FAULT = 3
+    STARTUP = 4
 
 
 class Reason(enum.IntEnum):
@@ -65,6 +69,8 @@ class Reason(enum.IntEnum):
     OBSERVER_NIS = 21
     CONFIG_INTEGRITY = 22
     SHUTDOWN = 23
+    ENCODER_SPEED = 24
+    ENCODER_POSITION = 25
 
     @property
     def label(self) -> str:

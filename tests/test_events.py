@@ -141,7 +141,7 @@ def test_hoistctl_events_filters_by_state_reason_and_time(tmp_path, capsys):
     assert main(["events", "--log", str(path), "--reason", "nope"]) == 2
     assert "unknown reason 'nope'" in capsys.readouterr().err
     assert main(["events", "--log", str(path), "--state", "BAD"]) == 2
-    assert "--state 'BAD': allowed OK, WARN, TRIP, FAULT" in capsys.readouterr().err
+    assert "--state 'BAD': allowed OK, WARN, TRIP, FAULT, STARTUP" in capsys.readouterr().err
     with pytest.raises(ValueError, match="ISO 8601"):
         parse_since("yesterday")
 
@@ -175,7 +175,7 @@ def test_hoistctl_ack_reaches_a_running_service_and_is_refused_while_the_cause_p
         r = subprocess.run([sys.executable, "-m", "controller.cli", "ack", "--config", str(cfg), "--pid", str(p.pid),
                             "--wait", "60"], cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
         assert r.returncode == 3, r.stderr           # refused
-        assert "ack refused" in r.stdout and "startup" in r.stdout
+        assert "ack refused" in r.stdout and "STARTUP input_stale" in r.stdout   # the reason names what blocks arming
         p.send_signal(signal.SIGTERM)
         p.communicate(timeout=60)
     finally:

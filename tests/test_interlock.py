@@ -9,7 +9,7 @@ from controller.safety.interlock import (FAULT, OK, R_BUS_ERROR, R_DRIVER_FAULT,
                                          R_E2E_CRC, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_INVALID, R_INPUT_NAN,
                                          R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
                                          R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS, R_SLACK_ROPE, R_STARTUP,
-                                         R_TIGHT_ROPE, REASONS, TRIP, WARN, Interlock, reason_code)
+                                         R_TIGHT_ROPE, REASONS, STARTUP, TRIP, WARN, Interlock, reason_code)
 from io_adapters.can.status import InputStatus
 from io_adapters.states import Reason
 from controller.service.ports import Measurement
@@ -27,15 +27,54 @@ def armed(**kw):
     return il
 
 
-def test_a_new_interlock_starts_in_fault_and_needs_a_reset_with_healthy_inputs():
+def test_a_new_interlock_starts_in_startup_not_fault_and_needs_a_reset_with_healthy_inputs():
     il = Interlock(0.1)
-    assert (il.state, il.reason) == (FAULT, R_STARTUP)
-    assert not il.reset()           # cause (start-up) not yet cleared: no healthy evaluation yet
+    assert (il.state, il.reason) == (STARTUP, R_STARTUP)
+    assert il.latched and il.failsafe
+    assert not il.reset()           # no healthy evaluation yet
     il.evaluate(0.0, 0.02, W, input_fault=R_INPUT_STALE)
-    assert il.reason == R_STARTUP   # a latched FAULT keeps its first reason
+    assert (il.state, il.reason) == (STARTUP, R_INPUT_STALE)   # what stands in the way of arming
     assert not il.reset()
     il.evaluate(0.1, 0.02, W)
+    assert (il.state, il.reason) == (STARTUP, R_STARTUP)       # only the acknowledgement is missing
     assert il.reset() and il.state == OK
+
+
+def test_a_load_implausible_at_start_up_is_named_and_a_fault_after_arming_keeps_its_cause():
+    il = Interlock(0.1, plausibility_tol=0.25, plausibility_min_s=0.05)
+    for k in range(40):             # both cells read 60 % of the expected weight from the start
+        il.evaluate(0.002 * k, 0.02, 0.6 * W, w_expected=W)
+    assert (il.state, il.reason) == (STARTUP, R_LOAD_IMPLAUSIBLE)
+    assert not il.reset()
+    il.evaluate(0.2, 0.02, W, w_expected=W)
+    assert il.reset() and il.state == OK
+    for k in range(40):
+        il.evaluate(1.0 + 0.002 * k, 0.02, 0.6 * W, w_expected=W)
+    assert (il.state, il.reason) == (FAULT, R_LOAD_IMPLAUSIBLE)
+    il.evaluate(1.2, 0.02, W, input_fault=R_INPUT_STALE)
+    assert il.reason == R_LOAD_IMPLAUSIBLE   # a latched FAULT keeps its first reason
+
+
+def test_a_stop_or_an_internal_error_during_start_up_latches_fault_with_its_own_reason():
+    il = Interlock(0.1)
+    il.latch_fault(Reason.SHUTDOWN)
+    assert (il.state, il.reason) == (FAULT, Reason.SHUTDOWN)
+    il = Interlock(0.1)
+    il.latch_fault(Reason.INTERNAL)
+    assert (il.state, il.reason) == (FAULT, Reason.INTERNAL)
+
+
+def test_no_fault_of_any_reachable_path_ever_carries_the_startup_reason():
+    il = Interlock(0.1, plausibility_tol=0.25, plausibility_min_s=0.0, tight_rope=3.0e5, slack_rope=1.0e4)
+    seen = set()
+    causes = [dict(input_fault=R_INPUT_STALE), dict(T1=3.5e5, T2=T), dict(w_expected=2 * W), {}, dict(model_fault=R_OBSERVER_NIS)]
+    for k in range(200):
+        il.evaluate(0.002 * k, 0.02 + 0.1 * (k % 7 == 0), W, **causes[k % len(causes)])
+        seen.add((il.state, il.reason))
+        if k % 11 == 0:
+            il.reset()
+    assert all(r != R_STARTUP for s, r in seen if s != STARTUP)
+    assert all(s == STARTUP for s, r in seen if r == R_STARTUP)
 
 
 def test_warn_needs_the_minimum_duration_and_clears_with_hysteresis():

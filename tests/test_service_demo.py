@@ -156,7 +156,8 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     from controller.safety.events import read_events
     recs = list(read_events(log))
     assert recs[0]["kind"] == "start" and recs[0]["reason"] == "startup"    # never resumes by itself
-    assert recs[-1]["kind"] == "stop" and (recs[-1]["state"], recs[-1]["reason"]) == ("FAULT", "startup")
+    assert recs[0]["state"] == "STARTUP"
+    assert recs[-1]["kind"] == "stop" and (recs[-1]["state"], recs[-1]["reason"]) == ("FAULT", "shutdown")
 
 
 def test_hoistctl_plant_rejects_an_unknown_frame_and_runs_with_injected_faults(capsys):

@@ -96,7 +96,7 @@ def add_parsers(sub) -> None:
     ev.add_argument("--config", default=None)
     ev.add_argument("--log", default=None, help="event log (default: events.log_path of the configuration)")
     ev.add_argument("--since", default=None, help="only records at/after T (Unix seconds or ISO 8601, UTC)")
-    ev.add_argument("--state", default=None, help="only records in state S (OK, WARN, TRIP, FAULT)")
+    ev.add_argument("--state", default=None, help="only records in state S (OK, WARN, TRIP, FAULT, STARTUP)")
     ev.add_argument("--reason", default=None, help="only records with reason R (name or code, docs/interlocks.md)")
     ev.add_argument("--json", action="store_true", help="JSON lines")
     ak = sub.add_parser("ack", help="acknowledge a latched TRIP/FAULT of a running service (SIGUSR1)")

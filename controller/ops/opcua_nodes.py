@@ -89,8 +89,8 @@ VARIABLES: tuple[Var, ...] = (
     _v("Current/I1Measured", "state:I1_meas", DOUBLE, "AMP", "current", "measured current, damper 1"),
     _v("Current/I2Measured", "state:I2_meas", DOUBLE, "AMP", "current", "measured current, damper 2"),
     # -- safety interlock (docs/interlocks.md) --
-    _v("Interlock/State", "state:interlock_state_name", STRING, doc="OK, WARN, TRIP or FAULT"),
-    _v("Interlock/StateCode", "state:interlock_state", INT32, doc="0 OK, 1 WARN, 2 TRIP, 3 FAULT"),
+    _v("Interlock/State", "state:interlock_state_name", STRING, doc="OK, WARN, TRIP, FAULT or STARTUP"),
+    _v("Interlock/StateCode", "state:interlock_state", INT32, doc="0 OK, 1 WARN, 2 TRIP, 3 FAULT, 4 STARTUP"),
     _v("Interlock/Reason", "state:interlock_reason_name", STRING, doc="reason name (controller/safety/interlock.py)"),
     _v("Interlock/ReasonCode", "state:interlock_reason", INT32, doc="reason code (docs/interlocks.md)"),
     _v("Interlock/Transitions", "status:app.interlock.transitions", UINT64, "C62", doc="interlock transitions"),

@@ -21,7 +21,7 @@ from controller.ops import plot_data as pdata
 from controller.safety.interlock import STATE_NAMES
 
 STAGE_COLOURS = {"acceleration": "#fdd9b5", "constant speed": "#d5ecd4", "deceleration": "#d6e4f5"}
-STATE_COLOURS = ("tab:green", "tab:orange", "tab:red", "darkred")
+STATE_COLOURS = ("tab:green", "tab:orange", "tab:red", "darkred", "tab:gray")   # OK WARN TRIP FAULT STARTUP
 MAX_LABELS = 14
 LABEL_GAP = 0.02      # fraction of the x range: closer markers share one label
 BINS = 400            # envelope bins across the width (~3 px each at the figure size and dpi below)

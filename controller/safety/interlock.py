@@ -1,4 +1,4 @@
-"""Interlock state machine: OK -> WARN -> TRIP, and FAULT for I/O or internal failure (docs/interlocks.md).
+"""Interlock state machine: STARTUP, OK -> WARN -> TRIP, and FAULT for I/O or internal failure (docs/interlocks.md).
 
 Evaluated once per control period with the measured imbalance eta = (T1 - T2)/(T1 + T2), its estimated
 rate eta_dot (control-oriented model, controller/law/pipeline.py K_ETAD), the rope tensions, the expected
@@ -19,8 +19,12 @@ suspended weight and the input-health verdict of controller/safety/health.py. Ch
 TRIP and FAULT latch. A FAULT cause escalates a latched TRIP to FAULT (the inputs that justified
 active control during the TRIP are no longer trusted); nothing de-escalates by itself. ``reset()``
 (operator acknowledgement) is accepted only when the latest evaluation found no condition at all
-(instantaneous, without the persistence timers). A new instance starts latched in FAULT/STARTUP, so a
-restart never resumes a latched condition: the first reset after one healthy evaluation arms it.
+(instantaneous, without the persistence timers). A new instance starts latched in STARTUP/startup, so a
+restart never resumes a latched condition: the first reset after one healthy evaluation arms it. STARTUP
+is not a FAULT: while in it the reason is the condition that stands in the way of arming (first match of
+the list above, re-evaluated every period: devices still coming up, or a real fault), ``startup`` when
+only the acknowledgement is missing; a stop or an internal error latches FAULT with its own reason. So
+``startup`` is never the reason of a FAULT.
 
 States and reasons are the wire enums ``InterlockState`` and ``Reason`` (io_adapters/states.py: they
 travel on the PLC frame CTRL_Interlock, config/hoist.dbc VAL_ tables); the module-level names OK ..
@@ -34,7 +38,7 @@ import math
 
 from io_adapters.states import InterlockState, Reason
 
-OK, WARN, TRIP, FAULT = InterlockState
+OK, WARN, TRIP, FAULT, STARTUP = InterlockState
 STATE_NAMES = tuple(st.name for st in InterlockState)
 
 #: (code, name, state it leads to, meaning) -- the order is the code
@@ -45,7 +49,7 @@ REASONS = (
     (Reason.INPUT_STALE, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles) or never received"),
     (Reason.INPUT_INVALID, "input_invalid", "FAULT", "frames rejected (DLC, enum, decode) at interlock.e2e_error_limit per window"),
     (Reason.INTERNAL, "internal", "FAULT", "non-finite control output or an exception in a loop phase (runtime fail-safe)"),
-    (Reason.STARTUP, "startup", "FAULT", "start-up / restart: latched until the first acknowledged healthy evaluation"),
+    (Reason.STARTUP, "startup", "STARTUP", "start-up / restart: latched until the first acknowledged healthy evaluation"),
     (Reason.ETA_PREDICTED, "eta_predicted", "TRIP", "|eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s"),
     (Reason.SLACK_ROPE, "slack_rope", "TRIP", "T1 or T2 below interlock.slack_rope above the gate"),
     (Reason.TIGHT_ROPE, "tight_rope", "TRIP", "T1 or T2 above interlock.tight_rope"),
@@ -63,13 +67,15 @@ REASONS = (
     (Reason.OBSERVER_NIS, "observer_nis", "FAULT", "filtered observer NIS above nis_max (observer diverged or a sensor is biased)"),
     (Reason.CONFIG_INTEGRITY, "config_integrity", "FAULT", "the running configuration no longer hashes to its start-up hash"),
     (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
+    (Reason.ENCODER_SPEED, "encoder_speed", "FAULT", "encoder speed beyond the profile's v_max (+ tolerance) or moving while the PLC reports rest"),
+    (Reason.ENCODER_POSITION, "encoder_position", "FAULT", "encoder position outside [0, lift] (+ tolerance) or away from the integrated speed by more than encoder_position_tol"),
 )
 REASON_NAMES = tuple(r[1] for r in REASONS)
 REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN) = Reason
+ R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION) = Reason
 
 NAN = math.nan
 
@@ -114,7 +120,7 @@ class Interlock:
         self.tight_rope = float(tight_rope)
         self.plausibility_tol = float(plausibility_tol)
         self.plausibility_min_s = float(plausibility_min_s)
-        self.state = FAULT
+        self.state = STARTUP
         self.reason = R_STARTUP
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
         self._cause_active = True
@@ -181,7 +187,12 @@ class Interlock:
         self._cause_active = (fcause != R_NONE or tcause != R_NONE or implausible or model_fault != R_NONE
                               or predicted)
         prev = self.state
-        if fcause != R_NONE:
+        if self.state == STARTUP:
+            # not armed yet: the reason names what stands in the way of arming (devices still coming up,
+            # a real fault), or startup when only the acknowledgement is missing; nothing is latched
+            self.reason = (fcause if fcause != R_NONE else tcause if tcause != R_NONE
+                           else late_fault if late_fault != R_NONE else R_STARTUP)
+        elif fcause != R_NONE:
             if self.state != FAULT:
                 self.state, self.reason = FAULT, fcause
         elif tcause != R_NONE and self.state < TRIP:
@@ -205,7 +216,7 @@ class Interlock:
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
-        first reason; the cause counts as active until the next evaluation. RT-safe."""
+        first reason (STARTUP becomes FAULT with this reason); the cause counts as active until the next evaluation. RT-safe."""
         self._cause_active = True
         if self.state != FAULT:
             self.state, self.reason = FAULT, reason
@@ -214,7 +225,7 @@ class Interlock:
     def reset(self) -> bool:
         """Operator acknowledgement of a latched TRIP/FAULT: accepted (True, state OK) only when the latest
         evaluation found no condition. RT-safe."""
-        if self.state in (TRIP, FAULT) and not self._cause_active:
+        if self.state >= TRIP and not self._cause_active:
             self.state, self.reason = OK, R_NONE
             self._below_since = self._pred_since = self._implaus_since = NAN
             self.transitions += 1
@@ -224,6 +235,11 @@ class Interlock:
     @property
     def latched(self) -> bool:
         return self.state >= TRIP
+
+    @property
+    def failsafe(self) -> bool:
+        """FAULT or STARTUP: the inputs are not trusted (yet), the actuators get the fail-safe currents."""
+        return self.state >= FAULT
 
     @property
     def cause_active(self) -> bool:

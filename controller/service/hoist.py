@@ -26,7 +26,7 @@ from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.health import HealthMonitor, input_reason
-from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
+from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, STARTUP, Interlock
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -177,7 +177,7 @@ class HoistService(LoopComponents):
         ip1, ip2 = out[S_IP1], out[S_IP2]   # predicted driver currents for the previous command
         # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
         # estimator is considered invalid and restarts from its prior after the acknowledgement
-        run_step = fault == R_NONE and fresh and il.state != FAULT
+        run_step = fault == R_NONE and fresh and il.state < FAULT
         model_fault = R_NONE
         if run_step:
             if m.phase == PHASE_IDLE and self._phase_last != PHASE_IDLE:
@@ -236,12 +236,12 @@ class HoistService(LoopComponents):
             if ev is not None:
                 ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
                         self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
-        elif (self.auto_reset and il.state == FAULT and fault == R_NONE
-              and (il.reason == R_STARTUP or self.rearm_any_fault)):
+        elif (self.auto_reset and fault == R_NONE
+              and (il.state == STARTUP or (il.state == FAULT and self.rearm_any_fault))):
             # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
             # whose cause has cleared. Never in a deployed hoistctl run.
             il.reset()
-        if il.state == FAULT or not run_step:
+        if il.state >= FAULT or not run_step:
             self.I_cmd[0] = self.I_cmd[1] = self.I_fail
         else:
             self.I_cmd[0] = out[K_I1C]
@@ -266,7 +266,7 @@ class HoistService(LoopComponents):
             if not math.isfinite(c):
                 c = self.I_fail
             self.I_cmd[i] = min(max(c, 0.0), self.Imax)
-        if self.interlock.state == FAULT:
+        if self.interlock.state >= FAULT:
             self.I_cmd[0] = self.I_cmd[1] = self.I_fail
 
     def write(self) -> None:
@@ -287,6 +287,7 @@ class HoistService(LoopComponents):
         t = self.clock_s()
         if self._stop_requested:
             il.latch_fault(R_SHUTDOWN)
+            self._note_transition(t)   # the transition to FAULT/shutdown before the stop record that ends the log
             if self._service_state != _INACTIVE:
                 self._service_state = _INACTIVE
                 ev = self.events

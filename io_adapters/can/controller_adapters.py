@@ -172,13 +172,13 @@ class PlcAdapter(TxAdapter):
 
     def __init__(self, bus: CanBus, codec: FrameCodec) -> None:
         super().__init__(bus, codec)
-        # a controller that has not told its state yet is in FAULT / startup: the PLC must not run on it
-        self._il = {"State": InterlockState.FAULT, "Reason": Reason.STARTUP, "Eta": 0.0, "Margin": 0.0}
+        # a controller that has not told its state yet is in STARTUP / startup: the PLC must not run on it
+        self._il = {"State": InterlockState.STARTUP, "Reason": Reason.STARTUP, "Eta": 0.0, "Margin": 0.0}
         self._hb = {"ServiceState": ServiceState.UNCONFIGURED, "Overruns": 0}
         self.sanitized = 0
         self.permit = True
         self.heartbeats = 0
-        self._sent = [InterlockState.FAULT, Reason.STARTUP]   # state, reason last sent on CTRL_Interlock
+        self._sent = [InterlockState.STARTUP, Reason.STARTUP]   # state, reason last sent on CTRL_Interlock
 
     @staticmethod
     def _ratio(x: float) -> tuple[float, bool]:
