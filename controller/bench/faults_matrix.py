@@ -156,6 +156,16 @@ def _driver_stuck(i):
     return f
 
 
+def _freeze_value(frame, sig, value):
+    return lambda r: r.node.injector.freeze(frame, sig, value=value)
+
+
+def _stuck_at_rest(r):
+    # the conveyance back at the loading station, at rest (PLC phase IDLE) for 10 s, load cell 1 frozen
+    r.node.new_trip(idle_s=10.0)
+    r.node.injector.freeze("LC1_Tension", "Tension")
+
+
 def _error_frame(cls, data=b"\x00" * 8):
     return lambda r: r.node.injector.error_frame(cls, data)
 
@@ -229,6 +239,18 @@ CASES: tuple[FaultCase, ...] = (
               deadline=26),
     FaultCase("xm2-stuck", "displacement 2 value frozen", "injector.freeze(SUSP2_Displacement.Displacement)",
               _freeze("SUSP2_Displacement", "Displacement"), reason="input_stuck", deadline=26),
+    FaultCase("t1-stuck-at-rest", "load cell 1 value frozen while the conveyance rests at the loading station (phase idle)",
+              "new_trip(idle_s=10) + injector.freeze(LC1_Tension.Tension)", _stuck_at_rest, reason="input_stuck",
+              deadline=26),
+    FaultCase("encoder-speed", "encoder reports -20 m/s (beyond the profile's 13 m/s, either direction)",
+              "injector.freeze(HOIST_Encoder.Velocity, -20)", _freeze_value("HOIST_Encoder", "Velocity", -20.0),
+              reason="encoder_speed", deadline=6),
+    FaultCase("encoder-phase-idle", "PLC reports phase idle while the drum runs (encoder speed says moving)",
+              "injector.freeze(HOIST_Encoder.Phase, 0)", _freeze_value("HOIST_Encoder", "Phase", 0),
+              reason="encoder_speed", deadline=6),
+    FaultCase("encoder-position", "encoder position jumps to 800 m (inside [0, lift], away from the integrated speed)",
+              "injector.freeze(HOIST_Encoder.Position, 800)", _freeze_value("HOIST_Encoder", "Position", 800.0),
+              reason="encoder_position", deadline=6),
     FaultCase("t1-range", "load cell 1 reads 600 kN (inside the DBC range, beyond the 500 kN cell)",
               "sensor_fault(T1, value=6e5)", _sensor("T1", value=6.0e5), reason="input_range", deadline=2),
     FaultCase("t1-nan", "load cell 1 measuring element returns NaN (cell reports overload)",

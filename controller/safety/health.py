@@ -25,6 +25,7 @@ import threading
 from io_adapters.can.status import STATUS, InputStatus
 from io_adapters.states import HoistingPhase, Reason
 
+from controller.safety.encoder import EncoderCheck
 from controller.safety.interlock import (R_BUS_ERROR, R_CONFIG_INTEGRITY, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
                                          R_E2E_CRC, R_INPUT_INVALID, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STALE,
                                          R_INPUT_STUCK, R_NONE, R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS)
@@ -32,6 +33,19 @@ from controller.safety.interlock import (R_BUS_ERROR, R_CONFIG_INTEGRITY, R_DRIV
 #: hoisting phases in which the signals must move
 MOVING_PHASES = (HoistingPhase.ACCELERATION, HoistingPhase.CONSTANT, HoistingPhase.DECELERATION)
 _STUCK_ATTRS = ("T1", "T2", "xm1", "xm2")
+#: resolution of the transmitted values (config/hoist.dbc scale of LCn_Tension.Tension [N] and
+#: SUSPn_Displacement.Displacement [m]; tests/test_interlock.py checks them against the DBC)
+RESOLUTION = (0.1, 0.1, 1.0e-5, 1.0e-5)
+#: accepted probability that a healthy noisy signal at rest repeats stuck_cycles periods
+STUCK_FALSE_ALARM = 1.0e-9
+
+
+def repeat_probability(sigma: float, q: float) -> float:
+    """Probability that two independent samples of Gaussian noise sigma, quantised with step q, are
+    equal: sum_k P(k)^2 ~ q / (2 sigma sqrt(pi)) for q << sigma (1 for sigma = 0). Not RT-safe."""
+    if sigma <= 0.0:
+        return 1.0
+    return min(1.0, q / (2.0 * sigma * math.sqrt(math.pi)))
 
 #: transport finding -> interlock reason, most specific cause first: a bus problem explains rejected and
 #: stale frames, a device that reports its own fault explains odd values, and a lasting loss (stale)
@@ -103,6 +117,13 @@ class HealthMonitor:
         self.nis_alpha = min(1.0, self.period / il["nis_tau_s"])
         self.overruns = WindowCounter(round(il["overrun_window_s"] / self.period))
         self.overrun_limit = int(il["overrun_limit"])
+        # stuck at rest: at rest only the sensor noise moves the values, so the check is on at rest for a
+        # signal whose configured noise makes a false repeat of stuck_cycles periods negligible
+        se = cfg["sensors"]
+        sigma = (se["load_cell_noise_fs"] * se["load_cell_fs"],) * 2 + (se["disp_noise"],) * 2
+        self.stuck_at_rest = tuple(repeat_probability(sg, q) ** (self.stuck_cycles - 1) < STUCK_FALSE_ALARM
+                                   for sg, q in zip(sigma, RESOLUTION))
+        self.encoder = EncoderCheck.from_config(cfg, self.period)
         self._last = [math.nan] * len(_STUCK_ATTRS)
         self._same = [0] * len(_STUCK_ATTRS)
         self._track = [0, 0]
@@ -120,12 +141,15 @@ class HealthMonitor:
         self._track[0] = self._track[1] = 0
         self._ip_prev[0] = self._ip_prev[1] = math.nan
         self.nis_f = 0.0
+        self.encoder.restart()
 
-    def check_inputs(self, m, overruns_total: int) -> Reason:
+    def check_inputs(self, m, overruns_total: int, periods: int = 1) -> Reason:
         """Verdict on the values of this period (the transport already found them fresh and intact):
-        configuration integrity, NaN, sensor ranges, stuck signals while hoisting, driver current tracking
-        against the prediction stored by ``set_prediction`` last period, bursts of loop overruns
-        (overruns_total: the loop's count). Returns a reason code (R_NONE = healthy). RT-safe."""
+        configuration integrity, NaN, sensor ranges, stuck signals (while hoisting; at rest for the
+        signals whose noise allows it), the encoder (controller/safety/encoder.py; ``periods`` control
+        periods since the previous check), driver current tracking against the prediction stored by
+        ``set_prediction`` last period, bursts of loop overruns (overruns_total: the loop's count).
+        Returns a reason code (R_NONE = healthy). RT-safe."""
         d = overruns_total - self._overruns_seen
         self._overruns_seen = overruns_total
         burst = self.overruns.add(d if d > 0 else 0) >= self.overrun_limit
@@ -138,11 +162,11 @@ class HealthMonitor:
                 or I2 < self.i_lo or I2 > self.i_hi):
             return R_INPUT_RANGE
         moving = m.phase in MOVING_PHASES
-        last, same = self._last, self._same
+        last, same, at_rest = self._last, self._same, self.stuck_at_rest
         stuck = False
         for i in range(4):
             v = T1 if i == 0 else (T2 if i == 1 else (xm1 if i == 2 else xm2))
-            if moving and v == last[i]:
+            if (moving or at_rest[i]) and v == last[i]:
                 same[i] += 1
                 if same[i] >= self.stuck_cycles - 1:
                     stuck = True
@@ -151,6 +175,9 @@ class HealthMonitor:
             last[i] = v
         if stuck:
             return R_INPUT_STUCK
+        enc = self.encoder.check(m.s, m.sdot, m.phase, periods * self.period)
+        if enc != R_NONE:
+            return enc
         track = self._track
         tol = self.current_tol
         p1, p2 = self._ip_prev[0], self._ip_prev[1]

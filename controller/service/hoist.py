@@ -169,7 +169,7 @@ class HoistService(LoopComponents):
             if k > MAX_SPAN_PERIODS:
                 self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
         if fresh:
-            fault = self.health.check_inputs(m, self.loop_sample.overruns)
+            fault = self.health.check_inputs(m, self.loop_sample.overruns, k)
         if fresh and not self._pred_valid:
             # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
             # drivers did not follow the predicted path: restart the prediction from the measured currents
@@ -227,6 +227,7 @@ class HoistService(LoopComponents):
         self._phase_last = m.phase
         if not fresh:
             self._eta_f_init = True   # restart the filter when the inputs come back
+            self.health.encoder.restart()   # and the encoder's integral from the next trusted position
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault)
         if self._ack_requested:
