@@ -14,9 +14,15 @@ import tomllib
 from pathlib import Path
 
 EXIT_USAGE = 2
+#: a run judged FAIL (controller/service/verdict.py): |eta| exceeded safety.eta_max, or a TRIP/FAULT latched
+#: that the scenario did not inject (`hoistctl demo`, `soak`, `run --stats-json`)
+EXIT_VERDICT = 3
 #: the exit statuses every sub-command shares; each description adds its own
 HELP_CATALOGUE = Path(__file__).with_name("cli_help.toml")
 EXITS = "exit status: 0 done, 2 bad argument or configuration (one line on stderr naming the field)"
+#: the exit status of the commands that end with a verdict
+EXITS_VERDICT = (f"{EXIT_VERDICT} verdict FAIL: |eta| exceeded safety.eta_max, or a TRIP/FAULT latched that the "
+                 f"scenario did not inject")
 
 
 def fail(msg: str) -> int:

@@ -61,9 +61,10 @@ def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reacti
         # actuator command (service and what the drivers received)
         (c1, e1, f1), (c2, e2, f2) = rig.setpoints_seen()
         assert e1 and e2 and f1 and f2
-        if case.actuator == "fail-safe" or il.state == FAULT:
-            assert tuple(svc.I_cmd) == (svc.I_fail, svc.I_fail)
-            assert c1 == pytest.approx(svc.I_fail, abs=1e-4) and c2 == pytest.approx(svc.I_fail, abs=1e-4)
+        if case.actuator == "fallback" or il.state == FAULT:
+            fb = tuple(svc.fallback[il.reason])
+            assert tuple(svc.I_cmd) == fb
+            assert (c1, c2) == pytest.approx(fb, abs=1e-4)
         else:
             assert all(0.0 <= c <= svc.Imax for c in svc.I_cmd)
             assert (c1, c2) == pytest.approx(tuple(svc.I_cmd), abs=1e-4)
@@ -71,8 +72,8 @@ def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reacti
         plc = rig.plc()
         assert not plc["interlock_stale"]
         assert (plc["state"], plc["reason"]) == (il.state, il.reason)
-        if il.state == FAULT and case.actuator == "control":   # escalated: fail-safe from now on
-            assert tuple(svc.I_cmd) == (svc.I_fail, svc.I_fail)
+        if il.state == FAULT and case.actuator == "control":   # escalated: the fallback from now on
+            assert tuple(svc.I_cmd) == tuple(svc.fallback[il.reason])
         hb1 = rig.heartbeats_seen()
         if not case.signal_stop:
             rig.run(PLC_TIMEOUT_CYCLES)

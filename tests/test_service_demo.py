@@ -79,7 +79,7 @@ def test_after_skipped_periods_the_service_spans_the_loops_period_count_and_rest
     io.bus.shutdown()
 
 
-def test_a_sensor_stream_that_stops_drives_fault_and_the_failsafe_currents():
+def test_a_sensor_stream_that_stops_drives_fault_and_the_passive_fallback_currents():
     cfg = load_config()
     node, io, svc, comp, loop = _setup(cfg, 3.0)
     loop.configure()
@@ -90,7 +90,9 @@ def test_a_sensor_stream_that_stops_drives_fault_and_the_failsafe_currents():
     loop.activate()                          # the run ended in INACTIVE; continue the same session
     loop.run(max_cycles=20)                  # staleness after 3 cycle times (6 ms) + margin
     assert svc.interlock.state == FAULT and svc.interlock.reason == R_INPUT_STALE
-    assert svc.I_cmd[0] == svc.I_fail and svc.I_cmd[1] == svc.I_fail
+    # a stale input: the best passive setting, not 0 A (controller/service/fallback.py)
+    sv = cfg["service"]
+    assert (svc.I_cmd[0], svc.I_cmd[1]) == (sv["passive_I1_A"], sv["passive_I2_A"])
     node.bus.shutdown()
     io.bus.shutdown()
 

@@ -8,16 +8,49 @@ import json
 import sys
 from pathlib import Path
 
-from controller.commands import add_command, help_for, fail, load_config_args
+from controller.commands import EXIT_VERDICT, add_command, help_for, fail, load_config_args
+
+#: `hoistctl demo --strategy`: the service's MRD laws, or constant currents with the service watching
+OPEN_LOOP = ("UC", "PASSIVE")
+DEMO_STRATEGIES = ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD") + OPEN_LOOP
+
+
+def _inject(text: str):
+    """--inject-fault T[:REASON] -> (t [s], reason code); ValueError naming the allowed values."""
+    from controller.safety.interlock import REASON_NAMES, REASON_STATE, FAULT, reason_code
+
+    t_s, _, name = text.partition(":")
+    t = float(t_s)
+    if not (t >= 0.0 and t == t):
+        raise ValueError(f"--inject-fault time {t_s!r}: must be >= 0 s")
+    r = reason_code(name or "overrun_burst")
+    if REASON_STATE[r] != FAULT:
+        raise ValueError(f"--inject-fault reason {name!r}: must be a FAULT reason "
+                         f"({', '.join(n for n, st in zip(REASON_NAMES, REASON_STATE) if st == FAULT)})")
+    return t, int(r)
 
 
 def cmd_demo(args) -> int:
     """`hoistctl demo`: service and simulated plant over an in-process CAN bus; indices and loop statistics."""
     from controller.bench.demo import run_demo
+    from controller.service.verdict import verdict_line
 
     cfg = load_config_args(args)
     if args.seconds is not None and not (args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
+    inject = None
+    if args.inject_fault is not None:
+        try:
+            inject = _inject(args.inject_fault)
+        except ValueError as exc:
+            return fail(str(exc))
+    open_loop = None
+    if args.strategy == "UC":
+        open_loop = (0.0, 0.0)
+    elif args.strategy == "PASSIVE":
+        open_loop = (cfg["service"]["passive_I1_A"], cfg["service"]["passive_I2_A"])
+    elif args.strategy is not None:
+        cfg = cfg.with_overrides({"service.strategy": args.strategy})
     live = None
     if not args.json and not args.quiet:
         def live(line):
@@ -26,8 +59,14 @@ def cmd_demo(args) -> int:
     if args.can_log is not None:
         from io_adapters.can.buslog import check_log_path
         check_log_path(args.can_log)
+    def announce(text):
+        print(f"hoistctl demo: {text}", file=sys.stderr, flush=True)
+
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
-                   can_log=args.can_log)
+                   can_log=args.can_log, inject_fault=inject, open_loop=open_loop, plc_stop=not args.no_plc_stop,
+                   announce=None if args.quiet else announce)
+    v = doc["verdict"]
+    status = EXIT_VERDICT if v["verdict"] != "PASS" else 0
     lg = doc.get("can_log")
     if lg is not None and (lg["dropped"] or lg["write_errors"]):
         print(f"hoistctl demo: --can-log dropped {lg['dropped']} frames, {lg['write_errors']} not written "
@@ -38,18 +77,27 @@ def cmd_demo(args) -> int:
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")
+        out["demo"]["strategy"] = args.strategy or doc["strategy"]
+        out["verdict"] = v["verdict"]
+        out["eta_max_at_s"] = v["eta_max_at_s"]
+        out["interlock"] = v["interlock"]
+        out["failures"] = v["failures"]
+        out["plc_stop_t"] = v["plc_stop_t"]
         print(json.dumps(out))
-        return 0
+        return status
     r, lp = doc["run"], doc["loop"]
     print()
-    print(f"{doc['strategy']} over CAN ({doc['cycles']} cycles at {lp['rate_hz']:g} Hz, "
+    print(f"{args.strategy or doc['strategy']} over CAN ({doc['cycles']} cycles at {lp['rate_hz']:g} Hz, "
           f"{'real time' if doc['realtime'] else 'simulated clock'}): J_eta_max = {r['J_eta_max']:.4f}  "
           f"Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s  J_eta_tilde_rms = {r['J_eta_tilde_rms']:.4f}  "
           f"J_dT_max = {r['J_dT_max_kN']:.2f} kN  J_dT_rms = {r['J_dT_rms_kN']:.2f} kN")
     fmt = lambda v: "n/a" if v is None else f"{v:.0f}"  # noqa: E731
     print(f"loop: overruns {lp['overruns']}, step p50/p99/max {fmt(lp['step_p50_us'])}/{fmt(lp['step_p99_us'])}/"
           f"{fmt(lp['step_max_us'])} us, wake p99 {fmt(lp['wake_p99_us'])} us; interlock {doc['interlock']['state']}")
-    return 0
+    if v["plc_stop_t"] is not None:
+        print(f"PLC: controlled stop at t = {v['plc_stop_t']:.2f} s ({cfg['profile']['stop_decel']:g} m/s^2)")
+    print(verdict_line(v))
+    return status
 
 
 def cmd_soak(args) -> int:
@@ -100,6 +148,13 @@ def add_demo(sub) -> None:
     d.add_argument("--json", action="store_true", help="one JSON object: indices (results schema) + loop statistics")
     d.add_argument("--quiet", action="store_true", help="no live status line")
     d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
+    d.add_argument("--strategy", default=None, choices=DEMO_STRATEGIES,
+                   help="the service's law (default service.strategy), or UC (0 A) / PASSIVE (the best passive "
+                        "setting) commanded constant while the service watches")
+    d.add_argument("--inject-fault", metavar="T[:REASON]", default=None,
+                   help="latch FAULT with REASON (default overrun_burst) at trip time T [s]; its latch is expected")
+    d.add_argument("--no-plc-stop", action="store_true",
+                   help="the simulated PLC carries on with the profile on a trip signal (default: controlled stop)")
     d.add_argument("--can-log", metavar="FILE", default=None,
                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
 

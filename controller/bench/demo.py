@@ -6,6 +6,13 @@ advances one period and transmits its sensor frames; then the service runs read 
 limits -> write. Both use the loop's deadline-grid time, so the bus timestamps, staleness and the
 plant's time agree. `realtime=True` sleeps to absolute deadlines on the monotonic clock (the loop
 statistics are then real); otherwise a simulated clock runs the cycle as fast as the machine can.
+
+The run ends with a verdict (controller/service/verdict.py): PASS when the true |eta| of the plant stayed
+within safety.eta_max and no TRIP/FAULT latched that the scenario did not inject (``inject_fault``: a
+FAULT latched at a trip time, as a loop or estimator fault would). ``open_loop``: the drivers are
+commanded these constant currents instead of the law's (``--strategy UC`` = 0 A, ``PASSIVE`` = the best
+passive setting), the service's estimator and interlock running as usual. The plant node is the PLC
+too: on a trip signal it stops the hoist at profile.stop_decel (plant_sim/hil/can_node.py; ``plc_stop``).
 Not RT-safe to set up.
 """
 from __future__ import annotations
@@ -27,6 +34,7 @@ from plant_sim.sim.output import run_entry
 from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
 from controller.service.hoist import HoistService
+from controller.service.verdict import verdict
 from controller.service.telemetry_tap import open_tap, with_publish
 from controller.bench.service_driver import ServiceDriver
 
@@ -42,6 +50,9 @@ class DemoComponents(ServiceDriver):
         self.k = 0
         self.rec = np.zeros((nrec, gk.N_REC))
         self.nrec = nrec
+        self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
+        self.inject_reason = 0
+        self.open_loop = None     # (I1, I2) commanded instead of the law's, None: the law
 
     def now(self) -> float:
         return self.k * self.period
@@ -53,6 +64,13 @@ class DemoComponents(ServiceDriver):
             self.node.step()
         if self.k < self.nrec:
             self.rec[self.k] = self.node.sample
+        if self.k == self.inject_k:
+            self.service.interlock.latch_fault(self.inject_reason)
+
+    def enforce_limits(self) -> None:
+        self.service.enforce_limits()
+        if self.open_loop is not None:
+            self.service.I_cmd[0], self.service.I_cmd[1] = self.open_loop
 
     def after_write(self) -> None:
         self.k += 1
@@ -86,14 +104,19 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None) -> Demo:
+               components=None, can_log=None, plc_stop: bool = True, announce=None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
     their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
-    it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and
+    its time (a first run in a fresh tree compiles for about a minute). Not RT-safe."""
+    say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
+    t0 = time.perf_counter()
+    say("start-up: compiling or loading the kernels (a first run in a fresh tree compiles for ~1 min)")
+    say("start-up [1/3] plant model")
     plant = Plant.from_config(cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
@@ -103,10 +126,11 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         buslog = BusLogger(can_log, "virtual", channel)
         bus_kw = {"preserve_timestamps": True}
     node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
-                        codec=FrameCodec(control_rate_hz=rate), plant=plant)
+                        codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
+    say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None
             else DemoComponents(service, node, period, nrec))
@@ -117,7 +141,9 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     service.attach_loop(loop)  # overrun-burst check
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
+    say(f"start-up [3/3] plant kernel ({time.perf_counter() - t0:.1f} s)")
     node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
+    say(f"start-up: kernels ready in {time.perf_counter() - t0:.1f} s")
     rt = None
     if realtime:
         # the loop shares the process with the telemetry publisher thread: the GIL hand-over of
@@ -130,17 +156,24 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None, can_log=None) -> dict:
-    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
-    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
-    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters)."""
+             warn=None, can_log=None, inject_fault: tuple | None = None, open_loop: tuple | None = None,
+             plc_stop: bool = True, announce=None) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, "verdict": {...},
+    ...}. ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
+    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters);
+    ``inject_fault``: (t [s], reason code) latches FAULT with that reason at the period of t;
+    ``open_loop``: (I1, I2) [A] commanded instead of the law; ``plc_stop``: the PLC stops on a trip signal."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
     ncycles = int(round(tf / period))
-    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log)
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
+                      plc_stop=plc_stop, announce=announce)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
+    if inject_fault is not None:
+        comp.inject_k, comp.inject_reason = int(round(inject_fault[0] / period)), int(inject_fault[1])
+    comp.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
@@ -159,12 +192,21 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
     ind["wall_s"] = wall
     loop_block = _loop_block(snap, rate)
+    # the verdict judges the true plant eta over the recorded trip (the indices' samples, [0, tf))
+    eta_c = np.abs(rec[:-1, gk.R_ETA]) if len(rec) > 1 else np.abs(rec[:, gk.R_ETA])
+    kmax = int(np.argmax(eta_c)) if eta_c.size else 0
+    il = service.interlock
+    v = verdict(ind["J_eta_max"], float(t[kmax]) if t.size else 0.0, plant.eta_max, service.transition_log, il.state,
+                il.reason, snap.get("overruns"), injected=() if inject_fault is None else (inject_fault[1],))
+    v["skipped_periods"] = snap.get("skipped_periods")
+    v["plc_stop_t"] = node.plc_stop_t
     if not realtime:  # a simulated clock measures simulated time: no timing figures
         for k in loop_block:
             if k.endswith("_us"):
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+            "verdict": v,
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}

@@ -7,8 +7,9 @@ Each row injects one fault through the CAN plant's fault API (plant_sim/hil/can_
 (overruns), the running configuration, or a signal, into the service + CAN plant composition of
 ``hoistctl demo`` on the deterministic simulated clock (controller/bench/demo.py DemoComponents), and states:
 the interlock state and reason expected, the reaction deadline in control periods after the injection,
-the actuator command (``fail-safe`` = service.failsafe_current_A on both drivers, ``control`` = the
-control law keeps commanding, within [0, Imax]) and what the PLC sees (the CTRL_Interlock state/reason,
+the actuator command (``fallback`` = the degraded mode of the reason, controller/service/fallback.py:
+``passive`` = service.passive_I1_A / passive_I2_A, ``fail-safe`` = service.failsafe_current_A on both
+drivers; ``control`` = the control law keeps commanding, within [0, Imax]) and what the PLC sees (the CTRL_Interlock state/reason,
 and whether CTRL_Heartbeat is withdrawn). Not RT-safe (test harness).
 """
 from __future__ import annotations
@@ -28,9 +29,10 @@ from controller.config import Config
 from plant_sim.sim.engine import Plant
 
 from controller.service.can_io import CanServiceIO
+from controller.service.fallback import mode_name
 from controller.bench.demo import DemoComponents
 from controller.safety.health import ConfigIntegrity
-from controller.safety.interlock import FAULT, OK, REASON_NAMES, STATE_NAMES, TRIP
+from controller.safety.interlock import FAULT, OK, REASON_NAMES, STATE_NAMES, TRIP, reason_code
 from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
 from controller.service.hoist import HoistService
 
@@ -205,7 +207,7 @@ class FaultCase:
     state: int = FAULT
     reason: str = "none"
     deadline: int = 2          # control periods after the injection cycle (1 = the same cycle)
-    actuator: str = "fail-safe"
+    actuator: str = "fallback"  # the degraded mode of the reason (passive or fail-safe), or "control"
     heartbeat: str = "withdrawn"
     recover: bool = True       # clear -> acknowledgement accepted -> OK
     ack_refused: bool = True   # while the fault persists, an acknowledgement is refused
@@ -290,7 +292,9 @@ def render_markdown() -> str:
              "Each row: the service and the CAN plant of `hoistctl demo` on the simulated clock (500 Hz), armed",
              f"and hoisting after {WARMUP_CYCLES} periods; the fault is injected at the start of a period and the",
              "state, reason, actuator command and PLC frames are asserted within the deadline (control periods",
-             "of 2 ms, counted from the injection period = 1). `fail-safe` = both drivers commanded",
+             "of 2 ms, counted from the injection period = 1). Actuator: the degraded mode of the reason",
+             "(controller/service/fallback.py, docs/interlocks.md): `passive` = the best passive setting",
+             "`service.passive_I1_A` / `passive_I2_A` (`hoistctl passive`), `fail-safe` = both drivers commanded",
              "`service.failsafe_current_A` (0 A); `control` = the control law keeps commanding within [0, Imax].",
              "Heartbeat `withdrawn`: no CTRL_Heartbeat after the reaction, and the PLC's 300 ms heartbeat timeout",
              "expires (de-energise-to-trip). Where `ack refused` is yes, an operator acknowledgement while the",
@@ -301,7 +305,7 @@ def render_markdown() -> str:
              "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
     for i, c in enumerate(CASES, 1):
         lines.append(f"| {i} | {c.id} | {c.fault} | `{c.via}` | {STATE_NAMES[c.state]} | {c.reason} | {c.deadline} | "
-                     f"{c.actuator} | {c.heartbeat} | {'FAULT ' + c.then if c.then else '-'} | {'yes' if c.ack_refused else 'no'} | {'yes' if c.recover else 'no'} |")
+                     f"{mode_name(reason_code(c.reason)) if c.actuator == 'fallback' else c.actuator} | {c.heartbeat} | {'FAULT ' + c.then if c.then else '-'} | {'yes' if c.ack_refused else 'no'} | {'yes' if c.recover else 'no'} |")
     s = STARTUP_CASE
     lines.append(f"| {len(CASES) + 1} | {s[0]} | {s[1]} | `{s[2]}` | - | {s[3]} | start-up | {s[4]} | {s[5]} | - | - | - |")
     lines += ["", f"Reason codes: docs/interlocks.md. {len(CASES) + 1} cases, "

@@ -15,6 +15,9 @@ SERVICE_SECTIONS = {
         "strategy": text("control strategy of the service", ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD", "OPD", "UC")),
         "control_rate_hz": number("Hz", 1, 5000, "fixed control-loop rate", lo_open=False),
         "failsafe_current_A": number("A", 0, 10, "coil current commanded on FAULT and at stop (docs/runtime.md)"),
+        "passive_I1_A": number("A", 0, 10, "MRD1 coil current of the best passive setting, the fallback of loop, estimator, "
+                               "input and driver-tracking faults (hoistctl passive; docs/interlocks.md)"),
+        "passive_I2_A": number("A", 0, 10, "MRD2 coil current of the best passive setting (hoistctl passive)"),
         "fault_policy": text("what the runtime does on an internal fault", ("stop", "hold_failsafe")),
         "rt_priority": integer(0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)"),
         "rt_lock_memory": flag("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),
@@ -55,6 +58,9 @@ def check_service(v: Mapping[str, Mapping[str, Any]]) -> None:
         raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
                           f"actuator.Imax = {v['actuator']['Imax']} A")
     sv = v["service"]
+    for k in ("passive_I1_A", "passive_I2_A"):
+        if sv[k] > v["actuator"]["Imax"]:
+            raise ConfigError(f"service.{k} = {sv[k]} A must be <= actuator.Imax = {v['actuator']['Imax']} A")
     if sv["rt_priority"] and sv["rt_helper_priority"] >= sv["rt_priority"]:
         raise ConfigError(f"service.rt_helper_priority = {sv['rt_helper_priority']} must be < service.rt_priority = "
                           f"{sv['rt_priority']} (the helper threads must never preempt the loop)")

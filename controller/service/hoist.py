@@ -5,8 +5,10 @@ write, failsafe). Its I/O goes through a `ServiceIO` and arrives as a `Measureme
 CAN in production and in the demo: controller/service/can_io.py). The transport's input health is mapped to an
 interlock reason by controller/safety/health.py `input_reason`. The control law never handles failures:
 untrusted inputs skip the control step
-and the interlock (controller/safety/interlock.py, with controller/safety/health.py) latches FAULT, which commands
-the fail-safe currents; the runtime commands `failsafe()` on internal errors and at stop.
+and the interlock (controller/safety/interlock.py, with controller/safety/health.py) latches FAULT. Whenever the law
+does not command the drivers (FAULT, untrusted inputs, internal errors) they get the degraded mode of the reason
+(controller/service/fallback.py): the best passive setting, or the fail-safe current where that is unsafe;
+the runtime commands `failsafe()` on internal errors and at stop.
 Interlock transitions, acknowledgements and the stop go to the event log (controller/safety/events.py) when
 one is attached (`events`), without blocking. Operator acknowledgement: `request_ack()` (signal-safe:
 sets a flag) is served at the next update; it is accepted only when the cause has cleared.
@@ -31,6 +33,8 @@ from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
 # Measurement, ServiceIO and the PHASE_* names are importable from here too (tests, benches)
+from controller.service.fallback import fallback_table
+from controller.service.verdict import TransitionLog
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
@@ -63,6 +67,8 @@ class HoistService(LoopComponents):
         self.m = Measurement()
         self.Imax = cfg["actuator"]["Imax"]
         self.I_fail = cfg["service"]["failsafe_current_A"]
+        # per reason code: the currents commanded when the law does not command the drivers
+        self.fallback = fallback_table(cfg)
         self.l0 = cfg["rope"]["l0"]
         self.a_h = cfg["profile"]["a_h"]
         self.ms = cfg["conveyance"]["ms"]
@@ -93,6 +99,9 @@ class HoistService(LoopComponents):
         self._stop_requested = False
         self._service_state = ServiceState.ACTIVE
         self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
+        self.transition_log = TransitionLog()   # the run's interlock story (controller/service/verdict.py)
+        self.eta_peak = 0.0                     # peak |eta| measured while the inputs were intact, and its time
+        self.eta_peak_t = 0.0
         self.warm_up()
 
     def attach_loop(self, loop) -> None:
@@ -159,6 +168,8 @@ class HoistService(LoopComponents):
             self.eta_f += (eta - self.eta_f) * self.eta_alpha
         self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
+        if fresh and abs(eta) > self.eta_peak:
+            self.eta_peak, self.eta_peak_t = abs(eta), t
         k = periods   # more than one when the loop skipped periods after an overrun
         if k > 1:
             self.skips += 1
@@ -190,7 +201,8 @@ class HoistService(LoopComponents):
                 # running transient during a trip (observer.initial_covariance)
                 self.ws.reset(moving=not (m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED) or m.sdot != 0.0)
                 out[S_IP1], out[S_IP2] = ip1, ip2
-                out[K_I1C] = out[K_I2C] = self.I_fail
+                # the law's previous command is what the drivers were really told (the fallback)
+                out[K_I1C], out[K_I2C] = self.I_cmd[0], self.I_cmd[1]
                 self.health.nis_f = 0.0
             l = self.l0 - m.s
             v = -m.sdot
@@ -212,12 +224,13 @@ class HoistService(LoopComponents):
                 implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
                 model_fault = self.health.check_model(out[S_NIS], implausible)
         else:
-            # the fail-safe current is commanded, not the law's: the previous command and the predicted
-            # driver currents follow what the drivers are really told (the tracking check stays valid)
+            # the fallback of the reason is commanded, not the law's: the previous command and the
+            # predicted driver currents follow what the drivers are really told (the tracking check stays valid)
+            fb = self.fallback[il.reason if il.state == FAULT else fault]
             drv = self.ws.drv
-            out[K_I1C] = out[K_I2C] = self.I_fail
-            out[S_IP1] = driver_step(ip1, self.I_fail, self.period, drv[0], drv[2], drv[4])
-            out[S_IP2] = driver_step(ip2, self.I_fail, self.period, drv[1], drv[3], drv[4])
+            out[K_I1C], out[K_I2C] = fb[0], fb[1]
+            out[S_IP1] = driver_step(ip1, fb[0], self.period, drv[0], drv[2], drv[4])
+            out[S_IP2] = driver_step(ip2, fb[1], self.period, drv[1], drv[3], drv[4])
         if fresh:
             self.health.set_prediction(out[S_IP1], out[S_IP2])
         else:
@@ -242,7 +255,8 @@ class HoistService(LoopComponents):
             # whose cause has cleared. Never in a deployed hoistctl run.
             il.reset()
         if il.state == FAULT or not run_step:
-            self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+            fb = self.fallback[il.reason if il.state == FAULT else fault]
+            self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
         else:
             self.I_cmd[0] = out[K_I1C]
             self.I_cmd[1] = out[K_I2C]
@@ -254,6 +268,7 @@ class HoistService(LoopComponents):
         st, rs = il.state, il.reason
         if st != self._last_state or rs != self._last_reason:
             self._last_state, self._last_reason = st, rs
+            self.transition_log.note(t, st, rs)
             ev = self.events
             if ev is not None:
                 m = self.m
@@ -261,13 +276,15 @@ class HoistService(LoopComponents):
                         self.out[S_NIS])
 
     def enforce_limits(self) -> None:
+        il = self.interlock
+        fb = self.fallback[il.reason if il.state == FAULT else R_INTERNAL]
         for i in range(2):
             c = self.I_cmd[i]
             if not math.isfinite(c):
-                c = self.I_fail
+                c = fb[i]
             self.I_cmd[i] = min(max(c, 0.0), self.Imax)
-        if self.interlock.state == FAULT:
-            self.I_cmd[0] = self.I_cmd[1] = self.I_fail
+        if il.state == FAULT:
+            self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
 
     def write(self) -> None:
         il = self.interlock
@@ -276,14 +293,15 @@ class HoistService(LoopComponents):
                              self._service_state)
 
     def failsafe(self) -> None:
-        """Fail-safe currents on both drivers and the PLC heartbeat withdrawn (service state FAULT, or
-        INACTIVE at a requested stop). Called by the runtime on a fault, every cycle while holding
-        fail-safe, and at every stop. At a requested stop (note_stop: SIGTERM/SIGINT) the interlock
-        latches FAULT/R_SHUTDOWN (an already latched FAULT keeps its reason) and a stop event is
-        logged; an internal fault latches FAULT/R_INTERNAL in on_error. Idempotent. RT-safe."""
+        """The degraded mode of the latched reason on both drivers (controller/service/fallback.py: the
+        passive setting after an internal fault, the fail-safe current at a requested stop) and the PLC
+        heartbeat withdrawn (service state FAULT, or INACTIVE at a requested stop). Called by the runtime
+        on a fault, every cycle while holding fail-safe, and at every stop. At a requested stop
+        (note_stop: SIGTERM/SIGINT) the interlock latches FAULT/R_SHUTDOWN (an already latched FAULT keeps
+        its reason) and a stop event is logged; an internal fault latches FAULT/R_INTERNAL in on_error.
+        Idempotent. RT-safe."""
         self.faults += 1
         il = self.interlock
-        self.I_cmd[0] = self.I_cmd[1] = self.I_fail
         t = self.clock_s()
         if self._stop_requested:
             il.latch_fault(R_SHUTDOWN)
@@ -293,12 +311,16 @@ class HoistService(LoopComponents):
                 if ev is not None:
                     ev.emit(EV_STOP, t, il.state, il.reason, self.eta_f, il.eta_pred, self.m.T1, self.m.T2, self.I_fail,
                             self.I_fail, self.out[S_NIS])
+            fb0 = fb1 = self.I_fail
         else:
             self._service_state = _FAULT_STATE
+            fb = self.fallback[il.reason if il.state == FAULT else R_INTERNAL]
+            fb0, fb1 = fb[0], fb[1]
+        self.I_cmd[0], self.I_cmd[1] = fb0, fb1
         self._note_transition(t)
         eta = self.eta_f if math.isfinite(self.eta_f) else 0.0
         margin = self.margin if math.isfinite(self.margin) else 0.0
-        self.io.write_setpoints(self.I_fail, self.I_fail, True)
+        self.io.write_setpoints(fb0, fb1, True)
         self.io.write_status(il.state, il.reason, eta, margin, self.loop_sample.overruns, self._service_state)
 
     def on_error(self):

@@ -38,6 +38,8 @@ PLANT_SECTIONS = {
         "a_h": positive("m/s^2", 5, "hoisting acceleration magnitude"),
         "v_max": positive("m/s", 30, "maximum hoisting speed"),
         "lift": positive("m", 1e4, "total hoisted distance"),
+        "stop_decel": positive("m/s^2", 5, "deceleration of the PLC's controlled stop on a trip signal "
+                               "(heartbeat withdrawn; plant_sim/hil/can_node.py)"),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),
@@ -130,6 +132,9 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v_max * v_max / a_h > lift:
         raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
                           f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
+    if v["profile"]["stop_decel"] < a_h:
+        raise ConfigError(f"profile.stop_decel = {v['profile']['stop_decel']} m/s^2 must be >= profile.a_h = {a_h} "
+                          f"m/s^2 (a controlled stop must not overrun the trip's own deceleration)")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])

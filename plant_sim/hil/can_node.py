@@ -24,6 +24,13 @@ none yet) or a rejected setpoint frame command 0 A (fail-passive), and the timeo
 reported in the driver fault bits (both latched until a status frame has carried them: a timeout shorter
 than the 10 ms status cycle is still reported).
 
+The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
+CTRL_Heartbeat withdrawn (stale after it had been received) or a CTRL_Interlock state TRIP/FAULT --
+replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel``
+(plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
+encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
+the stop (None: none). ``new_trip`` clears it.
+
 Does not import controller/. Not RT-safe to build (builds the plant, compiles or loads the kernels).
 """
 from __future__ import annotations
@@ -38,19 +45,20 @@ from io_adapters.can.adapters import (DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
-from io_adapters.states import HoistingPhase
+from io_adapters.states import HoistingPhase, InterlockState
 
 from plant_sim.model import galerkin as gk
 from plant_sim.config import Config, check_dt
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
-from plant_sim.model.profile import profile_state
+from plant_sim.model.profile import profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
 
 PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = HoistingPhase
+_TRIP = int(InterlockState.TRIP)
 
 T_MAX_N = 1.0e6
 XM_MAX_M = 5.0
@@ -60,7 +68,10 @@ I_MAX_FRAME_A = 2.0
 
 
 def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
-    """HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array())."""
+    """HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array(), or with_stop_array(): a
+    controlled stop is DECELERATION until rest, then STOPPED)."""
+    if prof.shape[0] > 6 and t >= prof[6]:
+        return PHASE_DECELERATION if t < prof[6] + prof[8] / prof[9] else PHASE_STOPPED
     if t <= 0.0:
         return PHASE_IDLE
     if t < prof[3]:
@@ -75,11 +86,11 @@ def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
 class CanPlantNode:
     def __init__(self, bus: CanBus, cfg: Config | None = None, codec: FrameCodec | None = None,
                  plant: Plant | None = None, dt: float | None = None, injector: FaultInjector | None = None,
-                 setpoint_timeout_cycles: float = 3.0, N: int | None = None) -> None:
+                 setpoint_timeout_cycles: float = 3.0, N: int | None = None, plc_stop: bool = True) -> None:
         """bus: the plant's CanBus; cfg: plant configuration (or plant.cfg); codec: the
         plant node's FrameCodec (its control rate is the node's period; default 500 Hz); plant: a prebuilt
         Plant (else Plant.from_config(cfg, N)); dt: RK4 step (default model.dt), the control period must
-        be an integer multiple of it."""
+        be an integer multiple of it; plc_stop: the PLC stops the hoist on a trip signal (module doc)."""
         if cfg is None and plant is None:
             raise ValueError("CanPlantNode needs a configuration or a prebuilt plant")
         self.cfg = cfg if cfg is not None else plant.cfg
@@ -94,6 +105,9 @@ class CanPlantNode:
         if n < 1 or abs(n * self.dt - self.period) > 1e-9 * self.period:
             raise ValueError(f"control period {self.period:g} s is not an integer multiple of dt = {self.dt:g} s")
         self.steps_per_period = n
+        self.plc_stop = bool(plc_stop)
+        self.stop_decel = float(self.cfg["profile"]["stop_decel"])
+        self.prof = p.profile.with_stop_array()   # the PLC's profile: the trip's, or its controlled stop
         self.injector = injector if injector is not None else FaultInjector()
         self.tx = PlantSensorTx(bus, self.codec, self.injector)
         self.rx = PlantDriverRx(bus, self.codec, stale_cycles=setpoint_timeout_cycles)
@@ -138,6 +152,8 @@ class CanPlantNode:
         self._step = 0
         self._trip_step0 = 0           # step index at which the present trip started (new_trip)
         self.t = 0.0
+        self.prof[6] = np.inf
+        self._hb_seen = False          # the PLC has heard the service's heartbeat (then its loss trips)
         self._e2e_latch = [False, False]
         self._timeout_latch = [False, False]   # a setpoint timeout since the last status frame
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
@@ -164,11 +180,12 @@ class CanPlantNode:
         self._dpar[:2] = 0.0
         self._dpar[2:4] = self.plant.mrd.v_floor_mm_s
         self._trip_step0 = self._step + int(round(idle_s / self.dt))
+        self.prof[6] = np.inf   # a new trip: the profile again, no stop
         self._measure()
 
     def _measure(self) -> None:
         p, b = self.plant, self.plant.basis
-        gk.measure(self.trip_time, self.X, p.pp, b.phi1, p.prof, p.dp, gk.DAMPER_MRD, self.applied, self._dpar, p.mrdp,
+        gk.measure(self.trip_time, self.X, p.pp, b.phi1, self.prof, p.dp, gk.DAMPER_MRD, self.applied, self._dpar, p.mrdp,
                    self._dist, self.sample)
 
     # ---- the three phases of a period ------------------------------------------------------------
@@ -188,7 +205,26 @@ class CanPlantNode:
             self.command[i] = c if self.enabled[i] else 0.0
             if self.driver_stuck_A[i] is not None:
                 self.command[i] = self.driver_stuck_A[i]
+        if self.plc_stop:
+            self._plc_watch()
         return r
+
+    @property
+    def plc_stop_t(self) -> float | None:
+        """Trip time [s] at which the PLC began its controlled stop, None if it has not."""
+        return float(self.prof[6]) if self.prof[6] < np.inf else None
+
+    def _plc_watch(self) -> None:
+        # the PLC's trip input: the heartbeat withdrawn (de-energise-to-trip) or the interlock state
+        # TRIP/FAULT on its frame, whichever it sees first
+        tab = self.rx.table
+        hb_stale = tab.frame_stale("CTRL_Heartbeat", self.t)
+        if not hb_stale:
+            self._hb_seen = True
+        st = tab["CTRL_Interlock.State"]
+        tripped = (self._hb_seen and hb_stale) or (st == st and st >= _TRIP and not tab.frame_stale("CTRL_Interlock", self.t))
+        if tripped and self.prof[6] == np.inf and self._hb_seen:
+            set_stop(self.prof, self.trip_time, self.stop_decel)
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
 
@@ -219,7 +255,7 @@ class CanPlantNode:
             raise ValueError(f"advance to t = {t_to!r} s: must be on the dt = {self.dt:g} s grid, >= t = {self.t:g} s")
         p, b = self.plant, self.plant.basis
         X, work, applied, cmd, dpar, sample = self.X, self._work, self.applied, self.command, self._dpar, self.sample
-        pp, G, H, K0, P, R, phi1, prof, dp, mrdp = p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, p.prof, p.dp, p.mrdp
+        pp, G, H, K0, P, R, phi1, prof, dp, mrdp = p.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, self.prof, p.dp, p.mrdp
         dt = self.dt
         tau, rmax, imax = self._tau, self._rmax, self._imax
         gk.advance_mrd(X, self._step - self._trip_step0, n, dt, pp, G, H, K0, P, R, phi1, prof, dp, mrdp, applied, cmd, dpar, tau[0], tau[1],
@@ -256,11 +292,11 @@ class CanPlantNode:
             v = tx.values[f]
             v["Displacement"] = x
             v["Status"] = st
-        s, sd, _, _, _, _ = profile_state(self.trip_time, self.plant.prof)
+        s, sd, _, _, _, _ = profile_state(self.trip_time, self.prof)
         v = tx.values["HOIST_Encoder"]
         v["Position"] = min(max(s, 0.0), S_MAX_M)
         v["Velocity"] = min(max(sd, -V_MAX_M_S), V_MAX_M_S)
-        v["Phase"] = hoisting_phase(self.trip_time, self.plant.prof)
+        v["Phase"] = hoisting_phase(self.trip_time, self.prof)
         for i, f in enumerate(("MRD1_Status", "MRD2_Status")):
             bits = self.driver_fault_bits[i] & 0xFF
             due = tx.due(f)
@@ -332,6 +368,6 @@ class CanPlantNode:
         return {"periods": k, "late": late, "skipped": skipped}
 
     def stats(self) -> dict:
-        return {"t": self.t, "periods": self.periods, "applied_A": self.applied.tolist(),
+        return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t, "applied_A": self.applied.tolist(),
                 "command_A": self.command.tolist(), "enabled": list(self.enabled), "setpoint_fresh": list(self.fresh),
                 "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats()}

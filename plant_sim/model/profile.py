@@ -83,6 +83,11 @@ class HoistingProfile:
         """Packed parameters for the numba kernels: [l0, a_h, v_max, t1, t2, tf]."""
         return np.array([self.l0, self.a_h, self.v_max, self.t1, self.t2, self.tf])
 
+    def with_stop_array(self) -> np.ndarray:
+        """Packed parameters with room for a controlled stop (``set_stop``): [l0, a_h, v_max, t1, t2, tf,
+        t_stop, s_stop, sdot_stop, a_stop], no stop yet (t_stop = +inf)."""
+        return np.concatenate([self.as_array(), [np.inf, 0.0, 0.0, 1.0]])
+
     def evaluate(self, t):
         """s, sdot, sddot, l, v, vdot at time(s) t (numpy, not RT-safe for arrays). Units m, m/s, m/s^2."""
         t = np.asarray(t, dtype=float)
@@ -95,15 +100,39 @@ class HoistingProfile:
         return np.where(t < self.t1, STAGE_ACCELERATION, np.where(t < self.t2, STAGE_CONSTANT, STAGE_DECELERATION))
 
 
+def set_stop(prof: np.ndarray, t_stop: float, a_stop: float) -> None:
+    """Replace the rest of the profile from t_stop by a controlled stop at deceleration a_stop [m/s^2]
+    (what the PLC does on a trip signal): prof from ``HoistingProfile.with_stop_array``. A profile already
+    decelerating at least as hard (its own deceleration stage) is kept. RT-safe (no allocation)."""
+    if prof[6] < np.inf:
+        return   # already stopping
+    s, sd, sdd, _, _, _ = profile_state(t_stop, prof)
+    if sd <= 0.0 or (sdd < 0.0 and prof[1] >= a_stop):
+        return
+    prof[7], prof[8], prof[9] = s, sd, a_stop
+    prof[6] = t_stop
+
+
 @numba.njit(cache=True)
 def profile_state(t, prof):
     """Closed-form profile at time t. RT-safe.
 
-    prof = [l0, a_h, v_max, t1, t2, tf]. Returns (s, sdot, sddot, l, v, vdot): hoisted distance [m] and
+    prof = [l0, a_h, v_max, t1, t2, tf] or, with a controlled stop (``set_stop``), [..., t_stop, s_stop,
+    sdot_stop, a_stop]: from t_stop the speed falls at a_stop to rest. Returns (s, sdot, sddot, l, v, vdot): hoisted distance [m] and
     its rates, vertical length l = l0 - s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the
     conveyance is at rest.
     """
     l0 = prof[0]
+    if prof.shape[0] > 6 and t >= prof[6]:
+        # controlled stop from (s_stop, sdot_stop) at a_stop: sdot = sdot_stop - a_stop tau until rest
+        tau = t - prof[6]
+        s0, v0, a_s = prof[7], prof[8], prof[9]
+        t_rest = v0 / a_s
+        if tau < t_rest:
+            s, sd, sdd = s0 + v0 * tau - 0.5 * a_s * tau * tau, v0 - a_s * tau, -a_s
+        else:
+            s, sd, sdd = s0 + 0.5 * v0 * t_rest, 0.0, 0.0
+        return s, sd, sdd, l0 - s, -sd, -sdd
     a_h = prof[1]
     v_max = prof[2]
     t1 = prof[3]
