@@ -122,9 +122,10 @@ def cmd_soak(args) -> int:
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
+    status = EXIT_VERDICT if doc["verdict"] != "PASS" else 0
     if args.json:
         print(json.dumps(doc))
-        return 0
+        return status
     r, lp, tel = doc["rss_kb"], doc["loop"], doc["telemetry"] or {}
     worst = max((t["J_eta_max"] for t in doc["trips"]), default=float("nan"))
     print(f"soak {doc['minutes']:g} min: {doc['cycles']} cycles, {doc['trips_started']} trips started, "
@@ -135,7 +136,11 @@ def cmd_soak(args) -> int:
           f"step p50/p99/max {lp['step_p50_us']:.0f}/{lp['step_p99_us']:.0f}/{lp['step_max_us']:.0f} us")
     print(f"  interlock {doc['interlock']['state']}, transitions {doc['interlock']['transitions']}; telemetry "
           f"published {tel.get('published')}, dropped {tel.get('dropped_slot')}")
-    return 0
+    from controller.service.verdict import verdict_line
+    vd = doc["verdict_detail"]
+    trip = f" (trip {vd['eta_max_trip']})" if vd["eta_max_trip"] is not None else ""
+    print(f"  {verdict_line(vd)}{trip}")
+    return status
 
 
 def add_demo(sub) -> None:

@@ -29,6 +29,7 @@ from controller.config import Config
 from plant_sim.sim.indices import performance_indices
 
 from controller.bench.demo import DemoComponents, build_demo
+from controller.service.verdict import verdict
 from controller.safety.events import EventLog
 from controller.safety.interlock import REASON_NAMES
 
@@ -88,7 +89,9 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
     t = rec[:, gk.R_T]
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
                               plant.eta_max)
-    return {"J_eta_max": float(ind["J_eta_max"]), "Tv_s": float(ind["Tv_s"]), "Ms": float(ind["Ms"])}
+    k = int(np.argmax(np.abs(rec[:-1, gk.R_ETA]))) if len(rec) > 1 else 0
+    return {"J_eta_max": float(ind["J_eta_max"]), "eta_max_at_s": float(t[k]), "Tv_s": float(ind["Tv_s"]),
+            "Ms": float(ind["Ms"])}
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
@@ -177,7 +180,16 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     st = snap.get("step") or {}
     wl = snap.get("wake_latency") or {}
     trans = service.interlock.transitions
+    # the verdict: the worst finished trip's true eta (the service's measured peak if none finished)
+    worst = max(comp.trip_results, key=lambda tr: tr["J_eta_max"], default=None)
+    peak, peak_t = ((worst["J_eta_max"], worst["eta_max_at_s"]) if worst is not None
+                    else (service.eta_peak, service.eta_peak_t))
+    il = service.interlock
+    v = verdict(peak, peak_t, plant.eta_max, service.transition_log, il.state, il.reason, snap["overruns"])
+    v["eta_max_trip"] = None if worst is None else worst["trip"]
     return {
+        "verdict": v["verdict"], "J_eta_max": v["J_eta_max"], "eta_max_at_s": v["eta_max_at_s"],
+        "eta_max_trip": v["eta_max_trip"], "failures": v["failures"], "verdict_detail": v,
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
         "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
@@ -187,6 +199,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
                  "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")},
         "interlock": {"state": final["interlock"], "reason": final["reason"], "transitions": trans,
+                      "worst_state": v["interlock"]["worst_state"], "worst_reason": v["interlock"]["worst_reason"],
+                      "worst_at_s": v["interlock"]["worst_at_s"], "transition_log": v["interlock"]["transitions"],
                       "by_reason": dict(by_reason), "after_stop": f"{service.interlock.name}/"
                                                                   f"{REASON_NAMES[service.interlock.reason]}"},
         "io": demo.io.stats(),

@@ -20,7 +20,8 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     machines, announced on stderr); lockstep: the loop takes turns with `hoistctl plant --lockstep`, one
     period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
     scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
-    counters as one JSON line on stdout at stop; can_log: log every frame of the [can] bus to this file
+    counters as one JSON line on stdout at stop, with the verdict of the run on the measured eta
+    (controller/service/verdict.py; the exit status is then 3 on FAIL); can_log: log every frame of the [can] bus to this file
     from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
@@ -129,13 +130,23 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     if chan is not None:
         chan.close()
     if stats_json:
+        from controller.commands import EXIT_VERDICT
+        from controller.service.verdict import verdict, verdict_line
+
         snap = loop.stats_snapshot()
-        print(json.dumps({"stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
+        il = service.interlock
+        v = verdict(service.eta_peak, service.eta_peak_t, service.eta_max, service.transition_log, il.state, il.reason,
+                    snap.get("overruns"))
+        say(logging.INFO if v["verdict"] == "PASS" else logging.ERROR, f"{verdict_line(v)} (measured eta)")
+        print(json.dumps({"verdict": v["verdict"], "J_eta_max_measured": v["J_eta_max"],
+                          "eta_max_at_s": v["eta_max_at_s"], "eta_max": v["eta_max"], "failures": v["failures"],
+                          "stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
                           "lockstep": chan.stats() if chan is not None else None,
-                          "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+                          "interlock": dict(v["interlock"], transition_count=il.transitions),
                           "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
                           "can_log": buslog.stats() if buslog is not None else None,
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
                                    "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
                          default=str), flush=True)
+        return EXIT_VERDICT if v["verdict"] != "PASS" else 0
     return 0

@@ -21,7 +21,8 @@ _TRIP = int(InterlockState.TRIP)
 class TransitionLog:
     """The interlock's transitions (t [s], state, reason) in a ring of ``capacity`` rows (the first
     ``capacity`` are kept when more happen: the first ones tell the cause), and the worst state of the
-    run with its reason and time (start-up excluded). RT-safe ``note``; not RT-safe to build."""
+    run with its reason and time (the start-up FAULT and the FAULT of a requested stop are not faults of
+    the run and do not count). RT-safe ``note``; not RT-safe to build."""
 
     def __init__(self, capacity: int = 256) -> None:
         self.rows = np.zeros((capacity, 3))
@@ -36,7 +37,7 @@ class TransitionLog:
             r = self.rows[n]
             r[0], r[1], r[2] = t, state, reason
         self.count = n + 1
-        if state > self.worst_state and reason != Reason.STARTUP:
+        if state > self.worst_state and reason != Reason.STARTUP and reason != Reason.SHUTDOWN:
             self.worst_state, self.worst_reason, self.worst_t = int(state), int(reason), t
 
     def transitions(self) -> list[dict]:

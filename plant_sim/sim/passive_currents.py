@@ -28,14 +28,16 @@ from plant_sim.sim.indices import performance_indices
 SAMPLE_S = 2.0e-3
 
 
-def constant_current_trip(cfg: Config, I1: float, I2: float, plant: Plant | None = None) -> dict:
-    """Indices (results schema: J_eta_max, Ms, ...) of one trip with the coil currents commanded constant
-    at I1, I2 [A] from t = 0 (drivers start at 0 A and follow their model). Not RT-safe."""
+def constant_current_trip(cfg: Config, I1: float, I2: float, plant: Plant | None = None,
+                          t_end: float | None = None) -> dict:
+    """Indices (results schema: J_eta_max, Ms, ...) of one trip (to t_end, default the trip's end tf) with the
+    coil currents commanded constant at I1, I2 [A] from t = 0 (drivers start at 0 A and follow their model).
+    Not RT-safe."""
     p = plant if plant is not None else Plant.from_config(cfg)
     b = p.basis
     dt = float(cfg["model"]["dt"])
     n = max(1, int(round(SAMPLE_S / dt)))
-    nper = int(math.ceil(p.profile.tf / (n * dt)))
+    nper = int(math.ceil((p.profile.tf if t_end is None else t_end) / (n * dt) - 1e-9))
     X = p.initial_state()
     work = np.zeros((6, max(X.size, 9)))
     dist = np.zeros(9)
@@ -62,9 +64,11 @@ def _evaluate(args):
 
 
 def passive_search(cfg: Config, jobs: int = 2, step_A: float = 0.025, n0: int = 4, refine: int = 4,
-                   progress=None) -> dict:
+                   progress=None, evaluate=None) -> dict:
     """Return {I1_A, I2_A, J_eta_max, J_eta_max_0A, J_dT_rms_kN, n_simulations, step_A, evaluated:
-    [[I1, I2, J_eta_max, J_dT_rms_kN], ...]}. ``progress(point)`` is called after every simulation."""
+    [[I1, I2, J_eta_max, J_dT_rms_kN], ...]}. ``progress(point)`` is called after every simulation;
+    ``evaluate((cfg, I1, I2)) -> (I1, I2, J_eta_max, J_dT_rms_kN)`` replaces the trip simulation (then run
+    in this process; tests)."""
     Imax = float(cfg["actuator"]["Imax"])
     if not (0.0 < step_A <= Imax):
         raise ValueError(f"step_A = {step_A!r} A: must be in (0, actuator.Imax = {Imax} A]")
@@ -76,7 +80,8 @@ def passive_search(cfg: Config, jobs: int = 2, step_A: float = 0.025, n0: int = 
 
     def run(points, pool):
         todo = sorted({(snap(a), snap(b)) for a, b in points} - set(cache))
-        for I1, I2, je, jd in pool.map(_evaluate, [(cfg, a, b) for a, b in todo]):
+        mapper = pool.map if evaluate is None else (lambda f, xs: map(evaluate, xs))
+        for I1, I2, je, jd in mapper(_evaluate, [(cfg, a, b) for a, b in todo]):
             cache[(I1, I2)] = (je, jd)
             if progress:
                 progress((I1, I2))
@@ -86,7 +91,7 @@ def passive_search(cfg: Config, jobs: int = 2, step_A: float = 0.025, n0: int = 
         steps.append(steps[-1] / refine)
     if steps[-1] > step_A * (1 + 1e-9):
         steps.append(step_A)
-    with ProcessPoolExecutor(max_workers=max(1, jobs)) as pool:
+    with ProcessPoolExecutor(max_workers=max(1, jobs if evaluate is None else 1)) as pool:
         grid = [k * steps[0] for k in range(n0 + 1)]
         run([(a, b) for a in grid for b in grid], pool)
         for prev, step in zip(steps[:-1], steps[1:]):
