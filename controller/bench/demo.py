@@ -104,20 +104,24 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None, plc_stop: bool = True, announce=None) -> Demo:
+               components=None, can_log=None, plant_cfg: Config | None = None, plc_stop: bool = True,
+               announce=None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
-    their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
-    it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and
-    its time (a first run in a fresh tree compiles for about a minute). Not RT-safe."""
+    their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
+    plant's configuration (default ``cfg``; the service always runs on ``cfg``). ``plc_stop``: the
+    simulated PLC stops the hoist on a trip signal. Compiles every kernel before it returns, so the first
+    real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and its time (a first run
+    in a fresh tree compiles for about a minute). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
     t0 = time.perf_counter()
     say("start-up: compiling or loading the kernels (a first run in a fresh tree compiles for ~1 min)")
     say("start-up [1/3] plant model")
-    plant = Plant.from_config(cfg)
+    plant = Plant.from_config(plant_cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
     bus_kw = {}
@@ -125,7 +129,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         from io_adapters.can.buslog import BusLogger
         buslog = BusLogger(can_log, "virtual", channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
@@ -156,19 +160,21 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None, can_log=None, inject_fault: tuple | None = None, open_loop: tuple | None = None,
-             plc_stop: bool = True, announce=None) -> dict:
+             warn=None, can_log=None, plant_cfg: Config | None = None, inject_fault: tuple | None = None,
+             open_loop: tuple | None = None, plc_stop: bool = True, announce=None) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, "verdict": {...},
     ...}. ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
-    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters);
-    ``inject_fault``: (t [s], reason code) latches FAULT with that reason at the period of t;
-    ``open_loop``: (I1, I2) [A] commanded instead of the law; ``plc_stop``: the PLC stops on a trip signal."""
+    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
+    the simulated plant's configuration (default ``cfg``); ``inject_fault``: (t [s], reason code) latches
+    FAULT with that reason at the period of t; ``open_loop``: (I1, I2) [A] commanded instead of the law;
+    ``plc_stop``: the PLC stops on a trip signal."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
     ncycles = int(round(tf / period))
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
-                      plc_stop=plc_stop, announce=announce)
+                      plant_cfg=plant_cfg, plc_stop=plc_stop, announce=announce)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
     if inject_fault is not None:
@@ -208,6 +214,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
             "verdict": v,
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
 

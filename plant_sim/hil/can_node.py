@@ -52,7 +52,7 @@ from plant_sim.config import Config, check_dt
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
-from plant_sim.model.profile import profile_state, set_stop
+from plant_sim.model.profile import P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
@@ -70,8 +70,8 @@ I_MAX_FRAME_A = 2.0
 def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
     """HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array(), or with_stop_array(): a
     controlled stop is DECELERATION until rest, then STOPPED)."""
-    if prof.shape[0] > 6 and t >= prof[6]:
-        return PHASE_DECELERATION if t < prof[6] + prof[8] / prof[9] else PHASE_STOPPED
+    if prof.shape[0] > P_T_STOP and t >= prof[P_T_STOP]:
+        return PHASE_DECELERATION if t < prof[P_T_STOP] + prof[P_SD_STOP] / prof[P_A_STOP] else PHASE_STOPPED
     if t <= 0.0:
         return PHASE_IDLE
     if t < prof[3]:
@@ -152,7 +152,7 @@ class CanPlantNode:
         self._step = 0
         self._trip_step0 = 0           # step index at which the present trip started (new_trip)
         self.t = 0.0
-        self.prof[6] = np.inf
+        self.prof[P_T_STOP] = np.inf
         self._hb_seen = False          # the PLC has heard the service's heartbeat (then its loss trips)
         self._e2e_latch = [False, False]
         self._timeout_latch = [False, False]   # a setpoint timeout since the last status frame
@@ -180,7 +180,7 @@ class CanPlantNode:
         self._dpar[:2] = 0.0
         self._dpar[2:4] = self.plant.mrd.v_floor_mm_s
         self._trip_step0 = self._step + int(round(idle_s / self.dt))
-        self.prof[6] = np.inf   # a new trip: the profile again, no stop
+        self.prof[P_T_STOP] = np.inf   # a new trip: the profile again, no stop
         self._measure()
 
     def _measure(self) -> None:
@@ -212,7 +212,7 @@ class CanPlantNode:
     @property
     def plc_stop_t(self) -> float | None:
         """Trip time [s] at which the PLC began its controlled stop, None if it has not."""
-        return float(self.prof[6]) if self.prof[6] < np.inf else None
+        return float(self.prof[P_T_STOP]) if self.prof[P_T_STOP] < np.inf else None
 
     def _plc_watch(self) -> None:
         # the PLC's trip input: the heartbeat withdrawn (de-energise-to-trip) or the interlock state
@@ -223,7 +223,7 @@ class CanPlantNode:
             self._hb_seen = True
         st = tab["CTRL_Interlock.State"]
         tripped = (self._hb_seen and hb_stale) or (st == st and st >= _TRIP and not tab.frame_stale("CTRL_Interlock", self.t))
-        if tripped and self.prof[6] == np.inf and self._hb_seen:
+        if tripped and self.prof[P_T_STOP] == np.inf and self._hb_seen:
             set_stop(self.prof, self.trip_time, self.stop_decel)
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
