@@ -16,7 +16,7 @@ from plant_sim.sim.engine import Plant
 
 #: the force-scale coefficients of Eq. 23: x1.2 makes the damper force 20 % larger at every current and rate
 FORCE_SCALE = ("dm0", "dm1", "dm2", "cm0", "cm4", "fm0")
-SIMULATING_COMMANDS = ("simulate", "study", "demo", "plant", "soak")
+SIMULATING_COMMANDS = ("simulate", "study", "demo", "plant", "soak", "envelope")
 
 
 def _entry(value, unit: str) -> str:

@@ -7,7 +7,7 @@ import json
 import re
 from pathlib import Path
 
-from controller.commands import add_command, fail, help_for
+from controller.commands import add_command, add_plant_config_arg, fail, help_for
 
 SCHEDULER_RE = re.compile(r"^(tcp|tls)://[^\s/:]+:[0-9]{1,5}$")
 
@@ -15,7 +15,7 @@ SCHEDULER_RE = re.compile(r"^(tcp|tls)://[^\s/:]+:[0-9]{1,5}$")
 def cmd_envelope(args) -> int:
     """Run (or resume) the sweep of --spec into --out; write envelope.parquet, the margin maps and
     summary.json; print the summary (JSON with --json)."""
-    from controller.config import load_config
+    from controller.config import load_config, load_plant_config
     from controller.progress import progress
     from controller.study.envelope.maps import margin_maps, summary
     from controller.study.envelope.run import run_envelope
@@ -30,7 +30,7 @@ def cmd_envelope(args) -> int:
         return fail(f"--limit {args.limit}: must be >= 0")
     spec = read_spec(args.spec)
     cfg = load_config(args.config)
-    pcfg = load_config(args.plant_config) if args.plant_config else cfg
+    pcfg = load_plant_config(args.plant_config, cfg) if args.plant_config else cfg
     _check_points(spec, cfg, pcfg)
     out = Path(args.out)
     with progress("envelope") as board:
@@ -94,9 +94,7 @@ def add_envelope(sub) -> None:
                     **help_for("envelope"))
     e.add_argument("--spec", required=True, help="sweep file (TOML: [sweep], [fixed], [factors]; docs/envelope.md)")
     e.add_argument("--out", required=True, help="output directory (runs/, envelope.parquet, margin maps, summary.json)")
-    e.add_argument("--plant-config", default=None,
-                   help="configuration of the simulated plant (default: --config; factors on the plant side "
-                        "apply to it only)")
+    add_plant_config_arg(e)
     e.add_argument("--scheduler", default=None, help="existing Dask scheduler tcp://HOST:PORT (default: a local "
                                                       "cluster on 127.0.0.1)")
     e.add_argument("--workers", type=int, default=None, help="local cluster worker processes (default: the cores)")
