@@ -58,9 +58,6 @@ def check_service(v: Mapping[str, Mapping[str, Any]]) -> None:
         raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
                           f"actuator.Imax = {v['actuator']['Imax']} A")
     sv = v["service"]
-    for k in ("passive_I1_A", "passive_I2_A"):
-        if sv[k] > v["actuator"]["Imax"]:
-            raise ConfigError(f"service.{k} = {sv[k]} A must be <= actuator.Imax = {v['actuator']['Imax']} A")
     if sv["rt_priority"] and sv["rt_helper_priority"] >= sv["rt_priority"]:
         raise ConfigError(f"service.rt_helper_priority = {sv['rt_helper_priority']} must be < service.rt_priority = "
                           f"{sv['rt_priority']} (the helper threads must never preempt the loop)")

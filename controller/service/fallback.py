@@ -35,11 +35,14 @@ N_CODES = 256
 def fallback_table(cfg) -> np.ndarray:
     """(N_CODES, 2) coil currents [A] commanded per reason code when the law does not command the drivers:
     the passive setting (service.passive_I1_A, passive_I2_A) except FAILSAFE_REASONS (failsafe_current_A
-    on both). Not RT-safe."""
+    on both), each within [0, actuator.Imax] (an offline case that lowers Imax below the configured passive
+    setting gets the nearest current the drivers can carry; a deployed configuration with passive currents
+    above Imax is refused at start-up, controller/service/preflight.py). Not RT-safe."""
     sv = cfg["service"]
+    Imax = cfg["actuator"]["Imax"]
     table = np.empty((N_CODES, 2))
-    table[:, 0] = sv["passive_I1_A"]
-    table[:, 1] = sv["passive_I2_A"]
+    table[:, 0] = min(sv["passive_I1_A"], Imax)
+    table[:, 1] = min(sv["passive_I2_A"], Imax)
     for r in FAILSAFE_REASONS:
         table[int(r)] = sv["failsafe_current_A"]
     return table

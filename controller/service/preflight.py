@@ -8,6 +8,9 @@ configuration check-config calls valid is one the service starts with.
 * telemetry (when enabled): the key expression (`service.site`, `service.unit` plain chunks), the
   endpoint policy (`telemetry.loopback_only`), the TLS, authentication and ACL files, and every
   `telemetry.listen` port free: one instance per hoist, a second service refuses to start.
+* the degraded modes: the passive setting (`service.passive_I1_A`, `passive_I2_A`) within what the
+  drivers carry (`actuator.Imax`); offline studies that lower Imax are not refused for it (the fallback
+  table clamps), a deployed service is.
 * the event log (`events.log_path`): not a directory, its folder creatable and writable, and no other
   process holding its single-writer lock (the holder's pid is named).
 
@@ -22,13 +25,14 @@ from pathlib import Path
 
 from plant_sim.config.fields import ConfigError, show
 
-__all__ = ["check_start", "check_rate_vs_step", "check_telemetry", "check_event_log", "listen_port_free"]
+__all__ = ["check_start", "check_rate_vs_step", "check_passive_setting", "check_telemetry", "check_event_log", "listen_port_free"]
 
 
 def check_start(cfg, *, ports: bool = True) -> None:
     """Every start-up check of the service (module docstring); raises ConfigError on the first problem.
     ports=False skips the free-port probe (a caller that opens the session itself right after)."""
     check_rate_vs_step(cfg)
+    check_passive_setting(cfg)
     check_telemetry(cfg, ports=ports)
     check_event_log(cfg)
 
@@ -43,6 +47,14 @@ def check_rate_vs_step(cfg) -> None:
         raise ConfigError(f"service.control_rate_hz = {rate:g} Hz: the control period {period:.6g} s must be a whole "
                           f"number of model steps model.dt = {dt:g} s ({period / dt:.4g} steps); e.g. "
                           f"{1.0 / (max(n, 1) * dt):g} Hz")
+
+
+def check_passive_setting(cfg) -> None:
+    Imax = cfg["actuator"]["Imax"]
+    for k in ("passive_I1_A", "passive_I2_A"):
+        if cfg["service"][k] > Imax:
+            raise ConfigError(f"service.{k} = {cfg['service'][k]} A must be <= actuator.Imax = {Imax} A (the "
+                              f"passive fallback must be a current the drivers can carry; rerun hoistctl passive)")
 
 
 def check_telemetry(cfg, *, ports: bool = True) -> None:

@@ -41,7 +41,8 @@ PLANT_SECTIONS = {
         "direction": text("trip direction: up (hoisting, the vertical rope shortens from rope.l0) or down "
                           "(lowering, it lengthens to rope.l0)", ("up", "down")),
         "stop_decel": positive("m/s^2", 5, "deceleration of the PLC's controlled stop on a trip signal "
-                               "(heartbeat withdrawn; plant_sim/hil/can_node.py)"),
+                               "(heartbeat withdrawn; plant_sim/hil/can_node.py); a trip planned with a "
+                               "larger a_h stops at that a_h, so a stop never overruns the trip's own deceleration"),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),
@@ -142,9 +143,6 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v_max * v_max / a_h > lift:
         raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
                           f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
-    if v["profile"]["stop_decel"] < a_h:
-        raise ConfigError(f"profile.stop_decel = {v['profile']['stop_decel']} m/s^2 must be >= profile.a_h = {a_h} "
-                          f"m/s^2 (a controlled stop must not overrun the trip's own deceleration)")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])

@@ -26,7 +26,7 @@ than the 10 ms status cycle is still reported).
 
 The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
 CTRL_Heartbeat withdrawn (stale after it had been received) or a CTRL_Interlock state TRIP/FAULT --
-replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel``
+replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger)
 (plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
 the stop (None: none). ``new_trip`` clears it.
@@ -52,7 +52,7 @@ from plant_sim.config import Config, check_dt
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
-from plant_sim.model.profile import P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
+from plant_sim.model.profile import P_A_H, P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
@@ -224,7 +224,8 @@ class CanPlantNode:
         st = tab["CTRL_Interlock.State"]
         tripped = (self._hb_seen and hb_stale) or (st == st and st >= _TRIP and not tab.frame_stale("CTRL_Interlock", self.t))
         if tripped and self.prof[P_T_STOP] == np.inf and self._hb_seen:
-            set_stop(self.prof, self.trip_time, self.stop_decel)
+            # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
+            set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]))
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
 
