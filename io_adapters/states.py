@@ -40,6 +40,16 @@ class InterlockState(enum.IntEnum):
     FAULT = 3
     STARTUP = 4
 
+    @property
+    def severity(self) -> int:
+        """Rank for "worst state" reports: OK 0, WARN 1, STARTUP 2 (not armed yet: below any decision
+        on a cause), TRIP 3, FAULT 4. The codes are DBC values and do not order by seriousness."""
+        return _SEVERITY[self]
+
+
+_SEVERITY = {InterlockState.OK: 0, InterlockState.WARN: 1, InterlockState.STARTUP: 2, InterlockState.TRIP: 3,
+             InterlockState.FAULT: 4}
+
 
 class Reason(enum.IntEnum):
     """CTRL_Interlock.Reason. The DBC label of a member is its name in lower case (``label``); the

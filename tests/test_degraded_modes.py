@@ -17,13 +17,13 @@ from controller.service.verdict import FAIL, PASS, TransitionLog, verdict, verdi
 from io_adapters.states import InterlockState, Reason
 from plant_sim.hil.can_node import PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED, hoisting_phase
 from plant_sim.model import galerkin as gk
-from plant_sim.model.profile import HoistingProfile, profile_state, set_stop
+from plant_sim.model.profile import P_A_STOP, P_T_STOP, HoistingProfile, profile_state, set_stop
 from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
 
 ROOT = Path(__file__).resolve().parent.parent
-OK, WARN, TRIP, FAULT = InterlockState
+OK, WARN, TRIP, FAULT = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT)
 
 
 # ---- the passive search -----------------------------------------------------------------------------
@@ -80,11 +80,16 @@ def test_the_fallback_is_the_passive_setting_except_where_the_drivers_go_fail_pa
     assert (sv["passive_I1_A"], sv["passive_I2_A"]) != (0.0, 0.0)
 
 
-def test_passive_currents_above_imax_are_rejected_naming_the_field():
+def test_passive_currents_above_imax_are_refused_at_service_start_naming_the_field_and_clamped_offline():
+    from controller.service.fallback import fallback_table
+    from controller.service.preflight import check_passive_setting
     from plant_sim.config.fields import ConfigError
-    cfg = load_config()
+    cfg = load_config().with_overrides({"service.passive_I1_A": 2.0})
     with pytest.raises(ConfigError, match="service.passive_I1_A"):
-        cfg.with_overrides({"service.passive_I1_A": 2.0})
+        check_passive_setting(cfg)
+    # an offline case that lowers Imax (the I_0.6 sensitivity case) still builds, its fallback clamped
+    low = load_config().with_overrides({"actuator.Imax": 0.6})
+    assert fallback_table(low)[int(Reason.DRIVER_TRACKING)].tolist() == [0.6, min(low["service"]["passive_I2_A"], 0.6)]
 
 
 # ---- the PLC's controlled stop ---------------------------------------------------------------------
@@ -110,9 +115,9 @@ def test_a_controlled_stop_decelerates_at_the_stop_rate_and_rests_where_the_kine
     # a stop in the profile's own deceleration at the same rate keeps the profile; a second stop is ignored
     p2 = prof_obj.with_stop_array()
     set_stop(p2, prof_obj.t2 + 1.0, 0.65)
-    assert p2[6] == np.inf
+    assert p2[P_T_STOP] == np.inf
     set_stop(prof, t_s + 2.0, 2.0)
-    assert prof[6] == t_s and prof[9] == a_s
+    assert prof[P_T_STOP] == t_s and prof[P_A_STOP] == a_s
 
 
 def test_on_an_injected_fault_the_simulated_plc_stops_the_hoist_at_the_configured_deceleration():

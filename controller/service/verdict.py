@@ -15,7 +15,7 @@ import numpy as np
 from io_adapters.states import InterlockState, Reason
 
 PASS, FAIL = "PASS", "FAIL"
-_TRIP = int(InterlockState.TRIP)
+_TRIP = InterlockState.TRIP.severity
 
 
 class TransitionLog:
@@ -37,7 +37,8 @@ class TransitionLog:
             r = self.rows[n]
             r[0], r[1], r[2] = t, state, reason
         self.count = n + 1
-        if state > self.worst_state and reason != Reason.STARTUP and reason != Reason.SHUTDOWN:
+        if (InterlockState(state).severity > InterlockState(self.worst_state).severity
+                and reason != Reason.STARTUP and reason != Reason.SHUTDOWN):
             self.worst_state, self.worst_reason, self.worst_t = int(state), int(reason), t
 
     def transitions(self) -> list[dict]:
@@ -56,7 +57,7 @@ def verdict(eta_peak: float, eta_peak_t: float, eta_max: float, log: TransitionL
     inj = {int(r) if not isinstance(r, str) else int(Reason[r.upper()]) for r in injected}
     violation = not (eta_peak <= eta_max)    # NaN is a violation
     ws, wr = log.worst_state, log.worst_reason
-    unexpected = ws >= _TRIP and wr not in inj
+    unexpected = InterlockState(ws).severity >= _TRIP and wr not in inj
     failures = []
     if violation:
         failures.append(f"|eta| reached {eta_peak:.4f} > eta_max {eta_max:g} at t = {eta_peak_t:.2f} s")

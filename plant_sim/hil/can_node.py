@@ -59,6 +59,7 @@ __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT",
 
 PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = HoistingPhase
 _TRIP = int(InterlockState.TRIP)
+_FAULT = int(InterlockState.FAULT)
 
 T_MAX_N = 1.0e6
 XM_MAX_M = 5.0
@@ -222,7 +223,7 @@ class CanPlantNode:
         if not hb_stale:
             self._hb_seen = True
         st = tab["CTRL_Interlock.State"]
-        tripped = (self._hb_seen and hb_stale) or (st == st and st >= _TRIP and not tab.frame_stale("CTRL_Interlock", self.t))
+        tripped = (self._hb_seen and hb_stale) or ((st == _TRIP or st == _FAULT) and not tab.frame_stale("CTRL_Interlock", self.t))
         if tripped and self.prof[P_T_STOP] == np.inf and self._hb_seen:
             # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
             set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]))
