@@ -105,6 +105,25 @@ class HoistingPhase(enum.IntEnum):
     STOPPED = 4
 
 
+class AdvisoryDecision(enum.IntEnum):
+    """CTRL_Advisory.Decision: the pre-trip answer to the PLC's planned trip (docs/envelope.md)."""
+
+    PERMITTED = 0
+    REDUCED = 1       # permitted at the reduced acceleration and deceleration of AccelPermitted
+    REFUSED = 2
+    UNAVAILABLE = 3   # no envelope table loaded, or no trip planned yet
+
+
+class AdvisoryReason(enum.IntEnum):
+    """CTRL_Advisory.Reason: why a trip was reduced or refused."""
+
+    NONE = 0
+    ENVELOPE = 1        # the table predicts a margin below the reserve (at every acceleration, when refused)
+    OUTSIDE_TABLE = 2   # the trip or the measured load lies outside the table: never extrapolated
+    NO_TABLE = 3
+    NOT_AT_REST = 4     # the load cells were not at rest when the trip was planned
+
+
 class BusState(enum.StrEnum):
     """Error state of the CAN controller (ISO 11898-1 fault confinement), as SocketCAN reports it."""
 

@@ -112,6 +112,18 @@ def test_a_two_worker_local_cluster_sweep_matches_in_process_runs_and_resumes_af
             ref["dT_max_kN_deceleration"], rel=1e-12)
     j = dict(zip(table.column("f_a_h").to_pylist(), table.column("J_eta_max").to_pylist()))
     assert j[0.9] > j[0.5]     # a harder acceleration, a larger imbalance
+    # the service's advisory table from the same sweep: the margins of every grid point, trip factors not
+    # swept fixed at the configuration's values, and its predictions equal to the simulated margins
+    from controller.safety.advisory import AdvisoryTable
+    from controller.study.envelope.advisory_export import advisory_table, write_advisory_table
+
+    doc = advisory_table(table, spec, cfg, "UC")
+    assert [f["name"] for f in doc["factors"]] == ["e", "a_h"] and doc["fixed"]["vmax"] == 2.0
+    adv = AdvisoryTable.load(write_advisory_table(tmp_path / "advisory.json", doc))
+    trip = {"direction": cfg["profile"]["direction"], "e": 0.08, "a_h": 0.9, "vmax": 2.0,
+            **({"payload": doc["fixed"]["payload"]} if "payload" in doc["fixed"] else {})}
+    k = next(i for i in range(4) if table.column("f_e")[i].as_py() == 0.08 and table.column("f_a_h")[i].as_py() == 0.9)
+    assert adv.predict(trip) == pytest.approx(cfg["safety"]["eta_max"] - table.column("J_eta_max")[k].as_py())
     third = run_envelope(spec, values, values, cfg.hash, cfg.hash, out, workers=2)
     assert (third["ran"], third["workers"]) == (0, 0)      # nothing left: no cluster is even started
 

@@ -47,6 +47,10 @@ def cmd_envelope(args) -> int:
     doc = summary(table, spec, eta_max, info)
     doc.update(table=str(table_path), maps=[str(p) for p in maps], config_hash=cfg.hash, plant_config_hash=pcfg.hash,
                plant_config=args.plant_config)
+    from controller.study.envelope.advisory_export import advisory_table, write_advisory_table
+
+    adv = advisory_table(table, spec, cfg, args.advisory_strategy)
+    doc["advisory_table"] = str(write_advisory_table(out / "advisory.json", adv)) if adv else None
     (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     if args.json:
         print(json.dumps(doc))
@@ -59,7 +63,8 @@ def cmd_envelope(args) -> int:
                   f"{100 * s['safe_share']:.0f} %")
         else:
             print(f"  {name:11s} no finished run")
-    print(f"wrote {table_path}, {out / 'summary.json'} and {len(maps)} margin map(s)")
+    print(f"wrote {table_path}, {out / 'summary.json'}, {len(maps)} margin map(s)"
+          + (f" and {doc['advisory_table']}" if doc["advisory_table"] else ""))
     return 0
 
 
@@ -102,4 +107,7 @@ def add_envelope(sub) -> None:
     e.add_argument("--workers", type=int, default=None, help="local cluster worker processes (default: the cores)")
     e.add_argument("--limit", type=int, default=None, help="stop after this many new runs (a partial sweep; "
                                                             "a re-run resumes)")
+    e.add_argument("--advisory-strategy", default="BLF-MRD-FT",
+                   help="strategy whose margins make advisory.json, the service's pre-trip table (grid sweeps "
+                        "over a_h; default BLF-MRD-FT)")
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
