@@ -126,3 +126,84 @@ def test_modal_convergence_is_monotone_toward_n8(cfg):
     conv, detail = V.modal_convergence(cfg)
     assert conv["N2"] > conv["N4"] > conv["N6"]
     assert conv["N6"] < 0.05
+
+
+def _lowering(cfg, **overrides):
+    return cfg.with_overrides({"profile.direction": "down", **overrides})
+
+
+def _deflected_state(plant):
+    """A rope/conveyance state well away from rest (the fixed-length energy check's initial state)."""
+    N = plant.N
+    n = 2 * N + 1
+    X = np.zeros(2 * n)
+    X[0], X[N + 1], X[2 * N] = 0.05, -0.02, 0.5
+    X[n + 1], X[n + 2 * N] = 0.3, -0.2
+    return X
+
+
+@pytest.mark.parametrize("direction", ["up", "down"])
+def test_at_constant_speed_a_shortening_rope_gains_and_a_lengthening_rope_loses_energy_through_the_head_sheave(
+        cfg, direction):
+    """No damping, no excitation, vdot = 0: the only power is the moving-boundary term at the head sheave,
+    P_top = -v (EA - rho v^2) u_x(0)^2 / 2 per rope, so the energy change must equal its integral (and rise
+    hoisting up, fall lowering). Dropping the term would leave the whole change unexplained."""
+    from plant_sim.sim.energy_balance import energy_balance
+
+    plant = Plant.from_config(cfg.with_overrides({"profile.direction": direction}), disturbance=DisturbanceParams())
+    r = energy_balance(plant, _deflected_state(plant), t0=30.0, duration=4.0, dt=2e-4)
+    assert r["rel_residual"] < 5e-3
+    assert r["boundary_share"] > 0.99
+    assert (r["dE_J"] > 0.0) == (direction == "up")
+    assert abs(r["dE_J"]) > 0.02 * r["E0_J"]
+
+
+@pytest.mark.parametrize("direction", ["up", "down"])
+def test_energy_balance_holds_with_dampers_while_accelerating_in_both_directions(cfg, direction):
+    """Viscous dampers (dissipation Fm xm_dot) and the hoisting-acceleration load (work of -rho vdot and
+    -ms vdot) on a moving rope: E - E0 = int P dt to 1e-3 of the energy change."""
+    from plant_sim.sim.energy_balance import energy_balance
+
+    plant = Plant.from_config(cfg.with_overrides({"profile.direction": direction}), disturbance=DisturbanceParams())
+    r = energy_balance(plant, _deflected_state(plant), t0=8.0, duration=4.0, dt=2e-4, cp=1.0e4)
+    assert r["rel_residual"] < 1e-3
+
+
+def test_independent_finite_difference_solver_agrees_on_a_lowering_segment_at_full_speed(cfg):
+    """The lowering trip across the end of the acceleration stage (t = 19 .. 21.5 s, rope 185 m -> 216 m
+    at 12 - 13 m/s, vdot jumping from +a_h to 0, a fresh guide-contact transient): both solvers from the
+    same state. The head-sheave channels are off: from mid-trip their chi = 0 state is far from
+    equilibrium (see validation.fd_reference_error)."""
+    c = _lowering(cfg, **{"disturbance.delta_L": 0.0, "disturbance.A_w": 0.0})
+    r = V.fd_reference_error(c, t0=19.0, t_end=21.5, n_cells=40)
+    assert r["direction"] == "down"
+    assert r["dTd_rms_rel_err"] < 0.01 and r["dTd_peak_rel_err"] < 0.01
+    assert r["T_sum_rms_rel_err"] < 0.01
+
+
+@pytest.mark.slow
+def test_halving_dt_changes_the_indices_of_a_lowering_trip_by_less_than_0_3_percent(cfg):
+    r = V.dt_halving(_lowering(cfg))
+    assert r["J_eta_max"] < 3e-3
+    assert r["J_dT_rms"] < 3e-3
+
+
+def test_a_lowering_trip_reverses_the_creep_and_the_guide_transients_and_keeps_the_run_out_phase(cfg):
+    """Disturbances of a lowering trip: the drum position is w = lift - s, so the creep d_i = +/- dL/2 (w - w0)
+    changes sign, the run-out follows the drum angle sin(k w) - sin(k w0), the guide transients follow the
+    upward acceleration (opposite jumps)."""
+    from plant_sim.model.disturbances import disturbance_state
+    from plant_sim.model.profile import profile_state
+
+    up = Plant.from_config(cfg)
+    down = Plant.from_config(_lowering(cfg))
+    lift, k = 832.0, 2 * np.pi / cfg["disturbance"]["lambda_w"]
+    for t in (3.0, 30.0, 70.0):
+        du, dd = np.zeros(9), np.zeros(9)
+        s, sd, sdd, *_ = profile_state(t, up.prof)
+        disturbance_state(t, s, sd, sdd, up.prof, up.dp, du)
+        disturbance_state(t, s, sd, sdd, down.prof, down.dp, dd)
+        dL, Aw = cfg["disturbance"]["delta_L"], cfg["disturbance"]["A_w"]
+        assert dd[0] == pytest.approx(-0.5 * dL * s + 0.5 * Aw * (np.sin(k * (lift - s)) - np.sin(k * lift)), abs=1e-12)
+        assert du[0] == pytest.approx(0.5 * dL * s + 0.5 * Aw * np.sin(k * s), abs=1e-12)
+        assert dd[6] == pytest.approx(-du[6], abs=1e-9)

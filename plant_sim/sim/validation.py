@@ -161,18 +161,20 @@ def augmented_plant(cfg: Config) -> Plant:
     return plant
 
 
-def fd_reference_error(cfg: Config, t_end: float = 6.0, n_cells: int = 120, N: int | None = None) -> dict:
-    """Galerkin vs the independent finite-difference solver on a short variable-length hoisting
-    segment (the first t_end seconds of the nominal cycle, rope 900 m -> shorter, with the configured
-    disturbances and a viscous damper so every input path is exercised). Returns the relative
-    difference of the dTd RMS and of the dTd peak."""
+def fd_reference_error(cfg: Config, t_end: float = 6.0, n_cells: int = 120, N: int | None = None,
+                       t0: float = 0.0) -> dict:
+    """Galerkin vs the independent finite-difference solver on a short variable-length segment of the
+    configured trip (hoisting: rope 900 m -> shorter; lowering: 68 m -> longer), [t0, t_end], both from
+    the Galerkin model's chi = 0 state at t0, with the configured disturbances and a viscous damper so
+    every input path is exercised. At t0 = 0 that state is the quasi-static rest state; later in a trip
+    it is the same initial value problem for both solvers, but with head-sheave displacements d_i(t0) != 0
+    (delta_L, A_w) far from equilibrium (the rope strained by -d_i / l). Returns the relative difference
+    of the dTd RMS and of the dTd peak."""
     fd = _reference("fd_rope")
     plant = Plant.from_config(cfg, N=N)
-    from plant_sim.sim.strategies import OptimisedPassive
-
     cp = 2.0e4
     dt = cfg["model"]["dt"]
-    res = simulate(plant, OptimisedPassive(cp), dt=dt, record_every=5, t_end=t_end)
+    res = _galerkin_segment(plant, cp, t0, t_end, dt, record_every=5)
     prof_arr = plant.prof
     dp = plant.dp
     dist = np.zeros(9)
@@ -196,7 +198,8 @@ def fd_reference_error(cfg: Config, t_end: float = 6.0, n_cells: int = 120, N: i
 
     out = fd.simulate_fd(EA=plant.rope.EA, rho=plant.rope.rho, kp=plant.rope.kp, ms=plant.rope.ms,
                          profile=profile, d_fun=d_fun, db_fun=db_fun, dy_fun=lambda t: 0.0,
-                         damper=fd.viscous_damper(cp), t0=0.0, t1=t_end, t_eval=res["t"], n_cells=n_cells)
+                         damper=fd.viscous_damper(cp), t0=t0, t1=t_end, t_eval=res["t"], n_cells=n_cells,
+                         **_quasi_static_field(prof_arr, dp, t0))
     g = res["dTd"]
     f = np.asarray(out["dTd"])
     rms_g, rms_f = np.sqrt(np.mean(g ** 2)), np.sqrt(np.mean(f ** 2))
@@ -205,7 +208,30 @@ def fd_reference_error(cfg: Config, t_end: float = 6.0, n_cells: int = 120, N: i
             "T_sum_rms_rel_err": float(np.sqrt(np.mean((res["T1"] + res["T2"] - plant.rope.T1s - plant.rope.T2s
                                                         - out["T1d"] - out["T2d"]) ** 2))
                                        / np.sqrt(np.mean((out["T1d"] + out["T2d"]) ** 2))),
-            "t_end_s": t_end, "n_cells": n_cells, "N": plant.N}
+            "t0_s": t0, "t_end_s": t_end, "n_cells": n_cells, "N": plant.N, "direction": plant.profile.direction_text}
+
+
+def _quasi_static_field(prof_arr: np.ndarray, dp: np.ndarray, t0: float) -> dict:
+    """The Galerkin model's chi = 0 state at t0 as a continuum field for the FD solver (x in m):
+    u_i = (1 - x/l) d_i (the lifting of the head-sheave displacement), its Eulerian rate
+    u_t|x = (1 - x/l) d_i_dot + (x/l) v d_i / l and slope u_x = -d_i / l (each (2, len(x)))."""
+    s, sd, sdd, l, v, vdot = profile_state(t0, prof_arr)
+    dist = np.zeros(9)
+    disturbance_state(t0, s, sd, sdd, prof_arr, dp, dist)
+    d, dd = dist[0:2, None], dist[2:4, None]
+    return {"u0": lambda x: (1.0 - x / l) * d, "ut0": lambda x: (1.0 - x / l) * dd + (x / l) * v * d / l,
+            "ux0": lambda x: -d / l * np.ones_like(x)}
+
+
+def _galerkin_segment(plant: Plant, cp: float, t0: float, t_end: float, dt: float, record_every: int) -> dict:
+    """The plant with viscous dampers cp [N s/m] from the quasi-static state (chi = 0) at t0 to t_end:
+    the recorded channels (galerkin.REC_CHANNELS) every record_every steps."""
+    b = plant.basis
+    nsteps = int(round((t_end - t0) / dt))
+    out = np.zeros((nsteps // record_every + 1, gk.N_REC))
+    gk.run_passive(plant.initial_state(), t0, dt, nsteps, record_every, plant.pp, b.G, b.H, b.K0, b.P, b.R,
+                   b.phi1, plant.prof, plant.dp, gk.DAMPER_VISCOUS, np.array([cp, cp, 0.0, 0.0]), plant.mrdp, out)
+    return {name: out[:, k] for k, name in enumerate(gk.REC_CHANNELS)}
 
 
 def static_equilibrium_error(cfg: Config) -> float:
