@@ -30,6 +30,8 @@ DIRECTION_TEXT = {"up": DIRECTION_UP, "down": DIRECTION_DOWN}
 
 #: Layout of HoistingProfile.as_array(), the packed profile the compiled kernels take.
 P_L0, P_A_H, P_V_MAX, P_T1, P_T2, P_TF, P_DIRECTION, P_L_START = range(8)
+#: and of the controlled stop appended by HoistingProfile.with_stop_array() (set_stop)
+P_T_STOP, P_S_STOP, P_SD_STOP, P_A_STOP = range(8, 12)
 
 
 def direction_from_text(text: str) -> int:
@@ -140,6 +142,11 @@ class HoistingProfile:
         return np.array([self.l0, self.a_h, self.v_max, self.t1, self.t2, self.tf,
                          float(self.direction), self.l_start])
 
+    def with_stop_array(self) -> np.ndarray:
+        """Packed parameters with room for a controlled stop (``set_stop``): as_array() followed by
+        [t_stop, s_stop, sdot_stop, a_stop] (indices P_T_STOP .. P_A_STOP), no stop yet (t_stop = +inf)."""
+        return np.concatenate([self.as_array(), [np.inf, 0.0, 0.0, 1.0]])
+
     def evaluate(self, t):
         """s, sdot, sddot, l, v, vdot at time(s) t (numpy, not RT-safe for arrays). Units m, m/s, m/s^2."""
         t = np.asarray(t, dtype=float)
@@ -152,14 +159,28 @@ class HoistingProfile:
         return np.where(t < self.t1, STAGE_ACCELERATION, np.where(t < self.t2, STAGE_CONSTANT, STAGE_DECELERATION))
 
 
+def set_stop(prof: np.ndarray, t_stop: float, a_stop: float) -> None:
+    """Replace the rest of the profile from t_stop by a controlled stop at deceleration a_stop [m/s^2]
+    (what the PLC does on a trip signal): prof from ``HoistingProfile.with_stop_array``. A profile already
+    decelerating at least as hard (its own deceleration stage) is kept. RT-safe (no allocation)."""
+    if prof[P_T_STOP] < np.inf:
+        return   # already stopping
+    s, sd, sdd, _, _, _ = profile_state(t_stop, prof)
+    if sd <= 0.0 or (sdd < 0.0 and prof[P_A_H] >= a_stop):
+        return
+    prof[P_S_STOP], prof[P_SD_STOP], prof[P_A_STOP] = s, sd, a_stop
+    prof[P_T_STOP] = t_stop
+
+
 @numba.njit(cache=True)
 def profile_state(t, prof):
     """Closed-form profile at time t. RT-safe.
 
-    prof = [l0, a_h, v_max, t1, t2, tf, direction, l_start] (HoistingProfile.as_array()). Returns
-    (s, sdot, sddot, l, v, vdot): distance travelled along the trip [m] and its rates (s >= 0, sdot >= 0),
-    vertical length l = l_start - direction s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the
-    conveyance is at rest.
+    prof = [l0, a_h, v_max, t1, t2, tf, direction, l_start] (HoistingProfile.as_array()) or, with room
+    for a controlled stop (``HoistingProfile.with_stop_array``, ``set_stop``), [..., t_stop, s_stop,
+    sdot_stop, a_stop]: from t_stop the speed falls at a_stop to rest. Returns (s, sdot, sddot, l, v,
+    vdot): distance travelled along the trip [m] and its rates (s >= 0, sdot >= 0), vertical length
+    l = l_start - direction s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the conveyance is at rest.
     """
     a_h = prof[1]
     v_max = prof[2]
@@ -168,7 +189,16 @@ def profile_state(t, prof):
     tf = prof[5]
     d = prof[6]
     l_start = prof[7]
-    if t <= 0.0:
+    if prof.shape[0] > P_T_STOP and t >= prof[P_T_STOP]:
+        # controlled stop from (s_stop, sdot_stop) at a_stop: sdot = sdot_stop - a_stop tau until rest
+        tau = t - prof[P_T_STOP]
+        s0, v0, a_s = prof[P_S_STOP], prof[P_SD_STOP], prof[P_A_STOP]
+        t_rest = v0 / a_s
+        if tau < t_rest:
+            s, sd, sdd = s0 + v0 * tau - 0.5 * a_s * tau * tau, v0 - a_s * tau, -a_s
+        else:
+            s, sd, sdd = s0 + 0.5 * v0 * t_rest, 0.0, 0.0
+    elif t <= 0.0:
         s, sd, sdd = 0.0, 0.0, 0.0
     elif t < t1:
         s, sd, sdd = 0.5 * a_h * t * t, a_h * t, a_h
