@@ -255,3 +255,4 @@ def add_validate_model(sub) -> None:
                     **help_for("validate-model"))
     v.add_argument("--json", action="store_true", help="print one JSON object with the measured figures")
     v.add_argument("--full", action="store_true", help="longer FD segment and finer references")
+    add_direction_arg(v)

@@ -115,6 +115,25 @@ def energy_drift(cfg: Config, l: float = 900.0, duration: float = 10.0, dt: floa
     return float(drift)
 
 
+def moving_energy_balance(cfg: Config, duration: float = 4.0) -> dict:
+    """Energy balance of the moving ropes (plant_sim/sim/energy_balance.py) at constant speed, hoisting up
+    and lowering: no damping, no disturbance, from a deflected state 10 s after the acceleration stage,
+    so the head-sheave moving-boundary power is the only one. Per direction the figures of
+    `energy_balance` (rel_residual, boundary_share, dE_J, ...)."""
+    from plant_sim.model.disturbances import DisturbanceParams
+    from plant_sim.sim.energy_balance import energy_balance
+
+    out = {}
+    for direction in ("up", "down"):
+        plant = Plant.from_config(cfg.with_overrides({"profile.direction": direction}), disturbance=DisturbanceParams())
+        N = plant.N
+        n = 2 * N + 1
+        X = np.zeros(2 * n)
+        X[0], X[N + 1], X[2 * N], X[n + 1], X[n + 2 * N] = 0.05, -0.02, 0.5, 0.3, -0.2
+        out[direction] = energy_balance(plant, X, plant.profile.t1 + 10.0, duration, cfg["model"]["dt"])
+    return out
+
+
 def dt_halving(cfg: Config, strategy=None) -> dict:
     """Relative change of J_eta_max and J_dT_rms when dt is halved (nominal case, default N)."""
     strategy = strategy or Uncontrolled()
@@ -257,6 +276,8 @@ def _job(args):
         return name, modal_frequency_errors(cfg, N=cfg["model"]["N_reference"])
     if name == "energy":
         return name, energy_drift(cfg)
+    if name == "balance":
+        return name, moving_energy_balance(cfg)
     if name == "static":
         return name, static_equilibrium_error(cfg)
     if name == "dt":
@@ -273,7 +294,7 @@ def validate_model(cfg: Config, quick: bool = True, jobs: int = 2) -> dict:
     issue, plus details)."""
     from concurrent.futures import ProcessPoolExecutor
 
-    names = ["fd", "conv", "dt", "aug", "modal", "energy", "static"]
+    names = ["fd", "conv", "dt", "aug", "modal", "energy", "balance", "static"]
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         r = dict(pool.map(_job, [(n, cfg, quick) for n in names]))
     conv, conv_detail = r["conv"]
@@ -281,9 +302,12 @@ def validate_model(cfg: Config, quick: bool = True, jobs: int = 2) -> dict:
         "modal_freq_rel_err": r["modal"]["rope"],
         "fd_reference_rel_err": r["fd"]["dTd_rms_rel_err"],
         "energy_rel_drift": r["energy"],
+        "moving_energy_balance_rel_residual": {d: b["rel_residual"] for d, b in r["balance"].items()},
         "dt_halving_rel_change": r["dt"],
         "modal_convergence": conv,
         "static_rel_err": r["static"],
         "augmented_reference_rel_dev": r["aug"],
-        "details": {"modal": r["modal"], "fd_reference": r["fd"], "modal_convergence": conv_detail},
+        "direction": cfg["profile"]["direction"],
+        "details": {"modal": r["modal"], "fd_reference": r["fd"], "modal_convergence": conv_detail,
+                    "moving_energy_balance": r["balance"]},
     }
