@@ -207,3 +207,9 @@ def test_a_lowering_trip_reverses_the_creep_and_the_guide_transients_and_keeps_t
         assert dd[0] == pytest.approx(-0.5 * dL * s + 0.5 * Aw * (np.sin(k * (lift - s)) - np.sin(k * lift)), abs=1e-12)
         assert du[0] == pytest.approx(0.5 * dL * s + 0.5 * Aw * np.sin(k * s), abs=1e-12)
         assert dd[6] == pytest.approx(-du[6], abs=1e-9)
+
+
+@pytest.mark.slow
+def test_reduced_model_stays_within_ten_percent_of_the_augmented_catenary_reference_on_a_lowering_trip(cfg):
+    dev = V.augmented_model_deviation(_lowering(cfg))
+    assert max(dev.values()) < 0.10
