@@ -9,10 +9,11 @@ from plant_sim.sim.engine import Plant
 from plant_sim.model.profile import profile_state
 
 
-@pytest.fixture(scope="module")
-def plant():
+@pytest.fixture(scope="module", params=["up", "down"])
+def plant(request):
+    """The plant on a hoisting and on a lowering trip (the model's v, vdot and l(t) follow the direction)."""
     cfg = load_config().with_overrides({"disturbance.delta_L": 0.0, "disturbance.kappa": 0.0,
-                                        "disturbance.A_w": 0.0})
+                                        "disturbance.A_w": 0.0, "profile.direction": request.param})
     return Plant.from_config(cfg)
 
 
@@ -47,22 +48,30 @@ def test_eta_rate_fT_and_gT_match_finite_differences_of_the_plant(plant, t, seed
     Fc = 800.0
     for Fd in (0.0, 3000.0, -5000.0):
         cmd = np.array([0.5 * Fc + 0.5 * Fd, 0.5 * Fc - 0.5 * Fd])
-        h = 2e-5
-        etas = []
-        for sign in (-1.0, 1.0):
+
+        def eta_at(offset):
+            # integrate with small steps from t to t + offset
             X = X0.copy()
             work = np.zeros((6, max(X.size, 9)))
-            # integrate with small steps from t to t + sign*h
             nsub = 4
-            dt = sign * h / nsub
+            dt = offset / nsub
             tt = t
             for _ in range(nsub):
                 gk.rk4_step(tt, X, dt, plant.pp, b.G, b.H, b.K0, b.P, b.R, b.phi1, plant.prof, plant.dp,
                             gk.DAMPER_FORCE, cmd, np.zeros(4), plant.mrdp, work)
                 tt += dt
-            etas.append(_spring_eta(plant, X)[0])
-        eta_dot_fd = (etas[1] - etas[0]) / (2 * h)
-        eta_ddot_fd = (etas[1] - 2 * eta0 + etas[0]) / h ** 2
+            return _spring_eta(plant, X)[0]
+
+        def differences(h):
+            em, ep = eta_at(-h), eta_at(h)
+            return (ep - em) / (2 * h), (ep - 2 * eta0 + em) / h ** 2
+
+        # central differences with one Richardson step (error O(h^4)): the short rope at the start of a
+        # lowering trip (76 m at t = 5 s, modes up to ~850 rad/s) leaves O(h^2) differences off by 1e-8
+        h = 2e-5
+        (d1h, d2h), (d1, d2) = differences(h), differences(h / 2)
+        eta_dot_fd = (4.0 * d1 - d1h) / 3.0
+        eta_ddot_fd = (4.0 * d2 - d2h) / 3.0
         eta, eta_dot, fT, gT = output_terms(X0, T1, T2, l, v, vdot, Fc, plant.pp, b.G, b.H, b.K0, b.R, b.phi1)
         assert eta == pytest.approx(eta0, rel=1e-14)
         assert eta_dot == pytest.approx(eta_dot_fd, rel=1e-5, abs=1e-9)

@@ -81,3 +81,41 @@ def test_observer_stays_bounded_in_the_noisy_delayed_closed_loop_over_the_whole_
     assert np.all(np.isfinite(of.data["est_err"]))
     assert est["chi_rms"] < 0.01 and est["nis_mean"] < 10.0
     assert np.all(of["I1"] <= 1.6) and np.all(of["I1"] >= 0.0)
+
+
+@pytest.fixture(scope="module")
+def lowering():
+    return Plant.from_config(load_config().with_overrides({"profile.direction": "down"}))
+
+
+def _stroke_rate_errors(plant):
+    """Observer stroke-rate error of rope 1 [m/s] along a whole BLF-MRD-FT trip, and the sample times."""
+    rec = run(plant, make_strategy("BLF-MRD", plant.cfg, formulation="feedthrough"), record_every=10)
+    obs = KalmanObserver(plant, 2e-3, 2500.0, 1e-3)
+    rng = np.random.default_rng(5)
+    N, n = plant.N, 2 * plant.N + 1
+    err = np.empty(rec["t"].size)
+    for k in range(rec["t"].size):
+        _feed(obs, plant, rec, k, rng, 2500.0, 1e-3)
+        err[k] = obs.x[n + 2 * N] - plant.basis.phi1 @ obs.x[n:n + N] - rec["xm1_dot"][k]
+    return rec["t"], err
+
+
+@pytest.mark.slow
+def test_observer_errors_of_a_lowering_trip_mirror_those_of_a_hoisting_trip_at_the_same_rope_lengths(plant, lowering):
+    """The observer's model takes l, v > 0, vdot of the lowering trip: its stroke-rate error follows the rope
+    length, not the direction. Long rope (lowering 72-84 s, ~850-900 m): as accurate as the first seconds
+    of hoisting up; short rope (lowering 1-12 s, 68-115 m) as (in)accurate as the end of hoisting up."""
+    tu, eu = _stroke_rate_errors(plant)
+    td, ed = _stroke_rate_errors(lowering)
+
+    def rms(t, e, a, b):
+        return float(np.sqrt(np.mean(e[(t >= a) & (t < b)] ** 2)))
+
+    assert rms(td, ed, 72.0, 84.0) < 0.05
+    short_down, short_up = rms(td, ed, 1.0, 12.0), rms(tu, eu, 72.0, 83.0)
+    assert short_down == pytest.approx(short_up, rel=0.15)
+
+
+def test_observer_stays_bounded_in_the_noisy_delayed_closed_loop_of_a_whole_lowering_trip(lowering):
+    test_observer_stays_bounded_in_the_noisy_delayed_closed_loop_over_the_whole_cycle(lowering)
