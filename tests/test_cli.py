@@ -164,3 +164,26 @@ def test_every_subcommand_prints_its_help_and_exits_0(name, capsys):
         main([name, "--help"])
     assert done.value.code == 0
     assert capsys.readouterr().out.startswith(f"usage: hoistctl {name} ")
+
+
+def test_simulate_direction_down_runs_a_lowering_trip_and_names_it_in_the_json_and_results(tmp_path, capsys):
+    rc = main(["simulate", "--strategy", "UC", "--direction", "down", "--dt", "4e-4", "--json", "--out", str(tmp_path)])
+    assert rc == 0
+    run = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert run["direction"] == "down" and RUN_KEYS <= set(run)
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["direction"] == "down" and doc["runs"]["nominal/UC"]["direction"] == "down"
+    rows = (tmp_path / "timeseries_nominal_UC.csv").read_text().splitlines()
+    l_first, l_last = float(rows[1].split(",")[1]), float(rows[-1].split(",")[1])
+    assert (l_first, l_last) == (pytest.approx(68.0), pytest.approx(900.0))
+
+
+def test_a_direction_other_than_up_or_down_is_refused_by_the_flag_and_by_the_config():
+    from plant_sim.config import ConfigError
+    from controller.config import load_config
+
+    with pytest.raises(SystemExit) as e:
+        main(["simulate", "--direction", "sideways"])
+    assert e.value.code == 2
+    with pytest.raises(ConfigError, match="profile.direction = 'sideways': allowed up, down"):
+        load_config().with_overrides({"profile.direction": "sideways"})
