@@ -5,6 +5,7 @@ Sub-commands, each defined beside the code it runs:
   simulate        one case with one strategy (controller/study/commands.py)
   opd-search      optimised passive damping search, docs/method.md §7.3 (controller/study/commands.py)
   calibrate       fit the disturbance model to the paper's uncontrolled figures (controller/study/commands.py)
+  bound           the best J_eta_max the two dampers reach on a trip with full knowledge (controller/study/bound_command.py)
   reproduce       the complete numerical study with report and figures (controller/study/commands.py)
   demo            service + simulated plant in one process over an in-process CAN bus (controller/bench/commands.py)
   plant           the CAN-attached simulated plant, with fault injection (controller/bench/plant_command.py)
@@ -43,11 +44,12 @@ from controller.commands import fail, package_version
 from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
 from controller.service import commands as service
+from controller.study import bound_command
 from controller.study import commands as study
 
 #: parser registrations in the order `hoistctl --help` lists the sub-commands
 _PARSERS = (
-    study.add_simulate, study.add_opd_search, study.add_calibrate, study.add_reproduce,
+    study.add_simulate, study.add_opd_search, study.add_calibrate, bound_command.add_bound, study.add_reproduce,
     bench.add_demo, plant_command.add_plant, replay_command.add_replay, service.add_run,
     ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser, opcua_command.add_parser,
     service.add_bus_load, service.add_check_config, study.add_study, bench.add_soak,

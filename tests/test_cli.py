@@ -99,7 +99,7 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
     assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out
 
 
-SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "replay", "run", "monitor",
+SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "bound", "reproduce", "demo", "plant", "replay", "run", "monitor",
                "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack",
                "validate-model")
 
@@ -133,6 +133,7 @@ def test_every_subcommand_handler_lives_beside_the_code_it_runs():
                                "validate-model")} == {"controller.study.commands"}
     assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
     assert owner["plant"] == "controller.bench.plant_command"
+    assert owner["bound"] == "controller.study.bound_command"
     assert owner["replay"] == "controller.bench.replay_command"
 
 

@@ -82,10 +82,13 @@ def cmd_calibrate(args) -> int:
     from plant_sim.sim.calibration import CASES, build_bases, calibrate_report
 
     cfg = load_config_args(args)
-    with progress("calibrate") as board:
-        tick = board.add("basis simulations", total=len(CASES))
-        bases = build_bases(cfg, record_every=args.record_every, progress=tick, jobs=args.jobs)
-    report = calibrate_report(cfg, bases, verify=not args.no_verify, objective=args.objective)
+    if args.objective == "dT":
+        report = _calibrate_dt(cfg, args)
+    else:
+        with progress("calibrate") as board:
+            tick = board.add("basis simulations", total=len(CASES))
+            bases = build_bases(cfg, record_every=args.record_every, progress=tick, jobs=args.jobs)
+        report = calibrate_report(cfg, bases, verify=not args.no_verify, objective=args.objective)
     if args.json:
         print(json.dumps(report))
     else:
@@ -97,10 +100,13 @@ def cmd_calibrate(args) -> int:
             t.add_row(row["figure"], f"{row['paper']:.4g}", f"{row['model']:.4g}", f"{row['rel_err'] * 100:+.1f}%",
                       "yes" if row["fitted"] else "no (prediction)")
         con.print(t)
-        th = report["fitted"]
-        con.print(f"fitted: delta_L = {th['delta_L']:.6g} (-), kappa = {th['kappa']:.6g} (-); fixed: "
-                  f"A_w = {report['fixed']['A_w']:g} m, lambda_w = {report['fixed']['lambda_w']:g} m, "
-                  f"omega_g = {report['fixed']['omega_g']:g} rad/s, tau_g = {report['fixed']['tau_g']:g} s")
+        con.print("fitted: " + ", ".join(f"{k} = {v:.6g}" for k, v in report["fitted"].items())
+                  + "; fixed: " + ", ".join(f"{k} = {v:g}" for k, v in report["fixed"].items()))
+        if "creep_bound" in report:
+            cb = report["creep_bound"]
+            con.print(f"creep bound |delta_L| <= {cb['delta_L_max']:.4g} ({cb['P_c_kN']:g} kN / "
+                      f"{cb['dTd_per_delta_L_kN']:.4g} kN at t = {cb['t_eval_s']:.2f} s); within +/-10%: "
+                      f"{report['within_tolerance']}")
         con.print(f"objective: {report['objective']}; RMS log-residual {report['rms_log_residual']:.3f}; superposition check vs direct simulation: "
                   f"{report.get('superposition_rel_err', float('nan')):.2e}")
     if args.out:
@@ -110,12 +116,31 @@ def cmd_calibrate(args) -> int:
     return 0
 
 
+def _calibrate_dt(cfg, args) -> dict:
+    """The Table-6 fit of `calibrate --objective dT` (plant_sim.sim.calibration_dt). Not RT-safe."""
+    from controller.progress import progress
+    from plant_sim.sim.calibration_dt import OMEGA_GRID, TAU_GRID, DTBasis, fit_dt, verify_dt
+
+    with progress("calibrate") as board:
+        tick = board.add("basis simulations", total=2 + 3 * len(OMEGA_GRID) * len(TAU_GRID))
+        basis = DTBasis(cfg, record_every=args.record_every, progress=lambda *_: tick())
+    report = fit_dt(basis)
+    if not args.no_verify:
+        report["superposition_rel_err"] = verify_dt(cfg, report)
+    return report
+
+
 def cmd_reproduce(args) -> int:
     """`hoistctl reproduce`: the complete study; writes results.json, report.md and the figures."""
+    import argparse
+
     from controller.progress import progress
+    from controller.study.matrix import MATRIX_SETS
     from controller.study.reproduce import reproduce
 
     cfg = load_config_args(args)
+    matrix_configs = {name: load_config_args(argparse.Namespace(**{**vars(args), "disturbance": name}))
+                      for name in MATRIX_SETS if name != args.disturbance}
     with progress("reproduce") as board:
         ticks = {}
 
@@ -123,11 +148,13 @@ def cmd_reproduce(args) -> int:
             # each phase is timed from the end of the previous one, so the run phase's ETA leaves out the search
             if kind not in ticks:
                 ticks[kind] = (board.add("OPD search simulations") if kind == "opd"
-                               else board.add("runs", total=_reproduce_runs(args.quick), start=board.last_tick_t))
+                               else board.add("runs", total=_reproduce_runs(args.quick, len(matrix_configs),
+                                                                            args.with_bound),
+                                              start=board.last_tick_t))
             ticks[kind]()
 
         doc = reproduce(cfg, Path(args.out), quick=args.quick, jobs=args.jobs, progress=tick,
-                        disturbance_set=args.disturbance)
+                        disturbance_set=args.disturbance, matrix_configs=matrix_configs, with_bound=args.with_bound)
     print(f"wrote {Path(args.out) / 'results.json'}, {Path(args.out) / 'report.md'} and figures "
           f"({doc['meta']['wall_s']:.0f} s)")
     for key in sorted(k for k in doc["runs"] if k.startswith("nominal/")):
@@ -135,18 +162,33 @@ def cmd_reproduce(args) -> int:
         act = r.get("actuator")
         rp = f"  Rp = {act['Rp_pct']:.1f}%" if act else ""
         print(f"  {key:22s} J_eta_max = {r['J_eta_max']:.4f}  Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s{rp}")
+    _print_matrix(doc["matrix"])
     return 0
 
 
-def _reproduce_runs(quick: bool) -> int:
-    """How many independent runs `reproduce` submits (its phase 2 task list): the nominal comparison, and
-    without --quick every sensitivity case (UC left out of the Imax cases), the dt check of every strategy
-    and the modal convergence. Not RT-safe."""
+def _print_matrix(matrix: dict) -> None:
+    """The disturbance-set x strategy matrix: J_eta_max per cell, the bound when computed, who ties."""
+    for name, m in matrix.items():
+        cells = "  ".join(f"{s} {c['J_eta_max']:.4f}{'*' if c['worst'].get('actuator_bound') else ''}"
+                          for s, c in m["runs"].items())
+        b = m.get("bound")
+        bound = f"  bound {b['J_eta_max_bound']:.4f}" if b else ""
+        ties = "; ".join(" = ".join(g) for g in m["summary"]["ties"])
+        print(f"  {name:13s} {cells}{bound}" + (f"  (tie: {ties})" if ties else ""))
+    print("  (* actuator-bound at the worst instant)")
+
+
+def _reproduce_runs(quick: bool, matrix_sets: int = 0, with_bound: bool = False) -> int:
+    """How many independent runs `reproduce` submits (its phase 2 task list): the nominal comparison, every
+    strategy on the other matrix sets, their bounds with --with-bound, and without --quick every
+    sensitivity case (UC left out of the Imax cases), the dt check of every strategy and the modal
+    convergence. Not RT-safe."""
     from controller.study.reproduce import SENSITIVITY_CASES, STRATEGIES
 
+    n = len(STRATEGIES) * (1 + matrix_sets) + ((1 + matrix_sets) if with_bound else 0)
     if quick:
-        return len(STRATEGIES)
-    return len(STRATEGIES) + sum(2 if c.startswith("I_") else 3 for c in SENSITIVITY_CASES) + len(STRATEGIES) + 1
+        return n
+    return n + sum(2 if c.startswith("I_") else 3 for c in SENSITIVITY_CASES) + len(STRATEGIES) + 1
 
 
 def cmd_study(args) -> int:
@@ -212,9 +254,11 @@ def add_calibrate(sub) -> None:
     c.add_argument("--out", default=None, help="directory for calibration.json")
     c.add_argument("--record-every", type=int, default=5, help="record every k-th step for the fit (default 5 = 1 ms)")
     c.add_argument("--no-verify", action="store_true", help="skip re-simulating the optimum")
-    c.add_argument("--objective", default="eta", choices=["all", "eta"],
+    c.add_argument("--objective", default="eta", choices=["all", "eta", "dT"],
                    help="eta: fit the imbalance figures (J_eta_max of every case, Tv), the dTd figures are "
-                        "predictions (default, gives config/hoist.toml); all: every figure weighs equally")
+                        "predictions (default, gives config/hoist.toml); all: every figure weighs equally; "
+                        "dT: the guide transients to Table 6's six stage-wise dT figures, creep bounded by the "
+                        "constant-speed stage (gives paper-fit-dT)")
     c.add_argument("--jobs", type=int, default=2, help="parallel basis simulations (default 2)")
     c.add_argument("--json", action="store_true", help="print the report as JSON")
 
@@ -228,6 +272,8 @@ def add_reproduce(sub) -> None:
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62-87 s on a 2-core "
                                                            "machine, 245 s while compiling the numba cache)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
+    r.add_argument("--with-bound", action="store_true",
+                   help="also compute the bound of every disturbance set of the matrix (hoistctl bound; minutes each)")
 
 
 def add_study(sub) -> None:

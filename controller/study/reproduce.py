@@ -23,6 +23,8 @@ from controller.config import Config
 from plant_sim.sim.engine import Plant, replay_forces
 from plant_sim.sim.output import RESULTS_SCHEMA, run_entry
 
+from controller.study.matrix import build_matrix
+
 STRATEGIES = ("UC", "OPD", "SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
 MRD_STRATEGIES = ("SMC-MRD", "BLF-MRD", "BLF-MRD-FT")
 SERIES_PERIOD_S = 0.01
@@ -55,8 +57,9 @@ def _entry(res, strategy) -> dict:
 
 
 def job_run(args):
-    """One (case, strategy) run: returns (key, RUN entry, series or None)."""
+    """One (case, strategy) run: returns ("run", key, RUN entry, series or None, matrix cell)."""
     values, case, name, keep_series, record_every = args
+    from controller.study.matrix import matrix_entry, worst_instant
     from controller.study.mrd_strategies import run
 
     cfg = case_config(values, case)
@@ -67,7 +70,23 @@ def job_run(args):
     if keep_series:
         every = max(1, int(round(SERIES_PERIOD_S / (res.dt * res.record_every))))
         series = _series(res.data, every, name in MRD_STRATEGIES)
-    return f"{case}/{name}", _entry(res, strategy), series
+    cell = matrix_entry(res.indices, worst_instant(res.data, cfg["actuator"]["eps_p"]))
+    return "run", f"{case}/{name}", _entry(res, strategy), series, cell
+
+
+def job_matrix(args):
+    """One strategy on the nominal case of one disturbance set: ("matrix", set, strategy, cell)."""
+    values, set_name, name = args
+    _, _, _, _, cell = job_run((values, "nominal", name, False, 5))
+    return "matrix", set_name, name, cell
+
+
+def job_bound(args):
+    """The bound of one disturbance set's nominal trip: ("bound", set, bound document)."""
+    values, set_name = args
+    from controller.study.bound import bound
+
+    return "bound", set_name, bound(Plant.from_config(values))
 
 
 def job_dt(args):
@@ -147,9 +166,11 @@ def _gT_block(runs: dict, N: int) -> dict:
 
 
 def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = None, progress=None,
-              disturbance_set: str = "config") -> dict:
+              disturbance_set: str = "config", matrix_configs: dict | None = None, with_bound: bool = False) -> dict:
     """Run the study and write results.json, series/*.npz, report.md and figures/ into `out`.
-    `disturbance_set` names the set `cfg` carries (plant_sim.sim.disturbance_sets; recorded in meta)."""
+    `disturbance_set` names the set `cfg` carries (plant_sim.sim.disturbance_sets; recorded in meta);
+    `matrix_configs` maps the other disturbance sets of the matrix to their configurations (their nominal
+    runs form results.json `matrix` with this set's); `with_bound` adds the bound of every set (minutes)."""
     import os
 
     from plant_sim.sim.opd import opd_search
@@ -173,6 +194,11 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
     values = run_cfg  # the validated Config pickles to the workers
     # phase 2: independent runs
     tasks = [(job_run, (values, "nominal", s, True, 1)) for s in STRATEGIES]
+    others = {k: c.with_overrides({"opd.cp": float(opd["cp_used"])}) for k, c in (matrix_configs or {}).items()
+              if k != disturbance_set}
+    tasks += [(job_matrix, (c, k, s)) for k, c in others.items() for s in STRATEGIES]
+    if with_bound:
+        tasks += [(job_bound, (c, k)) for k, c in [(disturbance_set, values), *others.items()]]
     if not quick:
         for case in SENSITIVITY_CASES:
             for s in ("UC", "BLF-MRD", "BLF-MRD-FT"):
@@ -182,15 +208,23 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
         tasks += [(job_dt, (values, s)) for s in STRATEGIES]
         tasks.append((job_modal, (values, (2, 4, 6, 8))))
     runs, series, dt_check, modal = {}, {}, {}, {}
+    cells = {disturbance_set: {}, **{k: {} for k in others}}
+    bounds = {}
     with ProcessPoolExecutor(max_workers=jobs) as pool:
         futures = [pool.submit(f, a) for f, a in tasks]
         for fut in futures:
             r = fut.result()
-            if len(r) == 3:
-                key, entry, ser = r
+            if r[0] == "run":
+                _, key, entry, ser, cell = r
                 runs[key] = entry
                 if ser is not None:
                     series[key] = ser
+                if key.startswith("nominal/"):
+                    cells[disturbance_set][key.split("/", 1)[1]] = cell
+            elif r[0] == "matrix":
+                cells[r[1]][r[2]] = r[3]
+            elif r[0] == "bound":
+                bounds[r[1]] = r[2]
             elif r[0] == "modal":
                 modal = r[1]
             else:
@@ -204,10 +238,12 @@ def reproduce(cfg: Config, out: Path, quick: bool = False, jobs: int | None = No
         "gT": _gT_block(runs, cfg["model"]["N"]), "modal": modal,
         "opd": {k: v for k, v in opd.items()}, "dt_check": dt_check,
         "calibration": _calibration_block(cfg, runs),
+        "matrix": build_matrix(cells, bounds if with_bound else None),
         "meta": {"wall_s": wall, "quick": quick, "dt": cfg["model"]["dt"], "N": cfg["model"]["N"], "jobs": jobs,
                  "disturbance": dict(cfg["disturbance"]), "disturbance_set": disturbance_set,
-                 "command": "hoistctl reproduce" + (" --quick" if quick else "")
+                 "command": "hoistctl reproduce" + (" --quick" if quick else "") + (" --with-bound" if with_bound else "")
                             + ("" if disturbance_set == "paper-fit" else f" --disturbance {disturbance_set}"),
+                 "matrix_sets": list(cells),
                  "strategies": {"BLF-MRD": "paper formulation, paper gains (Eq. 58-64)",
                                 "SMC-MRD": "paper formulation, paper gains (docs/method.md §7.2)",
                                 "BLF-MRD-FT": "ours: feedthrough formulation (docs/control-model.md)",

@@ -96,6 +96,8 @@ PLANT_SECTIONS = {
         "kappa": number("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
         "omega_g": positive("rad/s", 1e3, "ring-down frequency of the guide-contact transient"),
         "tau_g": positive("s", 1e3, "decay time of the guide-contact transient"),
+        "kappa_rel_t1": number("1", -20, 20, "guide-transient amplitude at the switch into constant speed, relative to the start's"),
+        "kappa_rel_t2": number("1", -20, 20, "guide-transient amplitude at the switches at the top (deceleration, stop), relative to the start's"),
     },
 }
 

@@ -17,6 +17,10 @@ kN-level dTd without absurd rope strains (see docs/disturbance-model.md):
    roller contact rings down and feeds an antisymmetric axial force pair into the rope attachments,
    db_i = +/- 0.5 * F_g(t), F_g = kappa * ms * sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)).
    Parameters kappa [-] (fitted), omega_g [rad/s] and tau_g [s] (guide-roller contact dynamics, fixed).
+   The contact amplitude depends on where in the shaft the switch happens (guide alignment and roller
+   preload vary along the shaft): the switch into constant speed (t1) carries kappa * kappa_rel_t1, the
+   switches at the top of the shaft (into deceleration, t2, and the stop, tf) kappa * kappa_rel_t2.
+   Both are 1 unless a fit says otherwise (docs/disturbance-model.md, "paper-fit-dT").
 
 Antisymmetric channels (rope 1 +, rope 2 -) leave the common mode untouched, so the response is a
 linear combination of unit-amplitude responses; the calibration script exploits this.
@@ -36,14 +40,17 @@ D_KAPPA = 3
 D_MS = 4
 D_OMEGA_G = 5
 D_TAU_G = 6
-N_DIST_PARAMS = 7
+D_KREL_T1 = 7
+D_KREL_T2 = 8
+N_DIST_PARAMS = 9
 
 
 @dataclass(frozen=True)
 class DisturbanceParams:
     """delta_L [-] rope-length mismatch per hoisted metre; A_w [m] sheave-excitation amplitude;
     lambda_w [m] its wavelength along the rope path; kappa [-] guide-transient force per ms * jump of the
-    hoisting acceleration; omega_g [rad/s], tau_g [s] ring-down frequency and decay time of the transient."""
+    hoisting acceleration; omega_g [rad/s], tau_g [s] ring-down frequency and decay time of the transient;
+    kappa_rel_t1, kappa_rel_t2 [-] the transient's amplitude at t1 and at t2, tf relative to t = 0."""
 
     delta_L: float = 0.0
     A_w: float = 0.0
@@ -51,6 +58,8 @@ class DisturbanceParams:
     kappa: float = 0.0
     omega_g: float = 1.0
     tau_g: float = 5.0
+    kappa_rel_t1: float = 1.0
+    kappa_rel_t2: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("delta_L", "A_w", "kappa"):
@@ -69,6 +78,10 @@ class DisturbanceParams:
             raise ValueError(f"disturbance.omega_g = {self.omega_g} rad/s: must be > 0")
         if not (self.tau_g > 0.0 and np.isfinite(self.tau_g)):
             raise ValueError(f"disturbance.tau_g = {self.tau_g} s: must be > 0")
+        for name in ("kappa_rel_t1", "kappa_rel_t2"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and abs(value) <= 20.0):
+                raise ValueError(f"disturbance.{name} = {value!r}: allowed |{name}| <= 20")
 
     def as_array(self, ms: float) -> np.ndarray:
         p = np.zeros(N_DIST_PARAMS)
@@ -79,6 +92,8 @@ class DisturbanceParams:
         p[D_MS] = ms
         p[D_OMEGA_G] = self.omega_g
         p[D_TAU_G] = self.tau_g
+        p[D_KREL_T1] = self.kappa_rel_t1
+        p[D_KREL_T2] = self.kappa_rel_t2
         return p
 
 
@@ -99,13 +114,18 @@ def disturbance_state(t, s, sd, sdd, prof, dp, out):
     d = half_dl * s + half_aw * sn
     dd = half_dl * sd + half_aw * k * cs * sd
     ddd = half_dl * sdd + half_aw * (k * cs * sdd - k * k * sn * sd * sd)
-    # F_g = kappa ms sum_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)); db1 = -db2 = F_g / 2
+    # F_g = kappa ms sum_k r_k Delta_k exp(-(t - t_k)/tau_g) sin(omega_g (t - t_k)); db1 = -db2 = F_g / 2
+    # r_0 = 1, r_1 = kappa_rel_t1, r_2 = r_3 = kappa_rel_t2
     a_h = prof[1]
     Fg = 0.0
     for k in range(4):
         tk = 0.0 if k == 0 else prof[2 + k]
         if t > tk:
             jump = a_h if (k == 0 or k == 3) else -a_h
+            if k == 1:
+                jump *= dp[D_KREL_T1]
+            elif k >= 2:
+                jump *= dp[D_KREL_T2]
             tau = t - tk
             Fg += jump * np.exp(-tau / dp[D_TAU_G]) * np.sin(dp[D_OMEGA_G] * tau)
     db = 0.5 * dp[D_KAPPA] * dp[D_MS] * Fg

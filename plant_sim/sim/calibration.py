@@ -109,7 +109,8 @@ def residuals(model: dict, paper: dict) -> np.ndarray:
 def _basis_job(args):
     cfg, case, record_every = args
     d = cfg["disturbance"]
-    dist = DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
+    dist = DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"],
+                             d["kappa_rel_t1"], d["kappa_rel_t2"])
     return case, Basis(cfg, case, dist, record_every)
 
 

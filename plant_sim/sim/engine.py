@@ -58,7 +58,8 @@ class Plant:
                              T1s=st.T1s, T2s=st.T2s)
         prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"])
         d = cfg["disturbance"]
-        dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
+        dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"],
+                                                d["kappa_rel_t1"], d["kappa_rel_t2"])
         m = cfg["mrd"]
         mrd = MRDParams(dm0_N=m["dm0"], dm1_N_per_A=m["dm1"], dm2_N_per_A2=m["dm2"], am0=m["am0"],
                         am1_s_per_mm=m["am1"], bme=m["bme"], cm0_Ns_per_mm=m["cm0"], cm1_per_A=m["cm1"],

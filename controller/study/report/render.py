@@ -7,6 +7,7 @@ import json
 import re
 from pathlib import Path
 
+from controller.study.report.matrix_table import sec_matrix
 from controller.study.report import figures as fg
 from controller.study.report import summary_figures as sf
 from controller.study.report import tables as tb
@@ -50,6 +51,7 @@ def render_report(out_dir: Path) -> list[Path]:
     tb.sec_calibration(lines, as_dict(doc.get("calibration")))
     tb.sec_nominal(lines, runs, meta, labels, nominal)
     tb.sec_stages(lines, runs, nominal, labels)
+    sec_matrix(lines, as_dict(doc.get("matrix")))
     tb.sec_actuator(lines, runs, labels)
     tb.sec_gT(lines, as_dict(doc.get("gT")))
     tb.sec_modal(lines, as_dict(doc.get("modal")))
