@@ -39,8 +39,8 @@ def test_the_optimiser_finds_the_brute_force_optimum_of_a_one_segment_window(pla
     prob = WindowProblem(replay, np.zeros((replay.nsteps, 2)), 2.5, 1, 0.5, 0.2)
     grid = np.linspace(0.0, replay.Imax, 5)
     J = np.array([[prob(np.array([a, b])) for b in grid] for a in grid])
-    x0 = np.array([0.5 * replay.Imax, 0.5 * replay.Imax])
-    assert prob(x0) - J.min() > 1e-4  # the start is not already optimal: the search has work to do
+    x0 = np.array([0.9 * replay.Imax, 0.1 * replay.Imax])
+    assert prob(x0) - J.min() > 1e-3  # the start is far from optimal: the search has work to do
     u, J_opt = optimise(prob, x0, max_evaluations=120)
     assert J_opt <= J.min() + 1e-6
     assert prob(u) == pytest.approx(J_opt, abs=1e-12)

@@ -14,8 +14,10 @@ Why these numbers (docs/opd-search.md, "Bound"): a driver follows a command with
 10 A/s (Table 2), so a full 0..1.6 A swing takes 0.16 s; segments of 0.1 s are the finest the drivers
 track, a finer grid only adds variables. The window covers one period of the contact ring-down
 (2 pi/omega_g = 1.26 s in the configuration) before t* -- the force history that shapes the suspension's
-state at t* -- and the tail checks that no later peak is traded in (checked again over the whole trip). Optimiser: Powell's derivative-free method within
-the box (J_eta_max is a max, not smooth), from the reference's segment means. Not RT-safe.
+state at t* -- and the tail checks that no later peak is traded in (checked again over the whole trip).
+Optimiser: Powell's derivative-free method within the box, from the reference's segment means, first on
+the p-norm of |eta| (p = 32; the peak itself is flat wherever it sits at an instant the window's currents
+do not move, and Powell stalls there), then on the peak. Not RT-safe.
 """
 from __future__ import annotations
 
@@ -34,6 +36,7 @@ BEFORE_S = 1.5
 AFTER_S = 0.5
 TAIL_S = 1.0
 MAX_EVALUATIONS = 1500
+SOFT_P = 32.0
 METHOD = "powell-window"
 
 
@@ -125,6 +128,14 @@ class WindowProblem:
     def __call__(self, u: np.ndarray) -> float:
         return self.window_peak(self.history(u))
 
+    def soft_peak(self, u: np.ndarray, p: float = SOFT_P) -> float:
+        """The p-norm (mean |eta|^p)^(1/p) over the same samples: a smooth stand-in for the peak, which
+        is flat wherever the peak sits at an instant the window's currents do not move."""
+        self.window_peak(self.history(u))
+        e = np.abs(self._eta)
+        m = float(np.max(e))
+        return m * float(np.mean((e / m) ** p)) ** (1.0 / p) if m > 0.0 else 0.0
+
     def compose(self, cmds_window: np.ndarray) -> np.ndarray:
         full = self.reference.copy()
         full[self.k0:self.k1] = cmds_window
@@ -132,13 +143,28 @@ class WindowProblem:
 
 
 def optimise(problem: WindowProblem, x0: np.ndarray, max_evaluations: int = MAX_EVALUATIONS):
-    """Powell within [0, Imax]^size from x0; returns (u, J over the window). Not RT-safe."""
+    """Powell within [0, Imax]^size from x0, in two stages: on the smooth p-norm of |eta| (half the
+    budget), then on the peak itself from there. Returns (u, J over the window) of the best point seen
+    (x0 included). Not RT-safe."""
     from scipy.optimize import minimize
 
-    bounds = [(0.0, problem.replay.Imax)] * problem.size
-    r = minimize(problem, np.clip(x0, 0.0, problem.replay.Imax), method="Powell", bounds=bounds,
-                 options={"maxfev": max_evaluations, "xtol": 1e-3, "ftol": 1e-7})
-    return np.clip(r.x, 0.0, problem.replay.Imax), float(r.fun)
+    Imax = problem.replay.Imax
+    bounds = [(0.0, Imax)] * problem.size
+    best = [np.clip(np.asarray(x0, dtype=float), 0.0, Imax), problem(np.clip(x0, 0.0, Imax))]
+
+    def peak(u):
+        J = problem(u)
+        if J < best[1]:
+            best[0], best[1] = np.clip(u, 0.0, Imax).copy(), J
+        return J
+
+    budget = max(1, max_evaluations // 2)
+    r = minimize(problem.soft_peak, best[0], method="Powell", bounds=bounds,
+                 options={"maxfev": budget, "xtol": 1e-3, "ftol": 1e-6})
+    peak(r.x)
+    minimize(peak, best[0], method="Powell", bounds=bounds,
+             options={"maxfev": max(1, max_evaluations - budget), "xtol": 1e-3, "ftol": 1e-7})
+    return best[0], float(best[1])
 
 
 def reference_history(plant: Plant, law: str) -> tuple[np.ndarray, dict]:
