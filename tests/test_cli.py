@@ -78,7 +78,8 @@ def test_validate_model_reports_every_figure_and_meets_the_targets(validate_repo
 
 
 def test_reproduce_quick_writes_results_report_and_figures(tmp_path):
-    r = hoistctl("reproduce", "--quick", "--out", str(tmp_path), "--jobs", "2", timeout=600)
+    r = hoistctl("reproduce", "--quick", "--out", str(tmp_path), "--jobs", "2", "--matrix-sets", "paper-fit",
+                 timeout=600)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["schema"] == "hoist-results/1"
@@ -88,8 +89,12 @@ def test_reproduce_quick_writes_results_report_and_figures(tmp_path):
     assert {"Rp_pct", "Ms_p", "I_max_A", "I_rms_A", "I_rmse_A", "sat_pct", "proj_peak_kN", "proj_rms_kN",
             "dF_err_peak_kN", "dF_rmse_kN"} <= set(a)
     assert doc["gT"]["all_negative"] is True
+    cell = doc["matrix"]["paper-fit"]["runs"]["BLF-MRD-FT"]
+    assert cell["J_eta_max"] == doc["runs"]["nominal/BLF-MRD-FT"]["J_eta_max"]
+    assert isinstance(cell["worst"]["actuator_bound"], bool) and 0 <= cell["demand_outside_pct"] <= 100
+    assert {"actuator_bound_at_worst", "ties", "best"} <= set(doc["matrix"]["paper-fit"]["summary"])
     report = (tmp_path / "report.md").read_text()
-    assert "Nominal comparison" in report and "paper (published)" in report
+    assert "Nominal comparison" in report and "paper (published)" in report and "Disturbance sets x strategies" in report
     assert (tmp_path / "figures" / "fig03_eta_margin_dTd.png").stat().st_size > 10_000
 
 

@@ -14,7 +14,7 @@ def cmd_bound(args) -> int:
     plant = _plant(cfg, args)
     doc = bound(plant, law=args.reference, segment_s=args.segment, before_s=args.before, after_s=args.after,
                 max_evaluations=args.max_evaluations)
-    doc.update(case=args.case, disturbance_set=args.disturbance, direction=getattr(args, "direction", "up"))
+    doc.update(case=args.case, disturbance_set=args.disturbance, direction=plant.profile.direction_text)
     if args.json:
         print(json.dumps(doc))
     else:
@@ -25,22 +25,12 @@ def cmd_bound(args) -> int:
     return 0
 
 
-def _plant(cfg, args):
-    from plant_sim.sim.engine import Plant
-
-    kw = {}
-    if getattr(args, "direction", None) is not None and "direction" in Plant.from_config.__code__.co_varnames:
-        kw["direction"] = 1 if args.direction == "up" else -1
-    return Plant.from_config(cfg, **kw)
-
-
 def add_bound(sub) -> None:
     """Register `hoistctl bound`."""
     b = add_command(sub, "bound", cmd_bound, "the best J_eta_max the two dampers reach with full knowledge",
                     disturbance="config", **help_for("bound"))
     b.add_argument("--case", default="nominal", help="nominal or a sensitivity level like e_0.04, a_0.80")
-    b.add_argument("--direction", default="up", choices=["up", "down"],
-                   help="hoisting direction of the trip (default up)")
+    add_direction_arg(b)
     b.add_argument("--reference", default="BLF-MRD-FT", choices=["SMC-MRD", "BLF-MRD", "BLF-MRD-FT"],
                    help="the law whose history fills the trip outside the window and starts the search")
     b.add_argument("--segment", type=float, default=0.1, help="length of a constant-current segment [s] (default 0.1)")

@@ -140,9 +140,16 @@ def cmd_reproduce(args) -> int:
     from controller.study.matrix import MATRIX_SETS
     from controller.study.reproduce import reproduce
 
+    from plant_sim.sim.disturbance_sets import DISTURBANCE_SETS
+
+    sets = [n for n in args.matrix_sets.split(",") if n] if args.matrix_sets is not None else list(MATRIX_SETS)
+    bad = [n for n in sets if n not in DISTURBANCE_SETS]
+    if bad:
+        return fail(f"--matrix-sets {args.matrix_sets!r}: unknown set {bad[0]!r}; allowed a comma list of "
+                    f"{', '.join(DISTURBANCE_SETS)}")
     cfg = load_config_args(args)
     matrix_configs = {name: load_config_args(argparse.Namespace(**{**vars(args), "disturbance": name}))
-                      for name in MATRIX_SETS if name != args.disturbance}
+                      for name in sets if name != args.disturbance}
     with progress("reproduce") as board:
         ticks = {}
 
@@ -276,6 +283,9 @@ def add_reproduce(sub) -> None:
     r.add_argument("--quick", action="store_true", help="nominal comparison only (smoke test, 5 runs: took 62-87 s on a 2-core "
                                                            "machine, 245 s while compiling the numba cache)")
     r.add_argument("--jobs", type=int, default=None, help="parallel simulations (default: all cores)")
+    r.add_argument("--matrix-sets", default=None,
+                   help="comma list of the disturbance sets of the matrix (default config,paper-fit,paper-fit-dT,"
+                        "no-creep; the --disturbance set is always in it)")
     r.add_argument("--with-bound", action="store_true",
                    help="also compute the bound of every disturbance set of the matrix (hoistctl bound; minutes each)")
 
