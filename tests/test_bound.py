@@ -57,3 +57,10 @@ def test_hoistctl_bound_prints_the_documented_json_keys_and_never_exceeds_its_re
     assert doc["J_eta_max_bound"] <= doc["J_eta_max_reference"] + 1e-12
     assert doc["J_eta_max_reference_replayed"] == pytest.approx(doc["J_eta_max_reference"], abs=1e-12)
     assert doc["window_s"][1] - doc["window_s"][0] == pytest.approx(0.6)
+
+
+def test_hoistctl_bound_refuses_a_window_shorter_than_one_segment_naming_the_flags(capsys):
+    from controller.cli import main
+
+    assert main(["bound", "--segment", "0.5", "--before", "0.1", "--after", "0.1"]) == 2
+    assert "--before + --after = 0.2 s: must hold at least one --segment (0.5 s)" in capsys.readouterr().err
