@@ -191,14 +191,19 @@ def bound(plant: Plant, law: str = "BLF-MRD-FT", segment_s: float = SEGMENT_S, b
     prob = WindowProblem(replay, ref, t0, n, segment_s, tail_s)
     ref_window = prob.window_peak(ref[prob.k0:prob.k1])
     u, J_opt = optimise(prob, prob.reference_u(), max_evaluations)
-    cmds = prob.history(u) if J_opt < ref_window else ref[prob.k0:prob.k1]
+    improved = J_opt < ref_window
+    cmds = prob.history(u) if improved else ref[prob.k0:prob.k1]
     trip = replay.trip(prob.compose(cmds))
     if trip["J_eta_max"] > ref_trip["J_eta_max"]:  # the window's tail missed a later peak: keep the law
-        trip = ref_trip
+        trip, improved = ref_trip, False
+    u_ref = prob.reference_u()
+    u_best = u if improved else u_ref
     return {"J_eta_max_bound": trip["J_eta_max"], "method": METHOD, "window_s": [prob.t0, prob.t1],
             "evaluations": replay.evaluations, "wall_s": time.perf_counter() - t_start,
             "Ms_bound": trip["Ms"], "Tv_s_bound": trip["Tv_s"], "t_worst_bound_s": trip["t_worst_s"],
             "reference": law, "J_eta_max_reference": ref_ind["J_eta_max"],
             "J_eta_max_reference_replayed": ref_trip["J_eta_max"], "t_worst_reference_s": t_star,
             "pre_window_peak": prob.pre_peak, "segment_s": segment_s, "tail_s": tail_s,
-            "max_evaluations": max_evaluations}
+            "max_evaluations": max_evaluations,
+            "segments_A": {"I1_bound": u_best[:prob.n].tolist(), "I2_bound": u_best[prob.n:].tolist(),
+                           "I1_reference_mean": u_ref[:prob.n].tolist(), "I2_reference_mean": u_ref[prob.n:].tolist()}}
