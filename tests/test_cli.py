@@ -104,9 +104,9 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
     assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out
 
 
-SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "bound", "reproduce", "demo", "plant", "replay", "run", "monitor",
-               "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack",
-               "validate-model")
+SUBCOMMANDS = ("simulate", "opd-search", "passive", "calibrate", "bound", "reproduce", "demo", "plant", "replay", "run",
+               "monitor", "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events",
+               "ack", "validate-model", "envelope")
 
 
 def _subparsers():

@@ -12,11 +12,10 @@ Not RT-safe: start-up only.
 """
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from plant_sim.config.fields import Config, ConfigError, entry_value
+from plant_sim.config.fields import Config, ConfigError, entry_value, parse_toml_file, show
 
 #: what a plant file may set: section -> the fields it may hold (None: every field of the section)
 PLANT_FILE_FIELDS: dict[str, tuple[str, ...] | None] = {
@@ -70,18 +69,16 @@ def read_plant_file(p: Path, base: Config) -> Config:
     """The plant's configuration: `base` (the controller's, already validated) with every field of the plant
     file `p` in its place. Raises ConfigError naming the file and the refused section or field, or the
     field whose value is out of range. Not RT-safe."""
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"plant config file {p} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"plant config {p}: not valid TOML: {exc}") from None
+    try:   # the hostile-file checks of the product loader: file:line or a named reason, never a traceback
+        raw = parse_toml_file(p)
+    except ConfigError as exc:
+        raise ConfigError(f"plant config {exc}") from None
     schema = base.schema
     values: dict[str, dict[str, Any]] = base.as_dict()
     sources = {s: {k: base.source(f"{s}.{k}") for k in values[s]} for s in values}
     for section, entries in raw.items():
         if not isinstance(entries, dict):
-            raise ConfigError(f"plant config {p}: top-level key {section!r} must be a [section] table")
+            raise ConfigError(f"plant config {p}: top-level key {show(section)} must be a [section] table")
         if section not in schema:
             raise ConfigError(f"plant config {p}: unknown section [{section}] (known: {', '.join(schema)})")
         if section not in PLANT_FILE_FIELDS:
@@ -96,3 +93,5 @@ def read_plant_file(p: Path, base: Config) -> Config:
         return Config(values, sources, str(p), schema=schema)
     except ConfigError as exc:
         raise ConfigError(f"plant config {p}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"plant config {p}: a value is nested too deeply") from None
