@@ -16,9 +16,11 @@ SAFETY_SECTIONS = {
         "predict_trip": flag("TRIP when the short-horizon prediction |eta + eta_dot * horizon| reaches eta_max"),
         "predict_horizon_s": number("s", 0, 5, "horizon of the eta prediction (docs/interlocks.md: why)"),
         "predict_min_s": number("s", 0, 10, "the prediction must stay at/over eta_max this long before TRIP"),
-        "min_total_load": number("N", 0, 1e8, "empty-conveyance gate: imbalance, slack and plausibility checks only above this T1 + T2"),
-        "slack_rope": number("N", 0, 1e8, "slack-rope limit per rope: TRIP when T1 or T2 falls below (above the gate)"),
-        "tight_rope": positive("N", 1e8, "tight-rope limit per rope: TRIP when T1 or T2 exceeds"),
+        "min_total_load": number("N", 0, 1e8, "load gate at the rated load (scaled by the measured load at rest): imbalance, slack and plausibility checks only above this T1 + T2"),
+        "slack_rope": number("N", 0, 1e8, "slack-rope limit per rope at the rated load (scaled by the measured load at rest): TRIP when T1 or T2 falls below (above the gate)"),
+        "tight_rope": positive("N", 1e8, "tight-rope limit per rope at the rated load (scaled by the measured load at rest): TRIP when T1 or T2 exceeds"),
+        "payload_tol_kg": number("kg", 0, 1e5, "FAULT load_implausible at departure when the PLC's declared payload and the load cells' at rest differ by more, or the measured payload leaves [-tol, rated + tol]"),
+        "rest_filter_s": positive("s", 100, "time constant of the average of T1 + T2 at rest (the measured load the gates follow)"),
         "plausibility_tol": positive("1", 10, "FAULT when |T1 + T2 - W_expected| > tol * W_expected"),
         "plausibility_min_s": number("s", 0, 10, "the implausible total load must persist this long before FAULT"),
         "stuck_cycles": integer(2, 100000, "FAULT when a tension or displacement repeats exactly this many control periods while hoisting"),
@@ -47,6 +49,10 @@ def check_safety(v: Mapping[str, Mapping[str, Any]]) -> None:
     if il["warn_margin"] + il["warn_hysteresis"] >= eta_max:
         raise ConfigError(f"interlock.warn_margin + interlock.warn_hysteresis = {il['warn_margin'] + il['warn_hysteresis']:g} "
                           f"must be < safety.eta_max = {eta_max} (otherwise WARN never clears)")
+    if not il["slack_rope"] < il["min_total_load"] / 2:
+        raise ConfigError(f"interlock.slack_rope = {il['slack_rope']:g} N must be < interlock.min_total_load / 2 = "
+                          f"{il['min_total_load'] / 2:g} N (just above the gate each rope carries half of it: intact "
+                          f"ropes would trip slack_rope; all three limits scale with the load, so this holds at every load)")
     if il["slack_rope"] >= il["tight_rope"]:
         raise ConfigError(f"interlock.slack_rope = {il['slack_rope']:g} N must be < interlock.tight_rope = "
                           f"{il['tight_rope']:g} N")

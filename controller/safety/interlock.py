@@ -9,6 +9,8 @@ suspended weight and the input-health verdict of controller/safety/health.py. Ch
 2. NaN eta above the empty-conveyance gate                                              -> FAULT
 3. tight rope: T1 or T2 > tight_rope (always, also below the gate)                       -> TRIP
 4. slack rope: T1 or T2 < slack_rope (above the gate)                                     -> TRIP
+   (gate, slack and tight limits are configured at the rated load and follow the measured load at
+   rest: ``follow_load``; docs/interlocks.md "Limits that follow the load")
 5. |eta| >= eta_max (above the gate)                                                      -> TRIP
 6. |eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s (if predict_trip)        -> TRIP
 7. |T1 + T2 - W_expected| > plausibility_tol * W_expected for plausibility_min_s            -> FAULT
@@ -74,6 +76,13 @@ REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
 NAN = math.nan
 
 
+def rated_load_N(cfg) -> float:
+    """Rated suspended weight [N] = (conveyance.mass_kg + conveyance.payload_rated_kg) g: the load at
+    which [interlock] min_total_load, slack_rope and tight_rope are configured."""
+    c = cfg["conveyance"]
+    return (c["mass_kg"] + c["payload_rated_kg"]) * cfg["environment"]["g"]
+
+
 def reason_code(name_or_code) -> Reason:
     """Reason from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
     s = str(name_or_code).strip()
@@ -88,8 +97,12 @@ class Interlock:
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
                  min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
                  predict_min_s: float = 0.01, slack_rope: float = 0.0, tight_rope: float = math.inf,
-                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0) -> None:
-        """Thresholds as in the [interlock] configuration section (units there). Not RT-safe."""
+                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0,
+                 rated_load: float = math.nan) -> None:
+        """Thresholds as in the [interlock] configuration section (units there). min_total_load,
+        slack_rope and tight_rope [N] hold at ``rated_load`` [N] (the rated suspended weight); the limits in
+        force scale with the measured load at rest (``follow_load``). Without a rated load they are fixed.
+        Not RT-safe."""
         if not (0 < eta_max < 1):
             raise ValueError(f"interlock: eta_max = {eta_max!r} must be in (0, 1)")
         if not (0 <= warn_margin and warn_margin + hysteresis < eta_max):
@@ -114,6 +127,10 @@ class Interlock:
         self.tight_rope = float(tight_rope)
         self.plausibility_tol = float(plausibility_tol)
         self.plausibility_min_s = float(plausibility_min_s)
+        self.rated_load = float(rated_load)
+        # the load-dependent limits in force [N]: the configured ones scaled by W_rest / W_rated
+        self.load_scale = 1.0
+        self.gate_now, self.slack_now, self.tight_now = self.min_total_load, self.slack_rope, self.tight_rope
         self.state = FAULT
         self.reason = R_STARTUP
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
@@ -128,7 +145,22 @@ class Interlock:
                    warn_min_s=il["warn_min_s"], min_total_load=il["min_total_load"], predict_trip=il["predict_trip"],
                    predict_horizon_s=il["predict_horizon_s"], predict_min_s=il["predict_min_s"],
                    slack_rope=il["slack_rope"], tight_rope=il["tight_rope"], plausibility_tol=il["plausibility_tol"],
-                   plausibility_min_s=il["plausibility_min_s"])
+                   plausibility_min_s=il["plausibility_min_s"], rated_load=rated_load_N(cfg))
+
+    def follow_load(self, w_rest: float) -> None:
+        """Scale the load gate, the slack- and the tight-rope limit to the measured load at rest w_rest
+        [N] (T1 + T2 of the conveyance at rest before the trip): limit = configured limit * w_rest /
+        rated_load. All three keep their ratios, so the gate/slack/tight relations checked at the rated
+        load (controller/safety/config_schema.py) hold at every load. A non-positive or non-finite w_rest,
+        or no rated load, leaves them unchanged. RT-safe."""
+        if not (w_rest > 0.0 and w_rest < math.inf and self.rated_load > 0.0):
+            return
+        # limit(W) = limit(W_rated) * W / W_rated (docs/interlocks.md "Limits that follow the load")
+        f = w_rest / self.rated_load
+        self.load_scale = f
+        self.gate_now = self.min_total_load * f
+        self.slack_now = self.slack_rope * f
+        self.tight_now = self.tight_rope * f
 
     def params(self) -> tuple:
         """The thresholds in force (the configuration-integrity check hashes them). Allocates."""
@@ -143,7 +175,7 @@ class Interlock:
         (NaN: the per-rope limits are skipped), w_expected [N] expected T1 + T2 (<= 0: no plausibility
         check), model_fault: a FAULT reason of the estimator (observer NIS), ranked below the physical
         limits because an abrupt real change also produces innovation. Returns the state. RT-safe."""
-        gated = total_load >= self.min_total_load
+        gated = total_load >= self.gate_now
         eta_max = self.eta_max
         pred = eta + eta_dot * self.predict_horizon_s
         self.eta_pred = pred
@@ -164,9 +196,9 @@ class Interlock:
             late_fault = model_fault
         # TRIP-group cause
         tcause = R_NONE
-        if T1 > self.tight_rope or T2 > self.tight_rope:
+        if T1 > self.tight_now or T2 > self.tight_now:
             tcause = R_TIGHT_ROPE
-        elif gated and (T1 < self.slack_rope or T2 < self.slack_rope):
+        elif gated and (T1 < self.slack_now or T2 < self.slack_now):
             tcause = R_SLACK_ROPE
         elif gated and abs(eta) >= eta_max:
             tcause = R_ETA_LIMIT

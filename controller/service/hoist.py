@@ -26,7 +26,8 @@ from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.health import HealthMonitor, input_reason
-from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
+from controller.safety.interlock import (FAULT, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE, R_SHUTDOWN,
+                                         R_STARTUP, Interlock)
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -34,6 +35,7 @@ from controller.runtime import LoopComponents
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
+from controller.service.rest_load import RestLoad
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -59,14 +61,17 @@ class HoistService(LoopComponents):
         self.interlock = Interlock.from_config(cfg)
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
         self.health = HealthMonitor(cfg, self.period)
+        self.rest = RestLoad(cfg, self.period)
         self.events = events
-        self.m = Measurement()
+        pr = cfg["profile"]
+        # until the PLC's first HOIST_Trip frame the service assumes the configured trip
+        self.m = Measurement(down=0.0 if pr["direction"] == "up" else 1.0, lift=pr["lift"], v_max=pr["v_max"],
+                             a_h=pr["a_h"], payload_kg=self.rest.payload_measured_kg)
         self.Imax = cfg["actuator"]["Imax"]
         self.I_fail = cfg["service"]["failsafe_current_A"]
         self.l0 = cfg["rope"]["l0"]
-        self.a_h = cfg["profile"]["a_h"]
-        self.ms = cfg["conveyance"]["ms"]
         self.g = cfg["environment"]["g"]
+        self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.eta_s = self.plant_model.statics.eta_s
         self.eta_max = cfg["safety"]["eta_max"]
         self.I_cmd = np.zeros(2)
@@ -76,7 +81,7 @@ class HoistService(LoopComponents):
         self.eta_alpha = 1.0 if tau <= 0.0 else min(1.0, self.period / tau)
         self._eta_f_init = True
         self.margin = self.eta_max
-        self.w_expected = self.ms * self.g
+        self.w_expected = self.rest.w_rest
         self.plaus_tol = cfg["interlock"]["plausibility_tol"]
         self.out = self.ws.out
         self.steps = 0
@@ -146,9 +151,12 @@ class HoistService(LoopComponents):
         out = self.out
         il = self.interlock
         fault = input_reason(m.inputs)
-        # expected T1 + T2 = ms (g + conveyance acceleration) from the PLC's hoisting phase (hoisting up)
-        acc = self.a_h if m.phase == PHASE_ACCEL else (-self.a_h if m.phase == PHASE_DECEL else 0.0)
-        self.w_expected = self.ms * (self.g + acc)
+        # the PLC's trip: direction d = +1 up / -1 down, planned acceleration magnitude a_h
+        d = -1.0 if m.down else 1.0
+        a_h = m.a_h
+        # sddot from the PLC's hoisting phase and the planned acceleration (not measured)
+        sddot = a_h if m.phase == PHASE_ACCEL else (-a_h if m.phase == PHASE_DECEL else 0.0)
+        at_rest = m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED
         eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
         self.eta = eta
         # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
@@ -170,6 +178,20 @@ class HoistService(LoopComponents):
                 self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
         if fresh:
             fault = self.health.check_inputs(m, self.loop_sample.overruns)
+            if fault == R_NONE and not (0.0 < m.lift < self.l0 and a_h > 0.0 and m.v_max > 0.0):
+                fault = R_INPUT_RANGE   # a trip plan the rope cannot run (lift >= l0) or without speeds
+        rest = self.rest
+        if fault == R_NONE and fresh:
+            if at_rest:
+                # the gates follow the measured load at rest (docs/interlocks.md)
+                il.follow_load(rest.at_rest(D))
+            elif self._rest_last:
+                rest.depart(m.payload_declared != 0.0, m.payload_kg)
+            self._rest_last = at_rest
+        elif not fresh:
+            rest.restart_average()
+        # expected T1 + T2 = M (g + upward conveyance acceleration d sddot), M = W_rest / g
+        self.w_expected = rest.w_rest * (1.0 + d * sddot / self.g)
         if fresh and not self._pred_valid:
             # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
             # drivers did not follow the predicted path: restart the prediction from the measured currents
@@ -192,10 +214,10 @@ class HoistService(LoopComponents):
                 out[S_IP1], out[S_IP2] = ip1, ip2
                 out[K_I1C] = out[K_I2C] = self.I_fail
                 self.health.nis_f = 0.0
-            l = self.l0 - m.s
-            v = -m.sdot
-            # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
-            vdot = -acc
+            # l = l_start - d s (l_start = l0 up, l0 - lift down), v = dl/dt = -d sdot, vdot = -d sddot
+            l = (self.l0 if d > 0.0 else self.l0 - m.lift) - d * m.s
+            v = -d * m.sdot
+            vdot = -d * sddot
             # after skipped periods the estimate is propagated over the real interval k periods long (k times
             # the RK4 sub-steps, process noise over k periods; StepWorkspace.set_interval), not one period
             span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
@@ -211,6 +233,10 @@ class HoistService(LoopComponents):
                 # it produces: the NIS verdict waits for the plausibility check (docs/interlocks.md)
                 implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
                 model_fault = self.health.check_model(out[S_NIS], implausible)
+        if rest.fault:
+            # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
+            # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
+            model_fault = R_LOAD_IMPLAUSIBLE
         else:
             # the fail-safe current is commanded, not the law's: the previous command and the predicted
             # driver currents follow what the drivers are really told (the tracking check stays valid)

@@ -18,8 +18,8 @@ PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = HoistingPhase
 
 @dataclass
 class Measurement:
-    """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (hoisted
-    distance) and speed sdot [m/s], hoisting phase, and the input health the transport found this period
+    """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (distance
+    travelled along the trip) and speed sdot [m/s], hoisting phase, the PLC's trip plan, and the input health the transport found this period
     (``inputs``, an ``InputStatus``; 0 healthy). The service maps ``inputs`` to an interlock reason
     (controller/safety/health.py ``input_reason``)."""
 
@@ -32,6 +32,14 @@ class Measurement:
     s: float = 0.0
     sdot: float = 0.0
     phase: HoistingPhase = HoistingPhase.IDLE
+    # the PLC's trip plan (HOIST_Trip): direction (0 up, 1 down), declared payload (flag, kg), lift [m],
+    # v_max [m/s], a_h [m/s^2]; HoistService starts them at the configured trip
+    down: float = 0.0
+    payload_declared: float = 0.0
+    payload_kg: float = 0.0
+    lift: float = 0.0
+    v_max: float = 0.0
+    a_h: float = 0.0
     inputs: InputStatus = InputStatus(0)
 
 

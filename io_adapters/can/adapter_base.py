@@ -32,7 +32,7 @@ _ACTIVE = AdapterState.ACTIVE
 _BUS_OFF = BusState.BUS_OFF
 
 SENSOR_FRAMES = ("LC1_Tension", "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder",
-                 "MRD1_Status", "MRD2_Status")
+                 "HOIST_Trip", "MRD1_Status", "MRD2_Status")
 SETPOINT_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint")
 PLC_FRAMES = ("CTRL_Interlock", "CTRL_Heartbeat")
 

@@ -20,7 +20,10 @@ __all__ = ["SensorAdapter", "DriverAdapter", "PlcAdapter", "MEASUREMENT", "SERVI
 MEASUREMENT = (("T1", "LC1_Tension.Tension"), ("T2", "LC2_Tension.Tension"),
                ("xm1", "SUSP1_Displacement.Displacement"), ("xm2", "SUSP2_Displacement.Displacement"),
                ("I1", "MRD1_Status.Current"), ("I2", "MRD2_Status.Current"),
-               ("s", "HOIST_Encoder.Position"), ("sdot", "HOIST_Encoder.Velocity"), ("phase", "HOIST_Encoder.Phase"))
+               ("s", "HOIST_Encoder.Position"), ("sdot", "HOIST_Encoder.Velocity"), ("phase", "HOIST_Encoder.Phase"),
+               ("down", "HOIST_Trip.Direction"), ("payload_declared", "HOIST_Trip.PayloadDeclared"),
+               ("payload_kg", "HOIST_Trip.Payload"), ("lift", "HOIST_Trip.Lift"), ("v_max", "HOIST_Trip.VMax"),
+               ("a_h", "HOIST_Trip.AccelH"))
 #: CTRL_Heartbeat.ServiceState names, by code
 SERVICE_STATES = tuple(s.name for s in ServiceState)
 #: the hoisting phase by its code: a tuple index per period instead of an enum call
@@ -64,7 +67,8 @@ class SensorAdapter(RxAdapter):
 
     def fill(self, m, now: float | None = None) -> InputStatus:
         """Copy the latest values into the attributes of ``m`` (T1, T2 [N], xm1, xm2 [m], I1, I2 [A],
-        s [m], sdot [m/s], phase [HoistingPhase]; see MEASUREMENT; a signal never received leaves its
+        s [m], sdot [m/s], phase [HoistingPhase], the PLC's trip plan: down (0 up / 1 down), payload_declared
+        (0/1), payload_kg [kg], lift [m], v_max [m/s], a_h [m/s^2]; see MEASUREMENT; a signal never received leaves its
         attribute as it was) and return the input health of this period as an ``InputStatus`` (0 =
         healthy): stale signals, bus errors, device status bits and, per class, frames rejected since the
         previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the

@@ -28,7 +28,9 @@ PLANT_SECTIONS = {
         "kp2": positive("N/m", INF, "suspension spring stiffness, rope 2"),
     },
     "conveyance": {
-        "ms": positive("kg", 1e6, "conveyance + payload mass"),
+        "ms": positive("kg", 1e6, "suspended mass of the trip: conveyance + payload (payload = ms - mass_kg)"),
+        "mass_kg": positive("kg", 1e6, "mass of the empty conveyance (without payload)"),
+        "payload_rated_kg": positive("kg", 1e6, "rated payload; the rated suspended mass is mass_kg + payload_rated_kg"),
         "a": positive("m", 100, "half spacing of the suspension points"),
         "e": number("m", -100, 100, "signed eccentricity of the centre of gravity (+ toward rope 1)"),
     },
@@ -125,6 +127,11 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if abs(e / a) >= eta_max:
         raise ConfigError(f"conveyance.e = {e} m gives |eta_s| = |e/a| = {abs(e / a):.4g} >= safety.eta_max = "
                           f"{eta_max}: no residual margin kb (Eq. 10); allowed |e| < {eta_max * a:g} m")
+    c = v["conveyance"]
+    if not c["mass_kg"] <= c["ms"] <= c["mass_kg"] + c["payload_rated_kg"]:
+        raise ConfigError(f"conveyance.ms = {c['ms']:g} kg (conveyance + payload) must lie in [conveyance.mass_kg, "
+                          f"conveyance.mass_kg + conveyance.payload_rated_kg] = [{c['mass_kg']:g}, "
+                          f"{c['mass_kg'] + c['payload_rated_kg']:g}] kg (payload 0 .. rated)")
     l0, lift = v["rope"]["l0"], v["profile"]["lift"]
     if lift >= l0:
         raise ConfigError(f"profile.lift = {lift} m must be < rope.l0 = {l0} m")

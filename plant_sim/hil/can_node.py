@@ -118,6 +118,9 @@ class CanPlantNode:
                                     se["current_noise"]]) if se["plant_noise"] else np.zeros(6))
         self._noise_seed = se["seed"]
         self._noise = np.zeros(6)
+        # the PLC's declaration of the payload on HOIST_Trip: None = the true payload of the trip's plant,
+        # a number [kg] = that (a weigh-bin error), False = not declared
+        self.declared_payload_kg = None
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
@@ -144,6 +147,7 @@ class CanPlantNode:
         self.started = False
         self.periods = 0
         self._rng = np.random.default_rng(self._noise_seed)
+        self._set_trip_frame()
         self._measure()
 
     @property
@@ -151,14 +155,39 @@ class CanPlantNode:
         """Time since the present trip started [s] (the profile's time; ``t`` is the node's bus time)."""
         return (self._step - self._trip_step0) * self.dt
 
-    def new_trip(self, idle_s: float = 0.0) -> None:
-        """Start the next trip from the loading station: the ropes, suspension and conveyance back at the
-        quasi-static rest state at l0, at rest (PLC phase IDLE) for ``idle_s`` before the profile starts,
-        while the node's clock, the drivers (currents, commands, enable, setpoint freshness) and the bus
-        keep running -- on a hoist the drives and the bus do not restart between trips. ``idle_s`` is
-        rounded to the dt grid. RT-safe (copies the rest state kept by reset)."""
+    def payload_kg(self) -> float:
+        """True payload of the present trip [kg] = the plant's suspended mass - conveyance.mass_kg."""
+        return self.plant.rope.ms - self.plant.cfg["conveyance"]["mass_kg"]
+
+    def _set_trip_frame(self) -> None:
+        """HOIST_Trip of the present trip: direction, planned profile, declared payload."""
+        pr = self.plant.profile
+        v = self.tx.values["HOIST_Trip"]
+        v["Direction"] = 0 if pr.direction > 0 else 1
+        v["Lift"] = pr.lift
+        v["VMax"] = pr.v_max
+        v["AccelH"] = pr.a_h
+        dec = self.declared_payload_kg
+        v["PayloadDeclared"] = 0 if dec is False else 1
+        p = self.payload_kg() if dec is None or dec is False else float(dec)
+        v["Payload"] = min(max(p, 0.0), 65532.0)
+
+    def new_trip(self, idle_s: float = 0.0, plant: Plant | None = None) -> None:
+        """Start the next trip from its station: the ropes, suspension and conveyance back at the
+        quasi-static rest state at the trip's start length, at rest (PLC phase IDLE) for ``idle_s`` before
+        the profile starts, while the node's clock, the drivers (currents, commands, enable, setpoint
+        freshness) and the bus keep running -- on a hoist the drives and the bus do not restart between
+        trips. ``plant``: the next trip's plant (another direction or payload: a prebuilt Plant with the
+        same modes; its rest state is built here, not RT-safe); without it the same trip again (RT-safe:
+        copies the rest state kept by reset). ``idle_s`` is rounded to the dt grid."""
         if not idle_s >= 0.0:
             raise ValueError(f"idle_s = {idle_s!r}: must be >= 0 s")
+        if plant is not None and plant is not self.plant:
+            if plant.N != self.plant.N:
+                raise ValueError(f"new_trip: the next trip's plant has N = {plant.N} modes, this node {self.plant.N}")
+            self.plant = plant
+            self._X0 = plant.initial_state()
+        self._set_trip_frame()
         self.X[:] = self._X0
         self._dist[:] = 0.0
         self._dpar[:2] = 0.0
