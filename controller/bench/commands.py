@@ -6,9 +6,35 @@ from __future__ import annotations
 
 import json
 import sys
+
+from plant_sim.config import ConfigError
 from pathlib import Path
 
-from controller.commands import add_command, help_for, fail, load_config_args
+from controller.commands import add_command, add_direction_arg, help_for, fail, load_config_args
+
+
+def trips_args(cfg, args):
+    """(plant configuration of the first trip, list of Trip or None) from --payload and --duty; ConfigError
+    naming the flag and the allowed forms or range."""
+    from controller.bench.duty import parse_duty, single_trip, trip_config
+
+    if args.duty is not None:
+        if args.direction is not None or args.payload is not None:
+            raise ConfigError("--duty lists each trip's direction and payload: not with --direction or --payload")
+        trips = parse_duty(args.duty)
+    else:
+        trips = single_trip(cfg, args.direction, args.payload)
+    cfgs = [trip_config(cfg, t) for t in trips]   # validates every payload against the configuration
+    return cfgs[0], trips
+
+
+def add_trip_args(sp, duty_help: str) -> None:
+    """--direction, --payload and --duty of the bench commands."""
+    add_direction_arg(sp)
+    sp.add_argument("--payload", type=float, default=None, metavar="KG",
+                    help="payload of the trip [kg], 0 .. conveyance.payload_rated_kg (default: conveyance.ms - "
+                         "conveyance.mass_kg)")
+    sp.add_argument("--duty", default=None, metavar="TRIPS", help=duty_help)
 
 
 def cmd_demo(args) -> int:
@@ -16,6 +42,7 @@ def cmd_demo(args) -> int:
     from controller.bench.demo import run_demo
 
     cfg = load_config_args(args)
+    plant_cfg, trips = trips_args(cfg, args)
     if args.seconds is not None and not (args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     live = None
@@ -26,15 +53,21 @@ def cmd_demo(args) -> int:
     if args.can_log is not None:
         from io_adapters.can.buslog import check_log_path
         check_log_path(args.can_log)
+    if not (args.rest >= 0 and args.idle >= 0):
+        return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
-                   can_log=args.can_log)
+                   can_log=args.can_log, plant_cfg=plant_cfg, duty=trips if args.duty is not None else None,
+                   rest_s=args.rest, idle_s=args.idle)
     lg = doc.get("can_log")
     if lg is not None and (lg["dropped"] or lg["write_errors"]):
         print(f"hoistctl demo: --can-log dropped {lg['dropped']} frames, {lg['write_errors']} not written "
               f"({lg['last_error']})", file=sys.stderr)
     if args.json:
-        out = dict(doc["run"])
+        out = dict(doc["run"] or {})
         out["loop"] = doc["loop"]
+        out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
+        if "trips" in doc:
+            out["duty"], out["trips"] = doc["duty"], doc["trips"]
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")
@@ -42,6 +75,12 @@ def cmd_demo(args) -> int:
         return 0
     r, lp = doc["run"], doc["loop"]
     print()
+    for t in doc.get("trips", ()):
+        print(f"trip {t['trip']} {t['direction']:4s} payload {t['payload_kg']:7.0f} kg: J_eta_max = {t['J_eta_max']:.4f}  "
+              f"Ms = {t['Ms']:+.4f}  Tv = {t['Tv_s']:.2f} s  interlock worst {t.get('interlock_worst')}")
+    if r is None:
+        print(f"no trip finished ({doc['cycles']} cycles)")
+        return 0
     print(f"{doc['strategy']} over CAN ({doc['cycles']} cycles at {lp['rate_hz']:g} Hz, "
           f"{'real time' if doc['realtime'] else 'simulated clock'}): J_eta_max = {r['J_eta_max']:.4f}  "
           f"Ms = {r['Ms']:+.4f}  Tv = {r['Tv_s']:.2f} s  J_eta_tilde_rms = {r['J_eta_tilde_rms']:.4f}  "
@@ -61,6 +100,7 @@ def cmd_soak(args) -> int:
     if not args.sample > 0:
         return fail(f"--sample = {args.sample}: must be > 0 s")
     cfg = load_config_args(args)
+    plant_cfg, trips = trips_args(cfg, args)
 
     def progress(smp):
         if not args.json:
@@ -70,7 +110,8 @@ def cmd_soak(args) -> int:
     if not (args.rest >= 0 and args.idle >= 0):
         return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     doc = run_soak(cfg, args.minutes, rest_s=args.rest, idle_s=args.idle, sample_s=args.sample, telemetry=not args.no_telemetry,
-                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr))
+                   progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr),
+                   plant_cfg=plant_cfg, duty=trips)
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
         Path(args.out).write_text(json.dumps(doc, indent=1) + "\n")
@@ -102,6 +143,10 @@ def add_demo(sub) -> None:
     d.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh (default: publish per [telemetry])")
     d.add_argument("--can-log", metavar="FILE", default=None,
                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
+    add_trip_args(d, "duty cycle: the trips one after the other, e.g. up:25000,down:0 (direction[:payload kg]); "
+                     "--idle at rest before and --rest after each; per-trip results")
+    d.add_argument("--rest", type=float, default=5.0, help="--duty: rest after each trip [s] (default 5)")
+    d.add_argument("--idle", type=float, default=5.0, help="--duty: rest before each trip [s] (default 5)")
 
 
 def add_soak(sub) -> None:
@@ -116,3 +161,4 @@ def add_soak(sub) -> None:
     sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
     sk.add_argument("--out", default=None, help="also write the JSON report to this file")
     sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    add_trip_args(sk, "duty cycle repeated for the whole soak, e.g. up:25000,down:0 (direction[:payload kg])")

@@ -23,6 +23,7 @@ from controller.config import Config
 from plant_sim.sim.engine import Plant
 from plant_sim.sim.indices import performance_indices
 from plant_sim.sim.output import run_entry
+from plant_sim.config.loads import payload_kg
 
 from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
@@ -86,15 +87,17 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None) -> Demo:
+               components=None, can_log=None, plant_cfg: Config | None = None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
-    their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
+    their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
+    plant's configuration (default ``cfg``; the service always runs on ``cfg``). Compiles every kernel before
     it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    plant = Plant.from_config(cfg)
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    plant = Plant.from_config(plant_cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
     bus_kw = {}
@@ -102,7 +105,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         from io_adapters.can.buslog import BusLogger
         buslog = BusLogger(can_log, "virtual", channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
+    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
@@ -130,29 +133,26 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None, can_log=None) -> dict:
+             warn=None, can_log=None, plant_cfg: Config | None = None, duty=None, rest_s: float = 5.0,
+             idle_s: float = 5.0) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
     ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
-    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters)."""
+    ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
+    the simulated plant's configuration (default ``cfg``), its profile.direction and conveyance.ms are the
+    trip's; ``duty``: a list of controller/bench/duty.py Trip (two or more): the trips one after the other,
+    ``idle_s`` at rest before each and ``rest_s`` after each, with per-trip results (``"trips"``;
+    ``seconds`` is then ignored)."""
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    if duty is not None and len(duty) > 1:
+        return _run_duty(cfg, plant_cfg, duty, realtime, status, telemetry, warn, can_log, rest_s, idle_s)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    tf = Plant.from_config(cfg).profile.tf if seconds is None else float(seconds)
+    tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
     ncycles = int(round(tf / period))
-    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log)
-    plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
-                                                 demo.tap)
-    if status is not None:
-        loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
-                        int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
-    loop.configure()
-    loop.activate()
-    t0 = time.perf_counter()
-    try:
-        reason = loop.run(max_cycles=ncycles)
-    finally:
-        demo.close()
-    wall = time.perf_counter() - t0
-    snap = loop.stats_snapshot()
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
+                      plant_cfg=plant_cfg)
+    plant, io, service, comp, tap = demo.plant, demo.io, demo.service, demo.comp, demo.tap
+    reason, wall, snap = _run(demo, ncycles, status, cfg)
     rec = comp.rec[:min(comp.k, comp.nrec)]
     t = rec[:, gk.R_T]
     stage = plant.profile.stage(t)
@@ -164,9 +164,89 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             if k.endswith("_us"):
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
-            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+            "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
+            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
+                          "limits": _limits(service)},
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
+            "can_log": None if demo.buslog is None else demo.buslog.stats()}
+
+
+def _run(demo: Demo, ncycles: int, status, cfg: Config):
+    """Run the composed demo for ncycles (closes it); returns (stop reason, wall time [s], loop statistics)."""
+    loop, comp, service = demo.loop, demo.comp, demo.service
+    if status is not None:
+        loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
+                        int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
+    loop.configure()
+    loop.activate()
+    t0 = time.perf_counter()
+    try:
+        reason = loop.run(max_cycles=ncycles)
+    finally:
+        demo.close()
+    return reason, time.perf_counter() - t0, loop.stats_snapshot()
+
+
+def _limits(service: HoistService) -> dict:
+    """The interlock's load limits in force and the load they follow (service.rest)."""
+    il, rest = service.interlock, service.rest
+    return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
+            "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
+            "tight_rope_kN": il.tight_now / 1e3}
+
+
+def _run_duty(cfg, plant_cfg, duty, realtime, status, telemetry, warn, can_log, rest_s, idle_s) -> dict:
+    """A duty cycle through the service: controller/bench/soak.py SoakComponents over the trips' plants,
+    each trip's record reduced to its indices as it ends."""
+    from controller.bench.duty import trip_config
+    from controller.bench.soak import SoakComponents, trip_summary
+
+    if not (rest_s >= 0.0 and idle_s >= 0.0):
+        raise ValueError(f"rest_s = {rest_s!r}, idle_s = {idle_s!r}: must be >= 0 s")
+    rate = cfg["service"]["control_rate_hz"]
+    period = 1.0 / rate
+    cfgs = [trip_config(plant_cfg, t) for t in duty]
+    plants = [Plant.from_config(c) for c in cfgs]
+    trip_n = int(round(plants[0].profile.tf / period))
+    rest_n, idle_n = int(round(rest_s / period)), int(round(idle_s / period))
+    finished = []
+
+    class DutyComponents(SoakComponents):
+        def after_write(self):
+            super().after_write()
+            rec = self.take_finished_trip()
+            if rec is not None:
+                finished.append(rec.copy())   # a bench: the copy at a trip's end is not on a hoist's loop
+
+    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, can_log=can_log, plant_cfg=cfgs[0],
+                      components=lambda service, node, plant: DutyComponents(service, node, period, trip_n, rest_n,
+                                                                            idle_n, plants=plants))
+    demo.plant = plants[0]
+    # as on a HIL bench (and the soak): a FAULT whose cause has cleared re-arms at the next rest, so each
+    # trip of the cycle gets its own verdict
+    demo.service.rearm_any_fault = True
+    ncycles = len(duty) * (idle_n + trip_n + rest_n) + 1
+    reason, wall, snap = _run(demo, ncycles, status, cfg)
+    comp, service = demo.comp, demo.service
+    trips = [trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], comp.trip_log[i])
+             for i, rec in enumerate(finished)]
+    loop_block = _loop_block(snap, rate)
+    if not realtime:
+        for k in loop_block:
+            if k.endswith("_us"):
+                loop_block[k] = None
+    worst = max(trips, key=lambda t: t["J_eta_max"]) if trips else None
+    return {"run": None if worst is None else worst["run"], "loop": loop_block, "stop_reason": reason,
+            "cycles": comp.k, "realtime": realtime, "wall_s": wall, "duty": [t.as_dict(plant_cfg) for t in duty],
+            "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
+            "trips": [{k: v for k, v in t.items() if k != "run"} for t in trips],
+            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
+                          "limits": _limits(service)},
+            "io": demo.io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+            "plant_config_hash": plant_cfg.hash,
+            "telemetry": None if demo.tap is None else dict(demo.tap.publisher.counters(), key=demo.tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
 
 

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import sys
 
-from controller.commands import add_command, help_for, fail, load_config_args
+from controller.commands import add_command, add_direction_arg, help_for, fail, load_config_args
 
 
 def _apply_faults(node, args) -> list[str]:
@@ -93,11 +93,23 @@ def cmd_plant(args) -> int:
     from plant_sim.hil.can_node import CanPlantNode
 
     cfg = load_config_args(args)
+    if args.payload is not None:
+        from plant_sim.config.loads import with_payload
+        cfg = with_payload(cfg, args.payload)
     if not (args.seconds is None or args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     c = cfg["can"]
     node = CanPlantNode(open_bus(c["interface"], args.channel or c["channel"], c["bitrate"]), cfg,
                         codec=FrameCodec(control_rate_hz=cfg["service"]["control_rate_hz"]))
+    if args.declared_payload is not None:
+        # the PLC's weigh-bin figure on HOIST_Trip ("none": not declared), e.g. to try the payload check
+        try:
+            node.declared_payload_kg = (False if args.declared_payload.strip().lower() == "none"
+                                        else float(args.declared_payload))
+        except ValueError:
+            node.bus.shutdown()
+            return fail(f"--declared-payload {args.declared_payload!r}: a number of kg or 'none'")
+        node.reset()
     try:
         faults = _apply_faults(node, args)
     except ValueError as exc:
@@ -138,7 +150,7 @@ def cmd_plant(args) -> int:
         node.bus.shutdown()
         if buslog is not None:
             buslog.close()
-    out = {"run": r, "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
+    out = {"run": r, "direction": node.plant.profile.direction_text, "payload_kg": node.payload_kg(), "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
                                                                              "setpoint_fresh")}, "faults": faults,
            "time_scale": args.time_scale, "record": hil["record"].summary(),
            "schedule": hil["schedule"].log if hil["schedule"] is not None else [],
@@ -153,6 +165,12 @@ def add_plant(sub) -> None:
                      "the CAN-attached simulated plant in real time, with fault injection", disturbance="config",
                      **help_for("plant"))
     pl.add_argument("--channel", default=None, help="CAN channel (default: [can] channel)")
+    add_direction_arg(pl)
+    pl.add_argument("--payload", type=float, default=None, metavar="KG",
+                    help="payload of the trip [kg], 0 .. conveyance.payload_rated_kg (default: conveyance.ms - "
+                         "conveyance.mass_kg)")
+    pl.add_argument("--declared-payload", default=None, metavar="KG|none",
+                    help="payload the PLC declares on HOIST_Trip (default: the true payload; none: not declared)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")
     pl.add_argument("--drop", action="append", metavar="FRAME", help="stop sending a frame stream")
     pl.add_argument("--freeze", action="append", metavar="FRAME.SIGNAL=VALUE", help="freeze a value (valid E2E)")

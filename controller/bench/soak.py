@@ -26,11 +26,14 @@ import numpy as np
 
 from plant_sim.model import galerkin as gk
 from controller.config import Config
+from plant_sim.sim.engine import Plant
 from plant_sim.sim.indices import performance_indices
 
 from controller.bench.demo import DemoComponents, build_demo
 from controller.safety.events import EventLog
-from controller.safety.interlock import REASON_NAMES
+from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+from plant_sim.config.loads import payload_kg
+from plant_sim.sim.output import run_entry
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
 
@@ -48,17 +51,51 @@ class SoakComponents(DemoComponents):
     STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
     ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
     buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
-    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state)."""
+    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state).
 
-    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
+    A duty cycle (``plants``: one prebuilt Plant per trip of the cycle, repeated) swaps the node's plant
+    at each new trip (another direction or payload; its rest state is built then, between trips) and
+    starts the first trip after ``idle_cycles`` at rest too, so the service measures the load at rest
+    before every trip. ``trip_log`` holds, per started trip, the interlock's worst state and reason and,
+    from the departure on, the load limits in force (``_limits``)."""
+
+    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0,
+                 plants=None) -> None:
         super().__init__(service, node, period, trip_cycles + 1)
         self.trip_cycles = trip_cycles
         self.rest_cycles = rest_cycles
         self.idle_s = idle_cycles * period
+        self.plants = list(plants) if plants else None
         self.trips_started = 0
         self.trip_results: list[dict] = []
+        self.trip_log: list[dict] = []
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
         self._spare = np.zeros_like(self.rec)
+        if self.plants is not None:
+            node.new_trip(self.idle_s, self.plants[0])
+
+    def _next_plant(self):
+        return None if self.plants is None else self.plants[self.trips_started % len(self.plants)]
+
+    def _limits(self) -> dict:
+        il, rest = self.service.interlock, self.service.rest
+        return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
+                "payload_declared_kg": None if rest.payload_declared_kg != rest.payload_declared_kg
+                else rest.payload_declared_kg,
+                "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
+                "tight_rope_kN": il.tight_now / 1e3}
+
+    def after_write(self) -> None:
+        super().after_write()
+        if not self.trip_log or len(self.trip_log) < self.trips_started:
+            self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None})
+        log = self.trip_log[-1]
+        il = self.service.interlock
+        # from the departure on: the start-up FAULT and the rest before the trip are not the trip's verdict
+        if self.node.trip_time > 0.0 and il.state > log["worst"]:
+            log["worst"], log["worst_reason"] = il.state, il.reason
+        if log["limits"] is None and self.node.trip_time > 0.0:
+            log["limits"] = self._limits()   # latched at departure (they follow the load only at rest)
 
     def read(self) -> None:
         node = self.node
@@ -75,7 +112,7 @@ class SoakComponents(DemoComponents):
                 # trip is at least a trip long) and record the next trip into the other buffer
                 self._pending, self.rec, self._spare = self.rec, self._spare, self.rec
         elif j >= self.trip_cycles + self.rest_cycles:
-            node.new_trip(self.idle_s)   # the frames of this period are sent; the next ones are the new trip's
+            node.new_trip(self.idle_s, self._next_plant())   # the frames of this period are sent; the next ones are the new trip's
             self.trips_started += 1
         self.service.read()
 
@@ -84,16 +121,29 @@ class SoakComponents(DemoComponents):
         return rec
 
 
-def _trip_indices(rec: np.ndarray, plant) -> dict:
+def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) -> dict:
+    """Per-trip result of a duty cycle: direction, payload, J_eta_max / Ms / Tv, the interlock's worst
+    state and reason during the trip and the load limits in force (``run``: the results-schema entry)."""
     t = rec[:, gk.R_T]
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
                               plant.eta_max)
-    return {"J_eta_max": float(ind["J_eta_max"]), "Tv_s": float(ind["Tv_s"]), "Ms": float(ind["Ms"])}
+    out = {"trip": i + 1, "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
+           "J_eta_max": float(ind["J_eta_max"]), "Ms": float(ind["Ms"]), "Tv_s": float(ind["Tv_s"]),
+           "run": run_entry({**ind, "wall_s": float("nan")})}
+    if log is not None:
+        out["interlock_worst"] = f"{STATE_NAMES[log['worst']]}/{REASON_NAMES[log['worst_reason']]}"
+        out["limits"] = log["limits"]
+    return out
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
-             progress=None, warn=None, events_dir=None, idle_s: float = 5.0) -> dict:
-    """Run the soak for `minutes` of wall time; returns the report dict (see module docstring)."""
+             progress=None, warn=None, events_dir=None, idle_s: float = 5.0, plant_cfg: Config | None = None,
+             duty=None) -> dict:
+    """Run the soak for `minutes` of wall time; returns the report dict (see module docstring).
+    ``plant_cfg``: the simulated plant's configuration (default ``cfg``); ``duty``: a list of
+    controller/bench/duty.py Trip repeated for the whole soak (default: the plant configuration's trip)."""
+    from controller.bench.duty import single_trip, trip_config
+
     if not minutes > 0:
         raise ValueError(f"minutes = {minutes}: must be > 0")
     if not rest_s >= 0:
@@ -102,11 +152,15 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         raise ValueError(f"idle_s = {idle_s}: must be >= 0")
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
-    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    duty = list(duty) if duty else single_trip(plant_cfg, None, None)
+    cfgs = [trip_config(plant_cfg, t) for t in duty]
+    plants = [Plant.from_config(c) for c in cfgs]
+    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn, plant_cfg=cfgs[0],
                       components=lambda service, node, plant: SoakComponents(
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
-                          int(round(idle_s / period))))
-    comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
+                          int(round(idle_s / period)), plants=plants if len(plants) > 1 else None))
+    comp, loop, service, tap = demo.comp, demo.loop, demo.service, demo.tap
     samples: list[dict] = []
     done = threading.Event()
 
@@ -133,7 +187,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
         rec = comp.take_finished_trip()
         if rec is not None:
-            comp.trip_results.append({"trip": len(comp.trip_results) + 1, **_trip_indices(rec, plant)})
+            i = len(comp.trip_results)
+            log = comp.trip_log[i] if i < len(comp.trip_log) else None
+            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], log)
+            del summary["run"]
+            comp.trip_results.append(summary)
         if progress is not None:
             progress(samples[-1])
 
@@ -180,6 +238,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     return {
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
         "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
+        "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
+        "duty": [t.as_dict(plant_cfg) for t in duty], "plant_config_hash": plant_cfg.hash,
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
                    "growth_after_warmup": rss[-1] - base},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
