@@ -82,6 +82,7 @@ class HoistService(LoopComponents):
         self._eta_f_init = True
         self.margin = self.eta_max
         self.w_expected = self.rest.w_rest
+        self.l, self.v = self.l0, 0.0   # the rope length [m] and speed [m/s] the last control step used
         self.plaus_tol = cfg["interlock"]["plausibility_tol"]
         self.out = self.ws.out
         self.steps = 0
@@ -218,6 +219,7 @@ class HoistService(LoopComponents):
             l = (self.l0 if d > 0.0 else self.l0 - m.lift) - d * m.s
             v = -d * m.sdot
             vdot = -d * sddot
+            self.l, self.v = l, v
             # after skipped periods the estimate is propagated over the real interval k periods long (k times
             # the RK4 sub-steps, process noise over k periods; StepWorkspace.set_interval), not one period
             span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
