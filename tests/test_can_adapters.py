@@ -41,6 +41,7 @@ def plant_values(tx, T1=200_000.0, T2=192_000.0):
     tx.set("SUSP1_Displacement", Displacement=0.01, Status=0)
     tx.set("SUSP2_Displacement", Displacement=-0.02, Status=0)
     tx.set("HOIST_Encoder", Position=12.5, Velocity=3.25, Phase=1)
+    tx.set("HOIST_Trip", Direction=1, PayloadDeclared=1, Payload=17500.0, Lift=832.0, VMax=13.0, AccelH=0.65)
     tx.set("MRD1_Status", Current=0.5, Enabled=1, FaultBits=0)
     tx.set("MRD2_Status", Current=0.6, Enabled=1, FaultBits=0)
 
@@ -121,11 +122,14 @@ def test_sensor_adapter_drains_everything_into_the_table_and_fills_the_measureme
     plant_values(tx)
     assert tx.write(0.0).ok
     assert sens.read(now=0.0).ok
-    assert sens.last_drained == 7
-    m = SimpleNamespace(T1=0.0, T2=0.0, xm1=0.0, xm2=0.0, I1=0.0, I2=0.0, s=0.0, sdot=0.0, phase=0)
+    assert sens.last_drained == 8
+    m = SimpleNamespace(T1=0.0, T2=0.0, xm1=0.0, xm2=0.0, I1=0.0, I2=0.0, s=0.0, sdot=0.0, phase=0, down=0.0,
+                        payload_declared=0.0, payload_kg=0.0, lift=0.0, v_max=0.0, a_h=0.0)
     assert sens.fill(m, 0.0) == 0
     assert (m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, m.s, m.sdot, m.phase) == pytest.approx(
         (200_000.0, 192_000.0, 0.01, -0.02, 0.5, 0.6, 12.5, 3.25, 1))
+    assert (m.down, m.payload_declared, m.payload_kg, m.lift, m.v_max, m.a_h) == pytest.approx(
+        (1.0, 1.0, 17500.0, 832.0, 13.0, 0.65))
     assert isinstance(m.phase, int)
     # one period later only the control-period frames come (status is every 5th write)
     plant_values(tx, T1=201_000.0)
@@ -184,7 +188,7 @@ def test_drain_is_bounded_per_read(pair):
     tx.write(0.0)
     assert sens.read(0.0).code == Code.DEGRADED and sens.last_drained == 3 and sens.drain_limit_hits == 1
     assert sens.read(0.0).code == Code.DEGRADED and sens.last_drained == 3
-    assert sens.read(0.0).ok and sens.last_drained == 1
+    assert sens.read(0.0).ok and sens.last_drained == 2   # 8 sensor frames at the first write
 
 
 def test_driver_adapter_sends_both_setpoints_and_sanitizes(pair):
