@@ -6,6 +6,13 @@ advances one period and transmits its sensor frames; then the service runs read 
 limits -> write. Both use the loop's deadline-grid time, so the bus timestamps, staleness and the
 plant's time agree. `realtime=True` sleeps to absolute deadlines on the monotonic clock (the loop
 statistics are then real); otherwise a simulated clock runs the cycle as fast as the machine can.
+
+The run ends with a verdict (controller/service/verdict.py): PASS when the true |eta| of the plant stayed
+within safety.eta_max and no TRIP/FAULT latched that the scenario did not inject (``inject_fault``: a
+FAULT latched at a trip time, as a loop or estimator fault would). ``open_loop``: the drivers are
+commanded these constant currents instead of the law's (``--strategy UC`` = 0 A, ``PASSIVE`` = the best
+passive setting), the service's estimator and interlock running as usual. The plant node is the PLC
+too: on a trip signal it stops the hoist at profile.stop_decel (plant_sim/hil/can_node.py; ``plc_stop``).
 Not RT-safe to set up.
 """
 from __future__ import annotations
@@ -28,6 +35,7 @@ from plant_sim.config.loads import payload_kg
 from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
 from controller.service.hoist import HoistService
+from controller.service.verdict import verdict
 from controller.service.telemetry_tap import open_tap, with_publish
 from controller.bench.service_driver import ServiceDriver
 
@@ -43,6 +51,9 @@ class DemoComponents(ServiceDriver):
         self.k = 0
         self.rec = np.zeros((nrec, gk.N_REC))
         self.nrec = nrec
+        self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
+        self.inject_reason = 0
+        self.open_loop = None     # (I1, I2) commanded instead of the law's, None: the law
 
     def now(self) -> float:
         return self.k * self.period
@@ -54,6 +65,13 @@ class DemoComponents(ServiceDriver):
             self.node.step()
         if self.k < self.nrec:
             self.rec[self.k] = self.node.sample
+        if self.k == self.inject_k:
+            self.service.interlock.latch_fault(self.inject_reason)
+
+    def enforce_limits(self) -> None:
+        self.service.enforce_limits()
+        if self.open_loop is not None:
+            self.service.I_cmd[0], self.service.I_cmd[1] = self.open_loop
 
     def after_write(self) -> None:
         self.k += 1
@@ -87,16 +105,23 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None, plant_cfg: Config | None = None) -> Demo:
+               components=None, can_log=None, plant_cfg: Config | None = None, plc_stop: bool = True,
+               announce=None) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
     their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
-    plant's configuration (default ``cfg``; the service always runs on ``cfg``). Compiles every kernel before
-    it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    plant's configuration (default ``cfg``; the service always runs on ``cfg``). ``plc_stop``: the
+    simulated PLC stops the hoist on a trip signal. Compiles every kernel before it returns, so the first
+    real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and its time (a first run
+    in a fresh tree compiles for about a minute). Not RT-safe."""
+    say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant_cfg = cfg if plant_cfg is None else plant_cfg
+    t0 = time.perf_counter()
+    say("start-up: compiling or loading the kernels (a first run in a fresh tree compiles for ~1 min)")
+    say("start-up [1/3] plant model")
     plant = Plant.from_config(plant_cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
@@ -106,10 +131,11 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         buslog = BusLogger(can_log, "virtual", channel)
         bus_kw = {"preserve_timestamps": True}
     node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
-                        codec=FrameCodec(control_rate_hz=rate), plant=plant)
+                        codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
     io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
+    say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None
             else DemoComponents(service, node, period, nrec))
@@ -120,7 +146,9 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     service.attach_loop(loop)  # overrun-burst check
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close (the liveliness token goes away)
+    say(f"start-up [3/3] plant kernel ({time.perf_counter() - t0:.1f} s)")
     node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
+    say(f"start-up: kernels ready in {time.perf_counter() - t0:.1f} s")
     rt = None
     if realtime:
         # the loop shares the process with the telemetry publisher thread: the GIL hand-over of
@@ -133,49 +161,39 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
-             warn=None, can_log=None, plant_cfg: Config | None = None, duty=None, rest_s: float = 5.0,
-             idle_s: float = 5.0) -> dict:
-    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, ...}.
-    ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
+             warn=None, can_log=None, plant_cfg: Config | None = None, inject_fault: tuple | None = None,
+             open_loop: tuple | None = None, plc_stop: bool = True, announce=None, duty=None, rest_s: float = 2.0,
+             idle_s: float = 2.0) -> dict:
+    """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, "verdict": {...},
+    ...}. ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
     ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
-    the simulated plant's configuration (default ``cfg``), its profile.direction and conveyance.ms are the
-    trip's; ``duty``: a list of controller/bench/duty.py Trip (two or more): the trips one after the other,
-    ``idle_s`` at rest before each and ``rest_s`` after each, with per-trip results (``"trips"``;
-    ``seconds`` is then ignored)."""
-    plant_cfg = cfg if plant_cfg is None else plant_cfg
-    if duty is not None and len(duty) > 1:
-        return _run_duty(cfg, plant_cfg, duty, realtime, status, telemetry, warn, can_log, rest_s, idle_s)
+    the simulated plant's configuration (default ``cfg``); ``inject_fault``: (t [s], reason code) latches
+    FAULT with that reason at the period of t; ``open_loop``: (I1, I2) [A] commanded instead of the law;
+    ``plc_stop``: the PLC stops on a trip signal. The trip (its direction and payload are ``plant_cfg``'s)
+    starts after ``idle_s`` at rest, in which the service measures the load its gates follow (``seconds``
+    and the fault time count from the trip's start). ``duty``: a list of controller/bench/duty.py Trip
+    (two or more): controller/bench/duty_run.py runs them one after the other, ``idle_s`` at rest before
+    each and ``rest_s`` after each, with per-trip results (``"trips"``; ``seconds`` does not apply)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    if not (rest_s >= 0.0 and idle_s >= 0.0):
+        raise ValueError(f"rest_s = {rest_s!r}, idle_s = {idle_s!r}: must be >= 0 s")
+    if duty is not None and len(duty) > 1:
+        from controller.bench.duty_run import run_duty
+        return run_duty(cfg, plant_cfg, duty, realtime=realtime, status=status, telemetry=telemetry, warn=warn,
+                        can_log=can_log, rest_s=rest_s, idle_s=idle_s, plc_stop=plc_stop, announce=announce)
     tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
-    ncycles = int(round(tf / period))
+    idle_n = int(round(idle_s / period))
+    ncycles = idle_n + int(round(tf / period))
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
-                      plant_cfg=plant_cfg)
-    plant, io, service, comp, tap = demo.plant, demo.io, demo.service, demo.comp, demo.tap
-    reason, wall, snap = _run(demo, ncycles, status, cfg)
-    rec = comp.rec[:min(comp.k, comp.nrec)]
-    t = rec[:, gk.R_T]
-    stage = plant.profile.stage(t)
-    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
-    ind["wall_s"] = wall
-    loop_block = _loop_block(snap, rate)
-    if not realtime:  # a simulated clock measures simulated time: no timing figures
-        for k in loop_block:
-            if k.endswith("_us"):
-                loop_block[k] = None
-    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
-            "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
-            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
-                          "limits": _limits(service)},
-            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
-            "plant_config_hash": plant_cfg.hash,
-            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
-            "can_log": None if demo.buslog is None else demo.buslog.stats()}
-
-
-def _run(demo: Demo, ncycles: int, status, cfg: Config):
-    """Run the composed demo for ncycles (closes it); returns (stop reason, wall time [s], loop statistics)."""
-    loop, comp, service = demo.loop, demo.comp, demo.service
+                      plant_cfg=plant_cfg, plc_stop=plc_stop, announce=announce)
+    plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
+                                                 demo.tap)
+    node.new_trip(idle_n * period)   # at rest first: the service measures the load (controller/service/rest_load.py)
+    if inject_fault is not None:
+        comp.inject_k, comp.inject_reason = idle_n + int(round(inject_fault[0] / period)), int(inject_fault[1])
+    comp.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
@@ -186,68 +204,46 @@ def _run(demo: Demo, ncycles: int, status, cfg: Config):
         reason = loop.run(max_cycles=ncycles)
     finally:
         demo.close()
-    return reason, time.perf_counter() - t0, loop.stats_snapshot()
-
-
-def _limits(service: HoistService) -> dict:
-    """The interlock's load limits in force and the load they follow (service.rest)."""
-    il, rest = service.interlock, service.rest
-    return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
-            "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
-            "tight_rope_kN": il.tight_now / 1e3}
-
-
-def _run_duty(cfg, plant_cfg, duty, realtime, status, telemetry, warn, can_log, rest_s, idle_s) -> dict:
-    """A duty cycle through the service: controller/bench/soak.py SoakComponents over the trips' plants,
-    each trip's record reduced to its indices as it ends."""
-    from controller.bench.duty import trip_config
-    from controller.bench.soak import SoakComponents, trip_summary
-
-    if not (rest_s >= 0.0 and idle_s >= 0.0):
-        raise ValueError(f"rest_s = {rest_s!r}, idle_s = {idle_s!r}: must be >= 0 s")
-    rate = cfg["service"]["control_rate_hz"]
-    period = 1.0 / rate
-    cfgs = [trip_config(plant_cfg, t) for t in duty]
-    plants = [Plant.from_config(c) for c in cfgs]
-    trip_n = int(round(plants[0].profile.tf / period))
-    rest_n, idle_n = int(round(rest_s / period)), int(round(idle_s / period))
-    finished = []
-
-    class DutyComponents(SoakComponents):
-        def after_write(self):
-            super().after_write()
-            rec = self.take_finished_trip()
-            if rec is not None:
-                finished.append(rec.copy())   # a bench: the copy at a trip's end is not on a hoist's loop
-
-    demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, can_log=can_log, plant_cfg=cfgs[0],
-                      components=lambda service, node, plant: DutyComponents(service, node, period, trip_n, rest_n,
-                                                                            idle_n, plants=plants))
-    demo.plant = plants[0]
-    # as on a HIL bench (and the soak): a FAULT whose cause has cleared re-arms at the next rest, so each
-    # trip of the cycle gets its own verdict
-    demo.service.rearm_any_fault = True
-    ncycles = len(duty) * (idle_n + trip_n + rest_n) + 1
-    reason, wall, snap = _run(demo, ncycles, status, cfg)
-    comp, service = demo.comp, demo.service
-    trips = [trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], comp.trip_log[i])
-             for i, rec in enumerate(finished)]
+    wall = time.perf_counter() - t0
+    snap = loop.stats_snapshot()
+    rec = comp.rec[:min(comp.k, comp.nrec)]
+    rec = rec[rec[:, gk.R_T] >= 0.0]   # the trip; the rest before it is not part of the indices
+    t = rec[:, gk.R_T]
+    stage = plant.profile.stage(t)
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
+    ind["wall_s"] = wall
     loop_block = _loop_block(snap, rate)
-    if not realtime:
+    # the verdict judges the true plant eta over the recorded trip (the indices' samples, [0, tf))
+    eta_c = np.abs(rec[:-1, gk.R_ETA]) if len(rec) > 1 else np.abs(rec[:, gk.R_ETA])
+    kmax = int(np.argmax(eta_c)) if eta_c.size else 0
+    il = service.interlock
+    v = verdict(ind["J_eta_max"], float(t[kmax]) if t.size else 0.0, plant.eta_max, service.transition_log, il.state,
+                il.reason, snap.get("overruns"), injected=() if inject_fault is None else (inject_fault[1],))
+    v["skipped_periods"] = snap.get("skipped_periods")
+    v["plc_stop_t"] = node.plc_stop_t
+    if not realtime:  # a simulated clock measures simulated time: no timing figures
         for k in loop_block:
             if k.endswith("_us"):
                 loop_block[k] = None
-    worst = max(trips, key=lambda t: t["J_eta_max"]) if trips else None
-    return {"run": None if worst is None else worst["run"], "loop": loop_block, "stop_reason": reason,
-            "cycles": comp.k, "realtime": realtime, "wall_s": wall, "duty": [t.as_dict(plant_cfg) for t in duty],
-            "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
-            "trips": [{k: v for k, v in t.items() if k != "run"} for t in trips],
+    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
+            "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
-                          "limits": _limits(service)},
-            "io": demo.io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
+                          "limits": load_limits(service)},
+            "verdict": v,
+            "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,
-            "telemetry": None if demo.tap is None else dict(demo.tap.publisher.counters(), key=demo.tap.publisher.key_state),
+            "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
+
+
+def load_limits(service: HoistService) -> dict:
+    """The interlock's load limits in force and the load at rest they follow (controller/service/rest_load.py)."""
+    il, rest = service.interlock, service.rest
+    return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
+            "payload_declared_kg": None if rest.payload_declared_kg != rest.payload_declared_kg
+            else rest.payload_declared_kg,
+            "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
+            "tight_rope_kN": il.tight_now / 1e3}
 
 
 def _us(ns):

@@ -26,13 +26,14 @@ import numpy as np
 
 from plant_sim.model import galerkin as gk
 from controller.config import Config
-from plant_sim.sim.engine import Plant
 from plant_sim.sim.indices import performance_indices
 
-from controller.bench.demo import DemoComponents, build_demo
+from controller.bench.demo import DemoComponents, build_demo, load_limits
+from controller.service.verdict import verdict
 from controller.safety.events import EventLog
-from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+from controller.safety.interlock import REASON_NAMES, STARTUP, STATE_NAMES
 from plant_sim.config.loads import payload_kg
+from plant_sim.sim.engine import Plant
 from plant_sim.sim.output import run_entry
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
@@ -56,8 +57,8 @@ class SoakComponents(DemoComponents):
     A duty cycle (``plants``: one prebuilt Plant per trip of the cycle, repeated) swaps the node's plant
     at each new trip (another direction or payload; its rest state is built then, between trips) and
     starts the first trip after ``idle_cycles`` at rest too, so the service measures the load at rest
-    before every trip. ``trip_log`` holds, per started trip, the interlock's worst state and reason and,
-    from the departure on, the load limits in force (``_limits``)."""
+    before every trip. ``trip_log`` holds, per started trip, the interlock's worst state and reason from
+    the departure on and the load limits in force at the departure (``_limits``)."""
 
     def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0,
                  plants=None) -> None:
@@ -77,25 +78,19 @@ class SoakComponents(DemoComponents):
     def _next_plant(self):
         return None if self.plants is None else self.plants[self.trips_started % len(self.plants)]
 
-    def _limits(self) -> dict:
-        il, rest = self.service.interlock, self.service.rest
-        return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
-                "payload_declared_kg": None if rest.payload_declared_kg != rest.payload_declared_kg
-                else rest.payload_declared_kg,
-                "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
-                "tight_rope_kN": il.tight_now / 1e3}
-
     def after_write(self) -> None:
         super().after_write()
-        if not self.trip_log or len(self.trip_log) < self.trips_started:
+        if len(self.trip_log) < self.trips_started:
+            # a new trip (allocates one small dict per trip, at its start)
             self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None})
         log = self.trip_log[-1]
         il = self.service.interlock
-        # from the departure on: the start-up FAULT and the rest before the trip are not the trip's verdict
-        if self.node.trip_time > 0.0 and il.state > log["worst"]:
-            log["worst"], log["worst_reason"] = il.state, il.reason
-        if log["limits"] is None and self.node.trip_time > 0.0:
-            log["limits"] = self._limits()   # latched at departure (they follow the load only at rest)
+        if self.node.trip_time > 0.0:
+            # from the departure on: the start-up and the rest before the trip are not the trip's verdict
+            if il.state > log["worst"] and il.state != STARTUP:
+                log["worst"], log["worst_reason"] = int(il.state), int(il.reason)
+            if log["limits"] is None:
+                log["limits"] = load_limits(self.service)   # latched: they follow the load only at rest
 
     def read(self) -> None:
         node = self.node
@@ -121,6 +116,15 @@ class SoakComponents(DemoComponents):
         return rec
 
 
+def _trip_indices(rec: np.ndarray, plant) -> dict:
+    t = rec[:, gk.R_T]
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
+                              plant.eta_max)
+    k = int(np.argmax(np.abs(rec[:-1, gk.R_ETA]))) if len(rec) > 1 else 0
+    return {"J_eta_max": float(ind["J_eta_max"]), "eta_max_at_s": float(t[k]), "Tv_s": float(ind["Tv_s"]),
+            "Ms": float(ind["Ms"])}
+
+
 def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) -> dict:
     """Per-trip result of a duty cycle: direction, payload, J_eta_max / Ms / Tv, the interlock's worst
     state and reason during the trip and the load limits in force (``run``: the results-schema entry)."""
@@ -128,8 +132,7 @@ def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) ->
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
                               plant.eta_max)
     out = {"trip": i + 1, "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
-           "J_eta_max": float(ind["J_eta_max"]), "Ms": float(ind["Ms"]), "Tv_s": float(ind["Tv_s"]),
-           "run": run_entry({**ind, "wall_s": float("nan")})}
+           **_trip_indices(rec, plant), "run": run_entry({**ind, "wall_s": float("nan")})}
     if log is not None:
         out["interlock_worst"] = f"{STATE_NAMES[log['worst']]}/{REASON_NAMES[log['worst_reason']]}"
         out["limits"] = log["limits"]
@@ -139,9 +142,9 @@ def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) ->
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
              progress=None, warn=None, events_dir=None, idle_s: float = 5.0, plant_cfg: Config | None = None,
              duty=None) -> dict:
-    """Run the soak for `minutes` of wall time; returns the report dict (see module docstring).
-    ``plant_cfg``: the simulated plant's configuration (default ``cfg``); ``duty``: a list of
-    controller/bench/duty.py Trip repeated for the whole soak (default: the plant configuration's trip)."""
+    """Run the soak for `minutes` of wall time against the plant of `plant_cfg` (default `cfg`); returns the
+    report dict (see module docstring). ``duty``: a list of controller/bench/duty.py Trip repeated for the
+    whole soak (default: the plant configuration's trip)."""
     from controller.bench.duty import single_trip, trip_config
 
     if not minutes > 0:
@@ -156,10 +159,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     duty = list(duty) if duty else single_trip(plant_cfg, None, None)
     cfgs = [trip_config(plant_cfg, t) for t in duty]
     plants = [Plant.from_config(c) for c in cfgs]
-    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn, plant_cfg=cfgs[0],
+    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
                       components=lambda service, node, plant: SoakComponents(
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
-                          int(round(idle_s / period)), plants=plants if len(plants) > 1 else None))
+                          int(round(idle_s / period)), plants=plants if len(plants) > 1 else None),
+                      plant_cfg=cfgs[0])
     comp, loop, service, tap = demo.comp, demo.loop, demo.service, demo.tap
     samples: list[dict] = []
     done = threading.Event()
@@ -188,8 +192,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         rec = comp.take_finished_trip()
         if rec is not None:
             i = len(comp.trip_results)
-            log = comp.trip_log[i] if i < len(comp.trip_log) else None
-            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], log)
+            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)],
+                                   comp.trip_log[i] if i < len(comp.trip_log) else None)
             del summary["run"]
             comp.trip_results.append(summary)
         if progress is not None:
@@ -235,11 +239,20 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     st = snap.get("step") or {}
     wl = snap.get("wake_latency") or {}
     trans = service.interlock.transitions
+    # the verdict: the worst finished trip's true eta (the service's measured peak if none finished)
+    worst = max(comp.trip_results, key=lambda tr: tr["J_eta_max"], default=None)
+    peak, peak_t = ((worst["J_eta_max"], worst["eta_max_at_s"]) if worst is not None
+                    else (service.eta_peak, service.eta_peak_t))
+    il = service.interlock
+    v = verdict(peak, peak_t, plants[0].eta_max, service.transition_log, il.state, il.reason, snap["overruns"])
+    v["eta_max_trip"] = None if worst is None else worst["trip"]
     return {
+        "verdict": v["verdict"], "J_eta_max": v["J_eta_max"], "eta_max_at_s": v["eta_max_at_s"],
+        "eta_max_trip": v["eta_max_trip"], "failures": v["failures"], "verdict_detail": v,
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
         "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
         "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
-        "duty": [t.as_dict(plant_cfg) for t in duty], "plant_config_hash": plant_cfg.hash,
+        "duty": [t.as_dict(plant_cfg) for t in duty],
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
                    "growth_after_warmup": rss[-1] - base},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
@@ -247,6 +260,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
                  "wake_p99_us": wl.get("p99_us"), "wake_max_us": wl.get("max_us")},
         "interlock": {"state": final["interlock"], "reason": final["reason"], "transitions": trans,
+                      "worst_state": v["interlock"]["worst_state"], "worst_reason": v["interlock"]["worst_reason"],
+                      "worst_at_s": v["interlock"]["worst_at_s"], "transition_log": v["interlock"]["transitions"],
                       "by_reason": dict(by_reason), "after_stop": f"{service.interlock.name}/"
                                                                   f"{REASON_NAMES[service.interlock.reason]}"},
         "io": demo.io.stats(),
@@ -254,4 +269,5 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "telemetry": None if tap is None else tap.publisher.counters(),
         "samples": samples,
         "config_hash": cfg.hash,
+        "plant_config_hash": plant_cfg.hash,
     }
