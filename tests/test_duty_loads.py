@@ -10,6 +10,7 @@ import pytest
 from controller.bench.demo import DemoComponents
 from controller.bench.duty import Trip, parse_duty, trip_config
 from controller.config import load_config
+from controller.law.pipeline import K_I1C
 from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
 from controller.safety.interlock import FAULT, OK, R_LOAD_IMPLAUSIBLE, R_NONE, R_SLACK_ROPE, WARN, Interlock
 from controller.service.can_io import CanServiceIO
@@ -176,12 +177,18 @@ def test_a_lowering_trip_through_the_service_lengthens_the_rope_and_expects_less
     lift, l0 = cfg["profile"]["lift"], cfg["rope"]["l0"]
     got = []
 
+    law = []
+
     def probe(node, svc):
         if node.trip_time > 0.5:
             got.append((node.plant.profile.evaluate(node.trip_time)[3], svc.l, svc.v, svc.w_expected, svc.rest.w_rest))
+            # while OK the drivers get the law's command, not a fallback
+            law.append((svc.I_cmd[0] - min(max(svc.out[K_I1C], 0.0), cfg["actuator"]["Imax"]), svc.I_cmd[0]))
 
     seen, svc = _run(cfg, plant_cfg, 4.0, probe=probe)
     assert all(s == OK for t, s, _ in seen if t > 0.0)
+    dev, cmd = np.array(law).T
+    assert np.max(np.abs(dev)) == 0.0 and np.ptp(cmd) > 0.1
     l_true, l_svc, v, w_exp, w_rest = (np.array(x) for x in zip(*got))
     assert l_svc[0] > l0 - lift and np.all(np.diff(l_svc) >= 0.0)      # lengthening from l0 - lift
     assert np.max(np.abs(l_svc - l_true)) < 0.05                       # the plant's l(t), to the frame resolution

@@ -247,10 +247,6 @@ class HoistService(LoopComponents):
                 # it produces: the NIS verdict waits for the plausibility check (docs/interlocks.md)
                 implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
                 model_fault = self.health.check_model(out[S_NIS], implausible)
-        if rest.fault:
-            # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
-            # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
-            model_fault = R_LOAD_IMPLAUSIBLE
         else:
             # the fallback of the reason is commanded, not the law's: the previous command and the
             # predicted driver currents follow what the drivers are really told (the tracking check stays valid)
@@ -259,6 +255,10 @@ class HoistService(LoopComponents):
             out[K_I1C], out[K_I2C] = fb[0], fb[1]
             out[S_IP1] = driver_step(ip1, fb[0], self.period, drv[0], drv[2], drv[4])
             out[S_IP2] = driver_step(ip2, fb[1], self.period, drv[1], drv[3], drv[4])
+        if rest.fault:
+            # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
+            # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
+            model_fault = R_LOAD_IMPLAUSIBLE
         if fresh:
             self.health.set_prediction(out[S_IP1], out[S_IP2])
         else:
