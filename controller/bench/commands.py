@@ -8,11 +8,37 @@ import json
 import sys
 from pathlib import Path
 
-from controller.commands import EXIT_VERDICT, add_command, config_ids, help_for, fail, load_configs_args
+from controller.commands import (EXIT_VERDICT, add_command, add_direction_arg, config_ids, help_for, fail,
+                                 load_configs_args)
+from plant_sim.config import ConfigError
 
 #: `hoistctl demo --strategy`: the service's MRD laws, or constant currents with the service watching
 OPEN_LOOP = ("UC", "PASSIVE")
 DEMO_STRATEGIES = ("BLF-MRD-FT", "BLF-MRD", "SMC-MRD") + OPEN_LOOP
+
+
+def trips_args(plant_cfg, args):
+    """(plant configuration of the first trip, list of controller/bench/duty.py Trip) from --direction,
+    --payload and --duty; ConfigError naming the flag and the allowed forms or range."""
+    from controller.bench.duty import parse_duty, single_trip, trip_config
+
+    if args.duty is not None:
+        if args.direction is not None or args.payload is not None:
+            raise ConfigError("--duty lists each trip's direction and payload: not with --direction or --payload")
+        trips = parse_duty(args.duty)
+    else:
+        trips = single_trip(plant_cfg, args.direction, args.payload)
+    cfgs = [trip_config(plant_cfg, t) for t in trips]   # validates every payload against the configuration
+    return cfgs[0], trips
+
+
+def add_trip_args(sp, duty_help: str) -> None:
+    """--direction, --payload and --duty of the bench commands."""
+    add_direction_arg(sp)
+    sp.add_argument("--payload", type=float, default=None, metavar="KG",
+                    help="payload of the trip [kg], 0 .. conveyance.payload_rated_kg (default: conveyance.ms - "
+                         "conveyance.mass_kg)")
+    sp.add_argument("--duty", default=None, metavar="TRIPS", help=duty_help)
 
 
 def _inject(text: str):
@@ -36,6 +62,9 @@ def cmd_demo(args) -> int:
     from controller.service.verdict import verdict_line
 
     cfg, plant_cfg = load_configs_args(args)
+    trip_cfg, trips = trips_args(plant_cfg, args)
+    if not (args.rest >= 0 and args.idle >= 0):
+        return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     if args.seconds is not None and not (args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     inject = None
@@ -63,8 +92,11 @@ def cmd_demo(args) -> int:
         print(f"hoistctl demo: {text}", file=sys.stderr, flush=True)
 
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
-                   can_log=args.can_log, plant_cfg=plant_cfg, inject_fault=inject, open_loop=open_loop,
-                   plc_stop=not args.no_plc_stop, announce=None if args.quiet else announce)
+                   can_log=args.can_log, plant_cfg=trip_cfg, inject_fault=inject, open_loop=open_loop,
+                   plc_stop=not args.no_plc_stop, announce=None if args.quiet else announce,
+                   duty=trips if args.duty is not None else None, rest_s=args.rest, idle_s=args.idle)
+    if "trips" in doc:
+        return _print_duty(doc, cfg, plant_cfg, args)
     v = doc["verdict"]
     status = EXIT_VERDICT if v["verdict"] != "PASS" else 0
     lg = doc.get("can_log")
@@ -74,7 +106,8 @@ def cmd_demo(args) -> int:
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]
-        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy")}
+        out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
+        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "idle_s")}
         out["demo"].update(config_ids(cfg, plant_cfg, args))
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")
@@ -101,6 +134,31 @@ def cmd_demo(args) -> int:
     return status
 
 
+def _print_duty(doc, cfg, plant_cfg, args) -> int:
+    """The report of `hoistctl demo --duty`: per-trip lines or one JSON object. Exit status: the verdict
+    status when a trip ended above eta_max or in TRIP/FAULT, else 0."""
+    bad = [t for t in doc["trips"] if t["J_eta_max"] >= cfg["safety"]["eta_max"]
+           or t.get("interlock_worst", "OK/none").split("/")[0] in ("TRIP", "FAULT")]
+    status = EXIT_VERDICT if bad or len(doc["trips"]) < len(doc["duty"]) else 0
+    if args.json:
+        out = {k: doc[k] for k in ("duty", "trips", "direction", "payload_kg", "loop", "cycles", "realtime",
+                                   "stop_reason", "interlock", "strategy", "rest_s", "idle_s")}
+        out["run"] = doc["run"]
+        out.update(config_ids(cfg, plant_cfg, args))
+        out["demo"] = {"io": doc["io"]["input_faults"], "telemetry": doc.get("telemetry")}
+        print(json.dumps(out))
+        return status
+    print()
+    for t in doc["trips"]:
+        lim = t.get("limits") or {}
+        print(f"trip {t['trip']} {t['direction']:4s} payload {t['payload_kg']:7.0f} kg: J_eta_max = {t['J_eta_max']:.4f}"
+              f"  Ms = {t['Ms']:+.4f}  Tv = {t['Tv_s']:.2f} s  interlock worst {t.get('interlock_worst')}  limits "
+              f"gate/slack/tight {lim.get('min_total_load_kN', float('nan')):.1f}/{lim.get('slack_rope_kN', float('nan')):.1f}/"
+              f"{lim.get('tight_rope_kN', float('nan')):.1f} kN")
+    print(f"{len(doc['trips'])} of {len(doc['duty'])} trips finished; interlock {doc['interlock']['state']}")
+    return status
+
+
 def cmd_soak(args) -> int:
     """`hoistctl soak`: the long run with RSS, overrun, trip and telemetry figures (text or JSON)."""
     from controller.bench.soak import run_soak
@@ -110,6 +168,7 @@ def cmd_soak(args) -> int:
     if not args.sample > 0:
         return fail(f"--sample = {args.sample}: must be > 0 s")
     cfg, plant_cfg = load_configs_args(args)
+    trip_cfg, trips = trips_args(plant_cfg, args)
 
     def progress(smp):
         if not args.json:
@@ -120,7 +179,7 @@ def cmd_soak(args) -> int:
         return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     doc = run_soak(cfg, args.minutes, rest_s=args.rest, idle_s=args.idle, sample_s=args.sample, telemetry=not args.no_telemetry,
                    progress=progress, warn=lambda m: print(f"hoistctl soak: {m}", file=sys.stderr),
-                   plant_cfg=plant_cfg)
+                   plant_cfg=trip_cfg, duty=trips)
     doc.update(config_ids(cfg, plant_cfg, args))
     if args.out:
         Path(args.out).parent.mkdir(parents=True, exist_ok=True)
@@ -166,6 +225,11 @@ def add_demo(sub) -> None:
                    help="the simulated PLC carries on with the profile on a trip signal (default: controlled stop)")
     d.add_argument("--can-log", metavar="FILE", default=None,
                    help="log every bus frame to FILE, format from the extension (.log, .asc, .blf; docs/replay.md)")
+    add_trip_args(d, "duty cycle: the trips one after the other, e.g. up:25000,down:0 (direction[:payload kg]); "
+                     "--idle at rest before and --rest after each; per-trip results")
+    d.add_argument("--rest", type=float, default=2.0, help="--duty: rest after each trip [s] (default 2)")
+    d.add_argument("--idle", type=float, default=2.0,
+                   help="rest before the trip (each trip of --duty) [s], where the service measures the load (default 2)")
 
 
 def add_soak(sub) -> None:
@@ -180,3 +244,4 @@ def add_soak(sub) -> None:
     sk.add_argument("--no-telemetry", action="store_true", help="do not publish over Zenoh")
     sk.add_argument("--out", default=None, help="also write the JSON report to this file")
     sk.add_argument("--json", action="store_true", help="print the report as one JSON object")
+    add_trip_args(sk, "duty cycle repeated for the whole soak, e.g. up:25000,down:0 (direction[:payload kg])")
