@@ -333,15 +333,16 @@ def test_nan_and_inf_raw_values_of_float_signals_are_rejected(raw):
     assert c.decode(ok) == ("FLOATY", {"Value": 12.5})
 
 
-def test_a_cantools_failure_is_a_counted_decode_error(monkeypatch):
+def test_a_failure_inside_the_frame_decoder_is_a_counted_decode_error(monkeypatch):
     c = FrameCodec(DB)
     msg = good()
 
     def boom(*a, **k):
-        raise RuntimeError("cantools exploded")
+        raise RuntimeError("decoder exploded")
 
-    monkeypatch.setattr(c.frames["LC1_Tension"].message, "decode", boom)
+    monkeypatch.setattr(c._rx_plan[msg.arbitration_id], "unpack", boom)
     assert c.decode(msg) is None and c.rejects["decode_error"] == 1
+    assert "decoder exploded" in c.last_reject["value"]
 
 
 # ---- encode side -----------------------------------------------------------------------------------

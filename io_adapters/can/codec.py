@@ -40,7 +40,7 @@ import can
 from io_adapters.can import e2e
 from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
                                  frame_specs, load_dbc)
-from io_adapters.can.plans import RxPlan, TxPlan
+from io_adapters.can.plans import RawOverflow, RxPlan, TxPlan
 
 __all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
            "REJECT_REASONS", "TX_REJECT_REASONS", "CONTROL_PERIOD", "FIXED"]
@@ -51,6 +51,8 @@ REJECT_REASONS = ("not_a_message", "error_frame", "remote_frame", "fd_frame", "e
 TX_REJECT_REASONS = ("unknown_frame", "missing_signal", "non_finite", "invalid_enum", "out_of_range", "bad_counter",
                      "encode_error")
 
+#: e2e statuses up to this one accept the frame (INITIAL, OK, OK_SOME_LOST: e2e.ACCEPTED)
+_OK_SOME_LOST = e2e.OK_SOME_LOST
 _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
                e2e.WRONG_SEQUENCE: "counter_skipped"}
 
@@ -138,6 +140,44 @@ class FrameCodec:
         plan = self._tx_plan.get(name)
         if plan is None:
             return self._tx_reject("unknown_frame", name, None, None, ", ".join(self.frames))
+        pack = plan.pack
+        if pack is None:
+            return self._encode_cantools(plan, name, values, counter, crc_xor, timestamp)
+        spec = plan.spec
+        protected = spec.protected
+        try:
+            if not protected:
+                c = 0
+            elif counter is None:
+                c = self._tx_next[name]
+            elif isinstance(counter, int) and 0 <= counter <= 15:
+                c = counter
+            else:
+                # the values are checked first (their reason wins), as on the cantools path
+                _, bad = pack(values, 0, 0)
+                if bad is not None:
+                    return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
+                return self._tx_reject("bad_counter", name, "Counter", counter, "[0, 15]")
+            try:
+                data, bad = pack(values, c, crc_xor)
+            except RawOverflow:
+                if protected and counter is None:
+                    self._tx_next[name] = e2e.next_counter(c)   # the counter was taken (cantools path)
+                raise
+            if bad is not None:
+                return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
+            if protected:
+                if counter is None:
+                    self._tx_next[name] = e2e.next_counter(c)
+                self._tx_last[name] = c
+        except Exception as exc:  # OverflowError of a raw value, a Mapping that raises, ... : counted
+            return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
+        self.encoded += 1
+        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
+                           timestamp=timestamp, check=False)
+
+    def _encode_cantools(self, plan, name, values, counter, crc_xor, timestamp):
+        """encode for frames without generated functions (multiplexed, float signals): cantools' encode."""
         spec = plan.spec
         try:
             vals = plan.vals
@@ -166,22 +206,9 @@ class FrameCodec:
                     c = counter
                 vals["CRC"] = 0
                 vals["Counter"] = c
-            if plan.pack_le is not None:
-                rawd = plan.raw
-                for sname, table, to_raw in plan.to_raw:
-                    v = vals[sname]
-                    rawd[sname] = table[v] if table is not None else to_raw(v)
-                if spec.protected:
-                    rawd["CRC"] = plan.crc_raw
-                    rawd["Counter"] = plan.counter_raw[c]
-                # as cantools.database.utils.encode_data: the union of the big- and little-endian packings
-                raw = (int.from_bytes(plan.pack_be(rawd), "big")
-                       | int.from_bytes(plan.pack_le(rawd), "little")).to_bytes(plan.length, "big")
-            else:
-                raw = spec.message.encode(vals, scaling=True, padding=False, strict=False)
+            raw = spec.message.encode(vals, scaling=True, padding=False, strict=False)
             data = bytearray(raw)
             if spec.protected:
-                # the CRC over the immutable bytes (iterating bytes is faster than a bytearray)
                 data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, raw, spec.crc_index) ^ crc_xor) & 0xFF
                 self._tx_last[name] = c
         except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
@@ -232,15 +259,36 @@ class FrameCodec:
             n = 0 if data is None else len(data)
             return self._reject("wrong_dlc", name, fid, "DLC", msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)",
                                 str(dlc))
-        data = bytes(data)
-        scalers = plan.scalers
+        unpack = plan.unpack
+        if unpack is None:
+            return self._decode_cantools(plan, msg, fid, bytes(data))
+        got, expect, ctr, vals, bad = unpack(data)
+        chk = plan.chk
+        if chk is not None:
+            last = chk.last
+            status = chk.check(ctr, got == expect)
+            if status > _OK_SOME_LOST:
+                reason = _E2E_REASON[status]
+                if reason == "crc":
+                    return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
+        if bad is not None:
+            return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
+        self.decoded += 1
+        return name, vals
+
+    def _want(self, last: int) -> str:
+        want = "any (first frame)" if last < 0 else str(e2e.next_counter(last))
+        if self.max_delta_counter > 1 and last >= 0:
+            want += f" .. +{self.max_delta_counter} (mod 15)"
+        return want
+
+    def _decode_cantools(self, plan, msg, fid, data):
+        """decode for frames without generated functions (multiplexed, float signals): cantools' decode."""
+        spec = plan.spec
+        name = plan.name
         try:
-            if scalers is None:
-                raw = spec.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
-            else:
-                raw = spec.message.decode(data, decode_choices=False, scaling=False, allow_truncated=False)
-                for sname, to_scaled in scalers:
-                    raw[sname] = to_scaled(raw[sname], False)
+            raw = spec.message.decode(data, decode_choices=False, scaling=True, allow_truncated=False)
         except Exception as exc:
             return self._reject("decode_error", name, fid, None, repr(exc)[:200], "")
         chk = plan.chk
@@ -254,10 +302,7 @@ class FrameCodec:
                 reason = _E2E_REASON[status]
                 if reason == "crc":
                     return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
-                want = "any (first frame)" if last < 0 else str(e2e.next_counter(last))
-                if self.max_delta_counter > 1 and last >= 0:
-                    want += f" .. +{self.max_delta_counter} (mod 15)"
-                return self._reject(reason, name, fid, "Counter", ctr, want)
+                return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
         isfinite = math.isfinite
         for sname, choices, lo, hi, s in plan.checks:
             v = raw[sname]
@@ -269,8 +314,8 @@ class FrameCodec:
             elif v < lo or v > hi:
                 return self._reject("out_of_range", name, fid, sname, v, s.allowed)
         if chk is not None:
-            # cantools' fresh dict holds exactly the frame's signals (each was read above), so without the
-            # two E2E fields it is the data-signal dict, in DBC order, at no extra allocation
+            # cantools' fresh dict holds exactly the frame's signals: without the E2E fields it is the
+            # data-signal dict, in DBC order
             del raw["CRC"], raw["Counter"]
         self.decoded += 1
         return name, raw
