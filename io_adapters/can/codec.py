@@ -51,6 +51,8 @@ REJECT_REASONS = ("not_a_message", "error_frame", "remote_frame", "fd_frame", "e
 TX_REJECT_REASONS = ("unknown_frame", "missing_signal", "non_finite", "invalid_enum", "out_of_range", "bad_counter",
                      "encode_error")
 
+#: the alive counter's successor by counter (e2e.next_counter as a tuple index; 15 is never sent)
+_NEXT = tuple(e2e.next_counter(c) for c in range(16))
 #: e2e statuses up to this one accept the frame (INITIAL, OK, OK_SOME_LOST: e2e.ACCEPTED)
 _OK_SOME_LOST = e2e.OK_SOME_LOST
 _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
@@ -83,8 +85,6 @@ class FrameCodec:
                 continue  # extended frames are not part of this bus contract; treated as unknown
             self.by_id[f.frame_id] = f
         self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
-        self._tx_next = {n: 0 for n, f in self.frames.items() if f.protected}
-        self._tx_last = {n: -1 for n, f in self.frames.items() if f.protected}
         self._tx_plan = {n: TxPlan(f) for n, f in self.frames.items()}
         self._rx_plan = {i: RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
         self.rejects = {r: 0 for r in REJECT_REASONS}
@@ -105,7 +105,8 @@ class FrameCodec:
 
     def last_tx_counter(self, name: str) -> int:
         """Counter of the last frame ``name`` encoded (-1 if none yet)."""
-        return self._tx_last.get(name, -1)
+        plan = self._tx_plan.get(name)
+        return -1 if plan is None or not plan.protected else plan.c_last
 
     def e2e_lost(self) -> int:
         return sum(c.lost for c in self._rx_check.values())
@@ -141,39 +142,47 @@ class FrameCodec:
         if plan is None:
             return self._tx_reject("unknown_frame", name, None, None, ", ".join(self.frames))
         pack = plan.pack
+        if pack is None or counter is not None:
+            return self._encode_other(plan, name, values, counter, crc_xor, timestamp)
+        c = plan.c_next
+        try:
+            data, bad = pack(values, c, crc_xor)
+        except RawOverflow as exc:
+            plan.c_next = _NEXT[c]          # taken before the packing failed, as on the cantools path
+            return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
+        except Exception as exc:  # a Mapping that raises, a value whose comparison raises, ...: counted
+            return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
+        if bad is not None:
+            return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
+        if plan.protected:
+            plan.c_last = c
+            plan.c_next = _NEXT[c]
+        self.encoded += 1
+        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
+                           timestamp=timestamp, check=False)
+
+    def _encode_other(self, plan, name, values, counter, crc_xor, timestamp):
+        """encode with an explicit counter (fault injection), which does not advance the sequence; and of
+        frames without generated functions."""
+        pack = plan.pack
         if pack is None:
             return self._encode_cantools(plan, name, values, counter, crc_xor, timestamp)
-        spec = plan.spec
-        protected = spec.protected
         try:
-            if not protected:
-                c = 0
-            elif counter is None:
-                c = self._tx_next[name]
-            elif isinstance(counter, int) and 0 <= counter <= 15:
-                c = counter
-            else:
+            if plan.protected and not (isinstance(counter, int) and 0 <= counter <= 15):
                 # the values are checked first (their reason wins), as on the cantools path
                 _, bad = pack(values, 0, 0)
                 if bad is not None:
                     return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
                 return self._tx_reject("bad_counter", name, "Counter", counter, "[0, 15]")
-            try:
-                data, bad = pack(values, c, crc_xor)
-            except RawOverflow:
-                if protected and counter is None:
-                    self._tx_next[name] = e2e.next_counter(c)   # the counter was taken (cantools path)
-                raise
-            if bad is not None:
-                return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
-            if protected:
-                if counter is None:
-                    self._tx_next[name] = e2e.next_counter(c)
-                self._tx_last[name] = c
-        except Exception as exc:  # OverflowError of a raw value, a Mapping that raises, ... : counted
+            data, bad = pack(values, counter if plan.protected else 0, crc_xor)
+        except Exception as exc:
             return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
+        if bad is not None:
+            return self._tx_reject(bad[0], name, bad[1], bad[2], bad[3])
+        if plan.protected:
+            plan.c_last = counter
         self.encoded += 1
-        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
+        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
                            timestamp=timestamp, check=False)
 
     def _encode_cantools(self, plan, name, values, counter, crc_xor, timestamp):
@@ -198,8 +207,8 @@ class FrameCodec:
                 vals[sname] = v
             if spec.protected:
                 if counter is None:
-                    c = self._tx_next[name]
-                    self._tx_next[name] = e2e.next_counter(c)
+                    c = plan.c_next
+                    plan.c_next = _NEXT[c]
                 else:
                     if not (isinstance(counter, int) and 0 <= counter <= 15):
                         return self._tx_reject("bad_counter", name, "Counter", counter, "[0, 15]")
@@ -210,7 +219,7 @@ class FrameCodec:
             data = bytearray(raw)
             if spec.protected:
                 data[spec.crc_index] = (e2e.e2e_crc(spec.data_id, raw, spec.crc_index) ^ crc_xor) & 0xFF
-                self._tx_last[name] = c
+                plan.c_last = c
         except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
             return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
         self.encoded += 1

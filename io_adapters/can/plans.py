@@ -217,7 +217,8 @@ class TxPlan:
     counter and the CRC (XOR ``crc_xor``) filled in, or ``(None, (reason, signal, value, allowed))``.
     A raw value that does not fit its bits raises RawOverflow, as bitstruct raises under cantools."""
 
-    __slots__ = ("spec", "checks", "vals", "length", "pack", "source")
+    __slots__ = ("spec", "checks", "vals", "length", "pack", "source", "frame_id", "extended", "protected", "c_next",
+                 "c_last")
 
     def __init__(self, spec: FrameSpec) -> None:
         m = spec.message
@@ -229,6 +230,9 @@ class TxPlan:
             self.vals["CRC"] = 0
             self.vals["Counter"] = 0
         self.length = m.length
+        self.frame_id, self.extended, self.protected = spec.frame_id, spec.extended, spec.protected
+        self.c_next = 0       # the alive counter of the next frame sent in sequence (the codec's transmit state)
+        self.c_last = -1      # the counter of the last frame sent (-1: none yet)
         self.pack = None
         self.source = None
         if not _generatable(m):
@@ -245,27 +249,35 @@ class TxPlan:
             fl = fields[sname]
             k = fl.k
             env[f"A{k}"] = s.allowed
+            # the first test admits what the exact checks below admit with the same raw value (a number in
+            # range, a listed enumeration value): those then run only for the values they refuse
             lines += [f"    if {sname!r} not in values: return None, ('missing_signal', {sname!r}, None, A{k})",
-                      f"    v = values[{sname!r}]",
-                      "    if isinstance(v, bool): v = int(v)",
-                      f"    if not isinstance(v, _NUM) or not _isfinite(v): return None, ('non_finite', {sname!r}, v, A{k})"]
+                      f"    v = values[{sname!r}]"]
+            exact = ["        if isinstance(v, bool): v = int(v)",
+                     f"        if not isinstance(v, _NUM) or not _isfinite(v): return None, ('non_finite', {sname!r}, v, A{k})"]
             conv = fl.conv
             if choices is not None:
                 # cantools' conversion of each listed value, evaluated once
                 env[f"C{k}"] = {c: conv.numeric_scaled_to_raw(c) for c in choices}
-                lines += [f"    if v != int(v) or int(v) not in C{k}: return None, ('invalid_enum', {sname!r}, v, A{k})",
-                          f"    r = C{k}[int(v)]"]
+                lines += [f"    r = C{k}.get(v) if isinstance(v, _NUM) else None",
+                          "    if r is None:"]
+                lines += exact + [
+                    f"        if v != int(v) or int(v) not in C{k}: return None, ('invalid_enum', {sname!r}, v, A{k})",
+                    f"        r = C{k}[int(v)]"]
             else:
                 env[f"L{k}"], env[f"H{k}"] = lo, hi
-                lines.append(f"    if not (L{k} <= v <= H{k}): return None, ('out_of_range', {sname!r}, v, A{k})")
                 if type(conv) is LinearConversion:
                     env[f"S{k}"], env[f"O{k}"] = conv.scale, conv.offset
-                    lines.append(f"    r = round((v - O{k}) / S{k})")     # LinearConversion.numeric_scaled_to_raw
+                    to_raw = f"round((v - O{k}) / S{k})"     # LinearConversion.numeric_scaled_to_raw
                 elif type(conv) is IdentityConversion:
-                    lines.append("    r = round(v)")
+                    to_raw = "round(v)"
                 else:
                     env[f"F{k}"] = conv.numeric_scaled_to_raw
-                    lines.append(f"    r = F{k}(v)")
+                    to_raw = f"F{k}(v)"
+                lines += [f"    t = v.__class__",
+                          f"    if (t is not float and t is not int) or not (L{k} <= v <= H{k}):"]
+                lines += exact + [f"        if not (L{k} <= v <= H{k}): return None, ('out_of_range', {sname!r}, v, A{k})"]
+                lines.append(f"    r = {to_raw}")
             if not _always_fits(fl, lo, hi, env.get(f"C{k}") if choices is not None else None):
                 lines.append(f"    if r < {fl.rlo} or r > {fl.rhi}: "
                              f"raise RawOverflow({sname!r} + ' raw value ' + str(r) + ' does not fit {fl.n} bits')")
