@@ -1,5 +1,5 @@
 """`hoistctl demo`: the service and the simulated plant in one process over an in-process CAN bus
-(python-can `virtual`), one full hoisting cycle by default.
+(the zero-copy ``inproc`` python-can bus of io_adapters/can/inproc.py), one full hoisting cycle by default.
 
 Each loop cycle (period 1/control_rate): the CAN-attached plant receives the setpoints sent last cycle,
 advances one period and transmits its sensor frames; then the service runs read -> update -> enforce
@@ -86,12 +86,14 @@ class Demo:
 
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
-               components=None, can_log=None) -> Demo:
+               components=None, can_log=None, interface: str = "inproc") -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
-    their timestamp, so `hoistctl replay` sees the periods the service saw). Compiles every kernel before
-    it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
+    their timestamp, so `hoistctl replay` sees the periods the service saw). ``interface``: the in-process
+    bus, by default the zero-copy ``inproc`` (io_adapters/can/inproc.py: python-can ``virtual`` deep-copies
+    every frame, which cost the demo more than the service's own work; benchmarks/bench_period.py measures
+    both). Compiles every kernel before it returns, so the first real-time cycle pays no JIT. Not RT-safe."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant = Plant.from_config(cfg)
@@ -100,12 +102,12 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     bus_kw = {}
     if can_log is not None:
         from io_adapters.can.buslog import BusLogger
-        buslog = BusLogger(can_log, "virtual", channel)
+        buslog = BusLogger(can_log, interface, channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), cfg,
+    node = CanPlantNode(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant)
     holder = {}
-    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
+    io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import errno
 from dataclasses import dataclass, field
-from typing import Iterable, Mapping
+from typing import Callable, Iterable, Mapping
 
 import can
 
+from io_adapters.can.inproc import InProcessBus
 from io_adapters.states import BusState
 
 __all__ = ["InterfaceSpec", "INTERFACES", "register_interface", "open_bus", "CanBus", "decode_error_frame",
@@ -72,6 +73,7 @@ class InterfaceSpec:
     pass_bitrate: bool
     defaults: Mapping = field(default_factory=dict)
     note: str = ""
+    factory: Callable | None = None     # opens the python-can bus (default: can.Bus(interface=name, ...))
 
 
 INTERFACES: dict[str, InterfaceSpec] = {}
@@ -95,6 +97,11 @@ register_interface(InterfaceSpec(
     defaults={"port": 43113, "hop_limit": 1, "receive_own_messages": False, "fd": False},
     note="python-can UDP multicast (needs msgpack); only inside a network namespace the test created; "
          "channel = multicast group, e.g. 239.74.163.2"))
+register_interface(InterfaceSpec(
+    "inproc", kernel_filters=False, pass_bitrate=False,
+    defaults={"receive_own_messages": False, "rx_queue_size": 4096, "preserve_timestamps": False},
+    note="zero-copy in-process bus of the demo's harness (io_adapters/can/inproc.py); never the service's bus",
+    factory=lambda channel, **kw: InProcessBus(channel, **kw)))
 
 
 def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: Iterable[int] | None = None,
@@ -115,7 +122,10 @@ def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: I
         kwargs["bitrate"] = bitrate
     if interface == "udp_multicast":
         _require_msgpack()
-    raw = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
+    if spec.factory is not None:
+        raw = spec.factory(channel, **kwargs)
+    else:
+        raw = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
     bus = CanBus(raw, interface=interface, channel=channel, bitrate=bitrate, kernel_filters=spec.kernel_filters)
     if accept_ids is not None:
         bus.set_acceptance(accept_ids)
@@ -191,6 +201,14 @@ class CanBus:
         self.last_error: dict | None = None
         self.last_tx_fault: str | None = None
         self._open = True
+        # BusABC.recv(0) is _recv_internal(0) plus python-can's software filter, a debug log call and the
+        # timeout arithmetic; poll calls the first two itself (the log call alone is ~1 us per frame)
+        ri = getattr(bus, "_recv_internal", None)
+        self._recv = ri if callable(ri) and hasattr(bus, "_matches_filters") else self._recv_public
+
+    def _recv_public(self, timeout: float):
+        # a bus object without python-can's BusABC internals (a test double): its recv, already filtered
+        return self.bus.recv(timeout), True
 
     # ---- configuration (not RT) ---------------------------------------------------------------
     def set_acceptance(self, ids: Iterable[int] | None) -> None:
@@ -238,17 +256,20 @@ class CanBus:
     def poll(self) -> can.Message | None:
         """Next accepted data frame, or None when the receive queue is empty (recv(timeout=0)).
         Error frames are decoded into the counters and skipped; filtered frames are counted."""
-        recv = self.bus.recv
+        bus = self.bus
+        recv = self._recv
         accept = self._accept
         for _ in range(self.max_poll_skip):
             try:
-                msg = recv(0.0)
+                msg, filtered = recv(0.0)
             except Exception as exc:  # CanOperationError (closed bus, socket error), ...
                 self.rx_errors += 1
                 self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
                 return None
             if msg is None:
                 return None
+            if not filtered and not bus._matches_filters(msg):
+                continue                # python-can's own software filter (recv would skip the frame too)
             if msg.is_error_frame:
                 self._on_error_frame(msg)
                 continue

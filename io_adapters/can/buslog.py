@@ -20,6 +20,8 @@ from pathlib import Path
 
 import can
 
+from io_adapters.can.inproc import InProcessBus
+
 __all__ = ["LOG_SUFFIXES", "check_log_path", "BusLogger"]
 
 #: file extensions python-can's Logger writes (the format follows the extension)
@@ -64,17 +66,22 @@ class BusLogger:
     """Log every frame seen on (interface, channel) to ``path`` until ``close()``.
 
     ``open_raw(interface, channel)`` opens the tap (python-can bus); by default
-    ``can.Bus(interface=..., channel=..., ignore_config=True)`` with an unbounded queue on ``virtual``.
+    ``can.Bus(interface=..., channel=..., ignore_config=True)`` with an unbounded queue on ``virtual``
+    (``InProcessBus`` on ``inproc``).
     ``stats()``: {"path", "frames", "dropped", "written", "write_errors", "last_error"}. A path, bus or
     file that cannot be used is a ValueError naming the path. ``close()`` stops the notifier, drains what the
     tap still holds, flushes and closes the file (idempotent). Not RT-safe."""
 
     def __init__(self, path: str | Path, interface: str, channel, queue_size: int = 65536, open_raw=None) -> None:
         self.path = check_log_path(path)
-        kw = {"rx_queue_size": 0, "preserve_timestamps": False} if interface == "virtual" else {}
+        kw = {"rx_queue_size": 0, "preserve_timestamps": False} if interface in ("virtual", "inproc") else {}
         try:
-            self.tap = (open_raw(interface, channel) if open_raw is not None
-                        else can.Bus(interface=interface, channel=channel, ignore_config=True, **kw))
+            if open_raw is not None:
+                self.tap = open_raw(interface, channel)
+            elif interface == "inproc":
+                self.tap = InProcessBus(channel, **kw)
+            else:
+                self.tap = can.Bus(interface=interface, channel=channel, ignore_config=True, **kw)
         except Exception as exc:
             raise ValueError(f"--can-log {path}: cannot open a second handle on {interface}:{channel}: {exc}") from None
         try:

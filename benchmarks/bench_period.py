@@ -1,0 +1,305 @@
+#!/usr/bin/env python3
+"""Where the control period goes: the service's own read -> update -> limits -> write over python-can
+``virtual`` with the plant in another thread, the codec per frame, and the demo's whole period, in one run.
+
+* ``service_*``: the demo composition (controller/bench/demo.py ``build_demo``: the CAN-attached plant
+  and the service on one private python-can ``virtual`` channel, telemetry off), driven period by
+  period. The plant node steps in its own thread (receive the setpoints, integrate one period, send its
+  sensor frames) while the main thread waits on an Event; then the main thread times the service's four
+  phases with ``perf_counter_ns``. Only the service is timed, and the bus is python-can's, as deployed
+  (python-can ``virtual`` deep-copies every frame for every receiver; SocketCAN makes a syscall).
+  ``phases``: p50/p99 of each phase [us]; ``service_cpu_*``: the same period in the main thread's CPU
+  time (``thread_time_ns``: what the service costs without the time the machine's load preempts it).
+* ``codec_*``: ``FrameCodec.encode`` (E2E counter and CRC filled in) and ``FrameCodec.decode`` (every check:
+  ID, DLC, CRC, alive counter, enumerations, ranges) of every frame of the DBC on an in-sequence stream;
+  each sample is the mean of ``--batch`` calls; the figure is the median over all frames' samples, and
+  ``codec_frames`` gives it per frame.
+* ``demo_period_*``: the demo's whole period as `hoistctl demo` runs it (plant step in the same thread,
+  then the service), on the demo's own bus (``demo_bus``) and, for comparison, on python-can ``virtual``
+  (``demo_period_virtual_*``); ``bus_send_recv_us``: one frame sent and received on each.
+* ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
+  temporary directory, run there as a subprocess after this tree's run; numba's cache for it under
+  $TMPDIR/bench-period-numba), its JSON under ``"baseline"``: before and after in one invocation.
+
+    python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--baseline REV] [--json]
+
+Prints one JSON object: {"service_p50_us", "service_p99_us", "demo_period_p50_us", "codec_encode_p50_us",
+"codec_decode_p50_us", "phases": {phase: {"p50_us", "p99_us"}}, ...}. Timing figures depend on the
+machine's load: ``load_avg`` is os.getloadavg() at the start. Not RT-safe (tooling).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from controller.bench.demo import build_demo  # noqa: E402
+from controller.config import load_config  # noqa: E402
+from io_adapters.can import FrameCodec  # noqa: E402
+from io_adapters.can import bus as can_bus  # noqa: E402
+
+PHASE_NAMES = ("read", "update", "limits", "write")
+
+
+def pct(ns, q) -> float:
+    return round(float(np.percentile(np.asarray(ns, dtype=float), q)) / 1e3, 2)
+
+
+def summary(ns) -> dict:
+    return {"p50_us": pct(ns, 50), "p99_us": pct(ns, 99), "max_us": round(max(ns) / 1e3, 1)}
+
+
+# ---- codec ---------------------------------------------------------------------------------------
+
+def nominal_values(spec) -> dict:
+    """A valid value of every data signal: the lowest listed value, else the middle of the DBC range."""
+    out = {}
+    for s in spec.signals:
+        if s.choices is not None:
+            out[s.name] = min(s.choices)
+        else:
+            lo, hi = max(s.minimum, -1e6), min(s.maximum, 1e6)
+            out[s.name] = 0.5 * (lo + hi) + 0.123 * s.scale
+    return out
+
+
+def bench_codec(batch: int, reps: int) -> dict:
+    tx, stream_tx, rx = FrameCodec(), FrameCodec(), FrameCodec()
+    frames = {}
+    enc_all, dec_all = [], []
+    for name, spec in tx.frames.items():
+        v = nominal_values(spec)
+        msgs = [stream_tx.encode(name, v) for _ in range(15)]   # 15 consecutive counters: cyclic, in sequence
+        assert all(m is not None for m in msgs), (name, stream_tx.last_tx_reject)
+        enc, dec = [], []
+        k = 0
+        for _ in range(reps):
+            t0 = time.perf_counter_ns()
+            for _ in range(batch):
+                tx.encode(name, v)
+            enc.append((time.perf_counter_ns() - t0) / batch)
+            sel = [msgs[(k + i) % 15] for i in range(batch)]
+            k = (k + batch) % 15
+            t0 = time.perf_counter_ns()
+            for m in sel:
+                rx.decode(m)
+            dec.append((time.perf_counter_ns() - t0) / batch)
+        frames[name] = {"encode_p50_us": pct(enc, 50), "decode_p50_us": pct(dec, 50)}
+        enc_all += enc
+        dec_all += dec
+    assert rx.rejected == 0, rx.stats()
+    return {"codec_encode_p50_us": pct(enc_all, 50), "codec_decode_p50_us": pct(dec_all, 50),
+            "codec_encode_p99_us": pct(enc_all, 99), "codec_decode_p99_us": pct(dec_all, 99), "codec_frames": frames}
+
+
+# ---- the service with the plant in another thread ------------------------------------------------
+
+class PlantThread:
+    """The plant node stepping in its own thread, one period per ``step()`` of the main thread."""
+
+    def __init__(self, node) -> None:
+        self.node = node
+        self.go = threading.Event()
+        self.done = threading.Event()
+        self.stop = False
+        self.error = None
+        self.thread = threading.Thread(target=self._run, name="plant", daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        first = True
+        while True:
+            self.go.wait()
+            self.go.clear()
+            if self.stop:
+                return
+            try:
+                if first:
+                    self.node.start()
+                    first = False
+                else:
+                    self.node.step()
+            except Exception as exc:  # reported by the main thread
+                self.error = exc
+            self.done.set()
+
+    def step(self) -> None:
+        self.go.set()
+        self.done.wait()
+        self.done.clear()
+        if self.error is not None:
+            raise self.error
+
+    def close(self) -> None:
+        self.stop = True
+        self.go.set()
+        self.thread.join(5)
+
+
+def bench_service(cfg, periods: int, warmup: int) -> dict:
+    demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    service, loop = demo.service, demo.loop
+    comp = demo.comp
+    period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
+    loop.configure()
+    loop.activate()
+    plant = PlantThread(demo.node)
+    ph = np.zeros((4, periods), dtype=np.int64)
+    cpu = np.zeros(periods, dtype=np.int64)
+    clock = time.perf_counter_ns
+    cpu_clock = time.thread_time_ns
+    try:
+        for k in range(warmup + periods):
+            plant.step()
+            comp.k = k                     # the service's clock (HoistService's clock_s) is the demo's k * period
+            c0 = cpu_clock()
+            t0 = clock()
+            service.read()
+            t1 = clock()
+            service.update(k * period_ns, 1)
+            t2 = clock()
+            service.enforce_limits()
+            t3 = clock()
+            service.write()
+            t4 = clock()
+            c1 = cpu_clock()
+            j = k - warmup
+            if j >= 0:
+                ph[0, j], ph[1, j], ph[2, j], ph[3, j] = t1 - t0, t2 - t1, t3 - t2, t4 - t3
+                cpu[j] = c1 - c0
+    finally:
+        plant.close()
+        state = service.interlock.name
+        demo.close()
+    total = ph.sum(axis=0)
+    out = {"service_p50_us": pct(total, 50), "service_p99_us": pct(total, 99),
+           "service_max_us": round(float(total.max()) / 1e3, 1),
+           "service_cpu_p50_us": pct(cpu, 50), "service_cpu_p99_us": pct(cpu, 99),
+           "phases": {n: summary(ph[i]) for i, n in enumerate(PHASE_NAMES)}, "service_interlock_state": state,
+           "service_bus": demo.io.bus.interface}
+    return out
+
+
+# ---- the demo's whole period ---------------------------------------------------------------------
+
+def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
+    kw = {} if interface is None else {"interface": interface}
+    try:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, **kw)
+    except TypeError:          # a tree whose build_demo has no interface choice: its own bus only
+        if interface is not None:
+            return {}
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    comp, loop = demo.comp, demo.loop
+    period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
+    loop.configure()
+    loop.activate()
+    t = np.zeros(periods, dtype=np.int64)
+    clock = time.perf_counter_ns
+    try:
+        for k in range(warmup + periods):
+            t0 = clock()
+            comp.read()
+            comp.update(k * period_ns, 1)
+            comp.enforce_limits()
+            comp.write()
+            t1 = clock()
+            if k >= warmup:
+                t[k - warmup] = t1 - t0
+    finally:
+        state = demo.service.interlock.name
+        bus = demo.io.bus.interface
+        demo.close()
+    return {"p50_us": pct(t, 50), "p99_us": pct(t, 99), "bus": bus, "interlock_state": state}
+
+
+def bench_bus(interface: str, n: int = 2000) -> float | None:
+    """One frame sent on one bus and received on another of the same channel [us, median of n]."""
+    if interface not in can_bus.INTERFACES:
+        return None
+    ch = f"bench-period-{interface}-{os.getpid()}"
+    a, b = can_bus.open_bus(interface, ch), can_bus.open_bus(interface, ch)
+    codec = FrameCodec()
+    spec = codec.frames["LC1_Tension"]
+    msg = codec.encode(spec.name, nominal_values(spec))
+    ts = []
+    try:
+        for _ in range(n):
+            t0 = time.perf_counter_ns()
+            a.send(msg)
+            b.poll()
+            ts.append(time.perf_counter_ns() - t0)
+    finally:
+        a.shutdown()
+        b.shutdown()
+    return pct(ts, 50)
+
+
+# ---- the baseline tree ---------------------------------------------------------------------------
+
+def run_baseline(rev: str, argv: list[str]) -> dict:
+    with tempfile.TemporaryDirectory(prefix="bench-period-") as tmp:
+        archive = subprocess.run(["git", "-C", str(ROOT), "archive", rev], check=True, capture_output=True).stdout
+        subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
+        script = Path(tmp) / "benchmarks" / "bench_period.py"
+        script.write_text(Path(__file__).read_text())
+        env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tempfile.gettempdir()) / "bench-period-numba"),
+                   PYTHONPATH=tmp)
+        r = subprocess.run([sys.executable, str(script), *argv, "--json"], cwd=tmp, env=env, capture_output=True,
+                           text=True, timeout=3600)
+        if r.returncode != 0:
+            return {"rev": rev, "error": r.stderr.strip().splitlines()[-1:] or ["failed"]}
+        doc = json.loads(r.stdout)
+        doc["rev"] = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", rev], capture_output=True,
+                                    text=True).stdout.strip()
+        return doc
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--periods", type=int, default=4000, help="timed periods of each run (default 4000)")
+    p.add_argument("--warmup", type=int, default=500, help="periods run first and not timed (default 500)")
+    p.add_argument("--batch", type=int, default=10, help="codec calls per sample (default 10)")
+    p.add_argument("--reps", type=int, default=200, help="codec samples per frame and direction (default 200)")
+    p.add_argument("--baseline", metavar="REV", help="also run this benchmark on the tree of git revision REV")
+    p.add_argument("--json", action="store_true", help="print the JSON object only (no progress on stderr)")
+    a = p.parse_args(argv)
+    for k in ("periods", "warmup", "batch", "reps"):
+        if getattr(a, k) < (1 if k != "warmup" else 0):
+            p.error(f"--{k} {getattr(a, k)}: must be positive")
+    say = (lambda *x: None) if a.json else (lambda *x: print("bench_period:", *x, file=sys.stderr))
+    cfg = load_config()
+    res = {"load_avg": [round(x, 2) for x in os.getloadavg()], "periods": a.periods, "warmup": a.warmup}
+    say("codec ...")
+    res.update(bench_codec(a.batch, a.reps))
+    say("service (plant in another thread) ...")
+    res.update(bench_service(cfg, a.periods, a.warmup))
+    say("demo ...")
+    d = bench_demo(cfg, a.periods, a.warmup, None)
+    res.update({"demo_period_p50_us": d["p50_us"], "demo_period_p99_us": d["p99_us"], "demo_bus": d["bus"]})
+    if d["bus"] != "virtual":
+        v = bench_demo(cfg, a.periods, a.warmup, "virtual")
+        if v:
+            res.update({"demo_period_virtual_p50_us": v["p50_us"], "demo_period_virtual_p99_us": v["p99_us"]})
+    res["bus_send_recv_us"] = {i: bench_bus(i) for i in ("virtual", "inproc") if i in can_bus.INTERFACES}
+    if a.baseline:
+        say(f"baseline {a.baseline} ...")
+        args = ["--periods", str(a.periods), "--warmup", str(a.warmup), "--batch", str(a.batch), "--reps", str(a.reps)]
+        res["baseline"] = run_baseline(a.baseline, args)
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
