@@ -16,6 +16,16 @@ every sample is the mean of ``--batch`` calls.
     python benchmarks/bench_codec.py [--reps 30] [--batch 20] [--baseline REV]
 
 Prints one JSON object; "ratio" is baseline median / new median (> 1: faster now).
+
+``--prove N``: instead of timing, the equivalence proof of the generated per-frame functions
+(io_adapters/can/plans.py) on N fuzzed frames: half encode calls (valid and invalid values, explicit and
+bad counters, CRC faults), half decode calls (valid frames of every type with one mutation, random and
+re-signed payloads, remote/error/FD/extended frames), each through this tree's FrameCodec and through the
+straightforward cantools reference of tests/test_can_codec_speed_equivalence.py (Message.encode /
+Message.decode, a bitwise CRC-8), on config/hoist.dbc and on the test DBCs with the layouts hoist.dbc
+does not use. Compared after every call: the frame bytes or the decoded values (and their types), every
+reject counter, the last reject's details, the alive-counter state. Prints {"frames", "mismatches",
+"accepted", "rejected", "by_reason", "tx_by_reason", "seconds"}; exit status 1 on any mismatch.
 """
 from __future__ import annotations
 
@@ -103,24 +113,25 @@ def build(lib, db):
     rx_codec = lib.codec.FrameCodec(db)
     tx_codec = lib.codec.FrameCodec(db)
     # 15 consecutive alive counters: decoding the stream cyclically stays in sequence (14 -> 0)
-    streams = {n: [tx_codec.encode(n, NOMINAL[n]) for _ in range(15)] for n in codec.frames}
+    nom = nominal(codec.frames)
+    streams = {n: [tx_codec.encode(n, nom[n]) for _ in range(15)] for n in codec.frames}
     tx_bus, rx_bus = StubBus(), StubBus()
     tx = lib.adapters.PlantSensorTx(lib.bus.CanBus(tx_bus), lib.codec.FrameCodec(db))
     rx = lib.adapters.SensorAdapter(lib.bus.CanBus(rx_bus), lib.codec.FrameCodec(db))
     for a in (tx, rx):
         assert a.configure().ok and a.activate().ok
     for f in tx.tx_frames:
-        tx.set(f, **NOMINAL[f])
+        tx.set(f, **nom[f])
     # the receiver replays 15 consecutive bursts (all seven frames, alive counters in sequence)
     burst_codec = lib.codec.FrameCodec(db)
-    bursts = [[burst_codec.encode(f, NOMINAL[f]) for f in tx.tx_frames] for _ in range(15)]
-    return SimpleNamespace(codec=codec, rx_codec=rx_codec, streams=streams, tx=tx, rx=rx, rx_bus=rx_bus,
+    bursts = [[burst_codec.encode(f, nom[f]) for f in tx.tx_frames] for _ in range(15)]
+    return SimpleNamespace(codec=codec, rx_codec=rx_codec, streams=streams, nom=nom, tx=tx, rx=rx, rx_bus=rx_bus,
                            bursts=bursts, meas=SimpleNamespace(), k={}, k_rx=0)
 
 
 def sample_encode(st, name, batch):
     enc = st.codec.encode
-    v = NOMINAL[name]
+    v = st.nom[name]
     t0 = time.perf_counter()
     for _ in range(batch):
         enc(name, v)
@@ -166,18 +177,118 @@ def stats(xs):
     return {"median_us": round(statistics.median(xs), 3), "p99_us": round(xs[min(len(xs) - 1, int(0.99 * len(xs)))], 3)}
 
 
+def nominal(frames) -> dict:
+    """NOMINAL completed for any DBC: a frame or signal it does not list gets its lowest listed value or
+    the middle of its range."""
+    out = {}
+    for name, spec in frames.items():
+        v = dict(NOMINAL.get(name, {}))
+        for s in spec.signals:
+            if s.name not in v:
+                v[s.name] = (min(s.choices) if s.choices is not None
+                             else 0.5 * (max(s.minimum, -1e6) + min(s.maximum, 1e6)))
+        out[name] = {k: v[k] for k in (s.name for s in spec.signals)}
+    return out
+
+
+def prove(n: int, seed: int) -> int:
+    import random
+
+    import cantools
+
+    from tests import test_can_codec_speed_equivalence as eq
+    from tests import test_codec_plans as tp
+
+    dbs = eq.databases() + [("layouts", cantools.database.load_string(tp.LAYOUTS_DBC, database_format="dbc"))]
+    rng = random.Random(seed)
+    t0 = time.perf_counter()
+    mismatches = []
+    done = accepted = 0
+    by_reason: dict = {}
+    tx_by_reason: dict = {}
+    per_db = -(-n // len(dbs))
+    for dbname, db in dbs:
+        cur = load_current()
+        enc_fast, enc_ref = cur.codec.FrameCodec(db), eq.RefCodec(db)
+        tx, dec_fast, dec_ref = cur.codec.FrameCodec(db), cur.codec.FrameCodec(db), eq.RefCodec(db)
+        names = list(enc_ref.frames) + ["NOPE"]
+        ids = [f.frame_id for f in enc_ref.frames.values()]
+        i = -1
+        start = done
+        while done - start < per_db:
+            i += 1
+            if i % 2 == 0:
+                name = rng.choice(names)
+                spec = enc_ref.frames.get(name)
+                values = eq.random_values(rng, spec, valid=rng.random() < 0.7) if spec is not None else {}
+                if rng.random() < 0.02:
+                    values = rng.choice([None, [], "LC1"])
+                counter = None if rng.random() < 0.85 else rng.choice([0, 7, 14, 15, 16, -1, 3.0, True])
+                kw = {"counter": counter, "crc_xor": 0 if rng.random() < 0.9 else rng.randrange(256),
+                      "timestamp": i * 0.002}
+                got, want = enc_fast.encode(name, values, **kw), enc_ref.encode(name, values, **kw)
+                ok = eq.msg_key(got) == eq.msg_key(want)
+                try:
+                    eq.assert_same_state(enc_fast, enc_ref)
+                except AssertionError:
+                    ok = False
+                case = (dbname, "encode", name, repr(values)[:200], repr(kw))
+            else:
+                name = rng.choice(list(dec_ref.frames))
+                m = tx.encode(name, eq.random_values(rng, dec_ref.frames[name], valid=rng.random() < 0.9))
+                if m is None:
+                    continue
+                x = eq.mutate(rng, m, ids)
+                if isinstance(x, tuple):
+                    x = eq.resign(dec_ref, x[1], x[2])
+                got, want = dec_fast.decode(x), dec_ref.decode(x)
+                accepted += got is not None
+                ok = eq.same(got, want)
+                try:
+                    eq.assert_same_state(dec_fast, dec_ref)
+                except AssertionError:
+                    ok = False
+                case = (dbname, "decode", repr(x)[:200])
+                if rng.random() < 0.01:
+                    dec_fast.reset_e2e(name)
+                    if name in dec_ref.chk:
+                        dec_ref.chk[name].reset()
+            done += 1
+            if not ok and len(mismatches) < 20:
+                mismatches.append(case)
+            elif not ok:
+                mismatches.append(None)
+        for k, v in dec_fast.rejects.items():
+            by_reason[k] = by_reason.get(k, 0) + v
+        for k, v in enc_fast.tx_rejects.items():
+            tx_by_reason[k] = tx_by_reason.get(k, 0) + v
+    res = {"frames": done, "mismatches": len(mismatches), "first_mismatches": [m for m in mismatches if m][:20],
+           "accepted": accepted, "rejected": sum(by_reason.values()),
+           "by_reason": {k: v for k, v in by_reason.items() if v},
+           "tx_by_reason": {k: v for k, v in tx_by_reason.items() if v},
+           "databases": [d for d, _ in dbs], "seed": seed, "seconds": round(time.perf_counter() - t0, 1)}
+    print(json.dumps(res))
+    return 1 if mismatches else 0
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--reps", type=int, default=30, help="interleaved repetitions")
     p.add_argument("--batch", type=int, default=20, help="calls per sample")
     p.add_argument("--baseline", default=BASELINE, help="git revision of the old implementation")
+    p.add_argument("--prove", type=int, metavar="N", help="the equivalence proof on N fuzzed frames instead")
+    p.add_argument("--seed", type=int, default=1, help="seed of --prove (default 1)")
     a = p.parse_args(argv)
+    if a.prove is not None:
+        if a.prove < 1:
+            p.error(f"--prove {a.prove}: must be positive")
+        return prove(a.prove, a.seed)
     cur = load_current()
     db = cur.codec.load_dbc()
     with tempfile.TemporaryDirectory(prefix="bench-codec-") as tmp:
         old = load_baseline(a.baseline, Path(tmp))
         stacks = {"baseline": build(old, db), "new": build(cur, db)}
-        names = list(NOMINAL)
+        names = list(stacks["new"].nom)
         samples = {impl: {"enc": {n: [] for n in names}, "dec": {n: [] for n in names}, "tx": [], "rx": []}
                    for impl in stacks}
         order = list(stacks)

@@ -1,0 +1,118 @@
+#!/usr/bin/env python3
+"""How often the real-time two-process full hoisting cycle ends clean: `hoistctl run` and `hoistctl
+plant` as two processes in real time (x1) over python-can udp_multicast in a network namespace (as
+tests/test_netns_cycle.py and controller/bench/two_process.py run them; SCHED_FIFO as deployed when
+run as root), the operator acknowledging every 0.1 s, N runs back to back.
+
+A run is *clean* when the service armed and, from then on, the plant (the PLC side) saw no TRIP and no
+FAULT at all, |eta| stayed below 0.1 on the plant's true record and no frame was rejected. ``passed``
+is the weaker judgement of the CI check (tests/hil_helpers.py ``check_full_cycle``: rare acknowledged
+timing faults tolerated). ``trips`` / ``faults`` count the TRIP / FAULT transitions after arming over all
+runs, ``reasons`` counts them by reason ("TRIP eta_predicted", "FAULT driver_tracking", ...).
+
+    sudo python benchmarks/bench_rt_cycles.py [--runs N] [--timeout S] [--json]
+
+Prints one JSON object: {"runs", "clean_runs", "passed", "trips", "faults", "reasons": {...}, "bus", "rt",
+"load_avg_start", "load_avg_end", "outcomes": [{"clean", "passed", "failure", "trip_fault": [[t, state,
+reason], ...], "max_abs_eta", "t_max_abs_eta", "service_overruns", "service_skipped", "plant_late",
+"plant_skipped", "codec_rejects", "wall_s"}, ...]}. About 2 min per run; the outcome depends on the
+machine's load, which is why this is a benchmark and not a CI test. Exit status 2 when no network
+namespace can be made. Not RT-safe (tooling).
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT))
+
+from tests import hil_helpers as hh  # noqa: E402  (the repository root is on the path from here on)
+
+GROUP = "239.74.163.3"
+
+
+def judge(doc: dict) -> dict:
+    """What one run ended in, from the plant's record (the PLC side) and the service's counters."""
+    rec = doc["plant"]["record"]
+    changes = rec["interlock"]
+    armed = next((i for i, c in enumerate(changes) if c[1] in ("OK", "WARN")), None)
+    after = changes[armed:] if armed is not None else []
+    bad = [list(c) for c in after if c[1] in ("TRIP", "FAULT")]
+    svc = doc["service"]
+    codec = {k: v for k, v in svc["io"].get("codec_rejects", {}).items() if v}
+    loop = svc["loop"]
+    return {"armed": armed is not None, "trip_fault": bad, "max_abs_eta": rec["max_abs_eta"],
+            "t_max_abs_eta": rec["t_max_abs_eta"], "service_overruns": loop.get("overruns"),
+            "service_skipped": loop.get("skipped_periods"), "plant_late": doc["plant"]["run"].get("late"),
+            "plant_skipped": doc["plant"]["run"].get("skipped"), "codec_rejects": codec,
+            "wall_s": round(doc["wall_s"], 1)}
+
+
+def one_run(tmp: Path, timeout_s: float) -> dict:
+    cfg = hh.hil_config(tmp, "udp_multicast", GROUP)
+    try:
+        doc = hh.run_hil(cfg, netns=True, ack_every=0.1, timeout=timeout_s)
+    except AssertionError as exc:            # the run itself failed (no JSON, a process exited non-zero)
+        return {"clean": False, "passed": False, "failure": f"run failed: {str(exc)[:400]}", "trip_fault": []}
+    out = judge(doc)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):     # stdout carries the JSON object only
+            hh.check_full_cycle(doc)
+        out.update(passed=True, failure=None)
+    except AssertionError as exc:
+        out.update(passed=False, failure=str(exc).splitlines()[0][:400])
+    out["clean"] = (out["passed"] and out["armed"] and not out["trip_fault"] and not out["codec_rejects"]
+                    and out["max_abs_eta"] < hh.ETA_LIMIT)
+    return out
+
+
+def summarise(outcomes: list[dict]) -> dict:
+    reasons: dict[str, int] = {}
+    trips = faults = 0
+    for o in outcomes:
+        for _, state, reason in o.get("trip_fault", []):
+            trips += state == "TRIP"
+            faults += state == "FAULT"
+            key = f"{state} {reason}"
+            reasons[key] = reasons.get(key, 0) + 1
+    return {"runs": len(outcomes), "clean_runs": sum(o["clean"] for o in outcomes),
+            "passed": sum(o["passed"] for o in outcomes), "trips": trips, "faults": faults,
+            "reasons": dict(sorted(reasons.items()))}
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--runs", type=int, default=5, help="number of full cycles (default 5)")
+    p.add_argument("--timeout", type=float, default=600.0, help="bound of each plant run [s wall] (default 600)")
+    p.add_argument("--json", action="store_true", help="print the JSON object only")
+    a = p.parse_args(argv)
+    if not 1 <= a.runs <= 100:
+        p.error(f"--runs {a.runs}: allowed 1..100")
+    why = hh.netns_available()
+    if why is not None:
+        print(f"bench_rt_cycles: {why}", file=sys.stderr)
+        return 2
+    load0 = [round(x, 2) for x in os.getloadavg()]
+    outcomes = []
+    for k in range(a.runs):
+        with tempfile.TemporaryDirectory(prefix="bench-rt-cycles-") as tmp:
+            o = one_run(Path(tmp), a.timeout)
+        outcomes.append(o)
+        if not a.json:
+            print(f"run {k + 1}/{a.runs}: {'clean' if o['clean'] else 'NOT clean'}; {json.dumps(o)}", file=sys.stderr)
+    res = summarise(outcomes)
+    res.update({"bus": f"udp_multicast:{GROUP} in a network namespace", "rt": hh.plant_rt_priority() is not None,
+                "load_avg_start": load0, "load_avg_end": [round(x, 2) for x in os.getloadavg()],
+                "outcomes": outcomes})
+    print(json.dumps(res))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
