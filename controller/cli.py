@@ -4,6 +4,7 @@ Sub-commands, each defined beside the code it runs:
 
   simulate        one case with one strategy (controller/study/commands.py)
   opd-search      optimised passive damping search, docs/method.md §7.3 (controller/study/commands.py)
+  passive         best passive setting: constant MRD currents minimising J_eta_max (controller/study/passive_command.py)
   calibrate       fit the disturbance model to the paper's uncontrolled figures (controller/study/commands.py)
   reproduce       the complete numerical study with report and figures (controller/study/commands.py)
   demo            service + simulated plant in one process over an in-process CAN bus (controller/bench/commands.py)
@@ -22,6 +23,7 @@ Sub-commands, each defined beside the code it runs:
   events          list and filter the interlock event log (controller/ops/commands.py)
   ack             acknowledge a latched TRIP/FAULT of a running service (controller/ops/commands.py)
   validate-model  prove the plant model against independent references (controller/study/commands.py)
+  envelope        safe operating envelope swept on Dask distributed (controller/study/envelope/commands.py)
 
 Every error in a configuration file or an argument is reported on stderr with the field and the allowed
 range, and the command exits with status 2 before any simulation starts. When stdout is a pipe closed
@@ -36,6 +38,12 @@ import argparse
 import os
 import sys
 
+if sys.argv[1:2] == ["run"]:
+    # the control service: SIGUSR1 blocked and the stop signals noted from the first line on, before the
+    # imports and the kernel compilation below (controller/service/signals.py)
+    from controller.service.signals import hold_at_start
+    hold_at_start()
+
 from controller.bench import commands as bench
 from controller.bench import replay_command
 from controller.bench import plant_command
@@ -44,14 +52,16 @@ from controller.ops import commands as ops
 from controller.ops import foxglove_command, opcua_command
 from controller.service import commands as service
 from controller.study import commands as study
+from controller.study import passive_command
+from controller.study.envelope import commands as envelope
 
 #: parser registrations in the order `hoistctl --help` lists the sub-commands
 _PARSERS = (
-    study.add_simulate, study.add_opd_search, study.add_calibrate, study.add_reproduce,
+    study.add_simulate, study.add_opd_search, passive_command.add_passive, study.add_calibrate, study.add_reproduce,
     bench.add_demo, plant_command.add_plant, replay_command.add_replay, service.add_run,
     ops.add_monitor, ops.add_record, ops.add_plot, foxglove_command.add_parser, opcua_command.add_parser,
     service.add_bus_load, service.add_check_config, study.add_study, bench.add_soak,
-    ops.add_events_and_ack, study.add_validate_model,
+    ops.add_events_and_ack, study.add_validate_model, envelope.add_envelope,
 )
 
 

@@ -52,8 +52,15 @@ def cmd_events(args, cfg) -> int:
     else:
         for r in recs:
             print(_fmt(r))
+    for line in stats.get("problems", ()):
+        print(f"hoistctl events: {line}", file=sys.stderr)
     if stats.get("torn"):
-        print(f"hoistctl events: skipped {stats['torn']} torn record(s) (a crash while writing)", file=sys.stderr)
+        print(f"hoistctl events: skipped {stats['torn']} torn or malformed line(s) (a crash or a full disk while "
+              f"writing, or a foreign line)", file=sys.stderr)
+    if stats.get("seq_errors"):
+        print(f"hoistctl events: {stats['seq_errors']} sequence error(s): records out of order, repeated or missing "
+              f"(a second writer, forged lines or lost records); the log is not trustworthy", file=sys.stderr)
+        return 3
     return 0
 
 
@@ -96,7 +103,7 @@ def add_parsers(sub) -> None:
     ev.add_argument("--config", default=None)
     ev.add_argument("--log", default=None, help="event log (default: events.log_path of the configuration)")
     ev.add_argument("--since", default=None, help="only records at/after T (Unix seconds or ISO 8601, UTC)")
-    ev.add_argument("--state", default=None, help="only records in state S (OK, WARN, TRIP, FAULT)")
+    ev.add_argument("--state", default=None, help="only records in state S (OK, WARN, TRIP, FAULT, STARTUP)")
     ev.add_argument("--reason", default=None, help="only records with reason R (name or code, docs/interlocks.md)")
     ev.add_argument("--json", action="store_true", help="JSON lines")
     ak = sub.add_parser("ack", help="acknowledge a latched TRIP/FAULT of a running service (SIGUSR1)")

@@ -3,7 +3,9 @@
 configure -> activate -> run -> deactivate: open the CAN bus from the configuration, build the
 service, apply the optional real-time set-up (reported, never fatal), notify READY=1, kick the
 watchdog from the loop itself at half of WATCHDOG_USEC, STATUS= lines, and on SIGTERM/SIGINT an
-orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Not RT-safe (set-up).
+orderly stop (fail-safe currents, STOPPING=1) with exit status 0. Before anything is opened, the start-up
+checks `hoistctl check-config` also runs (controller/service/preflight.py): a refusal exits 2 with the
+field named and nothing to shut down. Signals: controller/service/signals.py. Not RT-safe (set-up).
 """
 from __future__ import annotations
 
@@ -20,20 +22,52 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     machines, announced on stderr); lockstep: the loop takes turns with `hoistctl plant --lockstep`, one
     period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
     scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
-    counters as one JSON line on stdout at stop; can_log: log every frame of the [can] bus to this file
+    counters as one JSON line on stdout at stop, with the verdict of the run on the measured eta
+    (controller/service/verdict.py; the exit status is then 3 on FAIL); can_log: log every frame of the [can] bus to this file
     from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
-
-    from controller.service.can_io import CanServiceIO
-    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, RealtimeSetup, install_stop_signals, promote_helper_threads
-    from controller.service.hoist import HoistService
-    from controller.service.telemetry_tap import open_tap, with_publish
 
     try:
         notifier = SdNotifier()
     except SdNotifyError as exc:
         say(logging.ERROR, str(exc))
         return 1
+    # the imports below load (or, cold, compile) the numba kernels: systemd's TimeoutStartSec moves on while
+    # this thread keeps sending EXTEND_TIMEOUT_USEC, until READY=1
+    starting = notifier.keep_starting()
+    try:
+        return _run(notifier, starting, cfg, time_scale, auto_reset, stats_json, lockstep, can_log)
+    finally:
+        starting.stop()   # a refusal: no more extensions
+
+
+def realtime_setup(svc_cfg):
+    """The RealtimeSetup of the [service] section: SCHED_FIFO, mlockall, affinity, GIL switch interval as
+    configured; the PM-QoS request (/dev/cpu_dma_latency, which keeps every core out of deep idle states
+    machine-wide) only when real time is on (service.rt_priority > 0). Not RT-safe."""
+    from controller.runtime import RealtimeSetup
+
+    rt_on = bool(svc_cfg["rt_priority"])
+    return RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
+                         cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
+                         dma_latency_us=0 if rt_on else None, gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+
+
+def _run(notifier, starting, cfg: Config, time_scale: float, auto_reset: bool, stats_json: bool, lockstep: bool,
+         can_log: str | None) -> int:
+    from controller.config import ConfigError
+    from controller.service.can_io import CanServiceIO
+    from controller.runtime import ControlLoop, LoopConfig, MonotonicClock, promote_helper_threads
+    from controller.service.hoist import HoistService
+    from controller.service.preflight import check_start
+    from controller.service.signals import RunSignals
+    from controller.service.telemetry_tap import open_tap, with_publish
+
+    try:   # the same checks as hoistctl check-config, before the bus, the log or a session is opened
+        check_start(cfg)
+    except ConfigError as exc:
+        say(logging.ERROR, f"refused: {exc}")
+        return 2
     svc_cfg = cfg["service"]
     chan = None
     if lockstep:
@@ -90,33 +124,35 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     if tap is not None:
         tap.bind(loop)  # stop hook: final event, drain, close
         events.add_sink(tap.event_sink)  # every event-log record also goes on the telemetry events channel
+        if tap.extra_status is None:   # the status reply shows the event log's losses beside the loop's figures
+            tap.extra_status = lambda: {"events": events.stats()}
     service.attach_loop(loop)
     interval = notifier.watchdog_interval_s()
     if interval:
         loop.set_watchdog(notifier.watchdog, int(interval * 1e9))
     loop.set_status(notifier.status, int(svc_cfg["status_period_s"] * 1e9),
                     formatter=lambda snap: f"{service.status_line()} overruns {snap['overruns']}")
-    rt = RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
-                       cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
-                       gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+    rt = realtime_setup(svc_cfg)
     loop.configure()
     loop.activate()
     for step, ok, detail in rt.apply():
         say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
     loop.add_stop_hook(rt.restore)
-    notifier.ready()
-    if hasattr(service, "request_ack"):
-        import signal
-        # operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
-        # cause persists). The handler only sets a flag: signal-safe, nothing runs on the loop's behalf.
-        signal.signal(signal.SIGUSR1, lambda *_: service.request_ack())
+    # SIGUSR1: operator acknowledgement of a latched TRIP/FAULT (served at the next update; refused while the
+    # cause persists); SIGTERM/SIGINT: orderly stop; SIGHUP/SIGUSR2: counted, ignored. Handlers set flags.
+    signals = RunSignals(lambda: (service.note_stop(), loop.request_stop()), getattr(service, "request_ack", None))
+    signals.install()
+    starting.stop()
+    notifier.ready()   # after the handlers: a signal sent once systemd saw READY=1 is always served
     integrity.start()
     # the other Python threads (publisher, event-log writer, configuration check) below the loop but above
     # the machine's ordinary load: no priority inversion through the GIL (docs/runtime.md)
     for step, ok, detail in promote_helper_threads(svc_cfg["rt_helper_priority"] if svc_cfg["rt_priority"] else None):
         say(logging.INFO if ok else logging.WARNING, f"rt {step}: {'ok' if ok else 'not applied'} ({detail})")
-    with install_stop_signals(lambda: (service.note_stop(), loop.request_stop())):
+    try:
         reason = loop.run()
+    finally:
+        signals.settle()   # from here to exit, no signal can end the process before its orderly stop
     notifier.stopping()
     integrity.stop()
     events.close()
@@ -125,17 +161,34 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
         buslog.close()
         say(logging.WARNING if buslog.listener.dropped else logging.INFO,
             f"CAN log {buslog.path}: {buslog.written} frames, {buslog.listener.dropped} dropped")
+    sig = signals.stats()
+    if any(sig["ignored"].values()) or sig["acks_discarded"]:
+        say(logging.WARNING, f"signals ignored while running: {sig['ignored']} (SIGHUP does not reload: check-config "
+            f"and restart between trips); acknowledgements sent before ready, discarded: {sig['acks_discarded']}")
+    if events.lost:
+        say(logging.ERROR, f"event log {events.path}: {events.lost} record(s) lost ({events.last_error})")
     say(logging.INFO, f"stopped ({reason})")
     if chan is not None:
         chan.close()
     if stats_json:
+        from controller.commands import EXIT_VERDICT
+        from controller.service.verdict import verdict, verdict_line
+
         snap = loop.stats_snapshot()
-        print(json.dumps({"stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
+        il = service.interlock
+        v = verdict(service.eta_peak, service.eta_peak_t, service.eta_max, service.transition_log, il.state, il.reason,
+                    snap.get("overruns"))
+        say(logging.INFO if v["verdict"] == "PASS" else logging.ERROR, f"{verdict_line(v)} (measured eta)")
+        print(json.dumps({"verdict": v["verdict"], "J_eta_max_measured": v["J_eta_max"],
+                          "eta_max_at_s": v["eta_max_at_s"], "eta_max": v["eta_max"], "failures": v["failures"],
+                          "stop_reason": reason, "time_scale": time_scale, "auto_reset": bool(auto_reset),
                           "lockstep": chan.stats() if chan is not None else None,
-                          "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
+                          "interlock": dict(v["interlock"], transition_count=il.transitions),
                           "steps": service.steps, "io": io.stats(), "bus": io.bus.stats(),
                           "can_log": buslog.stats() if buslog is not None else None,
+                          "events": events.stats(), "signals": signals.stats(),
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
                                    "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
                          default=str), flush=True)
+        return EXIT_VERDICT if v["verdict"] != "PASS" else 0
     return 0
