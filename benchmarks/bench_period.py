@@ -148,7 +148,10 @@ class PlantThread:
 
 
 def bench_service(cfg, periods: int, warmup: int) -> dict:
-    demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    try:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface="virtual")
+    except TypeError:          # a tree whose build_demo has no interface choice: python-can virtual already
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
     service, loop = demo.service, demo.loop
     comp = demo.comp
     period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
