@@ -8,7 +8,9 @@
   sensor frames) while the main thread waits on an Event; then the main thread times the service's four
   phases with ``perf_counter_ns``. Only the service is timed, and the bus is python-can's, as deployed
   (python-can ``virtual`` deep-copies every frame for every receiver; SocketCAN makes a syscall).
-  ``phases``: p50/p99 of each phase [us]; ``service_cpu_*``: the same period in the main thread's CPU
+  ``phases``: p50/p99 of each phase [us]; ``service_inproc_*`` / ``phases_inproc``: the same over the
+  zero-copy ``inproc`` bus (what is left without python-can virtual's deep copies and queue locks);
+  ``service_cpu_*``: the same period in the main thread's CPU
   time (``thread_time_ns``: what the service costs without the time the machine's load preempts it).
 * ``codec_*``: ``FrameCodec.encode`` (E2E counter and CRC filled in) and ``FrameCodec.decode`` (every check:
   ID, DLC, CRC, alive counter, enumerations, ranges) of every frame of the DBC on an in-sequence stream;
@@ -147,10 +149,12 @@ class PlantThread:
         self.thread.join(5)
 
 
-def bench_service(cfg, periods: int, warmup: int) -> dict:
+def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual") -> dict:
     try:
-        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface="virtual")
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface=interface)
     except TypeError:          # a tree whose build_demo has no interface choice: python-can virtual already
+        if interface != "virtual":
+            return {}
         demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
     service, loop = demo.service, demo.loop
     comp = demo.comp
@@ -288,6 +292,11 @@ def main(argv=None) -> int:
     res.update(bench_codec(a.batch, a.reps))
     say("service (plant in another thread) ...")
     res.update(bench_service(cfg, a.periods, a.warmup))
+    if "inproc" in can_bus.INTERFACES:
+        say("service over inproc ...")
+        x = bench_service(cfg, a.periods, a.warmup, "inproc")
+        res.update({"service_inproc_p50_us": x["service_p50_us"], "service_inproc_p99_us": x["service_p99_us"],
+                    "phases_inproc": x["phases"]})
     say("demo ...")
     d = bench_demo(cfg, a.periods, a.warmup, None)
     res.update({"demo_period_p50_us": d["p50_us"], "demo_period_p99_us": d["p99_us"], "demo_bus": d["bus"]})
