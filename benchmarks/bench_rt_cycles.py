@@ -25,6 +25,7 @@ import argparse
 import contextlib
 import json
 import os
+import subprocess
 import sys
 import tempfile
 from pathlib import Path
@@ -54,13 +55,38 @@ def judge(doc: dict) -> dict:
             "wall_s": round(doc["wall_s"], 1)}
 
 
+#: exit status of `hoistctl run` whose verdict is FAIL (a violation or a latched TRIP/FAULT): judged, not a failed run
+SERVICE_VERDICT_FAIL = 3
+
+
+def run_cycle(cfg: Path, timeout_s: float) -> dict:
+    """`python -m controller.hil` in a new network namespace (the command of tests/hil_helpers.py run_hil),
+    its JSON; a service that ended with the verdict FAIL still gives its document."""
+    cmd = [sys.executable, "-m", "controller.hil", "--config", str(cfg), "--time-scale", "1.0", "--timeout",
+           str(timeout_s), "--ack-every", "0.1", "--netns"]
+    if hh.plant_rt_priority():
+        cmd += ["--plant-rt-priority", str(hh.plant_rt_priority())]
+    r = subprocess.run(cmd, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
+                       timeout=timeout_s + 900)
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith("{")]
+    if not lines:
+        raise RuntimeError(f"controller.hil printed no JSON (exit {r.returncode}): {r.stderr[-400:]}")
+    doc = json.loads(lines[-1])
+    rc = doc.get("returncodes") or {}
+    if rc.get("plant") != 0 or rc.get("service") not in (0, SERVICE_VERDICT_FAIL) or doc.get("plant") is None \
+            or doc.get("service") is None:
+        raise RuntimeError(f"returncodes {rc}: {r.stderr[-400:]}")
+    return doc
+
+
 def one_run(tmp: Path, timeout_s: float) -> dict:
     cfg = hh.hil_config(tmp, "udp_multicast", GROUP)
     try:
-        doc = hh.run_hil(cfg, netns=True, ack_every=0.1, timeout=timeout_s)
-    except AssertionError as exc:            # the run itself failed (no JSON, a process exited non-zero)
+        doc = run_cycle(cfg, timeout_s)
+    except (RuntimeError, ValueError, subprocess.TimeoutExpired) as exc:   # the run itself failed
         return {"clean": False, "passed": False, "failure": f"run failed: {str(exc)[:400]}", "trip_fault": []}
     out = judge(doc)
+    out["service_rc"] = doc["returncodes"]["service"]
     try:
         with contextlib.redirect_stdout(sys.stderr):     # stdout carries the JSON object only
             hh.check_full_cycle(doc)
