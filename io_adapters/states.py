@@ -71,6 +71,7 @@ class Reason(enum.IntEnum):
     SHUTDOWN = 23
     ENCODER_SPEED = 24
     ENCODER_POSITION = 25
+    MARGIN_PREDICTED = 26
 
     @property
     def label(self) -> str:

@@ -166,7 +166,7 @@ def test_reason_codes_are_named_documented_and_on_the_plc_frame():
 # ---- health monitor --------------------------------------------------------------------------------------
 
 def _m(**kw):
-    m = Measurement(T1=T, T2=T, xm1=0.01, xm2=0.02, I1=0.5, I2=0.5, s=10.0, sdot=5.0, phase=2)
+    m = Measurement(T1=T, T2=T, xm1=0.01, xm2=0.02, I1=0.5, I2=0.5, s=10.0, sdot=0.0, phase=2)
     for k, v in kw.items():
         setattr(m, k, v)
     return m
@@ -187,8 +187,32 @@ def test_health_flags_nan_range_and_stuck_signals(cfg):
                 for i in range(5 + n)]
     assert verdicts.index(R_INPUT_STUCK) == 5 + n - 1   # the n-th identical value of T1 in a row (i = 5 .. 4 + n)
     h.reset()
-    still = [h.check_inputs(_m(phase=4), 0) for _ in range(2 * n)]   # stopped: signals may rest
-    assert set(still) == {R_NONE}
+    still = [h.check_inputs(_m(phase=4), 0) for _ in range(2 * n)]   # stopped: the sensor noise still moves them
+    assert still.index(R_INPUT_STUCK) == n - 1
+
+
+def test_stuck_at_rest_is_checked_only_where_the_configured_noise_makes_a_false_repeat_negligible(cfg):
+    from controller.safety.health import RESOLUTION, STUCK_FALSE_ALARM, repeat_probability
+    n = cfg["interlock"]["stuck_cycles"]
+    se = cfg["sensors"]
+    # 0.5 % FS of 500 kN at 0.1 N steps, 0.1 mm at 0.01 mm steps: a repeat of n periods is far below 1e-9
+    assert repeat_probability(se["load_cell_noise_fs"] * se["load_cell_fs"], 0.1) ** (n - 1) < 1e-100
+    assert repeat_probability(se["disp_noise"], 1e-5) ** (n - 1) < STUCK_FALSE_ALARM
+    assert HealthMonitor(cfg, 0.002).stuck_at_rest == (True, True, True, True)
+    quiet = cfg.with_overrides({"sensors.load_cell_noise_fs": 0.0, "sensors.disp_noise": 1e-6})
+    h = HealthMonitor(quiet, 0.002)
+    assert h.stuck_at_rest == (False, False, False, False)
+    assert {h.check_inputs(_m(phase=0), 0) for _ in range(2 * n)} == {R_NONE}   # idle, noise-free: may rest
+    # the repeat probability against a direct count on quantised Gaussian noise
+    import numpy as np
+    rng = np.random.default_rng(3)
+    x = np.round(rng.normal(0.0, 4.0, 400_000))           # sigma = 4 steps
+    assert np.mean(x[1:] == x[:-1]) == pytest.approx(repeat_probability(4.0, 1.0), rel=0.05)
+    from io_adapters.can.dbc import load_dbc
+    db = load_dbc()
+    scale = {(m.name, s.name): s.scale for m in db.messages for s in m.signals}
+    assert RESOLUTION == (scale[("LC1_Tension", "Tension")], scale[("LC2_Tension", "Tension")],
+                          scale[("SUSP1_Displacement", "Displacement")], scale[("SUSP2_Displacement", "Displacement")])
 
 
 def test_health_flags_driver_tracking_after_its_duration_and_an_overrun_burst(cfg):

@@ -9,7 +9,9 @@ from plant_sim.config.fields import ConfigError, Schema, flag, integer, number, 
 
 SAFETY_SECTIONS = {
     "interlock": {  # docs/interlocks.md: thresholds of controller/safety/interlock.py and controller/safety/health.py
-        "eta_filter_s": number("s", 0, 1, "time constant of the low-pass on the measured eta the interlock judges (0: none)"),
+        "eta_reserve": positive("1", 1, "no TRIP while the true |eta| stays below eta_max - eta_reserve: the eta filter keeps eta_noise_k sigmas of its noise inside it"),
+        "eta_noise_k": positive("1", 10, "standard deviations of the filtered eta noise that must fit in eta_reserve (derives the eta filter)"),
+        "warn_lead_s": number("s", 0, 10, "the predicted-breach WARN looks this much further ahead than the predicted TRIP"),
         "warn_margin": number("1", 0, 1, "WARN when eta_max - |eta| falls below this margin"),
         "warn_hysteresis": number("1", 0, 1, "WARN clears when the margin is back above warn_margin + this"),
         "warn_min_s": number("s", 0, 10, "the margin must stay below warn_margin this long before WARN"),
@@ -50,6 +52,8 @@ def check_safety(v: Mapping[str, Mapping[str, Any]]) -> None:
     if il["warn_margin"] + il["warn_hysteresis"] >= eta_max:
         raise ConfigError(f"interlock.warn_margin + interlock.warn_hysteresis = {il['warn_margin'] + il['warn_hysteresis']:g} "
                           f"must be < safety.eta_max = {eta_max} (otherwise WARN never clears)")
+    if il["eta_reserve"] >= eta_max:
+        raise ConfigError(f"interlock.eta_reserve = {il['eta_reserve']:g} must be < safety.eta_max = {eta_max}")
     if il["slack_rope"] >= il["tight_rope"]:
         raise ConfigError(f"interlock.slack_rope = {il['slack_rope']:g} N must be < interlock.tight_rope = "
                           f"{il['tight_rope']:g} N")

@@ -10,11 +10,18 @@ suspended weight and the input-health verdict of controller/safety/health.py. Ch
 3. tight rope: T1 or T2 > tight_rope (always, also below the gate)                       -> TRIP
 4. slack rope: T1 or T2 < slack_rope (above the gate)                                     -> TRIP
 5. |eta| >= eta_max (above the gate)                                                      -> TRIP
-6. |eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s (if predict_trip)        -> TRIP
+6. |eta + eta_dot * (predict_horizon_s + lag_s)| >= eta_max for predict_min_s (if predict_trip) -> TRIP
 7. |T1 + T2 - W_expected| > plausibility_tol * W_expected for plausibility_min_s            -> FAULT
 8. estimator: filtered observer NIS > nis_max (model_fault)                                -> FAULT
 9. margin eta_max - |eta| < warn_margin for warn_min_s                                     -> WARN
-   (clears when the margin is back above warn_margin + warn_hysteresis)
+   margin_low; else the predicted margin eta_max - |eta + eta_dot * (predict_horizon_s + lag_s +
+   warn_lead_s)| < warn_margin for warn_min_s -> WARN margin_predicted (the predicted-breach channel
+   warns warn_lead_s before it would trip on a steady ramp); WARN clears when both margins are back
+   above warn_margin + warn_hysteresis
+
+eta is the low-passed measured imbalance (controller/safety/eta_filter.py); lag_s is that filter's ramp
+lag, added to the horizons so that the prediction eta_f + eta_dot (H + lag) ~ eta + eta_dot H is not late
+by the filter.
 
 TRIP and FAULT latch. A FAULT cause escalates a latched TRIP to FAULT (the inputs that justified
 active control during the TRIP are no longer trusted); nothing de-escalates by itself. ``reset()``
@@ -69,13 +76,14 @@ REASONS = (
     (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
     (Reason.ENCODER_SPEED, "encoder_speed", "FAULT", "encoder speed beyond the profile's v_max (+ tolerance) or moving while the PLC reports rest"),
     (Reason.ENCODER_POSITION, "encoder_position", "FAULT", "encoder position outside [0, lift] (+ tolerance) or away from the integrated speed by more than encoder_position_tol"),
+    (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)| for warn_min_s"),
 )
 REASON_NAMES = tuple(r[1] for r in REASONS)
 REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION) = Reason
+ R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED) = Reason
 
 NAN = math.nan
 
@@ -94,8 +102,10 @@ class Interlock:
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
                  min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
                  predict_min_s: float = 0.01, slack_rope: float = 0.0, tight_rope: float = math.inf,
-                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0) -> None:
-        """Thresholds as in the [interlock] configuration section (units there). Not RT-safe."""
+                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0, lag_s: float = 0.0,
+                 warn_lead_s: float = 0.0) -> None:
+        """Thresholds as in the [interlock] configuration section (units there); lag_s [s] the ramp lag
+        of the eta filter (controller/safety/eta_filter.py). Not RT-safe."""
         if not (0 < eta_max < 1):
             raise ValueError(f"interlock: eta_max = {eta_max!r} must be in (0, 1)")
         if not (0 <= warn_margin and warn_margin + hysteresis < eta_max):
@@ -105,7 +115,8 @@ class Interlock:
             raise ValueError(f"interlock: slack_rope = {slack_rope!r} N must be in [0, tight_rope = {tight_rope!r} N)")
         for name, v in (("hysteresis", hysteresis), ("warn_min_s", warn_min_s), ("min_total_load", min_total_load),
                         ("predict_horizon_s", predict_horizon_s), ("predict_min_s", predict_min_s),
-                        ("plausibility_tol", plausibility_tol), ("plausibility_min_s", plausibility_min_s)):
+                        ("plausibility_tol", plausibility_tol), ("plausibility_min_s", plausibility_min_s),
+                        ("lag_s", lag_s), ("warn_lead_s", warn_lead_s)):
             if not v >= 0:
                 raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
         self.eta_max = float(eta_max)
@@ -120,6 +131,11 @@ class Interlock:
         self.tight_rope = float(tight_rope)
         self.plausibility_tol = float(plausibility_tol)
         self.plausibility_min_s = float(plausibility_min_s)
+        self.lag_s = float(lag_s)
+        self.warn_lead_s = float(warn_lead_s)
+        # horizons of the predicted-breach channel, the filter lag included
+        self._h_trip = self.predict_horizon_s + self.lag_s
+        self._h_warn = self._h_trip + self.warn_lead_s
         self.state = STARTUP
         self.reason = R_STARTUP
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
@@ -128,19 +144,19 @@ class Interlock:
         self.transitions = 0
 
     @classmethod
-    def from_config(cls, cfg) -> "Interlock":
+    def from_config(cls, cfg, lag_s: float = 0.0) -> "Interlock":
         il = cfg["interlock"]
         return cls(cfg["safety"]["eta_max"], warn_margin=il["warn_margin"], hysteresis=il["warn_hysteresis"],
                    warn_min_s=il["warn_min_s"], min_total_load=il["min_total_load"], predict_trip=il["predict_trip"],
                    predict_horizon_s=il["predict_horizon_s"], predict_min_s=il["predict_min_s"],
                    slack_rope=il["slack_rope"], tight_rope=il["tight_rope"], plausibility_tol=il["plausibility_tol"],
-                   plausibility_min_s=il["plausibility_min_s"])
+                   plausibility_min_s=il["plausibility_min_s"], lag_s=lag_s, warn_lead_s=il["warn_lead_s"])
 
     def params(self) -> tuple:
         """The thresholds in force (the configuration-integrity check hashes them). Allocates."""
         return (self.eta_max, self.warn_margin, self.hysteresis, self.warn_min_s, self.min_total_load, self.predict_trip,
                 self.predict_horizon_s, self.predict_min_s, self.slack_rope, self.tight_rope, self.plausibility_tol,
-                self.plausibility_min_s)
+                self.plausibility_min_s, self.lag_s, self.warn_lead_s)
 
     def evaluate(self, t: float, eta: float, total_load: float, input_fault: Reason = R_NONE, eta_dot: float = 0.0,
                  T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE) -> InterlockState:
@@ -151,7 +167,8 @@ class Interlock:
         limits because an abrupt real change also produces innovation. Returns the state. RT-safe."""
         gated = total_load >= self.min_total_load
         eta_max = self.eta_max
-        pred = eta + eta_dot * self.predict_horizon_s
+        # eta_pred = eta + eta_dot (H + lag): the filtered eta lags a ramp by lag
+        pred = eta + eta_dot * self._h_trip
         self.eta_pred = pred
         # FAULT-group cause (first reaction priority: inputs, NaN, then plausibility, then the estimator)
         fcause = input_fault
@@ -201,14 +218,20 @@ class Interlock:
             self.state, self.reason = FAULT, late_fault
         if self.state < TRIP:
             margin = eta_max - abs(eta) if gated else eta_max
-            if margin < self.warn_margin:
+            # predicted margin eta_max - |eta + eta_dot (H + lag + lead)|
+            margin_p = eta_max - abs(eta + eta_dot * self._h_warn) if gated and self.predict_trip else eta_max
+            low = margin < self.warn_margin
+            if low or margin_p < self.warn_margin:
                 if self._below_since != self._below_since:
                     self._below_since = t
-                if self.state == OK and t - self._below_since >= self.warn_min_s:
-                    self.state, self.reason = WARN, R_MARGIN_LOW
+                if t - self._below_since >= self.warn_min_s:
+                    if self.state == OK:
+                        self.state, self.reason = WARN, (R_MARGIN_LOW if low else R_MARGIN_PREDICTED)
+                    elif low and self.reason == R_MARGIN_PREDICTED:
+                        self.reason = R_MARGIN_LOW   # the measured margin is now low too
             else:
                 self._below_since = NAN
-                if self.state == WARN and margin > self.warn_margin + self.hysteresis:
+                if self.state == WARN and min(margin, margin_p) > self.warn_margin + self.hysteresis:
                     self.state, self.reason = OK, R_NONE
         if self.state != prev:
             self.transitions += 1

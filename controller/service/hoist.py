@@ -25,6 +25,8 @@ from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
+from controller.safety.eta_filter import EtaFilter
+from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import HealthMonitor, input_reason
 from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, STARTUP, Interlock
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
@@ -56,8 +58,11 @@ class HoistService(LoopComponents):
                              f"({', '.join(MRD_STRATEGIES)})")
         self.law_params = law_params(cfg["service"]["strategy"], cfg)
         self.ws = StepWorkspace(self.plant_model, self.law_params, cfg)
-        self.interlock = Interlock.from_config(cfg)
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
+        # the eta filter from the load-cell noise and the control rate (controller/safety/eta_filter.py)
+        self.eta_filter_design = derive_eta_filter(cfg, self.period)
+        self.eta_filter = EtaFilter(self.eta_filter_design.alpha)
+        self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
         self.health = HealthMonitor(cfg, self.period)
         self.events = events
         self.m = Measurement()
@@ -72,9 +77,6 @@ class HoistService(LoopComponents):
         self.I_cmd = np.zeros(2)
         self.eta = 0.0       # measured imbalance of this period
         self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
-        tau = cfg["interlock"]["eta_filter_s"]
-        self.eta_alpha = 1.0 if tau <= 0.0 else min(1.0, self.period / tau)
-        self._eta_f_init = True
         self.margin = self.eta_max
         self.w_expected = self.ms * self.g
         self.plaus_tol = cfg["interlock"]["plausibility_tol"]
@@ -152,11 +154,7 @@ class HoistService(LoopComponents):
         eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
         self.eta = eta
         # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
-        if self._eta_f_init or not eta == eta:
-            self.eta_f = eta
-            self._eta_f_init = not eta == eta
-        else:
-            self.eta_f += (eta - self.eta_f) * self.eta_alpha
+        self.eta_f = self.eta_filter.update(eta)
         self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
         k = periods   # more than one when the loop skipped periods after an overrun
@@ -226,7 +224,7 @@ class HoistService(LoopComponents):
         self.stepped = self._stepped_last = run_step
         self._phase_last = m.phase
         if not fresh:
-            self._eta_f_init = True   # restart the filter when the inputs come back
+            self.eta_filter.restart()   # restart the filter when the inputs come back
             self.health.encoder.restart()   # and the encoder's integral from the next trusted position
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault)
