@@ -14,7 +14,8 @@ Cases (``--case``, repeatable):
 
 Prints one JSON object: per case the derived eta filter (alpha, tau_s, sigma_f), the true maximum |eta|
 of the plant (before any trip), the filtered maximum, the interlock transitions [t_s, state, reason],
-the first WARN and the first TRIP (time, reason, true eta then) and the lead of the WARN on the TRIP.
+the first TRIP and the onset of the uninterrupted WARN before it (time, reason, true and filtered eta
+then; without a TRIP the first WARN) and the lead of that WARN on the TRIP.
 """
 from __future__ import annotations
 
@@ -27,7 +28,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 DEFAULT_CASES = ("noise:0.005:500", "noise:0.01:500", "noise:0.01:200", "combined")
-COMBINED = {"conveyance.e": 0.08, "profile.a_h": 0.80, "conveyance.ms": 50000.0}
+COMBINED = {"conveyance.e": 0.08, "profile.a_h": 0.80, "conveyance.ms": 50000.0, "profile.stop_decel": 0.80}
 
 
 def overrides(case: str) -> dict:
@@ -42,52 +43,36 @@ def overrides(case: str) -> dict:
 def run_case(case: str, seconds: float | None) -> dict:
     import numpy as np
 
-    from controller.bench.faults_matrix import Rig
+    from controller.bench.faults_matrix import run_trip
     from controller.config import load_config
     from controller.safety.interlock import REASON_NAMES, STATE_NAMES, TRIP, WARN
-    from plant_sim.model import galerkin as gk
 
     cfg = load_config().with_overrides(overrides(case))
-    rate = cfg["service"]["control_rate_hz"]
-    true_eta: list[float] = []
-    filt: list[float] = []
-
-    class Traced(Rig):
-        def update(self, t_ns, periods):
-            super().update(t_ns, periods)
-            true_eta.append(float(self.node.sample[gk.R_ETA]))
-            filt.append(self.service.eta_f)
-
-    rig = Traced(cfg)
-    try:
-        n = int(round((seconds if seconds is not None else rig.node.plant.prof[5] + 2.0) * rate))
-        rig.run(n)
-    finally:
-        rig.close()
-    trace = rig.trace
+    tt = run_trip(cfg, seconds)
+    trace, rate = tt.trace, tt.rate
     transitions, prev = [], None
     for k, s, r in trace:
         if (s, r) != prev:
             transitions.append([round(k / rate, 4), STATE_NAMES[s], REASON_NAMES[r]])
             prev = (s, r)
-    armed = next(i for i, (k, s, r) in enumerate(trace) if s < TRIP)
-    warn = next((i for i, (k, s, r) in enumerate(trace) if i > armed and s == WARN), None)
-    trip = next((i for i, (k, s, r) in enumerate(trace) if i > armed and s >= TRIP), None)
+    armed = tt.armed()
+    trip = tt.first(lambda s, r: s >= TRIP, armed)
+    warn = tt.warn_onset(trip) if trip is not None else tt.first(lambda s, r: s == WARN, armed)
+    warn = warn if warn is not None and trace[warn][1] == WARN else None
     end = trip if trip is not None else len(trace)
-    te = np.abs(np.array(true_eta[armed:end]))
-    d = rig.service.eta_filter_design
+    d = tt.design
 
     def at(i):
         if i is None:
             return None
         k, s, r = trace[i]
         return {"t_s": round(k / rate, 4), "state": STATE_NAMES[s], "reason": REASON_NAMES[r],
-                "true_eta": round(abs(true_eta[i]), 5), "eta_f": round(abs(filt[i]), 5)}
+                "true_eta": round(abs(tt.true_eta[i]), 5), "eta_f": round(abs(tt.eta_f[i]), 5)}
 
     return {"case": case, "rate_hz": rate, "load_cell_noise_fs": cfg["sensors"]["load_cell_noise_fs"],
             "filter": {"alpha": round(d.alpha, 5), "tau_s": round(d.tau, 4), "sigma_f": round(d.sigma_f, 5)},
-            "true_eta_max_before_trip": round(float(te.max()), 5),
-            "eta_f_max_before_trip": round(float(np.max(np.abs(filt[armed:end]))), 5),
+            "true_eta_max_before_trip": round(float(np.max(np.abs(tt.true_eta[armed:end]))), 5),
+            "eta_f_max_before_trip": round(float(np.max(np.abs(tt.eta_f[armed:end]))), 5),
             "first_warn": at(warn), "first_trip": at(trip),
             "warn_lead_s": (round((trace[trip][0] - trace[warn][0]) / rate, 4)
                             if warn is not None and trip is not None and warn < trip else None),

@@ -28,7 +28,11 @@ def _first(trace, k0, state, reason):
     return None
 
 
-@pytest.mark.parametrize("case", CASES, ids=[c.id for c in CASES])
+#: rows that develop in the plant over a whole trip run in tests/test_interlock_plant.py (slow)
+LOOP_CASES = tuple(c for c in CASES if not c.overrides)
+
+
+@pytest.mark.parametrize("case", LOOP_CASES, ids=[c.id for c in LOOP_CASES])
 def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reaction(case, plant, tmp_path):
     cfg = load_config()
     events = EventLog(tmp_path / "events.jsonl", poll_s=0.005).start()

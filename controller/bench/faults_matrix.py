@@ -32,7 +32,7 @@ from controller.service.can_io import CanServiceIO
 from controller.service.fallback import mode_name
 from controller.bench.demo import DemoComponents
 from controller.safety.health import ConfigIntegrity
-from controller.safety.interlock import FAULT, OK, REASON_NAMES, STATE_NAMES, TRIP, reason_code
+from controller.safety.interlock import FAULT, OK, REASON_NAMES, STATE_NAMES, TRIP, WARN, reason_code
 from controller.runtime import ControlLoop, LoopConfig, SimulatedClock
 from controller.service.hoist import HoistService
 
@@ -192,7 +192,7 @@ def _sigterm_during_trip(r):
     def stop_signal(rr):
         import os
         os.kill(os.getpid(), signal.SIGTERM)   # handled by StopSignals (installed by the test) -> request_stop
-    r.at(r.k + 10, stop_signal)
+    r.at(r.k + 20, stop_signal)
 
 
 def _clear_all(r):
@@ -223,6 +223,14 @@ class FaultCase:
     ack_refused: bool = True   # while the fault persists, an acknowledgement is refused
     signal_stop: bool = False  # the case ends the run by SIGTERM
     then: str | None = None    # a later FAULT reason the first reaction escalates to (before the PLC timeout)
+    overrides: tuple = ()      # (field, value) configuration overrides of a case that develops in the plant
+    warn_lead_s: float | None = None   # a WARN must precede the reaction by at least this much [s]
+
+
+#: the combined case of docs/method.md §9: e = 0.08 m, a_h = 0.80 m/s^2, 50 t -- a breach develops in
+#: the deceleration of the trip
+COMBINED = (("conveyance.e", 0.08), ("profile.a_h", 0.80), ("conveyance.ms", 50000.0),
+            ("profile.stop_decel", 0.80))   # the PLC's controlled stop is at least the trip's deceleration
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -293,17 +301,71 @@ CASES: tuple[FaultCase, ...] = (
               actuator="control", then="load_implausible"),
     FaultCase("eta-limit", "imbalance step to eta ~ 0.2 (T1 x1.25, T2 x0.8)", "sensor_fault(T1/T2, scale)",
               lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
-              deadline=6, actuator="control"),
+              deadline=12, actuator="control"),
+    FaultCase("predicted-breach", "a breach develops in the plant: combined case e = 0.08 m, a_h = 0.80 m/s^2, 50 t "
+              "(no injection; WARN at least 0.2 s before, the predicted TRIP before the measured limit)",
+              "config overrides (conveyance.e, profile.a_h, conveyance.ms)", lambda r: None, state=TRIP,
+              reason="eta_predicted", deadline=33000, actuator="control", recover=False, ack_refused=False,
+              overrides=COMBINED, warn_lead_s=0.2),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
-    FaultCase("sigterm-trip", "SIGTERM 10 periods after an imbalance step (TRIP eta_limit after ~5)",
-              "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=12, recover=False, ack_refused=False, signal_stop=True),
+    FaultCase("sigterm-trip", "SIGTERM 20 periods after an imbalance step (TRIP eta_limit after ~10)",
+              "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=22, recover=False, ack_refused=False, signal_stop=True),
 )
 
 #: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)
 STARTUP_CASE = ("config-file-corrupt", "configuration file with an out-of-range threshold",
                 "load_config(corrupted TOML)", "service does not start (ConfigError naming the field, exit 2)",
                 "none (no setpoints: drivers time out to 0 A)", "never sent")
+
+
+@dataclass
+class TripTrace:
+    """A whole trip through the rig: per update (cycle, state, reason), the plant's true eta and the
+    interlock's filtered eta; ``rate`` [Hz]; ``design`` the derived eta filter."""
+
+    trace: list
+    true_eta: list
+    eta_f: list
+    rate: float
+    design: object
+
+    def first(self, pred, after: int = 0):
+        """Index of the first update at/after ``after`` whose (state, reason) satisfies pred, or None."""
+        return next((i for i in range(after, len(self.trace)) if pred(self.trace[i][1], self.trace[i][2])), None)
+
+    def armed(self) -> int:
+        return self.first(lambda s, r: s < TRIP)
+
+    def warn_onset(self, i: int) -> int:
+        """Start of the uninterrupted WARN that precedes update i (i itself when none does)."""
+        j = i
+        while j > 0 and self.trace[j - 1][1] == WARN:
+            j -= 1
+        return j
+
+
+def run_trip(cfg: Config, seconds: float | None = None) -> TripTrace:
+    """Run the service + CAN plant over a whole trip (default: the profile's duration + 2 s) on the
+    simulated clock, the plant's sensor noise as configured. Not RT-safe."""
+    from plant_sim.model import galerkin as gk
+
+    true_eta: list[float] = []
+    eta_f: list[float] = []
+
+    class Traced(Rig):
+        def update(self, t_ns, periods):
+            super().update(t_ns, periods)
+            true_eta.append(float(self.node.sample[gk.R_ETA]))
+            eta_f.append(self.service.eta_f)
+
+    rig = Traced(cfg)
+    try:
+        rate = rig.rate
+        rig.run(int(round((seconds if seconds is not None else rig.node.plant.prof[5] + 2.0) * rate)))
+    finally:
+        rig.close()
+    return TripTrace(rig.trace, true_eta, eta_f, rate, rig.service.eta_filter_design)
 
 
 def render_markdown() -> str:
@@ -322,7 +384,10 @@ def render_markdown() -> str:
              "expires (de-energise-to-trip). Where `ack refused` is yes, an operator acknowledgement while the",
              "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
              "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
-             "accepted and the interlock returns to OK with the heartbeat back.", "",
+             "accepted and the interlock returns to OK with the heartbeat back. A row with configuration overrides",
+             "(`predicted-breach`: a breach that develops in the plant) runs a whole trip in",
+             "`tests/test_interlock_plant.py` (slow): its deadline counts from arming, and its WARN must precede",
+             "the TRIP by 0.2 s (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
              "| # | id | fault | injected via | state | reason | deadline [periods] | actuator | PLC heartbeat | then | ack refused | recovers |",
              "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
     for i, c in enumerate(CASES, 1):
