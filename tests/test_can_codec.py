@@ -107,7 +107,7 @@ def test_enumerations():
     assert dict(m.get_signal_by_name("Phase").choices) == {0: "idle", 1: "acceleration", 2: "constant",
                                                            3: "deceleration", 4: "stopped"}
     il = DB.get_message_by_name("CTRL_Interlock")
-    assert dict(il.get_signal_by_name("State").choices) == {0: "OK", 1: "WARN", 2: "TRIP", 3: "FAULT"}
+    assert dict(il.get_signal_by_name("State").choices) == {0: "OK", 1: "WARN", 2: "TRIP", 3: "FAULT", 4: "STARTUP"}
 
 
 def test_interlock_codes_match_the_controller_interlock():
