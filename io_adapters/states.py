@@ -65,6 +65,7 @@ class Reason(enum.IntEnum):
     OBSERVER_NIS = 21
     CONFIG_INTEGRITY = 22
     SHUTDOWN = 23
+    EVENT_LOG = 30
 
     @property
     def label(self) -> str:

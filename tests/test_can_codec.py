@@ -114,7 +114,8 @@ def test_interlock_codes_match_the_controller_interlock():
     interlock = pytest.importorskip("controller.safety.interlock")
     il = DB.get_message_by_name("CTRL_Interlock")
     assert [str(v) for _, v in sorted(il.get_signal_by_name("State").choices.items())] == list(interlock.STATE_NAMES)
-    assert [str(v) for _, v in sorted(il.get_signal_by_name("Reason").choices.items())] == list(interlock.REASON_NAMES)
+    assert {k: str(v) for k, v in il.get_signal_by_name("Reason").choices.items()} == \
+        {int(r[0]): r[1] for r in interlock.REASONS}
 
 
 def test_cycle_modes_and_effective_cycles():

@@ -158,3 +158,49 @@ def test_the_reader_names_file_and_line_of_torn_forged_and_repeated_records(tmp_
     assert main(["events", "--log", str(path)]) == 3
     err = capsys.readouterr().err
     assert f"{path}:5: seq 2 after 3" in err and f"{path}:4:" in err and "not trustworthy" in err
+
+
+def test_a_lost_record_raises_the_interlock_warn_event_log_until_a_record_is_on_disk_again():
+    from controller.safety.interlock import R_EVENT_LOG, R_MARGIN_LOW, R_NONE, WARN, Interlock
+
+    il = Interlock(0.1)
+    il.state, il.reason = OK, R_NONE   # armed
+    il.advise(R_EVENT_LOG)
+    assert (il.state, il.reason) == (WARN, R_EVENT_LOG)
+    il.evaluate(1.0, 0.0, 1e6)         # a healthy evaluation keeps the advisory WARN
+    assert (il.state, il.reason) == (WARN, R_EVENT_LOG)
+    il.advise(R_NONE)
+    assert (il.state, il.reason) == (OK, R_NONE)
+    il.state, il.reason = WARN, R_MARGIN_LOW    # a margin WARN is the margin check's to clear
+    il.advise(R_NONE)
+    assert (il.state, il.reason) == (WARN, R_MARGIN_LOW)
+
+
+def test_the_service_warns_event_log_while_its_log_loses_records_and_clears_once_one_is_on_disk(tmp_path):
+    """The fault-matrix rig (service + plant over a virtual bus, stepped by hand): an armed service, the disk
+    fills, the interlock goes WARN event_log and the law keeps running; space returns, the next record is
+    written and the WARN clears."""
+    from controller.bench.faults_matrix import WARMUP_CYCLES, Rig
+    from controller.config import load_config
+    from controller.safety.interlock import R_EVENT_LOG, R_NONE, WARN
+
+    log, disk = _log(tmp_path / "events.jsonl")
+    rig = Rig(load_config(), events=log)
+    svc = rig.service
+    try:
+        rig.run(WARMUP_CYCLES)
+        assert svc.interlock.state == OK, f"not armed after warm-up: {svc.interlock.name}"
+        disk.full = 0
+        _emit(log, 1000)                      # a record the full disk refuses
+        rig.run(5)
+        assert (svc.interlock.state, svc.interlock.reason) == (WARN, R_EVENT_LOG) and svc.stepped
+        disk.full = None                      # space returns: the WARN transition itself reaches the disk
+        assert log.flush(10.0)
+        rig.run(5)
+        assert (svc.interlock.state, svc.interlock.reason) == (OK, R_NONE)
+    finally:
+        rig.close()
+        log.close()
+    recs = list(read_events(tmp_path / "events.jsonl"))
+    assert [(r["state"], r["reason"]) for r in recs if r["kind"] == "transition"][-1] == ("OK", "none")
+    assert log.stats()["lost"] >= 1

@@ -115,7 +115,8 @@ def test_a_nan_imbalance_above_the_gate_is_a_fault():
 
 
 def test_reason_codes_are_named_documented_and_on_the_plc_frame():
-    assert [r[0] for r in REASONS] == list(range(len(REASONS)))
+    codes = [int(r[0]) for r in REASONS]
+    assert codes == sorted(set(codes))   # unique, in code order (codes are allocated in blocks: gaps allowed)
     assert reason_code("eta_limit") == R_ETA_LIMIT == reason_code("2")
     with pytest.raises(ValueError, match="unknown reason 'x'"):
         reason_code("x")

@@ -33,12 +33,15 @@ def test_the_proto_file_declares_exactly_the_state_fields_the_code_encodes():
 @pytest.mark.parametrize("enum, values", [("InterlockState", INTERLOCK_STATE_VALUES),
                                           ("InterlockReason", INTERLOCK_REASON_VALUES)])
 def test_the_proto_enums_match_the_interlock_codes(enum, values):
-    from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+    from controller.safety.interlock import REASON_NAMES, REASONS, STATE_NAMES
 
     got = re.findall(r"(\w+)\s*=\s*(\d+);", _proto_block("enum", enum))
-    assert [(n, int(i)) for n, i in got] == [(v, i) for i, v in enumerate(values)]
-    names = STATE_NAMES if enum == "InterlockState" else REASON_NAMES
-    assert [v.split("_", 1)[1].lower() for v in values] == [n.lower() for n in names]
+    assert [n for n, _ in got] == list(values)
+    if enum == "InterlockState":
+        assert [(n.split("_", 1)[1].lower(), int(i)) for n, i in got] == [(n.lower(), i) for i, n in enumerate(STATE_NAMES)]
+    else:   # reason codes are allocated in blocks: the proto has every defined code, gaps allowed
+        assert [(n.split("_", 1)[1].lower(), int(i)) for n, i in got] == [(REASON_NAMES[int(r[0])], int(r[0]))
+                                                                          for r in REASONS]
 
 
 def test_a_state_record_round_trips_through_protobuf_and_the_descriptor_set_is_self_contained():

@@ -63,13 +63,17 @@ REASONS = (
     (Reason.OBSERVER_NIS, "observer_nis", "FAULT", "filtered observer NIS above nis_max (observer diverged or a sensor is biased)"),
     (Reason.CONFIG_INTEGRITY, "config_integrity", "FAULT", "the running configuration no longer hashes to its start-up hash"),
     (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
+    (Reason.EVENT_LOG, "event_log", "WARN", "the event log lost a record (disk full, I/O error): until a record is on disk again"),
 )
-REASON_NAMES = tuple(r[1] for r in REASONS)
-REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
+_BY_CODE = {int(r[0]): r for r in REASONS}
+#: indexed by the code; a code no reason has (yet) reads "reason_<code>"
+REASON_NAMES = tuple(_BY_CODE[c][1] if c in _BY_CODE else f"reason_{c}" for c in range(max(_BY_CODE) + 1))
+REASON_STATE = tuple(InterlockState[_BY_CODE[c][2]] if c in _BY_CODE else InterlockState.FAULT
+                     for c in range(max(_BY_CODE) + 1))
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN) = Reason
+ R_SHUTDOWN, R_EVENT_LOG) = Reason
 
 NAN = math.nan
 
@@ -77,11 +81,13 @@ NAN = math.nan
 def reason_code(name_or_code) -> Reason:
     """Reason from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
     s = str(name_or_code).strip()
-    if s.isdigit() and int(s) < len(REASONS):
+    if s.isdigit() and int(s) in _BY_CODE:
         return Reason(int(s))
-    if s.lower() in REASON_NAMES:
-        return Reason(REASON_NAMES.index(s.lower()))
-    raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(REASON_NAMES)} or 0..{len(REASONS) - 1})")
+    names = {r[1]: r[0] for r in REASONS}
+    if s.lower() in names:
+        return Reason(names[s.lower()])
+    raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(names)} or their codes "
+                     f"{', '.join(str(c) for c in _BY_CODE)})")
 
 
 class Interlock:
@@ -197,11 +203,24 @@ class Interlock:
                     self.state, self.reason = WARN, R_MARGIN_LOW
             else:
                 self._below_since = NAN
-                if self.state == WARN and margin > self.warn_margin + self.hysteresis:
+                if self.state == WARN and self.reason == R_MARGIN_LOW and margin > self.warn_margin + self.hysteresis:
                     self.state, self.reason = OK, R_NONE
         if self.state != prev:
             self.transitions += 1
         return self.state
+
+    def advise(self, reason: Reason) -> None:
+        """An advisory WARN cause from outside the measurements (``event_log``: the event log lost a record):
+        OK -> WARN with ``reason`` while it is given, WARN(reason) -> OK once R_NONE is given. A margin_low WARN
+        and every TRIP/FAULT take precedence; the control law is not affected. Call once per period after
+        ``evaluate``. RT-safe."""
+        if reason != R_NONE:
+            if self.state == OK:
+                self.state, self.reason = WARN, reason
+                self.transitions += 1
+        elif self.state == WARN and self.reason != R_MARGIN_LOW:
+            self.state, self.reason = OK, R_NONE
+            self.transitions += 1
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its

@@ -26,7 +26,7 @@ from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.health import HealthMonitor, input_reason
-from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
+from controller.safety.interlock import FAULT, R_EVENT_LOG, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -229,6 +229,8 @@ class HoistService(LoopComponents):
             self._eta_f_init = True   # restart the filter when the inputs come back
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault)
+        ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
+        il.advise(R_EVENT_LOG if ev is not None and ev.degraded else R_NONE)
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()

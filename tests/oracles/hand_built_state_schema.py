@@ -19,7 +19,10 @@ INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT
                            "REASON_INPUT_STUCK", "REASON_INPUT_RANGE", "REASON_INPUT_NAN", "REASON_E2E_CRC",
                            "REASON_E2E_COUNTER", "REASON_SENSOR_STATUS", "REASON_DRIVER_FAULT",
                            "REASON_DRIVER_TRACKING", "REASON_BUS_ERROR", "REASON_OVERRUN_BURST",
-                           "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN")
+                           "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN",
+                           "REASON_EVENT_LOG")
+#: values whose number is not their position (reason codes are allocated in blocks)
+ENUM_NUMBERS = {"REASON_EVENT_LOG": 30}
 
 _T = descriptor_pb2.FieldDescriptorProto
 STATE_FIELD_SPECS: tuple[tuple[str, int, str], ...] = (
@@ -45,7 +48,7 @@ def file_proto() -> descriptor_pb2.FileDescriptorProto:
     for ename, values in _ENUMS.items():
         e = fp.enum_type.add(name=ename)
         for i, v in enumerate(values):
-            e.value.add(name=v, number=i)
+            e.value.add(name=v, number=ENUM_NUMBERS.get(v, i))
     st = fp.message_type.add(name="State")
     for name, num, typ in STATE_FIELD_SPECS:
         f = st.field.add(name=name, number=num, label=_T.LABEL_OPTIONAL, json_name=name)
