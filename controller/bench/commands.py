@@ -83,9 +83,12 @@ def cmd_soak(args) -> int:
     r, lp, tel = doc["rss_kb"], doc["loop"], doc["telemetry"] or {}
     worst = max((t["J_eta_max"] for t in doc["trips"]), default=float("nan"))
     print(f"soak {doc['minutes']:g} min: {doc['cycles']} cycles, {doc['trips_started']} trips started, "
-          f"{len(doc['trips'])} finished (worst J_eta_max {worst:.4f})")
+          f"{doc.get('trips_reported', len(doc['trips']))} finished (worst J_eta_max {worst:.4f})")
+    sl = r.get("slope_after_warmup") or {}
+    slope = "n/a (too few samples)" if sl.get("kb_per_min") is None else \
+        f"{sl['kb_per_min']:+.2f} kB/min over the last {sl['window_s'] / 60:.1f} min"
     print(f"  RSS start/after warm-up/end/max {r['start'] / 1024:.1f}/{r['after_warmup'] / 1024:.1f}/"
-          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB)")
+          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB; slope {slope})")
     print(f"  loop: overruns {lp['overruns']}, skipped periods {lp['skipped_periods']}, faults {lp['faults']}, "
           f"step p50/p99/max {lp['step_p50_us']:.0f}/{lp['step_p99_us']:.0f}/{lp['step_max_us']:.0f} us")
     print(f"  interlock {doc['interlock']['state']}, transitions {doc['interlock']['transitions']}; telemetry "

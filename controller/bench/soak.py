@@ -12,7 +12,10 @@ estimator at the IDLE that follows a STOPPED).
 Sampled every `sample_s` by a separate thread (never by the loop): resident set size (/proc/self/statm),
 loop cycles, overruns, skipped periods, interlock state; at the end: per-trip figures of merit (J_eta_max,
 Tv), interlock transitions by state/reason, input-fault counters, telemetry counters (published,
-dropped), RSS growth. Not RT-safe (set-up and reporting); the loop itself is the service's.
+dropped), RSS growth and the RSS slope after warm-up (least squares over the last half of the samples,
+kB/min: what a months-long run would grow by). The harness's own records are bounded so that they do
+not show up as the service's growth: the last MAX_SAMPLES samples and the last MAX_TRIPS trips are kept
+(the counts of all are reported). Not RT-safe (set-up and reporting); the loop itself is the service's.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import os
 import tempfile
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -33,6 +37,29 @@ from controller.safety.events import EventLog
 from controller.safety.interlock import REASON_NAMES
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
+#: samples kept for the report (2 h at the default 10 s); older ones are dropped, all are counted
+MAX_SAMPLES = 720
+#: per-trip figures kept for the report; older trips are dropped, all are counted
+MAX_TRIPS = 200
+
+
+def rss_slope_kb_per_min(samples, fraction: float = 0.5) -> dict:
+    """RSS slope [kB/min] by least squares over the last `fraction` of `samples` (dicts with t_s, rss_kb):
+    after warm-up (start-up allocations, first trips) the part that says whether memory keeps growing.
+    None when fewer than 3 samples fall in the window. Not RT-safe."""
+    pts = [(s["t_s"], s["rss_kb"]) for s in samples]
+    if not pts:
+        return {"kb_per_min": None, "window_s": 0.0, "n": 0}
+    t_end = pts[-1][0]
+    t_from = pts[0][0] + (t_end - pts[0][0]) * (1.0 - fraction)
+    win = [(t, r) for t, r in pts if t >= t_from]
+    if len(win) < 3:
+        return {"kb_per_min": None, "window_s": round(t_end - t_from, 3), "n": len(win)}
+    t = np.array([w[0] for w in win]) / 60.0
+    r = np.array([w[1] for w in win], dtype=float)
+    # slope of the least-squares line r = a + b t, b = cov(t, r) / var(t)
+    b = float(np.sum((t - t.mean()) * (r - r.mean())) / np.sum((t - t.mean()) ** 2))
+    return {"kb_per_min": round(b, 3), "window_s": round((t[-1] - t[0]) * 60.0, 3), "n": len(win)}
 
 
 def rss_kb() -> int:
@@ -56,7 +83,8 @@ class SoakComponents(DemoComponents):
         self.rest_cycles = rest_cycles
         self.idle_s = idle_cycles * period
         self.trips_started = 0
-        self.trip_results: list[dict] = []
+        self.trip_results: deque[dict] = deque(maxlen=MAX_TRIPS)   # the harness's records are bounded too
+        self.trips_reported = 0
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
         self._spare = np.zeros_like(self.rec)
 
@@ -108,7 +136,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
                           int(round(idle_s / period))), plant_cfg=plant_cfg)
     comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
-    samples: list[dict] = []
+    samples: deque[dict] = deque(maxlen=MAX_SAMPLES)
+    taken = [0]
     done = threading.Event()
 
     # the service's own event log (fsync per event, as deployed) also soaks; a sink counts transitions
@@ -132,9 +161,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
+        taken[0] += 1
         rec = comp.take_finished_trip()
         if rec is not None:
-            comp.trip_results.append({"trip": len(comp.trip_results) + 1, **_trip_indices(rec, plant)})
+            comp.trips_reported += 1
+            comp.trip_results.append({"trip": comp.trips_reported, **_trip_indices(rec, plant)})
         if progress is not None:
             progress(samples[-1])
 
@@ -180,9 +211,9 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     trans = service.interlock.transitions
     return {
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
-        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
+        "trips_started": comp.trips_started, "trips": list(comp.trip_results), "trips_reported": comp.trips_reported, "rest_s": rest_s, "idle_s": idle_s,
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
-                   "growth_after_warmup": rss[-1] - base},
+                   "growth_after_warmup": rss[-1] - base, "slope_after_warmup": rss_slope_kb_per_min(samples)},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
                  "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
@@ -193,7 +224,7 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "io": demo.io.stats(),
         "events": events.stats(),
         "telemetry": None if tap is None else tap.publisher.counters(),
-        "samples": samples,
+        "samples": list(samples), "samples_taken": taken[0],
         "config_hash": cfg.hash,
         "plant_config_hash": (cfg if plant_cfg is None else plant_cfg).hash,
     }
