@@ -112,7 +112,9 @@ def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_
     assert p.returncode == 0, err[-2000:]
     recs = list(read_events(tmp_path / "events.jsonl"))
     assert recs[0]["kind"] == "start" and recs[-1]["kind"] == "stop"
-    sig = _stats(out)["signals"]
+    doc = _stats(out)
+    assert doc["events"]["lost"] == 0 and doc["events"]["degraded"] is False   # the log's losses are reported
+    sig = doc["signals"]
     assert sig["ignored"] == {"SIGHUP": 2, "SIGUSR2": 2} and sig["acks_discarded"] == 1 and sig["stop"] == ["SIGTERM"]
     assert "SIGHUP does not reload" in err
     # systemd's TimeoutStartSec is extended from the first notification on, while the kernels load

@@ -673,7 +673,8 @@ def test_helper_threads_get_the_requested_fifo_priority_or_say_why_not():
         (step, ok, detail), = rt_setup.promote_helper_threads(1)
         assert step == "helper_threads" and "helper-under-test" in detail
         if ok:
-            assert os.sched_getscheduler(th.native_id) == os.SCHED_FIFO
+            # SCHED_RESET_ON_FORK: a child forked by a helper thread starts SCHED_OTHER
+            assert os.sched_getscheduler(th.native_id) == os.SCHED_FIFO | os.SCHED_RESET_ON_FORK
             assert os.sched_getparam(th.native_id).sched_priority == 1
             assert os.sched_getscheduler(0) == mine   # the calling (loop) thread is left alone
         else:
