@@ -1,6 +1,7 @@
 """Hostile signals to `hoistctl run` (controller/service/signals.py): SIGUSR1 before the handler runs, SIGHUP
 and SIGUSR2 at any time, a SIGUSR1 storm across SIGTERM, SIGTERM during start-up: the service never dies
-of a signal; every terminating path writes the stop record and exits 0.
+of a signal; every terminating path writes the stop record and exits in order (0; with --stats-json 3 when
+the run's verdict is FAIL, which it is here: no plant on the bus).
 
 The service runs without a plant on its bus (it stays in the start-up FAULT); the test waits for
 conditions (the blocked-signal mask in /proc, READY=1 on the notify socket, the process's exit), never
@@ -109,10 +110,11 @@ def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_
         if p.poll() is None:
             p.kill()
         rx.close()
-    assert p.returncode == 0, err[-2000:]
+    doc = _stats(out)
+    # the orderly exit: 0, or 3 when the run's verdict is FAIL (--stats-json; no plant here: inputs stale)
+    assert p.returncode == (3 if doc["verdict"] == "FAIL" else 0), err[-2000:]
     recs = list(read_events(tmp_path / "events.jsonl"))
     assert recs[0]["kind"] == "start" and recs[-1]["kind"] == "stop"
-    doc = _stats(out)
     assert doc["events"]["lost"] == 0 and doc["events"]["degraded"] is False   # the log's losses are reported
     sig = doc["signals"]
     assert sig["ignored"] == {"SIGHUP": 2, "SIGUSR2": 2} and sig["acks_discarded"] == 1 and sig["stop"] == ["SIGTERM"]
@@ -131,7 +133,8 @@ def test_a_sigterm_during_start_up_ends_in_an_orderly_stop_with_status_0(tmp_pat
         if p.poll() is None:
             p.kill()
         rx.close()
-    assert p.returncode == 0, err[-2000:]
+    doc = _stats(out)
+    assert p.returncode == (3 if doc["verdict"] == "FAIL" else 0), err[-2000:]   # orderly: 0, or 3 = verdict FAIL
     kinds = [r["kind"] for r in read_events(tmp_path / "events.jsonl")]
     assert kinds[0] == "start" and kinds[-1] == "stop"
-    assert _stats(out)["signals"]["stop"] == ["SIGTERM"]
+    assert doc["signals"]["stop"] == ["SIGTERM"]

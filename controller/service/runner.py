@@ -104,6 +104,7 @@ def _run(notifier, starting, cfg: Config, time_scale: float, auto_reset: bool, s
         tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
     except ValueError as exc:
         say(logging.ERROR, str(exc))
+        events.close()   # releases the single-writer lock
         io.bus.shutdown()
         return 2
     buslog = None
