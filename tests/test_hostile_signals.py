@@ -45,7 +45,7 @@ def _start(tmp_path: Path):
     sock_path = str(tmp_path / "notify.sock")
     rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     rx.bind(sock_path)
-    rx.settimeout(180.0)
+    rx.settimeout(600.0)   # a cold numba cache compiles every kernel before READY=1
     env = dict(os.environ, NOTIFY_SOCKET=sock_path, PYTHONPATH=str(ROOT))
     p = subprocess.Popen([sys.executable, "-m", "controller.cli", "run", "--config", str(_service_config(tmp_path)),
                           "--stats-json"], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -128,7 +128,7 @@ def test_a_sigterm_during_start_up_ends_in_an_orderly_stop_with_status_0(tmp_pat
     try:
         _wait_usr1_blocked(p)
         os.kill(p.pid, signal.SIGTERM)     # long before READY=1 (imports, kernels)
-        out, err = p.communicate(timeout=180)
+        out, err = p.communicate(timeout=600)
     finally:
         if p.poll() is None:
             p.kill()
