@@ -82,6 +82,7 @@ class Reason(enum.IntEnum):
     ENCODER_SPEED = 24
     ENCODER_POSITION = 25
     MARGIN_PREDICTED = 26
+    EVENT_LOG = 30
 
     @property
     def label(self) -> str:
