@@ -17,7 +17,7 @@ from controller.service.verdict import FAIL, PASS, TransitionLog, verdict, verdi
 from io_adapters.states import InterlockState, Reason
 from plant_sim.hil.can_node import PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED, hoisting_phase
 from plant_sim.model import galerkin as gk
-from plant_sim.model.profile import HoistingProfile, profile_state, set_stop
+from plant_sim.model.profile import P_A_STOP, P_T_STOP, HoistingProfile, profile_state, set_stop
 from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
@@ -110,9 +110,9 @@ def test_a_controlled_stop_decelerates_at_the_stop_rate_and_rests_where_the_kine
     # a stop in the profile's own deceleration at the same rate keeps the profile; a second stop is ignored
     p2 = prof_obj.with_stop_array()
     set_stop(p2, prof_obj.t2 + 1.0, 0.65)
-    assert p2[6] == np.inf
+    assert p2[P_T_STOP] == np.inf
     set_stop(prof, t_s + 2.0, 2.0)
-    assert prof[6] == t_s and prof[9] == a_s
+    assert prof[P_T_STOP] == t_s and prof[P_A_STOP] == a_s
 
 
 def test_on_an_injected_fault_the_simulated_plc_stops_the_hoist_at_the_configured_deceleration():
@@ -177,3 +177,27 @@ def test_hoistctl_demo_exits_3_with_the_verdict_keys_when_a_trip_latches_that_wa
     assert out["verdict"] == FAIL and out["J_eta_max"] > 0.045
     assert out["interlock"]["worst_state"] in ("TRIP", "FAULT") and out["interlock"]["unexpected_latch"]
     assert isinstance(out["interlock"]["transitions"], list) and out["eta_max_at_s"] >= 0.0
+
+
+# ---- a slow driver --------------------------------------------------------------------------------
+def test_an_aged_driver_is_followed_with_its_estimated_lag_instead_of_a_tracking_fault():
+    # tau 80 ms and 5 A/s instead of 40 ms and 10 A/s; with the nominal model alone the tracking check
+    # latches driver_tracking FAULT 0.22 s into the trip (driver_lag_max_factor = 1)
+    cfg = load_config()
+    aged = cfg.with_overrides({"actuator.tau1": 0.08, "actuator.tau2": 0.08, "actuator.r1max": 5.0,
+                               "actuator.r2max": 5.0})
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
+    v = doc["verdict"]
+    assert v["interlock"]["worst_state"] == "OK" and v["verdict"] == PASS
+    lag = doc["driver_lag"]
+    assert lag["degraded"] and lag["tau_s"][0] == pytest.approx(0.08, rel=0.25)
+    assert lag["rmax_A_s"][0] == pytest.approx(5.0, rel=0.25)
+
+
+def test_a_driver_slower_than_the_bounded_degradation_still_latches_a_tracking_fault():
+    cfg = load_config().with_overrides({"service.driver_lag_max_factor": 1.5})
+    aged = cfg.with_overrides({"actuator.tau1": 0.16, "actuator.tau2": 0.16, "actuator.r1max": 2.5,
+                               "actuator.r2max": 2.5})
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
+    il = doc["verdict"]["interlock"]
+    assert (il["worst_state"], il["worst_reason"]) == ("FAULT", "driver_tracking")

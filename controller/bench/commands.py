@@ -84,6 +84,7 @@ def cmd_demo(args) -> int:
         out["interlock"] = v["interlock"]
         out["failures"] = v["failures"]
         out["plc_stop_t"] = v["plc_stop_t"]
+        out["driver_lag"] = doc["driver_lag"]
         print(json.dumps(out))
         return status
     r, lp = doc["run"], doc["loop"]

@@ -212,7 +212,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
-            "verdict": v,
+            "verdict": v, "driver_lag": service.lag.estimate(),
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),

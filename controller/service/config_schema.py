@@ -18,6 +18,8 @@ SERVICE_SECTIONS = {
         "passive_I1_A": number("A", 0, 10, "MRD1 coil current of the best passive setting, the fallback of loop, estimator, "
                                "input and driver-tracking faults (hoistctl passive; docs/interlocks.md)"),
         "passive_I2_A": number("A", 0, 10, "MRD2 coil current of the best passive setting (hoistctl passive)"),
+        "driver_lag_max_factor": number("1", 1, 100, "bounded degradation of a slow driver: its lag is followed up to "
+                                        "this factor on tau and 1/factor on the slew limit (docs/interlocks.md)"),
         "fault_policy": text("what the runtime does on an internal fault", ("stop", "hold_failsafe")),
         "rt_priority": integer(0, 99, "SCHED_FIFO priority of the loop thread (0: leave the scheduler alone)"),
         "rt_lock_memory": flag("mlockall(MCL_CURRENT | MCL_FUTURE) at start-up"),

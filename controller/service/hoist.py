@@ -38,6 +38,7 @@ from controller.service.verdict import TransitionLog
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
+from controller.law.driver_lag import DriverLagBank
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -62,6 +63,8 @@ class HoistService(LoopComponents):
         self.ws = StepWorkspace(self.plant_model, self.law_params, cfg)
         self.interlock = Interlock.from_config(cfg)
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
+        # the drivers' lag estimated online; the fused step's driver model follows it (bounded)
+        self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"])
         self.health = HealthMonitor(cfg, self.period)
         self.events = events
         self.m = Measurement()
@@ -114,6 +117,8 @@ class HoistService(LoopComponents):
         st = self.plant_model.statics
         self.ws.step(st.T1s, st.T2s, 0.0, 0.0, 0.0, 0.0, self.l0, 0.0, 0.0)
         self.ws.reset()
+        self.lag.update(0.0, 0.0, 0.0, 0.0)
+        self.lag.restart(0.0, 0.0)
 
     # -- operator / runtime requests (signal-safe: they only set flags) ----------------------------
     def request_ack(self) -> None:
@@ -180,6 +185,12 @@ class HoistService(LoopComponents):
             if k > MAX_SPAN_PERIODS:
                 self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
         if fresh:
+            # the drivers' lag from the commands they held over the last period and the measured currents
+            # (after a gap they did not follow the commands: the candidates restart from the measurement)
+            if self._pred_valid:
+                self.lag.update(self.I_cmd[0], self.I_cmd[1], m.I1, m.I2)
+            else:
+                self.lag.restart(m.I1, m.I2)
             fault = self.health.check_inputs(m, self.loop_sample.overruns)
         if fresh and not self._pred_valid:
             # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
