@@ -17,7 +17,7 @@ from controller.service.verdict import FAIL, PASS, TransitionLog, verdict, verdi
 from io_adapters.states import InterlockState, Reason
 from plant_sim.hil.can_node import PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED, hoisting_phase
 from plant_sim.model import galerkin as gk
-from plant_sim.model.profile import P_A_STOP, P_T_STOP, HoistingProfile, profile_state, set_stop
+from plant_sim.model.profile import P_A_STOP, P_T2, P_T_STOP, P_TF, HoistingProfile, profile_state, set_stop
 from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
@@ -104,6 +104,9 @@ def test_a_controlled_stop_decelerates_at_the_stop_rate_and_rests_where_the_kine
     s_end, v_end, _, l_end, _, _ = profile_state(t_s + t_rest + 1.0, prof)
     assert v_end == 0.0 and s_end == pytest.approx(s0 + v0 * v0 / (2 * a_s))
     assert l_end == pytest.approx(900.0 - s_end)
+    # the stage switches the disturbances are keyed to move with the stop
+    assert prof[P_T2] == t_s and prof[P_TF] == pytest.approx(t_s + t_rest)
+    assert profile_state(t_s - 1.0, prof)[:3] == profile_state(t_s - 1.0, prof_obj.as_array())[:3]
     assert hoisting_phase(t_s - 1.0, prof) == PHASE_CONSTANT
     assert hoisting_phase(t_s + 1.0, prof) == PHASE_DECELERATION
     assert hoisting_phase(t_s + t_rest + 0.1, prof) == PHASE_STOPPED

@@ -162,13 +162,22 @@ class HoistingProfile:
 def set_stop(prof: np.ndarray, t_stop: float, a_stop: float) -> None:
     """Replace the rest of the profile from t_stop by a controlled stop at deceleration a_stop [m/s^2]
     (what the PLC does on a trip signal): prof from ``HoistingProfile.with_stop_array``. A profile already
-    decelerating at least as hard (its own deceleration stage) is kept. RT-safe (no allocation)."""
+    decelerating at least as hard (its own deceleration stage) is kept. The stage-switch times move with
+    the stop (t2 = t_stop, and t1 too during the acceleration; tf = the time of rest), so the
+    disturbances keyed to the switches (plant_sim/model/disturbances.py, the guide-roller ring-down)
+    happen at the stop's switches; their jump amplitude is a_h's, exact for a_stop = a_h. RT-safe (no
+    allocation)."""
     if prof[P_T_STOP] < np.inf:
         return   # already stopping
     s, sd, sdd, _, _, _ = profile_state(t_stop, prof)
     if sd <= 0.0 or (sdd < 0.0 and prof[P_A_H] >= a_stop):
         return
     prof[P_S_STOP], prof[P_SD_STOP], prof[P_A_STOP] = s, sd, a_stop
+    if sdd >= 0.0:   # accelerating or at constant speed (below t_stop the profile reads the same)
+        if sdd > 0.0:
+            prof[P_T1] = t_stop
+        prof[P_T2] = t_stop
+        prof[P_TF] = t_stop + sd / a_stop
     prof[P_T_STOP] = t_stop
 
 
