@@ -49,7 +49,10 @@ class Rig(DemoComponents):
         self.rate = rate
         ch = f"fm-{uuid.uuid4().hex}"
         plant = plant if plant is not None else Plant.from_config(cfg)
-        node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant)
+        # the PLC carries on with the trip (no controlled stop): each row's detection, reaction and
+        # recovery are judged on the same running trip (the stop itself: tests/test_degraded_modes.py)
+        node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant,
+                            plc_stop=False)
         self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
                                cfg["interlock"]["e2e_window_s"])
         svc = HoistService(cfg, self.io, self.now, events=events)
@@ -297,7 +300,8 @@ def render_markdown() -> str:
              "`service.passive_I1_A` / `passive_I2_A` (`hoistctl passive`), `fail-safe` = both drivers commanded",
              "`service.failsafe_current_A` (0 A); `control` = the control law keeps commanding within [0, Imax].",
              "Heartbeat `withdrawn`: no CTRL_Heartbeat after the reaction, and the PLC's 300 ms heartbeat timeout",
-             "expires (de-energise-to-trip). Where `ack refused` is yes, an operator acknowledgement while the",
+             "expires (de-energise-to-trip); the simulated PLC carries on with the trip here (its controlled stop is",
+             "off so every row is judged on one running trip; the stop: docs/interlocks.md \"Degraded modes\"). Where `ack refused` is yes, an operator acknowledgement while the",
              "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
              "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
              "accepted and the interlock returns to OK with the heartbeat back.", "",
