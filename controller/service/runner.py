@@ -21,7 +21,8 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
     period each, over the [can] bus (io_adapters/can/lockstep.py; HIL on machines too slow for any time
     scale); auto_reset: HIL benches re-arm a FAULT once inputs are healthy; stats_json: print the run's
     counters as one JSON line on stdout at stop, with the verdict of the run on the measured eta
-    (controller/service/verdict.py; the exit status is then 3 on FAIL); can_log: log every frame of the [can] bus to this file
+    (controller/service/verdict.py; the exit status is then 3 on FAIL, except with auto_reset: a HIL bench
+    injects faults the service cannot tell from real ones, and its harness judges the JSON); can_log: log every frame of the [can] bus to this file
     from a notifier thread beside the loop (io_adapters/can/buslog.py; docs/replay.md)."""
     from io_adapters.sd_notify import SdNotifier, SdNotifyError
 
@@ -148,5 +149,5 @@ def run_service(cfg: Config, time_scale: float = 1.0, auto_reset: bool = False, 
                           "loop": {"overruns": snap.get("overruns"), "skipped_periods": snap.get("skipped_periods"),
                                    "step": snap.get("step"), "wake_latency": snap.get("wake_latency")}},
                          default=str), flush=True)
-        return EXIT_VERDICT if v["verdict"] != "PASS" else 0
+        return EXIT_VERDICT if v["verdict"] != "PASS" and not auto_reset else 0
     return 0
