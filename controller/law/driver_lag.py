@@ -1,7 +1,7 @@
 """The drivers' lag, estimated online from set-point against measured current (docs/interlocks.md
 "Degraded modes"), so that control keeps going with a driver that tracks slowly but consistently.
 
-A bank of K candidate driver models per driver -- time constant tau_j and slew limit r_j on a grid from
+A bank of N_AXIS^2 candidate driver models per driver -- time constant tau_j and slew limit r_j on a grid from
 the nominal (actuator.tau_i, r_imax) to the bounded degradation (tau x F, r / F, F =
 service.driver_lag_max_factor) -- each runs the driver model of docs/method.md §4.5 (Eq. 34, exact held
 command, plant_sim/model/driver.py ``driver_step``) on the commands the drivers were really given::
@@ -27,26 +27,40 @@ import numpy as np
 
 from plant_sim.model.driver import driver_step
 
-#: candidates per axis: tau from nominal to F x nominal, r from nominal to nominal / F (geometric)
-N_AXIS = 5
+#: candidates per axis: tau from nominal to F x nominal, r from nominal to nominal / F (geometric: 1, 2, 4
+#: for F = 4); 9 per driver keep the bank near 1 us a period of compiled work
+N_AXIS = 3
 
 
 @numba.njit(cache=True)
-def bank_update(pred, err, taus, rmaxs, u, I_meas, new, period, Imax, lam):
-    """Advance every candidate over one period with the command u held [A]; on a new measurement I_meas
-    [A] accumulate the squared prediction errors (forgetting lam) and restart the candidates from it.
-    Returns the index of the least error. RT-safe."""
-    K = pred.shape[0]
-    best = 0
-    for j in range(K):
-        pred[j] = driver_step(pred[j], u, period, taus[j], rmaxs[j], Imax)
-        if new:
-            e = I_meas - pred[j]
-            err[j] = lam * err[j] + e * e
-            pred[j] = I_meas
-        if err[j] < err[best]:
-            best = j
-    return best
+def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, lam, ratio):
+    """One period for both drivers (row i = driver i): advance every candidate with the command held
+    (u1, u2 [A]); on a new measurement (I_i differs from ``last[i]``) accumulate the squared prediction
+    errors (forgetting lam), restart the candidates from it and switch ``cur[i]`` to the least error when
+    that is below ratio times the present one's, writing its tau and slew limit into drv = [tau1, tau2,
+    r1max, r2max, Imax]. RT-safe."""
+    K = pred.shape[1]
+    Imax = drv[4]
+    for i in range(2):
+        u = u1 if i == 0 else u2
+        Im = I1 if i == 0 else I2
+        new = Im != last[i]
+        last[i] = Im
+        best = 0
+        for j in range(K):
+            # Eq. 34, exact held-command step of candidate j
+            pred[i, j] = driver_step(pred[i, j], u, period, taus[i, j], rmaxs[i, j], Imax)
+            if new:
+                e = Im - pred[i, j]
+                err[i, j] = lam * err[i, j] + e * e
+                pred[i, j] = Im
+            if err[i, j] < err[i, best]:
+                best = j
+        c = cur[i]
+        if best != c and err[i, best] < ratio * err[i, c]:
+            cur[i] = best
+            drv[i] = taus[i, best]
+            drv[2 + i] = rmaxs[i, best]
 
 
 class DriverLagBank:
@@ -72,8 +86,8 @@ class DriverLagBank:
         # forgetting per measurement: errors older than memory_s weigh less than 1/e
         self.lam = float(np.exp(-frame_s / memory_s))
         self.switch_ratio = float(switch_ratio)
-        self.cur = [0, 0]              # candidate in use (0 = nominal)
-        self._last = [np.nan, np.nan]  # last measured currents (a change = a new status frame)
+        self.cur = np.zeros(2, dtype=np.int64)   # candidate in use (0 = nominal)
+        self._last = np.full(2, np.nan)          # last measured currents (a change = a new status frame)
         self.restart(0.0, 0.0)
 
     def restart(self, I1: float, I2: float) -> None:
@@ -84,19 +98,8 @@ class DriverLagBank:
 
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
-        Imax = self.drv[4]
-        for i in range(2):
-            u = u1 if i == 0 else u2
-            Im = I1 if i == 0 else I2
-            new = Im != self._last[i]
-            self._last[i] = Im
-            best = bank_update(self.pred[i], self.err[i], self.taus[i], self.rmaxs[i], u, Im, new, self.period,
-                               Imax, self.lam)
-            c = self.cur[i]
-            if best != c and self.err[i, best] < self.switch_ratio * self.err[i, c]:
-                self.cur[i] = c = best
-                self.drv[i] = self.taus[i, c]
-                self.drv[2 + i] = self.rmaxs[i, c]
+        bank_update(self.pred, self.err, self.taus, self.rmaxs, self.cur, self._last, self.drv, u1, u2, I1, I2,
+                    self.period, self.lam, self.switch_ratio)
 
     def estimate(self) -> dict:
         """{tau_s: [tau1, tau2], rmax_A_s: [r1, r2], degraded: bool} of the models in use (allocates)."""
