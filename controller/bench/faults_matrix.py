@@ -22,6 +22,7 @@ from typing import Callable
 
 from io_adapters.can import FrameCodec, open_bus
 from io_adapters.can.adapters import DRV_OVERTEMP
+from io_adapters.states import Reason
 from io_adapters.can.bus import (CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_CRTL_ACTIVE, CAN_ERR_CRTL_RX_PASSIVE,
                                  CAN_ERR_RESTARTED)
 from plant_sim.hil.can_node import CanPlantNode
@@ -156,8 +157,11 @@ def _driver_bits(i, bits):
 
 def _driver_stuck(i):
     def f(r):
-        # the driver regulates to the current farthest from what it is commanded (a real, visible error)
-        r.node.driver_stuck_A[i] = r.service.Imax   # full current whatever it is told (also against 0 A)
+        # the driver regulates to a current away from both the law's command and the fallback it gets
+        # on the FAULT (passive setting or 0 A): a driver stuck at the fallback is invisible while the
+        # fallback is commanded (docs/interlocks.md "Limits"), so the acknowledgement check needs this
+        fb = r.service.fallback[int(Reason.DRIVER_TRACKING)][i]
+        r.node.driver_stuck_A[i] = 0.5 * r.service.Imax if abs(fb - 0.5 * r.service.Imax) > 0.3 else r.service.Imax
     return f
 
 
@@ -251,7 +255,7 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("driver-fault", "driver 1 reports over-temperature", "driver_fault_bits[0] = DRV_OVERTEMP",
               _driver_bits(0, DRV_OVERTEMP), reason="driver_fault", deadline=7),
     FaultCase("driver-tracking", "driver 1 regulates to a wrong current (ignores its setpoint)",
-              "driver_stuck_A[0] = Imax", _driver_stuck(0), reason="driver_tracking", deadline=90),
+              "driver_stuck_A[0] = Imax / 2", _driver_stuck(0), reason="driver_tracking", deadline=90),
     FaultCase("bus-off", "controller bus goes bus-off", "error frame CAN_ERR_BUSOFF", _error_frame(CAN_ERR_BUSOFF),
               reason="bus_error", deadline=2),
     FaultCase("error-passive", "controller goes error-passive", "error frame CAN_ERR_CRTL / RX_PASSIVE",

@@ -96,6 +96,13 @@ class DriverLagBank:
         self.pred[1, :] = I2
         self.err[:] = 0.0
 
+    def reset_model(self) -> None:
+        """Back to the nominal model with the errors forgotten (after an acknowledged FAULT: a driver that
+        did not follow its commands made the slowest candidate look best). RT-safe."""
+        self.drv[:4] = self.nominal
+        self.cur[:] = 0
+        self.err[:] = 0.0
+
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
         bank_update(self.pred, self.err, self.taus, self.rmaxs, self.cur, self._last, self.drv, u1, u2, I1, I2,

@@ -256,6 +256,8 @@ class HoistService(LoopComponents):
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()
+            if ok:
+                self.lag.reset_model()   # the drivers' lag is learnt again from the nominal model
             ev = self.events
             if ev is not None:
                 ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
@@ -264,7 +266,8 @@ class HoistService(LoopComponents):
               and (il.reason == R_STARTUP or self.rearm_any_fault)):
             # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
             # whose cause has cleared. Never in a deployed hoistctl run.
-            il.reset()
+            if il.reset():
+                self.lag.reset_model()
         if il.state == FAULT or not run_step:
             fb = self.fallback[il.reason if il.state == FAULT else fault]
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
