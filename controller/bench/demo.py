@@ -231,7 +231,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
                           "limits": load_limits(service)},
-            "verdict": v,
+            "verdict": v, "driver_lag": service.lag.estimate(),
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),

@@ -42,6 +42,7 @@ from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHA
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 from controller.service.rest_load import RestLoad
+from controller.law.driver_lag import DriverLagBank
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -69,6 +70,8 @@ class HoistService(LoopComponents):
         self.eta_filter_design = derive_eta_filter(cfg, self.period)
         self.eta_filter = EtaFilter(self.eta_filter_design.alpha)
         self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
+        # the drivers' lag estimated online; the fused step's driver model follows it (bounded)
+        self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"])
         self.health = HealthMonitor(cfg, self.period)
         self.rest = RestLoad(cfg, self.period)
         self.events = events
@@ -122,6 +125,8 @@ class HoistService(LoopComponents):
         st = self.plant_model.statics
         self.ws.step(st.T1s, st.T2s, 0.0, 0.0, 0.0, 0.0, self.l0, 0.0, 0.0)
         self.ws.reset()
+        self.lag.update(0.0, 0.0, 0.0, 0.0)
+        self.lag.restart(0.0, 0.0)
 
     # -- operator / runtime requests (signal-safe: they only set flags) ----------------------------
     def request_ack(self) -> None:
@@ -187,6 +192,12 @@ class HoistService(LoopComponents):
             if k > MAX_SPAN_PERIODS:
                 self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
         if fresh:
+            # the drivers' lag from the commands they held over the last period and the measured currents
+            # (after a gap they did not follow the commands: the candidates restart from the measurement)
+            if self._pred_valid:
+                self.lag.update(self.I_cmd[0], self.I_cmd[1], m.I1, m.I2)
+            else:
+                self.lag.restart(m.I1, m.I2)
             fault = self.health.check_inputs(m, self.loop_sample.overruns, k)
             if fault == R_NONE and not (0.0 < m.lift < self.l0 and a_h > 0.0 and m.v_max > 0.0):
                 fault = R_INPUT_RANGE   # a trip plan the rope cannot run (lift >= l0) or without speeds
@@ -274,6 +285,8 @@ class HoistService(LoopComponents):
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()
+            if ok:
+                self.lag.reset_model()   # the drivers' lag is learnt again from the nominal model
             ev = self.events
             if ev is not None:
                 ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
@@ -282,7 +295,8 @@ class HoistService(LoopComponents):
               and (il.state == STARTUP or (il.state == FAULT and self.rearm_any_fault))):
             # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
             # whose cause has cleared. Never in a deployed hoistctl run.
-            il.reset()
+            if il.reset():
+                self.lag.reset_model()
         if il.state >= FAULT or not run_step:
             fb = self.fallback[il.reason if il.state >= FAULT else fault]
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
