@@ -12,7 +12,10 @@ estimator at the IDLE that follows a STOPPED).
 Sampled every `sample_s` by a separate thread (never by the loop): resident set size (/proc/self/statm),
 loop cycles, overruns, skipped periods, interlock state; at the end: per-trip figures of merit (J_eta_max,
 Tv), interlock transitions by state/reason, input-fault counters, telemetry counters (published,
-dropped), RSS growth. Not RT-safe (set-up and reporting); the loop itself is the service's.
+dropped), RSS growth and the RSS slope after warm-up (least squares over the last half of the samples,
+kB/min: what a months-long run would grow by). The harness's own records are bounded so that they do
+not show up as the service's growth: the last MAX_SAMPLES samples and the last MAX_TRIPS trips are kept
+(the counts of all are reported). Not RT-safe (set-up and reporting); the loop itself is the service's.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import os
 import tempfile
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -28,12 +32,39 @@ from plant_sim.model import galerkin as gk
 from controller.config import Config
 from plant_sim.sim.indices import performance_indices
 
-from controller.bench.demo import DemoComponents, build_demo
+from controller.bench.demo import DemoComponents, build_demo, load_limits
 from controller.service.verdict import verdict
 from controller.safety.events import EventLog
-from controller.safety.interlock import REASON_NAMES
+from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+from io_adapters.states import InterlockState
+from plant_sim.config.loads import payload_kg
+from plant_sim.sim.engine import Plant
+from plant_sim.sim.output import run_entry
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
+#: samples kept for the report (2 h at the default 10 s); older ones are dropped, all are counted
+MAX_SAMPLES = 720
+#: per-trip figures kept for the report; older trips are dropped, all are counted
+MAX_TRIPS = 200
+
+
+def rss_slope_kb_per_min(samples, fraction: float = 0.5) -> dict:
+    """RSS slope [kB/min] by least squares over the last `fraction` of `samples` (dicts with t_s, rss_kb):
+    after warm-up (start-up allocations, first trips) the part that says whether memory keeps growing.
+    None when fewer than 3 samples fall in the window. Not RT-safe."""
+    pts = [(s["t_s"], s["rss_kb"]) for s in samples]
+    if not pts:
+        return {"kb_per_min": None, "window_s": 0.0, "n": 0}
+    t_end = pts[-1][0]
+    t_from = pts[0][0] + (t_end - pts[0][0]) * (1.0 - fraction)
+    win = [(t, r) for t, r in pts if t >= t_from]
+    if len(win) < 3:
+        return {"kb_per_min": None, "window_s": round(t_end - t_from, 3), "n": len(win)}
+    t = np.array([w[0] for w in win]) / 60.0
+    r = np.array([w[1] for w in win], dtype=float)
+    # slope of the least-squares line r = a + b t, b = cov(t, r) / var(t)
+    b = float(np.sum((t - t.mean()) * (r - r.mean())) / np.sum((t - t.mean()) ** 2))
+    return {"kb_per_min": round(b, 3), "window_s": round((t[-1] - t[0]) * 60.0, 3), "n": len(win)}
 
 
 def rss_kb() -> int:
@@ -49,17 +80,46 @@ class SoakComponents(DemoComponents):
     STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
     ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
     buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
-    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state)."""
+    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state).
 
-    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0) -> None:
+    A duty cycle (``plants``: one prebuilt Plant per trip of the cycle, repeated) swaps the node's plant
+    at each new trip (another direction or payload; its rest state is built then, between trips) and
+    starts the first trip after ``idle_cycles`` at rest too, so the service measures the load at rest
+    before every trip. ``trip_log`` holds, per started trip, the interlock's worst state and reason from
+    the departure on and the load limits in force at the departure (``_limits``)."""
+
+    def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0,
+                 plants=None) -> None:
         super().__init__(service, node, period, trip_cycles + 1)
         self.trip_cycles = trip_cycles
         self.rest_cycles = rest_cycles
         self.idle_s = idle_cycles * period
+        self.plants = list(plants) if plants else None
         self.trips_started = 0
-        self.trip_results: list[dict] = []
+        self.trip_results: deque[dict] = deque(maxlen=MAX_TRIPS)   # the harness's records are bounded too
+        self.trips_reported = 0
+        self.trip_log: deque[dict] = deque(maxlen=MAX_TRIPS)
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
         self._spare = np.zeros_like(self.rec)
+        if self.plants is not None:
+            node.new_trip(self.idle_s, self.plants[0])
+
+    def _next_plant(self):
+        return None if self.plants is None else self.plants[self.trips_started % len(self.plants)]
+
+    def after_write(self) -> None:
+        super().after_write()
+        if not self.trip_log or self.trip_log[-1]["trip"] < self.trips_started:
+            # a new trip (allocates one small dict per trip, at its start)
+            self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None})
+        log = self.trip_log[-1]
+        il = self.service.interlock
+        if self.node.trip_time > 0.0:
+            # from the departure on: the start-up and the rest before the trip are not the trip's verdict
+            if InterlockState(il.state).severity > InterlockState(log["worst"]).severity:
+                log["worst"], log["worst_reason"] = int(il.state), int(il.reason)
+            if log["limits"] is None:
+                log["limits"] = load_limits(self.service)   # latched: they follow the load only at rest
 
     def read(self) -> None:
         node = self.node
@@ -76,7 +136,7 @@ class SoakComponents(DemoComponents):
                 # trip is at least a trip long) and record the next trip into the other buffer
                 self._pending, self.rec, self._spare = self.rec, self._spare, self.rec
         elif j >= self.trip_cycles + self.rest_cycles:
-            node.new_trip(self.idle_s)   # the frames of this period are sent; the next ones are the new trip's
+            node.new_trip(self.idle_s, self._next_plant())   # the frames of this period are sent; the next ones are the new trip's
             self.trips_started += 1
         self.service.read()
 
@@ -94,10 +154,28 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
             "Ms": float(ind["Ms"])}
 
 
+def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) -> dict:
+    """Per-trip result of a duty cycle: direction, payload, J_eta_max / Ms / Tv, the interlock's worst
+    state and reason during the trip and the load limits in force (``run``: the results-schema entry)."""
+    t = rec[:, gk.R_T]
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
+                              plant.eta_max)
+    out = {"trip": i + 1, "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
+           **_trip_indices(rec, plant), "run": run_entry({**ind, "wall_s": float("nan")})}
+    if log is not None:
+        out["interlock_worst"] = f"{STATE_NAMES[log['worst']]}/{REASON_NAMES[log['worst_reason']]}"
+        out["limits"] = log["limits"]
+    return out
+
+
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
-             progress=None, warn=None, events_dir=None, idle_s: float = 5.0, plant_cfg: Config | None = None) -> dict:
+             progress=None, warn=None, events_dir=None, idle_s: float = 5.0, plant_cfg: Config | None = None,
+             duty=None) -> dict:
     """Run the soak for `minutes` of wall time against the plant of `plant_cfg` (default `cfg`); returns the
-    report dict (see module docstring)."""
+    report dict (see module docstring). ``duty``: a list of controller/bench/duty.py Trip repeated for the
+    whole soak (default: the plant configuration's trip)."""
+    from controller.bench.duty import single_trip, trip_config
+
     if not minutes > 0:
         raise ValueError(f"minutes = {minutes}: must be > 0")
     if not rest_s >= 0:
@@ -106,12 +184,18 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         raise ValueError(f"idle_s = {idle_s}: must be >= 0")
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
+    plant_cfg = cfg if plant_cfg is None else plant_cfg
+    duty = list(duty) if duty else single_trip(plant_cfg, None, None)
+    cfgs = [trip_config(plant_cfg, t) for t in duty]
+    plants = [Plant.from_config(c) for c in cfgs]
     demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
                       components=lambda service, node, plant: SoakComponents(
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
-                          int(round(idle_s / period))), plant_cfg=plant_cfg)
-    comp, loop, service, tap, plant = demo.comp, demo.loop, demo.service, demo.tap, demo.plant
-    samples: list[dict] = []
+                          int(round(idle_s / period)), plants=plants if len(plants) > 1 else None),
+                      plant_cfg=cfgs[0])
+    comp, loop, service, tap = demo.comp, demo.loop, demo.service, demo.tap
+    samples: deque[dict] = deque(maxlen=MAX_SAMPLES)
+    taken = [0]
     done = threading.Event()
 
     # the service's own event log (fsync per event, as deployed) also soaks; a sink counts transitions
@@ -135,9 +219,15 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
+        taken[0] += 1
         rec = comp.take_finished_trip()
         if rec is not None:
-            comp.trip_results.append({"trip": len(comp.trip_results) + 1, **_trip_indices(rec, plant)})
+            i = comp.trips_reported
+            comp.trips_reported += 1
+            log = next((x for x in reversed(comp.trip_log) if x["trip"] == i + 1), None)
+            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], log)
+            del summary["run"]
+            comp.trip_results.append(summary)
         if progress is not None:
             progress(samples[-1])
 
@@ -186,15 +276,17 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     peak, peak_t = ((worst["J_eta_max"], worst["eta_max_at_s"]) if worst is not None
                     else (service.eta_peak, service.eta_peak_t))
     il = service.interlock
-    v = verdict(peak, peak_t, plant.eta_max, service.transition_log, il.state, il.reason, snap["overruns"])
+    v = verdict(peak, peak_t, plants[0].eta_max, service.transition_log, il.state, il.reason, snap["overruns"])
     v["eta_max_trip"] = None if worst is None else worst["trip"]
     return {
         "verdict": v["verdict"], "J_eta_max": v["J_eta_max"], "eta_max_at_s": v["eta_max_at_s"],
         "eta_max_trip": v["eta_max_trip"], "failures": v["failures"], "verdict_detail": v,
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
-        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
+        "trips_started": comp.trips_started, "trips": list(comp.trip_results), "trips_reported": comp.trips_reported, "rest_s": rest_s, "idle_s": idle_s,
+        "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
+        "duty": [t.as_dict(plant_cfg) for t in duty],
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
-                   "growth_after_warmup": rss[-1] - base},
+                   "growth_after_warmup": rss[-1] - base, "slope_after_warmup": rss_slope_kb_per_min(samples)},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
                  "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
@@ -207,7 +299,7 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "io": demo.io.stats(),
         "events": events.stats(),
         "telemetry": None if tap is None else tap.publisher.counters(),
-        "samples": samples,
+        "samples": list(samples), "samples_taken": taken[0],
         "config_hash": cfg.hash,
-        "plant_config_hash": (cfg if plant_cfg is None else plant_cfg).hash,
+        "plant_config_hash": plant_cfg.hash,
     }
