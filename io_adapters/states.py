@@ -40,6 +40,16 @@ class InterlockState(enum.IntEnum):
     FAULT = 3
     STARTUP = 4
 
+    @property
+    def severity(self) -> int:
+        """Rank for "worst state" reports: OK 0, WARN 1, STARTUP 2 (not armed yet: below any decision
+        on a cause), TRIP 3, FAULT 4. The codes are DBC values and do not order by seriousness."""
+        return _SEVERITY[self]
+
+
+_SEVERITY = {InterlockState.OK: 0, InterlockState.WARN: 1, InterlockState.STARTUP: 2, InterlockState.TRIP: 3,
+             InterlockState.FAULT: 4}
+
 
 class Reason(enum.IntEnum):
     """CTRL_Interlock.Reason. The DBC label of a member is its name in lower case (``label``); the
@@ -71,6 +81,8 @@ class Reason(enum.IntEnum):
     SHUTDOWN = 23
     ENCODER_SPEED = 24
     ENCODER_POSITION = 25
+    MARGIN_PREDICTED = 26
+    EVENT_LOG = 30
 
     @property
     def label(self) -> str:
@@ -103,6 +115,25 @@ class HoistingPhase(enum.IntEnum):
     CONSTANT = 2
     DECELERATION = 3
     STOPPED = 4
+
+
+class AdvisoryDecision(enum.IntEnum):
+    """CTRL_Advisory.Decision: the pre-trip answer to the PLC's planned trip (docs/envelope.md)."""
+
+    PERMITTED = 0
+    REDUCED = 1       # permitted at the reduced acceleration and deceleration of AccelPermitted
+    REFUSED = 2
+    UNAVAILABLE = 3   # no envelope table loaded, or no trip planned yet
+
+
+class AdvisoryReason(enum.IntEnum):
+    """CTRL_Advisory.Reason: why a trip was reduced or refused."""
+
+    NONE = 0
+    ENVELOPE = 1        # the table predicts a margin below the reserve (at every acceleration, when refused)
+    OUTSIDE_TABLE = 2   # the trip or the measured load lies outside the table: never extrapolated
+    NO_TABLE = 3
+    NOT_AT_REST = 4     # the load cells were not at rest when the trip was planned
 
 
 class BusState(enum.StrEnum):

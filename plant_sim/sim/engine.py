@@ -62,7 +62,8 @@ class Plant:
         prof = HoistingProfile(cfg["rope"]["l0"], cfg["profile"]["lift"], cfg["profile"]["a_h"], cfg["profile"]["v_max"],
                                direction_from_text(cfg["profile"]["direction"]))
         d = cfg["disturbance"]
-        dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"])
+        dist = disturbance or DisturbanceParams(d["delta_L"], d["A_w"], d["lambda_w"], d["kappa"], d["omega_g"], d["tau_g"],
+                                                d["kappa_rel_t1"], d["kappa_rel_t2"])
         mrd1, mrd2 = (mrd_params(cfg["mrd"], i) for i in (0, 1))
         return cls(cfg=cfg, basis=gk.ModalBasis.build(N), rope=rope, profile=prof, statics=st,
                    disturbance=dist, mrd=mrd1, eta_max=cfg["safety"]["eta_max"],
