@@ -112,12 +112,17 @@ def cmd_plant(args) -> int:
     if declared is not None:
         node.declared_payload_kg = declared
         node.reset()
+    if not args.idle >= 0.0:
+        node.bus.shutdown()
+        return fail(f"--idle = {args.idle}: must be >= 0 s")
+    if args.idle > 0.0:
+        node.new_trip(args.idle)   # at rest first: the service measures the load its gates follow
     try:
         faults = _apply_faults(node, args)
     except ValueError as exc:
         node.bus.shutdown()
         return fail(str(exc))
-    duration = node.plant.profile.tf if args.seconds is None else args.seconds
+    duration = args.idle + (node.plant.profile.tf if args.seconds is None else args.seconds)
     try:
         hil = _plant_hil(node, args)
     except ValueError as exc:
@@ -172,6 +177,8 @@ def add_plant(sub) -> None:
     pl.add_argument("--payload", type=float, default=None, metavar="KG",
                     help="payload of the trip [kg], 0 .. conveyance.payload_rated_kg (default: conveyance.ms - "
                          "conveyance.mass_kg)")
+    pl.add_argument("--idle", type=float, default=0.0, metavar="S",
+                    help="rest at the station before the trip [s] (PLC phase IDLE; default 0: the trip starts at once)")
     pl.add_argument("--declared-payload", default=None, metavar="KG|none",
                     help="payload the PLC declares on HOIST_Trip (default: the true payload; none: not declared)")
     pl.add_argument("--seconds", type=float, default=None, help="run time [s] (default: one full cycle)")

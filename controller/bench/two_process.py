@@ -106,7 +106,8 @@ def latency_stats(frames: list[tuple[float, int]], period_s: float, t_skip_s: fl
 def run_hil(config: str | Path, seconds: float | None = None, time_scale: float = 1.0,
             schedule: str | Path | None = None, latency: bool = False, timeout_s: float = 900.0,
             ready_timeout_s: float = 600.0, python: str = sys.executable, ack_every_s: float | None = None,
-            plant_rt_priority: int | None = None, lockstep: bool = False) -> dict:
+            plant_rt_priority: int | None = None, lockstep: bool = False, direction: str | None = None,
+            payload_kg: float | None = None) -> dict:
     """Run the service and the plant as two processes; returns the combined JSON document.
     lockstep: both take turns, one period each (`--lockstep`; io_adapters/can/lockstep.py) instead of
     keeping a (scaled) wall-clock pace; time_scale then only paces the operator (acknowledgements every
@@ -115,7 +116,9 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     so latched conditions re-arm once their cause has cleared (a fault schedule then shows each fault).
     plant_rt_priority: the plant runs SCHED_FIFO at this priority with mlockall and a frozen gc
     (`hoistctl plant --rt-priority`), as the service runs
-    with its configured [service] rt_priority: on a loaded machine both sides then keep their periods."""
+    with its configured [service] rt_priority: on a loaded machine both sides then keep their periods.
+    direction ("up" | "down"), payload_kg: the plant's trip (`hoistctl plant --direction/--payload`); the
+    service runs on the configuration and learns the trip from the PLC's HOIST_Trip frame and its load cells."""
     from controller.config import load_config
 
     cfg = load_config(config)
@@ -160,6 +163,10 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
             cmd += ["--rt-priority", str(int(plant_rt_priority))]
         if seconds is not None:
             cmd += ["--seconds", repr(float(seconds))]
+        if direction is not None:
+            cmd += ["--direction", direction]   # the plant's trip; the service learns it from HOIST_Trip
+        if payload_kg is not None:
+            cmd += ["--payload", repr(float(payload_kg))]
         if schedule is not None:
             cmd += ["--schedule", str(schedule)]
         plant = subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -235,6 +242,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--plant-rt-priority", type=int, default=None, metavar="N",
                    help="the plant process runs SCHED_FIFO priority N, mlockall, gc frozen (needs CAP_SYS_NICE)")
     p.add_argument("--netns", action="store_true", help="run inside a new network namespace (udp_multicast)")
+    p.add_argument("--direction", default=None, choices=["up", "down"], help="the plant's trip direction")
+    p.add_argument("--payload", type=float, default=None, metavar="KG", help="the plant's trip payload [kg]")
     p.add_argument("--lockstep", action="store_true",
                    help="service and plant take turns, one period each (with --time-scale K as the operator's pace)")
     a = p.parse_args(argv)
@@ -243,7 +252,8 @@ def main(argv: list[str] | None = None) -> int:
         return subprocess.run(netns_argv([sys.executable, "-m", "controller.hil", *args])).returncode
     try:
         doc = run_hil(a.config, a.seconds, a.time_scale, a.schedule, a.latency, a.timeout, ack_every_s=a.ack_every,
-                      plant_rt_priority=a.plant_rt_priority, lockstep=a.lockstep)
+                      plant_rt_priority=a.plant_rt_priority, lockstep=a.lockstep, direction=a.direction,
+                      payload_kg=a.payload)
     except (RuntimeError, ValueError) as exc:
         print(f"controller.hil: {exc}", file=sys.stderr)
         return 1

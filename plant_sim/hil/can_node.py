@@ -13,8 +13,10 @@ exchanges frames through the plant-side adapters ``PlantSensorTx`` (with its ``F
         ...controller reads, computes, writes...
         node.step()                    # receive setpoints -> advance one control period -> transmit
 
-Per control period the node sends T1, T2 [N], xm1, xm2 [m], drum position s [m] and velocity sdot [m/s]
-with the hoisting phase, and (at the DBC status cycle) the driver status: measured current = the
+Per control period the node sends T1, T2 [N], xm1, xm2 [m], drum position s [m] (distance travelled along
+the trip) and velocity sdot [m/s] with the hoisting phase, every 100 ms the PLC's HOIST_Trip (direction,
+planned lift, v_max, a_h of the plant's profile and the declared payload: ``declared_payload_kg``, None =
+the true payload, a number = a weigh-bin error, False = not declared), and (at the DBC status cycle) the driver status: measured current = the
 applied current of the driver model, Enabled, fault bits. With ``[sensors] plant_noise`` the tensions,
 displacements and measured currents carry the seeded white noise of the [sensors] measurement model
 (load cells ``load_cell_noise_fs * load_cell_fs``, ``disp_noise``, ``current_noise``); ``sample`` keeps the
