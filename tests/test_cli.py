@@ -78,7 +78,8 @@ def test_validate_model_reports_every_figure_and_meets_the_targets(validate_repo
 
 
 def test_reproduce_quick_writes_results_report_and_figures(tmp_path):
-    r = hoistctl("reproduce", "--quick", "--out", str(tmp_path), "--jobs", "2", timeout=600)
+    r = hoistctl("reproduce", "--quick", "--out", str(tmp_path), "--jobs", "2", "--matrix-sets", "paper-fit",
+                 timeout=600)
     assert r.returncode == 0, r.stderr
     doc = json.loads((tmp_path / "results.json").read_text())
     assert doc["schema"] == "hoist-results/1"
@@ -88,8 +89,12 @@ def test_reproduce_quick_writes_results_report_and_figures(tmp_path):
     assert {"Rp_pct", "Ms_p", "I_max_A", "I_rms_A", "I_rmse_A", "sat_pct", "proj_peak_kN", "proj_rms_kN",
             "dF_err_peak_kN", "dF_rmse_kN"} <= set(a)
     assert doc["gT"]["all_negative"] is True
+    cell = doc["matrix"]["paper-fit"]["runs"]["BLF-MRD-FT"]
+    assert cell["J_eta_max"] == doc["runs"]["nominal/BLF-MRD-FT"]["J_eta_max"]
+    assert isinstance(cell["worst"]["actuator_bound"], bool) and 0 <= cell["demand_outside_pct"] <= 100
+    assert {"actuator_bound_at_worst", "ties", "best"} <= set(doc["matrix"]["paper-fit"]["summary"])
     report = (tmp_path / "report.md").read_text()
-    assert "Nominal comparison" in report and "paper (published)" in report
+    assert "Nominal comparison" in report and "paper (published)" in report and "Disturbance sets x strategies" in report
     assert (tmp_path / "figures" / "fig03_eta_margin_dTd.png").stat().st_size > 10_000
 
 
@@ -99,9 +104,9 @@ def test_check_config_prints_every_field_and_the_hash(capsys):
     assert "valid; hash" in out and "[service]" in out and "control_rate_hz" in out
 
 
-SUBCOMMANDS = ("simulate", "opd-search", "calibrate", "reproduce", "demo", "plant", "replay", "run", "monitor",
-               "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events", "ack",
-               "validate-model")
+SUBCOMMANDS = ("simulate", "opd-search", "passive", "calibrate", "bound", "reproduce", "demo", "plant", "replay", "run",
+               "monitor", "record", "plot", "foxglove", "opcua", "bus-load", "check-config", "study", "soak", "events",
+               "ack", "validate-model", "envelope")
 
 
 def _subparsers():
@@ -133,6 +138,7 @@ def test_every_subcommand_handler_lives_beside_the_code_it_runs():
                                "validate-model")} == {"controller.study.commands"}
     assert {owner[n] for n in ("demo", "soak")} == {"controller.bench.commands"}
     assert owner["plant"] == "controller.bench.plant_command"
+    assert owner["bound"] == "controller.study.bound_command"
     assert owner["replay"] == "controller.bench.replay_command"
 
 
@@ -164,3 +170,26 @@ def test_every_subcommand_prints_its_help_and_exits_0(name, capsys):
         main([name, "--help"])
     assert done.value.code == 0
     assert capsys.readouterr().out.startswith(f"usage: hoistctl {name} ")
+
+
+def test_simulate_direction_down_runs_a_lowering_trip_and_names_it_in_the_json_and_results(tmp_path, capsys):
+    rc = main(["simulate", "--strategy", "UC", "--direction", "down", "--dt", "4e-4", "--json", "--out", str(tmp_path)])
+    assert rc == 0
+    run = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert run["direction"] == "down" and RUN_KEYS <= set(run)
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["direction"] == "down" and doc["runs"]["nominal/UC"]["direction"] == "down"
+    rows = (tmp_path / "timeseries_nominal_UC.csv").read_text().splitlines()
+    l_first, l_last = float(rows[1].split(",")[1]), float(rows[-1].split(",")[1])
+    assert (l_first, l_last) == (pytest.approx(68.0), pytest.approx(900.0))
+
+
+def test_a_direction_other_than_up_or_down_is_refused_by_the_flag_and_by_the_config():
+    from plant_sim.config import ConfigError
+    from controller.config import load_config
+
+    with pytest.raises(SystemExit) as e:
+        main(["simulate", "--direction", "sideways"])
+    assert e.value.code == 2
+    with pytest.raises(ConfigError, match="profile.direction = 'sideways': allowed up, down"):
+        load_config().with_overrides({"profile.direction": "sideways"})

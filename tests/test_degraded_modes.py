@@ -17,13 +17,13 @@ from controller.service.verdict import FAIL, PASS, TransitionLog, verdict, verdi
 from io_adapters.states import InterlockState, Reason
 from plant_sim.hil.can_node import PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED, hoisting_phase
 from plant_sim.model import galerkin as gk
-from plant_sim.model.profile import HoistingProfile, profile_state, set_stop
+from plant_sim.model.profile import P_A_STOP, P_T2, P_T_STOP, P_TF, HoistingProfile, profile_state, set_stop
 from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
 
 ROOT = Path(__file__).resolve().parent.parent
-OK, WARN, TRIP, FAULT = InterlockState
+OK, WARN, TRIP, FAULT = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT)
 
 
 # ---- the passive search -----------------------------------------------------------------------------
@@ -80,11 +80,16 @@ def test_the_fallback_is_the_passive_setting_except_where_the_drivers_go_fail_pa
     assert (sv["passive_I1_A"], sv["passive_I2_A"]) != (0.0, 0.0)
 
 
-def test_passive_currents_above_imax_are_rejected_naming_the_field():
+def test_passive_currents_above_imax_are_refused_at_service_start_naming_the_field_and_clamped_offline():
+    from controller.service.fallback import fallback_table
+    from controller.service.preflight import check_passive_setting
     from plant_sim.config.fields import ConfigError
-    cfg = load_config()
+    cfg = load_config().with_overrides({"service.passive_I1_A": 2.0})
     with pytest.raises(ConfigError, match="service.passive_I1_A"):
-        cfg.with_overrides({"service.passive_I1_A": 2.0})
+        check_passive_setting(cfg)
+    # an offline case that lowers Imax (the I_0.6 sensitivity case) still builds, its fallback clamped
+    low = load_config().with_overrides({"actuator.Imax": 0.6})
+    assert fallback_table(low)[int(Reason.DRIVER_TRACKING)].tolist() == [0.6, min(low["service"]["passive_I2_A"], 0.6)]
 
 
 # ---- the PLC's controlled stop ---------------------------------------------------------------------
@@ -104,15 +109,18 @@ def test_a_controlled_stop_decelerates_at_the_stop_rate_and_rests_where_the_kine
     s_end, v_end, _, l_end, _, _ = profile_state(t_s + t_rest + 1.0, prof)
     assert v_end == 0.0 and s_end == pytest.approx(s0 + v0 * v0 / (2 * a_s))
     assert l_end == pytest.approx(900.0 - s_end)
+    # the stage switches the disturbances are keyed to move with the stop
+    assert prof[P_T2] == t_s and prof[P_TF] == pytest.approx(t_s + t_rest)
+    assert profile_state(t_s - 1.0, prof)[:3] == profile_state(t_s - 1.0, prof_obj.as_array())[:3]
     assert hoisting_phase(t_s - 1.0, prof) == PHASE_CONSTANT
     assert hoisting_phase(t_s + 1.0, prof) == PHASE_DECELERATION
     assert hoisting_phase(t_s + t_rest + 0.1, prof) == PHASE_STOPPED
     # a stop in the profile's own deceleration at the same rate keeps the profile; a second stop is ignored
     p2 = prof_obj.with_stop_array()
     set_stop(p2, prof_obj.t2 + 1.0, 0.65)
-    assert p2[6] == np.inf
+    assert p2[P_T_STOP] == np.inf
     set_stop(prof, t_s + 2.0, 2.0)
-    assert prof[6] == t_s and prof[9] == a_s
+    assert prof[P_T_STOP] == t_s and prof[P_A_STOP] == a_s
 
 
 def test_on_an_injected_fault_the_simulated_plc_stops_the_hoist_at_the_configured_deceleration():
@@ -177,3 +185,27 @@ def test_hoistctl_demo_exits_3_with_the_verdict_keys_when_a_trip_latches_that_wa
     assert out["verdict"] == FAIL and out["J_eta_max"] > 0.045
     assert out["interlock"]["worst_state"] in ("TRIP", "FAULT") and out["interlock"]["unexpected_latch"]
     assert isinstance(out["interlock"]["transitions"], list) and out["eta_max_at_s"] >= 0.0
+
+
+# ---- a slow driver --------------------------------------------------------------------------------
+def test_an_aged_driver_is_followed_with_its_estimated_lag_instead_of_a_tracking_fault():
+    # tau 80 ms and 5 A/s instead of 40 ms and 10 A/s; with the nominal model alone the tracking check
+    # latches driver_tracking FAULT 0.22 s into the trip (driver_lag_max_factor = 1)
+    cfg = load_config()
+    aged = cfg.with_overrides({"actuator.tau1": 0.08, "actuator.tau2": 0.08, "actuator.r1max": 5.0,
+                               "actuator.r2max": 5.0})
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
+    v = doc["verdict"]
+    assert v["interlock"]["worst_state"] == "OK" and v["verdict"] == PASS
+    lag = doc["driver_lag"]
+    assert lag["degraded"] and lag["tau_s"][0] == pytest.approx(0.08, rel=0.25)
+    assert lag["rmax_A_s"][0] == pytest.approx(5.0, rel=0.25)
+
+
+def test_a_driver_slower_than_the_bounded_degradation_still_latches_a_tracking_fault():
+    cfg = load_config().with_overrides({"service.driver_lag_max_factor": 1.5})
+    aged = cfg.with_overrides({"actuator.tau1": 0.16, "actuator.tau2": 0.16, "actuator.r1max": 2.5,
+                               "actuator.r2max": 2.5})
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
+    il = doc["verdict"]["interlock"]
+    assert (il["worst_state"], il["worst_reason"]) == ("FAULT", "driver_tracking")

@@ -1,5 +1,5 @@
 """`hoistctl demo`: the service and the simulated plant in one process over an in-process CAN bus
-(python-can `virtual`), one full hoisting cycle by default.
+(the zero-copy ``inproc`` python-can bus of io_adapters/can/inproc.py), one full hoisting cycle by default.
 
 Each loop cycle (period 1/control_rate): the CAN-attached plant receives the setpoints sent last cycle,
 advances one period and transmits its sensor frames; then the service runs read -> update -> enforce
@@ -106,15 +106,17 @@ class Demo:
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
                components=None, can_log=None, plant_cfg: Config | None = None, plc_stop: bool = True,
-               announce=None) -> Demo:
+               announce=None, interface: str = "inproc") -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
     their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
     plant's configuration (default ``cfg``; the service always runs on ``cfg``). ``plc_stop``: the
-    simulated PLC stops the hoist on a trip signal. Compiles every kernel before it returns, so the first
-    real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and its time (a first run
-    in a fresh tree compiles for about a minute). Not RT-safe."""
+    simulated PLC stops the hoist on a trip signal. ``interface``: the in-process bus, by default the
+    zero-copy ``inproc`` (io_adapters/can/inproc.py: python-can ``virtual`` deep-copies every frame, which
+    cost the demo more than the service's own work; benchmarks/bench_period.py measures both). Compiles
+    every kernel before it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told
+    each compile stage and its time (a first run in a fresh tree compiles for about a minute). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
@@ -128,12 +130,12 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     bus_kw = {}
     if can_log is not None:
         from io_adapters.can.buslog import BusLogger
-        buslog = BusLogger(can_log, "virtual", channel)
+        buslog = BusLogger(can_log, interface, channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
+    node = CanPlantNode(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
-    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
+    io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
     say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
@@ -229,7 +231,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
                           "limits": load_limits(service)},
-            "verdict": v,
+            "verdict": v, "driver_lag": service.lag.estimate(),
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),

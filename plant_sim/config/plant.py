@@ -43,7 +43,8 @@ PLANT_SECTIONS = {
         "direction": text("trip direction: up (hoisting, the vertical rope shortens from rope.l0) or down "
                           "(lowering, it lengthens to rope.l0)", ("up", "down")),
         "stop_decel": positive("m/s^2", 5, "deceleration of the PLC's controlled stop on a trip signal "
-                               "(heartbeat withdrawn; plant_sim/hil/can_node.py)"),
+                               "(heartbeat withdrawn; plant_sim/hil/can_node.py); a trip planned with a "
+                               "larger a_h stops at that a_h, so a stop never overruns the trip's own deceleration"),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),
@@ -102,6 +103,8 @@ PLANT_SECTIONS = {
         "kappa": number("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
         "omega_g": positive("rad/s", 1e3, "ring-down frequency of the guide-contact transient"),
         "tau_g": positive("s", 1e3, "decay time of the guide-contact transient"),
+        "kappa_rel_t1": number("1", -20, 20, "guide-transient amplitude at the switch into constant speed, relative to the start's"),
+        "kappa_rel_t2": number("1", -20, 20, "guide-transient amplitude at the switches into deceleration and the stop, relative to the start's"),
     },
 }
 
@@ -149,9 +152,6 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v_max * v_max / a_h > lift:
         raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
                           f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
-    if v["profile"]["stop_decel"] < a_h:
-        raise ConfigError(f"profile.stop_decel = {v['profile']['stop_decel']} m/s^2 must be >= profile.a_h = {a_h} "
-                          f"m/s^2 (a controlled stop must not overrun the trip's own deceleration)")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])
