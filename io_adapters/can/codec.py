@@ -1,14 +1,18 @@
-"""cantools-based frame codec for config/hoist.dbc with E2E protection and counted rejections.
+"""Frame codec for config/hoist.dbc (or any DBC) with E2E protection and counted rejections.
 
 ``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in;
 ``FrameCodec.decode(msg)`` returns ``(frame_name, values)`` or ``None``. Neither raises: every refused
 frame is counted in ``rejects[reason]`` (receive side) or ``tx_rejects[reason]`` (transmit side), and
 the last one is described in ``last_reject`` / ``last_tx_reject`` (frame, field, value, allowed).
 
-Payloads are packed and unpacked by cantools only. The one byte the codec writes itself is the E2E CRC
-byte, at the byte position the DBC gives the ``CRC`` signal (validated to be a byte-aligned 8-bit
-little-endian field when the codec is built), exactly as an E2E library writes the CRC into the
-serialised frame. A round-trip test checks that cantools decodes that byte back as the ``CRC`` signal.
+Payloads are packed and unpacked by per-frame functions generated from the DBC when the codec is built
+(io_adapters/can/plans.py; proven identical to cantools' encode/decode by tests/test_codec_plans.py,
+tests/test_can_codec_speed_equivalence.py and ``benchmarks/bench_codec.py --prove 100000``); frames the
+generator does not cover (multiplexed, float signals) go through cantools' ``Message.encode`` /
+``Message.decode``. The E2E CRC byte sits at the byte position the DBC gives the ``CRC`` signal
+(validated to be a byte-aligned 8-bit little-endian field when the codec is built), exactly as an E2E
+library writes the CRC into the serialised frame. A round-trip test checks that cantools decodes that
+byte back as the ``CRC`` signal.
 
 Receive checks, in order (the first failing one is the reason):
 
@@ -23,11 +27,11 @@ must carry one of the listed values.
 
 Not RT-safe to build (parses the DBC); encode/decode allocate small Python objects only.
 
-Per-period cost: both directions run every 2 ms (in a software-emulated VM, ~29x slower than native), so
-everything that depends only on the DBC is worked out once when the codec is built: per frame a tuple of
-the signal checks (limits already widened, names bound), the dict handed to cantools (reused: cantools
-does not keep it), and cantools' own compiled signal codecs of the message (io_adapters/can/plans.py).
-The DBC side (frame specs, cycle times, E2E layout) is io_adapters/can/dbc.py; its names are re-exported.
+Per-period cost: both directions run every 2 ms, so everything that depends only on the DBC is worked out
+once when the codec is built (the generated functions, their constants, the transmit counters on the
+plan); encode and decode are then one lookup, one generated call and the E2E counter check
+(benchmarks/bench_period.py measures them per frame). The DBC side (frame specs, cycle times, E2E
+layout) is io_adapters/can/dbc.py; its names are re-exported.
 """
 from __future__ import annotations
 
