@@ -153,8 +153,10 @@ def _driver_bits(i, bits):
 
 def _driver_stuck(i):
     def f(r):
-        # the driver regulates to the current farthest from what it is commanded (a real, visible error)
-        r.node.driver_stuck_A[i] = r.service.Imax   # full current whatever it is told (also against 0 A)
+        # the driver regulates to the end of its range farthest from what it is commanded after the FAULT
+        # (the degraded mode of driver_tracking), so the error stays visible while the fallback holds
+        fb = r.service.fallback[int(reason_code("driver_tracking")), i]
+        r.node.driver_stuck_A[i] = 0.0 if fb > 0.5 * r.service.Imax else r.service.Imax
     return f
 
 
@@ -278,7 +280,7 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("driver-fault", "driver 1 reports over-temperature", "driver_fault_bits[0] = DRV_OVERTEMP",
               _driver_bits(0, DRV_OVERTEMP), reason="driver_fault", deadline=7),
     FaultCase("driver-tracking", "driver 1 regulates to a wrong current (ignores its setpoint)",
-              "driver_stuck_A[0] = Imax", _driver_stuck(0), reason="driver_tracking", deadline=90),
+              "driver_stuck_A[0] = the end of [0, Imax] farthest from its fallback", _driver_stuck(0), reason="driver_tracking", deadline=90),
     FaultCase("bus-off", "controller bus goes bus-off", "error frame CAN_ERR_BUSOFF", _error_frame(CAN_ERR_BUSOFF),
               reason="bus_error", deadline=2),
     FaultCase("error-passive", "controller goes error-passive", "error frame CAN_ERR_CRTL / RX_PASSIVE",
