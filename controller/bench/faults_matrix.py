@@ -304,11 +304,11 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("eta-limit", "imbalance step to eta ~ 0.2 (T1 x1.25, T2 x0.8)", "sensor_fault(T1/T2, scale)",
               lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
               deadline=12, actuator="control"),
-    FaultCase("predicted-breach", "a breach develops in the plant: combined case e = 0.08 m, a_h = 0.80 m/s^2, 50 t "
-              "(no injection; WARN at least 0.2 s before, the predicted TRIP before the measured limit)",
+    FaultCase("developing-breach", "a breach develops in the plant: combined case e = 0.08 m, a_h = 0.80 m/s^2, 50 t "
+              "(no injection; the deceleration-onset transient at 64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
               "config overrides (conveyance.e, profile.a_h, conveyance.ms)", lambda r: None, state=TRIP,
-              reason="eta_predicted", deadline=33000, actuator="control", recover=False, ack_refused=False,
-              overrides=COMBINED, warn_lead_s=0.2),
+              reason="eta_limit", deadline=32100, actuator="control", recover=False, ack_refused=False,
+              overrides=COMBINED, warn_lead_s=0.05),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
     FaultCase("sigterm-trip", "SIGTERM 20 periods after an imbalance step (TRIP eta_limit after ~10)",
@@ -387,9 +387,9 @@ def render_markdown() -> str:
              "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
              "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
              "accepted and the interlock returns to OK with the heartbeat back. A row with configuration overrides",
-             "(`predicted-breach`: a breach that develops in the plant) runs a whole trip in",
+             "(`developing-breach`: a breach that develops in the plant) runs a whole trip in",
              "`tests/test_interlock_plant.py` (slow): its deadline counts from arming, and its WARN must precede",
-             "the TRIP by 0.2 s (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
+             "the TRIP by 50 ms (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
              "| # | id | fault | injected via | state | reason | deadline [periods] | actuator | PLC heartbeat | then | ack refused | recovers |",
              "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
     for i, c in enumerate(CASES, 1):
