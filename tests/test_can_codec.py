@@ -50,8 +50,8 @@ def extreme_values(name, which):
 def test_every_frame_of_the_bus_contract_is_defined_with_e2e_cycle_and_comments():
     names = {m.name for m in DB.messages}
     assert names == {"CTRL_Interlock", "CTRL_Heartbeat", "MRD1_Setpoint", "MRD2_Setpoint", "LC1_Tension",
-                     "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder", "MRD1_Status",
-                     "MRD2_Status"}
+                     "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder", "HOIST_Trip",
+                     "MRD1_Status", "MRD2_Status"}
     data_ids = set()
     for m in DB.messages:
         spec = CODEC_FRAMES[m.name]
@@ -114,7 +114,8 @@ def test_interlock_codes_match_the_controller_interlock():
     interlock = pytest.importorskip("controller.safety.interlock")
     il = DB.get_message_by_name("CTRL_Interlock")
     assert [str(v) for _, v in sorted(il.get_signal_by_name("State").choices.items())] == list(interlock.STATE_NAMES)
-    assert [str(v) for _, v in sorted(il.get_signal_by_name("Reason").choices.items())] == list(interlock.REASON_NAMES)
+    assert {k: str(v) for k, v in il.get_signal_by_name("Reason").choices.items()} == \
+        {int(r[0]): r[1] for r in interlock.REASONS}
 
 
 def test_cycle_modes_and_effective_cycles():
@@ -333,15 +334,16 @@ def test_nan_and_inf_raw_values_of_float_signals_are_rejected(raw):
     assert c.decode(ok) == ("FLOATY", {"Value": 12.5})
 
 
-def test_a_cantools_failure_is_a_counted_decode_error(monkeypatch):
+def test_a_failure_inside_the_frame_decoder_is_a_counted_decode_error(monkeypatch):
     c = FrameCodec(DB)
     msg = good()
 
     def boom(*a, **k):
-        raise RuntimeError("cantools exploded")
+        raise RuntimeError("decoder exploded")
 
-    monkeypatch.setattr(c.frames["LC1_Tension"].message, "decode", boom)
+    monkeypatch.setattr(c._rx_plan[msg.arbitration_id], "unpack", boom)
     assert c.decode(msg) is None and c.rejects["decode_error"] == 1
+    assert "decoder exploded" in c.last_reject["value"]
 
 
 # ---- encode side -----------------------------------------------------------------------------------
