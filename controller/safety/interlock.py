@@ -128,6 +128,7 @@ class Interlock:
         self.plausibility_min_s = float(plausibility_min_s)
         self.state = STARTUP
         self.reason = R_STARTUP
+        self._advised = R_NONE   # the WARN reason advise() set (only that one is cleared by advise)
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
         self._cause_active = True
         self.eta_pred = 0.0
@@ -228,8 +229,9 @@ class Interlock:
         if reason != R_NONE:
             if self.state == OK:
                 self.state, self.reason = WARN, reason
+                self._advised = reason
                 self.transitions += 1
-        elif self.state == WARN and self.reason != R_MARGIN_LOW:
+        elif self.state == WARN and self.reason == self._advised:
             self.state, self.reason = OK, R_NONE
             self.transitions += 1
 
