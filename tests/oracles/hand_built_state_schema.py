@@ -20,7 +20,7 @@ INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT
                            "REASON_E2E_COUNTER", "REASON_SENSOR_STATUS", "REASON_DRIVER_FAULT",
                            "REASON_DRIVER_TRACKING", "REASON_BUS_ERROR", "REASON_OVERRUN_BURST",
                            "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN",
-                           "REASON_ENCODER_SPEED", "REASON_ENCODER_POSITION",
+                           "REASON_ENCODER_SPEED", "REASON_ENCODER_POSITION", "REASON_MARGIN_PREDICTED",
                            "REASON_EVENT_LOG")
 #: values whose number is not their position (reason codes are allocated in blocks)
 ENUM_NUMBERS = {"REASON_EVENT_LOG": 30}
