@@ -23,7 +23,7 @@ from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
 
 ROOT = Path(__file__).resolve().parent.parent
-OK, WARN, TRIP, FAULT = InterlockState
+OK, WARN, TRIP, FAULT = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT)
 
 
 # ---- the passive search -----------------------------------------------------------------------------
@@ -80,11 +80,16 @@ def test_the_fallback_is_the_passive_setting_except_where_the_drivers_go_fail_pa
     assert (sv["passive_I1_A"], sv["passive_I2_A"]) != (0.0, 0.0)
 
 
-def test_passive_currents_above_imax_are_rejected_naming_the_field():
+def test_passive_currents_above_imax_are_refused_at_service_start_naming_the_field_and_clamped_offline():
+    from controller.service.fallback import fallback_table
+    from controller.service.preflight import check_passive_setting
     from plant_sim.config.fields import ConfigError
-    cfg = load_config()
+    cfg = load_config().with_overrides({"service.passive_I1_A": 2.0})
     with pytest.raises(ConfigError, match="service.passive_I1_A"):
-        cfg.with_overrides({"service.passive_I1_A": 2.0})
+        check_passive_setting(cfg)
+    # an offline case that lowers Imax (the I_0.6 sensitivity case) still builds, its fallback clamped
+    low = load_config().with_overrides({"actuator.Imax": 0.6})
+    assert fallback_table(low)[int(Reason.DRIVER_TRACKING)].tolist() == [0.6, min(low["service"]["passive_I2_A"], 0.6)]
 
 
 # ---- the PLC's controlled stop ---------------------------------------------------------------------

@@ -9,7 +9,7 @@ from controller.safety.interlock import (FAULT, OK, R_BUS_ERROR, R_DRIVER_FAULT,
                                          R_E2E_CRC, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_INVALID, R_INPUT_NAN,
                                          R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
                                          R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS, R_SLACK_ROPE, R_STARTUP,
-                                         R_TIGHT_ROPE, REASONS, TRIP, WARN, Interlock, reason_code)
+                                         R_TIGHT_ROPE, REASONS, STARTUP, TRIP, WARN, Interlock, reason_code)
 from io_adapters.can.status import InputStatus
 from io_adapters.states import Reason
 from controller.service.ports import Measurement
@@ -27,15 +27,54 @@ def armed(**kw):
     return il
 
 
-def test_a_new_interlock_starts_in_fault_and_needs_a_reset_with_healthy_inputs():
+def test_a_new_interlock_starts_in_startup_not_fault_and_needs_a_reset_with_healthy_inputs():
     il = Interlock(0.1)
-    assert (il.state, il.reason) == (FAULT, R_STARTUP)
-    assert not il.reset()           # cause (start-up) not yet cleared: no healthy evaluation yet
+    assert (il.state, il.reason) == (STARTUP, R_STARTUP)
+    assert il.latched and il.failsafe
+    assert not il.reset()           # no healthy evaluation yet
     il.evaluate(0.0, 0.02, W, input_fault=R_INPUT_STALE)
-    assert il.reason == R_STARTUP   # a latched FAULT keeps its first reason
+    assert (il.state, il.reason) == (STARTUP, R_INPUT_STALE)   # what stands in the way of arming
     assert not il.reset()
     il.evaluate(0.1, 0.02, W)
+    assert (il.state, il.reason) == (STARTUP, R_STARTUP)       # only the acknowledgement is missing
     assert il.reset() and il.state == OK
+
+
+def test_a_load_implausible_at_start_up_is_named_and_a_fault_after_arming_keeps_its_cause():
+    il = Interlock(0.1, plausibility_tol=0.25, plausibility_min_s=0.05)
+    for k in range(40):             # both cells read 60 % of the expected weight from the start
+        il.evaluate(0.002 * k, 0.02, 0.6 * W, w_expected=W)
+    assert (il.state, il.reason) == (STARTUP, R_LOAD_IMPLAUSIBLE)
+    assert not il.reset()
+    il.evaluate(0.2, 0.02, W, w_expected=W)
+    assert il.reset() and il.state == OK
+    for k in range(40):
+        il.evaluate(1.0 + 0.002 * k, 0.02, 0.6 * W, w_expected=W)
+    assert (il.state, il.reason) == (FAULT, R_LOAD_IMPLAUSIBLE)
+    il.evaluate(1.2, 0.02, W, input_fault=R_INPUT_STALE)
+    assert il.reason == R_LOAD_IMPLAUSIBLE   # a latched FAULT keeps its first reason
+
+
+def test_a_stop_or_an_internal_error_during_start_up_latches_fault_with_its_own_reason():
+    il = Interlock(0.1)
+    il.latch_fault(Reason.SHUTDOWN)
+    assert (il.state, il.reason) == (FAULT, Reason.SHUTDOWN)
+    il = Interlock(0.1)
+    il.latch_fault(Reason.INTERNAL)
+    assert (il.state, il.reason) == (FAULT, Reason.INTERNAL)
+
+
+def test_no_fault_of_any_reachable_path_ever_carries_the_startup_reason():
+    il = Interlock(0.1, plausibility_tol=0.25, plausibility_min_s=0.0, tight_rope=3.0e5, slack_rope=1.0e4)
+    seen = set()
+    causes = [dict(input_fault=R_INPUT_STALE), dict(T1=3.5e5, T2=T), dict(w_expected=2 * W), {}, dict(model_fault=R_OBSERVER_NIS)]
+    for k in range(200):
+        il.evaluate(0.002 * k, 0.02 + 0.1 * (k % 7 == 0), W, **causes[k % len(causes)])
+        seen.add((il.state, il.reason))
+        if k % 11 == 0:
+            il.reset()
+    assert all(r != R_STARTUP for s, r in seen if s != STARTUP)
+    assert all(s == STARTUP for s, r in seen if r == R_STARTUP)
 
 
 def test_warn_needs_the_minimum_duration_and_clears_with_hysteresis():
@@ -127,7 +166,7 @@ def test_reason_codes_are_named_documented_and_on_the_plc_frame():
 # ---- health monitor --------------------------------------------------------------------------------------
 
 def _m(**kw):
-    m = Measurement(T1=T, T2=T, xm1=0.01, xm2=0.02, I1=0.5, I2=0.5, s=10.0, sdot=5.0, phase=2)
+    m = Measurement(T1=T, T2=T, xm1=0.01, xm2=0.02, I1=0.5, I2=0.5, s=10.0, sdot=0.0, phase=2)
     for k, v in kw.items():
         setattr(m, k, v)
     return m
@@ -148,8 +187,32 @@ def test_health_flags_nan_range_and_stuck_signals(cfg):
                 for i in range(5 + n)]
     assert verdicts.index(R_INPUT_STUCK) == 5 + n - 1   # the n-th identical value of T1 in a row (i = 5 .. 4 + n)
     h.reset()
-    still = [h.check_inputs(_m(phase=4), 0) for _ in range(2 * n)]   # stopped: signals may rest
-    assert set(still) == {R_NONE}
+    still = [h.check_inputs(_m(phase=4), 0) for _ in range(2 * n)]   # stopped: the sensor noise still moves them
+    assert still.index(R_INPUT_STUCK) == n - 1
+
+
+def test_stuck_at_rest_is_checked_only_where_the_configured_noise_makes_a_false_repeat_negligible(cfg):
+    from controller.safety.health import RESOLUTION, STUCK_FALSE_ALARM, repeat_probability
+    n = cfg["interlock"]["stuck_cycles"]
+    se = cfg["sensors"]
+    # 0.5 % FS of 500 kN at 0.1 N steps, 0.1 mm at 0.01 mm steps: a repeat of n periods is far below 1e-9
+    assert repeat_probability(se["load_cell_noise_fs"] * se["load_cell_fs"], 0.1) ** (n - 1) < 1e-100
+    assert repeat_probability(se["disp_noise"], 1e-5) ** (n - 1) < STUCK_FALSE_ALARM
+    assert HealthMonitor(cfg, 0.002).stuck_at_rest == (True, True, True, True)
+    quiet = cfg.with_overrides({"sensors.load_cell_noise_fs": 0.0, "sensors.disp_noise": 1e-6})
+    h = HealthMonitor(quiet, 0.002)
+    assert h.stuck_at_rest == (False, False, False, False)
+    assert {h.check_inputs(_m(phase=0), 0) for _ in range(2 * n)} == {R_NONE}   # idle, noise-free: may rest
+    # the repeat probability against a direct count on quantised Gaussian noise
+    import numpy as np
+    rng = np.random.default_rng(3)
+    x = np.round(rng.normal(0.0, 4.0, 400_000))           # sigma = 4 steps
+    assert np.mean(x[1:] == x[:-1]) == pytest.approx(repeat_probability(4.0, 1.0), rel=0.05)
+    from io_adapters.can.dbc import load_dbc
+    db = load_dbc()
+    scale = {(m.name, s.name): s.scale for m in db.messages for s in m.signals}
+    assert RESOLUTION == (scale[("LC1_Tension", "Tension")], scale[("LC2_Tension", "Tension")],
+                          scale[("SUSP1_Displacement", "Displacement")], scale[("SUSP2_Displacement", "Displacement")])
 
 
 def test_health_flags_driver_tracking_after_its_duration_and_an_overrun_burst(cfg):

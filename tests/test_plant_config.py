@@ -16,7 +16,7 @@ from plant_sim.sim.engine import Plant
 
 #: the force-scale coefficients of Eq. 23: x1.2 makes the damper force 20 % larger at every current and rate
 FORCE_SCALE = ("dm0", "dm1", "dm2", "cm0", "cm4", "fm0")
-SIMULATING_COMMANDS = ("simulate", "study", "demo", "plant", "soak")
+SIMULATING_COMMANDS = ("simulate", "study", "demo", "plant", "soak", "envelope")
 
 
 def _entry(value, unit: str) -> str:
@@ -229,3 +229,32 @@ def test_a_mismatched_plant_changes_the_run_while_the_controller_keeps_the_confi
     lag_c = [driver_step(b["I1"][k - 1], b["I1_cmd"][k], dt, ca["tau1"], ca["r1max"], ca["Imax"])
              for k in range(1, len(b["I1"]))]
     assert np.max(np.abs(np.array(lag_c) - b["I1"][1:])) > 1e-4
+
+
+def test_a_plant_file_cannot_change_the_trip_direction_the_controller_is_told(tmp_path):
+    p = _plant_file(tmp_path, {"profile": {"a_h": (0.5, "m/s^2"), "direction": ("down", "-")}})
+    with pytest.raises(ConfigError, match=r"profile\.direction is the trip's direction.*--direction"):
+        load_plant_config(p, load_config())
+
+
+def test_the_demo_runs_the_service_on_the_config_and_the_can_plant_node_on_the_plant_config(tmp_path):
+    from controller.bench.demo import build_demo
+
+    cfg = load_config()
+    plant_cfg = load_plant_config(_mismatch_file(tmp_path, cfg), cfg)
+    demo = build_demo(cfg, realtime=False, telemetry=False, plant_cfg=plant_cfg)
+    try:
+        assert np.array_equal(demo.service.plant_model.mrdp, Plant.from_config(cfg).mrdp)
+        assert np.array_equal(demo.node.plant.mrdp, Plant.from_config(plant_cfg).mrdp)
+        assert demo.node.cfg["actuator"]["tau1"] == 2 * demo.service.cfg["actuator"]["tau1"]
+    finally:
+        demo.close()
+
+
+def test_hoistctl_plant_names_both_configurations_in_its_json(tmp_path, capsys):
+    import json
+
+    p = _mismatch_file(tmp_path, load_config())
+    assert main(["plant", "--seconds", "0.1", "--plant-config", str(p)]) == 0
+    out = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert out["plant_config"] == str(p) and out["plant_config_hash"] != out["config_hash"] == load_config().hash

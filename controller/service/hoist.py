@@ -27,8 +27,11 @@ from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
+from controller.safety.eta_filter import EtaFilter
+from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import HealthMonitor, input_reason
-from controller.safety.interlock import FAULT, R_INTERNAL, R_NONE, R_SHUTDOWN, R_STARTUP, Interlock
+from controller.safety.interlock import (FAULT, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE, R_SHUTDOWN,
+                                         STARTUP, Interlock)
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -39,6 +42,7 @@ from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHA
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 from controller.law.driver_lag import DriverLagBank
+from controller.service.rest_load import RestLoad
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -61,31 +65,35 @@ class HoistService(LoopComponents):
                              f"({', '.join(MRD_STRATEGIES)})")
         self.law_params = law_params(cfg["service"]["strategy"], cfg)
         self.ws = StepWorkspace(self.plant_model, self.law_params, cfg)
-        self.interlock = Interlock.from_config(cfg)
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
+        # the eta filter from the load-cell noise and the control rate (controller/safety/eta_filter.py)
+        self.eta_filter_design = derive_eta_filter(cfg, self.period)
+        self.eta_filter = EtaFilter(self.eta_filter_design.alpha)
+        self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
         # the drivers' lag estimated online; the fused step's driver model follows it (bounded)
         self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"])
         self.health = HealthMonitor(cfg, self.period)
+        self.rest = RestLoad(cfg, self.period)
         self.events = events
-        self.m = Measurement()
+        pr = cfg["profile"]
+        # until the PLC's first HOIST_Trip frame the service assumes the configured trip
+        self.m = Measurement(down=0.0 if pr["direction"] == "up" else 1.0, lift=pr["lift"], v_max=pr["v_max"],
+                             a_h=pr["a_h"], payload_kg=self.rest.payload_measured_kg)
         self.Imax = cfg["actuator"]["Imax"]
         self.I_fail = cfg["service"]["failsafe_current_A"]
         # per reason code: the currents commanded when the law does not command the drivers
         self.fallback = fallback_table(cfg)
         self.l0 = cfg["rope"]["l0"]
-        self.a_h = cfg["profile"]["a_h"]
-        self.ms = cfg["conveyance"]["ms"]
         self.g = cfg["environment"]["g"]
+        self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.eta_s = self.plant_model.statics.eta_s
         self.eta_max = cfg["safety"]["eta_max"]
         self.I_cmd = np.zeros(2)
         self.eta = 0.0       # measured imbalance of this period
         self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
-        tau = cfg["interlock"]["eta_filter_s"]
-        self.eta_alpha = 1.0 if tau <= 0.0 else min(1.0, self.period / tau)
-        self._eta_f_init = True
         self.margin = self.eta_max
-        self.w_expected = self.ms * self.g
+        self.w_expected = self.rest.w_rest
+        self.l, self.v = self.l0, 0.0   # the rope length [m] and speed [m/s] the last control step used
         self.plaus_tol = cfg["interlock"]["plausibility_tol"]
         self.out = self.ws.out
         self.steps = 0
@@ -160,17 +168,16 @@ class HoistService(LoopComponents):
         out = self.out
         il = self.interlock
         fault = input_reason(m.inputs)
-        # expected T1 + T2 = ms (g + conveyance acceleration) from the PLC's hoisting phase (hoisting up)
-        acc = self.a_h if m.phase == PHASE_ACCEL else (-self.a_h if m.phase == PHASE_DECEL else 0.0)
-        self.w_expected = self.ms * (self.g + acc)
+        # the PLC's trip: direction d = +1 up / -1 down, planned acceleration magnitude a_h
+        d = -1.0 if m.down else 1.0
+        a_h = m.a_h
+        # sddot from the PLC's hoisting phase and the planned acceleration (not measured)
+        sddot = a_h if m.phase == PHASE_ACCEL else (-a_h if m.phase == PHASE_DECEL else 0.0)
+        at_rest = m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED
         eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
         self.eta = eta
         # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
-        if self._eta_f_init or not eta == eta:
-            self.eta_f = eta
-            self._eta_f_init = not eta == eta
-        else:
-            self.eta_f += (eta - self.eta_f) * self.eta_alpha
+        self.eta_f = self.eta_filter.update(eta)
         self.margin = self.eta_max - abs(self.eta_f)
         fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
         if fresh and abs(eta) > self.eta_peak:
@@ -191,7 +198,21 @@ class HoistService(LoopComponents):
                 self.lag.update(self.I_cmd[0], self.I_cmd[1], m.I1, m.I2)
             else:
                 self.lag.restart(m.I1, m.I2)
-            fault = self.health.check_inputs(m, self.loop_sample.overruns)
+            fault = self.health.check_inputs(m, self.loop_sample.overruns, k)
+            if fault == R_NONE and not (0.0 < m.lift < self.l0 and a_h > 0.0 and m.v_max > 0.0):
+                fault = R_INPUT_RANGE   # a trip plan the rope cannot run (lift >= l0) or without speeds
+        rest = self.rest
+        if fault == R_NONE and fresh:
+            if at_rest:
+                # the gates follow the measured load at rest (docs/interlocks.md)
+                il.follow_load(rest.at_rest(D))
+            elif self._rest_last:
+                rest.depart(m.payload_declared != 0.0, m.payload_kg)
+            self._rest_last = at_rest
+        elif not fresh:
+            rest.restart_average()
+        # expected T1 + T2 = M (g + upward conveyance acceleration d sddot), M = W_rest / g
+        self.w_expected = rest.w_rest * (1.0 + d * sddot / self.g)
         if fresh and not self._pred_valid:
             # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
             # drivers did not follow the predicted path: restart the prediction from the measured currents
@@ -199,7 +220,7 @@ class HoistService(LoopComponents):
         ip1, ip2 = out[S_IP1], out[S_IP2]   # predicted driver currents for the previous command
         # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
         # estimator is considered invalid and restarts from its prior after the acknowledgement
-        run_step = fault == R_NONE and fresh and il.state != FAULT
+        run_step = fault == R_NONE and fresh and il.state < FAULT
         model_fault = R_NONE
         if run_step:
             if m.phase == PHASE_IDLE and self._phase_last != PHASE_IDLE:
@@ -215,10 +236,11 @@ class HoistService(LoopComponents):
                 # the law's previous command is what the drivers were really told (the fallback)
                 out[K_I1C], out[K_I2C] = self.I_cmd[0], self.I_cmd[1]
                 self.health.nis_f = 0.0
-            l = self.l0 - m.s
-            v = -m.sdot
-            # vdot from the PLC's hoisting phase and the configured acceleration (not measured)
-            vdot = -acc
+            # l = l_start - d s (l_start = l0 up, l0 - lift down), v = dl/dt = -d sdot, vdot = -d sddot
+            l = (self.l0 if d > 0.0 else self.l0 - m.lift) - d * m.s
+            v = -d * m.sdot
+            vdot = -d * sddot
+            self.l, self.v = l, v
             # after skipped periods the estimate is propagated over the real interval k periods long (k times
             # the RK4 sub-steps, process noise over k periods; StepWorkspace.set_interval), not one period
             span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
@@ -237,11 +259,15 @@ class HoistService(LoopComponents):
         else:
             # the fallback of the reason is commanded, not the law's: the previous command and the
             # predicted driver currents follow what the drivers are really told (the tracking check stays valid)
-            fb = self.fallback[il.reason if il.state == FAULT else fault]
+            fb = self.fallback[il.reason if il.state >= FAULT else fault]
             drv = self.ws.drv
             out[K_I1C], out[K_I2C] = fb[0], fb[1]
             out[S_IP1] = driver_step(ip1, fb[0], self.period, drv[0], drv[2], drv[4])
             out[S_IP2] = driver_step(ip2, fb[1], self.period, drv[1], drv[3], drv[4])
+        if rest.fault:
+            # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
+            # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
+            model_fault = R_LOAD_IMPLAUSIBLE
         if fresh:
             self.health.set_prediction(out[S_IP1], out[S_IP2])
         else:
@@ -250,7 +276,8 @@ class HoistService(LoopComponents):
         self.stepped = self._stepped_last = run_step
         self._phase_last = m.phase
         if not fresh:
-            self._eta_f_init = True   # restart the filter when the inputs come back
+            self.eta_filter.restart()   # restart the filter when the inputs come back
+            self.health.encoder.restart()   # and the encoder's integral from the next trusted position
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault)
         if self._ack_requested:
@@ -262,14 +289,14 @@ class HoistService(LoopComponents):
             if ev is not None:
                 ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
                         self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
-        elif (self.auto_reset and il.state == FAULT and fault == R_NONE
-              and (il.reason == R_STARTUP or self.rearm_any_fault)):
+        elif (self.auto_reset and fault == R_NONE
+              and (il.state == STARTUP or (il.state == FAULT and self.rearm_any_fault))):
             # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
             # whose cause has cleared. Never in a deployed hoistctl run.
             if il.reset():
                 self.lag.reset_model()
-        if il.state == FAULT or not run_step:
-            fb = self.fallback[il.reason if il.state == FAULT else fault]
+        if il.state >= FAULT or not run_step:
+            fb = self.fallback[il.reason if il.state >= FAULT else fault]
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
         else:
             self.I_cmd[0] = out[K_I1C]
@@ -291,13 +318,13 @@ class HoistService(LoopComponents):
 
     def enforce_limits(self) -> None:
         il = self.interlock
-        fb = self.fallback[il.reason if il.state == FAULT else R_INTERNAL]
+        fb = self.fallback[il.reason if il.state >= FAULT else R_INTERNAL]
         for i in range(2):
             c = self.I_cmd[i]
             if not math.isfinite(c):
                 c = fb[i]
             self.I_cmd[i] = min(max(c, 0.0), self.Imax)
-        if il.state == FAULT:
+        if il.state >= FAULT:
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
 
     def write(self) -> None:
@@ -319,6 +346,7 @@ class HoistService(LoopComponents):
         t = self.clock_s()
         if self._stop_requested:
             il.latch_fault(R_SHUTDOWN)
+            self._note_transition(t)   # the transition to FAULT/shutdown before the stop record that ends the log
             if self._service_state != _INACTIVE:
                 self._service_state = _INACTIVE
                 ev = self.events
@@ -328,7 +356,7 @@ class HoistService(LoopComponents):
             fb0 = fb1 = self.I_fail
         else:
             self._service_state = _FAULT_STATE
-            fb = self.fallback[il.reason if il.state == FAULT else R_INTERNAL]
+            fb = self.fallback[il.reason if il.state >= FAULT else R_INTERNAL]
             fb0, fb1 = fb[0], fb[1]
         self.I_cmd[0], self.I_cmd[1] = fb0, fb1
         self._note_transition(t)

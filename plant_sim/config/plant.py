@@ -28,7 +28,9 @@ PLANT_SECTIONS = {
         "kp2": positive("N/m", INF, "suspension spring stiffness, rope 2"),
     },
     "conveyance": {
-        "ms": positive("kg", 1e6, "conveyance + payload mass"),
+        "ms": positive("kg", 1e6, "suspended mass of the trip: conveyance + payload (payload = ms - mass_kg)"),
+        "mass_kg": positive("kg", 1e6, "mass of the empty conveyance (without payload)"),
+        "payload_rated_kg": positive("kg", 1e6, "rated payload; the rated suspended mass is mass_kg + payload_rated_kg"),
         "a": positive("m", 100, "half spacing of the suspension points"),
         "e": number("m", -100, 100, "signed eccentricity of the centre of gravity (+ toward rope 1)"),
     },
@@ -41,7 +43,8 @@ PLANT_SECTIONS = {
         "direction": text("trip direction: up (hoisting, the vertical rope shortens from rope.l0) or down "
                           "(lowering, it lengthens to rope.l0)", ("up", "down")),
         "stop_decel": positive("m/s^2", 5, "deceleration of the PLC's controlled stop on a trip signal "
-                               "(heartbeat withdrawn; plant_sim/hil/can_node.py)"),
+                               "(heartbeat withdrawn; plant_sim/hil/can_node.py); a trip planned with a "
+                               "larger a_h stops at that a_h, so a stop never overruns the trip's own deceleration"),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),
@@ -100,6 +103,8 @@ PLANT_SECTIONS = {
         "kappa": number("1", -5, 5, "guide-transient force per ms * jump of the hoisting acceleration"),
         "omega_g": positive("rad/s", 1e3, "ring-down frequency of the guide-contact transient"),
         "tau_g": positive("s", 1e3, "decay time of the guide-contact transient"),
+        "kappa_rel_t1": number("1", -20, 20, "guide-transient amplitude at the switch into constant speed, relative to the start's"),
+        "kappa_rel_t2": number("1", -20, 20, "guide-transient amplitude at the switches into deceleration and the stop, relative to the start's"),
     },
 }
 
@@ -135,6 +140,11 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if abs(e / a) >= eta_max:
         raise ConfigError(f"conveyance.e = {e} m gives |eta_s| = |e/a| = {abs(e / a):.4g} >= safety.eta_max = "
                           f"{eta_max}: no residual margin kb (Eq. 10); allowed |e| < {eta_max * a:g} m")
+    c = v["conveyance"]
+    if not c["mass_kg"] <= c["ms"] <= c["mass_kg"] + c["payload_rated_kg"]:
+        raise ConfigError(f"conveyance.ms = {c['ms']:g} kg (conveyance + payload) must lie in [conveyance.mass_kg, "
+                          f"conveyance.mass_kg + conveyance.payload_rated_kg] = [{c['mass_kg']:g}, "
+                          f"{c['mass_kg'] + c['payload_rated_kg']:g}] kg (payload 0 .. rated)")
     l0, lift = v["rope"]["l0"], v["profile"]["lift"]
     if lift >= l0:
         raise ConfigError(f"profile.lift = {lift} m must be < rope.l0 = {l0} m")
@@ -142,9 +152,6 @@ def check_plant_physics(v: Mapping[str, Mapping[str, Any]]) -> None:
     if v_max * v_max / a_h > lift:
         raise ConfigError(f"profile.v_max = {v_max} m/s is not reachable with profile.a_h = {a_h} m/s^2 within "
                           f"profile.lift = {lift} m: allowed v_max <= sqrt(lift * a_h) = {math.sqrt(lift * a_h):.4g} m/s")
-    if v["profile"]["stop_decel"] < a_h:
-        raise ConfigError(f"profile.stop_decel = {v['profile']['stop_decel']} m/s^2 must be >= profile.a_h = {a_h} "
-                          f"m/s^2 (a controlled stop must not overrun the trip's own deceleration)")
     if v["opd"]["cp"] > v["opd"]["cp_max"]:
         raise ConfigError(f"opd.cp = {v['opd']['cp']} must be <= opd.cp_max = {v['opd']['cp_max']}")
     N = max(v["model"]["N"], v["model"]["N_reference"])

@@ -12,11 +12,10 @@ Not RT-safe: start-up only.
 """
 from __future__ import annotations
 
-import tomllib
 from pathlib import Path
 from typing import Any
 
-from plant_sim.config.fields import Config, ConfigError, entry_value
+from plant_sim.config.fields import Config, ConfigError, entry_value, parse_toml_file, show
 
 #: what a plant file may set: section -> the fields it may hold (None: every field of the section)
 PLANT_FILE_FIELDS: dict[str, tuple[str, ...] | None] = {
@@ -24,7 +23,7 @@ PLANT_FILE_FIELDS: dict[str, tuple[str, ...] | None] = {
     "suspension": None,
     "conveyance": None,
     "environment": None,
-    "profile": None,
+    "profile": ("a_h", "v_max", "lift", "stop_decel"),
     "actuator": ("tau1", "tau2", "r1max", "r2max", "Imax"),
     "mrd": None,
     "opd": ("cp",),
@@ -45,6 +44,7 @@ NOT_PLANT: dict[str, str] = {
     "service": "the controller's (service)",
     "can": "the controller's (service)",
     "telemetry": "the controller's (service)",
+    "profile.direction": "the trip's direction, one value for plant and controller; use --direction",
     "actuator.wc": "the controller's allocation weight",
     "actuator.wu": "the controller's allocation weight",
     "actuator.eps_p": "the controller's dissipativity tolerance",
@@ -63,25 +63,24 @@ def _refusal(p: Path, what: str, kind: str) -> ConfigError:
     allowed = ", ".join(f"[{s}]" for s in PLANT_FILE_FIELDS)
     why = NOT_PLANT.get(what, "not part of the plant")
     return ConfigError(f"plant config {p}: {kind} {what} is {why}; it stays in --config. A plant configuration "
-                       f"holds only plant physics: {allowed} (actuator: tau1, tau2, r1max, r2max, Imax; opd: cp)")
+                       f"holds only plant physics: {allowed} (profile: a_h, v_max, lift, stop_decel; actuator: "
+                       f"tau1, tau2, r1max, r2max, Imax; opd: cp)")
 
 
 def read_plant_file(p: Path, base: Config) -> Config:
     """The plant's configuration: `base` (the controller's, already validated) with every field of the plant
     file `p` in its place. Raises ConfigError naming the file and the refused section or field, or the
     field whose value is out of range. Not RT-safe."""
-    try:
-        raw = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"plant config file {p} not found") from None
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(f"plant config {p}: not valid TOML: {exc}") from None
+    try:   # the hostile-file checks of the product loader: file:line or a named reason, never a traceback
+        raw = parse_toml_file(p)
+    except ConfigError as exc:
+        raise ConfigError(f"plant config {exc}") from None
     schema = base.schema
     values: dict[str, dict[str, Any]] = base.as_dict()
     sources = {s: {k: base.source(f"{s}.{k}") for k in values[s]} for s in values}
     for section, entries in raw.items():
         if not isinstance(entries, dict):
-            raise ConfigError(f"plant config {p}: top-level key {section!r} must be a [section] table")
+            raise ConfigError(f"plant config {p}: top-level key {show(section)} must be a [section] table")
         if section not in schema:
             raise ConfigError(f"plant config {p}: unknown section [{section}] (known: {', '.join(schema)})")
         if section not in PLANT_FILE_FIELDS:
@@ -96,3 +95,5 @@ def read_plant_file(p: Path, base: Config) -> Config:
         return Config(values, sources, str(p), schema=schema)
     except ConfigError as exc:
         raise ConfigError(f"plant config {p}: {exc}") from None
+    except RecursionError:
+        raise ConfigError(f"plant config {p}: a value is nested too deeply") from None
