@@ -1,5 +1,5 @@
 """`hoistctl demo`: the service and the simulated plant in one process over an in-process CAN bus
-(python-can `virtual`), one full hoisting cycle by default.
+(the zero-copy ``inproc`` python-can bus of io_adapters/can/inproc.py), one full hoisting cycle by default.
 
 Each loop cycle (period 1/control_rate): the CAN-attached plant receives the setpoints sent last cycle,
 advances one period and transmits its sensor frames; then the service runs read -> update -> enforce
@@ -30,6 +30,7 @@ from controller.config import Config
 from plant_sim.sim.engine import Plant
 from plant_sim.sim.indices import performance_indices
 from plant_sim.sim.output import run_entry
+from plant_sim.config.loads import payload_kg
 
 from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
@@ -105,15 +106,17 @@ class Demo:
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
                components=None, can_log=None, plant_cfg: Config | None = None, plc_stop: bool = True,
-               announce=None) -> Demo:
+               announce=None, interface: str = "inproc") -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
     their timestamp, so `hoistctl replay` sees the periods the service saw). ``plant_cfg``: the simulated
     plant's configuration (default ``cfg``; the service always runs on ``cfg``). ``plc_stop``: the
-    simulated PLC stops the hoist on a trip signal. Compiles every kernel before it returns, so the first
-    real-time cycle pays no JIT; ``announce(text)`` is told each compile stage and its time (a first run
-    in a fresh tree compiles for about a minute). Not RT-safe."""
+    simulated PLC stops the hoist on a trip signal. ``interface``: the in-process bus, by default the
+    zero-copy ``inproc`` (io_adapters/can/inproc.py: python-can ``virtual`` deep-copies every frame, which
+    cost the demo more than the service's own work; benchmarks/bench_period.py measures both). Compiles
+    every kernel before it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told
+    each compile stage and its time (a first run in a fresh tree compiles for about a minute). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
@@ -127,12 +130,12 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     bus_kw = {}
     if can_log is not None:
         from io_adapters.can.buslog import BusLogger
-        buslog = BusLogger(can_log, "virtual", channel)
+        buslog = BusLogger(can_log, interface, channel)
         bus_kw = {"preserve_timestamps": True}
-    node = CanPlantNode(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
+    node = CanPlantNode(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), plant_cfg,
                         codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
-    io = CanServiceIO(open_bus("virtual", channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
+    io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
     say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
@@ -161,24 +164,37 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
              warn=None, can_log=None, plant_cfg: Config | None = None, inject_fault: tuple | None = None,
-             open_loop: tuple | None = None, plc_stop: bool = True, announce=None) -> dict:
+             open_loop: tuple | None = None, plc_stop: bool = True, announce=None, duty=None, rest_s: float = 2.0,
+             idle_s: float = 2.0) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, "verdict": {...},
     ...}. ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
     ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
     the simulated plant's configuration (default ``cfg``); ``inject_fault``: (t [s], reason code) latches
     FAULT with that reason at the period of t; ``open_loop``: (I1, I2) [A] commanded instead of the law;
-    ``plc_stop``: the PLC stops on a trip signal."""
+    ``plc_stop``: the PLC stops on a trip signal. The trip (its direction and payload are ``plant_cfg``'s)
+    starts after ``idle_s`` at rest, in which the service measures the load its gates follow (``seconds``
+    and the fault time count from the trip's start). ``duty``: a list of controller/bench/duty.py Trip
+    (two or more): controller/bench/duty_run.py runs them one after the other, ``idle_s`` at rest before
+    each and ``rest_s`` after each, with per-trip results (``"trips"``; ``seconds`` does not apply)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant_cfg = cfg if plant_cfg is None else plant_cfg
+    if not (rest_s >= 0.0 and idle_s >= 0.0):
+        raise ValueError(f"rest_s = {rest_s!r}, idle_s = {idle_s!r}: must be >= 0 s")
+    if duty is not None and len(duty) > 1:
+        from controller.bench.duty_run import run_duty
+        return run_duty(cfg, plant_cfg, duty, realtime=realtime, status=status, telemetry=telemetry, warn=warn,
+                        can_log=can_log, rest_s=rest_s, idle_s=idle_s, plc_stop=plc_stop, announce=announce)
     tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
-    ncycles = int(round(tf / period))
+    idle_n = int(round(idle_s / period))
+    ncycles = idle_n + int(round(tf / period))
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
                       plant_cfg=plant_cfg, plc_stop=plc_stop, announce=announce)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
+    node.new_trip(idle_n * period)   # at rest first: the service measures the load (controller/service/rest_load.py)
     if inject_fault is not None:
-        comp.inject_k, comp.inject_reason = int(round(inject_fault[0] / period)), int(inject_fault[1])
+        comp.inject_k, comp.inject_reason = idle_n + int(round(inject_fault[0] / period)), int(inject_fault[1])
     comp.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
@@ -193,6 +209,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     wall = time.perf_counter() - t0
     snap = loop.stats_snapshot()
     rec = comp.rec[:min(comp.k, comp.nrec)]
+    rec = rec[rec[:, gk.R_T] >= 0.0]   # the trip; the rest before it is not part of the indices
     t = rec[:, gk.R_T]
     stage = plant.profile.stage(t)
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
@@ -211,12 +228,24 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             if k.endswith("_us"):
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
-            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
-            "verdict": v,
+            "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
+            "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
+                          "limits": load_limits(service)},
+            "verdict": v, "driver_lag": service.lag.estimate(),
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
+
+
+def load_limits(service: HoistService) -> dict:
+    """The interlock's load limits in force and the load at rest they follow (controller/service/rest_load.py)."""
+    il, rest = service.interlock, service.rest
+    return {"w_rest_kN": rest.w_rest / 1e3, "payload_measured_kg": rest.payload_measured_kg,
+            "payload_declared_kg": None if rest.payload_declared_kg != rest.payload_declared_kg
+            else rest.payload_declared_kg,
+            "min_total_load_kN": il.gate_now / 1e3, "slack_rope_kN": il.slack_now / 1e3,
+            "tight_rope_kN": il.tight_now / 1e3}
 
 
 def _us(ns):

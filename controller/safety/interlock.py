@@ -9,12 +9,21 @@ suspended weight and the input-health verdict of controller/safety/health.py. Ch
 2. NaN eta above the empty-conveyance gate                                              -> FAULT
 3. tight rope: T1 or T2 > tight_rope (always, also below the gate)                       -> TRIP
 4. slack rope: T1 or T2 < slack_rope (above the gate)                                     -> TRIP
+   (gate, slack and tight limits are configured at the rated load and follow the measured load at
+   rest: ``follow_load``; docs/interlocks.md "Limits that follow the load")
 5. |eta| >= eta_max (above the gate)                                                      -> TRIP
-6. |eta + eta_dot * predict_horizon_s| >= eta_max for predict_min_s (if predict_trip)        -> TRIP
+6. |eta + eta_dot * (predict_horizon_s + lag_s)| >= eta_max for predict_min_s (if predict_trip) -> TRIP
 7. |T1 + T2 - W_expected| > plausibility_tol * W_expected for plausibility_min_s            -> FAULT
 8. estimator: filtered observer NIS > nis_max (model_fault)                                -> FAULT
 9. margin eta_max - |eta| < warn_margin for warn_min_s                                     -> WARN
-   (clears when the margin is back above warn_margin + warn_hysteresis)
+   margin_low; else the predicted margin eta_max - |eta + eta_dot * (predict_horizon_s + lag_s +
+   warn_lead_s)| < warn_margin for warn_min_s -> WARN margin_predicted (the predicted-breach channel
+   warns warn_lead_s before it would trip on a steady ramp); WARN clears when both margins are back
+   above warn_margin + warn_hysteresis
+
+eta is the low-passed measured imbalance (controller/safety/eta_filter.py); lag_s is that filter's ramp
+lag, added to the horizons so that the prediction eta_f + eta_dot (H + lag) ~ eta + eta_dot H is not late
+by the filter.
 
 TRIP and FAULT latch. A FAULT cause escalates a latched TRIP to FAULT (the inputs that justified
 active control during the TRIP are no longer trusted); nothing de-escalates by itself. ``reset()``
@@ -69,33 +78,51 @@ REASONS = (
     (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
     (Reason.ENCODER_SPEED, "encoder_speed", "FAULT", "encoder speed beyond the profile's v_max (+ tolerance) or moving while the PLC reports rest"),
     (Reason.ENCODER_POSITION, "encoder_position", "FAULT", "encoder position outside [0, lift] (+ tolerance) or away from the integrated speed by more than encoder_position_tol"),
+    (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)| for warn_min_s"),
+    (Reason.EVENT_LOG, "event_log", "WARN", "the event log lost a record (disk full, I/O error): until a record is on disk again"),
 )
-REASON_NAMES = tuple(r[1] for r in REASONS)
-REASON_STATE = tuple(InterlockState[r[2]] for r in REASONS)
+_BY_CODE = {int(r[0]): r for r in REASONS}
+#: indexed by the code; a code no reason has (yet) reads "reason_<code>"
+REASON_NAMES = tuple(_BY_CODE[c][1] if c in _BY_CODE else f"reason_{c}" for c in range(max(_BY_CODE) + 1))
+REASON_STATE = tuple(InterlockState[_BY_CODE[c][2]] if c in _BY_CODE else InterlockState.FAULT
+                     for c in range(max(_BY_CODE) + 1))
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION) = Reason
+ R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED, R_EVENT_LOG) = Reason
 
 NAN = math.nan
+
+
+def rated_load_N(cfg) -> float:
+    """Rated suspended weight [N] = (conveyance.mass_kg + conveyance.payload_rated_kg) g: the load at
+    which [interlock] min_total_load, slack_rope and tight_rope are configured."""
+    c = cfg["conveyance"]
+    return (c["mass_kg"] + c["payload_rated_kg"]) * cfg["environment"]["g"]
 
 
 def reason_code(name_or_code) -> Reason:
     """Reason from a name ("eta_limit") or a code (2 / "2"); ValueError naming the allowed ones."""
     s = str(name_or_code).strip()
-    if s.isdigit() and int(s) < len(REASONS):
+    if s.isdigit() and int(s) in _BY_CODE:
         return Reason(int(s))
-    if s.lower() in REASON_NAMES:
-        return Reason(REASON_NAMES.index(s.lower()))
-    raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(REASON_NAMES)} or 0..{len(REASONS) - 1})")
+    names = {r[1]: r[0] for r in REASONS}
+    if s.lower() in names:
+        return Reason(names[s.lower()])
+    raise ValueError(f"unknown reason {name_or_code!r} (allowed: {', '.join(names)} or their codes "
+                     f"{', '.join(str(c) for c in _BY_CODE)})")
 
 
 class Interlock:
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
                  min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
                  predict_min_s: float = 0.01, slack_rope: float = 0.0, tight_rope: float = math.inf,
-                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0) -> None:
-        """Thresholds as in the [interlock] configuration section (units there). Not RT-safe."""
+                 plausibility_tol: float = math.inf, plausibility_min_s: float = 0.0,
+                 rated_load: float = math.nan, lag_s: float = 0.0, warn_lead_s: float = 0.0) -> None:
+        """Thresholds as in the [interlock] configuration section (units there). min_total_load,
+        slack_rope and tight_rope [N] hold at ``rated_load`` [N] (the rated suspended weight); the limits in
+        force scale with the measured load at rest (``follow_load``). Without a rated load they are fixed.
+        lag_s [s] the ramp lag of the eta filter (controller/safety/eta_filter.py). Not RT-safe."""
         if not (0 < eta_max < 1):
             raise ValueError(f"interlock: eta_max = {eta_max!r} must be in (0, 1)")
         if not (0 <= warn_margin and warn_margin + hysteresis < eta_max):
@@ -105,7 +132,8 @@ class Interlock:
             raise ValueError(f"interlock: slack_rope = {slack_rope!r} N must be in [0, tight_rope = {tight_rope!r} N)")
         for name, v in (("hysteresis", hysteresis), ("warn_min_s", warn_min_s), ("min_total_load", min_total_load),
                         ("predict_horizon_s", predict_horizon_s), ("predict_min_s", predict_min_s),
-                        ("plausibility_tol", plausibility_tol), ("plausibility_min_s", plausibility_min_s)):
+                        ("plausibility_tol", plausibility_tol), ("plausibility_min_s", plausibility_min_s),
+                        ("lag_s", lag_s), ("warn_lead_s", warn_lead_s)):
             if not v >= 0:
                 raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
         self.eta_max = float(eta_max)
@@ -120,6 +148,15 @@ class Interlock:
         self.tight_rope = float(tight_rope)
         self.plausibility_tol = float(plausibility_tol)
         self.plausibility_min_s = float(plausibility_min_s)
+        self.rated_load = float(rated_load)
+        # the load-dependent limits in force [N]: the configured ones scaled by W_rest / W_rated
+        self.load_scale = 1.0
+        self.gate_now, self.slack_now, self.tight_now = self.min_total_load, self.slack_rope, self.tight_rope
+        self.lag_s = float(lag_s)
+        self.warn_lead_s = float(warn_lead_s)
+        # horizons of the predicted-breach channel, the filter lag included
+        self._h_trip = self.predict_horizon_s + self.lag_s
+        self._h_warn = self._h_trip + self.warn_lead_s
         self.state = STARTUP
         self.reason = R_STARTUP
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
@@ -128,19 +165,35 @@ class Interlock:
         self.transitions = 0
 
     @classmethod
-    def from_config(cls, cfg) -> "Interlock":
+    def from_config(cls, cfg, lag_s: float = 0.0) -> "Interlock":
         il = cfg["interlock"]
         return cls(cfg["safety"]["eta_max"], warn_margin=il["warn_margin"], hysteresis=il["warn_hysteresis"],
                    warn_min_s=il["warn_min_s"], min_total_load=il["min_total_load"], predict_trip=il["predict_trip"],
                    predict_horizon_s=il["predict_horizon_s"], predict_min_s=il["predict_min_s"],
                    slack_rope=il["slack_rope"], tight_rope=il["tight_rope"], plausibility_tol=il["plausibility_tol"],
-                   plausibility_min_s=il["plausibility_min_s"])
+                   plausibility_min_s=il["plausibility_min_s"], rated_load=rated_load_N(cfg), lag_s=lag_s,
+                   warn_lead_s=il["warn_lead_s"])
+
+    def follow_load(self, w_rest: float) -> None:
+        """Scale the load gate, the slack- and the tight-rope limit to the measured load at rest w_rest
+        [N] (T1 + T2 of the conveyance at rest before the trip): limit = configured limit * w_rest /
+        rated_load. All three keep their ratios, so the gate/slack/tight relations checked at the rated
+        load (controller/safety/config_schema.py) hold at every load. A non-positive or non-finite w_rest,
+        or no rated load, leaves them unchanged. RT-safe."""
+        if not (w_rest > 0.0 and w_rest < math.inf and self.rated_load > 0.0):
+            return
+        # limit(W) = limit(W_rated) * W / W_rated (docs/interlocks.md "Limits that follow the load")
+        f = w_rest / self.rated_load
+        self.load_scale = f
+        self.gate_now = self.min_total_load * f
+        self.slack_now = self.slack_rope * f
+        self.tight_now = self.tight_rope * f
 
     def params(self) -> tuple:
         """The thresholds in force (the configuration-integrity check hashes them). Allocates."""
         return (self.eta_max, self.warn_margin, self.hysteresis, self.warn_min_s, self.min_total_load, self.predict_trip,
                 self.predict_horizon_s, self.predict_min_s, self.slack_rope, self.tight_rope, self.plausibility_tol,
-                self.plausibility_min_s)
+                self.plausibility_min_s, self.lag_s, self.warn_lead_s)
 
     def evaluate(self, t: float, eta: float, total_load: float, input_fault: Reason = R_NONE, eta_dot: float = 0.0,
                  T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE) -> InterlockState:
@@ -149,9 +202,10 @@ class Interlock:
         (NaN: the per-rope limits are skipped), w_expected [N] expected T1 + T2 (<= 0: no plausibility
         check), model_fault: a FAULT reason of the estimator (observer NIS), ranked below the physical
         limits because an abrupt real change also produces innovation. Returns the state. RT-safe."""
-        gated = total_load >= self.min_total_load
+        gated = total_load >= self.gate_now
         eta_max = self.eta_max
-        pred = eta + eta_dot * self.predict_horizon_s
+        # eta_pred = eta + eta_dot (H + lag): the filtered eta lags a ramp by lag
+        pred = eta + eta_dot * self._h_trip
         self.eta_pred = pred
         # FAULT-group cause (first reaction priority: inputs, NaN, then plausibility, then the estimator)
         fcause = input_fault
@@ -170,9 +224,9 @@ class Interlock:
             late_fault = model_fault
         # TRIP-group cause
         tcause = R_NONE
-        if T1 > self.tight_rope or T2 > self.tight_rope:
+        if T1 > self.tight_now or T2 > self.tight_now:
             tcause = R_TIGHT_ROPE
-        elif gated and (T1 < self.slack_rope or T2 < self.slack_rope):
+        elif gated and (T1 < self.slack_now or T2 < self.slack_now):
             tcause = R_SLACK_ROPE
         elif gated and abs(eta) >= eta_max:
             tcause = R_ETA_LIMIT
@@ -201,18 +255,38 @@ class Interlock:
             self.state, self.reason = FAULT, late_fault
         if self.state < TRIP:
             margin = eta_max - abs(eta) if gated else eta_max
-            if margin < self.warn_margin:
+            # predicted margin eta_max - |eta + eta_dot (H + lag + lead)|
+            margin_p = eta_max - abs(eta + eta_dot * self._h_warn) if gated and self.predict_trip else eta_max
+            low = margin < self.warn_margin
+            if low or margin_p < self.warn_margin:
                 if self._below_since != self._below_since:
                     self._below_since = t
-                if self.state == OK and t - self._below_since >= self.warn_min_s:
-                    self.state, self.reason = WARN, R_MARGIN_LOW
+                if t - self._below_since >= self.warn_min_s:
+                    if self.state == OK:
+                        self.state, self.reason = WARN, (R_MARGIN_LOW if low else R_MARGIN_PREDICTED)
+                    elif low and self.reason == R_MARGIN_PREDICTED:
+                        self.reason = R_MARGIN_LOW   # the measured margin is now low too
             else:
                 self._below_since = NAN
-                if self.state == WARN and margin > self.warn_margin + self.hysteresis:
+                if (self.state == WARN and (self.reason == R_MARGIN_LOW or self.reason == R_MARGIN_PREDICTED)
+                        and min(margin, margin_p) > self.warn_margin + self.hysteresis):
                     self.state, self.reason = OK, R_NONE
         if self.state != prev:
             self.transitions += 1
         return self.state
+
+    def advise(self, reason: Reason) -> None:
+        """An advisory WARN cause from outside the measurements (``event_log``: the event log lost a record):
+        OK -> WARN with ``reason`` while it is given, WARN(reason) -> OK once R_NONE is given. A margin WARN
+        and every TRIP/FAULT take precedence; the control law is not affected. Call once per period after
+        ``evaluate``. RT-safe."""
+        if reason != R_NONE:
+            if self.state == OK:
+                self.state, self.reason = WARN, reason
+                self.transitions += 1
+        elif self.state == WARN and self.reason != R_MARGIN_LOW and self.reason != R_MARGIN_PREDICTED:
+            self.state, self.reason = OK, R_NONE
+            self.transitions += 1
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its

@@ -26,7 +26,7 @@ than the 10 ms status cycle is still reported).
 
 The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
 CTRL_Heartbeat withdrawn (stale after it had been received) or a CTRL_Interlock state TRIP/FAULT --
-replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel``
+replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger)
 (plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
 the stop (None: none). ``new_trip`` clears it.
@@ -52,13 +52,14 @@ from plant_sim.config import Config, check_dt
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
-from plant_sim.model.profile import P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
+from plant_sim.model.profile import P_A_H, P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
 
 PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = HoistingPhase
 _TRIP = int(InterlockState.TRIP)
+_FAULT = int(InterlockState.FAULT)
 
 T_MAX_N = 1.0e6
 XM_MAX_M = 5.0
@@ -132,6 +133,9 @@ class CanPlantNode:
                                     se["current_noise"]]) if se["plant_noise"] else np.zeros(6))
         self._noise_seed = se["seed"]
         self._noise = np.zeros(6)
+        # the PLC's declaration of the payload on HOIST_Trip: None = the true payload of the trip's plant,
+        # a number [kg] = that (a weigh-bin error), False = not declared
+        self.declared_payload_kg = None
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
@@ -160,6 +164,7 @@ class CanPlantNode:
         self.started = False
         self.periods = 0
         self._rng = np.random.default_rng(self._noise_seed)
+        self._set_trip_frame()
         self._measure()
 
     @property
@@ -167,14 +172,40 @@ class CanPlantNode:
         """Time since the present trip started [s] (the profile's time; ``t`` is the node's bus time)."""
         return (self._step - self._trip_step0) * self.dt
 
-    def new_trip(self, idle_s: float = 0.0) -> None:
-        """Start the next trip from the loading station: the ropes, suspension and conveyance back at the
-        quasi-static rest state at l0, at rest (PLC phase IDLE) for ``idle_s`` before the profile starts,
-        while the node's clock, the drivers (currents, commands, enable, setpoint freshness) and the bus
-        keep running -- on a hoist the drives and the bus do not restart between trips. ``idle_s`` is
-        rounded to the dt grid. RT-safe (copies the rest state kept by reset)."""
+    def payload_kg(self) -> float:
+        """True payload of the present trip [kg] = the plant's suspended mass - conveyance.mass_kg."""
+        return self.plant.rope.ms - self.plant.cfg["conveyance"]["mass_kg"]
+
+    def _set_trip_frame(self) -> None:
+        """HOIST_Trip of the present trip: direction, planned profile, declared payload."""
+        pr = self.plant.profile
+        v = self.tx.values["HOIST_Trip"]
+        v["Direction"] = 0 if pr.direction > 0 else 1
+        v["Lift"] = pr.lift
+        v["VMax"] = pr.v_max
+        v["AccelH"] = pr.a_h
+        dec = self.declared_payload_kg
+        v["PayloadDeclared"] = 0 if dec is False else 1
+        p = self.payload_kg() if dec is None or dec is False else float(dec)
+        v["Payload"] = min(max(p, 0.0), 65532.0)
+
+    def new_trip(self, idle_s: float = 0.0, plant: Plant | None = None) -> None:
+        """Start the next trip from its station: the ropes, suspension and conveyance back at the
+        quasi-static rest state at the trip's start length, at rest (PLC phase IDLE) for ``idle_s`` before
+        the profile starts, while the node's clock, the drivers (currents, commands, enable, setpoint
+        freshness) and the bus keep running -- on a hoist the drives and the bus do not restart between
+        trips. ``plant``: the next trip's plant (another direction or payload: a prebuilt Plant with the
+        same modes; its rest state is built here, not RT-safe); without it the same trip again (RT-safe:
+        copies the rest state kept by reset). ``idle_s`` is rounded to the dt grid."""
         if not idle_s >= 0.0:
             raise ValueError(f"idle_s = {idle_s!r}: must be >= 0 s")
+        if plant is not None and plant is not self.plant:
+            if plant.N != self.plant.N:
+                raise ValueError(f"new_trip: the next trip's plant has N = {plant.N} modes, this node {self.plant.N}")
+            self.plant = plant
+            self._X0 = plant.initial_state()
+            self.prof = plant.profile.with_stop_array()
+        self._set_trip_frame()
         self.X[:] = self._X0
         self._dist[:] = 0.0
         self._dpar[:2] = 0.0
@@ -222,9 +253,10 @@ class CanPlantNode:
         if not hb_stale:
             self._hb_seen = True
         st = tab["CTRL_Interlock.State"]
-        tripped = (self._hb_seen and hb_stale) or (st == st and st >= _TRIP and not tab.frame_stale("CTRL_Interlock", self.t))
+        tripped = (self._hb_seen and hb_stale) or ((st == _TRIP or st == _FAULT) and not tab.frame_stale("CTRL_Interlock", self.t))
         if tripped and self.prof[P_T_STOP] == np.inf and self._hb_seen:
-            set_stop(self.prof, self.trip_time, self.stop_decel)
+            # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
+            set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]))
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
 

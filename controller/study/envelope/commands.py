@@ -7,7 +7,7 @@ import json
 import re
 from pathlib import Path
 
-from controller.commands import add_command, fail, help_for
+from controller.commands import add_command, add_plant_config_arg, fail, help_for
 
 SCHEDULER_RE = re.compile(r"^(tcp|tls)://[^\s/:]+:[0-9]{1,5}$")
 
@@ -15,7 +15,7 @@ SCHEDULER_RE = re.compile(r"^(tcp|tls)://[^\s/:]+:[0-9]{1,5}$")
 def cmd_envelope(args) -> int:
     """Run (or resume) the sweep of --spec into --out; write envelope.parquet, the margin maps and
     summary.json; print the summary (JSON with --json)."""
-    from controller.config import load_config
+    from controller.config import load_config, load_plant_config
     from controller.progress import progress
     from controller.study.envelope.maps import margin_maps, summary
     from controller.study.envelope.run import run_envelope
@@ -30,7 +30,7 @@ def cmd_envelope(args) -> int:
         return fail(f"--limit {args.limit}: must be >= 0")
     spec = read_spec(args.spec)
     cfg = load_config(args.config)
-    pcfg = load_config(args.plant_config) if args.plant_config else cfg
+    pcfg = load_plant_config(args.plant_config, cfg) if args.plant_config else cfg
     _check_points(spec, cfg, pcfg)
     out = Path(args.out)
     with progress("envelope") as board:
@@ -47,6 +47,10 @@ def cmd_envelope(args) -> int:
     doc = summary(table, spec, eta_max, info)
     doc.update(table=str(table_path), maps=[str(p) for p in maps], config_hash=cfg.hash, plant_config_hash=pcfg.hash,
                plant_config=args.plant_config)
+    from controller.study.envelope.advisory_export import advisory_table, write_advisory_table
+
+    adv = advisory_table(table, spec, cfg, args.advisory_strategy)
+    doc["advisory_table"] = str(write_advisory_table(out / "advisory.json", adv)) if adv else None
     (out / "summary.json").write_text(json.dumps(doc, indent=2) + "\n")
     if args.json:
         print(json.dumps(doc))
@@ -59,7 +63,8 @@ def cmd_envelope(args) -> int:
                   f"{100 * s['safe_share']:.0f} %")
         else:
             print(f"  {name:11s} no finished run")
-    print(f"wrote {table_path}, {out / 'summary.json'} and {len(maps)} margin map(s)")
+    print(f"wrote {table_path}, {out / 'summary.json'}, {len(maps)} margin map(s)"
+          + (f" and {doc['advisory_table']}" if doc["advisory_table"] else ""))
     return 0
 
 
@@ -94,12 +99,13 @@ def add_envelope(sub) -> None:
                     **help_for("envelope"))
     e.add_argument("--spec", required=True, help="sweep file (TOML: [sweep], [fixed], [factors]; docs/envelope.md)")
     e.add_argument("--out", required=True, help="output directory (runs/, envelope.parquet, margin maps, summary.json)")
-    e.add_argument("--plant-config", default=None,
-                   help="configuration of the simulated plant (default: --config; factors on the plant side "
-                        "apply to it only)")
+    add_plant_config_arg(e)
     e.add_argument("--scheduler", default=None, help="existing Dask scheduler tcp://HOST:PORT (default: a local "
                                                       "cluster on 127.0.0.1)")
     e.add_argument("--workers", type=int, default=None, help="local cluster worker processes (default: the cores)")
     e.add_argument("--limit", type=int, default=None, help="stop after this many new runs (a partial sweep; "
                                                             "a re-run resumes)")
+    e.add_argument("--advisory-strategy", default="BLF-MRD-FT",
+                   help="strategy whose margins make advisory.json, the service's pre-trip table (grid sweeps "
+                        "over a_h; default BLF-MRD-FT)")
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")
