@@ -73,9 +73,11 @@ class BridgeCounters:
     bad_payloads: int = 0
     subscriptions: int = 0
     alive_history: list = field(default_factory=list)
+    auth: object = None   # TelemetryClient.auth_counters (authenticated, forged, replayed, stale)
 
     def as_dict(self) -> dict:
-        return {"state": self.state, "events": self.events, "alive_changes": self.alive_changes,
+        auth = self.auth() if self.auth is not None else {"authenticated": False}
+        return {**auth, "state": self.state, "events": self.events, "alive_changes": self.alive_changes,
                 "bad_payloads": self.bad_payloads, "subscriptions": self.subscriptions,
                 "alive_history": list(self.alive_history)}
 
@@ -95,7 +97,9 @@ class FoxgloveBridge:
     the event is set; ``close()`` stops everything (idempotent). Not RT-safe."""
 
     def __init__(self, zcfg, site: str, unit: str, *, host: str, port: int,
-                 allow_remote: bool = False, backlog: int = 1024) -> None:
+                 allow_remote: bool = False, backlog: int = 1024, auth_key: bytes | None = None) -> None:
+        """``auth_key``: the site key; only payloads with a valid HMAC tag are forwarded (None: all, and
+        the counters say ``authenticated: false``)."""
         import foxglove
 
         check_host(host, allow_remote)
@@ -110,7 +114,8 @@ class FoxgloveBridge:
         self._closed = False
         self._ctx = foxglove.Context()
         self.client = TelemetryClient(zcfg, site, unit, on_state=self._on_state, on_event=self._on_event,
-                                      on_alive=self._on_alive, on_bad=self._on_bad)
+                                      on_alive=self._on_alive, on_bad=self._on_bad, auth_key=auth_key)
+        self.counters.auth = self.client.auth_counters
         try:
             self.specs = channel_specs(self.client.key_state, self.client.key_events, self.client.key_alive)
             chans = [foxglove.Channel(s["topic"], message_encoding=s["message_encoding"], context=self._ctx,

@@ -61,7 +61,7 @@ def _site_unit(args) -> tuple[str, str]:
 def run(args) -> int:
     """Handler of `hoistctl foxglove`. ValueError (a bad flag) propagates to the caller. Not RT-safe."""
     from controller.ops.foxglove_bridge import check_host
-    from controller.ops.telemetry_client import client_config_from_args, json_line
+    from controller.ops.telemetry_client import auth_key_from_args, client_config_from_args, json_line
 
     if args.seconds is not None and not args.seconds > 0:
         raise ValueError(f"--seconds = {args.seconds}: must be > 0")
@@ -78,12 +78,14 @@ def run(args) -> int:
     from controller.ops.foxglove_bridge import FoxgloveBridge
 
     zcfg, site, unit = client_config_from_args(args)
-    bridge = FoxgloveBridge(zcfg, site, unit, host=args.host, port=args.port, allow_remote=args.allow_remote)
+    bridge = FoxgloveBridge(zcfg, site, unit, host=args.host, port=args.port, allow_remote=args.allow_remote,
+                            auth_key=auth_key_from_args(args))
     stop = threading.Event()
     prev = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
     try:
-        print(json_line({"url": bridge.url, "site": site, "unit": unit, "topics": bridge.topics}), flush=True)
+        print(json_line({"url": bridge.url, "site": site, "unit": unit, "topics": bridge.topics,
+                         "authenticated": bridge.client.authenticated}), flush=True)
         bridge.run_until(stop, None if args.seconds is None else t0 + args.seconds)
     finally:
         for sig, h in prev.items():

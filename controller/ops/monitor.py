@@ -20,7 +20,8 @@ import time
 from typing import Any
 
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
-from controller.ops.telemetry_client import SeqTracker, TelemetryClient, client_config_from_args, json_line
+from controller.ops.telemetry_client import (SeqTracker, TelemetryClient, auth_key_from_args, client_config_from_args,
+                                             json_line)
 _STATE_STYLE = {"OK": "bold green", "WARN": "bold yellow", "TRIP": "bold red", "FAULT": "bold white on red"}
 
 
@@ -41,6 +42,7 @@ class MonitorModel:
         self.bad = 0
         self.first_state = threading.Event()
         self.emit = emit   # JSON-lines writer (or None)
+        self.auth = lambda: {"authenticated": False}   # TelemetryClient.auth_counters once connected
 
     def on_state(self, st: dict, _data: bytes, rx: int) -> None:
         with self.lock:
@@ -83,6 +85,7 @@ class MonitorModel:
                    "samples": self.tracker.as_dict(), "events": self.n_events, "bad_payloads": self.bad,
                    "age_s": None if self.last_rx_ns is None else (now - self.last_rx_ns) / 1e9,
                    "state": st, "status": self.status}
+        doc.update(self.auth())
         if st is not None:
             i, r = st["interlock_state"], st["interlock_reason"]
             st["interlock"] = STATE_NAMES[i] if 0 <= i < len(STATE_NAMES) else str(i)
@@ -162,6 +165,11 @@ def render(model: MonitorModel, target: str):
     t.add_row("samples", f"received {s['received']}  lost {s['lost']}  service-dropped {st['dropped']}  "
                          f"restarts {s['restarts']}  rate {snap['rate_hz']:.0f} Hz  "
                          f"last {'-' if age is None else f'{age:.2f} s ago'}  bad {snap['bad_payloads']}")
+    t.add_row("authenticity", Text(f"HMAC verified  forged {snap['forged']}  replayed {snap['replayed']}  "
+                                   f"stale {snap['stale']}  forged status {snap['forged_status']}", style="green")
+              if snap["authenticated"] else
+              Text("UNAUTHENTICATED: no site key (--auth-key-file); anyone on the Zenoh network can put this data",
+                   style="bold yellow"))
     if snap["status"]:
         stt = snap["status"].get("app", {})
         t.add_row("service", f"{stt.get('lifecycle', '?')}  config {stt.get('config_hash', '?')}  "
@@ -189,7 +197,8 @@ def run_monitor(args) -> int:
 
     model = MonitorModel(emit=emit if args.json else None)
     client = TelemetryClient(zcfg, site, unit, on_state=model.on_state, on_event=model.on_event,
-                             on_alive=model.on_alive, on_bad=model.on_bad)
+                             on_alive=model.on_alive, on_bad=model.on_bad, auth_key=auth_key_from_args(args))
+    model.auth = client.auth_counters
     stop = threading.Event()
     prev = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     t_end = None if args.seconds is None else time.monotonic() + args.seconds

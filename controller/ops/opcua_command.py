@@ -72,7 +72,7 @@ def build_options(args):
     from controller.ops.opcua_security import (OptionError, certificate_uri, check_key_file, is_loopback, load_users,
                                                parse_endpoint)
     from controller.ops.opcua_server import DEFAULT_APPLICATION_URI, ServerOptions
-    from controller.ops.telemetry_client import client_config_from_args
+    from controller.ops.telemetry_client import auth_key_from_args, client_config_from_args
 
     if not (math.isfinite(args.period) and 0.01 <= args.period <= 10.0):
         raise OptionError(f"--period = {args.period:g}: must be in [0.01, 10] s")
@@ -108,7 +108,8 @@ def build_options(args):
     opts = ServerOptions(endpoint=args.endpoint, cfg=cfg, site=site, unit=unit, certificate=args.certificate,
                          private_key=args.private_key, users=users, allow_anonymous=args.allow_anonymous_loopback,
                          trusted_clients=args.trusted_clients, period_s=args.period, stale_s=args.stale,
-                         status_period_s=args.status_period, seconds=args.seconds, application_uri=app_uri)
+                         status_period_s=args.status_period, seconds=args.seconds, application_uri=app_uri,
+                         auth_key=auth_key_from_args(args))
     return opts, zcfg
 
 

@@ -45,6 +45,7 @@ class ServerOptions:
     status_period_s: float = 2.0
     seconds: float | None = None
     application_uri: str = DEFAULT_APPLICATION_URI
+    auth_key: bytes | None = None     # site key: only HMAC-verified telemetry reaches the address space
 
 
 def _dt_from_ns(ns: int) -> _dt.datetime:
@@ -141,7 +142,8 @@ async def serve(opts: ServerOptions, zcfg, *, ready=None, stop: asyncio.Event | 
     writer = AddressSpaceWriter(server, ids, opts.stale_s, 3 * opts.status_period_s)
     await writer.write(bridge)
     client = await asyncio.to_thread(TelemetryClient, zcfg, opts.site, opts.unit, on_state=bridge.on_state,
-                                     on_event=bridge.on_event, on_alive=bridge.on_alive, on_bad=bridge.on_bad)
+                                     on_event=bridge.on_event, on_alive=bridge.on_alive, on_bad=bridge.on_bad,
+                                     auth_key=opts.auth_key)
     poll_stop = threading.Event()
     poller = threading.Thread(target=_status_poller, args=(client, bridge, opts.status_period_s, poll_stop),
                               name="opcua-status", daemon=True)

@@ -27,7 +27,8 @@ from pathlib import Path
 
 from io_adapters.telemetry.schema import STATE_MESSAGE, file_descriptor_set
 
-from controller.ops.telemetry_client import SeqTracker, TelemetryClient, client_config_from_args, json_line
+from controller.ops.telemetry_client import (SeqTracker, TelemetryClient, auth_key_from_args, client_config_from_args,
+                                             json_line)
 
 EVENT_JSON_SCHEMA = {
     "title": "hoist.v1.Event", "type": "object",
@@ -77,6 +78,7 @@ def run_record(args) -> int:
         raise ValueError(f"--seconds = {args.seconds}: must be > 0")
     out.parent.mkdir(parents=True, exist_ok=True)
     zcfg, site, unit = client_config_from_args(args)
+    key = auth_key_from_args(args)
     q: queue.SimpleQueue = queue.SimpleQueue()
     tracker = SeqTracker()
     alive_hist: list[dict] = []
@@ -94,9 +96,11 @@ def run_record(args) -> int:
     def on_bad(kind, err):
         counts["bad_payloads"] += 1
 
-    client = TelemetryClient(zcfg, site, unit, on_state=on_state, on_event=on_event, on_alive=on_alive, on_bad=on_bad)
+    client = TelemetryClient(zcfg, site, unit, on_state=on_state, on_event=on_event, on_alive=on_alive, on_bad=on_bad,
+                             auth_key=key)
     sink = McapSink(out, client, {"site": site, "unit": unit, "connect": ",".join(args.connect or []),
-                                  "started_unix_s": f"{time.time():.3f}", "tool": "hoistctl record"})
+                                  "started_unix_s": f"{time.time():.3f}", "tool": "hoistctl record",
+                                  "authenticated": str(key is not None).lower()})
     stop = threading.Event()
     prev = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     t0 = time.monotonic()
@@ -134,6 +138,6 @@ def run_record(args) -> int:
         sink.close()
     summary = {"out": str(out), "seconds": time.monotonic() - t0, "messages": sink.messages,
                "state": tracker.as_dict(), "events": counts["events"], "bad_payloads": counts["bad_payloads"],
-               "alive_history": alive_hist}
+               "alive_history": alive_hist, **client.auth_counters()}
     print(json_line(summary))
     return 0

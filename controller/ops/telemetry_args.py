@@ -17,4 +17,7 @@ def add_client_arguments(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("--tls-cert", default=None, metavar="PEM", help="client certificate (mutual TLS)")
     sp.add_argument("--tls-key", default=None, metavar="PEM", help="client private key (mutual TLS)")
     sp.add_argument("--user", default=None, help="Zenoh user/password authentication: user name")
+    sp.add_argument("--auth-key-file", default=None, metavar="FILE",
+                    help="site key that verifies every payload's HMAC tag (owner-only file; default: "
+                         "telemetry.auth_key_file of --config; none: data is shown as unauthenticated)")
     sp.add_argument("--password-file", default=None, metavar="FILE", help="file holding the password of --user")

@@ -4,11 +4,16 @@
 to ``.../state`` and ``.../events``, watches the ``.../alive`` liveliness token and queries
 ``.../status``. Zenoh callbacks only decode, count and hand over (a callable given by the tool); the
 tools do their rendering / file writing on their own thread. ``SeqTracker`` turns the state ``seq``
-numbers into loss counts and detects a restarted service (seq goes backwards). Not RT-safe: tools.
+numbers into loss counts and detects a restarted service (seq goes backwards). With the site key
+(``--auth-key-file`` or the config's ``telemetry.auth_key_file``) every payload's HMAC attachment is
+verified before it is decoded: forged, replayed and stale samples are dropped and counted, and only a
+status reply with a valid tag over the query's nonce is taken (io_adapters/telemetry/auth.py). Without a
+key everything is delivered and ``authenticated`` is False. Not RT-safe: tools.
 """
 from __future__ import annotations
 
 import json
+import os
 import threading
 import time
 from collections.abc import Callable
@@ -17,9 +22,29 @@ from typing import Any
 
 import zenoh
 
-from io_adapters.telemetry import AuthOptions, TlsOptions, decode_event, decode_state, json_safe, key_prefix, zenoh_config
+from io_adapters.telemetry import AuthOptions, TlsOptions, Verifier, decode_event, load_key, decode_state, json_safe, key_prefix, zenoh_config
+
+from io_adapters.telemetry.auth import NONCE_LEN, OK
 
 from controller.ops.telemetry_args import DEFAULT_CONNECT, add_client_arguments  # noqa: F401  (re-exported)
+
+
+def auth_key_from_args(args) -> bytes | None:
+    """The site key a tool verifies with: ``--auth-key-file``, else the ``telemetry.auth_key_file`` of an
+    explicitly given ``--config``, else None (data shown as unauthenticated). ValueError names the flag or
+    field and the file (missing, group/world permissions, too short)."""
+    path = getattr(args, "auth_key_file", None)
+    if path:
+        return load_key(path, "--auth-key-file")
+    if getattr(args, "config", None):
+        from controller.config import load_config
+        from controller.service.telemetry_tap import auth_key_path
+
+        cfg = load_config(args.config)
+        kp = auth_key_path(cfg["telemetry"], os.path.dirname(os.path.abspath(args.config)))
+        if kp:
+            return load_key(kp)
+    return None
 
 
 def client_config_from_args(args) -> tuple[zenoh.Config, str, str]:
@@ -104,8 +129,16 @@ class TelemetryClient:
 
     def __init__(self, zcfg: zenoh.Config, site: str, unit: str, *, on_state: Callable | None = None,
                  on_event: Callable | None = None, on_alive: Callable | None = None,
-                 on_bad: Callable | None = None) -> None:
+                 on_bad: Callable | None = None, auth_key: bytes | None = None,
+                 on_rejected: Callable | None = None) -> None:
+        """``auth_key``: verify every payload with the site key (None: deliver all, ``authenticated`` is
+        False). ``on_rejected(kind, verdict)`` is called for each dropped forged/replayed/stale payload."""
         prefix = key_prefix(site, unit)
+        self.authenticated = auth_key is not None
+        self.verifier = Verifier(auth_key) if auth_key is not None else None
+        self._status_verifier = Verifier(auth_key) if auth_key is not None else None
+        self._on_rejected = on_rejected
+        self.forged_status = 0
         self.site, self.unit = site, unit
         self.key_state, self.key_events = f"{prefix}/state", f"{prefix}/events"
         self.key_status, self.key_alive = f"{prefix}/status", f"{prefix}/alive"
@@ -132,9 +165,18 @@ class TelemetryClient:
     def _decoding_cb(self, kind: str, decode: Callable, deliver: Callable | None) -> Callable:
         """A Zenoh callback that decodes each payload with ``decode`` and hands it to ``deliver``;
         an undecodable payload is counted and reported as ``kind``."""
+        key_expr = self.key_state if kind == "state" else self.key_events
+
         def cb(sample: zenoh.Sample) -> None:
             rx = time.time_ns()
             data = sample.payload.to_bytes()
+            if self.verifier is not None:
+                att = sample.attachment
+                verdict = self.verifier.verify(key_expr, data, None if att is None else att.to_bytes())
+                if verdict != OK:
+                    if self._on_rejected is not None:
+                        self._on_rejected(kind, verdict)
+                    return
             try:
                 msg = decode(data)
             except ValueError as exc:
@@ -152,17 +194,42 @@ class TelemetryClient:
             self._on_alive(alive, time.time_ns())
 
     def query_status(self, timeout: float = 2.0) -> dict | None:
-        """The service's status document, or None (no reply within ``timeout`` / error reply)."""
+        """The service's status document, or None (no reply within ``timeout`` / error reply). With a key,
+        only a reply whose tag is valid over this query's random nonce is taken; every other reply (a
+        forger answering the query, an old reply re-sent) is ignored and counted in ``forged_status``.
+        All replies are collected (no consolidation), so a forged reply cannot hide the genuine one."""
+        nonce = os.urandom(NONCE_LEN)
         try:
-            for reply in self.session.get(self.key_status, timeout=timeout):
-                if reply.ok is not None:
-                    try:
-                        return json.loads(reply.ok.payload.to_string())
-                    except ValueError:
-                        return None
+            replies = self.session.get(self.key_status, timeout=timeout, attachment=nonce,
+                                       consolidation=zenoh.ConsolidationMode.NONE)
+            for reply in replies:
+                if reply.ok is None:
+                    continue
+                data = reply.ok.payload.to_bytes()
+                if self._status_verifier is not None:
+                    att = reply.ok.attachment
+                    verdict = self._status_verifier.verify(self.key_status, data,
+                                                           None if att is None else att.to_bytes(), nonce)
+                    if verdict != OK:
+                        self.forged_status += 1
+                        if self._on_rejected is not None:
+                            self._on_rejected("status", verdict)
+                        continue
+                try:
+                    doc = json.loads(data)
+                except ValueError:
+                    return None
+                if isinstance(doc, dict):
+                    doc["authenticated"] = self.authenticated
+                return doc
         except Exception:  # session closing, timeout machinery: the tool keeps running
             return None
         return None
+
+    def auth_counters(self) -> dict:
+        """``authenticated`` and the rejected-payload counts (all 0 without a key)."""
+        c = self.verifier.counters() if self.verifier is not None else {"forged": 0, "replayed": 0, "stale": 0}
+        return {"authenticated": self.authenticated, **c, "forged_status": self.forged_status}
 
     def close(self) -> None:
         for s in self._subs:

@@ -51,6 +51,8 @@ SERVICE_SECTIONS = {
         "auth_password_file": path("file holding auth_user's password (\"\": no authentication)"),
         "auth_dictionary_file": path("user:password lines accepted from connecting nodes (\"\": none)"),
         "acl_file": path("JSON5 file with a Zenoh access_control object (\"\": no access control)"),
+        "auth_key_file": path("owner-only file with the site key that HMAC-signs every telemetry payload "
+                              "(\"\": unauthenticated; $CREDENTIALS_DIRECTORY/NAME: a systemd credential)"),
     },
 }
 

@@ -20,20 +20,22 @@ when a components class overrides it, so the service classes stay unchanged.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
-from io_adapters.telemetry import (FIELD_INDEX, AuthOptions, TelemetryPublisher, TlsOptions, json_safe, new_record,
-                                   zenoh_config)
+from io_adapters.telemetry import (FIELD_INDEX, AuthOptions, TelemetryPublisher, TlsOptions, json_safe, load_key,
+                                   new_record, zenoh_config)
 
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
 from controller.law.pipeline import K_DMAX, K_DMIN, K_F1S, K_F2S, K_FDA, K_FDNOM
 from controller.runtime import LoopComponents
 
-__all__ = ["TelemetryTap", "with_publish", "zenoh_config_from", "open_tap", "event_to_publisher"]
+__all__ = ["TelemetryTap", "with_publish", "zenoh_config_from", "auth_key_path", "auth_key_from", "open_tap",
+           "event_to_publisher"]
 
 _F = FIELD_INDEX
 # what the wrapper takes from the wrapped components: the phases and the lifecycle callbacks
@@ -46,6 +48,33 @@ def _resolve(path: str, base: Path | None) -> str:
     if not p.is_absolute() and base is not None:
         p = base / p
     return str(p)
+
+
+_CREDENTIALS = "$CREDENTIALS_DIRECTORY/"
+
+
+def auth_key_path(tcfg: Mapping[str, Any], base_dir: str | Path | None = None) -> str:
+    """The resolved ``telemetry.auth_key_file`` ("" when unset). A value starting with
+    ``$CREDENTIALS_DIRECTORY/`` names a systemd credential (``LoadCredential=``: a copy readable only by
+    the service user, systemd/hoistctl.service); other relative paths are relative to ``base_dir``."""
+    raw = tcfg["auth_key_file"]
+    if not raw:
+        return ""
+    if raw.startswith(_CREDENTIALS):
+        cred = os.environ.get("CREDENTIALS_DIRECTORY")
+        if not cred:
+            raise ValueError(f"telemetry.auth_key_file = {raw!r}: $CREDENTIALS_DIRECTORY is not set (the key is "
+                             "a systemd credential: start the service with systemctl, or point "
+                             "auth_key_file at the key file)")
+        return str(Path(cred) / raw[len(_CREDENTIALS):])
+    return _resolve(raw, Path(base_dir) if base_dir is not None else None)
+
+
+def auth_key_from(tcfg: Mapping[str, Any], base_dir: str | Path | None = None) -> bytes | None:
+    """The site key of ``telemetry.auth_key_file`` (None: unauthenticated telemetry). Refuses a key file
+    with group/world permissions or a foreign owner, naming the field. Not RT-safe."""
+    path = auth_key_path(tcfg, base_dir)
+    return load_key(path, "telemetry.auth_key_file") if path else None
 
 
 def zenoh_config_from(tcfg: Mapping[str, Any], base_dir: str | Path | None = None):
@@ -85,6 +114,7 @@ def zenoh_config_from(tcfg: Mapping[str, Any], base_dir: str | Path | None = Non
             acl = af.read_text()
         except OSError as exc:
             raise ValueError(f"telemetry.acl_file = {str(af)!r}: cannot read: {exc}") from None
+    auth_key_from(tcfg, base)   # the site key is checked (mode, owner, length) with the other files
     try:
         return zenoh_config(tcfg["mode"], tcfg["listen"], tcfg["connect"], loopback_only=tcfg["loopback_only"],
                             tls=tls, auth=auth, access_control=acl)
@@ -306,10 +336,11 @@ def open_tap(cfg, service, *, force: bool = False, warn=None) -> TelemetryTap | 
         return None
     base = Path(cfg.path).parent if getattr(cfg, "path", None) else None
     zcfg = zenoh_config_from(tcfg, base)
+    key = auth_key_from(tcfg, base)
     warn = warn if warn is not None else (lambda msg: print(msg, file=sys.stderr))
     try:
         pub = TelemetryPublisher(cfg["service"]["site"], cfg["service"]["unit"], zcfg, 1,
-                                 capacity=tcfg["queue_capacity"])
+                                 capacity=tcfg["queue_capacity"], auth_key=key)
     except ValueError:
         raise
     except Exception as exc:  # zenoh.ZError: port in use, bad certificate, ...

@@ -16,6 +16,7 @@ import zenoh
 
 from io_adapters.telemetry.codec import (EVENT_SCHEMA, STATE_FORMAT_TAG, STATE_SCHEMA, STATUS_SCHEMA, StateEncoder, encode_event,
                     event_encoding, state_encoding)
+from io_adapters.telemetry.auth import NONCE_LEN, Signer
 from io_adapters.telemetry.slot import Slot
 
 KEY_VERSION = "@v1"
@@ -44,8 +45,11 @@ class _SharedEventSlot(Slot):
 class TelemetryPublisher:
     def __init__(self, site: str, unit: str, zenoh_cfg: zenoh.Config, decimate: int = 1, *,
                  status_fn: Callable[[], Mapping[str, Any]] | None = None, capacity: int = 64,
-                 event_capacity: int = 256, join_timeout_s: float = 5.0, poll_s: float = 0.002) -> None:
-        """``poll_s``: the publisher thread looks for state samples every ``poll_s`` instead of being
+                 event_capacity: int = 256, join_timeout_s: float = 5.0, poll_s: float = 0.002,
+                 auth_key: bytes | None = None) -> None:
+        """``auth_key``: the site key (io_adapters/telemetry/auth.py load_key); with it every sample, event
+        and status reply carries an HMAC-SHA256 attachment, computed on the publisher thread (None: open,
+        readers mark the data unauthenticated). ``poll_s``: the publisher thread looks for state samples every ``poll_s`` instead of being
         woken per sample (a per-sample wake-up costs the control loop a context switch on a loaded
         machine: bench_telemetry.py); events still wake it at once. Not RT-safe."""
         if not (isinstance(poll_s, (int, float)) and 0 < poll_s <= 1):
@@ -79,6 +83,7 @@ class TelemetryPublisher:
         self._n = 0
         self._event_seq = 0
         self._encoder = StateEncoder()   # used only on the publisher thread
+        self._signer = Signer(auth_key) if auth_key is not None else None
 
         self.session = zenoh.open(zenoh_cfg)
         try:
@@ -134,7 +139,8 @@ class TelemetryPublisher:
         st: dict[str, Any] = {"schema": STATUS_SCHEMA, "site": self.site, "unit": self.unit,
                               "state_format": STATE_FORMAT_TAG, "state_schema": STATE_SCHEMA,
                               "event_schema": EVENT_SCHEMA,
-                              "decimate": self.decimate, "counters": self.counters()}
+                              "decimate": self.decimate, "counters": self.counters(),
+                              "authenticated": self._signer is not None}
         if self._status_fn is not None:
             st["app"] = dict(self._status_fn())
         return st
@@ -145,7 +151,13 @@ class TelemetryPublisher:
         except Exception as e:  # status_fn failed: tell the caller instead of hanging its get()
             query.reply_err(json.dumps({"error": f"{type(e).__name__}: {e}"}), encoding=zenoh.Encoding.APPLICATION_JSON)
             return
-        query.reply(self.key_status, body, encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATUS_SCHEMA))
+        att = None
+        if self._signer is not None:
+            # the reply is bound to the reader's nonce: an old reply cannot answer a new query
+            nonce = query.attachment.to_bytes()[:NONCE_LEN] if query.attachment is not None else b""
+            att = self._signer.sign(self.key_status, body.encode(), nonce)
+        query.reply(self.key_status, body, encoding=zenoh.Encoding.APPLICATION_JSON.with_schema(STATUS_SCHEMA),
+                    attachment=att)
 
     def wait_for_subscriber(self, timeout: float, channel: str = "state") -> bool:
         """Block (caller side, never the control loop) until a subscriber matches the ``channel``
@@ -180,7 +192,9 @@ class TelemetryPublisher:
 
     def _put_state(self, sample: Any) -> None:
         try:
-            self._state_pub.put(self._encoder.encode(sample))
+            data = self._encoder.encode(sample)
+            signer = self._signer
+            self._state_pub.put(data, attachment=None if signer is None else signer.sign(self.key_state, data))
             self.published += 1
         except Exception:
             self.put_errors += 1
@@ -188,7 +202,9 @@ class TelemetryPublisher:
     def _put_event(self, ev: tuple) -> None:
         seq, t, kind, fields = ev
         try:
-            self._event_pub.put(encode_event(seq, t, kind, fields))
+            data = encode_event(seq, t, kind, fields)
+            signer = self._signer
+            self._event_pub.put(data, attachment=None if signer is None else signer.sign(self.key_events, data))
             self.events_published += 1
         except Exception:
             self.put_errors += 1
