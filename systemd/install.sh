@@ -181,6 +181,22 @@ elif [ ! -e "$CONF" ] || [ "$(stat -c %u:%g "$CONF")" != "0:$GID" ]; then
     CHANGED=$((CHANGED + 1))
 fi
 
+# 4b. telemetry site key: made once, never overwritten; root:root 0400 (the unit loads it with
+# LoadCredential=; readers use it as hoistctl monitor --auth-key-file /etc/hoistctl/telemetry.key) ------
+KEYF="$ROOT/etc/hoistctl/telemetry.key"
+if [ -e "$KEYF" ]; then
+    say "= $KEYF (exists; the site key is never overwritten)"
+else
+    [ -d "$ROOT/etc/hoistctl" ] || run mkdir -p "$ROOT/etc/hoistctl"
+    say "+ head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \\n' > $KEYF (umask 077)"
+    if [ "$DRY_RUN" -eq 0 ]; then
+        (umask 077; head -c 32 /dev/urandom | od -An -tx1 | tr -d ' \n' >"$KEYF")
+    fi
+    run chmod 0400 "$KEYF"
+    if [ "$IS_ROOT" -eq 1 ]; then run chown 0:0 "$KEYF"; fi
+    CHANGED=$((CHANGED + 1))
+fi
+
 # 5. CAN bring-up through systemd-networkd --------------------------------------------------------
 NETDIR="$ROOT/etc/systemd/network"
 case $CAN in hw|both) install_file "$UNIT_SRC/80-can0.network" "$NETDIR/80-can0.network" 0644 ;; esac

@@ -263,3 +263,21 @@ def test_a_key_file_with_group_or_world_permissions_is_refused_at_start_naming_t
     assert "telemetry.auth_key_file" in msg and f"{mode:04o}" in msg and "group/world" in msg
     os.chmod(kf, 0o400)
     check_start(cfg, ports=False)      # the same file, owner-only, is accepted
+
+
+def test_the_systemd_credential_is_the_key_when_the_config_names_none_and_is_checked_like_a_file(
+        tmp_path, monkeypatch):
+    from controller.config import load_config
+    from controller.service.telemetry_tap import auth_key_from
+
+    tcfg = load_config()["telemetry"]
+    assert auth_key_from(tcfg) is None or os.environ.get("CREDENTIALS_DIRECTORY")
+    monkeypatch.setenv("CREDENTIALS_DIRECTORY", str(tmp_path))
+    assert auth_key_from(tcfg) is None          # no credential loaded: the demo stays open
+    cred = tmp_path / "telemetry.key"
+    cred.write_bytes(KEY + b"\n")
+    os.chmod(cred, 0o400)
+    assert auth_key_from(tcfg) == KEY
+    os.chmod(cred, 0o644)
+    with pytest.raises(ValueError, match="telemetry.auth_key_file.*0644.*group/world"):
+        auth_key_from(tcfg)

@@ -51,14 +51,22 @@ def _resolve(path: str, base: Path | None) -> str:
 
 
 _CREDENTIALS = "$CREDENTIALS_DIRECTORY/"
+#: the systemd credential systemd/hoistctl.service loads (LoadCredential=telemetry.key:/etc/hoistctl/telemetry.key)
+CREDENTIAL_NAME = "telemetry.key"
 
 
 def auth_key_path(tcfg: Mapping[str, Any], base_dir: str | Path | None = None) -> str:
     """The resolved ``telemetry.auth_key_file`` ("" when unset). A value starting with
     ``$CREDENTIALS_DIRECTORY/`` names a systemd credential (``LoadCredential=``: a copy readable only by
-    the service user, systemd/hoistctl.service); other relative paths are relative to ``base_dir``."""
+    the service user, systemd/hoistctl.service); other relative paths are relative to ``base_dir``. When
+    the value is "" but the process was started with the ``telemetry.key`` credential (the shipped unit
+    loads it, so the deployment is authenticated by default), that credential is the key: a service
+    given a key never runs open."""
     raw = tcfg["auth_key_file"]
     if not raw:
+        cred = os.environ.get("CREDENTIALS_DIRECTORY")
+        if cred and (Path(cred) / CREDENTIAL_NAME).is_file():
+            return str(Path(cred) / CREDENTIAL_NAME)
         return ""
     if raw.startswith(_CREDENTIALS):
         cred = os.environ.get("CREDENTIALS_DIRECTORY")
