@@ -106,8 +106,9 @@ def cmd_calibrate(args) -> int:
                   + "; fixed: " + ", ".join(f"{k} = {v:g}" for k, v in report["fixed"].items()))
         if "creep_bound" in report:
             cb = report["creep_bound"]
-            con.print(f"creep bound |delta_L| <= {cb['delta_L_max']:.4g} ({cb['P_c_kN']:g} kN / "
-                      f"{cb['dTd_per_delta_L_kN']:.4g} kN at t = {cb['t_eval_s']:.2f} s); within +/-10%: "
+            con.print(f"creep bound |delta_L| <= {cb['delta_L_max']:.4g} ({cb['P_c_kN']:g} kN over "
+                      f"{cb['dTd_per_delta_L_kN'] * 1e-3:.4g} kN per 1e-3 of delta_L, at t <= {cb['t_eval_s']:.2f} s); "
+                      f"within +/-10%: "
                       f"{report['within_tolerance']}")
         con.print(f"objective: {report['objective']}; RMS log-residual {report['rms_log_residual']:.3f}; superposition check vs direct simulation: "
                   f"{report.get('superposition_rel_err', float('nan')):.2e}")
