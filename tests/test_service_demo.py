@@ -105,7 +105,8 @@ def test_demo_json_has_the_results_schema_keys_and_loop_statistics():
     assert {"J_eta_max", "Ms", "Tv_s", "J_eta_tilde_rms", "J_dT_max_kN", "J_dT_rms_kN", "stages"} <= set(doc)
     assert {"rate_hz", "overruns", "step_p50_us", "step_p99_us", "step_max_us", "wake_p99_us"} <= set(doc["loop"])
     assert doc["loop"]["rate_hz"] == 500.0
-    assert doc["demo"]["cycles"] == 1000 and doc["demo"]["realtime"] is True
+    # the trip's 2 s after the rest at the station (--idle, default 2 s) in which the service measures the load
+    assert doc["demo"]["idle_s"] == 2.0 and doc["demo"]["cycles"] == 1000 + 1000 and doc["demo"]["realtime"] is True
     assert doc["loop"]["step_p99_us"] is not None and doc["loop"]["step_p99_us"] > 0
 
 
@@ -186,7 +187,7 @@ def test_a_full_cycle_demo_keeps_eta_inside_the_limit_with_the_observer_and_nois
     uc = run(Plant.from_config(cfg), build_strategy("UC", cfg))
     assert uc.indices["J_eta_max"] > cfg["safety"]["eta_max"]
     doc = run_demo(cfg, realtime=False)
-    assert doc["cycles"] == int(round(Plant.from_config(cfg).profile.tf * cfg["service"]["control_rate_hz"]))
+    assert doc["cycles"] == int(round((doc["idle_s"] + Plant.from_config(cfg).profile.tf) * cfg["service"]["control_rate_hz"]))
     assert doc["run"]["J_eta_max"] < cfg["safety"]["eta_max"]
     assert doc["run"]["Tv_s"] == 0.0
     assert doc["interlock"]["state"] != "FAULT"
