@@ -213,3 +213,15 @@ def test_a_driver_slower_than_the_bounded_degradation_still_latches_a_tracking_f
     doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
     il = doc["verdict"]["interlock"]
     assert (il["worst_state"], il["worst_reason"]) == ("FAULT", "driver_tracking")
+
+
+def test_open_loop_constant_currents_are_what_the_drivers_get_and_the_tracking_check_follows_them():
+    # demo --strategy UC / PASSIVE: the service watches, the drivers get the constant currents
+    cfg = load_config()
+    sv = cfg["service"]
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False,
+                   open_loop=(sv["passive_I1_A"], sv["passive_I2_A"]))
+    il = doc["verdict"]["interlock"]
+    assert all(tr["state"] not in ("TRIP", "FAULT") for tr in il["transitions"]), il["transitions"]
+    lag = doc["driver_lag"]
+    assert all(0.04 <= tau <= 0.16 for tau in lag["tau_s"]) and all(2.5 <= r <= 10.0 for r in lag["rmax_A_s"])

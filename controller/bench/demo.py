@@ -53,7 +53,6 @@ class DemoComponents(ServiceDriver):
         self.nrec = nrec
         self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
         self.inject_reason = 0
-        self.open_loop = None     # (I1, I2) commanded instead of the law's, None: the law
 
     def now(self) -> float:
         return self.k * self.period
@@ -67,11 +66,6 @@ class DemoComponents(ServiceDriver):
             self.rec[self.k] = self.node.sample
         if self.k == self.inject_k:
             self.service.interlock.latch_fault(self.inject_reason)
-
-    def enforce_limits(self) -> None:
-        self.service.enforce_limits()
-        if self.open_loop is not None:
-            self.service.I_cmd[0], self.service.I_cmd[1] = self.open_loop
 
     def after_write(self) -> None:
         self.k += 1
@@ -195,7 +189,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     node.new_trip(idle_n * period)   # at rest first: the service measures the load (controller/service/rest_load.py)
     if inject_fault is not None:
         comp.inject_k, comp.inject_reason = idle_n + int(round(inject_fault[0] / period)), int(inject_fault[1])
-    comp.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
+    service.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))

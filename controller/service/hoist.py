@@ -110,6 +110,7 @@ class HoistService(LoopComponents):
         self._stop_requested = False
         self._service_state = ServiceState.ACTIVE
         self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
+        self.open_loop = None   # (I1, I2) [A] commanded instead of the law's (demo --strategy UC/PASSIVE)
         self.transition_log = TransitionLog()   # the run's interlock story (controller/service/verdict.py)
         self.eta_peak = 0.0                     # peak |eta| measured while the inputs were intact, and its time
         self.eta_peak_t = 0.0
@@ -268,6 +269,13 @@ class HoistService(LoopComponents):
             # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
             # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
             model_fault = R_LOAD_IMPLAUSIBLE
+        ol = self.open_loop
+        if ol is not None and run_step:
+            # constant currents instead of the law's: the prediction follows what the drivers are told
+            drv = self.ws.drv
+            out[K_I1C], out[K_I2C] = ol[0], ol[1]
+            out[S_IP1] = driver_step(ip1, ol[0], self.period, drv[0], drv[2], drv[4])
+            out[S_IP2] = driver_step(ip2, ol[1], self.period, drv[1], drv[3], drv[4])
         if fresh:
             self.health.set_prediction(out[S_IP1], out[S_IP2])
         else:
