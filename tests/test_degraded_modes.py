@@ -223,5 +223,5 @@ def test_open_loop_constant_currents_are_what_the_drivers_get_and_the_tracking_c
                    open_loop=(sv["passive_I1_A"], sv["passive_I2_A"]))
     il = doc["verdict"]["interlock"]
     assert all(tr["state"] not in ("TRIP", "FAULT") for tr in il["transitions"]), il["transitions"]
-    lag = doc["driver_lag"]
-    assert all(0.04 <= tau <= 0.16 for tau in lag["tau_s"]) and all(2.5 <= r <= 10.0 for r in lag["rmax_A_s"])
+    # MRD2 held at 0 A is not excited: its model stays the nominal one
+    assert doc["driver_lag"]["tau_s"][1] == cfg["actuator"]["tau2"]

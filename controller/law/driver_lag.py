@@ -33,12 +33,14 @@ N_AXIS = 3
 
 
 @numba.njit(cache=True)
-def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, lam, ratio):
+def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, lam, ratio, excite):
     """One period for both drivers (row i = driver i): advance every candidate with the command held
     (u1, u2 [A]); on a new measurement (I_i differs from ``last[i]``) accumulate the squared prediction
     errors (forgetting lam), restart the candidates from it and switch ``cur[i]`` to the least error when
     that is below ratio times the present one's, writing its tau and slew limit into drv = [tau1, tau2,
-    r1max, r2max, Imax]. RT-safe."""
+    r1max, r2max, Imax]. Errors are accumulated only while the driver is excited, |u - I_m| > excite [A]:
+    with the current settled at its command every candidate predicts the same up to the measurement noise
+    (clipped at 0 A near 0 A), which would otherwise favour the slowest. RT-safe."""
     K = pred.shape[1]
     Imax = drv[4]
     for i in range(2):
@@ -51,8 +53,9 @@ def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, 
             # Eq. 34, exact held-command step of candidate j
             pred[i, j] = driver_step(pred[i, j], u, period, taus[i, j], rmaxs[i, j], Imax)
             if new:
-                e = Im - pred[i, j]
-                err[i, j] = lam * err[i, j] + e * e
+                if abs(u - Im) > excite:
+                    e = Im - pred[i, j]
+                    err[i, j] = lam * err[i, j] + e * e
                 pred[i, j] = Im
             if err[i, j] < err[i, best]:
                 best = j
@@ -68,7 +71,7 @@ class DriverLagBank:
     r1max, r2max, Imax] (the fused step's driver parameters, controller/law/step.py) in place."""
 
     def __init__(self, drv: np.ndarray, period: float, max_factor: float, memory_s: float = 1.0,
-                 frame_s: float = 0.01, switch_ratio: float = 0.7) -> None:
+                 frame_s: float = 0.01, switch_ratio: float = 0.7, excite_A: float = 0.05) -> None:
         if not max_factor >= 1.0:
             raise ValueError(f"service.driver_lag_max_factor = {max_factor!r}: must be >= 1")
         self.drv = drv
@@ -86,6 +89,7 @@ class DriverLagBank:
         # forgetting per measurement: errors older than memory_s weigh less than 1/e
         self.lam = float(np.exp(-frame_s / memory_s))
         self.switch_ratio = float(switch_ratio)
+        self.excite = float(excite_A)   # 10 x the 5 mA current-measurement noise
         self.cur = np.zeros(2, dtype=np.int64)   # candidate in use (0 = nominal)
         self._last = np.full(2, np.nan)          # last measured currents (a change = a new status frame)
         self.restart(0.0, 0.0)
@@ -106,7 +110,7 @@ class DriverLagBank:
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
         bank_update(self.pred, self.err, self.taus, self.rmaxs, self.cur, self._last, self.drv, u1, u2, I1, I2,
-                    self.period, self.lam, self.switch_ratio)
+                    self.period, self.lam, self.switch_ratio, self.excite)
 
     def estimate(self) -> dict:
         """{tau_s: [tau1, tau2], rmax_A_s: [r1, r2], degraded: bool} of the models in use (allocates)."""

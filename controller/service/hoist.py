@@ -71,7 +71,8 @@ class HoistService(LoopComponents):
         self.eta_filter = EtaFilter(self.eta_filter_design.alpha)
         self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
         # the drivers' lag estimated online; the fused step's driver model follows it (bounded)
-        self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"])
+        self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"],
+                                 excite_A=10.0 * cfg["sensors"]["current_noise"])
         self.health = HealthMonitor(cfg, self.period)
         self.rest = RestLoad(cfg, self.period)
         self.events = events
