@@ -12,7 +12,10 @@ estimator at the IDLE that follows a STOPPED).
 Sampled every `sample_s` by a separate thread (never by the loop): resident set size (/proc/self/statm),
 loop cycles, overruns, skipped periods, interlock state; at the end: per-trip figures of merit (J_eta_max,
 Tv), interlock transitions by state/reason, input-fault counters, telemetry counters (published,
-dropped), RSS growth. Not RT-safe (set-up and reporting); the loop itself is the service's.
+dropped), RSS growth and the RSS slope after warm-up (least squares over the last half of the samples,
+kB/min: what a months-long run would grow by). The harness's own records are bounded so that they do
+not show up as the service's growth: the last MAX_SAMPLES samples and the last MAX_TRIPS trips are kept
+(the counts of all are reported). Not RT-safe (set-up and reporting); the loop itself is the service's.
 """
 from __future__ import annotations
 
@@ -20,6 +23,7 @@ import os
 import tempfile
 import threading
 import time
+from collections import deque
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +35,36 @@ from plant_sim.sim.indices import performance_indices
 from controller.bench.demo import DemoComponents, build_demo, load_limits
 from controller.service.verdict import verdict
 from controller.safety.events import EventLog
-from controller.safety.interlock import REASON_NAMES, STARTUP, STATE_NAMES
+from controller.safety.interlock import REASON_NAMES, STATE_NAMES
+from io_adapters.states import InterlockState
 from plant_sim.config.loads import payload_kg
 from plant_sim.sim.engine import Plant
 from plant_sim.sim.output import run_entry
 
 PAGE_KB = os.sysconf("SC_PAGE_SIZE") // 1024
+#: samples kept for the report (2 h at the default 10 s); older ones are dropped, all are counted
+MAX_SAMPLES = 720
+#: per-trip figures kept for the report; older trips are dropped, all are counted
+MAX_TRIPS = 200
+
+
+def rss_slope_kb_per_min(samples, fraction: float = 0.5) -> dict:
+    """RSS slope [kB/min] by least squares over the last `fraction` of `samples` (dicts with t_s, rss_kb):
+    after warm-up (start-up allocations, first trips) the part that says whether memory keeps growing.
+    None when fewer than 3 samples fall in the window. Not RT-safe."""
+    pts = [(s["t_s"], s["rss_kb"]) for s in samples]
+    if not pts:
+        return {"kb_per_min": None, "window_s": 0.0, "n": 0}
+    t_end = pts[-1][0]
+    t_from = pts[0][0] + (t_end - pts[0][0]) * (1.0 - fraction)
+    win = [(t, r) for t, r in pts if t >= t_from]
+    if len(win) < 3:
+        return {"kb_per_min": None, "window_s": round(t_end - t_from, 3), "n": len(win)}
+    t = np.array([w[0] for w in win]) / 60.0
+    r = np.array([w[1] for w in win], dtype=float)
+    # slope of the least-squares line r = a + b t, b = cov(t, r) / var(t)
+    b = float(np.sum((t - t.mean()) * (r - r.mean())) / np.sum((t - t.mean()) ** 2))
+    return {"kb_per_min": round(b, 3), "window_s": round((t[-1] - t[0]) * 60.0, 3), "n": len(win)}
 
 
 def rss_kb() -> int:
@@ -68,8 +96,9 @@ class SoakComponents(DemoComponents):
         self.idle_s = idle_cycles * period
         self.plants = list(plants) if plants else None
         self.trips_started = 0
-        self.trip_results: list[dict] = []
-        self.trip_log: list[dict] = []
+        self.trip_results: deque[dict] = deque(maxlen=MAX_TRIPS)   # the harness's records are bounded too
+        self.trips_reported = 0
+        self.trip_log: deque[dict] = deque(maxlen=MAX_TRIPS)
         self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
         self._spare = np.zeros_like(self.rec)
         if self.plants is not None:
@@ -80,14 +109,14 @@ class SoakComponents(DemoComponents):
 
     def after_write(self) -> None:
         super().after_write()
-        if len(self.trip_log) < self.trips_started:
+        if not self.trip_log or self.trip_log[-1]["trip"] < self.trips_started:
             # a new trip (allocates one small dict per trip, at its start)
             self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None})
         log = self.trip_log[-1]
         il = self.service.interlock
         if self.node.trip_time > 0.0:
             # from the departure on: the start-up and the rest before the trip are not the trip's verdict
-            if il.state > log["worst"] and il.state != STARTUP:
+            if InterlockState(il.state).severity > InterlockState(log["worst"]).severity:
                 log["worst"], log["worst_reason"] = int(il.state), int(il.reason)
             if log["limits"] is None:
                 log["limits"] = load_limits(self.service)   # latched: they follow the load only at rest
@@ -165,7 +194,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                           int(round(idle_s / period)), plants=plants if len(plants) > 1 else None),
                       plant_cfg=cfgs[0])
     comp, loop, service, tap = demo.comp, demo.loop, demo.service, demo.tap
-    samples: list[dict] = []
+    samples: deque[dict] = deque(maxlen=MAX_SAMPLES)
+    taken = [0]
     done = threading.Event()
 
     # the service's own event log (fsync per event, as deployed) also soaks; a sink counts transitions
@@ -189,11 +219,13 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
+        taken[0] += 1
         rec = comp.take_finished_trip()
         if rec is not None:
-            i = len(comp.trip_results)
-            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)],
-                                   comp.trip_log[i] if i < len(comp.trip_log) else None)
+            i = comp.trips_reported
+            comp.trips_reported += 1
+            log = next((x for x in reversed(comp.trip_log) if x["trip"] == i + 1), None)
+            summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], log)
             del summary["run"]
             comp.trip_results.append(summary)
         if progress is not None:
@@ -250,11 +282,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "verdict": v["verdict"], "J_eta_max": v["J_eta_max"], "eta_max_at_s": v["eta_max_at_s"],
         "eta_max_trip": v["eta_max_trip"], "failures": v["failures"], "verdict_detail": v,
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
-        "trips_started": comp.trips_started, "trips": comp.trip_results, "rest_s": rest_s, "idle_s": idle_s,
+        "trips_started": comp.trips_started, "trips": list(comp.trip_results), "trips_reported": comp.trips_reported, "rest_s": rest_s, "idle_s": idle_s,
         "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
         "duty": [t.as_dict(plant_cfg) for t in duty],
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
-                   "growth_after_warmup": rss[-1] - base},
+                   "growth_after_warmup": rss[-1] - base, "slope_after_warmup": rss_slope_kb_per_min(samples)},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
                  "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
@@ -267,7 +299,7 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "io": demo.io.stats(),
         "events": events.stats(),
         "telemetry": None if tap is None else tap.publisher.counters(),
-        "samples": samples,
+        "samples": list(samples), "samples_taken": taken[0],
         "config_hash": cfg.hash,
         "plant_config_hash": plant_cfg.hash,
     }

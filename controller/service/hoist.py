@@ -30,8 +30,8 @@ from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START
 from controller.safety.eta_filter import EtaFilter
 from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import HealthMonitor, input_reason
-from controller.safety.interlock import (FAULT, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE, R_SHUTDOWN,
-                                         STARTUP, Interlock)
+from controller.safety.interlock import (FAULT, R_EVENT_LOG, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE,
+                                         R_SHUTDOWN, STARTUP, Interlock)
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -41,8 +41,8 @@ from controller.service.verdict import TransitionLog
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
-from controller.law.driver_lag import DriverLagBank
 from controller.service.rest_load import RestLoad
+from controller.law.driver_lag import DriverLagBank
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -289,6 +289,8 @@ class HoistService(LoopComponents):
             self.health.encoder.restart()   # and the encoder's integral from the next trusted position
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault)
+        ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
+        il.advise(R_EVENT_LOG if ev is not None and ev.degraded else R_NONE)
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()
