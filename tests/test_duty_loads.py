@@ -170,6 +170,14 @@ def test_an_empty_conveyance_under_a_40_t_configuration_runs_ok_because_the_gate
     assert moving and all(s == OK for s, _ in moving), sorted(set(moving))[:3]
     assert abs(svc.rest.payload_measured_kg) < cfg["interlock"]["payload_tol_kg"]
     assert abs(svc.interlock.load_scale - cfg["conveyance"]["mass_kg"] / rated_mass_kg(cfg)) < 0.01
+    # the eta filter follows the measured load too: the empty conveyance's noisier eta, the slower filter
+    from controller.safety.eta_filter import alpha_for
+
+    se, il = cfg["sensors"], cfg["interlock"]
+    D_min = svc.rest.w_rest * (1.0 - cfg["profile"]["a_h"] / cfg["environment"]["g"])
+    expect = alpha_for(se["load_cell_noise_fs"] * se["load_cell_fs"], D_min, il["eta_reserve"], il["eta_noise_k"])
+    assert svc.eta_filter.alpha == pytest.approx(expect, rel=1e-9) and expect < 0.5 * svc.eta_filter_design.alpha
+    assert svc.interlock.lag_s > 3 * svc.eta_filter_design.tau
 
 
 def test_a_lowering_trip_through_the_service_lengthens_the_rope_and_expects_less_load_while_accelerating(cfg):

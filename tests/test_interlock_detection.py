@@ -143,3 +143,41 @@ def test_a_predicted_warn_turns_into_margin_low_and_clears_only_when_both_margin
     il.evaluate(1.2, 0.07, W, eta_dot=0.02)      # measured margin 0.03 > 0.025, predicted 0.022: still WARN
     assert il.state == WARN
     assert il.evaluate(1.3, 0.07, W, eta_dot=0.0) == OK
+
+
+def test_the_eta_filter_rederived_at_a_measured_load_keeps_its_filtered_noise_inside_the_reserve():
+    # independent check: Monte Carlo of the filter at the empty conveyance's load, against the reserve
+    import numpy as np
+
+    from controller.safety.eta_filter import EtaFilter, alpha_for, design
+
+    sigma_T, reserve, k, h = 2500.0, 0.007, 4.0, 0.002
+    loaded = design(sigma_T, 40000 * (9.8 - 0.65), reserve, k, h)
+    f = EtaFilter.from_design(loaded, reserve, k, h)
+    D_empty = 15000 * (9.8 - 0.65)
+    lag = f.follow_load(D_empty)
+    assert f.alpha == alpha_for(sigma_T, D_empty, reserve, k) < loaded.alpha
+    assert lag == pytest.approx(h * (1 - f.alpha) / f.alpha) and lag > 0.2
+    rng = np.random.default_rng(3)
+    n = 200_000
+    # eta noise of the empty conveyance: (dT1 - dT2) / D
+    eta = (rng.normal(0, sigma_T, n) - rng.normal(0, sigma_T, n)) / D_empty
+    out = np.empty(n)
+    for i in range(n):
+        out[i] = f.update(eta[i])
+    sigma_f = out[5000:].std()
+    assert k * sigma_f <= reserve * 1.05
+    # the loaded trip's filter on the empty conveyance's noise would not fit: the re-derivation is needed
+    assert k * (2 ** 0.5 * sigma_T / D_empty) * (loaded.alpha / (2 - loaded.alpha)) ** 0.5 > 2 * reserve
+
+
+def test_set_lag_moves_both_prediction_horizons_and_leaves_the_integrity_parameters_alone():
+    cfg = load_config()
+    from controller.safety.interlock import Interlock
+
+    il = Interlock.from_config(cfg, lag_s=0.03)
+    before = il.params()
+    il.set_lag(0.2)
+    assert il._h_trip == pytest.approx(il.predict_horizon_s + 0.2)
+    assert il._h_warn == pytest.approx(il.predict_horizon_s + 0.2 + il.warn_lead_s)
+    assert il.params() == before

@@ -53,6 +53,7 @@ class DemoComponents(ServiceDriver):
         self.nrec = nrec
         self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
         self.inject_reason = 0
+        self._grid_last = 0       # the loop's period index of the previous cycle
 
     def now(self) -> float:
         return self.k * self.period
@@ -60,8 +61,14 @@ class DemoComponents(ServiceDriver):
     def before_read(self) -> None:
         if self.k == 0:
             self.node.start()
+            self._grid_last = getattr(self.service.loop_sample, "grid_index", 0)
         else:
-            self.node.step()
+            # the hoist does not wait for a stalled controller: the plant advances by every period of the
+            # loop's grid, the ones an overrun skipped included (the service integrates them too)
+            grid = getattr(self.service.loop_sample, "grid_index", self._grid_last + 1)
+            for _ in range(max(1, grid - self._grid_last)):
+                self.node.step()
+            self._grid_last = grid
         if self.k < self.nrec:
             self.rec[self.k] = self.node.sample
         if self.k == self.inject_k:

@@ -20,7 +20,12 @@ eta_noise_k standard deviations of it, must fit in the reserve, k sigma_f <= res
 load cells' noise spec ``sensors.load_cell_noise_fs * sensors.load_cell_fs``. The filter's lag on a
 ramp is tau = h (1 - alpha) / alpha: the predicted-breach channel adds it to its horizon
 (controller/safety/interlock.py), so the prediction is not late by it.
-Not RT-safe: ``derive``; RT-safe: ``EtaFilter.update``, ``restart``.
+The noise grows as the load falls (sigma_eta ~ 1 / D): the service re-derives alpha at rest from the
+measured load of the coming trip, D_min = W_rest (1 - a_h / g) (``alpha_for``, ``EtaFilter.follow_load``),
+so an empty conveyance gets the slower filter its noisier eta needs and the interlock's prediction
+horizon the matching lag (``Interlock.set_lag``). The configured design (``derive``, at ``conveyance.ms``)
+holds until the first measurement at rest.
+Not RT-safe: ``derive``; RT-safe: ``alpha_for``, ``EtaFilter.update``, ``restart``, ``follow_load``.
 """
 from __future__ import annotations
 
@@ -64,6 +69,17 @@ def design(sigma_T: float, D_min: float, reserve: float, k: float, period_s: flo
     return EtaFilterDesign(sigma_T, D_min, sigma_eta, alpha, tau, sigma_f)
 
 
+def alpha_for(sigma_T: float, D_min: float, reserve: float, k: float) -> float:
+    """alpha of ``design`` without the record (same equations): the fastest first-order low-pass whose
+    k-sigma filtered noise fits in the reserve at total load D_min [N]; 1 without noise or load. RT-safe."""
+    if not (D_min > 0.0) or sigma_T <= 0.0:
+        return 1.0
+    # sigma_eta = sqrt(2) sigma_T / D_min; rho = (reserve / (k sigma_eta))^2; alpha = 2 rho / (1 + rho)
+    sigma_eta = math.sqrt(2.0) * sigma_T / D_min
+    rho = (reserve / (k * sigma_eta)) ** 2
+    return min(1.0, 2.0 * rho / (1.0 + rho))
+
+
 def derive(cfg, period_s: float) -> EtaFilterDesign:
     """The filter of a configuration ([sensors], [conveyance], [environment], [profile], [interlock])
     at the control period period_s [s]. Not RT-safe."""
@@ -78,12 +94,25 @@ class EtaFilter:
     """The first-order low-pass of the measured eta (``value``); restarts from the next sample after
     ``restart`` or a NaN. RT-safe."""
 
-    __slots__ = ("alpha", "value", "_init")
+    __slots__ = ("alpha", "value", "_init", "sigma_T", "reserve", "k", "period_s")
 
-    def __init__(self, alpha: float) -> None:
+    def __init__(self, alpha: float, sigma_T: float = 0.0, reserve: float = 1.0, k: float = 1.0,
+                 period_s: float = 1.0) -> None:
         self.alpha = float(alpha)
         self.value = 0.0
         self._init = True
+        self.sigma_T, self.reserve, self.k, self.period_s = float(sigma_T), float(reserve), float(k), float(period_s)
+
+    @classmethod
+    def from_design(cls, d: EtaFilterDesign, reserve: float, k: float, period_s: float) -> "EtaFilter":
+        """The filter of a design, able to re-derive itself at another load (``follow_load``). Not RT-safe."""
+        return cls(d.alpha, d.sigma_T, reserve, k, period_s)
+
+    def follow_load(self, D_min: float) -> float:
+        """Re-derive alpha for the smallest total load D_min [N] of the coming trip; returns the ramp lag
+        tau = h (1 - alpha) / alpha [s] for the interlock's prediction horizon. RT-safe."""
+        self.alpha = alpha_for(self.sigma_T, D_min, self.reserve, self.k)
+        return self.period_s * (1.0 - self.alpha) / self.alpha
 
     def restart(self) -> None:
         self._init = True

@@ -153,6 +153,7 @@ class Interlock:
         self.load_scale = 1.0
         self.gate_now, self.slack_now, self.tight_now = self.min_total_load, self.slack_rope, self.tight_rope
         self.lag_s = float(lag_s)
+        self.lag_configured = self.lag_s     # the configuration's; lag_s follows the load at rest (set_lag)
         self.warn_lead_s = float(warn_lead_s)
         # horizons of the predicted-breach channel, the filter lag included
         self._h_trip = self.predict_horizon_s + self.lag_s
@@ -190,11 +191,19 @@ class Interlock:
         self.slack_now = self.slack_rope * f
         self.tight_now = self.tight_rope * f
 
+    def set_lag(self, lag_s: float) -> None:
+        """The eta filter's ramp lag [s] now in force (it follows the load at rest): the predicted-breach
+        horizons H + lag and H + lag + warn_lead_s follow it. RT-safe."""
+        self.lag_s = lag_s
+        self._h_trip = self.predict_horizon_s + lag_s
+        self._h_warn = self._h_trip + self.warn_lead_s
+
     def params(self) -> tuple:
-        """The thresholds in force (the configuration-integrity check hashes them). Allocates."""
+        """The configured thresholds (the configuration-integrity check hashes them; the load-following
+        limits and filter lag are derived from these at rest and are not part of it). Allocates."""
         return (self.eta_max, self.warn_margin, self.hysteresis, self.warn_min_s, self.min_total_load, self.predict_trip,
                 self.predict_horizon_s, self.predict_min_s, self.slack_rope, self.tight_rope, self.plausibility_tol,
-                self.plausibility_min_s, self.lag_s, self.warn_lead_s)
+                self.plausibility_min_s, self.lag_configured, self.warn_lead_s)
 
     def evaluate(self, t: float, eta: float, total_load: float, input_fault: Reason = R_NONE, eta_dot: float = 0.0,
                  T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE) -> InterlockState:

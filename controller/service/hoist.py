@@ -68,7 +68,8 @@ class HoistService(LoopComponents):
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
         # the eta filter from the load-cell noise and the control rate (controller/safety/eta_filter.py)
         self.eta_filter_design = derive_eta_filter(cfg, self.period)
-        self.eta_filter = EtaFilter(self.eta_filter_design.alpha)
+        self.eta_filter = EtaFilter.from_design(self.eta_filter_design, cfg["interlock"]["eta_reserve"],
+                                                cfg["interlock"]["eta_noise_k"], self.period)
         self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
         # the drivers' lag estimated online; the fused step's driver model follows it (bounded)
         self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"],
@@ -207,7 +208,10 @@ class HoistService(LoopComponents):
         if fault == R_NONE and fresh:
             if at_rest:
                 # the gates follow the measured load at rest (docs/interlocks.md)
-                il.follow_load(rest.at_rest(D))
+                w_rest = rest.at_rest(D)
+                il.follow_load(w_rest)
+                # and the eta filter the measured load's noise needs: D_min = W_rest (1 - a_h / g)
+                il.set_lag(self.eta_filter.follow_load(w_rest * (1.0 - a_h / self.g)))
             elif self._rest_last:
                 rest.depart(m.payload_declared != 0.0, m.payload_kg)
             self._rest_last = at_rest
