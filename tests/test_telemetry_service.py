@@ -20,7 +20,9 @@ SITE, UNIT = "demo-site", "hoist1"
 
 
 def demo(cfg_path, seconds: float, *extra: str):
-    return hoistctl("demo", "--config", str(cfg_path), "--seconds", str(seconds), "--quiet", "--json", *extra)
+    # no rest before the trip (--idle 0): the figures below count the trip's periods only
+    return hoistctl("demo", "--config", str(cfg_path), "--seconds", str(seconds), "--idle", "0", "--quiet", "--json",
+                    *extra)
 
 
 def finish(proc, timeout: float = TIMEOUT) -> dict:
@@ -253,7 +255,7 @@ def test_hoistctl_run_forwards_its_event_log_to_the_events_channel_and_withdraws
     try:
         assert alive.get(timeout=TIMEOUT) is True
         st = states.get(timeout=TIMEOUT)            # the loop runs (no plant on the bus: inputs stale)
-        assert st["interlock_state"] == 3
+        assert st["interlock_state"] == 4           # STARTUP: never armed (reason input_stale), not a FAULT
         proc.send_signal(signal.SIGUSR1)            # operator acknowledgement -> an "ack" record in the log
         while True:
             ev = events.get(timeout=TIMEOUT)

@@ -187,7 +187,18 @@ def run_replay(cfg: Config, path) -> dict:
     for k in lp:   # a simulated clock measures simulated time: no timing figures
         if k.endswith("_us"):
             lp[k] = None
+    from controller.service.verdict import verdict
+
+    # the verdict of the replayed run judges the measured eta (no plant here), as `run --stats-json` does
+    eta_m = np.abs(np.nan_to_num(rows[:, COLS.index("eta")])) if len(rows) else np.zeros(1)
+    k_peak = int(np.argmax(eta_m))
+    il = service.interlock
+    v = verdict(ind["J_eta_max"], float(rows[k_peak, COLS.index("t")]) if len(rows) else 0.0, service.eta_max,
+                service.transition_log, il.state, il.reason, lp.get("overruns"))
+    v["plc_stop_t"] = None     # no PLC in a replay: the log holds what the PLC did
     return {"run": run_entry(ind), "loop": lp, "stop_reason": reason, "cycles": comp.k, "realtime": False,
+            "direction": cfg["profile"]["direction"], "payload_kg": service.rest.payload_measured_kg,
+            "verdict": v, "driver_lag": service.lag.estimate(),
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions},
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "comparison": compare(log.logged, comp.sent),

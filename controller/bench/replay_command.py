@@ -28,9 +28,15 @@ def cmd_replay(args) -> int:
     if args.json:
         out = dict(doc["run"])
         out["loop"] = doc["loop"]
+        out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
+        out["demo"].update(idle_s=None, plant_config=None, plant_config_hash=doc["config_hash"])
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = None
+        v = doc["verdict"]
+        for k in ("verdict", "eta_max_at_s", "interlock", "failures", "plc_stop_t"):
+            out[k] = v[k]
+        out["driver_lag"] = doc["driver_lag"]
         out["replay"] = {"comparison": cmp_, "log": doc["log"], "plots": plots}
         print(json.dumps(out))
         return 0
