@@ -19,7 +19,7 @@ DEFAULT_CONFIG_PATH = Path(__file__).resolve().parent.parent / "config" / "hoist
 
 #: the order in which check-config lists the sections
 SECTION_ORDER = ("rope", "suspension", "conveyance", "environment", "safety", "interlock", "events", "profile", "model",
-                 "blf", "smc", "actuator", "mrd", "opd", "service", "observer", "sensors", "can", "telemetry",
+                 "blf", "smc", "actuator", "mrd", "opd", "service", "observer", "sensors", "can", "advisory", "telemetry",
                  "disturbance")
 
 SCHEMA: Schema = Schema.compose((PLANT_SCHEMA, SAFETY_SCHEMA, LAW_SCHEMA, SERVICE_SCHEMA), SECTION_ORDER)

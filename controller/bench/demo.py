@@ -54,6 +54,9 @@ class DemoComponents(ServiceDriver):
         self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
         self.inject_reason = 0
         self.open_loop = None     # (I1, I2) commanded instead of the law's, None: the law
+        self.end_k = None         # period at which the trip the PLC runs ends (a reduction lengthens it)
+        self.idle_n = 0
+        self.request_stop = None
 
     def now(self) -> float:
         return self.k * self.period
@@ -75,6 +78,13 @@ class DemoComponents(ServiceDriver):
 
     def after_write(self) -> None:
         self.k += 1
+        if self.end_k is not None:
+            node = self.node
+            if node.plc_adv.decided and node.trip_profile is not node.plant.profile:
+                # the PLC runs the advisory's reduced profile: the trip ends later
+                self.end_k = self.idle_n + node.plc_adv.refusals + int(round(node.trip_profile.tf / self.period))
+            if self.k >= self.end_k:
+                self.request_stop()
 
 
 @dataclass
@@ -193,6 +203,16 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
     node.new_trip(idle_n * period)   # at rest first: the service measures the load (controller/service/rest_load.py)
+    table = service.advisory.table
+    max_cycles = ncycles
+    if table is not None and seconds is None:
+        # the advisory may reduce a_h to the table's lowest level: room for the longest trip, and a stop at the
+        # end of the trip the PLC really runs
+        nrun = int(round(plant.profile.with_acceleration(min(table.levels["a_h"])).tf / period))
+        max_cycles = idle_n + max(nrun, ncycles - idle_n)
+        comp.rec = np.zeros((max_cycles + 1, gk.N_REC))
+        comp.nrec = max_cycles + 1
+        comp.idle_n, comp.end_k, comp.request_stop = idle_n, ncycles, loop.request_stop
     if inject_fault is not None:
         comp.inject_k, comp.inject_reason = idle_n + int(round(inject_fault[0] / period)), int(inject_fault[1])
     comp.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
@@ -203,7 +223,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     loop.activate()
     t0 = time.perf_counter()
     try:
-        reason = loop.run(max_cycles=ncycles)
+        reason = loop.run(max_cycles=max_cycles)
     finally:
         demo.close()
     wall = time.perf_counter() - t0
@@ -211,7 +231,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     rec = comp.rec[:min(comp.k, comp.nrec)]
     rec = rec[rec[:, gk.R_T] >= 0.0]   # the trip; the rest before it is not part of the indices
     t = rec[:, gk.R_T]
-    stage = plant.profile.stage(t)
+    stage = node.trip_profile.stage(t)   # the profile the PLC ran (the advisory may have reduced a_h)
     ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], stage, plant.eta_max)
     ind["wall_s"] = wall
     loop_block = _loop_block(snap, rate)
@@ -231,6 +251,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
                           "limits": load_limits(service)},
+            "advisory": dict(service.advisory.as_dict(), plc=node.plc_adv.as_dict()),
             "verdict": v, "driver_lag": service.lag.estimate(),
             "io": io.stats(), "strategy": cfg["service"]["strategy"], "config_hash": cfg.hash,
             "plant_config_hash": plant_cfg.hash,

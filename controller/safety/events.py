@@ -42,11 +42,13 @@ from typing import Callable, Iterable, Iterator
 from controller.safety.interlock import REASON_NAMES, STATE_NAMES
 
 __all__ = ["EventLog", "EventLogLocked", "lock_holder", "read_events", "filter_events", "parse_since", "log_files", "KINDS", "ACKS", "EV_TRANSITION",
-           "EV_ACK", "EV_STOP", "EV_START", "ACK_NONE", "ACK_ACCEPTED", "ACK_REFUSED"]
+           "EV_ACK", "EV_STOP", "EV_START", "EV_ADVISORY", "ACK_NONE", "ACK_ACCEPTED", "ACK_REFUSED"]
 
-KINDS = ("transition", "ack", "stop", "start")
+KINDS = ("transition", "ack", "stop", "start", "advisory")
 ACKS = (None, "accepted", "refused")
-EV_TRANSITION, EV_ACK, EV_STOP, EV_START = range(len(KINDS))
+EV_TRANSITION, EV_ACK, EV_STOP, EV_START, EV_ADVISORY = range(len(KINDS))
+#: an advisory record carries the answer and its inputs in the value slots, under these keys
+ADVISORY_KEYS = ("decision", "advisory_reason", "a_h_requested", "a_h_permitted", "predicted_Ms", "payload_kg", "e_m")
 ACK_NONE, ACK_ACCEPTED, ACK_REFUSED = range(len(ACKS))
 _VALUE_KEYS = ("eta", "eta_pred", "T1", "T2", "I1", "I2", "nis")
 # slot layout: kind, t, wall, state, reason, ack, then the values
@@ -256,7 +258,8 @@ class EventLog:
                 "kind": KINDS[kind] if 0 <= kind < len(KINDS) else str(kind),
                 "state": STATE_NAMES[state] if 0 <= state < len(STATE_NAMES) else str(state),
                 "reason": REASON_NAMES[reason] if 0 <= reason < len(REASON_NAMES) else str(reason), "code": reason,
-                "values": {k: _num(float(s[6 + i])) for i, k in enumerate(_VALUE_KEYS)},
+                "values": {k: _num(float(s[6 + i])) for i, k in enumerate(ADVISORY_KEYS if kind == EV_ADVISORY
+                                                                           else _VALUE_KEYS)},
                 "ack": ACKS[ack] if 0 <= ack < len(ACKS) else str(ack), "config_hash": self.config_hash}
 
     def _write(self, rec: dict) -> None:

@@ -102,6 +102,11 @@ class CanServiceIO(ServiceIO):
         plc.permit = state < _TRIP and service_state == _ACTIVE
         plc.write(self.now)
 
+    def write_advisory(self, decision: int, reason: int, a_permitted: float, predicted_Ms: float, payload_kg: float,
+                       ecc_m: float) -> None:
+        # stored; sent by the next write_status (the PLC adapter's write)
+        self.plc.set_advisory(decision, reason, a_permitted, predicted_Ms, payload_kg, ecc_m)
+
     def stats(self) -> dict:
         return {"input_faults": dict(self.faults_seen), "reason": self.reason, "sensor": self.sensor.stats(),
                 "driver": self.driver.stats(), "plc": self.plc.stats(), "codec_rejects": dict(self.codec.rejects)}

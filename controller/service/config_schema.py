@@ -35,6 +35,14 @@ SERVICE_SECTIONS = {
         "channel": text("CAN channel (can0 on the hoist, vcan0 on a HIL bench, any name for virtual)"),
         "bitrate": number("bit/s", 10000, 1000000, "classical CAN bit rate", kind=int),
     },
+    "advisory": {
+        "table": path("pre-trip advisory table, schema hoist-advisory/1 written by hoistctl envelope (relative to the "
+                      "configuration file; \"\": advisory disabled, every answer UNAVAILABLE; docs/envelope.md)"),
+        "reserve_Ms": number("1", 0, 0.1, "margin reserve: the predicted Ms a trip must keep to be permitted (docs/envelope.md)"),
+        "required": flag("the PLC refuses a trip without a permitted or reduced answer on CTRL_Advisory"),
+        "rate_hz": number("Hz", 0.1, 100, "rate of the advisory's prediction while at rest (bounded work off the "
+                          "period budget; CTRL_Advisory cycle 100 ms)", lo_open=False),
+    },
     "telemetry": {
         "enabled": flag("publish telemetry over Zenoh from hoistctl run / demo (docs/telemetry.md)"),
         "mode": text("Zenoh session mode of the service", ("peer", "client")),

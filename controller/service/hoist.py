@@ -26,7 +26,7 @@ from controller.config import Config
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 
-from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_START, EV_STOP, EV_TRANSITION
+from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_ADVISORY, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.eta_filter import EtaFilter
 from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import HealthMonitor, input_reason
@@ -42,6 +42,7 @@ from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHA
                                       Measurement, ServiceIO)
 from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
 from controller.service.rest_load import RestLoad
+from controller.service.advisory_port import AdvisoryPort
 from controller.law.driver_lag import DriverLagBank
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
@@ -74,6 +75,8 @@ class HoistService(LoopComponents):
         self.lag = DriverLagBank(self.ws.drv, self.period, cfg["service"]["driver_lag_max_factor"])
         self.health = HealthMonitor(cfg, self.period)
         self.rest = RestLoad(cfg, self.period)
+        # the pre-trip advisory (controller/service/advisory_port.py): table loaded and validated here
+        self.advisory = AdvisoryPort(cfg, self.period, self.rest.alpha)
         self.events = events
         pr = cfg["profile"]
         # until the PLC's first HOIST_Trip frame the service assumes the configured trip
@@ -206,8 +209,11 @@ class HoistService(LoopComponents):
             if at_rest:
                 # the gates follow the measured load at rest (docs/interlocks.md)
                 il.follow_load(rest.at_rest(D))
+                if self.advisory.at_rest(m.T1, m.T2, rest.w_rest, m.down != 0.0, a_h, m.v_max):
+                    self._note_advice(t)
             elif self._rest_last:
                 rest.depart(m.payload_declared != 0.0, m.payload_kg)
+                self.advisory.depart()
             self._rest_last = at_rest
         elif not fresh:
             rest.restart_average()
@@ -318,6 +324,14 @@ class HoistService(LoopComponents):
                 ev.emit(EV_TRANSITION, t, st, rs, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0], self.I_cmd[1],
                         self.out[S_NIS])
 
+    def _note_advice(self, t: float) -> None:
+        ev = self.events
+        if ev is not None:
+            ad, a = self.advisory, self.advisory.advice
+            il = self.interlock
+            ev.emit(EV_ADVISORY, t, il.state, il.reason, float(a.decision), float(a.reason), a.a_h_requested,
+                    a.a_h_permitted, a.predicted_Ms, ad.payload_kg, ad.e_m)
+
     def enforce_limits(self) -> None:
         il = self.interlock
         fb = self.fallback[il.reason if il.state >= FAULT else R_INTERNAL]
@@ -332,6 +346,9 @@ class HoistService(LoopComponents):
     def write(self) -> None:
         il = self.interlock
         self.io.write_setpoints(self.I_cmd[0], self.I_cmd[1], True)
+        a = self.advisory.advice   # stored before the status write that sends the PLC frames
+        self.io.write_advisory(a.decision, a.reason, a.a_h_permitted, a.predicted_Ms, self.advisory.payload_kg,
+                               self.advisory.e_m)
         self.io.write_status(il.state, il.reason, self.eta_f, self.margin, self.loop_sample.overruns,
                              self._service_state)
 

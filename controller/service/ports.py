@@ -61,3 +61,8 @@ class ServiceIO(abc.ABC):
         """Interlock state/reason, eta, margin, loop overruns and the service lifecycle state (ACTIVE, or
         INACTIVE after a stop, FAULT while holding fail-safe). The transport withdraws the PLC heartbeat
         unless state is OK/WARN and the service is ACTIVE."""
+
+    def write_advisory(self, decision: int, reason: int, a_permitted: float, predicted_Ms: float, payload_kg: float,
+                       ecc_m: float) -> None:
+        """The pre-trip answer to the PLC (CTRL_Advisory; docs/envelope.md). A transport without a PLC
+        link ignores it."""

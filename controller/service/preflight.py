@@ -25,7 +25,7 @@ from pathlib import Path
 
 from plant_sim.config.fields import ConfigError, show
 
-__all__ = ["check_start", "check_rate_vs_step", "check_passive_setting", "check_telemetry", "check_event_log", "listen_port_free"]
+__all__ = ["check_start", "check_rate_vs_step", "check_passive_setting", "check_telemetry", "check_event_log", "check_advisory", "listen_port_free"]
 
 
 def check_start(cfg, *, ports: bool = True) -> None:
@@ -35,6 +35,17 @@ def check_start(cfg, *, ports: bool = True) -> None:
     check_passive_setting(cfg)
     check_telemetry(cfg, ports=ports)
     check_event_log(cfg)
+    check_advisory(cfg)
+
+
+def check_advisory(cfg) -> None:
+    """The advisory table (advisory.table) loads and validates: a bad table refuses the start."""
+    from controller.safety.advisory import AdvisoryTableError
+    from controller.service.advisory_port import load_table
+    try:
+        load_table(cfg)
+    except AdvisoryTableError as exc:
+        raise ConfigError(str(exc)) from None
 
 
 def check_rate_vs_step(cfg) -> None:

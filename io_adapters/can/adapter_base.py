@@ -34,7 +34,7 @@ _BUS_OFF = BusState.BUS_OFF
 SENSOR_FRAMES = ("LC1_Tension", "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder",
                  "HOIST_Trip", "MRD1_Status", "MRD2_Status")
 SETPOINT_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint")
-PLC_FRAMES = ("CTRL_Interlock", "CTRL_Heartbeat")
+PLC_FRAMES = ("CTRL_Interlock", "CTRL_Heartbeat", "CTRL_Advisory")
 
 
 class Code(enum.IntEnum):

@@ -12,7 +12,7 @@ from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FR
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
-from io_adapters.states import BusState, HoistingPhase, InterlockState, Reason, ServiceState
+from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
 
 __all__ = ["SensorAdapter", "DriverAdapter", "PlcAdapter", "MEASUREMENT", "SERVICE_STATES"]
 
@@ -183,6 +183,10 @@ class PlcAdapter(TxAdapter):
         self.permit = True
         self.heartbeats = 0
         self._sent = [InterlockState.STARTUP, Reason.STARTUP]   # state, reason last sent on CTRL_Interlock
+        # no answer yet: unavailable (the PLC of a site that requires one does not start a trip on it)
+        self._adv = {"Decision": int(AdvisoryDecision.UNAVAILABLE), "Reason": int(AdvisoryReason.NO_TABLE),
+                     "AccelPermitted": 0.0, "PredictedMs": -1.0, "PayloadEstimated": 0.0, "EccEstimated": 0.0}
+        self._adv_sent = -1   # Decision last sent on CTRL_Advisory (-1: none yet)
 
     @staticmethod
     def _ratio(x: float) -> tuple[float, bool]:
@@ -212,10 +216,27 @@ class PlcAdapter(TxAdapter):
         self._hb["ServiceState"] = _SERVICE_STATES.get(state, state)
         self._hb["Overruns"] = min(max(int(overruns), 0), 0xFFFF)
 
+    def set_advisory(self, decision: int, reason: int, a_permitted: float, predicted_Ms: float, payload_kg: float,
+                     ecc_m: float) -> None:
+        """The pre-trip answer (CTRL_Advisory; docs/envelope.md): decision and reason codes
+        (AdvisoryDecision, AdvisoryReason), permitted a_h [m/s^2], predicted Ms [1] (NaN -> -1, no
+        prediction), measured payload [kg] and eccentricity [m], each clipped to its DBC range. RT-safe."""
+        v = self._adv
+        v["Decision"], v["Reason"] = int(decision), int(reason)
+        v["AccelPermitted"] = min(max(a_permitted, 0.0), 5.0) if a_permitted == a_permitted else 0.0
+        v["PredictedMs"] = min(max(predicted_Ms, -1.0), 1.0) if predicted_Ms == predicted_Ms else -1.0
+        v["PayloadEstimated"] = min(max(payload_kg, 0.0), 65532.0) if payload_kg == payload_kg else 0.0
+        v["EccEstimated"] = min(max(ecc_m, -0.128), 0.127) if ecc_m == ecc_m else 0.0
+
     def _write(self, now: float) -> Result:
         k = self._k
         self._k = k + 1
         ok = True
+        adv = self._adv
+        # cyclic, and at once when the decision changes (the PLC sees the answer within a period)
+        if k % self._every["CTRL_Advisory"] == 0 or adv["Decision"] != self._adv_sent:
+            ok = self._send("CTRL_Advisory", adv, now)
+            self._adv_sent = adv["Decision"]
         il = self._il
         # cyclic, and at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period)
         if k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0] or il["Reason"] != self._sent[1]:

@@ -54,6 +54,7 @@ from plant_sim.config import Config, check_dt
 from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
+from plant_sim.hil.plc_advisory import PlcAdvisory
 from plant_sim.model.profile import P_A_H, P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
@@ -111,6 +112,8 @@ class CanPlantNode:
         self.plc_stop = bool(plc_stop)
         self.stop_decel = float(self.cfg["profile"]["stop_decel"])
         self.prof = p.profile.with_stop_array()   # the PLC's profile: the trip's, or its controlled stop
+        self.trip_profile = p.profile             # the profile the present trip runs (the advisory may reduce it)
+        self.plc_adv = PlcAdvisory(self.cfg)      # the PLC obeys the controller's pre-trip answer
         self.injector = injector if injector is not None else FaultInjector()
         self.tx = PlantSensorTx(bus, self.codec, self.injector)
         self.rx = PlantDriverRx(bus, self.codec, stale_cycles=setpoint_timeout_cycles)
@@ -158,6 +161,10 @@ class CanPlantNode:
         self._step = 0
         self._trip_step0 = 0           # step index at which the present trip started (new_trip)
         self.t = 0.0
+        if self.trip_profile is not p.profile:
+            self.prof = p.profile.with_stop_array()   # a reduced trip's profile goes with the state
+            self.trip_profile = p.profile
+        self.plc_adv.new_trip()
         self.prof[P_T_STOP] = np.inf
         self._hb_seen = False          # the PLC has heard the service's heartbeat (then its loss trips)
         self._e2e_latch = [False, False]
@@ -207,6 +214,10 @@ class CanPlantNode:
             self.plant = plant
             self._X0 = plant.initial_state()
             self.prof = plant.profile.with_stop_array()
+        elif self.trip_profile is not self.plant.profile:
+            self.prof = self.plant.profile.with_stop_array()   # the previous trip ran a reduced profile
+        self.trip_profile = self.plant.profile
+        self.plc_adv.new_trip()
         self._set_trip_frame()
         self.X[:] = self._X0
         self._dist[:] = 0.0
@@ -240,7 +251,21 @@ class CanPlantNode:
                 self.command[i] = self.driver_stuck_A[i]
         if self.plc_stop:
             self._plc_watch()
+        tt = self.trip_time
+        if not self.plc_adv.decided and tt <= 0.0 < tt + self.period:
+            self._plc_depart()
         return r
+
+    def _plc_depart(self) -> None:
+        # the departure instant: the PLC obeys the controller's answer (plant_sim/hil/plc_advisory.py)
+        prof = self.plc_adv.decide(self.rx.table, self.t, self.plant.profile)
+        if prof is None:
+            self._trip_step0 += self.steps_per_period   # refused: held at rest one more period
+            return
+        if prof is not self.plant.profile:
+            self.prof = prof.with_stop_array()
+            self.trip_profile = prof
+            self.tx.values["HOIST_Trip"]["AccelH"] = prof.a_h
 
     @property
     def plc_stop_t(self) -> float | None:
@@ -402,6 +427,6 @@ class CanPlantNode:
         return {"periods": k, "late": late, "skipped": skipped}
 
     def stats(self) -> dict:
-        return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t, "applied_A": self.applied.tolist(),
+        return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t, "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
                 "command_A": self.command.tolist(), "enabled": list(self.enabled), "setpoint_fresh": list(self.fresh),
                 "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats()}
