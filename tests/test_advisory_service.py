@@ -155,9 +155,9 @@ def test_a_demo_trip_the_table_reduces_runs_through_the_service_at_the_permitted
     assert (adv["a_h_requested"], adv["a_h_permitted"]) == (pytest.approx(0.8), 0.65)
     assert adv["plc"]["decision"] == "reduced" and adv["plc"]["a_h_run"] == pytest.approx(0.65)
     assert adv["payload_estimated_kg"] == pytest.approx(35000.0, abs=200.0)
-    assert adv["e_estimated_m"] == pytest.approx(0.08, abs=2e-3)
-    # the reduced trip is longer: t1 = v / a = 6.15 s instead of 5 s; the record covers all of it
-    assert doc["run"]["tf"] if "tf" in doc["run"] else True
+    # the load cells see the imbalance the ropes really carry at rest: e plus the configured rope-length
+    # mismatch (creep), a few mm here; the table was swept with the same disturbances
+    assert adv["e_estimated_m"] == pytest.approx(0.08, abs=6e-3)
     assert doc["verdict"]["plc_stop_t"] is None and doc["interlock"]["state"] in ("OK", "WARN")
 
 

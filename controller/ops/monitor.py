@@ -166,6 +166,9 @@ def render(model: MonitorModel, target: str):
         stt = snap["status"].get("app", {})
         t.add_row("service", f"{stt.get('lifecycle', '?')}  config {stt.get('config_hash', '?')}  "
                              f"uptime {stt.get('uptime_s') or 0:.0f} s  strategy {stt.get('strategy', '?')}")
+        adv = stt.get("advisory")
+        if adv:
+            t.add_row("advisory", advisory_line(adv))
     ev = Table.grid(padding=(0, 2))
     with model.lock:
         evs = list(model.events)
@@ -175,6 +178,16 @@ def render(model: MonitorModel, target: str):
                    str(e.get("kind")), " ".join(f"{k}={v}" for k, v in extra.items()))
     return Group(banner, Panel(t, title=f"hoist {st.get('seq')}", border_style="blue"),
                  Panel(ev if evs else Text("none"), title="events (newest first)", border_style="blue"))
+
+
+def advisory_line(adv: dict) -> str:
+    """The monitor's advisory row: the pre-trip answer and its inputs (the status queryable's block)."""
+    def f(x, fmt):
+        return "-" if x is None else format(x, fmt)
+    return (f"{adv.get('decision', '?')} ({adv.get('reason', '?')})  a_h {f(adv.get('a_h_requested'), '.2f')} -> "
+            f"{f(adv.get('a_h_permitted'), '.2f')} m/s^2  Ms {f(adv.get('predicted_Ms'), '+.4f')}  "
+            f"payload {f(adv.get('payload_estimated_kg'), '.0f')} kg  e {f(adv.get('e_estimated_m'), '+.3f')} m"
+            f"{'  latched' if adv.get('latched') else ''}")
 
 
 def run_monitor(args) -> int:

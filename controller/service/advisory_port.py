@@ -147,14 +147,18 @@ class AdvisoryPort:
         self.latched = True
         self._init = True
 
-    def not_at_rest(self, a_h: float) -> None:
-        """Inputs lost at rest: the estimate restarts (an answer already given stays). RT-safe."""
+    def inputs_lost(self) -> None:
+        """Inputs not trusted: the estimate restarts from the next trusted sample (an answer already given
+        stays until the next prediction). RT-safe."""
         self._init = True
 
     def as_dict(self) -> dict:
         """The demo report's ``advisory`` block. Not RT-safe."""
         a = self.advice
-        return {"decision": DECISION_TEXT[a.decision], "a_h_requested": a.a_h_requested, "a_h_permitted": a.a_h_permitted,
-                "predicted_Ms": None if math.isnan(a.predicted_Ms) else a.predicted_Ms, "reason": a.reason.name.lower(),
-                "payload_estimated_kg": self.payload_kg, "e_estimated_m": self.e_m, "reserve_Ms": self.reserve,
+        return {"decision": DECISION_TEXT[a.decision], "a_h_permitted": a.a_h_permitted,
+                "predicted_Ms": None if math.isnan(a.predicted_Ms) else a.predicted_Ms,
+                "a_h_requested": None if math.isnan(a.a_h_requested) else a.a_h_requested, "reason": a.reason.name.lower(),
+                "payload_estimated_kg": None if math.isnan(self.payload_kg) else self.payload_kg,
+                "e_estimated_m": None if math.isnan(self.e_m) else self.e_m, "reserve_Ms": self.reserve,
+                "latched": self.latched, "decisions": self.decisions,
                 "table": None if self.table is None else self.table.path}

@@ -217,6 +217,7 @@ class HoistService(LoopComponents):
             self._rest_last = at_rest
         elif not fresh:
             rest.restart_average()
+            self.advisory.inputs_lost()
         # expected T1 + T2 = M (g + upward conveyance acceleration d sddot), M = W_rest / g
         self.w_expected = rest.w_rest * (1.0 + d * sddot / self.g)
         if fresh and not self._pred_valid:

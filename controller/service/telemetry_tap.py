@@ -236,6 +236,9 @@ class TelemetryTap:
             except Exception as exc:  # a status reply must not fail because of a counter
                 faults["input_faults"] = f"unavailable: {exc!r}"
         doc["faults"] = faults
+        adv = getattr(svc, "advisory", None)
+        if adv is not None:
+            doc["advisory"] = adv.as_dict()
         if self.extra_status is not None:
             doc.update(self.extra_status())
         return json_safe(doc)
