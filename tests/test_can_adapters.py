@@ -231,7 +231,8 @@ def test_tx_buffer_full_in_the_adapters_is_counted_not_raised():
     for _ in range(10):
         assert drv.write(0.0).code == Code.DEGRADED
     assert plc.write(0.0).code == Code.DEGRADED
-    assert bus.tx_faults["buffer_full"] == 22 and drv.tx_failed == 20 and plc.tx_failed == 2
+    # the first write sends CTRL_Interlock, CTRL_Heartbeat and CTRL_Advisory
+    assert bus.tx_faults["buffer_full"] == 23 and drv.tx_failed == 20 and plc.tx_failed == 3
 
 
 def test_plc_adapter_schedules_interlock_at_10ms_and_heartbeat_at_100ms(pair):

@@ -49,7 +49,7 @@ def extreme_values(name, which):
 
 def test_every_frame_of_the_bus_contract_is_defined_with_e2e_cycle_and_comments():
     names = {m.name for m in DB.messages}
-    assert names == {"CTRL_Interlock", "CTRL_Heartbeat", "MRD1_Setpoint", "MRD2_Setpoint", "LC1_Tension",
+    assert names == {"CTRL_Interlock", "CTRL_Heartbeat", "CTRL_Advisory", "MRD1_Setpoint", "MRD2_Setpoint", "LC1_Tension",
                      "LC2_Tension", "SUSP1_Displacement", "SUSP2_Displacement", "HOIST_Encoder", "HOIST_Trip",
                      "MRD1_Status", "MRD2_Status"}
     data_ids = set()
