@@ -78,6 +78,12 @@ def test_the_combined_case_measured_at_rest_is_answered_with_a_reduced_accelerat
     assert port.every == 50 and port.decisions == 4
     port.depart()
     assert port.latched and port.advice is a
+    # after the trip, at rest again with another load: the report still gives the answer the trip ran on
+    T1, T2, W = _static_tensions(cfg, 0.0, 0.0)
+    port.at_rest(T1, T2, W, False, 0.8, V_MAX)
+    rep = port.as_dict()
+    assert rep["departed"] and rep["decision"] == "reduced" and rep["a_h_permitted"] == 0.65
+    assert rep["payload_estimated_kg"] == pytest.approx(35000.0, abs=1e-6)
 
 
 def test_an_estimate_just_beyond_the_tables_edge_within_its_noise_sits_on_the_edge_further_out_is_refused(tmp_path):

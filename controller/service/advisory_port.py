@@ -95,6 +95,7 @@ class AdvisoryPort:
         self.changed = False    # the decision or reason changed at the last prediction (an event record)
         self.advice = Advice(AdvisoryDecision.UNAVAILABLE, math.nan, 0.0, math.nan,
                              AdvisoryReason.NO_TABLE if self.table is None else AdvisoryReason.NOT_AT_REST)
+        self.trip_answer = None  # (advice, payload_kg, e_m) latched at the last departure
         self.trip = {"direction": "up", "payload": math.nan, "e": math.nan, "a_h": math.nan, "vmax": math.nan}
 
     def _snap(self, name: str, value: float, sigma: float) -> float:
@@ -146,6 +147,7 @@ class AdvisoryPort:
         """The trip starts: the present answer is the one the trip runs on, until the next rest. RT-safe."""
         self.latched = True
         self._init = True
+        self.trip_answer = (self.advice, self.payload_kg, self.e_m)   # a tuple per trip, at departure only
 
     def inputs_lost(self) -> None:
         """Inputs not trusted: the estimate restarts from the next trusted sample (an answer already given
@@ -153,12 +155,15 @@ class AdvisoryPort:
         self._init = True
 
     def as_dict(self) -> dict:
-        """The demo report's ``advisory`` block. Not RT-safe."""
-        a = self.advice
-        return {"decision": DECISION_TEXT[a.decision], "a_h_permitted": a.a_h_permitted,
-                "predicted_Ms": None if math.isnan(a.predicted_Ms) else a.predicted_Ms,
-                "a_h_requested": None if math.isnan(a.a_h_requested) else a.a_h_requested, "reason": a.reason.name.lower(),
-                "payload_estimated_kg": None if math.isnan(self.payload_kg) else self.payload_kg,
-                "e_estimated_m": None if math.isnan(self.e_m) else self.e_m, "reserve_Ms": self.reserve,
-                "latched": self.latched, "decisions": self.decisions,
+        """The demo report's ``advisory`` block: the answer the last trip departed on (the present answer
+        before any departure), with ``departed``. Not RT-safe."""
+        departed = self.trip_answer is not None
+        a, payload, e = self.trip_answer if departed else (self.advice, self.payload_kg, self.e_m)
+
+        def num(x):
+            return None if math.isnan(x) else x
+        return {"decision": DECISION_TEXT[a.decision], "a_h_requested": num(a.a_h_requested),
+                "a_h_permitted": a.a_h_permitted, "predicted_Ms": num(a.predicted_Ms), "reason": a.reason.name.lower(),
+                "payload_estimated_kg": num(payload), "e_estimated_m": num(e), "reserve_Ms": self.reserve,
+                "departed": departed, "latched": self.latched, "decisions": self.decisions,
                 "table": None if self.table is None else self.table.path}
