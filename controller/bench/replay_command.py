@@ -31,6 +31,7 @@ def cmd_replay(args) -> int:
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = None
+        out["advisory"] = None   # the demo's PLC answer: a replay has no PLC (the logged frames are compared)
         out["replay"] = {"comparison": cmp_, "log": doc["log"], "plots": plots}
         print(json.dumps(out))
         return 0

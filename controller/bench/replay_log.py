@@ -20,7 +20,7 @@ import can
 from io_adapters.can.buslog import LOG_SUFFIXES
 
 #: the service's transmitted frames (io_adapters/can/controller_adapters.py): compared, not delivered
-SERVICE_TX_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint", "CTRL_Interlock", "CTRL_Heartbeat")
+SERVICE_TX_FRAMES = ("MRD1_Setpoint", "MRD2_Setpoint", "CTRL_Interlock", "CTRL_Heartbeat", "CTRL_Advisory")
 TS_TOLERANCE = 0.01   # fraction of a period
 BACKWARDS_S = 1e-3    # a timestamp this much earlier than its predecessor is not the log's clock
 
