@@ -53,13 +53,10 @@ class DemoComponents(ServiceDriver):
         self.nrec = nrec
         self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
         self.inject_reason = 0
-<<<<<<< HEAD
         self.end_k = None         # period at which the trip the PLC runs ends (a reduction lengthens it)
         self.idle_n = 0
         self.request_stop = None
-=======
         self._grid_last = 0       # the loop's period index of the previous cycle
->>>>>>> main
 
     def now(self) -> float:
         return self.k * self.period
