@@ -9,8 +9,8 @@ is low-passed here with the same filter. Inverting the statics (Eq. 3-4):
 
     ms = (T1 + T2) / g,   payload = ms - conveyance.mass_kg,   e = a (T1 - T2) / (T1 + T2)
 
-The table holds e >= 0; the two ropes are nominally identical, so an eccentricity toward rope 2 is looked
-up by its magnitude |e|. A measured value within 3 standard deviations of the estimate's noise (load-cell
+A table that holds e >= 0 only is looked up by |e| (the two ropes are nominally identical, so an
+eccentricity toward rope 2 behaves like one toward rope 1); a table with signed levels by e itself. A measured value within 3 standard deviations of the estimate's noise (load-cell
 noise through the rest filter) beyond the table's first or last level is taken on that level: the
 measurement cannot tell them apart; anything further out is outside the table and refused.
 
@@ -136,7 +136,9 @@ class AdvisoryPort:
             trip = self.trip
             trip["direction"] = "down" if down else "up"
             trip["payload"] = self._snap("payload", self.payload_kg, sigma_p)
-            trip["e"] = self._snap("e", abs(e), sigma_e)
+            e_lv = self.table.levels.get("e")
+            # a table with e >= 0 only: looked up by |e| (nominally identical ropes); a signed table by e
+            trip["e"] = self._snap("e", e if e_lv is not None and e_lv[0] < 0.0 else abs(e), sigma_e)
             trip["a_h"], trip["vmax"] = a_h, v_max
             self.advice = self.table.advise(trip, self.reserve)
         self.decisions += 1
