@@ -37,6 +37,7 @@ def cmd_replay(args) -> int:
         for k in ("verdict", "eta_max_at_s", "interlock", "failures", "plc_stop_t"):
             out[k] = v[k]
         out["driver_lag"] = doc["driver_lag"]
+        out["advisory"] = None   # the demo's PLC answer: a replay has no PLC (the logged frames are compared)
         out["replay"] = {"comparison": cmp_, "log": doc["log"], "plots": plots}
         print(json.dumps(out))
         return 0
