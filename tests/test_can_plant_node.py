@@ -86,7 +86,7 @@ def test_one_second_closed_loop_at_500_hz_with_constant_setpoints(hil, plant):
     assert ctrl.codec.rejected == 0 and node.codec.rejected == 0
     assert sum(ctrl.sens.bus.tx_faults.values()) == 0 and sum(node.bus.tx_faults.values()) == 0
     assert ctrl.codec.decoded == 500 * 5 + 100 * 2 + 10     # sensors every period, driver status every 5th, HOIST_Trip every 50th
-    assert node.codec.decoded == 500 * 2 + 100 + 10           # setpoints, interlock, heartbeat
+    assert node.codec.decoded == 500 * 2 + 100 + 10 + 10      # setpoints, interlock, heartbeat, advisory
     # healthy inputs once the drivers have reported a status with a fresh setpoint (t >= 10 ms)
     assert np.all(rec[6:, 8] == 0)
     assert rec[0, 8] == InputStatus.DRIVER_FAULT               # t = 0: the drivers had no setpoint yet
