@@ -181,3 +181,24 @@ def test_set_lag_moves_both_prediction_horizons_and_leaves_the_integrity_paramet
     assert il._h_trip == pytest.approx(il.predict_horizon_s + 0.2)
     assert il._h_warn == pytest.approx(il.predict_horizon_s + 0.2 + il.warn_lead_s)
     assert il.params() == before
+
+
+def test_a_stuck_load_cell_does_not_leave_a_gap_in_the_encoder_integral_that_faults_a_healthy_encoder():
+    # a 1 s freeze of T1 while hoisting at 13 m/s: input_stuck while it lasts, nothing after it
+    from controller.safety.health import HealthMonitor
+    from controller.service.ports import Measurement
+    from controller.safety.interlock import R_INPUT_STUCK, R_NONE
+
+    cfg = load_config()
+    h = HealthMonitor(cfg, 0.002)
+    rng = np.random.default_rng(1)
+    verdicts = []
+    s = 100.0
+    for k in range(1500):
+        s += 13.0 * 0.002
+        T1 = 2.0e5 if 300 <= k < 800 else 2.0e5 + rng.normal(0, 100)
+        m = Measurement(T1=T1, T2=2.0e5 + rng.normal(0, 100), xm1=0.01 + rng.normal(0, 1e-4),
+                        xm2=0.02 + rng.normal(0, 1e-4), I1=0.5, I2=0.5, s=s, sdot=13.0, phase=2)
+        verdicts.append(h.check_inputs(m, 0))
+    assert R_INPUT_STUCK in verdicts[300:800]
+    assert set(verdicts[820:]) == {R_NONE}

@@ -153,6 +153,14 @@ class HealthMonitor:
         d = overruns_total - self._overruns_seen
         self._overruns_seen = overruns_total
         burst = self.overruns.add(d if d > 0 else 0) >= self.overrun_limit
+        # the encoder's integral follows every sample, whatever else this period is judged for: an early
+        # verdict below (a stuck load cell, a range error) must not leave a gap that the integral then
+        # reports as an encoder position error once the other fault has cleared
+        if math.isfinite(m.s + m.sdot):
+            enc = self.encoder.check(m.s, m.sdot, m.phase, periods * self.period)
+        else:
+            enc = R_NONE
+            self.encoder.restart()
         if not self.config_ok:
             return R_CONFIG_INTEGRITY
         T1, T2, xm1, xm2, I1, I2 = m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2
@@ -175,7 +183,6 @@ class HealthMonitor:
             last[i] = v
         if stuck:
             return R_INPUT_STUCK
-        enc = self.encoder.check(m.s, m.sdot, m.phase, periods * self.period)
         if enc != R_NONE:
             return enc
         track = self._track
