@@ -21,9 +21,7 @@ class _Node:
 def test_the_demo_plant_advances_by_every_period_an_overrun_skipped_so_the_encoder_integral_stays_true():
     node = _Node()
     service = SimpleNamespace(loop_sample=SimpleNamespace(grid_index=0), interlock=None)
-    comp = DemoComponents.__new__(DemoComponents)
-    comp.node, comp.service, comp.period, comp.k, comp.nrec = node, service, 0.002, 0, 0
-    comp.inject_k, comp.inject_reason, comp._grid_last = -1, 0, 0
+    comp = DemoComponents(service, node, 0.002, 0)
     for grid in (0, 1, 2, 6, 7):       # the loop skipped periods 3, 4, 5 after an overrun
         service.loop_sample.grid_index = grid
         comp.before_read()

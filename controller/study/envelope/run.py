@@ -1,8 +1,8 @@
 """Running an envelope sweep on Dask distributed: a LocalCluster of single-threaded worker processes on
 this machine's loopback by default, or the existing scheduler of `scheduler` ("tcp://HOST:PORT"), which is
-how a site with a cluster runs thousands of points. The base configurations go to every worker once
-(scattered); each run is one task; records are written as they arrive, so a killed sweep resumes where it
-stopped. Not RT-safe.
+how a site with a cluster runs thousands of points. Each run is one task carrying its configurations;
+records are written as they arrive, so a killed sweep resumes where it stopped; a task whose worker died
+is retried (twice) on another. Not RT-safe.
 """
 from __future__ import annotations
 
@@ -73,9 +73,10 @@ def run_envelope(spec: EnvelopeSpec, ctrl_values: dict, plant_values: dict, conf
         with (nullcontext(client) if client is not None else dask_client(scheduler, workers)) as c:
             n_workers = len(c.scheduler_info().get("workers", {}))
             t_submit = time.perf_counter()
-            spec_f, ctrl_f, plant_f = c.scatter([spec, ctrl_values, plant_values], broadcast=True)
-            futures = [c.submit(evaluate_run, r, spec_f, ctrl_f, plant_f, key=f"envelope-{r.run_id}", pure=False)
-                       for r in todo]
+            # the configurations travel with each task (a few kB): no scattered data that a restarted
+            # worker, or a second sweep on the same client releasing the same content keys, could lose
+            futures = [c.submit(evaluate_run, r, spec, ctrl_values, plant_values, key=f"envelope-{r.run_id}",
+                                pure=False, retries=2) for r in todo]
             for fut in as_completed(futures):
                 record = fut.result()
                 store.write(record)
