@@ -107,8 +107,11 @@ def cmd_plant(args) -> int:
     if not (args.seconds is None or args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
     c = cfg["can"]
+    # a fault schedule judges each injected fault on one running trip (as the fault matrix does): the
+    # simulated PLC's controlled stop on a trip signal is off then, on otherwise
     node = CanPlantNode(open_bus(c["interface"], args.channel or c["channel"], c["bitrate"]), plant_cfg,
-                        codec=FrameCodec(control_rate_hz=cfg["service"]["control_rate_hz"]))
+                        codec=FrameCodec(control_rate_hz=cfg["service"]["control_rate_hz"]),
+                        plc_stop=args.schedule is None)
     if declared is not None:
         node.declared_payload_kg = declared
         node.reset()
