@@ -1,4 +1,4 @@
-"""Start-up under systemd (issue 15): EXTEND_TIMEOUT_USEC while the kernels load, SCHED_RESET_ON_FORK on
+"""Start-up under systemd: EXTEND_TIMEOUT_USEC while the kernels load, SCHED_RESET_ON_FORK on
 every real-time thread, the machine-wide PM-QoS request only with real time on, and docs/deployment.md
 stating the rt_priority config/hoist.toml has."""
 from __future__ import annotations
