@@ -37,8 +37,7 @@ def outcome(doc: dict) -> dict:
     """What one run ended in, from the plant's record (the PLC side) and the service's counters."""
     rec = doc["plant"]["record"]
     changes = rec["interlock"]
-    armed = next((i for i, c in enumerate(changes) if c[1] in ("OK", "WARN")), None)
-    after = changes[armed:] if armed is not None else []
+    after = hh.after_arming(changes)
     first = next((c for c in after if c[1] in ("TRIP", "FAULT")), None)
     final = changes[-1] if changes else [None, None, None]
     return {"final_state": final[1], "final_reason": final[2],

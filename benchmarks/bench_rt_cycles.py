@@ -42,13 +42,12 @@ def judge(doc: dict) -> dict:
     """What one run ended in, from the plant's record (the PLC side) and the service's counters."""
     rec = doc["plant"]["record"]
     changes = rec["interlock"]
-    armed = next((i for i, c in enumerate(changes) if c[1] in ("OK", "WARN")), None)
-    after = changes[armed:] if armed is not None else []
+    after = hh.after_arming(changes)
     bad = [list(c) for c in after if c[1] in ("TRIP", "FAULT")]
     svc = doc["service"]
     codec = {k: v for k, v in svc["io"].get("codec_rejects", {}).items() if v}
     loop = svc["loop"]
-    return {"armed": armed is not None, "trip_fault": bad, "max_abs_eta": rec["max_abs_eta"],
+    return {"armed": bool(after), "trip_fault": bad, "max_abs_eta": rec["max_abs_eta"],
             "t_max_abs_eta": rec["t_max_abs_eta"], "service_overruns": loop.get("overruns"),
             "service_skipped": loop.get("skipped_periods"), "plant_late": doc["plant"]["run"].get("late"),
             "plant_skipped": doc["plant"]["run"].get("skipped"), "codec_rejects": codec,

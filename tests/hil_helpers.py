@@ -170,6 +170,12 @@ TIMING_REASONS = {"overrun_burst", "input_stale", "driver_fault"}
 MAX_TIMING_FAULT_FRACTION = 0.05
 
 
+def after_arming(changes: list) -> list:
+    """The interlock changes of a HIL record from the first OK/WARN on ([] when the service never armed)."""
+    armed = next((i for i, c in enumerate(changes) if c[1] in ("OK", "WARN")), None)
+    return changes[armed:] if armed is not None else []
+
+
 def _brief(changes: list, n: int = 8) -> str:
     """At most n interlock changes, and how many more (a noisy run can have hundreds)."""
     more = f" ... and {len(changes) - n} more" if len(changes) > n else ""
