@@ -465,7 +465,9 @@ def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_wh
     cfg = load_config(cfgp)
     proc, lines, _ = start_server(zport, oport, "--config", str(cfgp), "--site", cfg["service"]["site"],
                                   "--unit", cfg["service"]["unit"], "--allow-anonymous-loopback")
-    demo = hoistctl("demo", "--config", str(cfgp), "--seconds", "6", "--quiet", "--json")
+    # the simulated clock: the demo's verdict must not depend on how loaded the machine is (a real-time
+    # run on a loaded machine can latch FAULT overrun_burst, which is the demo's own business, not this test's)
+    demo = hoistctl("demo", "--config", str(cfgp), "--seconds", "30", "--fast", "--quiet", "--json")
 
     async def run():
         async with Client(f"opc.tcp://127.0.0.1:{oport}") as client:
@@ -493,8 +495,8 @@ def test_a_running_demo_service_is_served_with_consistent_values_and_goes_bad_wh
     t1, t2 = got["Tension/T1"], got["Tension/T2"]
     assert t1 > 0 and t2 > 0 and got["Tension/Eta"] == pytest.approx((t1 - t2) / (t1 + t2), abs=1e-9)
     assert got["Force/Dmin"] - 1e-6 <= got["Force/FdProjected"] <= got["Force/Dmax"] + 1e-6
-    # the state itself depends on the machine's load (an overrun burst is a FAULT); its name must match its code
-    assert got["Interlock/State"] == ("OK", "WARN", "TRIP", "FAULT")[got["Interlock/StateCode"]]
+    # the name served must match the code served (DBC codes: OK 0, WARN 1, TRIP 2, FAULT 3, STARTUP 4)
+    assert got["Interlock/State"] == ("OK", "WARN", "TRIP", "FAULT", "STARTUP")[got["Interlock/StateCode"]]
     assert got["Service/Seq"] > 0
     assert got["Service/ConfigHash"] == json.loads(out.strip().splitlines()[-1])["demo"]["config_hash"]
     assert after == NO_COMMUNICATION
