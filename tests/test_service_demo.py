@@ -180,13 +180,16 @@ def test_hoistctl_plant_rejects_an_unknown_frame_and_runs_with_injected_faults(c
 
 @pytest.mark.slow
 def test_a_full_cycle_demo_keeps_eta_inside_the_limit_with_the_observer_and_noisy_sensors():
-    """The issue-4 criterion on the default configuration (design-basis disturbance, sensor noise in the
-    frames, observer in the loop). The same plant uncontrolled violates the limit, so the controller is
-    what keeps it inside."""
+    """The issue-4 criterion on the design basis (design-basis disturbance, sensor noise in the frames,
+    observer in the loop), on a trip the same plant uncontrolled does not survive: the half payload
+    (32.5 t) with the eccentricity at 0.08 m (UC 0.1073, docs/envelope.md). At the nominal 40 t, e 0.06 m
+    the design basis's uncontrolled trip already stays inside (0.0819), so it could not show that the
+    controller is what keeps eta inside."""
     from controller.study.reproduce import build_strategy
     from controller.study.mrd_strategies import run
+    from plant_sim.config.loads import with_payload
 
-    cfg = load_config()
+    cfg = with_payload(load_config(), 17500.0).with_overrides({"conveyance.e": 0.08})
     assert cfg["sensors"]["plant_noise"] is True
     uc = run(Plant.from_config(cfg), build_strategy("UC", cfg))
     assert uc.indices["J_eta_max"] > cfg["safety"]["eta_max"]
