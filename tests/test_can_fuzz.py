@@ -184,8 +184,9 @@ def test_every_single_bit_flip_of_a_valid_frame_is_refused_and_does_not_advance_
     good = tx.encode(name, values)
     assert first is not None and good is not None, tx.last_tx_reject
     nbits = 8 * len(good.data)
+    rx = FrameCodec(DB)
     for bit in range(nbits):  # exhaustive over the payload, CRC and counter bits included
-        rx = FrameCodec(DB)
+        rx.reset_e2e(name)     # a receiver that has seen nothing of this frame yet, as a new codec
         assert rx.decode(first) is not None
         d = bytearray(good.data)
         d[bit // 8] ^= 1 << (bit % 8)
@@ -216,8 +217,9 @@ def test_a_single_bit_flip_of_the_id_never_yields_an_accepted_frame():
         for u in (0.0, 0.37, 1.0):
             vals = {s.name: (min(s.choices) if s.choices else _quantised(s, u)) for s in FRAMES[name].signals}
             good = tx.encode(name, vals)
+            rx = FrameCodec(DB)
             for bit in range(11):
-                rx = FrameCodec(DB)
+                rx.reset_e2e()
                 m = can.Message(arbitration_id=good.arbitration_id ^ (1 << bit), is_extended_id=False,
                                 data=good.data, dlc=good.dlc, check=False)
                 assert rx.decode(m) is None, (name, bit)

@@ -16,7 +16,7 @@ pytestmark = pytest.mark.skipif(_why is not None, reason=f"network namespace fas
 GROUP = "239.74.163.2"
 
 
-@pytest.mark.slow
+@pytest.mark.long     # ~3 min; CI runs the faults below over the same path and the full cycle in-process
 def test_a_full_hoisting_cycle_in_lock_step_over_udp_multicast_keeps_eta_below_the_limit_and_reports_every_fault_injected_mid_trip(
         tmp_path):
     doc = hh.run_cycle_with_faults(tmp_path, "udp_multicast", GROUP, netns=True, time_scale=1.0, timeout=900.0,
