@@ -75,13 +75,15 @@ def _cell(J, bound=None):
 def test_the_matrix_summary_groups_ties_and_names_the_laws_bound_by_the_actuator_at_once():
     from controller.study.matrix import build_matrix
 
-    cells = {"UC": _cell(0.1058), "OPD": _cell(0.1095), "SMC-MRD": _cell(0.09280, True),
-             "BLF-MRD": _cell(0.09281, True), "BLF-MRD-FT": _cell(0.092801, True)}
-    m = build_matrix({"config": cells}, {"config": {"J_eta_max_bound": 0.09}})["config"]
-    assert m["summary"]["ties"] == [["SMC-MRD", "BLF-MRD-FT", "BLF-MRD"]]
+    # the paper-fit row of docs/opd-search.md: SMC-MRD and BLF-MRD-FT tie at the same saturated command
+    # (within 1e-6), the paper's BLF-MRD is actuator-bound too with the opposite force and does not tie
+    cells = {"UC": _cell(0.1270), "OPD": _cell(0.1319), "SMC-MRD": _cell(0.11570, True),
+             "BLF-MRD": _cell(0.1542, True), "BLF-MRD-FT": _cell(0.115701, True)}
+    m = build_matrix({"paper-fit": cells}, {"paper-fit": {"J_eta_max_bound": 0.1151}})["paper-fit"]
+    assert m["summary"]["ties"] == [["SMC-MRD", "BLF-MRD-FT"]]
     assert m["summary"]["actuator_bound_at_worst"] == ["BLF-MRD", "BLF-MRD-FT", "SMC-MRD"]
     assert m["summary"]["best"] == "SMC-MRD"
-    assert m["summary"]["margin_to_bound"]["UC"] == pytest.approx(0.0158)
+    assert m["summary"]["margin_to_bound"]["UC"] == pytest.approx(0.0119)
 
 
 def test_the_worst_instant_is_actuator_bound_when_the_demand_lies_outside_the_attainable_set_there():
