@@ -76,7 +76,7 @@ def test_the_matrix_summary_groups_ties_and_names_the_laws_bound_by_the_actuator
     from controller.study.matrix import build_matrix
 
     # the paper-fit row of docs/opd-search.md: SMC-MRD and BLF-MRD-FT tie at the same saturated command
-    # (within 1e-6), the paper's BLF-MRD is actuator-bound too with the opposite force and does not tie
+    # (0.1157 both), the paper's BLF-MRD is actuator-bound too with the opposite force and does not tie
     cells = {"UC": _cell(0.1270), "OPD": _cell(0.1319), "SMC-MRD": _cell(0.11570, True),
              "BLF-MRD": _cell(0.1542, True), "BLF-MRD-FT": _cell(0.115701, True)}
     m = build_matrix({"paper-fit": cells}, {"paper-fit": {"J_eta_max_bound": 0.1151}})["paper-fit"]
