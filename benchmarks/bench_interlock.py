@@ -8,7 +8,8 @@ Cases (``--case``, repeatable):
 * ``noise:FS:RATE``  load-cell noise ``sensors.load_cell_noise_fs = FS`` at ``service.control_rate_hz =
   RATE`` on the design-basis trip (e.g. ``noise:0.01:200``);
 * ``combined``  the combined case of docs/method.md §9 (conveyance.e = 0.08 m, profile.a_h = 0.80 m/s^2,
-  conveyance.ms = 50 t): a breach develops in the plant.
+  conveyance.ms = 50 t) with the rope-length creep overdue (disturbance.delta_L = -2.0e-3): a breach
+  develops in the plant.
 
     python benchmarks/bench_interlock.py [--case noise:0.01:200 ...] [--seconds S]
 
@@ -28,7 +29,10 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 DEFAULT_CASES = ("noise:0.005:500", "noise:0.01:500", "noise:0.01:200", "combined")
-COMBINED = {"conveyance.e": 0.08, "profile.a_h": 0.80, "conveyance.ms": 50000.0, "profile.stop_decel": 0.80}
+# the fault matrix's developing-breach case (controller/bench/faults_matrix.py COMBINED: the combined case
+# with the rope-length creep overdue for maintenance, which the design basis alone does not breach)
+COMBINED = {"conveyance.e": 0.08, "profile.a_h": 0.80, "conveyance.ms": 50000.0, "profile.stop_decel": 0.80,
+            "disturbance.delta_L": -2.0e-3}
 
 
 def overrides(case: str) -> dict:
