@@ -172,3 +172,31 @@ def test_a_demo_trip_the_table_refuses_does_not_start(tmp_path):
     doc = _short_trip(tmp_path, table, 0.08, 35000.0)
     assert doc["advisory"]["decision"] == "refused" and doc["advisory"]["plc"]["refused"]
     assert doc["advisory"]["plc"]["decision"] == "refused"
+
+
+def test_a_duty_cycle_runs_a_reduced_trip_to_its_end_holds_a_refused_one_and_goes_on_with_the_next(tmp_path):
+    from controller.bench.demo import run_demo
+    from controller.bench.duty import parse_duty
+
+    # up loaded: reduced (0.8 -> 0.65); down: refused; up empty: permitted at the planned 0.8
+    table = _write_table(tmp_path / "t.json", margin_at=lambda d, p, e, a: -0.01 if d == "down" else (
+        0.05 if p <= 25000.0 else 0.03 - 0.2 * e - 0.05 * (a - 0.5)))
+    cfg = _cfg(tmp_path, table, **{"profile.lift": 60.0, "profile.v_max": V_MAX, "profile.a_h": 0.8})
+    plant = cfg.with_overrides({"conveyance.e": 0.08})
+    doc = run_demo(cfg, realtime=False, telemetry=False, plant_cfg=plant, duty=parse_duty("up:35000,down:0,up:0"),
+                   rest_s=1.0, idle_s=2.0)
+    period = 1.0 / cfg["service"]["control_rate_hz"]
+    reduced, refused, permitted = doc["trips"]
+    assert [t["trip"] for t in doc["trips"]] == [1, 2, 3]
+    assert reduced["advisory"]["decision"] == "reduced" and reduced["a_h"] == pytest.approx(0.65)
+    # judged over the whole of the longer trip the PLC ran, not cut at the planned profile's end:
+    # tf = lift / v_max + v_max / a_h
+    assert reduced["tf_s"] == pytest.approx(60.0 / V_MAX + V_MAX / 0.65)
+    assert reduced["recorded_s"] == pytest.approx(reduced["tf_s"], abs=period)
+    assert reduced["J_eta_max"] < 0.1
+    assert refused["refused"] and refused["advisory"]["decision"] == "refused"
+    assert refused["held_s"] == pytest.approx(1.0, abs=2 * period) and "J_eta_max" not in refused
+    assert permitted["advisory"]["decision"] == "permitted" and permitted["a_h"] == pytest.approx(0.8)
+    assert permitted["recorded_s"] == pytest.approx(60.0 / V_MAX + V_MAX / 0.8, abs=period)
+    # the cycle ends itself after its last trip's rest, not at the harness's bound
+    assert doc["stop_reason"] == "stop_requested"

@@ -39,8 +39,10 @@ def test_soak_components_run_the_next_trip_from_the_loading_station_after_rest_a
         comp = demo.comp
         demo.loop.run(max_cycles=trip + rest + idle + 10)
         assert comp.trips_started == 2
-        first = comp.take_finished_trip()
-        assert first is not None and first.shape == (trip + 1, gk.N_REC)
+        done = comp.take_finished_trip()
+        assert done is not None and done[0] == 1
+        first = done[1]
+        assert first.shape == (trip + 1, gk.N_REC)
         assert comp.take_finished_trip() is None          # handed over once
         assert abs(first[-1, gk.R_T] - trip * period) < 1e-9
         # the node's bus clock ran on; the second trip's profile time restarted below zero (idle)
@@ -68,7 +70,10 @@ def test_a_short_soak_reports_memory_loop_interlock_and_telemetry_figures(tmp_pa
     assert doc["verdict"] in ("PASS", "FAIL") and doc["eta_max_at_s"] >= 0.0
     assert (r.returncode == 0) == (doc["verdict"] == "PASS")
     if doc["verdict"] == "FAIL":
-        assert doc["interlock"]["worst_reason"] == "overrun_burst", doc["failures"]
+        # the plant does not wait for a stalled loop: a stall longer than the drivers' setpoint timeout is
+        # reported by the drivers themselves (driver_fault), as on a hoist
+        assert doc["interlock"]["worst_reason"] in ("overrun_burst", "driver_fault"), doc["failures"]
+        assert doc["loop"]["overruns"] > 0, doc["failures"]
     assert json.loads(out.read_text()) == doc
     assert doc["cycles"] > 0 and doc["trips_started"] == 1
     assert {"start", "after_warmup", "end", "max", "growth_after_warmup"} <= set(doc["rss_kb"])

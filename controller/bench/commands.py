@@ -139,8 +139,10 @@ def cmd_demo(args) -> int:
 def _print_duty(doc, cfg, plant_cfg, args) -> int:
     """The report of `hoistctl demo --duty`: per-trip lines or one JSON object. Exit status: the verdict
     status when a trip ended above eta_max or in TRIP/FAULT, else 0."""
-    bad = [t for t in doc["trips"] if t["J_eta_max"] >= cfg["safety"]["eta_max"]
-           or t.get("interlock_worst", "OK/none").split("/")[0] in ("TRIP", "FAULT")]
+    # a trip the advisory refused did not run: a reasoned refusal, not a failure of the cycle
+    bad = [t for t in doc["trips"] if not t.get("refused") and (
+           t["J_eta_max"] >= cfg["safety"]["eta_max"]
+           or t.get("interlock_worst", "OK/none").split("/")[0] in ("TRIP", "FAULT"))]
     status = EXIT_VERDICT if bad or len(doc["trips"]) < len(doc["duty"]) else 0
     if args.json:
         out = {k: doc[k] for k in ("duty", "trips", "direction", "payload_kg", "loop", "cycles", "realtime",
@@ -152,12 +154,22 @@ def _print_duty(doc, cfg, plant_cfg, args) -> int:
         return status
     print()
     for t in doc["trips"]:
+        if t.get("refused"):
+            held = t.get("held_s")
+            print(f"trip {t['trip']} {t['direction']:4s} payload {t['payload_kg']:7.0f} kg: refused by the advisory "
+                  f"(held {'?' if held is None else f'{held:.1f}'} s at the station, not run)")
+            continue
         lim = t.get("limits") or {}
+        adv = t.get("advisory") or {}
+        if adv.get("decision") == "reduced":
+            print(f"trip {t['trip']}: the advisory reduced a_h to {t['a_h']:g} m/s^2")
         print(f"trip {t['trip']} {t['direction']:4s} payload {t['payload_kg']:7.0f} kg: J_eta_max = {t['J_eta_max']:.4f}"
               f"  Ms = {t['Ms']:+.4f}  Tv = {t['Tv_s']:.2f} s  interlock worst {t.get('interlock_worst')}  limits "
               f"gate/slack/tight {lim.get('min_total_load_kN', float('nan')):.1f}/{lim.get('slack_rope_kN', float('nan')):.1f}/"
               f"{lim.get('tight_rope_kN', float('nan')):.1f} kN")
-    print(f"{len(doc['trips'])} of {len(doc['duty'])} trips finished; interlock {doc['interlock']['state']}")
+    refused = sum(1 for t in doc["trips"] if t.get("refused"))
+    print(f"{len(doc['trips']) - refused} of {len(doc['duty'])} trips finished, {refused} refused; "
+          f"interlock {doc['interlock']['state']}")
     return status
 
 

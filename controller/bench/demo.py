@@ -61,17 +61,27 @@ class DemoComponents(ServiceDriver):
     def now(self) -> float:
         return self.k * self.period
 
-    def before_read(self) -> None:
+    def advance_plant(self) -> None:
+        """Start the node in the first period, else step it by every period of the loop's grid since the
+        previous cycle; ``after_step`` after each. RT-safe."""
         if self.k == 0:
             self.node.start()
             self._grid_last = getattr(self.service.loop_sample, "grid_index", 0)
+            self.after_step()
         else:
             # the hoist does not wait for a stalled controller: the plant advances by every period of the
             # loop's grid, the ones an overrun skipped included (the service integrates them too)
             grid = getattr(self.service.loop_sample, "grid_index", self._grid_last + 1)
             for _ in range(max(1, grid - self._grid_last)):
                 self.node.step()
+                self.after_step()
             self._grid_last = grid
+
+    def after_step(self) -> None:
+        """After each plant period (a bench that records every one of them overrides this)."""
+
+    def before_read(self) -> None:
+        self.advance_plant()
         if self.k < self.nrec:
             self.rec[self.k] = self.node.sample
         if self.k == self.inject_k:

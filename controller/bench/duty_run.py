@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import time
 
+import numpy as np
+
 from controller.config import Config
+from plant_sim.model import galerkin as gk
 from plant_sim.sim.engine import Plant
 
 from controller.bench.demo import _loop_block, _loop_brief, build_demo, load_limits
 from controller.bench.duty import trip_config
-from controller.bench.soak import SoakComponents, trip_summary
+from controller.bench.soak import SoakComponents, refused_summary, trip_summary
 
 __all__ = ["run_duty"]
 
@@ -33,25 +36,38 @@ def run_duty(cfg: Config, plant_cfg: Config, duty, realtime: bool = True, status
     plants = [Plant.from_config(c) for c in cfgs]
     trip_n = int(round(plants[0].profile.tf / period))
     rest_n, idle_n = int(round(rest_s / period)), int(round(idle_s / period))
-    finished = []
+    hold_n = rest_n   # a refused trip is held at the station as long as a rest, then the cycle goes on
+    finished = {}
 
     class DutyComponents(SoakComponents):
         def after_write(self):
             super().after_write()
-            rec = self.take_finished_trip()
-            if rec is not None:
-                finished.append(rec.copy())   # a bench: the copy at a trip's end is not on a hoist's loop
+            done = self.take_finished_trip()
+            if done is not None:
+                finished[done[0]] = done[1].copy()   # a bench: the copy at a trip's end is not on a hoist's loop
 
+    box = {}
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, can_log=can_log, plant_cfg=cfgs[0],
                       plc_stop=plc_stop, announce=announce,
-                      components=lambda service, node, plant: DutyComponents(service, node, period, trip_n, rest_n,
-                                                                            idle_n, plants=plants))
+                      components=lambda service, node, plant: box.setdefault("comp", DutyComponents(
+                          service, node, period, trip_n, rest_n, idle_n, plants=plants, hold_cycles=hold_n,
+                          max_trips=len(duty))))
     comp, loop, service = demo.comp, demo.loop, demo.service
+    comp.on_done = loop.request_stop
+    table = service.advisory.table
+    longest = trip_n
+    if table is not None:
+        # the advisory may reduce a_h to the table's lowest level: room for the longest trip
+        longest = max(trip_n, *(int(round(p.profile.with_acceleration(min(table.levels["a_h"])).tf / period))
+                                for p in plants))
+        comp.rec = np.zeros((longest + 1, gk.N_REC))
+        comp._spare = np.zeros_like(comp.rec)
     service.rearm_any_fault = True
     if status is not None:
         loop.set_status(lambda text: status(f"t {comp.now():6.2f} s  {service.status_line()}  {text}"),
                         int(cfg["service"]["status_period_s"] * 1e9), formatter=lambda snap: _loop_brief(snap))
-    ncycles = len(duty) * (idle_n + trip_n + rest_n) + 1
+    # a bound: every trip at its longest, or held, and rested; the cycle stops itself after its last trip
+    ncycles = len(duty) * (idle_n + max(longest, hold_n) + rest_n + 2) + 1
     loop.configure()
     loop.activate()
     t0 = time.perf_counter()
@@ -61,14 +77,21 @@ def run_duty(cfg: Config, plant_cfg: Config, duty, realtime: bool = True, status
         demo.close()
     wall = time.perf_counter() - t0
     snap = loop.stats_snapshot()
-    trips = [trip_summary(i, rec, plants[i], cfgs[i], comp.trip_log[i] if i < len(comp.trip_log) else None)
-             for i, rec in enumerate(finished)]
+    logs = {x["trip"]: x for x in comp.trip_log}
+    trips = []
+    for i in range(len(duty)):
+        n, log = i + 1, logs.get(i + 1)
+        if n in finished:
+            trips.append(trip_summary(i, finished[n], plants[i], cfgs[i], log))
+        elif log is not None and log.get("refused_s") is not None:
+            trips.append(refused_summary(i, plants[i], cfgs[i], log))
     loop_block = _loop_block(snap, rate)
     if not realtime:   # a simulated clock measures simulated time: no timing figures
         for k in loop_block:
             if k.endswith("_us"):
                 loop_block[k] = None
-    worst = max(trips, key=lambda t: t["J_eta_max"]) if trips else None
+    ran = [t for t in trips if not t.get("refused")]
+    worst = max(ran, key=lambda t: t["J_eta_max"]) if ran else None
     il = service.interlock
     return {"run": None if worst is None else worst["run"], "loop": loop_block, "stop_reason": reason,
             "cycles": comp.k, "realtime": realtime, "wall_s": wall, "rest_s": rest_n * period,

@@ -80,7 +80,14 @@ class SoakComponents(DemoComponents):
     STOPPED), then ``node.new_trip(idle)``: the plant is back at the loading station and rests
     ``idle_cycles`` periods (PLC phase IDLE) before the next trip starts. The trip record is double
     buffered: a finished trip is handed to the sampler thread and the next one fills the other buffer,
-    so the loop never copies or allocates it. RT-safe phases (new_trip copies a kept rest state).
+    so the loop never copies it (one view per finished trip). RT-safe phases (new_trip copies a kept rest
+    state).
+
+    The PLC obeys the pre-trip advisory (plant_sim/hil/plc_advisory.py): a reduced trip runs longer, so the
+    present trip's length is taken from the profile the PLC departed with (``record_cycles``: room for the
+    longest); a refused trip is held ``hold_cycles`` at the station, recorded (``trips_refused``, its
+    ``trip_log`` entry) and the cycle goes on with the next trip. ``max_trips``: after that many trips (run
+    or refused, and rested) ``on_done`` is called instead of starting another.
 
     A duty cycle (``plants``: one prebuilt Plant per trip of the cycle, repeated) swaps the node's plant
     at each new trip (another direction or payload; its rest state is built then, between trips) and
@@ -89,17 +96,25 @@ class SoakComponents(DemoComponents):
     the departure on and the load limits in force at the departure (``_limits``)."""
 
     def __init__(self, service, node, period: float, trip_cycles: int, rest_cycles: int, idle_cycles: int = 0,
-                 plants=None) -> None:
-        super().__init__(service, node, period, trip_cycles + 1)
+                 plants=None, record_cycles: int | None = None, hold_cycles: int | None = None,
+                 max_trips: int | None = None, on_done=None) -> None:
+        super().__init__(service, node, period, max(trip_cycles, record_cycles or 0) + 1)
         self.trip_cycles = trip_cycles
+        self._trip_n = trip_cycles   # the present trip's length [periods]: the PLC's profile, set at departure
         self.rest_cycles = rest_cycles
+        self.hold_cycles = rest_cycles if hold_cycles is None else hold_cycles
+        self.max_trips = max_trips
+        self.on_done = on_done
+        self._done = False
+        self._departed = False
         self.idle_s = idle_cycles * period
         self.plants = list(plants) if plants else None
         self.trips_started = 0
         self.trip_results: deque[dict] = deque(maxlen=MAX_TRIPS)   # the harness's records are bounded too
         self.trips_reported = 0
+        self.trips_refused = 0
         self.trip_log: deque[dict] = deque(maxlen=MAX_TRIPS)
-        self._pending = None     # finished trip record, reduced to indices off the loop (sampler thread)
+        self._pending = None     # (trip number, finished trip record), reduced to indices off the loop
         self._spare = np.zeros_like(self.rec)
         if self.plants is not None:
             node.new_trip(self.idle_s, self.plants[0])
@@ -111,38 +126,72 @@ class SoakComponents(DemoComponents):
         super().after_write()
         if not self.trip_log or self.trip_log[-1]["trip"] < self.trips_started:
             # a new trip (allocates one small dict per trip, at its start)
-            self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None})
+            self.trip_log.append({"trip": self.trips_started, "worst": 0, "worst_reason": 0, "limits": None,
+                                  "advisory": None, "profile": None})
         log = self.trip_log[-1]
         il = self.service.interlock
-        if self.node.trip_time > 0.0:
+        node = self.node
+        if node.trip_time > 0.0:
             # from the departure on: the start-up and the rest before the trip are not the trip's verdict
             if InterlockState(il.state).severity > InterlockState(log["worst"]).severity:
                 log["worst"], log["worst_reason"] = int(il.state), int(il.reason)
             if log["limits"] is None:
                 log["limits"] = load_limits(self.service)   # latched: they follow the load only at rest
+                log["advisory"] = node.plc_adv.as_dict()    # what the PLC obeyed at the departure
+                log["profile"] = node.trip_profile
 
     def read(self) -> None:
-        node = self.node
         if self.k == 0:
-            node.start()
             self.trips_started = 1
-        else:
-            node.step()
-        j = int(round(node.trip_time / self.period))   # periods since the present trip started (< 0: idle)
-        if 0 <= j <= self.trip_cycles:
-            self.rec[j] = node.sample
-            if j == self.trip_cycles:
-                # hand the finished record over (the sampler reads it within one sample period; the next
-                # trip is at least a trip long) and record the next trip into the other buffer
-                self._pending, self.rec, self._spare = self.rec, self._spare, self.rec
-        elif j >= self.trip_cycles + self.rest_cycles:
-            node.new_trip(self.idle_s, self._next_plant())   # the frames of this period are sent; the next ones are the new trip's
-            self.trips_started += 1
+        self.advance_plant()
         self.service.read()
 
+    def after_step(self) -> None:
+        if self._done:
+            return   # the cycle's last trip has rested: the loop stops at the end of this cycle
+        node = self.node
+        j = int(round(node.trip_time / self.period))   # periods since the present trip started (< 0: idle)
+        adv = node.plc_adv
+        if adv.decided and not self._departed:
+            # the PLC has departed with the profile it obeyed (the advisory may have reduced a_h: longer)
+            self._departed = True
+            self._trip_n = min(int(round(node.trip_profile.tf / self.period)), self.rec.shape[0] - 1)
+        n = self._trip_n
+        if 0 <= j <= n and not adv.refused:
+            self.rec[j] = node.sample
+            if j == n:
+                # hand the finished record over (the sampler reads it within one sample period; the next
+                # trip is at least a trip long) and record the next trip into the other buffer
+                self._pending = (self.trips_started, self.rec[:n + 1])
+                self.rec, self._spare = self._spare, self.rec
+        elif j >= n + self.rest_cycles:
+            self._next_trip()
+        if adv.refused and adv.refusals >= self.hold_cycles:
+            # refused (the advisory, or no answer where one is required): the winder does not run it; held
+            # hold_cycles at the station, recorded, and the cycle goes on with its next trip
+            log = self.trip_log[-1] if self.trip_log else None
+            if log is not None and log["trip"] == self.trips_started:
+                log["advisory"] = adv.as_dict()
+                log["refused_s"] = adv.refusals * self.period
+            self.trips_refused += 1
+            self._next_trip()
+
+    def _next_trip(self) -> None:
+        if self.max_trips is not None and self.trips_started >= self.max_trips:
+            self._done = True
+            if self.on_done is not None:
+                self.on_done()   # every trip of the cycle has run or been refused, and rested
+            return
+        self.node.new_trip(self.idle_s, self._next_plant())   # this period's frames are sent; the next ones are the new trip's
+        self.trips_started += 1
+        self._trip_n = self.trip_cycles
+        self._departed = False
+
     def take_finished_trip(self):
-        rec, self._pending = self._pending, None
-        return rec
+        """(trip number, record) of the trip that ended last, or None; the record is a view of a buffer the
+        trip after next overwrites."""
+        done, self._pending = self._pending, None
+        return done
 
 
 def _trip_indices(rec: np.ndarray, plant) -> dict:
@@ -155,17 +204,29 @@ def _trip_indices(rec: np.ndarray, plant) -> dict:
 
 
 def trip_summary(i: int, rec: np.ndarray, plant, plant_cfg, log: dict | None) -> dict:
-    """Per-trip result of a duty cycle: direction, payload, J_eta_max / Ms / Tv, the interlock's worst
-    state and reason during the trip and the load limits in force (``run``: the results-schema entry)."""
+    """Per-trip result of a duty cycle: direction, payload, J_eta_max / Ms / Tv over the profile the PLC
+    ran (the advisory may have reduced a_h), the interlock's worst state and reason during the trip, the
+    load limits in force and the advisory the PLC obeyed (``run``: the results-schema entry)."""
+    profile = log["profile"] if log is not None and log.get("profile") is not None else plant.profile
     t = rec[:, gk.R_T]
-    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], plant.profile.stage(t),
+    ind = performance_indices(t, rec[:, gk.R_ETA], rec[:, gk.R_ETAT], rec[:, gk.R_DTD], profile.stage(t),
                               plant.eta_max)
     out = {"trip": i + 1, "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
+           "a_h": profile.a_h, "tf_s": profile.tf, "recorded_s": float(t[-1]) if t.size else 0.0,
            **_trip_indices(rec, plant), "run": run_entry({**ind, "wall_s": float("nan")})}
     if log is not None:
         out["interlock_worst"] = f"{STATE_NAMES[log['worst']]}/{REASON_NAMES[log['worst_reason']]}"
         out["limits"] = log["limits"]
+        out["advisory"] = log.get("advisory")
     return out
+
+
+def refused_summary(i: int, plant, plant_cfg, log: dict | None) -> dict:
+    """A trip the PLC did not run (refused by the advisory): direction, payload, the answer and how long the
+    conveyance was held at the station; no figures of merit (nothing moved)."""
+    return {"trip": i + 1, "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg),
+            "refused": True, "advisory": None if log is None else log.get("advisory"),
+            "held_s": None if log is None else log.get("refused_s")}
 
 
 def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float = 10.0, telemetry: bool = True,
@@ -220,11 +281,12 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
         taken[0] += 1
-        rec = comp.take_finished_trip()
-        if rec is not None:
-            i = comp.trips_reported
+        done = comp.take_finished_trip()
+        if done is not None:
+            n, rec = done
+            i = n - 1
             comp.trips_reported += 1
-            log = next((x for x in reversed(comp.trip_log) if x["trip"] == i + 1), None)
+            log = next((x for x in reversed(comp.trip_log) if x["trip"] == n), None)
             summary = trip_summary(i, rec, plants[i % len(plants)], cfgs[i % len(cfgs)], log)
             del summary["run"]
             comp.trip_results.append(summary)
@@ -282,7 +344,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "verdict": v["verdict"], "J_eta_max": v["J_eta_max"], "eta_max_at_s": v["eta_max_at_s"],
         "eta_max_trip": v["eta_max_trip"], "failures": v["failures"], "verdict_detail": v,
         "minutes": minutes, "rate_hz": rate, "cycles": snap["cycles"], "stop_reason": reason,
-        "trips_started": comp.trips_started, "trips": list(comp.trip_results), "trips_reported": comp.trips_reported, "rest_s": rest_s, "idle_s": idle_s,
+        "trips_started": comp.trips_started, "trips": list(comp.trip_results), "trips_reported": comp.trips_reported,
+        "trips_refused": comp.trips_refused, "rest_s": rest_s, "idle_s": idle_s,
         "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
         "duty": [t.as_dict(plant_cfg) for t in duty],
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
