@@ -8,8 +8,8 @@ Cases (``--case``, repeatable):
 * ``noise:FS:RATE``  load-cell noise ``sensors.load_cell_noise_fs = FS`` at ``service.control_rate_hz =
   RATE`` on the design-basis trip (e.g. ``noise:0.01:200``);
 * ``combined``  the combined case of docs/method.md §9 (conveyance.e = 0.08 m, profile.a_h = 0.80 m/s^2,
-  conveyance.ms = 50 t) with the rope-length creep overdue (disturbance.delta_L = -2.0e-3): a breach
-  develops in the plant.
+  conveyance.ms = 50 t) with the rope-length creep at the 40 t budget (disturbance.delta_L = -2.0e-3) and
+  the passive setting derived for it (1.6 A / 0 A): a breach develops in the plant.
 
     python benchmarks/bench_interlock.py [--case noise:0.01:200 ...] [--seconds S]
 
@@ -30,9 +30,9 @@ sys.path.insert(0, str(ROOT))
 
 DEFAULT_CASES = ("noise:0.005:500", "noise:0.01:500", "noise:0.01:200", "combined")
 # the fault matrix's developing-breach case (controller/bench/faults_matrix.py COMBINED: the combined case
-# with the rope-length creep overdue for maintenance, which the design basis alone does not breach)
+# with the rope-length creep at the 40 t budget and its passive setting; the design basis alone does not breach)
 COMBINED = {"conveyance.e": 0.08, "profile.a_h": 0.80, "conveyance.ms": 50000.0, "profile.stop_decel": 0.80,
-            "disturbance.delta_L": -2.0e-3}
+            "disturbance.delta_L": -2.0e-3, "service.passive_I1_A": 1.6, "service.passive_I2_A": 0.0}
 
 
 def overrides(case: str) -> dict:

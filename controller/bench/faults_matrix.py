@@ -234,13 +234,16 @@ class FaultCase:
     warn_lead_s: float | None = None   # a WARN must precede the reaction by at least this much [s]
 
 
-#: the combined case of docs/method.md §9: e = 0.08 m, a_h = 0.80 m/s^2, 50 t, with the rope-length creep
-#: overdue for maintenance (delta_L = -2.0e-3, 3.6 times the design basis's limit; docs/disturbance-model.md)
-#: -- a breach develops in the deceleration of the trip. On the design basis's creep the combined case keeps
-#: the rule (true max 0.0885 through the service), so it could not show a breach developing.
+#: the combined case of docs/method.md §9: e = 0.08 m, a_h = 0.80 m/s^2, 50 t, on a hoist whose rope-length
+#: creep is at the 40 t budget (delta_L = -2.0e-3, 3.6 times the design basis's limit, docs/disturbance-model.md)
+#: with the passive setting `hoistctl passive` derived for that creep (1.6 A / 0 A) -- a breach develops in
+#: the deceleration of the trip. On the design basis's creep the combined case keeps the rule (true max
+#: 0.0885 through the service). The passive setting is commanded from the first period after start-up, and
+#: the exact TRIP instant of this transient depends on the dampers' state then: with the design basis's
+#: setting (0.925 A / 0.1 A) the same breach trips 6 ms earlier and its WARN leads by 48 ms (54 ms here).
 COMBINED = (("conveyance.e", 0.08), ("profile.a_h", 0.80), ("conveyance.ms", 50000.0),
             ("profile.stop_decel", 0.80),   # the PLC's controlled stop is at least the trip's deceleration
-            ("disturbance.delta_L", -2.0e-3))
+            ("disturbance.delta_L", -2.0e-3), ("service.passive_I1_A", 1.6), ("service.passive_I2_A", 0.0))
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -313,9 +316,9 @@ CASES: tuple[FaultCase, ...] = (
               lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
               deadline=12, actuator="control"),
     FaultCase("developing-breach", "a breach develops in the plant: combined case e = 0.08 m, a_h = 0.80 m/s^2, 50 t, "
-              "rope-length creep overdue (delta_L = -2.0e-3) (no injection; the deceleration-onset transient at "
-              "64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
-              "config overrides (conveyance.e, profile.a_h, conveyance.ms, disturbance.delta_L)", lambda r: None, state=TRIP,
+              "rope-length creep at the 40 t budget (delta_L = -2.0e-3, its passive setting 1.6 / 0 A) (no injection; "
+              "the deceleration-onset transient at 64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
+              "config overrides (conveyance.e, profile.a_h, conveyance.ms, disturbance.delta_L, service.passive_I*_A)", lambda r: None, state=TRIP,
               reason="eta_limit", deadline=32100, actuator="control", recover=False, ack_refused=False,
               overrides=COMBINED, warn_lead_s=0.05),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
