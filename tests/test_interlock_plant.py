@@ -17,7 +17,7 @@ def test_one_percent_fs_load_cell_noise_at_200_hz_does_not_trip_a_trip_that_stay
     tt = run_trip(cfg)
     armed = tt.armed()
     true = np.abs(np.array(tt.true_eta[armed:]))
-    # the premise: the true imbalance stays below eta_max - eta_reserve (the design-basis trip, 0.0928)
+    # the premise: the true imbalance stays below eta_max - eta_reserve (the design-basis trip, 0.0675 here)
     assert true.max() < cfg["safety"]["eta_max"] - cfg["interlock"]["eta_reserve"]
     latched = [(k / tt.rate, REASON_NAMES[r]) for k, s, r in tt.trace[armed:] if s >= TRIP]
     assert not latched, f"nuisance trip at a true max |eta| {true.max():.4f}: {latched[:1]}"
