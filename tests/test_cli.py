@@ -17,12 +17,14 @@ def hoistctl(*args, timeout=300):
 
 
 def test_simulate_json_prints_the_run_indices_with_the_schema_keys():
-    r = hoistctl("simulate", "--case", "nominal", "--strategy", "UC", "--json")
+    r = hoistctl("simulate", "--case", "nominal", "--strategy", "UC", "--disturbance", "paper-fit", "--json")
     assert r.returncode == 0, r.stderr
     run = json.loads(r.stdout)
     assert RUN_KEYS <= set(run)
     assert set(run["stages"]) == {"acceleration", "constant", "deceleration"}
-    assert run["J_eta_max"] > 0.1  # the calibrated uncontrolled hoist violates the limit (docs/method.md §9)
+    # the paper-calibrated uncontrolled hoist violates the limit (docs/method.md §9; the design basis's
+    # nominal uncontrolled trip keeps it, docs/disturbance-model.md)
+    assert run["J_eta_max"] > 0.1
 
 
 def test_simulate_out_writes_results_timeseries_and_plots(tmp_path):

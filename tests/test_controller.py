@@ -167,8 +167,14 @@ def test_control_rate_holds_the_command_between_control_periods(cfg):
 
 
 def test_the_feedthrough_formulation_lowers_the_imbalance_and_violation_time_below_uc(cfg):
+    # on the paper-calibrated disturbances, where the uncontrolled trip violates the limit (Tv 3.3 s); the
+    # design basis's nominal uncontrolled trip keeps it (Tv 0), so it could not show a shorter violation
+    from plant_sim.sim.disturbance_sets import with_disturbance_set
+
+    cfg = with_disturbance_set(cfg, "paper-fit")
     plant = Plant.from_config(cfg)
     uc = simulate(plant, make_strategy("UC", cfg), record_every=10).indices
+    assert uc["Tv_s"] > 0.0
     ft = run(plant, make_strategy("BLF-MRD", cfg, formulation="feedthrough"), record_every=10).indices
     assert ft["J_eta_max"] < uc["J_eta_max"]
     assert ft["Tv_s"] < 0.5 * uc["Tv_s"]
