@@ -83,6 +83,8 @@ class Reason(enum.IntEnum):
     ENCODER_POSITION = 25
     MARGIN_PREDICTED = 26
     EVENT_LOG = 30
+    RTR_STORM = 31
+    INPUT_REPLAY = 32
 
     @property
     def label(self) -> str:

@@ -61,7 +61,7 @@ def test_staleness_per_signal_from_its_cycle_time():
     assert t.is_stale("LC1_Tension.Tension", 1.0061)
     assert t.get("LC1_Tension.Tension") == (1.0, 1.0) and t["LC1_Tension.Status"] == 0
     t.update("MRD1_Status", {"Current": 0.2, "Enabled": 1, "FaultBits": 0}, 1.0)
-    t.update("CTRL_Heartbeat", {"ServiceState": 2, "Overruns": 0}, 1.0)
+    t.update("CTRL_Heartbeat", {"ServiceState": 2, "Overruns": 0, "State": 0, "Reason": 0}, 1.0)
     assert not t.any_stale(1.005)
     assert t.stale(1.02) == ["LC1_Tension.Status", "LC1_Tension.Tension"]
     assert set(t.stale(1.031)) == {"LC1_Tension.Status", "LC1_Tension.Tension", "MRD1_Status.Enabled",

@@ -22,8 +22,8 @@ def test_default_configuration_stays_within_50_percent_of_1_mbit():
     b = budget()
     assert b["bitrate"] == 1_000_000 and b["control_rate_hz"] == 500
     assert b["load_pct"] <= 50.0 and b["within_limit"]
-    assert b["load_pct"] == pytest.approx(40.965)
-    assert b["total_bits_per_s"] == pytest.approx(409_650)
+    assert b["load_pct"] == pytest.approx(40.985)
+    assert b["total_bits_per_s"] == pytest.approx(409_850)
     rows = {r["name"]: r for r in b["frames"]}
     assert rows["LC1_Tension"]["frames_per_s"] == pytest.approx(500) and rows["LC1_Tension"]["bits"] == 105
     assert rows["CTRL_Interlock"]["frames_per_s"] == pytest.approx(100)
@@ -34,22 +34,22 @@ def test_default_configuration_stays_within_50_percent_of_1_mbit():
 
 def test_driver_status_every_control_period_is_still_within_budget():
     b = budget(cycle_overrides_ms={"MRD1_Status": 2, "MRD2_Status": 2})
-    assert b["load_pct"] == pytest.approx(49.365) and b["within_limit"]
+    assert b["load_pct"] == pytest.approx(49.385) and b["within_limit"]
 
 
 def test_the_budget_follows_the_control_rate():
-    assert budget(control_rate_hz=250)["load_pct"] == pytest.approx(22.34)
+    assert budget(control_rate_hz=250)["load_pct"] == pytest.approx(22.36)
     b = budget(control_rate_hz=1000)
-    assert b["load_pct"] == pytest.approx(78.215) and not b["within_limit"]
+    assert b["load_pct"] == pytest.approx(78.235) and not b["within_limit"]
 
 
 def test_budget_from_a_codec_uses_its_cycles():
     c = FrameCodec(control_rate_hz=500, cycle_overrides_ms={"CTRL_Heartbeat": 50})
-    assert budget(c)["total_bits_per_s"] == pytest.approx(409_650 + 950)
+    assert budget(c)["total_bits_per_s"] == pytest.approx(409_850 + 1150)
 
 
 def test_format_table_lists_every_frame_and_the_total():
     text = format_table(budget())
     for name in ("CTRL_Interlock", "MRD1_Setpoint", "HOIST_Encoder", "MRD2_Status"):
         assert name in text
-    assert "40.97" in text and "within the 50% limit" in text
+    assert "40.98" in text and "within the 50% limit" in text

@@ -5,7 +5,7 @@ The transport (controller/service/can_io.py) reports staleness, E2E errors, reje
 bits and bus state as an ``InputStatus`` in ``Measurement.inputs``; ``input_reason`` is the one mapping of
 that status to an interlock reason. ``HealthMonitor`` adds the checks on the values
 themselves and on the service (``check_inputs``: configuration-integrity flag, non-finite values, sensor
-ranges, stuck signals, driver current-tracking error, bursts of loop overruns) and on the estimator
+ranges, stuck signals, replayed recordings, driver current-tracking error, bursts of loop overruns) and on the estimator
 (``check_model``: the observer's normalised innovation squared). Each returns one reason code
 (R_NONE when healthy), most specific first.
 
@@ -26,9 +26,11 @@ from io_adapters.can.status import STATUS, InputStatus
 from io_adapters.states import HoistingPhase, Reason
 
 from controller.safety.encoder import EncoderCheck
+from controller.safety.replay import ReplayCheck
 from controller.safety.interlock import (R_BUS_ERROR, R_CONFIG_INTEGRITY, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
                                          R_E2E_CRC, R_INPUT_INVALID, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STALE,
-                                         R_INPUT_STUCK, R_NONE, R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS)
+                                         R_INPUT_REPLAY, R_INPUT_STUCK, R_NONE, R_OBSERVER_NIS, R_OVERRUN_BURST, R_RTR_STORM,
+                                         R_SENSOR_STATUS)
 
 #: hoisting phases in which the signals must move
 MOVING_PHASES = (HoistingPhase.ACCELERATION, HoistingPhase.CONSTANT, HoistingPhase.DECELERATION)
@@ -36,6 +38,8 @@ _STUCK_ATTRS = ("T1", "T2", "xm1", "xm2")
 #: resolution of the transmitted values (config/hoist.dbc scale of LCn_Tension.Tension [N] and
 #: SUSPn_Displacement.Displacement [m]; tests/test_interlock.py checks them against the DBC)
 RESOLUTION = (0.1, 0.1, 1.0e-5, 1.0e-5)
+#: the signals checked for a replayed recording (controller/safety/replay.py), the first of _STUCK_ATTRS
+REPLAY_CHANNELS = ("T1", "T2")
 #: accepted probability that a healthy noisy signal at rest repeats stuck_cycles periods
 STUCK_FALSE_ALARM = 1.0e-9
 
@@ -47,11 +51,12 @@ def repeat_probability(sigma: float, q: float) -> float:
         return 1.0
     return min(1.0, q / (2.0 * sigma * math.sqrt(math.pi)))
 
-#: transport finding -> interlock reason, most specific cause first: a bus problem explains rejected and
-#: stale frames, a device that reports its own fault explains odd values, and a lasting loss (stale)
+#: transport finding -> interlock reason, most specific cause first: a bus problem (the controller's own
+#: error state, then a node babbling remote frames) explains rejected and stale frames, a device that reports its own fault explains odd values, and a lasting loss (stale)
 #: is named only when nothing more specific was seen
 INPUT_REASONS = (
     (InputStatus.BUS, R_BUS_ERROR),
+    (InputStatus.RTR_STORM, R_RTR_STORM),
     (InputStatus.DRIVER_FAULT, R_DRIVER_FAULT),
     (InputStatus.SENSOR_STATUS, R_SENSOR_STATUS),
     (InputStatus.E2E_CRC, R_E2E_CRC),
@@ -124,6 +129,10 @@ class HealthMonitor:
         self.stuck_at_rest = tuple(repeat_probability(sg, q) ** (self.stuck_cycles - 1) < STUCK_FALSE_ALARM
                                    for sg, q in zip(sigma, RESOLUTION))
         self.encoder = EncoderCheck.from_config(cfg, self.period)
+        # a recording sent again with continuing counters: its values repeat exactly (controller/safety/replay.py)
+        # (the load cells: the imbalance constraint's inputs; each checked channel costs ~2-4 us per period)
+        self.replay = ReplayCheck.from_config(cfg, self.period, REPLAY_CHANNELS, RESOLUTION[:len(REPLAY_CHANNELS)])
+        self._replay_values = [0.0] * len(REPLAY_CHANNELS)
         self._last = [math.nan] * len(_STUCK_ATTRS)
         self._same = [0] * len(_STUCK_ATTRS)
         self._track = [0, 0]
@@ -142,11 +151,13 @@ class HealthMonitor:
         self._ip_prev[0] = self._ip_prev[1] = math.nan
         self.nis_f = 0.0
         self.encoder.restart()
+        self.replay.clear()
 
     def check_inputs(self, m, overruns_total: int, periods: int = 1) -> Reason:
         """Verdict on the values of this period (the transport already found them fresh and intact):
         configuration integrity, NaN, sensor ranges, stuck signals (while hoisting; at rest for the
-        signals whose noise allows it), the encoder (controller/safety/encoder.py; ``periods`` control
+        signals whose noise allows it), a replayed recording (a window of a tension or displacement equal
+        to an earlier one: controller/safety/replay.py), the encoder (controller/safety/encoder.py; ``periods`` control
         periods since the previous check), driver current tracking against the prediction stored by
         ``set_prediction`` last period, bursts of loop overruns (overruns_total: the loop's count).
         Returns a reason code (R_NONE = healthy). RT-safe."""
@@ -183,6 +194,10 @@ class HealthMonitor:
             last[i] = v
         if stuck:
             return R_INPUT_STUCK
+        rv = self._replay_values
+        rv[0], rv[1] = T1, T2
+        if self.replay.check(rv) >= 0:
+            return R_INPUT_REPLAY
         if enc != R_NONE:
             return enc
         track = self._track

@@ -80,6 +80,8 @@ REASONS = (
     (Reason.ENCODER_POSITION, "encoder_position", "FAULT", "encoder position outside [0, lift] (+ tolerance) or away from the integrated speed by more than encoder_position_tol"),
     (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)| for warn_min_s"),
     (Reason.EVENT_LOG, "event_log", "WARN", "the event log lost a record (disk full, I/O error): until a record is on disk again"),
+    (Reason.RTR_STORM, "rtr_storm", "FAULT", "remote (RTR) frames on the controller's IDs: rtr_limit or more within rtr_window_s (a babbling node)"),
+    (Reason.INPUT_REPLAY, "input_replay", "FAULT", "a tension or displacement repeats a window of its own recent history exactly (a replayed recording)"),
 )
 _BY_CODE = {int(r[0]): r for r in REASONS}
 #: indexed by the code; a code no reason has (yet) reads "reason_<code>"
@@ -89,7 +91,7 @@ REASON_STATE = tuple(InterlockState[_BY_CODE[c][2]] if c in _BY_CODE else Interl
 (R_NONE, R_MARGIN_LOW, R_ETA_LIMIT, R_INPUT_STALE, R_INPUT_INVALID, R_INTERNAL, R_STARTUP, R_ETA_PREDICTED,
  R_SLACK_ROPE, R_TIGHT_ROPE, R_LOAD_IMPLAUSIBLE, R_INPUT_STUCK, R_INPUT_RANGE, R_INPUT_NAN, R_E2E_CRC, R_E2E_COUNTER,
  R_SENSOR_STATUS, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_BUS_ERROR, R_OVERRUN_BURST, R_OBSERVER_NIS, R_CONFIG_INTEGRITY,
- R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED, R_EVENT_LOG) = Reason
+ R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED, R_EVENT_LOG, R_RTR_STORM, R_INPUT_REPLAY) = Reason
 
 NAN = math.nan
 

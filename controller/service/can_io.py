@@ -8,6 +8,10 @@ counter, DBC range, other), so a single corrupted frame is discarded (its signal
 value and age) and tolerated; staleness catches a lasting loss. The service turns the status into an
 interlock reason (controller/safety/health.py ``input_reason``).
 
+Remote (RTR) frames on our IDs carry no data: the bus skips them and counts them per ID
+(io_adapters/can/bus.py); here only their rate counts, ``rtr_limit`` or more within ``rtr_window_s`` setting
+``InputStatus.RTR_STORM`` (FAULT ``rtr_storm``: a babbling node; docs/can-bus.md "Remote frames").
+
 ``write_status`` also sets the heartbeat permit: CTRL_Heartbeat is sent only while the interlock is OK or
 WARN and the service ACTIVE (de-energise-to-trip: a missing heartbeat is a trip at the PLC;
 docs/interlocks.md).
@@ -16,6 +20,7 @@ RT-safe phases (non-blocking drain and send; faults are counted, never raised).
 from __future__ import annotations
 
 from io_adapters.can import REJECT_CLASSES, CanBus, DriverAdapter, FrameCodec, InputStatus, PlcAdapter, SensorAdapter, open_bus
+from io_adapters.can.bus import rtr_by_id
 from io_adapters.can.status import STATUS
 from io_adapters.states import InterlockState, Reason, ServiceState
 
@@ -25,6 +30,11 @@ from controller.service.ports import Measurement, ServiceIO
 _STALE = int(InputStatus.STALE)
 _DEVICE = int(InputStatus.SENSOR_STATUS | InputStatus.DRIVER_FAULT)
 _BUS = int(InputStatus.BUS)
+_RTR_STORM = int(InputStatus.RTR_STORM)
+#: remote (RTR) frames on our IDs that make a FAULT rtr_storm: at least RTR_LIMIT within RTR_WINDOW_S (the
+#: shipped [interlock] rtr_limit / rtr_window_s; docs/can-bus.md "Remote frames" gives the reasoning)
+RTR_LIMIT = 100
+RTR_WINDOW_S = 1.0
 _TRIP = InterlockState.TRIP
 _ACTIVE = ServiceState.ACTIVE
 SERVICE_ACTIVE = ServiceState.ACTIVE
@@ -32,7 +42,7 @@ SERVICE_ACTIVE = ServiceState.ACTIVE
 
 class CanServiceIO(ServiceIO):
     def __init__(self, bus: CanBus, control_rate_hz: float, i_max: float, e2e_error_limit: int = 2,
-                 e2e_window_s: float = 0.05) -> None:
+                 e2e_window_s: float = 0.05, rtr_limit: int = RTR_LIMIT, rtr_window_s: float = RTR_WINDOW_S) -> None:
         self.bus = bus
         self.codec = FrameCodec(control_rate_hz=control_rate_hz)
         self.sensor = SensorAdapter(bus, self.codec)
@@ -50,9 +60,13 @@ class CanServiceIO(ServiceIO):
         self._reject_mask = 0
         for flag, _ in REJECT_CLASSES:
             self._reject_mask |= int(flag)
+        # remote frames on our IDs are skipped by the bus (they carry no data) and judged here by their rate
+        self.rtr_limit = int(rtr_limit)
+        self._rtr_window = WindowCounter(max(1, int(round(rtr_window_s * control_rate_hz))))
+        self._rtr_seen = bus.rtr_frames
         self.now = 0.0
         self.status = InputStatus(0)
-        self.faults_seen = {"stale": 0, "rejected": 0, "device": 0, "bus": 0}
+        self.faults_seen = {"stale": 0, "rejected": 0, "device": 0, "bus": 0, "rtr_storm": 0}
 
     @classmethod
     def from_config(cls, cfg, channel=None) -> "CanServiceIO":
@@ -60,7 +74,7 @@ class CanServiceIO(ServiceIO):
         bus = open_bus(c["interface"], channel or c["channel"], c["bitrate"])
         il = cfg["interlock"]
         return cls(bus, cfg["service"]["control_rate_hz"], cfg["actuator"]["Imax"], il["e2e_error_limit"],
-                   il["e2e_window_s"])
+                   il["e2e_window_s"], il["rtr_limit"], il["rtr_window_s"])
 
     @property
     def reason(self) -> Reason:
@@ -77,7 +91,13 @@ class CanServiceIO(ServiceIO):
         for i, (flag, window) in enumerate(self._windows):
             if window.add(counts[i]) >= lim:
                 f |= flag
+        rtr = self.bus.rtr_frames
+        if self._rtr_window.add(rtr - self._rtr_seen) >= self.rtr_limit:
+            f |= _RTR_STORM
+        self._rtr_seen = rtr
         seen = self.faults_seen
+        if f & _RTR_STORM:
+            seen["rtr_storm"] += 1
         if f & _BUS:
             seen["bus"] += 1
         if f & _STALE:
@@ -108,5 +128,7 @@ class CanServiceIO(ServiceIO):
         self.plc.set_advisory(decision, reason, a_permitted, predicted_Ms, payload_kg, ecc_m)
 
     def stats(self) -> dict:
-        return {"input_faults": dict(self.faults_seen), "reason": self.reason, "sensor": self.sensor.stats(),
+        faults = dict(self.faults_seen)
+        faults["rtr_frames"] = rtr_by_id(self.bus.rtr)   # remote frames per ID (ignored; a storm is rtr_storm)
+        return {"input_faults": faults, "reason": self.reason, "sensor": self.sensor.stats(),
                 "driver": self.driver.stats(), "plc": self.plc.stats(), "codec_rejects": dict(self.codec.rejects)}

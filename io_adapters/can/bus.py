@@ -30,7 +30,7 @@ from io_adapters.can.inproc import InProcessBus
 from io_adapters.states import BusState
 
 __all__ = ["InterfaceSpec", "INTERFACES", "register_interface", "open_bus", "CanBus", "decode_error_frame",
-           "ERR_CLASSES", "ERR_CRTL_BITS"]
+           "ERR_CLASSES", "ERR_CRTL_BITS", "rtr_by_id"]
 
 # linux/can/error.h: error class bits in the CAN ID of an error frame
 CAN_ERR_TX_TIMEOUT = 0x001
@@ -169,11 +169,17 @@ def decode_error_frame(msg) -> dict:
             "rx_errors": data[7] if has_cnt else None, "state": state}
 
 
+def rtr_by_id(rtr: Mapping[int, int]) -> dict[str, int]:
+    """{"0x010": count} of the IDs that received remote frames (allocates: statistics)."""
+    return {f"0x{i:03X}": n for i, n in sorted(rtr.items()) if n}
+
+
 class CanBus:
     """Wrapper around a python-can bus for the real-time thread (see the module docstring).
 
     Counters: ``tx_ok``, ``tx_faults`` {"buffer_full", "bus_closed", "tx_error"}, ``rx_frames``,
-    ``rx_filtered``, ``rx_errors`` (recv raised), ``error_frames`` (total), ``errors`` {class or
+    ``rx_filtered``, ``rtr_frames`` and ``rtr`` {ID: count} (remote frames on accepted IDs: skipped, never
+    returned by ``poll``), ``rx_errors`` (recv raised), ``error_frames`` (total), ``errors`` {class or
     controller-bit name: count}, ``bus_state`` (a ``BusState``: error_active | error_warning | error_passive | bus_off),
     ``tx_error_count`` / ``rx_error_count`` (last reported by the controller), ``last_error``.
     """
@@ -191,6 +197,8 @@ class CanBus:
         self.tx_faults = {"buffer_full": 0, "bus_closed": 0, "tx_error": 0}
         self.rx_frames = 0
         self.rx_filtered = 0
+        self.rtr_frames = 0
+        self.rtr: dict[int, int] = {}   # remote frames per accepted ID (preset to 0 for the acceptance IDs)
         self.rx_errors = 0
         self.error_frames = 0
         self.errors = {name: 0 for _, name in ERR_CLASSES}
@@ -219,6 +227,8 @@ class CanBus:
                 self.bus.set_filters(None)
             return
         ids = sorted({int(i) for i in ids})
+        for i in ids:
+            self.rtr.setdefault(i, 0)
         if self.kernel_filters:
             self.bus.set_filters([{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids])
             self._accept = None
@@ -276,6 +286,14 @@ class CanBus:
             if accept is not None and (msg.is_extended_id or msg.arbitration_id not in accept):
                 self.rx_filtered += 1
                 continue
+            if msg.is_remote_frame:
+                # a remote frame carries no data: never decoded, counted per ID (the rate it may reach
+                # before it is a fault is the receiver's policy: controller/service/can_io.py)
+                self.rtr_frames += 1
+                rtr = self.rtr
+                i = msg.arbitration_id
+                rtr[i] = rtr.get(i, 0) + 1
+                continue
             self.rx_frames += 1
             return msg
         return None
@@ -308,7 +326,8 @@ class CanBus:
         return {"interface": self.interface, "channel": str(self.channel), "bitrate": self.bitrate,
                 "kernel_filters": self.kernel_filters, "tx_ok": self.tx_ok,
                 "tx_faults": dict(self.tx_faults), "rx_frames": self.rx_frames, "rx_filtered": self.rx_filtered,
-                "rx_errors": self.rx_errors, "error_frames": self.error_frames,
+                "rx_errors": self.rx_errors, "error_frames": self.error_frames, "rtr_frames": self.rtr_frames,
+                "rtr_by_id": rtr_by_id(self.rtr),
                 "errors": {k: v for k, v in self.errors.items() if v}, "bus_state": self.bus_state,
                 "tx_error_count": self.tx_error_count, "rx_error_count": self.rx_error_count,
                 "last_error": self.last_error, "last_tx_fault": self.last_tx_fault}

@@ -166,7 +166,8 @@ class DriverAdapter(TxAdapter):
 class PlcAdapter(TxAdapter):
     """Controller side: interlock/status frame (every n-th write, 10 ms by default) and heartbeat
     (100 ms). Both are sent on the first write after activate; the interlock frame also at once when the
-    state or reason changes.
+    state or reason changes, and right before every heartbeat, which carries the same State and Reason
+    (the PLC checks that they agree: docs/can-bus.md "The heartbeat").
 
     ``permit``: the heartbeat is sent only while True (de-energise-to-trip: the service withdraws it on
     TRIP/FAULT and the PLC trips on its timeout, exactly as when the controller dies). The interlock frame
@@ -178,7 +179,8 @@ class PlcAdapter(TxAdapter):
         super().__init__(bus, codec)
         # a controller that has not told its state yet is in STARTUP / startup: the PLC must not run on it
         self._il = {"State": InterlockState.STARTUP, "Reason": Reason.STARTUP, "Eta": 0.0, "Margin": 0.0}
-        self._hb = {"ServiceState": ServiceState.UNCONFIGURED, "Overruns": 0}
+        self._hb = {"ServiceState": ServiceState.UNCONFIGURED, "Overruns": 0, "State": InterlockState.STARTUP,
+                    "Reason": Reason.STARTUP}
         self.sanitized = 0
         self.permit = True
         self.heartbeats = 0
@@ -238,12 +240,17 @@ class PlcAdapter(TxAdapter):
             ok = self._send("CTRL_Advisory", adv, now)
             self._adv_sent = adv["Decision"]
         il = self._il
-        # cyclic, and at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period)
-        if k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0] or il["Reason"] != self._sent[1]:
+        beat = self.permit and k % self._every["CTRL_Heartbeat"] == 0
+        # cyclic, at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period), and
+        # right before every heartbeat: the PLC compares the heartbeat's State/Reason with this frame's
+        if (beat or k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0]
+                or il["Reason"] != self._sent[1]):
             ok = self._send("CTRL_Interlock", il, now)
             self._sent[0], self._sent[1] = il["State"], il["Reason"]   # a failed send is retried cyclically
-        if self.permit and k % self._every["CTRL_Heartbeat"] == 0:
-            hb = self._send("CTRL_Heartbeat", self._hb, now)
+        if beat:
+            hbv = self._hb
+            hbv["State"], hbv["Reason"] = il["State"], il["Reason"]
+            hb = self._send("CTRL_Heartbeat", hbv, now)
             self.heartbeats += hb
             ok = hb and ok
         return R_OK if ok else R_DEGRADED

@@ -11,6 +11,8 @@ A small API object; the transmitter consults it for every frame it is about to s
     inj.repeat_counter("HOIST_Encoder", count=1)  # resend the previous alive counter (valid CRC)
     inj.delay("LC1_Tension", 0.010, jitter_s=0.002)
     inj.error_frame(0x040)                        # one error frame (class bits, linux/can/error.h)
+    inj.replay("LC1_Tension", 200)                # send the values of the last 200 frames again, in order and
+                                                  # looping, with the alive counter and CRC continuing (valid E2E)
     inj.clear("LC1_Tension"); inj.clear()
 
 ``count=None`` means "until cleared"; a counted fault expires after affecting that many frames.
@@ -20,11 +22,14 @@ so runs are reproducible. Not RT-critical (plant side), but allocation per frame
 from __future__ import annotations
 
 import random
+from collections import deque
 from dataclasses import dataclass, field
 
 __all__ = ["FaultInjector", "TxAction"]
 
-KINDS = ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame")
+KINDS = ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame", "replay")
+#: frames of each kind whose sent values are kept for replay()
+HISTORY = 4096
 
 
 @dataclass
@@ -80,6 +85,8 @@ class FaultInjector:
         self._rng = random.Random(self.seed)
         self._action = TxAction()
         self._last_sent: dict = {}
+        self._history: dict = {}    # frame -> deque of the values last sent (for replay)
+        self._replay: dict = {}     # frame -> [recorded values, next index, frames left or None]
 
     # ---- configuration API ---------------------------------------------------------------------
     def drop(self, frame: str, count: int | None = None) -> None:
@@ -115,7 +122,20 @@ class FaultInjector:
         """Queue one error frame (sent by the transmitter's next write)."""
         self._errors.append((int(class_bits), bytes(data)[:8].ljust(8, b"\x00")))
 
+    def replay(self, frame: str, frames: int, count: int | None = None) -> None:
+        """Send the values of the last ``frames`` frames of ``frame`` again, oldest first and looping (until
+        cleared, or ``count`` frames): a recording replayed with the alive counter and CRC continuing, so
+        every E2E check passes."""
+        hist = self._history.get(frame)
+        if not (isinstance(frames, int) and 1 <= frames <= HISTORY):
+            raise ValueError(f"replay frames = {frames!r}: must be an integer in [1, {HISTORY}]")
+        if hist is None or len(hist) < frames:
+            raise ValueError(f"replay {frame}: only {0 if hist is None else len(hist)} frames recorded, {frames} asked")
+        self._replay[frame] = [list(hist)[-frames:], 0, count]
+
     def clear(self, frame: str | None = None) -> None:
+        for k in [k for k in self._replay if frame is None or k == frame]:
+            del self._replay[k]
         for d in (self._drop, self._crc, self._repeat, self._delay):
             for k in [k for k in d if frame is None or k == frame]:
                 del d[k]
@@ -128,7 +148,8 @@ class FaultInjector:
         """{kind: [frame or frame.signal, ...]} of the faults still active."""
         return {"drop": sorted(self._drop), "freeze": sorted(f"{a}.{b}" for a, b in self._freeze),
                 "corrupt_crc": sorted(self._crc), "repeat_counter": sorted(self._repeat),
-                "delay": sorted(self._delay), "error_frames_pending": len(self._errors)}
+                "delay": sorted(self._delay), "replay": sorted(self._replay),
+                "error_frames_pending": len(self._errors)}
 
     # ---- transmitter hooks ---------------------------------------------------------------------
     def pending_error_frames(self) -> list:
@@ -158,7 +179,22 @@ class FaultInjector:
                 if rule.value is not None and sig in values:
                     values[sig] = rule.value
                     self.applied["freeze"] += 1
-        self._last_sent[frame] = dict(values)
+        rp = self._replay.get(frame)
+        if rp is not None:
+            rec, i, left = rp
+            values.update(rec[i])
+            rp[1] = i + 1 if i + 1 < len(rec) else 0
+            self.applied["replay"] += 1
+            if left is not None:
+                rp[2] = left - 1
+                if left <= 1:
+                    del self._replay[frame]
+        sent = dict(values)
+        self._last_sent[frame] = sent
+        hist = self._history.get(frame)
+        if hist is None:
+            hist = self._history[frame] = deque(maxlen=HISTORY)
+        hist.append(sent)
         if frame in self._repeat:
             last_ctr = codec.last_tx_counter(frame)
             if last_ctr >= 0 and _fires(self._repeat, frame) is not None:

@@ -7,12 +7,17 @@ from __future__ import annotations
 
 import can
 
-from io_adapters.can.adapter_base import PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK, Result, RxAdapter, TxAdapter
+from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_BUS_OFF, R_DEGRADED, R_OK,
+                                          R_RX_ERROR, Result, RxAdapter, TxAdapter)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
+from io_adapters.states import BusState, InterlockState, ServiceState
 
 __all__ = ["PlantSensorTx", "PlantDriverRx"]
+
+_WARN = int(InterlockState.WARN)
+_ACTIVE = int(ServiceState.ACTIVE)
 
 
 class PlantSensorTx(TxAdapter):
@@ -68,9 +73,9 @@ class PlantSensorTx(TxAdapter):
         for frame in self.tx_frames:
             if k % self._every[frame]:
                 continue
-            # the injector writes into the values only to freeze a signal: without a freeze rule the frame's
-            # own dict is encoded as it is (neither apply nor encode keeps or modifies it)
-            v = dict(self.values[frame]) if inj._freeze else self.values[frame]
+            # the injector writes into the values only to freeze a signal or replay a recording: without such
+            # a rule the frame's own dict is encoded as it is (neither apply nor encode modifies it)
+            v = dict(self.values[frame]) if inj._freeze or inj._replay else self.values[frame]
             a = inj.apply(frame, v, codec)
             msg = codec.encode(frame, v, counter=a.counter, crc_xor=a.crc_xor, timestamp=now)
             if a.drop:          # lost on the wire: the alive counter was consumed
@@ -101,7 +106,13 @@ class PlantSensorTx(TxAdapter):
 
 class PlantDriverRx(RxAdapter):
     """Plant side: drains the setpoints (the drivers' input) and the interlock/heartbeat frames (what the
-    PLC would receive) into its table."""
+    PLC would receive) into its table.
+
+    Each accepted CTRL_Heartbeat is judged on its content as it arrives: ``hb_disagree`` counts heartbeats
+    whose State/Reason differ from those of the CTRL_Interlock frame accepted before it (the controller
+    sends that frame right before every heartbeat, so a genuine heartbeat always agrees with it),
+    ``hb_bad_state`` those whose State is not OK/WARN or whose ServiceState is not ACTIVE (a healthy
+    controller withdraws its heartbeat instead). The PLC's verdict: plant_sim/hil/plc_watch.py."""
 
     rx_frames = SETPOINT_FRAMES + PLC_FRAMES
 
@@ -109,6 +120,47 @@ class PlantDriverRx(RxAdapter):
         super()._on_configure()
         t = self.table
         self._sp = tuple((t.index(f"{f}.Current"), t.index(f"{f}.Enable"), f) for f in SETPOINT_FRAMES)
+        self._il_idx = (t.index("CTRL_Interlock.State"), t.index("CTRL_Interlock.Reason"))
+        self.hb_accepted = self.hb_disagree = self.hb_bad_state = 0
+
+    def _read(self, now: float) -> Result:
+        # RxAdapter._read with the heartbeat's content check at its arrival, against the interlock frame
+        # accepted before it in this drain or an earlier one
+        bus, codec, table = self.bus, self.codec, self.table
+        rej0, err0, rxe0 = codec.rejected, bus.error_frames, bus.rx_errors
+        value = table.value
+        i_st, i_rs = self._il_idx
+        n = 0
+        limit = self.max_frames
+        while n < limit:
+            msg = bus.poll()
+            if msg is None:
+                break
+            n += 1
+            r = codec.decode(msg)
+            if r is None:
+                continue
+            name, v = r
+            if name == "CTRL_Heartbeat":
+                self.hb_accepted += 1
+                st = v["State"]
+                if st != value[i_st] or v["Reason"] != value[i_rs]:
+                    self.hb_disagree += 1
+                if st > _WARN or v["ServiceState"] != _ACTIVE:
+                    self.hb_bad_state += 1
+            if not table.update(name, v, now, msg.timestamp):
+                self.unexpected += 1
+        self.last_drained = n
+        self.drained += n
+        if n >= limit:
+            self.drain_limit_hits += 1
+        if bus.rx_errors != rxe0:
+            return R_RX_ERROR
+        if bus.bus_state == BusState.BUS_OFF:
+            return R_BUS_OFF
+        if codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
+            return R_DEGRADED
+        return R_OK
 
     def setpoint(self, i: int, now: float) -> tuple[float, bool, bool]:
         """(current [A], enable, fresh) of driver i (0 or 1); a stale or never-received setpoint is
@@ -128,4 +180,11 @@ class PlantDriverRx(RxAdapter):
                 "eta": g("CTRL_Interlock.Eta"), "margin": g("CTRL_Interlock.Margin"),
                 "interlock_stale": t.frame_stale("CTRL_Interlock", now),
                 "service_state": g("CTRL_Heartbeat.ServiceState"), "overruns": g("CTRL_Heartbeat.Overruns"),
+                "heartbeat_state": g("CTRL_Heartbeat.State"), "heartbeat_reason": g("CTRL_Heartbeat.Reason"),
                 "heartbeat_stale": t.frame_stale("CTRL_Heartbeat", now)}
+
+    def stats(self) -> dict:
+        d = super().stats()
+        d.update({"heartbeats": self.hb_accepted, "heartbeat_disagree": self.hb_disagree,
+                  "heartbeat_bad_state": self.hb_bad_state})
+        return d

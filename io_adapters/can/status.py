@@ -28,6 +28,9 @@ class InputStatus(enum.IntFlag):
     E2E_COUNTER = 32
     RANGE = 64
     INVALID = 128
+    # the transport's rate policy on remote (RTR) frames, which are never decoded (io_adapters/can/bus.py):
+    # set by the service's transport (controller/service/can_io.py), never by SensorAdapter.fill
+    RTR_STORM = 256
 
 
 #: every InputStatus value, indexed by its integer: the hot path builds the flags as plain ints and

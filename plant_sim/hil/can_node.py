@@ -27,8 +27,9 @@ reported in the driver fault bits (both latched until a status frame has carried
 than the 10 ms status cycle is still reported).
 
 The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
-CTRL_Heartbeat withdrawn (stale after it had been received) or a CTRL_Interlock state TRIP/FAULT --
-replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger)
+controller's frames judged on their content by ``PlcWatch`` (plant_sim/hil/plc_watch.py: the heartbeat
+withdrawn, rejected by E2E, or unlike the CTRL_Interlock frame; CTRL_Interlock TRIP/FAULT/STARTUP or absent;
+the cause in ``plc_stop_cause``) -- replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger)
 (plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
 the stop (None: none). ``new_trip`` clears it.
@@ -47,7 +48,7 @@ from io_adapters.can.adapters import (DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
-from io_adapters.states import HoistingPhase, InterlockState
+from io_adapters.states import HoistingPhase
 
 from plant_sim.model import galerkin as gk
 from plant_sim.config import Config, check_dt
@@ -55,14 +56,13 @@ from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
 from plant_sim.hil.plc_advisory import PlcAdvisory
+from plant_sim.hil.plc_watch import PlcWatch
 from plant_sim.model.profile import P_A_H, P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
 
 PHASE_IDLE, PHASE_ACCELERATION, PHASE_CONSTANT, PHASE_DECELERATION, PHASE_STOPPED = HoistingPhase
-_TRIP = int(InterlockState.TRIP)
-_FAULT = int(InterlockState.FAULT)
 
 T_MAX_N = 1.0e6
 XM_MAX_M = 5.0
@@ -122,6 +122,7 @@ class CanPlantNode:
             if not r.ok:
                 raise RuntimeError(f"{type(a).__name__}: {r.detail}")
             a.activate()
+        self.plc = PlcWatch(self.rx)
         a = self.cfg["actuator"]
         self._tau = (a["tau1"], a["tau2"])
         self._rmax = (a["r1max"], a["r2max"])
@@ -166,7 +167,8 @@ class CanPlantNode:
             self.trip_profile = p.profile
         self.plc_adv.new_trip()
         self.prof[P_T_STOP] = np.inf
-        self._hb_seen = False          # the PLC has heard the service's heartbeat (then its loss trips)
+        self.plc.reset()               # the PLC arms on the service's first good heartbeat
+        self.plc_stop_cause = None     # the PlcWatch cause of the controlled stop (None: none)
         self._e2e_latch = [False, False]
         self._timeout_latch = [False, False]   # a setpoint timeout since the last status frame
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
@@ -225,6 +227,7 @@ class CanPlantNode:
         self._dpar[2:4] = self.plant.mrd.v_floor_mm_s
         self._trip_step0 = self._step + int(round(idle_s / self.dt))
         self.prof[P_T_STOP] = np.inf   # a new trip: the profile again, no stop
+        self.plc_stop_cause = None
         self._measure()
 
     def _measure(self) -> None:
@@ -273,15 +276,10 @@ class CanPlantNode:
         return float(self.prof[P_T_STOP]) if self.prof[P_T_STOP] < np.inf else None
 
     def _plc_watch(self) -> None:
-        # the PLC's trip input: the heartbeat withdrawn (de-energise-to-trip) or the interlock state
-        # TRIP/FAULT on its frame, whichever it sees first
-        tab = self.rx.table
-        hb_stale = tab.frame_stale("CTRL_Heartbeat", self.t)
-        if not hb_stale:
-            self._hb_seen = True
-        st = tab["CTRL_Interlock.State"]
-        tripped = (self._hb_seen and hb_stale) or ((st == _TRIP or st == _FAULT) and not tab.frame_stale("CTRL_Interlock", self.t))
-        if tripped and self.prof[P_T_STOP] == np.inf and self._hb_seen:
+        # the PLC's trip input: the controller's frames judged on their content (plant_sim/hil/plc_watch.py)
+        cause = self.plc.check(self.t)
+        if cause is not None and self.prof[P_T_STOP] == np.inf:
+            self.plc_stop_cause = cause
             # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
             set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]))
 
@@ -427,6 +425,7 @@ class CanPlantNode:
         return {"periods": k, "late": late, "skipped": skipped}
 
     def stats(self) -> dict:
-        return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t, "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
+        return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t,
+                "plc_stop_cause": self.plc_stop_cause, "plc_watch": dict(self.plc.counts), "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
                 "command_A": self.command.tolist(), "enabled": list(self.enabled), "setpoint_fresh": list(self.fresh),
                 "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats()}

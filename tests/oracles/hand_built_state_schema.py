@@ -21,9 +21,9 @@ INTERLOCK_REASON_VALUES = ("REASON_NONE", "REASON_MARGIN_LOW", "REASON_ETA_LIMIT
                            "REASON_DRIVER_TRACKING", "REASON_BUS_ERROR", "REASON_OVERRUN_BURST",
                            "REASON_OBSERVER_NIS", "REASON_CONFIG_INTEGRITY", "REASON_SHUTDOWN",
                            "REASON_ENCODER_SPEED", "REASON_ENCODER_POSITION", "REASON_MARGIN_PREDICTED",
-                           "REASON_EVENT_LOG")
+                           "REASON_EVENT_LOG", "REASON_RTR_STORM", "REASON_INPUT_REPLAY")
 #: values whose number is not their position (reason codes are allocated in blocks)
-ENUM_NUMBERS = {"REASON_EVENT_LOG": 30}
+ENUM_NUMBERS = {"REASON_EVENT_LOG": 30, "REASON_RTR_STORM": 31, "REASON_INPUT_REPLAY": 32}
 
 _T = descriptor_pb2.FieldDescriptorProto
 STATE_FIELD_SPECS: tuple[tuple[str, int, str], ...] = (
