@@ -8,7 +8,7 @@ from controller.safety.health import INPUT_REASONS, ConfigIntegrity, HealthMonit
 from controller.safety.interlock import (FAULT, OK, R_BUS_ERROR, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
                                          R_E2E_CRC, R_ETA_LIMIT, R_ETA_PREDICTED, R_INPUT_INVALID, R_INPUT_NAN,
                                          R_INPUT_RANGE, R_INPUT_STALE, R_INPUT_STUCK, R_LOAD_IMPLAUSIBLE, R_NONE,
-                                         R_OBSERVER_NIS, R_OVERRUN_BURST, R_SENSOR_STATUS, R_SLACK_ROPE, R_STARTUP,
+                                         R_OBSERVER_NIS, R_OVERRUN_BURST, R_RTR_STORM, R_SENSOR_STATUS, R_SLACK_ROPE, R_STARTUP,
                                          R_TIGHT_ROPE, REASONS, STARTUP, TRIP, WARN, Interlock, reason_code)
 from io_adapters.can.status import InputStatus
 from io_adapters.states import Reason
@@ -261,7 +261,7 @@ def test_each_transport_finding_maps_to_its_reason_and_the_most_specific_one_win
     assert input_reason(InputStatus.BUS | InputStatus.STALE | InputStatus.E2E_CRC) == R_BUS_ERROR
     assert input_reason(InputStatus.STALE | InputStatus.INVALID) == R_INPUT_INVALID
     assert input_reason(InputStatus.E2E_COUNTER | InputStatus.RANGE) == R_E2E_COUNTER
-    assert [r for _, r in INPUT_REASONS] == [R_BUS_ERROR, R_DRIVER_FAULT, R_SENSOR_STATUS, R_E2E_CRC, R_E2E_COUNTER,
+    assert [r for _, r in INPUT_REASONS] == [R_BUS_ERROR, R_RTR_STORM, R_DRIVER_FAULT, R_SENSOR_STATUS, R_E2E_CRC, R_E2E_COUNTER,
                                             R_INPUT_RANGE, R_INPUT_INVALID, R_INPUT_STALE]
 
 

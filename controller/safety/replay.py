@@ -157,15 +157,22 @@ class ReplayCheck:
             # a live entry (its window still in the ring) whose samples equal the present window; a
             # constant window (c.same >= k - 1) is the stuck check's, not a replay
             if found < 0 and c.same < k - 1:
-                for p in (p0, p1):
-                    if p >= 0 and n - p < live - k and ring[p & mask] == v:
+                # the latest sample first: on healthy noise it differs (p ~ 1e-5), so one compare per entry
+                p = p0 if p0 >= 0 and ring[p0 & mask] == v else (p1 if p1 >= 0 and ring[p1 & mask] == v else -1)
+                if p >= 0 and n - p < live - k:
+                    i = 1
+                    while i < k and ring[(p - i) & mask] == ring[(n - i) & mask]:
+                        i += 1
+                    if i == k:
+                        found = j
+                        self.lag = n - p
+                    elif p == p0 and p1 >= 0 and ring[p1 & mask] == v and n - p1 < live - k:
                         i = 1
-                        while i < k and ring[(p - i) & mask] == ring[(n - i) & mask]:
+                        while i < k and ring[(p1 - i) & mask] == ring[(n - i) & mask]:
                             i += 1
                         if i == k:
                             found = j
-                            self.lag = n - p
-                            break
+                            self.lag = n - p1
             # the new entry replaces the older one of the bucket (an empty one first)
             t[w if p0 <= p1 else w + 1] = n
         if found >= 0:

@@ -112,7 +112,7 @@ class PlantDriverRx(RxAdapter):
     whose State/Reason differ from those of the CTRL_Interlock frame accepted before it (the controller
     sends that frame right before every heartbeat, so a genuine heartbeat always agrees with it),
     ``hb_bad_state`` those whose State is not OK/WARN or whose ServiceState is not ACTIVE (a healthy
-    controller withdraws its heartbeat instead). The PLC's verdict: plant_sim/hil/plc_watch.py."""
+    controller withdraws its heartbeat instead); ``hb_ok``: the latest accepted heartbeat passed both. The PLC's verdict: plant_sim/hil/plc_watch.py."""
 
     rx_frames = SETPOINT_FRAMES + PLC_FRAMES
 
@@ -122,6 +122,7 @@ class PlantDriverRx(RxAdapter):
         self._sp = tuple((t.index(f"{f}.Current"), t.index(f"{f}.Enable"), f) for f in SETPOINT_FRAMES)
         self._il_idx = (t.index("CTRL_Interlock.State"), t.index("CTRL_Interlock.Reason"))
         self.hb_accepted = self.hb_disagree = self.hb_bad_state = 0
+        self.hb_ok = False   # the latest accepted heartbeat passed both content checks
 
     def _read(self, now: float) -> Result:
         # RxAdapter._read with the heartbeat's content check at its arrival, against the interlock frame
@@ -144,10 +145,14 @@ class PlantDriverRx(RxAdapter):
             if name == "CTRL_Heartbeat":
                 self.hb_accepted += 1
                 st = v["State"]
+                ok = True
                 if st != value[i_st] or v["Reason"] != value[i_rs]:
                     self.hb_disagree += 1
+                    ok = False
                 if st > _WARN or v["ServiceState"] != _ACTIVE:
                     self.hb_bad_state += 1
+                    ok = False
+                self.hb_ok = ok
             if not table.update(name, v, now, msg.timestamp):
                 self.unexpected += 1
         self.last_drained = n

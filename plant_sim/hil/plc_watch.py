@@ -68,8 +68,8 @@ class PlcWatch:
         self._disagree, self._bad = rx.hb_disagree, rx.hb_bad_state
         hb_stale = t.is_stale(self._i_hb, now)
         if not self.seen:
-            # armed by a good heartbeat: fresh, content and E2E clean this period
-            if not (hb_stale or hb_rej or disagree or bad):
+            # armed by a good heartbeat: the latest one fresh and passing its content checks, no reject now
+            if not (hb_stale or hb_rej) and rx.hb_ok:
                 self.seen = True
             self.cause = None
             return None
