@@ -104,7 +104,7 @@ def test_every_fault_of_the_matrix_is_detected_in_time_with_the_specified_reacti
                 assert svc.interlock.state == case_state, "acknowledgement accepted while the fault persists"
             if case.recover:
                 _clear_all(rig)
-                rig.run(100)           # staleness, stuck, E2E windows drain; a driver slews back (10 A/s)
+                rig.run(case.recover_cycles)   # staleness, stuck, E2E, RTR windows drain; a driver slews back (10 A/s)
                 svc.request_ack()
                 rig.run(2)
                 assert svc.interlock.state == OK, f"not recovered: {svc.interlock.name}/{REASON_NAMES[svc.interlock.reason]}"

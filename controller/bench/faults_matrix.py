@@ -20,6 +20,8 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Callable
 
+import can
+
 from io_adapters.can import FrameCodec, open_bus
 from io_adapters.can.adapters import DRV_OVERTEMP
 from io_adapters.states import Reason
@@ -175,6 +177,19 @@ def _stuck_at_rest(r):
     r.node.injector.freeze("LC1_Tension", "Tension")
 
 
+def _remote_pair(r):
+    # two remote frames on the load cells' IDs in the same period (e.g. a diagnostic tool's requests)
+    for cid in (0x100, 0x101):
+        r.node.bus.send(can.Message(arbitration_id=cid, is_remote_frame=True, is_extended_id=False, dlc=5))
+
+
+def _replay_load_cells(n):
+    def f(r):
+        r.node.injector.replay("LC1_Tension", n)
+        r.node.injector.replay("LC2_Tension", n)
+    return f
+
+
 def _error_frame(cls, data=b"\x00" * 8):
     return lambda r: r.node.injector.error_frame(cls, data)
 
@@ -227,6 +242,7 @@ class FaultCase:
     actuator: str = "fallback"  # the degraded mode of the reason (passive or fail-safe), or "control"
     heartbeat: str = "withdrawn"
     recover: bool = True       # clear -> acknowledgement accepted -> OK
+    recover_cycles: int = 100  # periods from the clear to the acknowledgement (the windows drain)
     ack_refused: bool = True   # while the fault persists, an acknowledgement is refused
     signal_stop: bool = False  # the case ends the run by SIGTERM
     then: str | None = None    # a later FAULT reason the first reaction escalates to (before the PLC timeout)
@@ -318,6 +334,14 @@ CASES: tuple[FaultCase, ...] = (
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
     FaultCase("sigterm-trip", "SIGTERM 20 periods after an imbalance step (TRIP eta_limit after ~10)",
               "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=22, recover=False, ack_refused=False, signal_stop=True),
+    FaultCase("rtr-pair", "two remote (RTR) frames on the load cells' IDs within 50 ms (ignored, counted)",
+              "bus.send(remote 0x100, 0x101)", _remote_pair, state=OK, reason="none", deadline=40, actuator="control",
+              heartbeat="present", recover=False, ack_refused=False),
+    FaultCase("rtr-storm", "a babbling node: one remote frame per period (500/s) on load cell 2's ID",
+              "injector.remote_frames(0x101)", lambda r: r.node.injector.remote_frames(0x101), reason="rtr_storm",
+              deadline=100, recover_cycles=520),
+    FaultCase("lc-replay", "both load cells replay their last 0.4 s, alive counters and CRCs continuing (E2E valid)",
+              "injector.replay(LC1/LC2_Tension, 200)", _replay_load_cells(200), reason="input_replay", deadline=6),
 )
 
 #: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)
@@ -391,7 +415,8 @@ def render_markdown() -> str:
              "expires (de-energise-to-trip); the simulated PLC carries on with the trip here (its controlled stop is",
              "off so every row is judged on one running trip; the stop: docs/interlocks.md \"Degraded modes\"). Where `ack refused` is yes, an operator acknowledgement while the",
              "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
-             "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
+             "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault and 100 periods",
+             "(520 for `rtr-storm`: its 1 s window drains) an acknowledgement is",
              "accepted and the interlock returns to OK with the heartbeat back. A row with configuration overrides",
              "(`developing-breach`: a breach that develops in the plant) runs a whole trip in",
              "`tests/test_interlock_plant.py` (slow): its deadline counts from arming, and its WARN must precede",

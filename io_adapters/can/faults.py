@@ -13,6 +13,7 @@ A small API object; the transmitter consults it for every frame it is about to s
     inj.error_frame(0x040)                        # one error frame (class bits, linux/can/error.h)
     inj.replay("LC1_Tension", 200)                # send the values of the last 200 frames again, in order and
                                                   # looping, with the alive counter and CRC continuing (valid E2E)
+    inj.remote_frames(0x101, count=None)          # one remote (RTR) frame on an ID per write (a babbling node)
     inj.clear("LC1_Tension"); inj.clear()
 
 ``count=None`` means "until cleared"; a counted fault expires after affecting that many frames.
@@ -27,7 +28,7 @@ from dataclasses import dataclass, field
 
 __all__ = ["FaultInjector", "TxAction"]
 
-KINDS = ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame", "replay")
+KINDS = ("drop", "freeze", "corrupt_crc", "repeat_counter", "delay", "error_frame", "replay", "remote_frame")
 #: frames of each kind whose sent values are kept for replay()
 HISTORY = 4096
 
@@ -79,6 +80,7 @@ class FaultInjector:
     _repeat: dict = field(default_factory=dict)
     _delay: dict = field(default_factory=dict)
     _errors: list = field(default_factory=list)
+    _remote: dict = field(default_factory=dict)     # CAN ID -> _Rule (remote frames per write)
     applied: dict = field(default_factory=lambda: {k: 0 for k in KINDS})
 
     def __post_init__(self) -> None:
@@ -133,7 +135,22 @@ class FaultInjector:
             raise ValueError(f"replay {frame}: only {0 if hist is None else len(hist)} frames recorded, {frames} asked")
         self._replay[frame] = [list(hist)[-frames:], 0, count]
 
+    def remote_frames(self, can_id: int, count: int | None = None) -> None:
+        """One remote (RTR) frame on the 11-bit ``can_id`` per write of the transmitter (until cleared, or
+        ``count`` writes): a babbling node requesting a frame."""
+        if not (isinstance(can_id, int) and 0 <= can_id <= 0x7FF):
+            raise ValueError(f"remote_frames can_id = {can_id!r}: must be an 11-bit identifier")
+        self._remote[can_id] = _Rule(count)
+
+    def pending_remote_frames(self) -> list:
+        """The IDs of the remote frames due with this write (allocates; plant side)."""
+        out = [i for i in list(self._remote) if _fires(self._remote, i) is not None]
+        self.applied["remote_frame"] += len(out)
+        return out
+
     def clear(self, frame: str | None = None) -> None:
+        if frame is None:
+            self._remote.clear()
         for k in [k for k in self._replay if frame is None or k == frame]:
             del self._replay[k]
         for d in (self._drop, self._crc, self._repeat, self._delay):
@@ -149,6 +166,7 @@ class FaultInjector:
         return {"drop": sorted(self._drop), "freeze": sorted(f"{a}.{b}" for a, b in self._freeze),
                 "corrupt_crc": sorted(self._crc), "repeat_counter": sorted(self._repeat),
                 "delay": sorted(self._delay), "replay": sorted(self._replay),
+                "remote_frames": [f"0x{i:03X}" for i in sorted(self._remote)],
                 "error_frames_pending": len(self._errors)}
 
     # ---- transmitter hooks ---------------------------------------------------------------------

@@ -67,6 +67,10 @@ class PlantSensorTx(TxAdapter):
             for cls, data in inj.pending_error_frames():
                 bus.send(can.Message(arbitration_id=cls, is_error_frame=True, is_extended_id=False, data=data,
                                      dlc=8, timestamp=now, check=False))
+        if inj._remote:
+            for cid in inj.pending_remote_frames():
+                bus.send(can.Message(arbitration_id=cid, is_remote_frame=True, is_extended_id=False, dlc=5,
+                                     timestamp=now, check=False))
         k = self._k
         self._k = k + 1
         codec = self.codec
