@@ -294,3 +294,29 @@ def test_a_setpoint_timeout_shorter_than_the_status_cycle_is_still_reported_in_t
         node.step()
     ctrl.sens.read(node.t)
     assert int(ctrl.sens.table["MRD1_Status.FaultBits"]) == 0   # reported once, then clear
+
+
+def test_the_plc_stops_the_hoist_when_a_foreign_node_keeps_the_heartbeat_of_a_silent_controller_alive(hil):
+    node, ctrl = hil
+    ctrl.plc.set_service(2)   # ACTIVE: the controller's heartbeats arm the PLC
+    node.start()
+    for _ in range(100):
+        ctrl.cycle(node.t, 0.5, 0.5)
+        node.step()
+    assert node.plc.seen and node.plc_stop_t is None
+    # the controller falls silent; a foreign node sends its heartbeat every 100 ms, content and counter plausible
+    forger, codec = open_bus("virtual", node.bus.channel), FrameCodec()
+    c = ctrl.codec.last_tx_counter("CTRL_Heartbeat")
+    stop_k = None
+    for k in range(250):
+        if k % 50 == 10:
+            c = (c + 1) % 15
+            assert forger.send(codec.encode("CTRL_Heartbeat", {"ServiceState": 2, "Overruns": 0, "State": 0, "Reason": 0},
+                                            counter=c))
+        node.step()
+        if stop_k is None and node.plc_stop_t is not None:
+            stop_k = k
+    forger.shutdown()
+    assert node.codec.rejected == 0 and node.rx.hb_accepted >= 2 + 4
+    # CTRL_Interlock last came at period 95 (every 5th): absent after 300 ms -> the controlled stop
+    assert node.plc_stop_cause == "interlock_absent" and 140 <= stop_k <= 150
