@@ -5,8 +5,9 @@ control period, its false alarms on healthy noise and its detection of replayed 
 * ``cost``: ``ReplayCheck.check`` of the shipped configuration's channels (T1, T2; window k per channel,
   horizon interlock.replay_horizon_s) on noisy samples, median and p99 of batches [us per period];
 * ``healthy``: ``--periods`` periods of seeded load-cell noise of the configured size (sensors.load_cell_noise_fs
-  * load_cell_fs, quantised to the DBC's 0.1 N) at rest on a constant load, and of a slow ramp: the number
-  of periods reported as a replay (the design bound is REPLAY_FALSE_ALARM per period and channel);
+  * load_cell_fs, quantised to the DBC's 0.1 N) at rest on a constant load, of a slow ramp, and at rest with
+  the noise at the floor the windows are sized for (REPLAY_NOISE_FLOOR of the configured): the number of
+  periods reported as a replay (the design bound is REPLAY_FALSE_ALARM per period and channel);
 * ``replays``: for recordings of ``--lengths`` periods replayed ``--lags`` periods after their start,
   the periods from the start of the replay to its detection (k - 1 expected) and the lag found.
 
@@ -29,7 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from controller.config import load_config  # noqa: E402
 from controller.safety.health import REPLAY_CHANNELS, RESOLUTION  # noqa: E402
-from controller.safety.replay import REPLAY_FALSE_ALARM, ReplayCheck  # noqa: E402
+from controller.safety.replay import REPLAY_FALSE_ALARM, REPLAY_NOISE_FLOOR, ReplayCheck  # noqa: E402
 
 PERIOD = 0.002
 
@@ -70,10 +71,10 @@ def main() -> int:
     cost = {"median_us": float(np.median(per)), "p99_us": float(np.percentile(per, 99))}
 
     healthy = {}
-    for name, ramp in (("rest", 0.0), ("ramp", 0.5)):
+    for name, ramp, sg in (("rest", 0.0, sigma), ("ramp", 0.5, sigma), ("rest_at_noise_floor", 0.0, sigma * REPLAY_NOISE_FLOOR)):
         rc = fresh()
-        hits = sum(rc.check(v) >= 0 for v in samples(rng, a.periods, sigma, ramp))
-        healthy[name] = {"periods": a.periods, "reported": hits}
+        hits = sum(rc.check(v) >= 0 for v in samples(rng, a.periods, sg, ramp))
+        healthy[name] = {"periods": a.periods, "sigma_N": sg, "reported": hits}
 
     replays = []
     for length in a.lengths:
@@ -91,6 +92,7 @@ def main() -> int:
                     break
             replays.append({"length": length, "lag": lag, "detected_after": found, "lag_found": rc.lag})
     out = {"windows": dict(zip(REPLAY_CHANNELS, fresh().windows)), "horizon_periods": fresh().size,
+           "noise_floor": REPLAY_NOISE_FLOOR,
            "false_alarm_bound_per_period": REPLAY_FALSE_ALARM, "sigma_N": sigma, "cost": cost, "healthy": healthy,
            "replays": replays, "load_average": os.getloadavg()[0]}
     print(json.dumps(out, indent=1))

@@ -341,7 +341,7 @@ CASES: tuple[FaultCase, ...] = (
               "injector.remote_frames(0x101)", lambda r: r.node.injector.remote_frames(0x101), reason="rtr_storm",
               deadline=100, recover_cycles=520),
     FaultCase("lc-replay", "both load cells replay their last 0.4 s, alive counters and CRCs continuing (E2E valid)",
-              "injector.replay(LC1/LC2_Tension, 200)", _replay_load_cells(200), reason="input_replay", deadline=6),
+              "injector.replay(LC1/LC2_Tension, 200)", _replay_load_cells(200), reason="input_replay", deadline=12),
 )
 
 #: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)

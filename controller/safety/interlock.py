@@ -81,7 +81,7 @@ REASONS = (
     (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)| for warn_min_s"),
     (Reason.EVENT_LOG, "event_log", "WARN", "the event log lost a record (disk full, I/O error): until a record is on disk again"),
     (Reason.RTR_STORM, "rtr_storm", "FAULT", "remote (RTR) frames on the controller's IDs: rtr_limit or more within rtr_window_s (a babbling node)"),
-    (Reason.INPUT_REPLAY, "input_replay", "FAULT", "a tension or displacement repeats a window of its own recent history exactly (a replayed recording)"),
+    (Reason.INPUT_REPLAY, "input_replay", "FAULT", "a load-cell tension repeats a window of its own recent history exactly (a replayed recording)"),
 )
 _BY_CODE = {int(r[0]): r for r in REASONS}
 #: indexed by the code; a code no reason has (yet) reads "reason_<code>"

@@ -16,7 +16,9 @@ noise is negligible:
     p_c   = q_c / (2 sigma_c sqrt(pi))           probability that two noisy samples are equal
     H p_c^k_c <= REPLAY_FALSE_ALARM              per period and channel, over all H candidate windows
 
-A channel whose configured noise does not allow that with k_c <= MAX_WINDOW is not checked.
+with sigma_c = REPLAY_NOISE_FLOOR x the configured noise (the configuration holds the sensor's upper
+bound; the window must also hold for a quieter cell). A channel whose noise does not allow that with
+k_c <= MAX_WINDOW is not checked.
 
 The windows are found through a hash table: a polynomial rolling hash of the window mod the Mersenne prime
 2^61 - 1 picks one of H buckets of WAYS = 2 entries, each holding the period index of a window that ended
@@ -30,11 +32,14 @@ from __future__ import annotations
 import math
 from array import array
 
-__all__ = ["ReplayCheck", "REPLAY_FALSE_ALARM", "MAX_WINDOW", "WAYS", "window_length"]
+__all__ = ["ReplayCheck", "REPLAY_FALSE_ALARM", "REPLAY_NOISE_FLOOR", "MAX_WINDOW", "WAYS", "window_length"]
 
 #: accepted probability per period and channel that healthy noise repeats an earlier window (at 500 Hz,
 #: one false alarm per channel in about 60 years)
 REPLAY_FALSE_ALARM = 1.0e-12
+#: the configuration gives the sensor noise's upper bound (the sensor spec: std <= 0.5 % of full scale); a
+#: real cell may be quieter, so the window is sized for noise of this fraction of the configured value
+REPLAY_NOISE_FLOOR = 1.0e-3
 #: longest window k [periods] a channel may need; beyond it the channel is not checked
 MAX_WINDOW = 32
 #: entries per hash bucket (check() reads both)
@@ -96,13 +101,14 @@ class ReplayCheck:
     @classmethod
     def from_config(cls, cfg, period_s: float, names, resolutions) -> "ReplayCheck":
         """Channels among T1, T2 [N] (load-cell noise load_cell_noise_fs * load_cell_fs) and xm1, xm2 [m]
-        (disp_noise) of [sensors], with their resolutions [N or m]; horizon interlock.replay_horizon_s [s];
+        (disp_noise) of [sensors], the windows sized for REPLAY_NOISE_FLOOR of that noise, with their
+        resolutions [N or m]; horizon interlock.replay_horizon_s [s];
         period_s the control period [s]. Not RT-safe."""
         se = cfg["sensors"]
         sig_T = se["load_cell_noise_fs"] * se["load_cell_fs"]
         sigmas = {"T1": sig_T, "T2": sig_T, "xm1": se["disp_noise"], "xm2": se["disp_noise"]}
         horizon = int(round(cfg["interlock"]["replay_horizon_s"] / period_s))
-        return cls(names, [sigmas[n] for n in names], resolutions, horizon)
+        return cls(names, [sigmas[n] * REPLAY_NOISE_FLOOR for n in names], resolutions, horizon)
 
     @property
     def active(self) -> bool:
