@@ -21,6 +21,7 @@ RT-safe: counter and table reads only.
 """
 from __future__ import annotations
 
+from io_adapters.can.table import STALE_EPS_S
 from io_adapters.states import InterlockState
 
 __all__ = ["PlcWatch", "CAUSES"]
@@ -39,7 +40,7 @@ class PlcWatch:
         t = rx.table
         self._i_state = t.index("CTRL_Interlock.State")
         self._i_hb = t.index("CTRL_Heartbeat.State")
-        self._hb_timeout = float(t._limit[self._i_hb])   # the heartbeat's staleness limit [s]
+        self._hb_timeout = float(t.timeout[self._i_hb]) + STALE_EPS_S   # the heartbeat's staleness limit [s]
         self.counts = {c: 0 for c in CAUSES}   # periods each cause was the first one found
         self.reset()
 
