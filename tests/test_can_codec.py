@@ -116,6 +116,12 @@ def test_interlock_codes_match_the_controller_interlock():
     assert [str(v) for _, v in sorted(il.get_signal_by_name("State").choices.items())] == list(interlock.STATE_NAMES)
     assert {k: str(v) for k, v in il.get_signal_by_name("Reason").choices.items()} == \
         {int(r[0]): r[1] for r in interlock.REASONS}
+    # the heartbeat carries the interlock state it is sent under, with the same codes and range
+    hb = DB.get_message_by_name("CTRL_Heartbeat")
+    for sig in ("State", "Reason"):
+        a, b = il.get_signal_by_name(sig), hb.get_signal_by_name(sig)
+        assert dict(a.choices) == dict(b.choices) and (a.minimum, a.maximum) == (b.minimum, b.maximum)
+    assert il.get_signal_by_name("Reason").maximum == max(int(r[0]) for r in interlock.REASONS)
 
 
 def test_cycle_modes_and_effective_cycles():
