@@ -313,7 +313,7 @@ CASES: tuple[FaultCase, ...] = (
               "(no injection; the deceleration-onset transient at 64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
               "config overrides (conveyance.e, profile.a_h, conveyance.ms)", lambda r: None, state=TRIP,
               reason="eta_limit", deadline=32100, actuator="control", recover=False, ack_refused=False,
-              overrides=COMBINED, warn_lead_s=0.05),
+              overrides=COMBINED, warn_lead_s=0.2),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
     FaultCase("sigterm-trip", "SIGTERM 20 periods after an imbalance step (TRIP eta_limit after ~10)",
@@ -395,7 +395,7 @@ def render_markdown() -> str:
              "accepted and the interlock returns to OK with the heartbeat back. A row with configuration overrides",
              "(`developing-breach`: a breach that develops in the plant) runs a whole trip in",
              "`tests/test_interlock_plant.py` (slow): its deadline counts from arming, and its WARN must precede",
-             "the TRIP by 50 ms (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
+             "the TRIP by 0.2 s (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
              "| # | id | fault | injected via | state | reason | deadline [periods] | actuator | PLC heartbeat | then | ack refused | recovers |",
              "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
     for i, c in enumerate(CASES, 1):

@@ -12,6 +12,7 @@ SAFETY_SECTIONS = {
         "eta_reserve": positive("1", 1, "no TRIP while the true |eta| stays below eta_max - eta_reserve: the eta filter keeps eta_noise_k sigmas of its noise inside it"),
         "eta_noise_k": positive("1", 10, "standard deviations of the filtered eta noise that must fit in eta_reserve (derives the eta filter)"),
         "warn_lead_s": number("s", 0, 10, "the predicted-breach WARN looks this much further ahead than the predicted TRIP"),
+        "transient_window_s": number("s", 0.01, 10, "how long after the end of the acceleration its eta excursion is measured, and held after the deceleration onset (controller/safety/transient.py)"),
         "warn_margin": number("1", 0, 1, "WARN when eta_max - |eta| falls below this margin"),
         "warn_hysteresis": number("1", 0, 1, "WARN clears when the margin is back above warn_margin + this"),
         "warn_min_s": number("s", 0, 10, "the margin must stay below warn_margin this long before WARN"),

@@ -18,8 +18,10 @@ suspended weight and the input-health verdict of controller/safety/health.py. Ch
 9. margin eta_max - |eta| < warn_margin for warn_min_s                                     -> WARN
    margin_low; else the predicted margin eta_max - |eta + eta_dot * (predict_horizon_s + lag_s +
    warn_lead_s)| < warn_margin for warn_min_s -> WARN margin_predicted (the predicted-breach channel
-   warns warn_lead_s before it would trip on a steady ramp); WARN clears when both margins are back
-   above warn_margin + warn_hysteresis
+   warns warn_lead_s before it would trip on a steady ramp), or, ahead of the deceleration onset, the
+   margin the excursion of the end of the acceleration would leave (eta_jump,
+   controller/safety/transient.py); WARN clears when both margins are back above warn_margin +
+   warn_hysteresis
 
 eta is the low-passed measured imbalance (controller/safety/eta_filter.py); lag_s is that filter's ramp
 lag, added to the horizons so that the prediction eta_f + eta_dot (H + lag) ~ eta + eta_dot H is not late
@@ -78,7 +80,7 @@ REASONS = (
     (Reason.SHUTDOWN, "shutdown", "FAULT", "orderly stop (SIGTERM): fail-safe currents, heartbeat withdrawn"),
     (Reason.ENCODER_SPEED, "encoder_speed", "FAULT", "encoder speed beyond the profile's v_max (+ tolerance) or moving while the PLC reports rest"),
     (Reason.ENCODER_POSITION, "encoder_position", "FAULT", "encoder position outside [0, lift] (+ tolerance) or away from the integrated speed by more than encoder_position_tol"),
-    (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)| for warn_min_s"),
+    (Reason.MARGIN_PREDICTED, "margin_predicted", "WARN", "predicted eta margin below warn_margin for warn_min_s: |eta + eta_dot * (predict_horizon_s + lag + warn_lead_s)|, or ahead of the deceleration onset the excursion the end of the acceleration raised"),
     (Reason.EVENT_LOG, "event_log", "WARN", "the event log lost a record (disk full, I/O error): until a record is on disk again"),
 )
 _BY_CODE = {int(r[0]): r for r in REASONS}
@@ -198,6 +200,11 @@ class Interlock:
         self._h_trip = self.predict_horizon_s + lag_s
         self._h_warn = self._h_trip + self.warn_lead_s
 
+    @property
+    def warn_horizon_s(self) -> float:
+        """[s] how far ahead the predicted-margin WARN looks: predict_horizon_s + filter lag + warn_lead_s."""
+        return self._h_warn
+
     def params(self) -> tuple:
         """The configured thresholds (the configuration-integrity check hashes them; the load-following
         limits and filter lag are derived from these at rest and are not part of it). Allocates."""
@@ -206,12 +213,16 @@ class Interlock:
                 self.plausibility_min_s, self.lag_configured, self.warn_lead_s)
 
     def evaluate(self, t: float, eta: float, total_load: float, input_fault: Reason = R_NONE, eta_dot: float = 0.0,
-                 T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE) -> InterlockState:
+                 T1: float = NAN, T2: float = NAN, w_expected: float = 0.0, model_fault: Reason = R_NONE,
+                 eta_jump: float = NAN) -> InterlockState:
         """Advance the state machine. t [s] (monotonic), eta [1], total_load = T1 + T2 [N], input_fault: a
         FAULT reason of the inputs (transport or value checks, R_NONE if healthy), eta_dot [1/s], T1, T2 [N]
         (NaN: the per-rope limits are skipped), w_expected [N] expected T1 + T2 (<= 0: no plausibility
         check), model_fault: a FAULT reason of the estimator (observer NIS), ranked below the physical
-        limits because an abrupt real change also produces innovation. Returns the state. RT-safe."""
+        limits because an abrupt real change also produces innovation, eta_jump [1]: the extreme |eta| the
+        coming deceleration onset is predicted to reach from its twin earlier in the trip
+        (controller/safety/transient.py; NaN: none), a predicted margin for the WARN only. Returns the
+        state. RT-safe."""
         gated = total_load >= self.gate_now
         eta_max = self.eta_max
         # eta_pred = eta + eta_dot (H + lag): the filtered eta lags a ramp by lag
@@ -267,6 +278,9 @@ class Interlock:
             margin = eta_max - abs(eta) if gated else eta_max
             # predicted margin eta_max - |eta + eta_dot (H + lag + lead)|
             margin_p = eta_max - abs(eta + eta_dot * self._h_warn) if gated and self.predict_trip else eta_max
+            # and ahead of the deceleration onset: the excursion its twin (the end of the acceleration) raised
+            if gated and self.predict_trip and eta_jump == eta_jump and eta_max - eta_jump < margin_p:
+                margin_p = eta_max - eta_jump
             low = margin < self.warn_margin
             if low or margin_p < self.warn_margin:
                 if self._below_since != self._below_since:

@@ -32,6 +32,7 @@ from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import HealthMonitor, input_reason
 from controller.safety.interlock import (FAULT, R_EVENT_LOG, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE,
                                          R_SHUTDOWN, STARTUP, Interlock)
+from controller.safety.transient import TransientWatch
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
@@ -69,6 +70,7 @@ class HoistService(LoopComponents):
         self.period = 1.0 / cfg["service"]["control_rate_hz"]
         # the eta filter from the load-cell noise and the control rate (controller/safety/eta_filter.py)
         self.eta_filter_design = derive_eta_filter(cfg, self.period)
+        self.transient = TransientWatch(cfg["interlock"]["transient_window_s"])
         self.eta_filter = EtaFilter.from_design(self.eta_filter_design, cfg["interlock"]["eta_reserve"],
                                                 cfg["interlock"]["eta_noise_k"], self.period)
         self.interlock = Interlock.from_config(cfg, lag_s=self.eta_filter_design.tau)
@@ -298,8 +300,13 @@ class HoistService(LoopComponents):
         if not fresh:
             self.eta_filter.restart()   # restart the filter when the inputs come back
             self.health.encoder.restart()   # and the encoder's integral from the next trusted position
+            self.transient.restart()        # and the twin of the deceleration onset is measured again
+            eta_jump = math.nan
+        else:
+            # the excursion the deceleration onset is predicted to raise, from the end of the acceleration
+            eta_jump = self.transient.update(t, m.phase, self.eta_f, m.s, abs(m.sdot), a_h, m.lift, il.warn_horizon_s)
         il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
-                    model_fault)
+                    model_fault, eta_jump)
         ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
         il.advise(R_EVENT_LOG if ev is not None and ev.degraded else R_NONE)
         if self._ack_requested:
