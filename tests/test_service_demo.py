@@ -105,7 +105,9 @@ def test_demo_json_has_the_results_schema_keys_and_loop_statistics():
     # a real-time run: exit 3 (verdict FAIL) only for what a starved loop on a shared machine latches
     assert (r.returncode == 0) == (doc["verdict"] == "PASS")
     if r.returncode == 3:
-        assert doc["interlock"]["worst_reason"] == "overrun_burst", doc["failures"]
+        # a stall longer than the drivers' setpoint timeout is reported by the drivers (driver_fault)
+        assert doc["interlock"]["worst_reason"] in ("overrun_burst", "driver_fault"), doc["failures"]
+        assert doc["loop"]["overruns"] > 0, doc["failures"]
     assert {"J_eta_max", "Ms", "Tv_s", "J_eta_tilde_rms", "J_dT_max_kN", "J_dT_rms_kN", "stages"} <= set(doc)
     assert {"rate_hz", "overruns", "step_p50_us", "step_p99_us", "step_max_us", "wake_p99_us"} <= set(doc["loop"])
     assert doc["loop"]["rate_hz"] == 500.0

@@ -33,7 +33,9 @@ def finish(proc, timeout: float = TIMEOUT) -> dict:
     # the telemetry figures these tests check do not depend on the verdict
     assert (proc.returncode == 0) == (doc["verdict"] == "PASS")
     if proc.returncode == 3:
-        assert doc["interlock"]["worst_reason"] == "overrun_burst", doc["failures"]
+        # a stall longer than the drivers' setpoint timeout is reported by the drivers (driver_fault)
+        assert doc["interlock"]["worst_reason"] in ("overrun_burst", "driver_fault"), doc["failures"]
+        assert doc["loop"]["overruns"] > 0, doc["failures"]
     return doc
 
 
