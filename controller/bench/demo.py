@@ -157,7 +157,8 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
                         codec=FrameCodec(control_rate_hz=rate), plant=plant, plc_stop=plc_stop)
     holder = {}
     io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
-                      cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
+                      cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
+                      cfg["interlock"]["rtr_window_s"])
     say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None

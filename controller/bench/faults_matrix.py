@@ -57,7 +57,8 @@ class Rig(DemoComponents):
         node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant,
                             plc_stop=False)
         self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
-                               cfg["interlock"]["e2e_window_s"])
+                               cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
+                      cfg["interlock"]["rtr_window_s"])
         svc = HoistService(cfg, self.io, self.now, events=events)
         super().__init__(svc, node, 1.0 / rate, 1)
         self.clock = SimulatedClock()

@@ -169,7 +169,8 @@ def run_replay(cfg: Config, path) -> dict:
     log = read_log(path, FrameCodec(control_rate_hz=rate), period)
     raw = ReplayBus()
     io = CanServiceIO(CanBus(raw, interface="replay", channel=str(path), bitrate=cfg["can"]["bitrate"]), rate,
-                      cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"])
+                      cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
+                      cfg["interlock"]["rtr_window_s"])
     holder = {}
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = holder["c"] = ReplayComponents(service, raw, log, period)
