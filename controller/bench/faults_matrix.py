@@ -20,6 +20,8 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Callable
 
+import can
+
 from io_adapters.can import FrameCodec, open_bus
 from io_adapters.can.adapters import DRV_OVERTEMP
 from io_adapters.states import Reason
@@ -55,7 +57,8 @@ class Rig(DemoComponents):
         node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant,
                             plc_stop=False)
         self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
-                               cfg["interlock"]["e2e_window_s"])
+                               cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
+                      cfg["interlock"]["rtr_window_s"])
         svc = HoistService(cfg, self.io, self.now, events=events)
         super().__init__(svc, node, 1.0 / rate, 1)
         self.clock = SimulatedClock()
@@ -175,6 +178,19 @@ def _stuck_at_rest(r):
     r.node.injector.freeze("LC1_Tension", "Tension")
 
 
+def _remote_pair(r):
+    # two remote frames on the load cells' IDs in the same period (e.g. a diagnostic tool's requests)
+    for cid in (0x100, 0x101):
+        r.node.bus.send(can.Message(arbitration_id=cid, is_remote_frame=True, is_extended_id=False, dlc=5))
+
+
+def _replay_load_cells(n):
+    def f(r):
+        r.node.injector.replay("LC1_Tension", n)
+        r.node.injector.replay("LC2_Tension", n)
+    return f
+
+
 def _error_frame(cls, data=b"\x00" * 8):
     return lambda r: r.node.injector.error_frame(cls, data)
 
@@ -227,6 +243,7 @@ class FaultCase:
     actuator: str = "fallback"  # the degraded mode of the reason (passive or fail-safe), or "control"
     heartbeat: str = "withdrawn"
     recover: bool = True       # clear -> acknowledgement accepted -> OK
+    recover_cycles: int = 100  # periods from the clear to the acknowledgement (the windows drain)
     ack_refused: bool = True   # while the fault persists, an acknowledgement is refused
     signal_stop: bool = False  # the case ends the run by SIGTERM
     then: str | None = None    # a later FAULT reason the first reaction escalates to (before the PLC timeout)
@@ -236,14 +253,11 @@ class FaultCase:
 
 #: the combined case of docs/method.md §9: e = 0.08 m, a_h = 0.80 m/s^2, 50 t, on a hoist whose rope-length
 #: creep is at the 40 t budget (delta_L = -2.0e-3, 3.6 times the design basis's limit, docs/disturbance-model.md)
-#: with the passive setting `hoistctl passive` derived for that creep (1.6 A / 0 A) -- a breach develops in
-#: the deceleration of the trip. On the design basis's creep the combined case keeps the rule (true max
-#: 0.0885 through the service). The passive setting is commanded from the first period after start-up, and
-#: the exact TRIP instant of this transient depends on the dampers' state then: with the design basis's
-#: setting (0.925 A / 0.1 A) the same breach trips 6 ms earlier and its WARN leads by 48 ms (54 ms here).
+#: -- a breach develops in the deceleration of the trip. On the design basis's creep the combined case keeps
+#: the rule (true max 0.0885 through the service), so it could not show a breach developing.
 COMBINED = (("conveyance.e", 0.08), ("profile.a_h", 0.80), ("conveyance.ms", 50000.0),
             ("profile.stop_decel", 0.80),   # the PLC's controlled stop is at least the trip's deceleration
-            ("disturbance.delta_L", -2.0e-3), ("service.passive_I1_A", 1.6), ("service.passive_I2_A", 0.0))
+            ("disturbance.delta_L", -2.0e-3))
 
 
 CASES: tuple[FaultCase, ...] = (
@@ -316,15 +330,23 @@ CASES: tuple[FaultCase, ...] = (
               lambda r: (_sensor("T1", scale=1.25)(r), _sensor("T2", scale=0.80)(r)), state=TRIP, reason="eta_limit",
               deadline=12, actuator="control"),
     FaultCase("developing-breach", "a breach develops in the plant: combined case e = 0.08 m, a_h = 0.80 m/s^2, 50 t, "
-              "rope-length creep at the 40 t budget (delta_L = -2.0e-3, its passive setting 1.6 / 0 A) (no injection; "
-              "the deceleration-onset transient at 64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
-              "config overrides (conveyance.e, profile.a_h, conveyance.ms, disturbance.delta_L, service.passive_I*_A)", lambda r: None, state=TRIP,
+              "rope-length creep at the 40 t budget (delta_L = -2.0e-3) (no injection; the deceleration-onset "
+              "transient at 64.0 s lifts the true eta 0.09 -> 0.10 in 54 ms)",
+              "config overrides (conveyance.e, profile.a_h, conveyance.ms, disturbance.delta_L)", lambda r: None, state=TRIP,
               reason="eta_limit", deadline=32100, actuator="control", recover=False, ack_refused=False,
-              overrides=COMBINED, warn_lead_s=0.05),
+              overrides=COMBINED, warn_lead_s=0.2),
     FaultCase("config-corrupt", "running configuration altered (interlock.slack_rope := 0)",
               "cfg mutation + integrity check", _corrupt_config, reason="config_integrity", deadline=2, recover=False),
     FaultCase("sigterm-trip", "SIGTERM 20 periods after an imbalance step (TRIP eta_limit after ~10)",
               "os.kill(SIGTERM) -> StopSignals", _sigterm_during_trip, reason="shutdown", deadline=22, recover=False, ack_refused=False, signal_stop=True),
+    FaultCase("rtr-pair", "two remote (RTR) frames on the load cells' IDs within 50 ms (ignored, counted)",
+              "bus.send(remote 0x100, 0x101)", _remote_pair, state=OK, reason="none", deadline=40, actuator="control",
+              heartbeat="present", recover=False, ack_refused=False),
+    FaultCase("rtr-storm", "a babbling node: one remote frame per period (500/s) on load cell 2's ID",
+              "injector.remote_frames(0x101)", lambda r: r.node.injector.remote_frames(0x101), reason="rtr_storm",
+              deadline=100, recover_cycles=520),
+    FaultCase("lc-replay", "both load cells replay their last 0.4 s, alive counters and CRCs continuing (E2E valid)",
+              "injector.replay(LC1/LC2_Tension, 200)", _replay_load_cells(200), reason="input_replay", deadline=12),
 )
 
 #: not a loop case: a corrupted configuration FILE never gets past the loader (no service, no heartbeat)
@@ -398,11 +420,12 @@ def render_markdown() -> str:
              "expires (de-energise-to-trip); the simulated PLC carries on with the trip here (its controlled stop is",
              "off so every row is judged on one running trip; the stop: docs/interlocks.md \"Degraded modes\"). Where `ack refused` is yes, an operator acknowledgement while the",
              "fault persists is refused; `then`: the FAULT the first reaction escalates to while the injection",
-             "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault an acknowledgement is",
+             "persists (a TRIP is escalated, never de-escalated). Where `recovers` is yes, after clearing the fault and 100 periods",
+             "(520 for `rtr-storm`: its 1 s window drains) an acknowledgement is",
              "accepted and the interlock returns to OK with the heartbeat back. A row with configuration overrides",
              "(`developing-breach`: a breach that develops in the plant) runs a whole trip in",
              "`tests/test_interlock_plant.py` (slow): its deadline counts from arming, and its WARN must precede",
-             "the TRIP by 50 ms (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
+             "the TRIP by 0.2 s (`python benchmarks/bench_interlock.py --case combined` prints the figures).", "",
              "| # | id | fault | injected via | state | reason | deadline [periods] | actuator | PLC heartbeat | then | ack refused | recovers |",
              "|---|----|-------|--------------|-------|--------|--------------------|----------|---------------|------|-------------|----------|"]
     for i, c in enumerate(CASES, 1):
