@@ -26,6 +26,7 @@ def demo(cfg_path, seconds: float, *extra: str):
 
 
 def finish(proc, timeout: float = TIMEOUT) -> dict:
+    """The last JSON line of a finished `hoistctl demo`."""
     out, err = proc.communicate(timeout=timeout)
     assert proc.returncode in (0, 3), err
     doc = json.loads(out.strip().splitlines()[-1])
@@ -168,7 +169,9 @@ def test_recorder_sees_no_sequence_gaps_at_the_default_rate_and_plot_writes_the_
     assert doc["demo"]["telemetry"]["dropped_slot"] == 0
 
     plot = hoistctl("plot", str(out), "--out", str(tmp_path / "plots"))
-    pdoc = finish(plot)
+    pout, perr = plot.communicate(timeout=TIMEOUT)
+    assert plot.returncode == 0, perr
+    pdoc = json.loads(pout.strip().splitlines()[-1])
     names = sorted(p.rsplit("/", 1)[-1] for p in pdoc["files"])
     assert names == ["currents.png", "eta.png", "forces.png", "interlock.png", "tensions.png"]
     for p in pdoc["files"]:
