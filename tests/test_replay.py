@@ -200,3 +200,25 @@ def test_plant_can_log_writes_every_frame_the_plant_sent(tmp_path, capsys):
 def test_can_log_with_an_unknown_format_is_refused_before_anything_runs(cmd, tmp_path, capsys):
     assert main(cmd + ["--can-log", str(tmp_path / "bus.xyz")]) == 2
     assert "unknown log format '.xyz'" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("suffix", FORMATS)
+def test_a_private_channel_whose_name_ends_in_many_digits_is_logged_frame_by_frame(tmp_path, suffix):
+    # the demo names its channel "<can.channel>-<8 hex digits>"; BLF keeps a channel number parsed from the
+    # name's trailing digits in 16 bits, so a suffix such as "5f123456" used to make every frame unwritable
+    from io_adapters.can import open_bus
+    from io_adapters.can.buslog import BusLogger
+
+    channel = "vcan0-5f123456"
+    path = tmp_path / f"digits{suffix}"
+    log = BusLogger(path, "inproc", channel)
+    tx = open_bus("inproc", channel, 500000)
+    try:
+        for i in range(50):
+            tx.send(can.Message(arbitration_id=0x100 + i % 3, is_extended_id=False, data=bytes([i, 1, 2, 3])))
+    finally:
+        log.close()
+        tx.shutdown()
+    st = log.stats()
+    assert (st["written"], st["write_errors"]) == (50, 0), st
+    assert [bytes(m.data)[0] for m in can.LogReader(str(path))] == list(range(50))

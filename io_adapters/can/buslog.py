@@ -107,6 +107,10 @@ class BusLogger:
                 msg = q.get(timeout=0.05)
             except queue.Empty:
                 continue
+            # BLF and ASC keep the channel as a number parsed from the trailing digits of its name (python-can
+            # channel2int): a private channel such as "vcan0-5f123456" overflows BLF's 16-bit field and every
+            # frame would fail to write. The log holds one bus, so its frames carry the writer's own channel.
+            msg.channel = None
             try:
                 write(msg)
             except Exception as exc:   # a frame the format cannot hold: counted, the log goes on
