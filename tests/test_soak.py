@@ -4,6 +4,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
+import pytest
+
 from controller.bench.demo import build_demo
 from controller.service.hoist import PHASE_IDLE
 from controller.bench.soak import SoakComponents, rss_kb
@@ -76,7 +79,9 @@ def test_a_short_soak_reports_memory_loop_interlock_and_telemetry_figures(tmp_pa
         assert doc["loop"]["overruns"] > 0, doc["failures"]
     assert json.loads(out.read_text()) == doc
     assert doc["cycles"] > 0 and doc["trips_started"] == 1
-    assert {"start", "after_warmup", "end", "max", "growth_after_warmup"} <= set(doc["rss_kb"])
+    assert {"start", "after_warmup", "end", "max", "growth_after_warmup", "slope_after_warmup_less_harness",
+            "harness_kb_end"} <= set(doc["rss_kb"])
+    assert all(s["harness_kb"] >= 0.0 for s in doc["samples"])
     assert len(doc["samples"]) >= 3 and all(s["rss_kb"] > 0 for s in doc["samples"])
     assert {"overruns", "skipped_periods", "faults", "step_p99_us", "wake_p99_us"} <= set(doc["loop"])
     assert doc["loop"]["faults"] == 0
@@ -91,3 +96,12 @@ def test_soak_rejects_a_non_positive_duration():
     r = subprocess.run([sys.executable, "-m", "controller.cli", "soak", "--minutes", "0"], capture_output=True,
                        text=True, cwd=ROOT, timeout=60)
     assert r.returncode == 2 and "--minutes = 0.0: must be > 0" in r.stderr
+
+
+def test_the_harness_records_are_measured_with_everything_they_hold():
+    from controller.bench.soak import deep_size_kb
+
+    rec = {"J_eta_max": 0.07, "limits": {"gate_kN": 36.0}, "series": np.zeros(1024)}
+    shared = [rec, rec]                      # one record referred to twice is counted once
+    assert deep_size_kb(shared) == pytest.approx(deep_size_kb([rec]) + 8 / 1024, abs=0.01)
+    assert deep_size_kb([rec]) > 1024 * 8 / 1024   # the array's 8 kB buffer included

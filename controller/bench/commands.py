@@ -209,8 +209,11 @@ def cmd_soak(args) -> int:
     sl = r.get("slope_after_warmup") or {}
     slope = "n/a (too few samples)" if sl.get("kb_per_min") is None else \
         f"{sl['kb_per_min']:+.2f} kB/min over the last {sl['window_s'] / 60:.1f} min"
+    sh = r.get("slope_after_warmup_less_harness") or {}
+    less = "n/a" if sh.get("kb_per_min") is None else f"{sh['kb_per_min']:+.2f} kB/min"
     print(f"  RSS start/after warm-up/end/max {r['start'] / 1024:.1f}/{r['after_warmup'] / 1024:.1f}/"
-          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB; slope {slope})")
+          f"{r['end'] / 1024:.1f}/{r['max'] / 1024:.1f} MiB (growth {r['growth_after_warmup']} kB; slope {slope}; "
+          f"less the harness's own trip records ({r.get('harness_kb_end')} kB, bounded): {less})")
     print(f"  loop: overruns {lp['overruns']}, skipped periods {lp['skipped_periods']}, faults {lp['faults']}, "
           f"step p50/p99/max {lp['step_p50_us']:.0f}/{lp['step_p99_us']:.0f}/{lp['step_max_us']:.0f} us")
     print(f"  interlock {doc['interlock']['state']}, transitions {doc['interlock']['transitions']}; telemetry "

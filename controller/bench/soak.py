@@ -13,13 +13,15 @@ Sampled every `sample_s` by a separate thread (never by the loop): resident set 
 loop cycles, overruns, skipped periods, interlock state; at the end: per-trip figures of merit (J_eta_max,
 Tv), interlock transitions by state/reason, input-fault counters, telemetry counters (published,
 dropped), RSS growth and the RSS slope after warm-up (least squares over the last half of the samples,
-kB/min: what a months-long run would grow by). The harness's own records are bounded so that they do
+kB/min: what a months-long run would grow by), and the same slope less the harness's own per-trip records
+(``harness_kb`` per sample, ``slope_after_warmup_less_harness``). The harness's own records are bounded so that they do
 not show up as the service's growth: the last MAX_SAMPLES samples and the last MAX_TRIPS trips are kept
 (the counts of all are reported). Not RT-safe (set-up and reporting); the loop itself is the service's.
 """
 from __future__ import annotations
 
 import os
+import sys
 import tempfile
 import threading
 import time
@@ -65,6 +67,26 @@ def rss_slope_kb_per_min(samples, fraction: float = 0.5) -> dict:
     # slope of the least-squares line r = a + b t, b = cov(t, r) / var(t)
     b = float(np.sum((t - t.mean()) * (r - r.mean())) / np.sum((t - t.mean()) ** 2))
     return {"kb_per_min": round(b, 3), "window_s": round((t[-1] - t[0]) * 60.0, 3), "n": len(win)}
+
+
+def deep_size_kb(obj) -> float:
+    """Memory held by ``obj`` and everything it refers to through dicts, lists, tuples and deques [kB]
+    (sys.getsizeof summed; numpy arrays count their buffers). Not RT-safe."""
+    seen = set()
+    stack = [obj]
+    total = 0
+    while stack:
+        o = stack.pop()
+        if id(o) in seen:
+            continue
+        seen.add(id(o))
+        total += o.nbytes if isinstance(o, np.ndarray) else sys.getsizeof(o)
+        if isinstance(o, dict):
+            stack.extend(o.keys())
+            stack.extend(o.values())
+        elif isinstance(o, (list, tuple, deque, set)):
+            stack.extend(o)
+    return total / 1024.0
 
 
 def rss_kb() -> int:
@@ -277,7 +299,14 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
 
     def sample() -> None:
         il = service.interlock
-        samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(), "cycles": loop.cycles,
+        # the harness's own per-trip records (bounded by MAX_TRIPS), so that the service's growth can be told apart
+        # (copied first: list() of a deque and dict() of a dict are single C calls, atomic against the loop thread)
+        logs = [dict(x) for x in list(comp.trip_log)]
+        for x in logs:
+            x.pop("profile", None)   # shared with the plant, not the harness's
+        harness = deep_size_kb([list(comp.trip_results), logs])
+        samples.append({"t_s": round(time.monotonic() - t_start, 3), "rss_kb": rss_kb(),
+                        "harness_kb": round(harness, 1), "cycles": loop.cycles,
                         "overruns": loop.overruns, "skipped_periods": loop.skipped_periods,
                         "trips": comp.trips_started, "interlock": il.name, "reason": REASON_NAMES[il.reason]})
         taken[0] += 1
@@ -349,7 +378,11 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
         "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
         "duty": [t.as_dict(plant_cfg) for t in duty],
         "rss_kb": {"start": rss[0], "after_warmup": base, "end": rss[-1], "max": max(rss),
-                   "growth_after_warmup": rss[-1] - base, "slope_after_warmup": rss_slope_kb_per_min(samples)},
+                   "growth_after_warmup": rss[-1] - base, "slope_after_warmup": rss_slope_kb_per_min(samples),
+                   # RSS less the harness's bounded records: what the service itself grows by
+                   "slope_after_warmup_less_harness": rss_slope_kb_per_min(
+                       [{"t_s": x["t_s"], "rss_kb": x["rss_kb"] - x["harness_kb"]} for x in samples]),
+                   "harness_kb_end": samples[-1]["harness_kb"] if samples else None},
         "loop": {"overruns": snap["overruns"], "skipped_periods": snap["skipped_periods"],
                  "late_wakeups": snap["late_wakeups"], "faults": snap["faults"],
                  "step_p50_us": st.get("p50_us"), "step_p99_us": st.get("p99_us"), "step_max_us": st.get("max_us"),
