@@ -61,6 +61,15 @@ def window_length(sigma: float, q: float, horizon: int) -> int:
     return k if k <= MAX_WINDOW else 0
 
 
+
+def _same_window(ring, mask: int, p: int, n: int, k: int) -> bool:
+    """The k samples ending at ring position p equal the k ending at n (their latest already compared).
+    RT-safe."""
+    i = 1
+    while i < k and ring[(p - i) & mask] == ring[(n - i) & mask]:
+        i += 1
+    return i == k
+
 class _Channel:
     """One signal's ring of quantised samples, its rolling window hash and its hash table."""
 
@@ -166,19 +175,13 @@ class ReplayCheck:
                 # the latest sample first: on healthy noise it differs (p ~ 1e-5), so one compare per entry
                 p = p0 if p0 >= 0 and ring[p0 & mask] == v else (p1 if p1 >= 0 and ring[p1 & mask] == v else -1)
                 if p >= 0 and n - p < live - k:
-                    i = 1
-                    while i < k and ring[(p - i) & mask] == ring[(n - i) & mask]:
-                        i += 1
-                    if i == k:
+                    if _same_window(ring, mask, p, n, k):
                         found = j
                         self.lag = n - p
-                    elif p == p0 and p1 >= 0 and ring[p1 & mask] == v and n - p1 < live - k:
-                        i = 1
-                        while i < k and ring[(p1 - i) & mask] == ring[(n - i) & mask]:
-                            i += 1
-                        if i == k:
-                            found = j
-                            self.lag = n - p1
+                    elif (p == p0 and p1 >= 0 and ring[p1 & mask] == v and n - p1 < live - k
+                          and _same_window(ring, mask, p1, n, k)):
+                        found = j
+                        self.lag = n - p1
             # the new entry replaces the older one of the bucket (an empty one first)
             t[w if p0 <= p1 else w + 1] = n
         if found >= 0:

@@ -185,6 +185,12 @@ class RxAdapter(CanAdapter):
             r = decode(msg)
             if r is not None and not update(r[0], r[1], now, msg.timestamp):
                 self.unexpected += 1
+        return self._drained(n, limit, rej0, err0, rxe0)
+
+    def _drained(self, n: int, limit: int, rej0: int, err0: int, rxe0: int) -> Result:
+        """The result of a drain of n frames (limit: the most one drain takes; rej0, err0, rxe0: the codec's
+        rejections, the bus's error frames and receive errors before it) and its counters. RT-safe."""
+        bus = self.bus
         self.last_drained = n
         self.drained += n
         if n >= limit:
@@ -193,7 +199,7 @@ class RxAdapter(CanAdapter):
             return R_RX_ERROR
         if bus.bus_state == _BUS_OFF:
             return R_BUS_OFF
-        if codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
+        if self.codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
             return R_DEGRADED
         return R_OK
 

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import can
 
-from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_BUS_OFF, R_DEGRADED, R_OK,
-                                          R_RX_ERROR, Result, RxAdapter, TxAdapter)
+from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK, Result,
+                                          RxAdapter, TxAdapter)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
-from io_adapters.states import BusState, InterlockState, ServiceState
+from io_adapters.states import InterlockState, ServiceState
 
 __all__ = ["PlantSensorTx", "PlantDriverRx"]
 
@@ -159,17 +159,7 @@ class PlantDriverRx(RxAdapter):
                 self.hb_ok = ok
             if not table.update(name, v, now, msg.timestamp):
                 self.unexpected += 1
-        self.last_drained = n
-        self.drained += n
-        if n >= limit:
-            self.drain_limit_hits += 1
-        if bus.rx_errors != rxe0:
-            return R_RX_ERROR
-        if bus.bus_state == BusState.BUS_OFF:
-            return R_BUS_OFF
-        if codec.rejected != rej0 or bus.error_frames != err0 or n >= limit:
-            return R_DEGRADED
-        return R_OK
+        return self._drained(n, limit, rej0, err0, rxe0)
 
     def setpoint(self, i: int, now: float) -> tuple[float, bool, bool]:
         """(current [A], enable, fresh) of driver i (0 or 1); a stale or never-received setpoint is
