@@ -23,7 +23,8 @@ from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
 
 ROOT = Path(__file__).resolve().parent.parent
-OK, WARN, TRIP, FAULT = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT)
+OK, WARN, TRIP, FAULT, STARTUP = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT,
+                               InterlockState.STARTUP)
 
 
 # ---- the passive search -----------------------------------------------------------------------------
@@ -152,13 +153,13 @@ def _log(*rows):
 
 
 def test_the_verdict_passes_within_eta_max_and_ignores_the_start_up_and_stop_faults():
-    log = _log((0.0, FAULT, Reason.STARTUP), (0.01, OK, Reason.NONE), (5.0, WARN, Reason.MARGIN_LOW),
-               (5.5, OK, Reason.NONE), (80.0, FAULT, Reason.SHUTDOWN))
+    log = _log((0.0, STARTUP, Reason.DRIVER_FAULT), (0.005, FAULT, Reason.STARTUP), (0.01, OK, Reason.NONE),
+               (5.0, WARN, Reason.MARGIN_LOW), (5.5, OK, Reason.NONE), (80.0, FAULT, Reason.SHUTDOWN))
     v = verdict(0.095, 64.2, 0.1, log, FAULT, Reason.SHUTDOWN, 12)
     assert v["verdict"] == PASS and v["eta_max_at_s"] == 64.2 and v["overruns"] == 12
     il = v["interlock"]
     assert (il["worst_state"], il["worst_reason"], il["worst_at_s"]) == ("WARN", "margin_low", 5.0)
-    assert len(il["transitions"]) == 4 and log.count == 5   # the first capacity rows are kept
+    assert len(il["transitions"]) == 4 and log.count == 6   # the first capacity rows are kept
     assert "PASS" in verdict_line(v) and "WARN margin_low at t = 5.00 s" in verdict_line(v)
 
 
@@ -199,7 +200,7 @@ def test_an_aged_driver_is_followed_with_its_estimated_lag_instead_of_a_tracking
     doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, plant_cfg=aged)
     v = doc["verdict"]
     # no TRIP/FAULT (the start-up state before arming is not a fault of the run)
-    assert v["interlock"]["worst_state"] in ("OK", "STARTUP") and v["verdict"] == PASS
+    assert v["interlock"]["worst_state"] == "OK" and v["verdict"] == PASS
     assert all(tr["state"] not in ("TRIP", "FAULT") for tr in v["interlock"]["transitions"])
     lag = doc["driver_lag"]
     assert lag["degraded"] and lag["tau_s"][0] == pytest.approx(0.08, rel=0.25)

@@ -16,6 +16,7 @@ from io_adapters.states import InterlockState, Reason
 
 PASS, FAIL = "PASS", "FAIL"
 _TRIP = InterlockState.TRIP.severity
+_STARTUP = int(InterlockState.STARTUP)
 
 
 class TransitionLog:
@@ -37,8 +38,10 @@ class TransitionLog:
             r = self.rows[n]
             r[0], r[1], r[2] = t, state, reason
         self.count = n + 1
+        # the start-up state (whatever blocks arming: drivers coming up, ...), the start-up FAULT and the
+        # FAULT of a requested stop are not states of the run
         if (InterlockState(state).severity > InterlockState(self.worst_state).severity
-                and reason != Reason.STARTUP and reason != Reason.SHUTDOWN):
+                and state != _STARTUP and reason != Reason.STARTUP and reason != Reason.SHUTDOWN):
             self.worst_state, self.worst_reason, self.worst_t = int(state), int(reason), t
 
     def transitions(self) -> list[dict]:
