@@ -144,8 +144,14 @@ def test_enable_zero_and_setpoint_timeout_apply_zero_amps_and_are_reported(hil):
         ctrl.cycle(node.t, 1.0, 1.0)
         node.step()
     assert node.enabled == [True, True]
-    # the controller falls silent: after 3 setpoint cycles the drivers de-energise and report a timeout
-    for _ in range(4):
+    # the controller falls silent: the drivers hold the last setpoint for their watchdog time, then
+    # de-energise and report a timeout
+    watchdog = node.plant.cfg["actuator"]["driver_watchdog_s"]
+    held = int(watchdog / node.period) - 1
+    for _ in range(held):
+        node.step()
+    assert node.command.tolist() == [1.0, 1.0] and node.fresh == [True, True]
+    for _ in range(3):
         node.step()
     assert node.command.tolist() == [0.0, 0.0] and node.fresh == [False, False]
     for _ in range(6):
@@ -266,8 +272,19 @@ def test_the_plant_measures_with_the_configured_sensor_noise_reproducibly_by_see
     assert not np.array_equal(seen, other)
 
 
-def test_a_setpoint_timeout_shorter_than_the_status_cycle_is_still_reported_in_the_next_status_frame(hil):
-    node, ctrl = hil
+@pytest.fixture
+def hil_short_watchdog(plant):
+    # drivers whose setpoint watchdog (6 ms) is shorter than their 10 ms status cycle
+    ch = f"test-node-{uuid.uuid4().hex[:8]}"
+    cb, pb = open_bus("virtual", ch), open_bus("virtual", ch)
+    node = CanPlantNode(pb, plant=plant, setpoint_timeout_s=0.006)
+    yield node, Ctrl(cb)
+    cb.shutdown()
+    pb.shutdown()
+
+
+def test_a_setpoint_timeout_shorter_than_the_status_cycle_is_still_reported_in_the_next_status_frame(hil_short_watchdog):
+    node, ctrl = hil_short_watchdog
     node.start()
     for _ in range(20):
         ctrl.cycle(node.t, 1.0, 1.0)
@@ -279,7 +296,7 @@ def test_a_setpoint_timeout_shorter_than_the_status_cycle_is_still_reported_in_t
     node.step()                             # status frame sent; the next one in five periods
     ctrl.sens.read(node.t)
     assert int(ctrl.sens.table["MRD1_Status.FaultBits"]) == 0
-    for _ in range(4):                      # the controller stalls for 8 ms (timeout: 3 setpoint cycles)
+    for _ in range(4):                      # the controller stalls for 8 ms (watchdog 6 ms)
         node.step()
     assert node.fresh == [False, False] and node.command.tolist() == [0.0, 0.0]
     assert node.tx.due("MRD1_Status")

@@ -88,7 +88,7 @@ def test_a_sensor_stream_that_stops_drives_fault_and_the_passive_fallback_curren
     assert svc.interlock.state == OK
     node.injector.drop("LC1_Tension")        # load cell 1 goes silent
     loop.activate()                          # the run ended in INACTIVE; continue the same session
-    loop.run(max_cycles=20)                  # staleness after 3 cycle times (6 ms) + margin
+    loop.run(max_cycles=30)                  # staleness after interlock.input_timeout_s (50 ms = 25 cycles)
     assert svc.interlock.state == FAULT and svc.interlock.reason == R_INPUT_STALE
     # a stale input: the best passive setting, not 0 A (controller/service/fallback.py)
     sv = cfg["service"]

@@ -158,7 +158,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     holder = {}
     io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
-                      cfg["interlock"]["rtr_window_s"])
+                      cfg["interlock"]["rtr_window_s"], cfg["interlock"]["input_timeout_s"])
     say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None

@@ -58,7 +58,7 @@ class Rig(DemoComponents):
                             plc_stop=False)
         self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
                                cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
-                      cfg["interlock"]["rtr_window_s"])
+                      cfg["interlock"]["rtr_window_s"], cfg["interlock"]["input_timeout_s"])
         svc = HoistService(cfg, self.io, self.now, events=events)
         super().__init__(svc, node, 1.0 / rate, 1)
         self.clock = SimulatedClock()
@@ -262,15 +262,15 @@ COMBINED = (("conveyance.e", 0.08), ("profile.a_h", 0.80), ("conveyance.ms", 500
 
 CASES: tuple[FaultCase, ...] = (
     FaultCase("lc1-stale", "load cell 1 frames stop", "injector.drop(LC1_Tension)", _drop("LC1_Tension"),
-              reason="input_stale", deadline=5),
+              reason="input_stale", deadline=27),
     FaultCase("lc2-stale", "load cell 2 frames stop", "injector.drop(LC2_Tension)", _drop("LC2_Tension"),
-              reason="input_stale", deadline=5),
+              reason="input_stale", deadline=27),
     FaultCase("susp1-stale", "displacement sensor 1 frames stop", "injector.drop(SUSP1_Displacement)",
-              _drop("SUSP1_Displacement"), reason="input_stale", deadline=5),
+              _drop("SUSP1_Displacement"), reason="input_stale", deadline=27),
     FaultCase("encoder-stale", "drum encoder / PLC state frames stop", "injector.drop(HOIST_Encoder)",
-              _drop("HOIST_Encoder"), reason="input_stale", deadline=5),
+              _drop("HOIST_Encoder"), reason="input_stale", deadline=27),
     FaultCase("driver1-silent", "current driver 1 stops sending status", "injector.stop_device(MRD1)",
-              _stop_device("MRD1"), reason="input_stale", deadline=17),
+              _stop_device("MRD1"), reason="input_stale", deadline=27),
     FaultCase("t1-stuck", "load cell 1 value frozen (frames keep coming, E2E valid)",
               "injector.freeze(LC1_Tension.Tension)", _freeze("LC1_Tension", "Tension"), reason="input_stuck",
               deadline=26),

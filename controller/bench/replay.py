@@ -170,7 +170,7 @@ def run_replay(cfg: Config, path) -> dict:
     raw = ReplayBus()
     io = CanServiceIO(CanBus(raw, interface="replay", channel=str(path), bitrate=cfg["can"]["bitrate"]), rate,
                       cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
-                      cfg["interlock"]["rtr_window_s"])
+                      cfg["interlock"]["rtr_window_s"], cfg["interlock"]["input_timeout_s"])
     holder = {}
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = holder["c"] = ReplayComponents(service, raw, log, period)

@@ -34,6 +34,7 @@ SAFETY_SECTIONS = {
         "encoder_min_s": number("s", 0, 10, "an implausible encoder speed or position must persist this long before FAULT"),
         "nis_max": positive("1", 1e9, "FAULT when the filtered observer NIS exceeds this"),
         "nis_tau_s": positive("s", 100, "time constant of the NIS filter"),
+        "input_timeout_s": positive("s", 10, "input_stale: the shortest timeout of a received signal; a frame is stale after 3 of its cycles, never sooner than this (the tolerance of a stalled sensor node or controller)"),
         "e2e_error_limit": integer(1, 1000, "FAULT at this many E2E CRC (or counter) errors within e2e_window_s"),
         "e2e_window_s": positive("s", 100, "window of the E2E error count"),
         "rtr_limit": integer(1, 1000000, "FAULT rtr_storm at this many remote (RTR) frames on the controller's IDs within rtr_window_s (fewer are ignored and counted)"),

@@ -183,7 +183,10 @@ class HealthMonitor:
         moving = m.phase in MOVING_PHASES
         last, same, at_rest = self._last, self._same, self.stuck_at_rest
         stuck = False
+        fresh = m.fresh
         for i in range(4):
+            if not (fresh >> i) & 1:
+                continue   # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
             v = T1 if i == 0 else (T2 if i == 1 else (xm1 if i == 2 else xm2))
             if (moving or at_rest[i]) and v == last[i]:
                 same[i] += 1

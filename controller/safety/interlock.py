@@ -57,7 +57,7 @@ REASONS = (
     (Reason.NONE, "none", "OK", "no condition"),
     (Reason.MARGIN_LOW, "margin_low", "WARN", "eta margin below interlock.warn_margin for warn_min_s"),
     (Reason.ETA_LIMIT, "eta_limit", "TRIP", "|eta| >= safety.eta_max above the empty-conveyance gate"),
-    (Reason.INPUT_STALE, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles) or never received"),
+    (Reason.INPUT_STALE, "input_stale", "FAULT", "a received signal is older than its timeout (3 frame cycles, at least interlock.input_timeout_s) or never received"),
     (Reason.INPUT_INVALID, "input_invalid", "FAULT", "frames rejected (DLC, enum, decode) at interlock.e2e_error_limit per window"),
     (Reason.INTERNAL, "internal", "FAULT", "non-finite control output or an exception in a loop phase (runtime fail-safe)"),
     (Reason.STARTUP, "startup", "STARTUP", "start-up / restart: latched until the first acknowledged healthy evaluation"),

@@ -35,6 +35,8 @@ _RTR_STORM = int(InputStatus.RTR_STORM)
 #: shipped [interlock] rtr_limit / rtr_window_s; docs/can-bus.md "Remote frames" gives the reasoning)
 RTR_LIMIT = 100
 RTR_WINDOW_S = 1.0
+#: the shortest timeout of a received signal (the shipped [interlock] input_timeout_s; docs/interlocks.md)
+INPUT_TIMEOUT_S = 0.05
 _TRIP = InterlockState.TRIP
 _ACTIVE = ServiceState.ACTIVE
 SERVICE_ACTIVE = ServiceState.ACTIVE
@@ -42,10 +44,11 @@ SERVICE_ACTIVE = ServiceState.ACTIVE
 
 class CanServiceIO(ServiceIO):
     def __init__(self, bus: CanBus, control_rate_hz: float, i_max: float, e2e_error_limit: int = 2,
-                 e2e_window_s: float = 0.05, rtr_limit: int = RTR_LIMIT, rtr_window_s: float = RTR_WINDOW_S) -> None:
+                 e2e_window_s: float = 0.05, rtr_limit: int = RTR_LIMIT, rtr_window_s: float = RTR_WINDOW_S,
+                 input_timeout_s: float = INPUT_TIMEOUT_S) -> None:
         self.bus = bus
         self.codec = FrameCodec(control_rate_hz=control_rate_hz)
-        self.sensor = SensorAdapter(bus, self.codec)
+        self.sensor = SensorAdapter(bus, self.codec, min_timeout_s=input_timeout_s)
         self.driver = DriverAdapter(bus, self.codec, i_max=i_max)
         self.plc = PlcAdapter(bus, self.codec)
         for a in (self.sensor, self.driver, self.plc):
@@ -74,7 +77,7 @@ class CanServiceIO(ServiceIO):
         bus = open_bus(c["interface"], channel or c["channel"], c["bitrate"])
         il = cfg["interlock"]
         return cls(bus, cfg["service"]["control_rate_hz"], cfg["actuator"]["Imax"], il["e2e_error_limit"],
-                   il["e2e_window_s"], il["rtr_limit"], il["rtr_window_s"])
+                   il["e2e_window_s"], il["rtr_limit"], il["rtr_window_s"], il["input_timeout_s"])
 
     @property
     def reason(self) -> Reason:

@@ -20,7 +20,7 @@ PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = HoistingPhase
 class Measurement:
     """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (distance
     travelled along the trip) and speed sdot [m/s], hoisting phase, the PLC's trip plan, and the input health the transport found this period
-    (``inputs``, an ``InputStatus``; 0 healthy). The service maps ``inputs`` to an interlock reason
+    (``inputs``, an ``InputStatus``; 0 healthy; ``fresh``: the bit mask of the tensions and strokes received anew). The service maps ``inputs`` to an interlock reason
     (controller/safety/health.py ``input_reason``)."""
 
     T1: float = 0.0
@@ -41,6 +41,9 @@ class Measurement:
     v_max: float = 0.0
     a_h: float = 0.0
     inputs: InputStatus = InputStatus(0)
+    # which of T1, T2, xm1, xm2 (bits 0..3) carry a sample received since the previous period; a
+    # transport that cannot tell reports every one as new
+    fresh: int = 0b1111
 
 
 class ServiceIO(abc.ABC):

@@ -147,17 +147,20 @@ class RxAdapter(CanAdapter):
     """Drains the bus into a SignalTable of ``rx_frames`` (latest value + receive time per signal)."""
 
     def __init__(self, bus: CanBus, codec: FrameCodec, stale_cycles: float = 3.0,
-                 stale_overrides_s: dict | None = None, max_frames: int = 256, reset_e2e_on_activate: bool = True) -> None:
+                 stale_overrides_s: dict | None = None, max_frames: int = 256, reset_e2e_on_activate: bool = True,
+                 min_timeout_s: float = 0.0) -> None:
         super().__init__(bus, codec)
         self.stale_cycles = stale_cycles
         self.stale_overrides_s = stale_overrides_s
+        self.min_timeout_s = min_timeout_s
         self.max_frames = max_frames
         self.reset_e2e_on_activate = reset_e2e_on_activate
         self.table: SignalTable | None = None
         self.drained = self.last_drained = self.drain_limit_hits = self.unexpected = 0   # see stats()
 
     def _on_configure(self) -> None:
-        self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s)
+        self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s,
+                                 self.min_timeout_s)
         self.bus.set_acceptance(self.codec.ids(self.rx_frames))
 
     def _on_activate(self) -> None:

@@ -4,7 +4,7 @@ Keys are ``"Frame.Signal"`` (e.g. ``"LC1_Tension.Tension"``). Everything is prea
 is built: values, receive times (the drain's clock, used for staleness), bus timestamps (``msg.timestamp``
 as the interface gives it, for latency measurements), update counts and timeouts are numpy arrays
 indexed by a fixed signal index. A signal is stale when it was never received or when
-``now - t_rx > timeout`` (+ 1 ns for float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame unless
+``now - t_rx > timeout`` (+ 1 ns for float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame, at least ``min_timeout_s``, unless
 overridden per frame or per signal. ``update``/``is_stale``/``any_stale`` allocate nothing beyond
 Python floats.
 """
@@ -24,12 +24,15 @@ STALE_EPS_S = 1e-9
 
 class SignalTable:
     def __init__(self, frames: Mapping, names: Iterable[str] | None = None, stale_cycles: float = 3.0,
-                 stale_overrides_s: Mapping[str, float] | None = None) -> None:
+                 stale_overrides_s: Mapping[str, float] | None = None, min_timeout_s: float = 0.0) -> None:
         """frames: FrameSpec per frame name (FrameCodec.frames); names: the frames to hold (all if None);
-        stale_cycles: timeout in cycle times of each frame; stale_overrides_s: {"Frame" or "Frame.Signal":
-        timeout [s]}. Not RT-safe."""
+        stale_cycles: timeout in cycle times of each frame, but never below min_timeout_s [s] (the
+        receiver's tolerance of a stalled sender or receiver); stale_overrides_s: {"Frame" or
+        "Frame.Signal": timeout [s]}, taken as given. Not RT-safe."""
         if not (isinstance(stale_cycles, (int, float)) and math.isfinite(stale_cycles) and stale_cycles > 0):
             raise ValueError(f"stale_cycles = {stale_cycles!r}: must be finite and > 0")
+        if not (isinstance(min_timeout_s, (int, float)) and math.isfinite(min_timeout_s) and min_timeout_s >= 0):
+            raise ValueError(f"min_timeout_s = {min_timeout_s!r} s: must be finite and >= 0")
         names = list(frames) if names is None else list(names)
         for n in names:
             if n not in frames:
@@ -46,7 +49,7 @@ class SignalTable:
             for s in spec.signals:
                 idx = len(keys)
                 keys.append(s.key)
-                timeouts.append(overrides.get(s.key, overrides.get(n, stale_cycles * spec.cycle_s)))
+                timeouts.append(overrides.get(s.key, overrides.get(n, max(stale_cycles * spec.cycle_s, min_timeout_s))))
                 slots.append((s.name, idx))
             self._frame_slots[n] = tuple(slots)
             self._frame_first[n] = slots[0][1] if slots else -1

@@ -45,6 +45,8 @@ PLANT_SECTIONS = {
         "stop_decel": positive("m/s^2", 5, "deceleration of the PLC's controlled stop on a trip signal "
                                "(heartbeat withdrawn; plant_sim/hil/can_node.py); a trip planned with a "
                                "larger a_h stops at that a_h, so a stop never overruns the trip's own deceleration"),
+        "stop_jerk": positive("m/s^3", 100, "jerk limit of the PLC's controlled stop: the deceleration is "
+                              "ramped in and out at this rate (plant_sim/model/controlled_stop.py)"),
     },
     "model": {
         "N": integer(1, 32, "Galerkin modes per rope"),
@@ -59,6 +61,8 @@ PLANT_SECTIONS = {
         "r1max": positive("A/s", 1e4, "current slew limit, driver 1"),
         "r2max": positive("A/s", 1e4, "current slew limit, driver 2"),
         "Imax": positive("A", 10, "maximum coil current"),
+        "driver_watchdog_s": positive("s", 10, "the current drivers' setpoint watchdog: a driver holds its last setpoint "
+                                      "this long without a fresh one, then commands 0 A and reports a setpoint timeout"),
         "wc": number("N/A", 0, 1e9, "allocation weight on the common-mode force"),
         "wu": positive("N/A", 1e9, "allocation weight on the individual forces"),
         "eps_p": number("W", 0, 1e3, "dissipativity power tolerance"),

@@ -23,8 +23,8 @@ PLANT_FILE_FIELDS: dict[str, tuple[str, ...] | None] = {
     "suspension": None,
     "conveyance": None,
     "environment": None,
-    "profile": ("a_h", "v_max", "lift", "stop_decel"),
-    "actuator": ("tau1", "tau2", "r1max", "r2max", "Imax"),
+    "profile": ("a_h", "v_max", "lift", "stop_decel", "stop_jerk"),
+    "actuator": ("tau1", "tau2", "r1max", "r2max", "Imax", "driver_watchdog_s"),
     "mrd": None,
     "opd": ("cp",),
     "sensors": None,
@@ -63,8 +63,8 @@ def _refusal(p: Path, what: str, kind: str) -> ConfigError:
     allowed = ", ".join(f"[{s}]" for s in PLANT_FILE_FIELDS)
     why = NOT_PLANT.get(what, "not part of the plant")
     return ConfigError(f"plant config {p}: {kind} {what} is {why}; it stays in --config. A plant configuration "
-                       f"holds only plant physics: {allowed} (profile: a_h, v_max, lift, stop_decel; actuator: "
-                       f"tau1, tau2, r1max, r2max, Imax; opd: cp)")
+                       f"holds only plant physics: {allowed} (profile: a_h, v_max, lift, stop_decel, stop_jerk; actuator: "
+                       f"tau1, tau2, r1max, r2max, Imax, driver_watchdog_s; opd: cp)")
 
 
 def read_plant_file(p: Path, base: Config) -> Config:

@@ -21,15 +21,15 @@ applied current of the driver model, Enabled, fault bits. With ``[sensors] plant
 displacements and measured currents carry the seeded white noise of the [sensors] measurement model
 (load cells ``load_cell_noise_fs * load_cell_fs``, ``disp_noise``, ``current_noise``); ``sample`` keeps the
 true values. Received setpoints are applied through the
-driver model: Enable = 0, a stale setpoint (older than ``setpoint_timeout_cycles`` setpoint cycles, or
-none yet) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
+driver model: Enable = 0, a stale setpoint (older than the drivers' setpoint watchdog
+``actuator.driver_watchdog_s``, or none yet; a driver holds its last setpoint until then) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
 reported in the driver fault bits (both latched until a status frame has carried them: a timeout shorter
 than the 10 ms status cycle is still reported).
 
 The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
 controller's frames judged on their content by ``PlcWatch`` (plant_sim/hil/plc_watch.py: the heartbeat
 withdrawn, rejected by E2E, or unlike the CTRL_Interlock frame; CTRL_Interlock TRIP/FAULT/STARTUP or absent;
-the cause in ``plc_stop_cause``) -- replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger)
+the cause in ``plc_stop_cause``) -- replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger), its deceleration ramped in and out at ``profile.stop_jerk``
 (plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
 the stop (None: none). ``new_trip`` clears it.
@@ -44,7 +44,7 @@ import time
 import numpy as np
 
 from io_adapters.can.adapters import (DRV_SETPOINT_E2E, DRV_SETPOINT_TIMEOUT, LC_OVERLOAD, LC_UNDERLOAD,
-                                      SUSP_OUT_OF_RANGE, PlantDriverRx, PlantSensorTx, Result)
+                                      SETPOINT_FRAMES, SUSP_OUT_OF_RANGE, PlantDriverRx, PlantSensorTx, Result)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.faults import FaultInjector
@@ -57,7 +57,7 @@ from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
 from plant_sim.hil.plc_advisory import PlcAdvisory
 from plant_sim.hil.plc_watch import PlcWatch
-from plant_sim.model.profile import P_A_H, P_A_STOP, P_SD_STOP, P_T_STOP, profile_state, set_stop
+from plant_sim.model.profile import P_A_H, P_T_REST, P_T_STOP, profile_state, set_stop
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
@@ -75,7 +75,7 @@ def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
     """HOIST_Encoder.Phase at time t (prof = HoistingProfile.as_array(), or with_stop_array(): a
     controlled stop is DECELERATION until rest, then STOPPED)."""
     if prof.shape[0] > P_T_STOP and t >= prof[P_T_STOP]:
-        return PHASE_DECELERATION if t < prof[P_T_STOP] + prof[P_SD_STOP] / prof[P_A_STOP] else PHASE_STOPPED
+        return PHASE_DECELERATION if t < prof[P_T_REST] else PHASE_STOPPED
     if t <= 0.0:
         return PHASE_IDLE
     if t < prof[3]:
@@ -90,11 +90,12 @@ def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
 class CanPlantNode:
     def __init__(self, bus: CanBus, cfg: Config | None = None, codec: FrameCodec | None = None,
                  plant: Plant | None = None, dt: float | None = None, injector: FaultInjector | None = None,
-                 setpoint_timeout_cycles: float = 3.0, N: int | None = None, plc_stop: bool = True) -> None:
+                 setpoint_timeout_s: float | None = None, N: int | None = None, plc_stop: bool = True) -> None:
         """bus: the plant's CanBus; cfg: plant configuration (or plant.cfg); codec: the
         plant node's FrameCodec (its control rate is the node's period; default 500 Hz); plant: a prebuilt
         Plant (else Plant.from_config(cfg, N)); dt: RK4 step (default model.dt), the control period must
-        be an integer multiple of it; plc_stop: the PLC stops the hoist on a trip signal (module doc)."""
+        be an integer multiple of it; setpoint_timeout_s: the drivers' setpoint watchdog (default the plant
+        configuration's actuator.driver_watchdog_s); plc_stop: the PLC stops the hoist on a trip signal (module doc)."""
         if cfg is None and plant is None:
             raise ValueError("CanPlantNode needs a configuration or a prebuilt plant")
         self.cfg = cfg if cfg is not None else plant.cfg
@@ -111,12 +112,14 @@ class CanPlantNode:
         self.steps_per_period = n
         self.plc_stop = bool(plc_stop)
         self.stop_decel = float(self.cfg["profile"]["stop_decel"])
+        self.stop_jerk = float(self.cfg["profile"]["stop_jerk"])
         self.prof = p.profile.with_stop_array()   # the PLC's profile: the trip's, or its controlled stop
         self.trip_profile = p.profile             # the profile the present trip runs (the advisory may reduce it)
         self.plc_adv = PlcAdvisory(self.cfg)      # the PLC obeys the controller's pre-trip answer
         self.injector = injector if injector is not None else FaultInjector()
         self.tx = PlantSensorTx(bus, self.codec, self.injector)
-        self.rx = PlantDriverRx(bus, self.codec, stale_cycles=setpoint_timeout_cycles)
+        watchdog = float(self.plant.cfg["actuator"]["driver_watchdog_s"] if setpoint_timeout_s is None else setpoint_timeout_s)
+        self.rx = PlantDriverRx(bus, self.codec, stale_overrides_s={f: watchdog for f in SETPOINT_FRAMES})
         for a in (self.tx, self.rx):
             r = a.configure()
             if not r.ok:
@@ -281,7 +284,7 @@ class CanPlantNode:
         if cause is not None and self.prof[P_T_STOP] == np.inf:
             self.plc_stop_cause = cause
             # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
-            set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]))
+            set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]), self.stop_jerk)
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
 

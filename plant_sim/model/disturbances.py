@@ -29,6 +29,9 @@ locked at the start of each trip, so every channel is counted from its value at 
    the shaft, and the jerk's sense relative to the load differs): the switch into constant speed (t1)
    carries kappa * kappa_rel_t1, the switches into deceleration and the stop (t2, tf) kappa * kappa_rel_t2.
    Both are 1 unless a fit says otherwise (docs/disturbance-model.md, "paper-fit-dT").
+   The PLC's jerk-limited controlled stop (plant_sim/model/controlled_stop.py) changes the acceleration
+   in two ramps instead of steps; the contact being linear, each ramp of Delta over T contributes
+   (Delta / T) int_0^T h(tau - u) du, h the step's ring-down above.
 For a hoisting trip (w0 = 0, d = +1) these are d_i = +/- 0.5 (delta_L s + A_w sin(2 pi s / lambda_w)),
 bit for bit.
 
@@ -42,6 +45,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from plant_sim.model.controlled_stop import P_A_STOP, P_J_STOP, P_SDD_STOP, P_T_REST, P_T_STOP, ramp_ring_down
 from plant_sim.model.profile import P_A_H, P_DIRECTION, P_L0, P_L_START
 
 # packed layout of the disturbance parameter vector used by the numba kernels
@@ -137,10 +141,14 @@ def disturbance_state(t, s, sd, sdd, prof, dp, out):
     # Delta_k the jumps of the upward acceleration direction * sddot; r_0 = 1, r_1 = kappa_rel_t1,
     # r_2 = r_3 = kappa_rel_t2
     a_h = direction * prof[P_A_H]
+    # a jerk-limited controlled stop replaces the step switches at and after its onset by its two ramps
+    t_stop = np.inf
+    if prof.shape[0] > P_T_REST and not np.isinf(prof[P_J_STOP]):
+        t_stop = prof[P_T_STOP]
     Fg = 0.0
     for k in range(4):
         tk = 0.0 if k == 0 else prof[P_A_H + 1 + k]
-        if t > tk:
+        if t > tk and not (k > 0 and tk >= t_stop):
             jump = a_h if (k == 0 or k == 3) else -a_h
             if k == 1:
                 jump *= dp[D_KREL_T1]
@@ -148,6 +156,16 @@ def disturbance_state(t, s, sd, sdd, prof, dp, out):
                 jump *= dp[D_KREL_T2]
             tau = t - tk
             Fg += jump * np.exp(-tau / dp[D_TAU_G]) * np.sin(dp[D_OMEGA_G] * tau)
+    if t > t_stop:
+        # the stop's ramps of the upward acceleration: a0 -> -a_p over T1 (the part a0 > 0 leaving the
+        # acceleration weighs as the switch t1, the rest as t2), -a_p -> 0 over T3 ending at rest (as tf)
+        a0, a_p, j = prof[P_SDD_STOP], prof[P_A_STOP], prof[P_J_STOP]
+        T1 = (a0 + a_p) / j
+        T3 = a_p / j
+        up_on = -direction * (max(a0, 0.0) * dp[D_KREL_T1] + (a_p + min(a0, 0.0)) * dp[D_KREL_T2])
+        up_end = direction * a_p * dp[D_KREL_T2]
+        Fg += up_on * ramp_ring_down(t - t_stop, T1, dp[D_OMEGA_G], dp[D_TAU_G])
+        Fg += up_end * ramp_ring_down(t - (prof[P_T_REST] - T3), T3, dp[D_OMEGA_G], dp[D_TAU_G])
     db = 0.5 * dp[D_KAPPA] * dp[D_MS] * Fg
     out[0] = d
     out[1] = -d

@@ -18,6 +18,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
+from plant_sim.model.controlled_stop import (NO_STOP, P_A_STOP, P_J_STOP, P_S_STOP, P_SD_STOP,  # noqa: F401
+                                             P_SDD_STOP, P_T_REST, P_T_STOP, plan_stop, stop_state)
+
 STAGE_ACCELERATION = 0
 STAGE_CONSTANT = 1
 STAGE_DECELERATION = 2
@@ -30,8 +33,8 @@ DIRECTION_TEXT = {"up": DIRECTION_UP, "down": DIRECTION_DOWN}
 
 #: Layout of HoistingProfile.as_array(), the packed profile the compiled kernels take.
 P_L0, P_A_H, P_V_MAX, P_T1, P_T2, P_TF, P_DIRECTION, P_L_START = range(8)
-#: and of the controlled stop appended by HoistingProfile.with_stop_array() (set_stop)
-P_T_STOP, P_S_STOP, P_SD_STOP, P_A_STOP = range(8, 12)
+#: The controlled stop's slots appended by HoistingProfile.with_stop_array() (set_stop) are
+#: controlled_stop.P_T_STOP .. P_T_REST, imported above and used from here.
 
 
 def direction_from_text(text: str) -> int:
@@ -144,8 +147,9 @@ class HoistingProfile:
 
     def with_stop_array(self) -> np.ndarray:
         """Packed parameters with room for a controlled stop (``set_stop``): as_array() followed by
-        [t_stop, s_stop, sdot_stop, a_stop] (indices P_T_STOP .. P_A_STOP), no stop yet (t_stop = +inf)."""
-        return np.concatenate([self.as_array(), [np.inf, 0.0, 0.0, 1.0]])
+        [t_stop, s_stop, sdot_stop, a_p, a0, jerk, t_rest] (indices P_T_STOP .. P_T_REST,
+        plant_sim/model/controlled_stop.py), no stop yet (t_stop = +inf)."""
+        return np.concatenate([self.as_array(), NO_STOP])
 
     def evaluate(self, t):
         """s, sdot, sddot, l, v, vdot at time(s) t (numpy, not RT-safe for arrays). Units m, m/s, m/s^2."""
@@ -159,26 +163,27 @@ class HoistingProfile:
         return np.where(t < self.t1, STAGE_ACCELERATION, np.where(t < self.t2, STAGE_CONSTANT, STAGE_DECELERATION))
 
 
-def set_stop(prof: np.ndarray, t_stop: float, a_stop: float) -> None:
+def set_stop(prof: np.ndarray, t_stop: float, a_stop: float, jerk: float = np.inf) -> None:
     """Replace the rest of the profile from t_stop by a controlled stop at deceleration a_stop [m/s^2]
-    (what the PLC does on a trip signal): prof from ``HoistingProfile.with_stop_array``. A profile already
-    decelerating at least as hard (its own deceleration stage) is kept. The stage-switch times move with
-    the stop (t2 = t_stop, and t1 too during the acceleration; tf = the time of rest), so the
+    (what the PLC does on a trip signal), its acceleration changed at most at ``jerk`` [m/s^3] (+inf: a
+    step; plant_sim/model/controlled_stop.py): prof from ``HoistingProfile.with_stop_array``. A profile
+    already decelerating at least as hard (its own deceleration stage) is kept. The stage-switch times
+    move with the stop (t2 = t_stop, and t1 too during the acceleration; tf = the time of rest), so the
     disturbances keyed to the switches (plant_sim/model/disturbances.py, the guide-roller ring-down)
-    happen at the stop's switches; their jump amplitude is a_h's, exact for a_stop = a_h. RT-safe (no
-    allocation)."""
+    happen at the stop's switches: for a step stop with the jump amplitude of a_h (exact for a_stop =
+    a_h), for a jerk-limited stop as the response to the stop's own ramps. RT-safe (no allocation)."""
     if prof[P_T_STOP] < np.inf:
         return   # already stopping
     s, sd, sdd, _, _, _ = profile_state(t_stop, prof)
     if sd <= 0.0 or (sdd < 0.0 and prof[P_A_H] >= a_stop):
         return
-    prof[P_S_STOP], prof[P_SD_STOP], prof[P_A_STOP] = s, sd, a_stop
+    if not plan_stop(prof, t_stop, s, sd, sdd, a_stop, jerk):
+        return
     if sdd >= 0.0:   # accelerating or at constant speed (below t_stop the profile reads the same)
         if sdd > 0.0:
             prof[P_T1] = t_stop
         prof[P_T2] = t_stop
-        prof[P_TF] = t_stop + sd / a_stop
-    prof[P_T_STOP] = t_stop
+    prof[P_TF] = prof[P_T_REST]
 
 
 @numba.njit(cache=True)
@@ -187,7 +192,7 @@ def profile_state(t, prof):
 
     prof = [l0, a_h, v_max, t1, t2, tf, direction, l_start] (HoistingProfile.as_array()) or, with room
     for a controlled stop (``HoistingProfile.with_stop_array``, ``set_stop``), [..., t_stop, s_stop,
-    sdot_stop, a_stop]: from t_stop the speed falls at a_stop to rest. Returns (s, sdot, sddot, l, v,
+    sdot_stop, a_p, a0, jerk, t_rest]: from t_stop the controlled stop to rest. Returns (s, sdot, sddot, l, v,
     vdot): distance travelled along the trip [m] and its rates (s >= 0, sdot >= 0), vertical length
     l = l_start - direction s [m], v = dl/dt [m/s], vdot [m/s^2]. Outside [0, tf] the conveyance is at rest.
     """
@@ -199,14 +204,8 @@ def profile_state(t, prof):
     d = prof[6]
     l_start = prof[7]
     if prof.shape[0] > P_T_STOP and t >= prof[P_T_STOP]:
-        # controlled stop from (s_stop, sdot_stop) at a_stop: sdot = sdot_stop - a_stop tau until rest
-        tau = t - prof[P_T_STOP]
-        s0, v0, a_s = prof[P_S_STOP], prof[P_SD_STOP], prof[P_A_STOP]
-        t_rest = v0 / a_s
-        if tau < t_rest:
-            s, sd, sdd = s0 + v0 * tau - 0.5 * a_s * tau * tau, v0 - a_s * tau, -a_s
-        else:
-            s, sd, sdd = s0 + 0.5 * v0 * t_rest, 0.0, 0.0
+        # controlled stop from (s_stop, sdot_stop, sddot_stop): plant_sim/model/controlled_stop.py
+        s, sd, sdd = stop_state(t - prof[P_T_STOP], prof)
     elif t <= 0.0:
         s, sd, sdd = 0.0, 0.0, 0.0
     elif t < t1:
