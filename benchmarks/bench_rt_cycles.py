@@ -15,7 +15,7 @@ runs, ``reasons`` counts them by reason ("TRIP eta_predicted", "FAULT driver_tra
 Prints one JSON object: {"runs", "clean_runs", "passed", "trips", "faults", "reasons": {...}, "bus", "rt",
 "load_avg_start", "load_avg_end", "outcomes": [{"clean", "passed", "failure", "trip_fault": [[t, state,
 reason], ...], "max_abs_eta", "t_max_abs_eta", "service_overruns", "service_skipped", "plant_late",
-"plant_skipped", "codec_rejects", "wall_s"}, ...]}. About 2 min per run; the outcome depends on the
+"plant_skipped", "codec_rejects", "service_wake_max_ms", "service_step_max_ms", "stale_periods", "wall_s"}, ...]}. About 2 min per run; the outcome depends on the
 machine's load, which is why this is a benchmark and not a CI test. Exit status 2 when no network
 namespace can be made. Not RT-safe (tooling).
 """
@@ -51,7 +51,16 @@ def judge(doc: dict) -> dict:
             "t_max_abs_eta": rec["t_max_abs_eta"], "service_overruns": loop.get("overruns"),
             "service_skipped": loop.get("skipped_periods"), "plant_late": doc["plant"]["run"].get("late"),
             "plant_skipped": doc["plant"]["run"].get("skipped"), "codec_rejects": codec,
+            # the longest stalls of the service's loop (late wake-up, long period) and the periods it found
+            # an input older than its timeout: what the communication timeouts must ride through
+            "service_wake_max_ms": _ms(loop.get("wake_latency", {}).get("max_us")),
+            "service_step_max_ms": _ms(loop.get("step", {}).get("max_us")),
+            "stale_periods": svc["io"].get("input_faults", {}).get("stale"),
             "wall_s": round(doc["wall_s"], 1)}
+
+
+def _ms(us):
+    return None if us is None else round(us / 1000.0, 2)
 
 
 #: exit status of `hoistctl run` whose verdict is FAIL (a violation or a latched TRIP/FAULT): judged, not a failed run

@@ -140,6 +140,30 @@ def test_sensor_adapter_drains_everything_into_the_table_and_fills_the_measureme
     assert sens.fill(m, 0.0081) == IN_STALE   # nothing more arrived
 
 
+def test_fill_marks_new_samples_and_those_that_come_after_a_gap_in_their_stream(pair):
+    cb, pb = pair
+    sens, = up(SensorAdapter(cb, FrameCodec()))
+    tx, = up(PlantSensorTx(pb, FrameCodec()))
+    m = SimpleNamespace(T1=0.0, T2=0.0, xm1=0.0, xm2=0.0, I1=0.0, I2=0.0, s=0.0, sdot=0.0, phase=0, down=0.0,
+                        payload_declared=0.0, payload_kg=0.0, lift=0.0, v_max=0.0, a_h=0.0, fresh=0, gap=0)
+    seen = []
+    for k in range(40):
+        t = 0.002 * k
+        if not 20 <= k < 35:          # the sender stalls for 30 ms
+            plant_values(tx, T1=200_000.0 + k)
+            tx.write(t)
+        sens.read(now=t)
+        sens.fill(m, t)
+        seen.append((m.fresh, m.gap))
+    # on time: the 500 Hz frames every period, the 10 ms driver status every 5th, no gap
+    assert [f for f, _ in seen[1:20]] == [0b001111 | (0b110000 if k % 5 == 0 else 0) for k in range(1, 20)]
+    assert all(g == 0 for _, g in seen[:20])
+    # during the stall nothing is new; the first samples after it came after a gap
+    assert all(f == 0 for f, _ in seen[20:35])
+    assert seen[35] == (0b111111, 0b111111)
+    assert seen[36] == (0b001111, 0)
+
+
 def test_fill_reports_rejections_device_faults_and_bus_problems_as_a_typed_status(pair):
     cb, pb = pair
     sens, = up(SensorAdapter(cb, FrameCodec()))

@@ -230,6 +230,30 @@ def test_health_flags_driver_tracking_after_its_duration_and_an_overrun_burst(cf
     assert v[:lim] == [R_NONE] * lim and v[lim] == R_OVERRUN_BURST
 
 
+def test_a_held_driver_current_is_not_judged_again_but_a_tracking_error_persists_between_samples(cfg):
+    # the driver status comes every 5th period (10 ms): between its samples the measured current is held
+    period = 0.002
+    need = round(cfg["interlock"]["tracking_min_s"] / period)
+
+    def run(measured, fresh_every=5, n=3 * need):
+        h = HealthMonitor(cfg, period)
+        out = []
+        for k in range(n):
+            fresh = 0b001111 | (0b110000 if k % fresh_every == 0 else 0)
+            I = measured(k - k % fresh_every)   # the sample of the last status frame, held
+            out.append(h.check_inputs(_m(I1=I, I2=I, T1=T + k, T2=T - k, xm1=k * 1e-4, xm2=-k * 1e-4, fresh=fresh), 0))
+            h.set_prediction(0.1 + 10.0 * period * k, 0.1 + 10.0 * period * k)   # a 10 A/s ramp
+        return out
+
+    # a driver that follows the ramp, its status held 90 ms (the health check alone; staleness is the
+    # transport's): the held sample falls up to 0.9 A behind the moving prediction, but is never judged again
+    assert R_DRIVER_TRACKING not in run(lambda k: 0.1 + 10.0 * period * (k - 1), fresh_every=45)
+    # a driver stuck at 0.1 A: the error of each sample persists in time, FAULT after tracking_min_s
+    out = run(lambda k: 0.1)
+    first_error = next(k for k in range(len(out)) if k % 5 == 0 and 10.0 * period * k - 10.0 * period > 0.3)
+    assert out.index(R_DRIVER_TRACKING) == first_error + need - 1
+
+
 def test_nis_filter_and_its_hold_while_the_load_is_implausible(cfg):
     h = HealthMonitor(cfg, 0.002)
     assert [h.check_model(3.0) for _ in range(100)][-1] == R_NONE

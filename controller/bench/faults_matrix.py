@@ -66,11 +66,28 @@ class Rig(DemoComponents):
         svc.attach_loop(self.loop)
         self.integrity = ConfigIntegrity(cfg, svc.interlock, svc.health, cfg["interlock"]["config_check_period_s"])
         self._actions: dict[int, list] = {}
+        self.stall_left = self._stalled = 0   # periods the plant node is still to stall / has stalled
         self._chunk_end = 0
         self._activated = False
         self.trace: list[tuple[int, int, int]] = []   # (cycle, state, reason) after each update
         self.loop.configure()
         self.loop.activate()
+
+    def advance_plant(self) -> None:
+        if self.stall_left > 0:
+            # the plant node is stalled (its process descheduled): no frame received or sent, no physics
+            self.stall_left -= 1
+            self._stalled += 1
+            return
+        node = self.node
+        while self._stalled:
+            # it wakes late: the physics of the missed periods catches up with the latest setpoints, their
+            # frames are not sent (CanPlantNode.run_realtime)
+            self._stalled -= 1
+            node.receive()
+            node.advance((node._step + node.steps_per_period) * node.dt)
+            node.periods += 1
+        super().advance_plant()
 
     def at(self, cycle: int, fn: Callable[["Rig"], object]) -> None:
         self._actions.setdefault(cycle, []).append(fn)
@@ -203,6 +220,20 @@ def _overrun_burst(n):
     return f
 
 
+def _plant_stall(periods):
+    def f(r):
+        r.stall_left = periods
+    return f
+
+
+def _loop_stall(periods):
+    def f(r):
+        # one wake-up `periods` late: the loop skips them, the plant runs on through them
+        start = r.clock.sleeps
+        r.clock.set_wake_jitter(lambda i: periods * r.loop.period_ns if i == start else 0)
+    return f
+
+
 def _corrupt_config(r):
     r.cfg["interlock"]["slack_rope"] = 0.0     # e.g. a bit flip / stray write in the running configuration
     r.integrity.check()                        # the integrity thread's next tick
@@ -297,6 +328,12 @@ CASES: tuple[FaultCase, ...] = (
     FaultCase("crc-single", "one corrupted CRC on load cell 1 (tolerated: frame discarded)",
               "injector.corrupt_crc(LC1_Tension, count=1)", _crc("LC1_Tension", 1), state=OK, reason="none",
               deadline=40, actuator="control", heartbeat="present", recover=False, ack_refused=False),
+    FaultCase("plant-stall", "the plant node (sensors, drivers) stalls 30 ms, then catches up (tolerated)",
+              "no frames for 15 periods, then CanPlantNode.run_realtime's catch-up", _plant_stall(15), state=OK,
+              reason="none", deadline=60, actuator="control", heartbeat="present", recover=False, ack_refused=False),
+    FaultCase("loop-stall", "the controller's loop wakes 30 ms late once (tolerated: drivers hold the setpoints)",
+              "SimulatedClock wake jitter, one wake-up 15 periods late", _loop_stall(15), state=OK, reason="none",
+              deadline=60, actuator="control", heartbeat="present", recover=False, ack_refused=False),
     FaultCase("crc", "CRC errors on load cell 1, every frame", "injector.corrupt_crc(LC1_Tension, count=None)",
               _crc("LC1_Tension", None), reason="e2e_crc", deadline=3),
     FaultCase("counter", "alive counter repeated on load cell 2, every frame",

@@ -206,8 +206,16 @@ class HealthMonitor:
         track = self._track
         tol = self.current_tol
         p1, p2 = self._ip_prev[0], self._ip_prev[1]
-        track[0] = track[0] + 1 if (p1 == p1 and abs(I1 - p1) > tol) else 0
-        track[1] = track[1] + 1 if (p2 == p2 and abs(I2 - p2) > tol) else 0
+        # a new driver-status sample is judged against the prediction; between samples (10 ms cycle) a
+        # tracking error persists in time but a held sample is not judged again
+        if fresh & 0b010000:
+            track[0] = track[0] + 1 if (p1 == p1 and abs(I1 - p1) > tol) else 0
+        elif track[0] > 0:
+            track[0] += 1
+        if fresh & 0b100000:
+            track[1] = track[1] + 1 if (p2 == p2 and abs(I2 - p2) > tol) else 0
+        elif track[1] > 0:
+            track[1] += 1
         if track[0] >= self.tracking_cycles or track[1] >= self.tracking_cycles:
             return R_DRIVER_TRACKING
         return R_OVERRUN_BURST if burst else R_NONE

@@ -52,6 +52,9 @@ MAX_SPAN_PERIODS = 10
 _INACTIVE, _FAULT_STATE = ServiceState.INACTIVE, ServiceState.FAULT
 
 
+#: Measurement.gap bits of the coil currents I1, I2
+_GAP_CURRENTS = 0b110000
+
 class _NoLoopSample:
     overruns = 0
 
@@ -191,6 +194,11 @@ class HoistService(LoopComponents):
         if fresh and abs(eta) > self.eta_peak:
             self.eta_peak, self.eta_peak_t = abs(eta), t
         k = periods   # more than one when the loop skipped periods after an overrun
+        if m.gap & _GAP_CURRENTS:
+            # a driver-status frame after a gap in its stream (a stalled sender or bus): the drivers' current
+            # history is unknown, so the tracking check and the prediction restart from the measured currents
+            self.health.set_prediction(math.nan, math.nan)
+            self._pred_valid = False
         if k > 1:
             self.skips += 1
             # the stored prediction was for one period; the drivers have held the command for k: the

@@ -20,7 +20,8 @@ PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = HoistingPhase
 class Measurement:
     """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (distance
     travelled along the trip) and speed sdot [m/s], hoisting phase, the PLC's trip plan, and the input health the transport found this period
-    (``inputs``, an ``InputStatus``; 0 healthy; ``fresh``: the bit mask of the tensions and strokes received anew). The service maps ``inputs`` to an interlock reason
+    (``inputs``, an ``InputStatus``; 0 healthy; ``fresh``: the bit mask of the tensions, strokes and coil currents
+    received anew, ``gap``: those that came after a gap in their stream). The service maps ``inputs`` to an interlock reason
     (controller/safety/health.py ``input_reason``)."""
 
     T1: float = 0.0
@@ -41,9 +42,12 @@ class Measurement:
     v_max: float = 0.0
     a_h: float = 0.0
     inputs: InputStatus = InputStatus(0)
-    # which of T1, T2, xm1, xm2 (bits 0..3) carry a sample received since the previous period; a
+    # which of T1, T2, xm1, xm2, I1, I2 (bits 0..5) carry a sample received since the previous period; a
     # transport that cannot tell reports every one as new
-    fresh: int = 0b1111
+    fresh: int = 0b111111
+    # which of them (bits as in ``fresh``) arrived after a gap in their frame stream longer than two of
+    # its cycles (a scheduling stall of the sender or of the bus): the value is new, its history is not
+    gap: int = 0
 
 
 class ServiceIO(abc.ABC):

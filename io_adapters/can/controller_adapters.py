@@ -49,9 +49,13 @@ class SensorAdapter(RxAdapter):
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
-        # T1, T2, xm1, xm2 (the first four of MEASUREMENT): a new receive count is a new sample
-        self._fresh_idx = tuple((1 << b, t.index(key)) for b, (_, key) in enumerate(MEASUREMENT[:4]))
-        self._fresh_seen = [-1] * 4
+        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count is a new sample, and
+        # one received more than two frame cycles after the previous sample came after a gap
+        frames = self.codec.frames
+        self._fresh_idx = tuple((1 << b, t.index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
+                                for b, (_, key) in enumerate(MEASUREMENT[:6]))
+        self._fresh_seen = [-1] * 6
+        self._fresh_t = [math.nan] * 6
         self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
         self._driver_status = tuple((t.index(k), mask) for k, mask in DRIVER_STATUS_SIGNALS)
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
@@ -72,7 +76,8 @@ class SensorAdapter(RxAdapter):
         """Copy the latest values into the attributes of ``m`` (T1, T2 [N], xm1, xm2 [m], I1, I2 [A],
         s [m], sdot [m/s], phase [HoistingPhase], the PLC's trip plan: down (0 up / 1 down), payload_declared
         (0/1), payload_kg [kg], lift [m], v_max [m/s], a_h [m/s^2]; see MEASUREMENT; a signal never received leaves its
-        attribute as it was; ``fresh``: the bits of T1, T2, xm1, xm2 received since the previous fill) and return the input health of this period as an ``InputStatus`` (0 =
+        attribute as it was; ``fresh``: the bits of T1, T2, xm1, xm2, I1, I2 received since the previous fill,
+        ``gap``: those received more than two frame cycles after their previous sample) and return the input health of this period as an ``InputStatus`` (0 =
         healthy): stale signals, bus errors, device status bits and, per class, frames rejected since the
         previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the
         table's values)."""
@@ -84,14 +89,18 @@ class SensorAdapter(RxAdapter):
             if v == v:
                 setattr(m, attr, _PHASES[int(v)] if is_phase else v)   # the codec admits listed phases only
         cnt = self.table.count
-        seen = self._fresh_seen
-        fresh = 0
-        for b, (bit, idx) in enumerate(self._fresh_idx):
+        seen, t_seen = self._fresh_seen, self._fresh_t
+        fresh = gap = 0
+        for b, (bit, idx, max_gap) in enumerate(self._fresh_idx):
             c = int(cnt[idx])
             if c != seen[b]:
                 seen[b] = c
                 fresh |= bit
+                if now - t_seen[b] > max_gap:
+                    gap |= bit
+                t_seen[b] = now
         m.fresh = fresh
+        m.gap = gap
         flags = 0
         if self.table.any_stale(now):
             flags |= _STALE
