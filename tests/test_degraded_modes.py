@@ -30,7 +30,7 @@ OK, WARN, TRIP, FAULT, STARTUP = (InterlockState.OK, InterlockState.WARN, Interl
 # ---- the passive search -----------------------------------------------------------------------------
 def _bowl(c1, c2):
     def evaluate(args):
-        _, I1, I2 = args
+        _, I1, I2, _ = args
         return I1, I2, 0.09 + (I1 - c1) ** 2 + 2.0 * (I2 - c2) ** 2, 0.0
     return evaluate
 
@@ -54,6 +54,52 @@ class _ConstantCurrents(ActiveStrategy):
 
     def command(self, t, sample, X, out):
         out[0], out[1] = self.I
+
+
+def test_driver_status_frames_that_arrive_late_are_a_latency_not_a_slower_driver():
+    # a nominal driver whose status frames reach the controller 3 ms after they were sampled (transport,
+    # the other process's phase): the bank explains it by a latency of 1-2 periods and keeps the nominal
+    # model; without the latency candidates it picked tau 80 ms within 10 s and, at the deceleration's
+    # fast commands (64.9 s), latched driver_tracking
+    from controller.bench.faults_matrix import Rig
+    cfg = load_config()
+    r = Rig(cfg, plant=Plant.from_config(cfg))
+    r.at(1, lambda rig: [rig.node.injector.delay(f, 0.003) for f in ("MRD1_Status", "MRD2_Status")])
+    try:
+        r.run(5000)
+        est = r.service.lag.estimate()
+        assert not est["degraded"] and est["tau_s"] == [cfg["actuator"]["tau1"], cfg["actuator"]["tau2"]]
+        assert all(1 <= d <= 2 for d in est["latency_periods"])
+        assert all(state == InterlockState.OK for k, state, _ in r.trace if k > 100)
+    finally:
+        r.close()
+
+
+def test_a_trip_the_plc_stops_is_the_carried_on_trip_until_the_stop_and_ends_after_the_ring_down():
+    from plant_sim.sim.passive_currents import SETTLE_S, stopped_profile
+    cfg = load_config()
+    plant = Plant.from_config(cfg)
+    # until the trip signal both are the same physics
+    a = constant_current_trip(cfg, 0.925, 0.1, plant=plant, t_end=3.0)
+    b = constant_current_trip(cfg, 0.925, 0.1, plant=plant, stop_at=3.0, t_end=3.0)
+    assert a["J_eta_max"] == b["J_eta_max"]
+    # the stopped trip is simulated to SETTLE_S past its rest, at the PLC's rate and jerk
+    prof, t_end = stopped_profile(cfg, plant, 3.0)
+    assert prof[P_T_STOP] == 3.0 and prof[P_A_STOP] == cfg["profile"]["stop_decel"]
+    assert t_end == pytest.approx(prof[P_TF] + SETTLE_S)
+    # a stop in the trip's own deceleration at its rate keeps the profile: simulated to the trip's end
+    _, t_end2 = stopped_profile(cfg, plant, plant.profile.t2 + 1.0)
+    assert t_end2 == plant.profile.tf
+    # the search takes the worst of the carried-on and the stopped trips, and says which stops it judged
+    seen = []
+
+    def evaluate(args):
+        seen.append(args[3])
+        return args[1], args[2], 0.09 + (args[1] - 0.5) ** 2 + (args[2] - 0.5) ** 2, 0.0
+    r = passive_search(cfg, step_A=0.4, evaluate=evaluate, stop_at=(3.0, 24.0))
+    assert r["stop_at"] == [3.0, 24.0] and set(seen) == {(3.0, 24.0)}
+    with pytest.raises(ValueError, match="stop_at"):
+        passive_search(cfg, step_A=0.4, evaluate=evaluate, stop_at=(500.0,))
 
 
 def test_a_constant_current_trip_agrees_with_the_engines_step_by_step_mrd_integration():

@@ -1,24 +1,31 @@
 """The drivers' lag, estimated online from set-point against measured current (docs/interlocks.md
 "Degraded modes"), so that control keeps going with a driver that tracks slowly but consistently.
 
-A bank of N_AXIS^2 candidate driver models per driver -- time constant tau_j and slew limit r_j on a grid from
-the nominal (actuator.tau_i, r_imax) to the bounded degradation (tau x F, r / F, F =
-service.driver_lag_max_factor) -- each runs the driver model of docs/method.md §4.5 (Eq. 34, exact held
-command, plant_sim/model/driver.py ``driver_step``) on the commands the drivers were really given::
+A bank of candidate driver models per driver -- time constant tau_m and slew limit r_m on an N_AXIS x N_AXIS
+grid from the nominal (actuator.tau_i, r_imax) to the bounded degradation (tau x F, r / F, F =
+service.driver_lag_max_factor), each paired with a measurement latency d on 0 .. N_DELAY - 1 control
+periods -- each runs the driver model of docs/method.md §4.5 (Eq. 34, exact held command,
+plant_sim/model/driver.py ``driver_step``) on the commands the drivers were really given::
 
     I_j(k+1) = driver_step(I_j(k), Ic(k), T, tau_j, r_j, Imax)                      (Eq. 34)
 
-At every new current measurement I_m (the driver status frame, 10 ms) each candidate's prediction error
-is accumulated with forgetting and the candidate restarts from the measurement (a one-frame-ahead
+The measured current I_m of a driver status frame (10 ms) was sampled before it arrived: the frame's
+transport and the two processes' phases put it d periods in the past. At every new measurement each
+candidate's prediction error *at its latency* is accumulated with forgetting, and the candidate restarts
+from the measurement at that instant, re-advanced over the d commands since (a one-frame-ahead
 prediction error, so no candidate drifts)::
 
-    E_j <- lambda E_j + (I_m - I_j)^2,      I_j <- I_m
+    E_j <- lambda E_j + (I_m - I_j(k - d_j))^2,      I_j(k - d_j) <- I_m
 
-The model in use switches to the candidate with the least E when that is below ``switch_ratio`` times
-the present one's (hysteresis: with steady commands all candidates predict the same and none wins). A
-driver slower than the slowest candidate is not followed: its tracking error then grows and the
-tracking check latches ``driver_tracking`` FAULT (the bounded degradation). RT-safe ``update`` (one
-compiled call per driver, no allocation); not RT-safe to build.
+Without the latency a status frame that arrives 3 ms late looks like a slower driver: the bank then
+picked tau 80 ms / 5 A/s for a nominal driver and the tracking check latched ``driver_tracking`` (a
+constant 3 ms delay of the status frames in the simulated-clock rig; the real-time two-process cycles'
+late-trip FAULTs). The model in use (tau, r; the latency is the transport's, not the driver's) switches to
+the candidate with the least E when that is below ``switch_ratio`` times the present one's (hysteresis:
+with steady commands all candidates predict the same and none wins). A driver slower than the slowest
+candidate is not followed: its tracking error then grows and the tracking check latches
+``driver_tracking`` FAULT (the bounded degradation). RT-safe ``update`` (one compiled call for both
+drivers, no allocation); not RT-safe to build.
 """
 from __future__ import annotations
 
@@ -28,35 +35,56 @@ import numpy as np
 from plant_sim.model.driver import driver_step
 
 #: candidates per axis: tau from nominal to F x nominal, r from nominal to nominal / F (geometric: 1, 2, 4
-#: for F = 4); 9 per driver keep the bank near 1 us a period of compiled work
+#: for F = 4)
 N_AXIS = 3
+#: measurement latencies 0 .. N_DELAY - 1 control periods (0 - 10 ms at 500 Hz: one status cycle)
+N_DELAY = 6
 
 
 @numba.njit(cache=True)
-def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, lam, ratio, excite):
-    """One period for both drivers (row i = driver i): advance every candidate with the command held
-    (u1, u2 [A]); on a new measurement (I_i differs from ``last[i]``) accumulate the squared prediction
-    errors (forgetting lam), restart the candidates from it and switch ``cur[i]`` to the least error when
-    that is below ratio times the present one's, writing its tau and slew limit into drv = [tau1, tau2,
-    r1max, r2max, Imax]. Errors are accumulated only while the driver is excited, |u - I_m| > excite [A]:
-    with the current settled at its command every candidate predicts the same up to the measurement noise
-    (clipped at 0 A near 0 A), which would otherwise favour the slowest. RT-safe."""
-    K = pred.shape[1]
+def bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, u2, I1, I2, period, lam, ratio,
+                excite):
+    """One period for both drivers (row i = driver i). hist[i, j, q]: candidate j's predicted current at ring
+    slot q (slot pos[0] is now), uhist[i, q]: the command held from slot q to the next. Advance every
+    candidate with the command held (u1, u2 [A]); on a new measurement (I_i differs from ``last[i]``)
+    accumulate the squared prediction errors at each candidate's latency (forgetting lam), restart the
+    candidates from it there and re-advance them to now, and switch ``cur[i]`` to the least error when that
+    is below ratio times the present one's, writing its tau and slew limit into drv = [tau1, tau2, r1max,
+    r2max, Imax]. Errors are accumulated only while the driver is excited, |u - I_m| > excite [A]: with the
+    current settled at its command every candidate predicts the same up to the measurement noise (clipped
+    at 0 A near 0 A), which would otherwise favour the slowest. RT-safe."""
+    K = hist.shape[1]
+    H = hist.shape[2]
     Imax = drv[4]
+    p = pos[0]
+    p1 = p + 1 if p + 1 < H else 0
     for i in range(2):
         u = u1 if i == 0 else u2
         Im = I1 if i == 0 else I2
-        new = Im != last[i]
-        last[i] = Im
-        best = 0
+        uhist[i, p] = u
         for j in range(K):
             # Eq. 34, exact held-command step of candidate j
-            pred[i, j] = driver_step(pred[i, j], u, period, taus[i, j], rmaxs[i, j], Imax)
-            if new:
-                if abs(u - Im) > excite:
-                    e = Im - pred[i, j]
-                    err[i, j] = lam * err[i, j] + e * e
-                pred[i, j] = Im
+            hist[i, j, p1] = driver_step(hist[i, j, p], u, period, taus[i, j], rmaxs[i, j], Imax)
+        new = Im != last[i]
+        last[i] = Im
+        if not new:
+            continue
+        excited = abs(u - Im) > excite
+        best = 0
+        for j in range(K):
+            d = delays[j]
+            q = p1 - d
+            if q < 0:
+                q += H
+            if excited:
+                e = Im - hist[i, j, q]
+                err[i, j] = lam * err[i, j] + e * e
+            # restart at the measurement's instant, then the d commands since
+            hist[i, j, q] = Im
+            for _ in range(d):
+                q2 = q + 1 if q + 1 < H else 0
+                hist[i, j, q2] = driver_step(hist[i, j, q], uhist[i, q], period, taus[i, j], rmaxs[i, j], Imax)
+                q = q2
             if err[i, j] < err[i, best]:
                 best = j
         c = cur[i]
@@ -64,6 +92,7 @@ def bank_update(pred, err, taus, rmaxs, cur, last, drv, u1, u2, I1, I2, period, 
             cur[i] = best
             drv[i] = taus[i, best]
             drv[2 + i] = rmaxs[i, best]
+    pos[0] = p1
 
 
 class DriverLagBank:
@@ -78,26 +107,35 @@ class DriverLagBank:
         self.nominal = drv[:4].copy()
         self.period = float(period)
         f = np.geomspace(1.0, max_factor, N_AXIS) if max_factor > 1.0 else np.ones(1)
-        self.taus = np.empty((2, f.size * f.size))
+        ft, fr = np.meshgrid(f, f, indexing="ij")
+        ft, fr = ft.ravel(), fr.ravel()
+        # candidate j = model m x latency d: j = m N_DELAY + d (j = 0: the nominal model, no latency)
+        self.n_models = ft.size
+        K = self.n_models * N_DELAY
+        self.taus = np.empty((2, K))
         self.rmaxs = np.empty_like(self.taus)
         for i in range(2):
-            ft, fr = np.meshgrid(f, f, indexing="ij")
-            self.taus[i] = drv[i] * ft.ravel()
-            self.rmaxs[i] = drv[2 + i] / fr.ravel()
-        self.pred = np.zeros_like(self.taus)
-        self.err = np.zeros_like(self.taus)
+            self.taus[i] = np.repeat(drv[i] * ft, N_DELAY)
+            self.rmaxs[i] = np.repeat(drv[2 + i] / fr, N_DELAY)
+        self.delays = np.tile(np.arange(N_DELAY, dtype=np.int64), self.n_models)
+        self.hist = np.zeros((2, K, N_DELAY + 1))
+        self.uhist = np.zeros((2, N_DELAY + 1))
+        self.pos = np.zeros(1, dtype=np.int64)
+        self.err = np.zeros((2, K))
         # forgetting per measurement: errors older than memory_s weigh less than 1/e
         self.lam = float(np.exp(-frame_s / memory_s))
         self.switch_ratio = float(switch_ratio)
         self.excite = float(excite_A)   # 10 x the 5 mA current-measurement noise
-        self.cur = np.zeros(2, dtype=np.int64)   # candidate in use (0 = nominal)
+        self.cur = np.zeros(2, dtype=np.int64)   # candidate in use (0 = nominal, no latency)
         self._last = np.full(2, np.nan)          # last measured currents (a change = a new status frame)
         self.restart(0.0, 0.0)
 
     def restart(self, I1: float, I2: float) -> None:
         """Candidates from the measured currents, errors forgotten, the model in use kept. RT-safe."""
-        self.pred[0, :] = I1
-        self.pred[1, :] = I2
+        self.hist[0] = I1
+        self.hist[1] = I2
+        self.uhist[0] = I1
+        self.uhist[1] = I2
         self.err[:] = 0.0
 
     def reset_model(self) -> None:
@@ -109,10 +147,16 @@ class DriverLagBank:
 
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
-        bank_update(self.pred, self.err, self.taus, self.rmaxs, self.cur, self._last, self.drv, u1, u2, I1, I2,
-                    self.period, self.lam, self.switch_ratio, self.excite)
+        bank_update(self.hist, self.uhist, self.pos, self.err, self.taus, self.rmaxs, self.delays, self.cur,
+                    self._last, self.drv, u1, u2, I1, I2, self.period, self.lam, self.switch_ratio, self.excite)
+
+    def latency_periods(self) -> list:
+        """The measurement latency of the candidates in use [control periods] (allocates)."""
+        return [int(self.delays[self.cur[0]]), int(self.delays[self.cur[1]])]
 
     def estimate(self) -> dict:
-        """{tau_s: [tau1, tau2], rmax_A_s: [r1, r2], degraded: bool} of the models in use (allocates)."""
+        """{tau_s: [tau1, tau2], rmax_A_s: [r1, r2], degraded: bool, latency_periods: [d1, d2]} of the models
+        in use (allocates)."""
         return {"tau_s": [float(self.drv[0]), float(self.drv[1])], "rmax_A_s": [float(self.drv[2]), float(self.drv[3])],
-                "degraded": bool(self.cur[0] or self.cur[1])}
+                "degraded": bool(self.cur[0] // N_DELAY or self.cur[1] // N_DELAY),
+                "latency_periods": self.latency_periods()}

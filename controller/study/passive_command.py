@@ -23,14 +23,22 @@ def cmd_passive(args) -> int:
     Imax = cfg["actuator"]["Imax"]
     if not (0.0 < args.step <= Imax):
         return fail(f"--step = {args.step} A: must be in (0, actuator.Imax = {Imax} A]")
+    try:
+        stop_at = tuple(float(x) for x in args.stop_at.split(",")) if args.stop_at else ()
+    except ValueError:
+        return fail(f"--stop-at = {args.stop_at!r}: a comma-separated list of trip times in seconds, e.g. 2,10,19")
     n = [0]
 
     def tick(point):
         n[0] += 1
         print(f"hoistctl passive: simulation {n[0]}: I = {point[0]:.3f}/{point[1]:.3f} A", file=sys.stderr, flush=True)
 
-    result = passive_search(cfg, jobs=args.jobs, step_A=args.step, progress=tick)
-    source = (f"hoistctl passive (config {result['config_hash']}): J_eta_max {result['J_eta_max']:.4f} "
+    try:
+        result = passive_search(cfg, jobs=args.jobs, step_A=args.step, progress=tick, stop_at=stop_at)
+    except ValueError as exc:
+        return fail(f"--stop-at: {exc}")
+    over = f" --stop-at {args.stop_at}" if stop_at else ""
+    source = (f"hoistctl passive{over} (config {result['config_hash']}): J_eta_max {result['J_eta_max']:.4f} "
               f"vs {result['J_eta_max_0A']:.4f} at 0 A (docs/interlocks.md)")
     result["source"] = source
     if args.out:
@@ -57,3 +65,6 @@ def add_passive(sub) -> None:
     p.add_argument("--step", type=float, default=0.025, help="finest current step [A] (default 0.025)")
     p.add_argument("--json", action="store_true", help="print the result (every evaluated point) as one JSON object")
     p.add_argument("--out", default=None, help="also write the JSON result to this file")
+    p.add_argument("--stop-at", default="", metavar="T,T,...",
+                   help="also judge the trip stopped by the PLC at these trip times [s] (a FAULT there): "
+                        "J_eta_max is the worst of the trip carried on and the stopped trips")
