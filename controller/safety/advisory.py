@@ -11,6 +11,10 @@ direction or fixed value the table does not hold, or a corner that did not finis
 extrapolated: the trip is refused as outside the table. A reduction takes the largest tabulated a_h
 below the requested one whose predicted Ms is at least the reserve.
 
+The table's `feedback` says what its runs fed the law: "observer" (the service's loop: noisy sensors and
+the Kalman observer) or "full-state" (the plant's state; over-predicts the service's margin at light loads,
+docs/envelope.md). A table without the key predates the choice and was swept full-state.
+
 Loading and validation: `AdvisoryTable.load` (not RT-safe, start-up). `advise` runs once per planned trip
 with the hoist at rest: bounded work (at most 2^4 corners per candidate level), no I/O, no logging.
 """
@@ -26,6 +30,7 @@ from io_adapters.states import AdvisoryDecision, AdvisoryReason
 
 SCHEMA = "hoist-advisory/1"
 FACTORS = ("direction", "payload", "e", "a_h", "vmax")
+FEEDBACKS = ("observer", "full-state")
 #: a value this close to a level (relative to the level spacing) sits on it
 ON_LEVEL = 1e-9
 
@@ -51,12 +56,12 @@ class AdvisoryTable:
     """Worst margins of one strategy over a grid of trip factors (see the module docstring)."""
 
     def __init__(self, factors: list[tuple[str, tuple]], fixed: dict, Ms: list[float], strategy: str,
-                 config_hash: str, path: str = "<table>"):
+                 config_hash: str, path: str = "<table>", feedback: str = "full-state"):
         self.names = [n for n, _ in factors]
         self.levels = {n: lv for n, lv in factors}
         self.fixed = dict(fixed)
         self.Ms = list(Ms)
-        self.strategy, self.config_hash, self.path = strategy, config_hash, path
+        self.strategy, self.config_hash, self.path, self.feedback = strategy, config_hash, path, feedback
         self._strides = []
         stride = 1
         for n in reversed(self.names):
@@ -98,8 +103,11 @@ class AdvisoryTable:
         Ms = doc.get("Ms")
         if not isinstance(Ms, list) or any(v is not None and not isinstance(v, (int, float)) for v in Ms):
             raise AdvisoryTableError(f"{p}: Ms: a list of numbers (null for a point that did not finish)")
+        feedback = doc.get("feedback", "full-state")
+        if feedback not in FEEDBACKS:
+            raise AdvisoryTableError(f"{p}: feedback = {feedback!r}: allowed {', '.join(FEEDBACKS)}")
         return cls(factors, fixed, [math.nan if v is None else float(v) for v in Ms], str(doc.get("strategy", "?")),
-                   str(doc.get("config_hash", "?")), str(p))
+                   str(doc.get("config_hash", "?")), str(p), feedback)
 
     def _brackets(self, name: str, value):
         """Level indices around `value` (one on a level, two between levels), or None outside."""

@@ -168,4 +168,5 @@ class AdvisoryPort:
                 "a_h_permitted": a.a_h_permitted, "predicted_Ms": num(a.predicted_Ms), "reason": a.reason.name.lower(),
                 "payload_estimated_kg": num(payload), "e_estimated_m": num(e), "reserve_Ms": self.reserve,
                 "departed": departed, "latched": self.latched, "decisions": self.decisions,
-                "table": None if self.table is None else self.table.path}
+                "table": None if self.table is None else self.table.path,
+                "table_feedback": None if self.table is None else self.table.feedback}

@@ -1,7 +1,10 @@
 """The advisory table of a grid sweep (`hoist-advisory/1`, read by controller/safety/advisory.py): the worst
 margin of one strategy at every combination of the levels of the trip factors (direction, payload, e,
 a_h, vmax) swept, the minimum over every other swept factor (creep, mismatch: a site sweeps what it
-wants the advice to hold for), and the values of the trip factors the sweep did not vary. Not RT-safe.
+wants the advice to hold for), and the values of the trip factors the sweep did not vary. The header says
+what made it: the strategy, the feedback kind its runs had ("observer": the service's loop; "full-state":
+the paper's, which over-predicts the service's margin at light loads, docs/envelope.md), the spec digest
+and the configuration hash. Not RT-safe.
 """
 from __future__ import annotations
 
@@ -50,7 +53,10 @@ def advisory_table(table, spec: EnvelopeSpec, cfg, strategy: str) -> dict | None
         v = index.get(combo, math.nan)
         Ms.append(None if math.isnan(v) else v)
     fixed = {k: v for k, v in _fixed_values(cfg, spec).items() if k not in names}
-    return {"schema": SCHEMA, "strategy": strategy, "config_hash": cfg.hash, "eta_max": cfg["safety"]["eta_max"],
+    from controller.study.envelope.run import spec_digest
+
+    return {"schema": SCHEMA, "strategy": strategy, "feedback": spec.feedback, "spec": spec_digest(spec),
+            "config_hash": cfg.hash, "eta_max": cfg["safety"]["eta_max"],
             "disturbance": spec.disturbance, "factors": [{"name": n, "levels": levels[n]} for n in names],
             "fixed": fixed, "Ms": Ms}
 

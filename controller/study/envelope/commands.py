@@ -29,6 +29,10 @@ def cmd_envelope(args) -> int:
     if args.limit is not None and args.limit < 0:
         return fail(f"--limit {args.limit}: must be >= 0")
     spec = read_spec(args.spec)
+    if args.feedback is not None:
+        from dataclasses import replace
+
+        spec = replace(spec, feedback=args.feedback)
     cfg = load_config(args.config)
     pcfg = load_plant_config(args.plant_config, cfg) if args.plant_config else cfg
     _check_points(spec, cfg, pcfg)
@@ -56,7 +60,7 @@ def cmd_envelope(args) -> int:
         print(json.dumps(doc))
         return 0
     print(f"envelope: {info['total']} runs ({info['skipped']} already done, {info['ran']} run, {info['errors']} "
-          f"infeasible) on {info['workers'] or '-'} workers in {info['wall_s']:.1f} s")
+          f"infeasible) on {info['workers'] or '-'} workers in {info['wall_s']:.1f} s, feedback {spec.feedback}")
     for name, s in doc["strategies"].items():
         if "worst_Ms" in s:
             print(f"  {name:11s} worst Ms = {s['worst_Ms']:+.4f} at {s['worst_point']}; safe share "
@@ -108,4 +112,9 @@ def add_envelope(sub) -> None:
     e.add_argument("--advisory-strategy", default="BLF-MRD-FT",
                    help="strategy whose margins make advisory.json, the service's pre-trip table (grid sweeps "
                         "over a_h; default BLF-MRD-FT)")
+    from controller.study.envelope.spec import FEEDBACKS
+
+    e.add_argument("--feedback", choices=FEEDBACKS, default=None,
+                   help="what the law sees: the observer's estimate from the noisy sensors, as the service runs it, "
+                        "or the plant's full state (default: the spec's [sweep] feedback, itself default observer)")
     e.add_argument("--json", action="store_true", help="print the summary as one JSON object")

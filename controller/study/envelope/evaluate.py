@@ -1,5 +1,10 @@
 """One run of the envelope: the controller's and the plant's configurations of a point, one closed-loop
 simulation, one flat record (the columns of the Parquet table). Runs inside a Dask worker. Not RT-safe.
+
+An MRD strategy runs with the sweep's feedback: "observer" is the service's path (plant -> delayed, noisy
+load cells, displacement and current sensors -> Kalman observer -> law, `simulate_output_feedback`, the
+same run as `hoistctl study output-feedback`), its sensor-noise draw seeded by the point's seed, so a
+point reproduces from its record alone; "full-state" is the paper's closed loop on the plant's state.
 """
 from __future__ import annotations
 
@@ -57,19 +62,30 @@ def _worst_instant(data: dict, eta_max: float, eps_p: float) -> tuple[float, str
     return float(data["t"][k]), stage, bound
 
 
+def _output_feedback(plant, strategy, cfg, seed: int):
+    """The service's loop on this point: the controller's [service], [sensors] and [observer] settings, the
+    sensor noise drawn from `seed` (the point's, not the configuration's sensors.seed)."""
+    from controller.study.closed_loop import simulate_output_feedback
+    from controller.study.studies import observer_options
+
+    opts = observer_options(cfg)
+    opts["seed"] = seed
+    return simulate_output_feedback(plant, strategy, **opts)
+
+
 def evaluate_run(run, spec: EnvelopeSpec, ctrl_values: dict, plant_values: dict) -> dict:
     """Simulate one run and return its record: the run's identity and factor values, the indices, the
     stage-wise dT figures, the worst instant and whether it was actuator-bound, the wall time, and an
     `error` text (empty when the run completed; a point whose configuration is infeasible is recorded with
     the error, its figures NaN). Not RT-safe."""
     from controller.config import from_values
-    from controller.study.mrd_strategies import run as simulate
+    from controller.study.mrd_strategies import MRDStrategy, run as simulate
     from controller.study.reproduce import build_strategy
     from plant_sim.sim.disturbance_sets import with_disturbance_set
     from plant_sim.sim.engine import Plant
 
     rec = {"run_id": run.run_id, "point_id": run.point_id, "index": run.index, "strategy": run.strategy,
-           "seed": run.seed, "disturbance": spec.disturbance}
+           "seed": run.seed, "disturbance": spec.disturbance, "feedback": spec.feedback}
     rec.update({f"f_{k}": v for k, v in run.values.items()})
     t0 = time.perf_counter()
     try:
@@ -78,7 +94,10 @@ def evaluate_run(run, spec: EnvelopeSpec, ctrl_values: dict, plant_values: dict)
         pcfg = with_disturbance_set(from_values(plant_values), spec.disturbance).with_overrides(plant_over)
         plant = Plant.from_config(pcfg)
         strategy = build_strategy(run.strategy, cfg)
-        res = simulate(plant, strategy)
+        if spec.feedback == "observer" and isinstance(strategy, MRDStrategy):
+            res = _output_feedback(plant, strategy, cfg, run.seed)
+        else:
+            res = simulate(plant, strategy)
     except (ConfigError, ValueError) as exc:
         rec.update({k: math.nan for k in INDEX_COLUMNS})
         rec.update({f"dT_{m}_kN_{s}": math.nan for s in STAGES for m in ("max", "rms")})

@@ -1,7 +1,7 @@
 """The points of an envelope spec: every combination of the grid levels, or a seeded Latin hypercube over
 the numeric factors crossed with every combination of the categorical ones. Each (point, strategy) run
-has a stable id (a hash of its values, strategy, disturbance set, fixed overrides and both configuration
-hashes), so a re-run finds what is finished, and a seed derived from the spec's seed and the point index,
+has a stable id (a hash of its values, strategy, disturbance set, feedback kind, fixed overrides and both
+configuration hashes), so a re-run finds what is finished, and a seed derived from the spec's seed and the point index,
 so every point is reproducible on its own. Not RT-safe.
 """
 from __future__ import annotations
@@ -68,8 +68,10 @@ def point_seed(spec_seed: int, index: int) -> int:
 def sweep_runs(spec: EnvelopeSpec, config_hash: str, plant_config_hash: str) -> list[Run]:
     """Every run of the sweep: each point with each strategy. Not RT-safe."""
     runs = []
+    # the feedback kind is part of every id: an observer run and a full-state run of the same values are
+    # different results, and a directory never takes one for the other
     context = {"disturbance": spec.disturbance, "fixed": spec.fixed, "config": config_hash,
-               "plant_config": plant_config_hash}
+               "plant_config": plant_config_hash, "feedback": spec.feedback}
     for index, values in enumerate(point_values(spec)):
         point_id = _digest({"values": values, **context})
         for strategy in spec.strategies:

@@ -53,13 +53,13 @@ def run_envelope(spec: EnvelopeSpec, ctrl_values: dict, plant_values: dict, conf
     of runs to do and returns the callable to call once per finished run; `limit` stops after that many new runs (a bounded partial
     sweep: the resume path); `client` runs on an already connected Dask client instead of making one.
     Returns {total, skipped (finished before), ran, errors, wall_s, compute_s (first submission to last result), workers,
-    scheduler}.
+    scheduler, feedback}.
     Not RT-safe."""
     from distributed import as_completed
 
     runs = sweep_runs(spec, config_hash, plant_config_hash)
     store = RunStore(out, {"spec": spec_digest(spec), "config_hash": config_hash,
-                           "plant_config_hash": plant_config_hash, "runs": len(runs)})
+                           "plant_config_hash": plant_config_hash, "runs": len(runs), "feedback": spec.feedback})
     done = store.done()
     todo = [r for r in runs if r.run_id not in done]
     skipped = len(runs) - len(todo)
@@ -87,4 +87,4 @@ def run_envelope(spec: EnvelopeSpec, ctrl_values: dict, plant_values: dict, conf
             compute_s = time.perf_counter() - t_submit
     return {"total": len(runs), "skipped": skipped, "ran": len(todo), "errors": errors,
             "wall_s": time.perf_counter() - t0, "compute_s": compute_s, "workers": n_workers,
-            "scheduler": scheduler or ("client" if client is not None else "local")}
+            "scheduler": scheduler or ("client" if client is not None else "local"), "feedback": spec.feedback}

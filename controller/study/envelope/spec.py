@@ -8,6 +8,7 @@ file, the table and the key. Not RT-safe.
     seed = 20261219              # lhs sampling and the per-point seeds
     strategies = ["UC", "BLF-MRD-FT"]
     disturbance = "config"       # a named disturbance set (docs/disturbance-model.md)
+    feedback = "observer"        # the law on the observer's estimate, as the service runs it; or "full-state"
 
     [fixed]                      # overrides of every point, dotted config keys ("plant." = plant only)
     "profile.lift" = 400.0
@@ -27,6 +28,10 @@ from pathlib import Path
 from plant_sim.config import ConfigError
 
 SAMPLINGS = ("grid", "lhs")
+#: what the law of an MRD strategy sees: "observer" = plant -> noisy, delayed sensors -> Kalman observer ->
+#: law, the service's path (controller/study/closed_loop.py run_output_feedback); "full-state" = the plant's
+#: state at every step, the paper's closed loop. UC and OPD have no feedback: they run the same either way.
+FEEDBACKS = ("observer", "full-state")
 
 #: factor alias -> (dotted config key(s) it sets, side, unit). side "both": plant and controller see the
 #: value (an operating condition); "plant": only the simulated plant (a model mismatch the controller does
@@ -77,6 +82,7 @@ class EnvelopeSpec:
     factors: tuple[Factor, ...]
     fixed: dict = field(default_factory=dict)
     path: str = "<spec>"
+    feedback: str = "observer"
 
 
 def _where(path, table, key=None) -> str:
@@ -133,7 +139,7 @@ def parse_spec(doc: dict, path: str = "<spec>") -> EnvelopeSpec:
     if unknown:
         raise ConfigError(f"{path}: unknown table(s) {sorted(unknown)} (allowed: sweep, fixed, factors)")
     sweep = doc.get("sweep", {})
-    bad = set(sweep) - {"sampling", "samples", "seed", "strategies", "disturbance"}
+    bad = set(sweep) - {"sampling", "samples", "seed", "strategies", "disturbance", "feedback"}
     if bad:
         raise ConfigError(f"{_where(path, 'sweep')}: unknown key(s) {sorted(bad)}")
     sampling = sweep.get("sampling", "grid")
@@ -153,6 +159,9 @@ def parse_spec(doc: dict, path: str = "<spec>") -> EnvelopeSpec:
     if disturbance not in DISTURBANCE_SETS:
         raise ConfigError(f"{_where(path, 'sweep', 'disturbance')} = {disturbance!r}: allowed "
                           f"{', '.join(DISTURBANCE_SETS)}")
+    feedback = sweep.get("feedback", "observer")
+    if feedback not in FEEDBACKS:
+        raise ConfigError(f"{_where(path, 'sweep', 'feedback')} = {feedback!r}: allowed {', '.join(FEEDBACKS)}")
     factors_doc = doc.get("factors", {})
     if not isinstance(factors_doc, dict) or not factors_doc:
         raise ConfigError(f"{path}: [factors] must name at least one factor")
@@ -161,7 +170,7 @@ def parse_spec(doc: dict, path: str = "<spec>") -> EnvelopeSpec:
     if not isinstance(fixed, dict):
         raise ConfigError(f"{path}: [fixed] must be a table of dotted config keys")
     return EnvelopeSpec(sampling, seed, int(samples), tuple(dict.fromkeys(strategies)), disturbance, factors,
-                        dict(fixed), path)
+                        dict(fixed), path, feedback)
 
 
 def read_spec(path: str | Path) -> EnvelopeSpec:
