@@ -55,6 +55,38 @@ def test_a_configuration_whose_advisory_table_is_unreadable_refuses_to_start_nam
     check_advisory(_cfg(tmp_path, ""))   # advisory off
 
 
+def test_the_shipped_configuration_loads_its_envelope_table_swept_with_the_observer_at_start_up():
+    from pathlib import Path
+
+    cfg = load_config()
+    port = AdvisoryPort(cfg, 0.002, 0.01)
+    assert port.table is not None
+    assert Path(port.table.path).resolve() == (Path(cfg.path).parent / "envelope" / "advisory.json").resolve()
+    assert port.table.feedback == "observer" and port.as_dict()["table_feedback"] == "observer"
+    # the nominal trip (25 t, e 0.06 m, the configured profile) is inside it and predicted safe
+    T1, T2, W = _static_tensions(cfg, 25000.0, 0.06)
+    port.at_rest(T1, T2, W, False, cfg["profile"]["a_h"], cfg["profile"]["v_max"])
+    assert port.advice.decision == AdvisoryDecision.PERMITTED and port.advice.predicted_Ms > cfg["advisory"]["reserve_Ms"]
+
+
+@pytest.mark.parametrize("feedback", [None, "full-state"])
+def test_a_table_swept_full_state_is_reported_as_such_by_the_service(tmp_path, feedback):
+    # a table without the key predates the choice: its runs were full-state
+    path = _write_table(tmp_path / "t.json")
+    if feedback:
+        doc = json.loads(path.read_text())
+        path.write_text(json.dumps({**doc, "feedback": feedback}))
+    port = AdvisoryPort(_cfg(tmp_path, path), 0.002, 0.01)
+    assert port.table.feedback == "full-state" and port.as_dict()["table_feedback"] == "full-state"
+
+
+def test_a_table_of_an_unknown_feedback_kind_refuses_the_start(tmp_path):
+    path = _write_table(tmp_path / "t.json")
+    path.write_text(json.dumps({**json.loads(path.read_text()), "feedback": "estimated"}))
+    with pytest.raises(ConfigError, match=r"advisory\.table.*t\.json.*feedback = 'estimated'"):
+        check_advisory(_cfg(tmp_path, path))
+
+
 def test_without_a_table_every_answer_is_unavailable_with_reason_no_table(tmp_path):
     cfg = _cfg(tmp_path)
     port = AdvisoryPort(cfg, 0.002, 0.01)

@@ -38,6 +38,11 @@ def advisory_table(table, spec: EnvelopeSpec, cfg, strategy: str) -> dict | None
     cols = {n: table.column(n).to_pylist() for n in table.column_names} if table.num_rows else {}
     levels = {f.name: sorted(f.levels) if not f.categorical else list(f.levels) for f in spec.factors
               if f.name in names}
+    kinds = {f for f, s in zip(cols.get("feedback", []), cols.get("strategy", [])) if s == strategy}
+    if kinds - {spec.feedback}:
+        # the header must say what the margins are: a table of another kind's runs is not this sweep's
+        raise ValueError(f"advisory table of {strategy}: runs with feedback {sorted(kinds)}, the sweep says "
+                         f"{spec.feedback!r}")
     index = {}
     for k, s in enumerate(cols.get("strategy", [])):
         if s != strategy:
