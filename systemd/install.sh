@@ -170,6 +170,16 @@ else
     run install -m 0640 "$SRC_DIR/config/hoist.toml" "$CONF"
     CHANGED=$((CHANGED + 1))
 fi
+# the pre-trip advisory's envelope table beside it ([advisory] table = "envelope/advisory.json", relative to
+# the configuration): installed once like the configuration, a site's regenerated table is never overwritten
+TABLE="$ROOT/etc/hoistctl/envelope/advisory.json"
+if [ -e "$TABLE" ]; then
+    say "= $TABLE (exists; a site's envelope table is never overwritten)"
+else
+    [ -d "$ROOT/etc/hoistctl/envelope" ] || run mkdir -p "$ROOT/etc/hoistctl/envelope"
+    run install -m 0644 "$SRC_DIR/config/envelope/advisory.json" "$TABLE"
+    CHANGED=$((CHANGED + 1))
+fi
 GID=$(hoistctl_gid)
 if [ "$IS_ROOT" -eq 0 ]; then
     warn "not root: ownership of $CONF left as is (should be root:hoistctl 0640)"

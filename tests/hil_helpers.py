@@ -11,6 +11,7 @@ import shutil
 import subprocess
 import sys
 from pathlib import Path
+from tests.config_copies import with_absolute_table
 
 ROOT = Path(__file__).resolve().parents[1]
 ETA_LIMIT = 0.1
@@ -31,7 +32,7 @@ def hil_config(tmp_path: Path, interface: str, channel: str) -> Path:
     text = re.sub(r'^log_path(\s*)= \{ value = "[^"]*"', lambda m: f'log_path{m.group(1)}= {{ value = "{tmp_path}/events.jsonl"',
                   text, count=1, flags=re.M)
     p = tmp_path / f"hil-{interface}.toml"
-    p.write_text(text)
+    p.write_text(with_absolute_table(text))
     return p
 
 

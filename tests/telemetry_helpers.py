@@ -11,6 +11,7 @@ import threading
 from pathlib import Path
 
 from controller.config import DEFAULT_CONFIG_PATH
+from tests.config_copies import with_absolute_table
 
 TIMEOUT = 60.0       # generous: a demo process needs several seconds to start on a loaded machine
 DEFAULT_LISTEN = '["tcp/127.0.0.1:7447"]'
@@ -34,7 +35,7 @@ def write_config(tmp_path: Path, port: int, name: str = "hoist.toml", event_log:
         text, n = re.subn(r'(\nlog_path\s*=\s*\{\s*value\s*=\s*)"[^"]*"', rf'\1"{tmp_path / "events.jsonl"}"', text)
         assert n == 1, "config/hoist.toml: [events] log_path not found"
     p = tmp_path / name
-    p.write_text(text)
+    p.write_text(with_absolute_table(text))
     return p
 
 

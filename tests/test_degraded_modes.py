@@ -21,6 +21,7 @@ from plant_sim.model.profile import P_A_STOP, P_T2, P_T_STOP, P_TF, HoistingProf
 from plant_sim.sim.engine import Plant, simulate
 from plant_sim.sim.passive_currents import constant_current_trip, passive_search
 from plant_sim.sim.strategies import DAMPER_MRD, ActiveStrategy
+from tests.config_copies import with_absolute_table
 
 ROOT = Path(__file__).resolve().parent.parent
 OK, WARN, TRIP, FAULT, STARTUP = (InterlockState.OK, InterlockState.WARN, InterlockState.TRIP, InterlockState.FAULT,
@@ -179,7 +180,7 @@ def test_hoistctl_demo_exits_3_with_the_verdict_keys_when_a_trip_latches_that_wa
     text, n = re.subn(r"^eta_max\s*=\s*\{\s*value\s*=\s*[0-9.e+-]+", "eta_max = { value = 0.045", text, flags=re.M)
     assert n == 1
     cfg_path = tmp_path / "low.toml"
-    cfg_path.write_text(text)
+    cfg_path.write_text(with_absolute_table(text))
     r = subprocess.run([sys.executable, "-m", "controller.cli", "demo", "--fast", "--seconds", "3", "--json",
                         "--no-telemetry", "--quiet", "--config", str(cfg_path)],
                        capture_output=True, text=True, cwd=ROOT, timeout=600)

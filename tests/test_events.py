@@ -13,6 +13,7 @@ import pytest
 from controller.cli import main
 from controller.safety.events import (ACK_REFUSED, EV_ACK, EV_TRANSITION, EventLog, log_files, parse_since, read_events)
 from controller.safety.interlock import FAULT, OK, R_ETA_LIMIT, R_INPUT_STALE, TRIP
+from tests.config_copies import with_absolute_table
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -161,7 +162,7 @@ def test_hoistctl_ack_reaches_a_running_service_and_is_refused_while_the_cause_p
         assert text.count(old) == 1, f"config/hoist.toml no longer has {old!r}: the test would run a different service"
         text = text.replace(old, new)
     cfg = tmp_path / "svc.toml"
-    cfg.write_text(text)
+    cfg.write_text(with_absolute_table(text))
     sock_path = str(tmp_path / "notify.sock")
     rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     rx.bind(sock_path)

@@ -17,6 +17,7 @@ from io_adapters.can import FrameCodec, open_bus
 from plant_sim.hil.can_node import CanPlantNode
 from controller.config import load_config
 from plant_sim.sim.engine import Plant
+from tests.config_copies import with_absolute_table
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -136,7 +137,7 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     text = text.replace('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",')
     assert str(log) in text
     cfg = tmp_path / "svc.toml"
-    cfg.write_text(text)
+    cfg.write_text(with_absolute_table(text))
     sock_path = str(tmp_path / "notify.sock")
     rx = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
     rx.bind(sock_path)

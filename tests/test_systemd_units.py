@@ -535,6 +535,7 @@ def test_install_dry_run_prints_actions_and_changes_nothing(tmp_path):
                      f"{root}/etc/systemd/network/80-can0.network",
                      f"{root}/etc/systemd/network/80-vcan0.netdev",
                      f"{root}/etc/hoistctl/hoist.toml",
+                     f"{root}/etc/hoistctl/envelope/advisory.json",
                      f"{root}/etc/systemd/system/hoistctl.service.d/50-ip-allow.conf",
                      f"systemctl --root={root} enable hoistctl.service"):
         assert expected in out, f"{expected!r} not in:\n{out}"
@@ -593,6 +594,9 @@ def test_install_into_root_is_idempotent_and_the_result_verifies(tmp_path):
     assert conf.read_bytes() == (REPO / "config/hoist.toml").read_bytes()
     assert stat.S_IMODE(conf.stat().st_mode) == 0o640
     assert (conf.stat().st_uid, conf.stat().st_gid) == (0, int(gid))
+    # the configuration's advisory table (relative to it) is installed beside it
+    table = root / "etc/hoistctl/envelope/advisory.json"
+    assert table.read_bytes() == (REPO / "config/envelope/advisory.json").read_bytes()
     assert (root / "etc/systemd/system/multi-user.target.wants/hoistctl.service").is_symlink()
     for name in NETWORKD_FILES:
         assert (root / "etc/systemd/network" / name).read_bytes() == (SYSTEMD_DIR / name).read_bytes()
