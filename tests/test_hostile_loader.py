@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from controller.cli import main
+from tests.config_copies import with_absolute_table
 
 pytestmark = pytest.mark.hostile
 
@@ -26,7 +27,7 @@ def _edit(text: str, old: str, new: str) -> str:
 
 def _local(text: str, tmp_path: Path) -> str:
     """The shipped configuration with the event log in tmp_path (a host-independent start-up)."""
-    return _edit(text, '"/var/lib/hoistctl/events.jsonl"', f'"{tmp_path / "events.jsonl"}"')
+    return with_absolute_table(_edit(text, '"/var/lib/hoistctl/events.jsonl"', f'"{tmp_path / "events.jsonl"}"'))
 
 
 def _check(argv, capsys) -> tuple[int, str]:

@@ -21,6 +21,7 @@ from pathlib import Path
 import pytest
 
 from controller.safety.events import read_events
+from tests.config_copies import with_absolute_table
 
 pytestmark = pytest.mark.hostile
 
@@ -37,7 +38,7 @@ def _service_config(tmp_path: Path) -> Path:
         assert text.count(old) == 1, f"config/hoist.toml no longer has {old!r}: the test would run another service"
         text = text.replace(old, new)
     cfg = tmp_path / "svc.toml"
-    cfg.write_text(text)
+    cfg.write_text(with_absolute_table(text))
     return cfg
 
 

@@ -100,6 +100,12 @@ def _run(notifier, starting, cfg: Config, time_scale: float, auto_reset: bool, s
         io.bus.shutdown()
         return 2
     service.events = events
+    table = service.advisory.table
+    if table is not None:
+        # a table swept on full state over-predicts the service's margin at light loads (docs/envelope.md)
+        say(logging.INFO if table.feedback == "observer" else logging.WARNING,
+            f"advisory table {table.path}: {table.strategy}, feedback {table.feedback}"
+            + ("" if table.feedback == "observer" else " (not the service's loop: over-predicts light-load margins)"))
     integrity = ConfigIntegrity(cfg, service.interlock, service.health, cfg["interlock"]["config_check_period_s"])
     try:
         tap = open_tap(cfg, service)  # None if [telemetry] enabled = false or the session cannot open
