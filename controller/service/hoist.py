@@ -90,12 +90,16 @@ class HoistService(LoopComponents):
         self.I_fail = cfg["service"]["failsafe_current_A"]
         # per reason code: the currents commanded when the law does not command the drivers
         self.fallback = fallback_table(cfg)
+        # the same as Python floats for the loop: a numpy row view and its float64 scalars cost several
+        # times a tuple of floats in every comparison, min/max and call they reach (the codec's fast path
+        # admits exact floats only)
+        self._fb = tuple((float(a), float(b)) for a, b in self.fallback)
         self.l0 = cfg["rope"]["l0"]
         self.g = cfg["environment"]["g"]
         self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.eta_s = self.plant_model.statics.eta_s
         self.eta_max = cfg["safety"]["eta_max"]
-        self.I_cmd = np.zeros(2)
+        self.I_cmd = [0.0, 0.0]   # the commanded currents [A], Python floats (see _fb)
         self.eta = 0.0       # measured imbalance of this period
         self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
         self.margin = self.eta_max
@@ -232,7 +236,7 @@ class HoistService(LoopComponents):
             # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
             # drivers did not follow the predicted path: restart the prediction from the measured currents
             out[S_IP1], out[S_IP2] = m.I1, m.I2
-        ip1, ip2 = out[S_IP1], out[S_IP2]   # predicted driver currents for the previous command
+        ip1, ip2 = out.item(S_IP1), out.item(S_IP2)   # predicted driver currents for the previous command
         # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
         # estimator is considered invalid and restarts from its prior after the acknowledgement
         run_step = fault == R_NONE and fresh and il.state < FAULT
@@ -264,17 +268,17 @@ class HoistService(LoopComponents):
             self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
             if span:
                 self.ws.set_interval(1)
-            if not (math.isfinite(out[K_I1C]) and math.isfinite(out[K_I2C])):
+            if not (math.isfinite(out.item(K_I1C)) and math.isfinite(out.item(K_I2C))):
                 fault = R_INTERNAL
             else:
                 # a total load that disagrees with the expected weight is the root cause of the innovation
                 # it produces: the NIS verdict waits for the plausibility check (docs/interlocks.md)
                 implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
-                model_fault = self.health.check_model(out[S_NIS], implausible)
+                model_fault = self.health.check_model(out.item(S_NIS), implausible)
         else:
             # the fallback of the reason is commanded, not the law's: the previous command and the
             # predicted driver currents follow what the drivers are really told (the tracking check stays valid)
-            fb = self.fallback[il.reason if il.state >= FAULT else fault]
+            fb = self._fb[il.reason if il.state >= FAULT else fault]
             drv = self.ws.drv
             out[K_I1C], out[K_I2C] = fb[0], fb[1]
             out[S_IP1] = driver_step(ip1, fb[0], self.period, drv[0], drv[2], drv[4])
@@ -291,7 +295,7 @@ class HoistService(LoopComponents):
             out[S_IP1] = driver_step(ip1, ol[0], self.period, drv[0], drv[2], drv[4])
             out[S_IP2] = driver_step(ip2, ol[1], self.period, drv[1], drv[3], drv[4])
         if fresh:
-            self.health.set_prediction(out[S_IP1], out[S_IP2])
+            self.health.set_prediction(out.item(S_IP1), out.item(S_IP2))
         else:
             self.health.set_prediction(math.nan, math.nan)
         self._pred_valid = fresh
@@ -305,7 +309,7 @@ class HoistService(LoopComponents):
         else:
             # the excursion the deceleration onset is predicted to raise, from the end of the acceleration
             eta_jump = self.transient.update(t, m.phase, self.eta_f, m.s, abs(m.sdot), a_h, m.lift, il.warn_horizon_s)
-        il.evaluate(t, self.eta_f, D, fault, out[K_ETAD] if run_step else 0.0, m.T1, m.T2, self.w_expected,
+        il.evaluate(t, self.eta_f, D, fault, out.item(K_ETAD) if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault, eta_jump)
         ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
         il.advise(R_EVENT_LOG if ev is not None and ev.degraded else R_NONE)
@@ -325,11 +329,11 @@ class HoistService(LoopComponents):
             if il.reset():
                 self.lag.reset_model()
         if il.state >= FAULT or not run_step:
-            fb = self.fallback[il.reason if il.state >= FAULT else fault]
+            fb = self._fb[il.reason if il.state >= FAULT else fault]
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
         else:
-            self.I_cmd[0] = out[K_I1C]
-            self.I_cmd[1] = out[K_I2C]
+            self.I_cmd[0] = out.item(K_I1C)
+            self.I_cmd[1] = out.item(K_I2C)
         self._note_transition(t)
         self.steps += 1
 
@@ -355,14 +359,19 @@ class HoistService(LoopComponents):
 
     def enforce_limits(self) -> None:
         il = self.interlock
-        fb = self.fallback[il.reason if il.state >= FAULT else R_INTERNAL]
-        for i in range(2):
-            c = self.I_cmd[i]
-            if not math.isfinite(c):
-                c = fb[i]
-            self.I_cmd[i] = min(max(c, 0.0), self.Imax)
-        if il.state >= FAULT:
+        latched = il.state >= FAULT
+        fb = self._fb[il.reason if latched else R_INTERNAL]
+        if latched:
             self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
+            return
+        I_cmd, Imax = self.I_cmd, self.Imax
+        c1, c2 = I_cmd[0], I_cmd[1]
+        if not math.isfinite(c1):
+            c1 = fb[0]
+        if not math.isfinite(c2):
+            c2 = fb[1]
+        I_cmd[0] = min(max(c1, 0.0), Imax)
+        I_cmd[1] = min(max(c2, 0.0), Imax)
 
     def write(self) -> None:
         il = self.interlock
@@ -396,7 +405,7 @@ class HoistService(LoopComponents):
             fb0 = fb1 = self.I_fail
         else:
             self._service_state = _FAULT_STATE
-            fb = self.fallback[il.reason if il.state >= FAULT else R_INTERNAL]
+            fb = self._fb[il.reason if il.state >= FAULT else R_INTERNAL]
             fb0, fb1 = fb[0], fb[1]
         self.I_cmd[0], self.I_cmd[1] = fb0, fb1
         self._note_transition(t)

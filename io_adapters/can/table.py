@@ -1,12 +1,16 @@
 """Latest-value-per-signal table with receive timestamps and per-signal staleness.
 
 Keys are ``"Frame.Signal"`` (e.g. ``"LC1_Tension.Tension"``). Everything is preallocated when the table
-is built: values, receive times (the drain's clock, used for staleness), bus timestamps (``msg.timestamp``
-as the interface gives it, for latency measurements), update counts and timeouts are numpy arrays
-indexed by a fixed signal index. A signal is stale when it was never received or when
-``now - t_rx > timeout`` (+ 1 ns for float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame unless
-overridden per frame or per signal. ``update``/``is_stale``/``any_stale`` allocate nothing beyond
-Python floats.
+is built. ``value`` is a numpy array indexed by a fixed signal index. All signals of a frame arrive
+together, so the receive time (the drain's clock, used for staleness), the bus timestamp
+(``msg.timestamp`` as the interface gives it, for latency measurements) and the update count are kept
+once per frame, in Python lists (a 2 ms loop pays numpy's per-call cost, not the data: one list store
+is ~0.05 us, one numpy call ~1 us); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates:
+diagnostics). A signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for
+float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame unless overridden
+per frame or per signal. A frame is therefore stale from the moment its first signal is (the smallest
+timeout among its signals), which is what ``any_stale`` tests, frame by frame. ``update``/``is_stale``/
+``any_stale`` allocate nothing beyond Python floats.
 """
 from __future__ import annotations
 
@@ -39,7 +43,6 @@ class SignalTable:
         timeouts = []
         self._frame_slots: dict[str, tuple] = {}
         self._frame_first: dict[str, int] = {}
-        self._frame_span: dict[str, tuple] = {}
         for n in names:
             spec = frames[n]
             slots = []
@@ -50,7 +53,6 @@ class SignalTable:
                 slots.append((s.name, idx))
             self._frame_slots[n] = tuple(slots)
             self._frame_first[n] = slots[0][1] if slots else -1
-            self._frame_span[n] = (slots[0][1], slots[-1][1] + 1) if slots else (0, 0)
         known = set(keys) | set(names)
         for k, v in overrides.items():
             if k not in known:
@@ -62,19 +64,43 @@ class SignalTable:
         self._index = {k: i for i, k in enumerate(keys)}
         n = len(keys)
         self.value = np.full(n, np.nan)
-        self.t_rx = np.full(n, np.nan)
-        self.t_bus = np.full(n, np.nan)
-        self.count = np.zeros(n, dtype=np.int64)
         self.timeout = np.asarray(timeouts, dtype=float)
         self._limit = self.timeout + STALE_EPS_S
-        self.frame_count = {f: 0 for f in names}
-        self._age = np.zeros(n)
-        self._fresh = np.zeros(n, dtype=bool)
-        # update() per frame: the signals of a frame have consecutive indices, so its receive times, bus
-        # times and counts are slices; views made once write them with one numpy call each instead of one
-        # scalar store per signal (numpy's per-call cost, not the data, is what a 2 ms loop pays for)
-        self._frame_views = {f: (self._frame_slots[f], self.t_rx[a:b], self.t_bus[a:b], self.count[a:b])
-                             for f, (a, b) in self._frame_span.items()}
+        self._limits = self._limit.tolist()
+        # per frame (in the order of ``frames``): receive time, bus time, update count
+        self._f_rx = [math.nan] * len(names)
+        self._f_bus = [math.nan] * len(names)
+        self._f_count = [0] * len(names)
+        # the frame of each signal, and per frame its (name, index) slots and position
+        self._sig_frame = [0] * n
+        self._frame_of: dict[str, tuple] = {}
+        for fi, f in enumerate(names):
+            for _, idx in self._frame_slots[f]:
+                self._sig_frame[idx] = fi
+            self._frame_of[f] = (fi, self._frame_slots[f])
+        # any_stale: per frame with signals, its index and the smallest staleness limit of its signals
+        self._frame_limits = tuple((fi, min(self._limits[i] for _, i in self._frame_slots[f]))
+                                   for fi, f in enumerate(names) if self._frame_slots[f])
+
+    @property
+    def t_rx(self) -> np.ndarray:
+        """Receive time [s] per signal (NaN: never received; allocates)."""
+        return np.array([self._f_rx[fi] for fi in self._sig_frame], dtype=float)
+
+    @property
+    def t_bus(self) -> np.ndarray:
+        """Bus timestamp per signal as the interface gave it (NaN: never received; allocates)."""
+        return np.array([self._f_bus[fi] for fi in self._sig_frame], dtype=float)
+
+    @property
+    def count(self) -> np.ndarray:
+        """Updates per signal (allocates)."""
+        return np.array([self._f_count[fi] for fi in self._sig_frame], dtype=np.int64)
+
+    @property
+    def frame_count(self) -> dict:
+        """Updates per frame name (allocates)."""
+        return dict(zip(self.frames, self._f_count))
 
     def __len__(self) -> int:
         return len(self.keys)
@@ -90,24 +116,23 @@ class SignalTable:
             raise KeyError(f"unknown signal {key!r} (known: {', '.join(self.keys)})") from None
 
     def update(self, frame: str, values: Mapping[str, float], t_rx: float, t_bus: float = math.nan) -> bool:
-        """Store the decoded values of one frame received at t_rx. False if the frame is not held."""
-        views = self._frame_views.get(frame)
-        if views is None:
+        """Store the decoded values of one frame received at t_rx. False if the frame is not held. RT-safe."""
+        slot = self._frame_of.get(frame)
+        if slot is None:
             return False
-        slots, trx, tbus, cnt = views
+        fi, slots = slot
         val = self.value
         for name, idx in slots:
             val[idx] = values[name]
-        trx.fill(t_rx)
-        tbus.fill(t_bus)
-        np.add(cnt, 1, out=cnt)
-        self.frame_count[frame] += 1
+        self._f_rx[fi] = t_rx
+        self._f_bus[fi] = t_bus
+        self._f_count[fi] += 1
         return True
 
     def get(self, key: str) -> tuple[float, float]:
         """(latest value, receive time); NaN, NaN if never received."""
         i = self.index(key)
-        return float(self.value[i]), float(self.t_rx[i])
+        return float(self.value[i]), float(self._f_rx[self._sig_frame[i]])
 
     def __getitem__(self, key: str) -> float:
         return float(self.value[self.index(key)])
@@ -115,12 +140,12 @@ class SignalTable:
     def age(self, key_or_index, now: float) -> float:
         """now - t_rx of the signal [s] (inf if never received)."""
         i = key_or_index if isinstance(key_or_index, (int, np.integer)) else self.index(key_or_index)
-        t = self.t_rx[i]
+        t = self._f_rx[self._sig_frame[i]]
         return math.inf if t != t else now - float(t)
 
     def is_stale(self, key_or_index, now: float) -> bool:
         i = key_or_index if isinstance(key_or_index, (int, np.integer)) else self.index(key_or_index)
-        return not (now - self.t_rx[i] <= self._limit[i])  # NaN (never received) -> stale
+        return not (now - self._f_rx[self._sig_frame[i]] <= self._limits[i])  # NaN (never received) -> stale
 
     def frame_stale(self, frame: str, now: float) -> bool:
         """Staleness of a frame (its first data signal: all signals of a frame are updated together)."""
@@ -128,10 +153,13 @@ class SignalTable:
         return i < 0 or self.is_stale(i, now)
 
     def any_stale(self, now: float) -> bool:
-        # into preallocated buffers (no temporary array); ndarray.all() skips np.all's Python wrapper
-        np.subtract(now, self.t_rx, out=self._age)
-        np.less_equal(self._age, self._limit, out=self._fresh)   # NaN (never received) -> False -> stale
-        return not self._fresh.all()
+        """Whether any signal is stale at ``now``: a frame is stale once its earliest-timing-out signal
+        is (its signals share the receive time). RT-safe."""
+        t = self._f_rx
+        for fi, lim in self._frame_limits:
+            if not (now - t[fi] <= lim):   # NaN (never received) -> stale
+                return True
+        return False
 
     def stale(self, now: float) -> list[str]:
         """Keys of the stale signals (allocates: diagnostics)."""
@@ -141,7 +169,8 @@ class SignalTable:
         """{key: {"value", "t_rx", "count", "timeout_s"[, "stale", "age_s"]}} (allocates)."""
         out = {}
         for i, k in enumerate(self.keys):
-            d = {"value": float(self.value[i]), "t_rx": float(self.t_rx[i]), "count": int(self.count[i]),
+            fi = self._sig_frame[i]
+            d = {"value": float(self.value[i]), "t_rx": float(self._f_rx[fi]), "count": int(self._f_count[fi]),
                  "timeout_s": float(self.timeout[i])}
             if now is not None:
                 d["stale"] = self.is_stale(i, now)
