@@ -212,7 +212,8 @@ class CanBus:
         # BusABC.recv(0) is _recv_internal(0) plus python-can's software filter, a debug log call and the
         # timeout arithmetic; poll calls the first two itself (the log call alone is ~1 us per frame)
         ri = getattr(bus, "_recv_internal", None)
-        self._recv = ri if callable(ri) and hasattr(bus, "_matches_filters") else self._recv_public
+        self._recv = (ri if callable(ri) and hasattr(bus, "_matches_filters") and hasattr(bus, "_filters")
+                      else self._recv_public)
 
     def _recv_public(self, timeout: float):
         # a bus object without python-can's BusABC internals (a test double): its recv, already filtered
@@ -265,11 +266,13 @@ class CanBus:
 
     def poll(self) -> can.Message | None:
         """Next accepted data frame, or None when the receive queue is empty (recv(timeout=0)).
-        Error frames are decoded into the counters and skipped; filtered frames are counted."""
+        Error frames are decoded into the counters and skipped; filtered frames are counted. RT-safe."""
         bus = self.bus
         recv = self._recv
         accept = self._accept
-        for _ in range(self.max_poll_skip):
+        left = self.max_poll_skip
+        while left > 0:
+            left -= 1
             try:
                 msg, filtered = recv(0.0)
             except Exception as exc:  # CanOperationError (closed bus, socket error), ...
@@ -278,8 +281,10 @@ class CanBus:
                 return None
             if msg is None:
                 return None
-            if not filtered and not bus._matches_filters(msg):
-                continue                # python-can's own software filter (recv would skip the frame too)
+            # python-can's own software filter (recv would skip the frame too); without filters it
+            # matches everything (BusABC._matches_filters, which python-can says is not overridden)
+            if not filtered and bus._filters is not None and not bus._matches_filters(msg):
+                continue
             if msg.is_error_frame:
                 self._on_error_frame(msg)
                 continue

@@ -242,53 +242,51 @@ class FrameCodec:
 
     def decode(self, msg) -> tuple[str, dict] | None:
         """(frame name, data-signal values) of an accepted frame, else None with a counted reason.
-        Values are physical (DBC scaling), enums and status bits as integers. Never raises."""
+        Values are physical (DBC scaling), enums and status bits as integers. Never raises. RT-safe."""
+        # the checks in the body of the try (a try costs nothing until it catches): a wrapper function
+        # around them would be one more Python call per frame
         try:
-            return self._decode(msg)
+            if not isinstance(msg, can.Message) or not isinstance(msg.arbitration_id, int):
+                return self._reject("not_a_message", None, None, None, type(msg).__name__, "can.Message")
+            fid = msg.arbitration_id
+            if msg.is_error_frame:
+                return self._reject("error_frame", None, fid, "is_error_frame", True, "data frame")
+            if msg.is_remote_frame:
+                return self._reject("remote_frame", None, fid, "is_remote_frame", True, "data frame")
+            if msg.is_fd:
+                return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
+            if msg.is_extended_id:
+                return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
+            plan = self._rx_plan.get(fid)
+            if plan is None:
+                return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
+                                    ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
+            data = msg.data
+            name = plan.name
+            dlc = plan.dlc
+            if data is None or len(data) != dlc or msg.dlc != dlc:
+                n = 0 if data is None else len(data)
+                got_dlc = msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)"
+                return self._reject("wrong_dlc", name, fid, "DLC", got_dlc, str(dlc))
+            unpack = plan.unpack
+            if unpack is None:
+                return self._decode_cantools(plan, msg, fid, bytes(data))
+            got, expect, ctr, vals, bad = unpack(data)
+            chk = plan.chk
+            if chk is not None:
+                last = chk.last
+                status = chk.check(ctr, got == expect)
+                if status > _OK_SOME_LOST:
+                    reason = _E2E_REASON[status]
+                    if reason == "crc":
+                        return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                    return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
+            if bad is not None:
+                return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
+            self.decoded += 1
+            return name, vals
         except Exception as exc:  # defensive: nothing escapes into the loop
             return self._reject("decode_error", None, None, None, repr(exc)[:200], "")
-
-    def _decode(self, msg):
-        if not isinstance(msg, can.Message) or not isinstance(msg.arbitration_id, int):
-            return self._reject("not_a_message", None, None, None, type(msg).__name__, "can.Message")
-        fid = msg.arbitration_id
-        if msg.is_error_frame:
-            return self._reject("error_frame", None, fid, "is_error_frame", True, "data frame")
-        if msg.is_remote_frame:
-            return self._reject("remote_frame", None, fid, "is_remote_frame", True, "data frame")
-        if msg.is_fd:
-            return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
-        if msg.is_extended_id:
-            return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
-        plan = self._rx_plan.get(fid)
-        if plan is None:
-            return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
-                                ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
-        spec = plan.spec
-        data = msg.data
-        name = plan.name
-        dlc = plan.dlc
-        if data is None or len(data) != dlc or msg.dlc != dlc:
-            n = 0 if data is None else len(data)
-            return self._reject("wrong_dlc", name, fid, "DLC", msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)",
-                                str(dlc))
-        unpack = plan.unpack
-        if unpack is None:
-            return self._decode_cantools(plan, msg, fid, bytes(data))
-        got, expect, ctr, vals, bad = unpack(data)
-        chk = plan.chk
-        if chk is not None:
-            last = chk.last
-            status = chk.check(ctr, got == expect)
-            if status > _OK_SOME_LOST:
-                reason = _E2E_REASON[status]
-                if reason == "crc":
-                    return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
-                return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
-        if bad is not None:
-            return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
-        self.decoded += 1
-        return name, vals
 
     def _want(self, last: int) -> str:
         want = "any (first frame)" if last < 0 else str(e2e.next_counter(last))

@@ -37,6 +37,21 @@ _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatu
                                                    InputStatus.DRIVER_FAULT))
 
 
+def _measurement_store(meas):
+    """``store(m, val)``: the attributes of MEASUREMENT copied from the table's values ``val`` (a list
+    by signal index) into ``m``, a value never received (NaN) leaving its attribute as it was; the phase
+    as its HoistingPhase (the codec admits listed phases only). Generated once from MEASUREMENT as
+    straight-line code (15 attribute stores instead of a loop of ``setattr`` calls). Not RT-safe to
+    build; ``store`` is RT-safe."""
+    lines = ["def store(m, val):"]
+    for attr, idx, is_phase in meas:
+        lines.append(f"    v = val[{idx}]")
+        lines.append(f"    if v == v: m.{attr} = {'_PHASES[int(v)]' if is_phase else 'v'}")
+    env = {"_PHASES": _PHASES}
+    exec(compile("\n".join(lines) + "\n", "<measurement store>", "exec"), env)
+    return env["store"]
+
+
 class SensorAdapter(RxAdapter):
     """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
 
@@ -49,6 +64,7 @@ class SensorAdapter(RxAdapter):
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
+        self._store = _measurement_store(self._meas)
         self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
         self._driver_status = tuple((t.index(k), mask) for k, mask in DRIVER_STATUS_SIGNALS)
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
@@ -76,10 +92,7 @@ class SensorAdapter(RxAdapter):
         now = _now(now)
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
         val = self.table.value.tolist()
-        for attr, idx, is_phase in self._meas:
-            v = val[idx]
-            if v == v:
-                setattr(m, attr, _PHASES[int(v)] if is_phase else v)   # the codec admits listed phases only
+        self._store(m, val)
         flags = 0
         if self.table.any_stale(now):
             flags |= _STALE
