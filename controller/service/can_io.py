@@ -60,6 +60,7 @@ class CanServiceIO(ServiceIO):
         self._reject_mask = 0
         for flag, _ in REJECT_CLASSES:
             self._reject_mask |= int(flag)
+        self._keep_mask = ~self._reject_mask   # the flags read keeps of the sensor adapter's
         # remote frames on our IDs are skipped by the bus (they carry no data) and judged here by their rate
         self.rtr_limit = int(rtr_limit)
         self._rtr_window = WindowCounter(max(1, int(round(rtr_window_s * control_rate_hz))))
@@ -85,14 +86,21 @@ class CanServiceIO(ServiceIO):
         self.now = now_s
         sensor = self.sensor
         sensor.read(now_s)
-        f = int(sensor.fill(m, now_s)) & ~self._reject_mask
+        f = int(sensor.fill(m, now_s)) & self._keep_mask
         lim = self.e2e_limit
         counts = sensor.new_rejects
-        for i, (flag, window) in enumerate(self._windows):
-            if window.add(counts[i]) >= lim:
+        i = 0
+        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn (every period
+        # of a healthy bus)
+        for flag, window in self._windows:
+            c = counts[i]
+            if (window.add(c) if c or window.total else 0) >= lim:
                 f |= flag
+            i += 1
         rtr = self.bus.rtr_frames
-        if self._rtr_window.add(rtr - self._rtr_seen) >= self.rtr_limit:
+        c = rtr - self._rtr_seen
+        w = self._rtr_window
+        if (w.add(c) if c or w.total else 0) >= self.rtr_limit:
             f |= _RTR_STORM
         self._rtr_seen = rtr
         seen = self.faults_seen

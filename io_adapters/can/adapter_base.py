@@ -125,13 +125,13 @@ class CanAdapter:
         if self.state is not _ACTIVE:
             return R_NOT_ACTIVE
         self.reads += 1
-        return self._read(_now(now))
+        return self._read(time.monotonic() if now is None else now)
 
     def write(self, now: float | None = None) -> Result:
         if self.state is not _ACTIVE:
             return R_NOT_ACTIVE
         self.writes += 1
-        return self._write(_now(now))
+        return self._write(time.monotonic() if now is None else now)
 
     def _read(self, now: float) -> Result:
         return R_OK

@@ -148,22 +148,26 @@ class DriverAdapter(TxAdapter):
         self.sanitized = 0
 
     def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
-        en = (enable1, enable1 if enable2 is None else enable2)
-        for i, c in enumerate((I1, I2)):
-            v = self._v[i]
-            e = 1 if en[i] else 0
+        e1 = 1 if enable1 else 0
+        e2 = e1 if enable2 is None else (1 if enable2 else 0)
+        self._store(self._v[0], I1, e1)
+        self._store(self._v[1], I2, e2)
+
+    def _store(self, v: dict, c, e: int) -> None:
+        """One setpoint: current c [A] sanitised (non-finite -> 0 A disabled, else clipped), enable e. RT-safe."""
+        if c.__class__ is not float:      # exact floats (the service's) skip the conversion
             try:
                 c = float(c)
             except (TypeError, ValueError):
                 c = math.nan
-            if not math.isfinite(c):
-                c, e = 0.0, 0
-                self.sanitized += 1
-            elif c < 0.0 or c > self.i_max:
-                c = min(max(c, 0.0), self.i_max)
-                self.sanitized += 1
-            v["Current"] = c
-            v["Enable"] = e
+        if not math.isfinite(c):
+            c, e = 0.0, 0
+            self.sanitized += 1
+        elif c < 0.0 or c > self.i_max:
+            c = min(max(c, 0.0), self.i_max)
+            self.sanitized += 1
+        v["Current"] = c
+        v["Enable"] = e
 
     def _write(self, now: float) -> Result:
         ok = self._send("MRD1_Setpoint", self._v[0], now)
@@ -203,6 +207,11 @@ class PlcAdapter(TxAdapter):
                      "AccelPermitted": 0.0, "PredictedMs": -1.0, "PayloadEstimated": 0.0, "EccEstimated": 0.0}
         self._adv_sent = -1   # Decision last sent on CTRL_Advisory (-1: none yet)
 
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        every = self._every
+        self._n_adv, self._n_hb, self._n_il = every["CTRL_Advisory"], every["CTRL_Heartbeat"], every["CTRL_Interlock"]
+
     @staticmethod
     def _ratio(x: float) -> tuple[float, bool]:
         try:
@@ -222,9 +231,17 @@ class PlcAdapter(TxAdapter):
         il = self._il
         il["State"] = _INTERLOCK_STATES.get(state, state)
         il["Reason"] = _REASONS.get(reason, reason)
-        il["Eta"], s1 = self._ratio(eta)
-        il["Margin"], s2 = self._ratio(margin)
-        self.sanitized += s1 + s2
+        # a float inside [-1, 1] (every healthy period) is stored as it is; anything else is sanitised
+        if eta.__class__ is float and -1.0 <= eta <= 1.0:
+            il["Eta"] = eta
+        else:
+            il["Eta"], s1 = self._ratio(eta)
+            self.sanitized += s1
+        if margin.__class__ is float and -1.0 <= margin <= 1.0:
+            il["Margin"] = margin
+        else:
+            il["Margin"], s2 = self._ratio(margin)
+            self.sanitized += s2
 
     def set_service(self, state: ServiceState, overruns: int = 0) -> None:
         """Service lifecycle state (``ServiceState``) and loop overruns (saturating at 65535). RT-safe."""
@@ -249,14 +266,14 @@ class PlcAdapter(TxAdapter):
         ok = True
         adv = self._adv
         # cyclic, and at once when the decision changes (the PLC sees the answer within a period)
-        if k % self._every["CTRL_Advisory"] == 0 or adv["Decision"] != self._adv_sent:
+        if k % self._n_adv == 0 or adv["Decision"] != self._adv_sent:
             ok = self._send("CTRL_Advisory", adv, now)
             self._adv_sent = adv["Decision"]
         il = self._il
-        beat = self.permit and k % self._every["CTRL_Heartbeat"] == 0
+        beat = self.permit and k % self._n_hb == 0
         # cyclic, at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period), and
         # right before every heartbeat: the PLC compares the heartbeat's State/Reason with this frame's
-        if (beat or k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0]
+        if (beat or k % self._n_il == 0 or il["State"] != self._sent[0]
                 or il["Reason"] != self._sent[1]):
             ok = self._send("CTRL_Interlock", il, now)
             self._sent[0], self._sent[1] = il["State"], il["Reason"]   # a failed send is retried cyclically
