@@ -1,6 +1,7 @@
 """Frame codec for config/hoist.dbc (or any DBC) with E2E protection and counted rejections.
 
-``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in;
+``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in
+(a ``FrameMessage``, io_adapters/can/message.py: python-can's virtual bus copies it for less);
 ``FrameCodec.decode(msg)`` returns ``(frame_name, values)`` or ``None``. Neither raises: every refused
 frame is counted in ``rejects[reason]`` (receive side) or ``tx_rejects[reason]`` (transmit side), and
 the last one is described in ``last_reject`` / ``last_tx_reject`` (frame, field, value, allowed).
@@ -44,6 +45,7 @@ import can
 from io_adapters.can import e2e
 from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
                                  frame_specs, load_dbc)
+from io_adapters.can.message import FrameMessage
 from io_adapters.can.plans import RawOverflow, RxPlan, TxPlan
 
 __all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
@@ -162,7 +164,7 @@ class FrameCodec:
             plan.c_last = c
             plan.c_next = _NEXT[c]
         self.encoded += 1
-        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
+        return FrameMessage(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
                            timestamp=timestamp, check=False)
 
     def _encode_other(self, plan, name, values, counter, crc_xor, timestamp):
@@ -186,7 +188,7 @@ class FrameCodec:
         if plan.protected:
             plan.c_last = counter
         self.encoded += 1
-        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
+        return FrameMessage(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
                            timestamp=timestamp, check=False)
 
     def _encode_cantools(self, plan, name, values, counter, crc_xor, timestamp):
@@ -227,7 +229,7 @@ class FrameCodec:
         except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
             return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
         self.encoded += 1
-        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
+        return FrameMessage(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
                            timestamp=timestamp, check=False)
 
     # ---- decode --------------------------------------------------------------------------------

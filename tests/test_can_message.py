@@ -1,0 +1,52 @@
+"""The codec's frames (io_adapters/can/message.py ``FrameMessage``) copy to what python-can's own copy makes."""
+from __future__ import annotations
+
+import copy
+
+import can
+
+from io_adapters.can import FrameCodec
+from io_adapters.can.message import FrameMessage
+
+FIELDS = ("timestamp", "arbitration_id", "is_extended_id", "is_remote_frame", "is_error_frame", "channel", "dlc",
+          "data", "is_fd", "is_rx", "bitrate_switch", "error_state_indicator")
+
+
+def _as_plain(msg) -> can.Message:
+    return can.Message(**{f: getattr(msg, f) for f in FIELDS})
+
+
+def test_a_codec_frame_deep_copies_to_the_fields_of_python_cans_copy_with_its_own_payload():
+    codec = FrameCodec()
+    msg = codec.encode("MRD1_Setpoint", {"Enable": 1, "Current": 1.25}, timestamp=12.5)
+    assert type(msg) is FrameMessage and isinstance(msg, can.Message)
+    msg.channel = "bench-channel"
+    for channel in ("bench-channel", 3, None, [1, 2]):
+        msg.channel = channel
+        ours, theirs = copy.deepcopy(msg), copy.deepcopy(_as_plain(msg))
+        assert type(ours) is FrameMessage
+        assert {f: getattr(ours, f) for f in FIELDS} == {f: getattr(theirs, f) for f in FIELDS}
+        assert ours.data is not msg.data            # a receiver's copy never shares the sender's buffer
+        if isinstance(channel, list):
+            assert ours.channel is not msg.channel  # a mutable channel is copied as deepcopy copies it
+    ours.data[0] ^= 0xFF
+    assert msg.data[0] != ours.data[0]
+    shallow = copy.copy(msg)
+    assert type(shallow) is FrameMessage and shallow.data is msg.data and shallow.equals(msg)
+
+
+def test_a_codec_frame_decodes_after_python_cans_virtual_bus_copied_it():
+    tx, rx = FrameCodec(), FrameCodec()
+    a = can.Bus(interface="virtual", channel="test-can-message-copy")
+    b = can.Bus(interface="virtual", channel="test-can-message-copy")
+    try:
+        for k in range(20):
+            a.send(tx.encode("MRD2_Setpoint", {"Enable": k % 2, "Current": 0.05 * k}))
+            got = b.recv(1.0)
+            assert type(got) is FrameMessage
+            name, vals = rx.decode(got)
+            assert name == "MRD2_Setpoint" and vals["Enable"] == k % 2 and abs(vals["Current"] - 0.05 * k) < 1e-3
+        assert rx.rejected == 0
+    finally:
+        a.shutdown()
+        b.shutdown()
