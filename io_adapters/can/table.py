@@ -7,10 +7,10 @@ together, so the receive time (the drain's clock, used for staleness), the bus t
 once per frame, in Python lists (a 2 ms loop pays numpy's per-call cost, not the data: one list store
 is ~0.05 us, one numpy call ~1 us); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates:
 diagnostics). A signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for
-float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame unless overridden
-per frame or per signal. A frame is therefore stale from the moment its first signal is (the smallest
-timeout among its signals), which is what ``any_stale`` tests, frame by frame. ``update``/``is_stale``/
-``any_stale`` allocate nothing beyond Python floats.
+float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame, at least
+``min_timeout_s``, unless overridden per frame or per signal. A frame is therefore stale from the
+moment its first signal is (the smallest timeout among its signals), which is what ``any_stale`` tests,
+frame by frame. ``update``/``is_stale``/``any_stale`` allocate nothing beyond Python floats.
 """
 from __future__ import annotations
 
@@ -28,12 +28,15 @@ STALE_EPS_S = 1e-9
 
 class SignalTable:
     def __init__(self, frames: Mapping, names: Iterable[str] | None = None, stale_cycles: float = 3.0,
-                 stale_overrides_s: Mapping[str, float] | None = None) -> None:
+                 stale_overrides_s: Mapping[str, float] | None = None, min_timeout_s: float = 0.0) -> None:
         """frames: FrameSpec per frame name (FrameCodec.frames); names: the frames to hold (all if None);
-        stale_cycles: timeout in cycle times of each frame; stale_overrides_s: {"Frame" or "Frame.Signal":
-        timeout [s]}. Not RT-safe."""
+        stale_cycles: timeout in cycle times of each frame, but never below min_timeout_s [s] (the
+        receiver's tolerance of a stalled sender or receiver); stale_overrides_s: {"Frame" or
+        "Frame.Signal": timeout [s]}, taken as given. Not RT-safe."""
         if not (isinstance(stale_cycles, (int, float)) and math.isfinite(stale_cycles) and stale_cycles > 0):
             raise ValueError(f"stale_cycles = {stale_cycles!r}: must be finite and > 0")
+        if not (isinstance(min_timeout_s, (int, float)) and math.isfinite(min_timeout_s) and min_timeout_s >= 0):
+            raise ValueError(f"min_timeout_s = {min_timeout_s!r} s: must be finite and >= 0")
         names = list(frames) if names is None else list(names)
         for n in names:
             if n not in frames:
@@ -49,7 +52,7 @@ class SignalTable:
             for s in spec.signals:
                 idx = len(keys)
                 keys.append(s.key)
-                timeouts.append(overrides.get(s.key, overrides.get(n, stale_cycles * spec.cycle_s)))
+                timeouts.append(overrides.get(s.key, overrides.get(n, max(stale_cycles * spec.cycle_s, min_timeout_s))))
                 slots.append((s.name, idx))
             self._frame_slots[n] = tuple(slots)
             self._frame_first[n] = slots[0][1] if slots else -1
@@ -71,6 +74,8 @@ class SignalTable:
         self._f_rx = [math.nan] * len(names)
         self._f_bus = [math.nan] * len(names)
         self._f_count = [0] * len(names)
+        #: updates per frame, in the order of ``frames`` (the list itself: read it, RT-safe; frame_index)
+        self.frame_counts = self._f_count
         # the frame of each signal, and per frame its (name, index) slots and position
         self._sig_frame = [0] * n
         self._frame_of: dict[str, tuple] = {}
@@ -81,6 +86,10 @@ class SignalTable:
         # any_stale: per frame with signals, its index and the smallest staleness limit of its signals
         self._frame_limits = tuple((fi, min(self._limits[i] for _, i in self._frame_slots[f]))
                                    for fi, f in enumerate(names) if self._frame_slots[f])
+
+    def frame_index(self, key: str) -> int:
+        """Position in ``frames`` (and ``frame_counts``) of the frame of signal "Frame.Signal". Not RT-safe."""
+        return self._sig_frame[self.index(key)]
 
     @property
     def t_rx(self) -> np.ndarray:
