@@ -19,6 +19,9 @@
 * ``demo_period_*``: the demo's whole period as `hoistctl demo` runs it (plant step in the same thread,
   then the service), on the demo's own bus (``demo_bus``) and, for comparison, on python-can ``virtual``
   (``demo_period_virtual_*``); ``bus_send_recv_us``: one frame sent and received on each.
+* ``virtual_us``: python-can ``virtual``'s cost per frame and what of it we choose (``bench_virtual``): a send
+  of the codec's frame (``FrameMessage``, io_adapters/can/message.py) against a plain ``can.Message``, with
+  receive_own_messages on, a receive with a frame queued and on an empty queue, the deep copy of each.
 * ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
   temporary directory, run there as a subprocess after this tree's run; numba's cache for it under
   $TMPDIR/bench-period-numba), its JSON under ``"baseline"``: before and after in one invocation.
@@ -253,6 +256,68 @@ def bench_bus(interface: str, n: int = 2000) -> float | None:
     return pct(ts, 50)
 
 
+def bench_virtual(n: int = 3000) -> dict:
+    """What python-can ``virtual`` costs per frame and what of it we can choose [us, medians of n]:
+    ``send_*``: one send to one receiver of the codec's frame and of a plain ``can.Message`` with the same
+    fields (virtual deep-copies the frame for every receiver); ``send_own_messages``: the codec's frame
+    with receive_own_messages=True (a second copy, into the sender's own queue); ``recv_frame`` /
+    ``recv_empty``: ``_recv_internal(0)`` with a frame queued and on an empty queue (the end of every
+    drain); ``deepcopy_*``: copy.deepcopy of the two messages."""
+    import copy
+
+    import can
+    codec = FrameCodec()
+    spec = codec.frames["MRD1_Setpoint"]
+    ours = codec.encode(spec.name, nominal_values(spec))
+    plain = can.Message(arbitration_id=ours.arbitration_id, is_extended_id=False, data=bytearray(ours.data),
+                        dlc=ours.dlc, check=False)
+    ch = f"bench-period-virtual-{os.getpid()}"
+    out = {"frame_type": type(ours).__name__}
+
+    def med(ts):
+        return round(float(np.median(ts)) / 1e3, 2)
+
+    clock = time.perf_counter_ns
+    for own in (False, True):
+        a = can.Bus(interface="virtual", channel=ch + str(own), receive_own_messages=own)
+        b = can.Bus(interface="virtual", channel=ch + str(own))
+        try:
+            cases = (("send_own_messages", ours),) if own else (("send_codec_frame", ours), ("send_plain_message", plain))
+            for label, msg in cases:
+                ts = []
+                for _ in range(n):
+                    t0 = clock()
+                    a.send(msg, timeout=0.0)
+                    ts.append(clock() - t0)
+                    b.recv(0)
+                    if own:
+                        a.recv(0)
+                out[label] = med(ts)
+            if not own:
+                tf, te = [], []
+                for _ in range(n):
+                    a.send(ours, timeout=0.0)
+                    t0 = clock()
+                    b._recv_internal(0.0)
+                    t1 = clock()
+                    b._recv_internal(0.0)
+                    t2 = clock()
+                    tf.append(t1 - t0)
+                    te.append(t2 - t1)
+                out["recv_frame"], out["recv_empty"] = med(tf), med(te)
+        finally:
+            a.shutdown()
+            b.shutdown()
+    for label, msg in (("deepcopy_codec_frame", ours), ("deepcopy_plain_message", plain)):
+        ts = []
+        for _ in range(n):
+            t0 = clock()
+            copy.deepcopy(msg)
+            ts.append(clock() - t0)
+        out[label] = med(ts)
+    return out
+
+
 # ---- the baseline tree ---------------------------------------------------------------------------
 
 def run_baseline(rev: str, argv: list[str]) -> dict:
@@ -305,6 +370,8 @@ def main(argv=None) -> int:
         if v:
             res.update({"demo_period_virtual_p50_us": v["p50_us"], "demo_period_virtual_p99_us": v["p99_us"]})
     res["bus_send_recv_us"] = {i: bench_bus(i) for i in ("virtual", "inproc") if i in can_bus.INTERFACES}
+    say("python-can virtual per frame ...")
+    res["virtual_us"] = bench_virtual()
     if a.baseline:
         say(f"baseline {a.baseline} ...")
         args = ["--periods", str(a.periods), "--warmup", str(a.warmup), "--batch", str(a.batch), "--reps", str(a.reps)]
