@@ -16,7 +16,7 @@ __all__ = ["Measurement", "ServiceIO", "PHASE_IDLE", "PHASE_ACCEL", "PHASE_CONST
 PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED = HoistingPhase
 
 
-@dataclass
+@dataclass(slots=True)
 class Measurement:
     """Latest inputs (SI): tensions [N], strokes [m], coil currents [A], drum position s [m] (distance
     travelled along the trip) and speed sdot [m/s], hoisting phase, the PLC's trip plan, and the input health the transport found this period
