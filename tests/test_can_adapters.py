@@ -5,6 +5,7 @@ import uuid
 from types import SimpleNamespace
 
 import can
+import numpy as np
 import pytest
 
 from io_adapters.can import (IN_DEVICE_FAULT, IN_REJECTED, IN_STALE, CanBus, Code, DriverAdapter, FaultInjector,
@@ -84,6 +85,35 @@ def test_staleness_is_configurable():
         SignalTable(c.frames, ["LC1_Tension"], stale_cycles=0)
     with pytest.raises(KeyError, match="known"):
         t.index("LC1_Tension.Nope")
+
+
+
+def test_any_stale_is_the_per_signal_definition_when_one_frame_holds_signals_of_different_timeouts():
+    # the table keeps one receive time per frame: a frame must count as stale from its earliest-timing-out
+    # signal on, exactly as asking every signal would
+    c = FrameCodec()
+    t = SignalTable(c.frames, ["LC1_Tension", "HOIST_Encoder"], stale_cycles=5,
+                    stale_overrides_s={"LC1_Tension.Tension": 0.004, "LC1_Tension.Status": 1.0,
+                                       "HOIST_Encoder.Velocity": 0.03})
+    rng = np.random.default_rng(7)
+    enc = {"Position": 1.0, "Velocity": 0.0, "Phase": 0}
+    checked = stale_seen = fresh_seen = 0
+    for k in range(400):
+        now = 0.001 * k
+        if rng.random() < 0.3:
+            t.update("LC1_Tension", {"Tension": 1.0, "Status": 0}, now)
+        if rng.random() < 0.05:
+            t.update("HOIST_Encoder", enc, now)
+        for dt in (0.0, 0.0035, 0.0045, 0.02, 0.04):
+            by_signal = any(t.is_stale(i, now + dt) for i in range(len(t)))
+            assert t.any_stale(now + dt) == by_signal, (k, dt)
+            checked += 1
+            stale_seen += by_signal
+            fresh_seen += not by_signal
+    assert checked == 2000 and stale_seen > 100 and fresh_seen > 100
+    # the per-signal views follow the frame's receive time and count
+    i_t, i_s = t.index("LC1_Tension.Tension"), t.index("LC1_Tension.Status")
+    assert t.t_rx[i_t] == t.t_rx[i_s] and t.count[i_t] == t.count[i_s] == t.frame_count["LC1_Tension"]
 
 
 # ---- lifecycle ------------------------------------------------------------------------------------------
