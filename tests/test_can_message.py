@@ -50,3 +50,17 @@ def test_a_codec_frame_decodes_after_python_cans_virtual_bus_copied_it():
     finally:
         a.shutdown()
         b.shutdown()
+
+
+def test_a_data_frame_built_directly_has_every_slot_the_keyword_constructor_gives_it():
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    data = bytearray(b"\x01\x02\x03\x04\x05\x06\x07\x08")
+    ours = FrameMessage.data_frame(0x123, False, data, 8, 4.25)
+    theirs = can.Message(arbitration_id=0x123, is_extended_id=False, data=data, dlc=8, timestamp=4.25, check=False)
+    assert {s: getattr(ours, s) for s in slots} == {s: getattr(theirs, s) for s in slots}
+    assert ours.data is data and ours.equals(theirs)
+    # and what the codec sends is such a frame
+    msg = FrameCodec().encode("LC1_Tension", {"Tension": 2.0e5, "Status": 0}, timestamp=1.5)
+    plain = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, data=msg.data, dlc=msg.dlc,
+                        timestamp=1.5, check=False)
+    assert {s: getattr(msg, s) for s in slots} == {s: getattr(plain, s) for s in slots}

@@ -164,8 +164,7 @@ class FrameCodec:
             plan.c_last = c
             plan.c_next = _NEXT[c]
         self.encoded += 1
-        return FrameMessage(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
-                           timestamp=timestamp, check=False)
+        return FrameMessage.data_frame(plan.frame_id, plan.extended, data, plan.length, timestamp)
 
     def _encode_other(self, plan, name, values, counter, crc_xor, timestamp):
         """encode with an explicit counter (fault injection), which does not advance the sequence; and of
@@ -188,8 +187,7 @@ class FrameCodec:
         if plan.protected:
             plan.c_last = counter
         self.encoded += 1
-        return FrameMessage(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
-                           timestamp=timestamp, check=False)
+        return FrameMessage.data_frame(plan.frame_id, plan.extended, data, plan.length, timestamp)
 
     def _encode_cantools(self, plan, name, values, counter, crc_xor, timestamp):
         """encode for frames without generated functions (multiplexed, float signals): cantools' encode."""
