@@ -22,11 +22,16 @@
 * ``virtual_us``: python-can ``virtual``'s cost per frame and what of it we choose (``bench_virtual``): a send
   of the codec's frame (``FrameMessage``, io_adapters/can/message.py) against a plain ``can.Message``, with
   receive_own_messages on, a receive with a frame queued and on an empty queue, the deep copy of each.
+* ``--breakdown``: ``breakdown_us`` / ``breakdown_virtual_us``, the mean time per period of the service's
+  calls (``BREAKDOWN``: drain, fill, control step, input checks, replay check, interlock, ...; dotted labels
+  nest, a child inside its parent; ``clock_s``: the service clock, read in read and in update) over
+  ``inproc`` and ``virtual``, each call wrapped in two clock reads.
 * ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
   temporary directory, run there as a subprocess after this tree's run; numba's cache for it under
   $TMPDIR/bench-period-numba), its JSON under ``"baseline"``: before and after in one invocation.
 
-    python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--baseline REV] [--json]
+    python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--breakdown] [--baseline REV]
+        [--json]
 
 Prints one JSON object: {"service_p50_us", "service_p99_us", "demo_period_p50_us", "codec_encode_p50_us",
 "codec_decode_p50_us", "phases": {phase: {"p50_us", "p99_us"}}, ...}. Timing figures depend on the
@@ -201,6 +206,78 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual") ->
     return out
 
 
+# the service's calls timed by --breakdown: (label, path from the service to the object, method); a path
+# a tree does not have is left out
+BREAKDOWN = (("read", "", "read"), ("read.drain", "io.sensor", "read"), ("read.fill", "io.sensor", "fill"),
+             ("read.fill.any_stale", "io.sensor.table", "any_stale"),
+             ("update", "", "update"), ("update.step", "ws", "step"), ("update.check_inputs", "health", "check_inputs"),
+             ("update.check_inputs.replay", "health.replay", "check"), ("update.lag", "lag", "update"),
+             ("update.interlock", "interlock", "evaluate"), ("update.transient", "transient", "update"),
+             ("update.check_model", "health", "check_model"), ("clock_s", "", "clock_s"),
+             ("limits", "", "enforce_limits"), ("write", "", "write"),
+             ("write.setpoints", "io", "write_setpoints"), ("write.status", "io", "write_status"),
+             ("write.advisory", "io", "write_advisory"))
+
+
+def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -> dict:
+    """Mean time per period [us] of the service's calls in BREAKDOWN, each wrapped in two perf_counter_ns
+    reads (~0.2 us per wrapped call, inside its parent's figure), the plant in another thread as in
+    bench_service. Means, not medians: a call's figure and its parent's add up."""
+    try:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface=interface)
+    except TypeError:
+        if interface != "virtual":
+            return {}
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    service, comp = demo.service, demo.comp
+    clock = time.perf_counter_ns
+    acc = {}
+
+    def wrap(label, obj, name):
+        f = getattr(obj, name)
+        cell = acc.setdefault(label, [0, 0])
+
+        def timed(*a, **k):
+            t0 = clock()
+            r = f(*a, **k)
+            cell[0] += clock() - t0
+            cell[1] += 1
+            return r
+        try:
+            setattr(obj, name, timed)
+        except AttributeError:     # a slotted object: not timed
+            del acc[label]
+
+    for label, path, name in BREAKDOWN:
+        obj = service
+        try:
+            for part in filter(None, path.split(".")):
+                obj = getattr(obj, part)
+            getattr(obj, name)
+        except AttributeError:
+            continue
+        wrap(label, obj, name)
+    period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
+    demo.loop.configure()
+    demo.loop.activate()
+    plant = PlantThread(demo.node)
+    try:
+        for k in range(warmup + periods):
+            if k == warmup:
+                for cell in acc.values():
+                    cell[0] = cell[1] = 0
+            plant.step()
+            comp.k = k
+            service.read()
+            service.update(k * period_ns, 1)
+            service.enforce_limits()
+            service.write()
+    finally:
+        plant.close()
+        demo.close()
+    return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items()}
+
+
 # ---- the demo's whole period ---------------------------------------------------------------------
 
 def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
@@ -345,6 +422,8 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=10, help="codec calls per sample (default 10)")
     p.add_argument("--reps", type=int, default=200, help="codec samples per frame and direction (default 200)")
     p.add_argument("--baseline", metavar="REV", help="also run this benchmark on the tree of git revision REV")
+    p.add_argument("--breakdown", action="store_true",
+                   help="also time the service's calls per period (breakdown_us, breakdown_virtual_us)")
     p.add_argument("--json", action="store_true", help="print the JSON object only (no progress on stderr)")
     a = p.parse_args(argv)
     for k in ("periods", "warmup", "batch", "reps"):
@@ -372,9 +451,14 @@ def main(argv=None) -> int:
     res["bus_send_recv_us"] = {i: bench_bus(i) for i in ("virtual", "inproc") if i in can_bus.INTERFACES}
     say("python-can virtual per frame ...")
     res["virtual_us"] = bench_virtual()
+    if a.breakdown:
+        say("breakdown of the service's calls ...")
+        res["breakdown_us"] = bench_breakdown(cfg, a.periods, a.warmup, "inproc")
+        res["breakdown_virtual_us"] = bench_breakdown(cfg, a.periods, a.warmup, "virtual")
     if a.baseline:
         say(f"baseline {a.baseline} ...")
         args = ["--periods", str(a.periods), "--warmup", str(a.warmup), "--batch", str(a.batch), "--reps", str(a.reps)]
+        args += ["--breakdown"] if a.breakdown else []
         res["baseline"] = run_baseline(a.baseline, args)
     print(json.dumps(res))
     return 0
