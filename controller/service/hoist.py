@@ -18,8 +18,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from io_adapters.states import ServiceState
 
 from controller.config import Config
