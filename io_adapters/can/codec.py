@@ -1,6 +1,7 @@
 """Frame codec for config/hoist.dbc (or any DBC) with E2E protection and counted rejections.
 
-``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in;
+``FrameCodec.encode(name, values)`` returns a ``can.Message`` whose alive counter and CRC are filled in
+(a ``FrameMessage``, io_adapters/can/message.py: python-can's virtual bus copies it for less);
 ``FrameCodec.decode(msg)`` returns ``(frame_name, values)`` or ``None``. Neither raises: every refused
 frame is counted in ``rejects[reason]`` (receive side) or ``tx_rejects[reason]`` (transmit side), and
 the last one is described in ``last_reject`` / ``last_tx_reject`` (frame, field, value, allowed).
@@ -44,6 +45,7 @@ import can
 from io_adapters.can import e2e
 from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
                                  frame_specs, load_dbc)
+from io_adapters.can.message import FrameMessage
 from io_adapters.can.plans import RawOverflow, RxPlan, TxPlan
 
 __all__ = ["DEFAULT_DBC_PATH", "load_dbc", "SignalSpec", "FrameSpec", "frame_specs", "FrameCodec",
@@ -162,8 +164,7 @@ class FrameCodec:
             plan.c_last = c
             plan.c_next = _NEXT[c]
         self.encoded += 1
-        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
-                           timestamp=timestamp, check=False)
+        return FrameMessage.data_frame(plan.frame_id, plan.extended, data, plan.length, timestamp)
 
     def _encode_other(self, plan, name, values, counter, crc_xor, timestamp):
         """encode with an explicit counter (fault injection), which does not advance the sequence; and of
@@ -186,8 +187,7 @@ class FrameCodec:
         if plan.protected:
             plan.c_last = counter
         self.encoded += 1
-        return can.Message(arbitration_id=plan.frame_id, is_extended_id=plan.extended, data=data, dlc=plan.length,
-                           timestamp=timestamp, check=False)
+        return FrameMessage.data_frame(plan.frame_id, plan.extended, data, plan.length, timestamp)
 
     def _encode_cantools(self, plan, name, values, counter, crc_xor, timestamp):
         """encode for frames without generated functions (multiplexed, float signals): cantools' encode."""
@@ -227,7 +227,7 @@ class FrameCodec:
         except Exception as exc:  # cantools EncodeError, ValueError, ... : counted, never raised
             return self._tx_reject("encode_error", name, None, repr(exc)[:200], "")
         self.encoded += 1
-        return can.Message(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
+        return FrameMessage(arbitration_id=spec.frame_id, is_extended_id=spec.extended, data=data, dlc=spec.dlc,
                            timestamp=timestamp, check=False)
 
     # ---- decode --------------------------------------------------------------------------------
@@ -242,53 +242,51 @@ class FrameCodec:
 
     def decode(self, msg) -> tuple[str, dict] | None:
         """(frame name, data-signal values) of an accepted frame, else None with a counted reason.
-        Values are physical (DBC scaling), enums and status bits as integers. Never raises."""
+        Values are physical (DBC scaling), enums and status bits as integers. Never raises. RT-safe."""
+        # the checks in the body of the try (a try costs nothing until it catches): a wrapper function
+        # around them would be one more Python call per frame
         try:
-            return self._decode(msg)
+            if not isinstance(msg, can.Message) or not isinstance(msg.arbitration_id, int):
+                return self._reject("not_a_message", None, None, None, type(msg).__name__, "can.Message")
+            fid = msg.arbitration_id
+            if msg.is_error_frame:
+                return self._reject("error_frame", None, fid, "is_error_frame", True, "data frame")
+            if msg.is_remote_frame:
+                return self._reject("remote_frame", None, fid, "is_remote_frame", True, "data frame")
+            if msg.is_fd:
+                return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
+            if msg.is_extended_id:
+                return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
+            plan = self._rx_plan.get(fid)
+            if plan is None:
+                return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
+                                    ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
+            data = msg.data
+            name = plan.name
+            dlc = plan.dlc
+            if data is None or len(data) != dlc or msg.dlc != dlc:
+                n = 0 if data is None else len(data)
+                got_dlc = msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)"
+                return self._reject("wrong_dlc", name, fid, "DLC", got_dlc, str(dlc))
+            unpack = plan.unpack
+            if unpack is None:
+                return self._decode_cantools(plan, msg, fid, bytes(data))
+            got, expect, ctr, vals, bad = unpack(data)
+            chk = plan.chk
+            if chk is not None:
+                last = chk.last
+                status = chk.check(ctr, got == expect)
+                if status > _OK_SOME_LOST:
+                    reason = _E2E_REASON[status]
+                    if reason == "crc":
+                        return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                    return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
+            if bad is not None:
+                return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
+            self.decoded += 1
+            return name, vals
         except Exception as exc:  # defensive: nothing escapes into the loop
             return self._reject("decode_error", None, None, None, repr(exc)[:200], "")
-
-    def _decode(self, msg):
-        if not isinstance(msg, can.Message) or not isinstance(msg.arbitration_id, int):
-            return self._reject("not_a_message", None, None, None, type(msg).__name__, "can.Message")
-        fid = msg.arbitration_id
-        if msg.is_error_frame:
-            return self._reject("error_frame", None, fid, "is_error_frame", True, "data frame")
-        if msg.is_remote_frame:
-            return self._reject("remote_frame", None, fid, "is_remote_frame", True, "data frame")
-        if msg.is_fd:
-            return self._reject("fd_frame", None, fid, "is_fd", True, "classical CAN")
-        if msg.is_extended_id:
-            return self._reject("extended_id", None, fid, "ID", f"0x{fid:08X}", "11-bit IDs")
-        plan = self._rx_plan.get(fid)
-        if plan is None:
-            return self._reject("unknown_id", None, fid, "ID", f"0x{fid:03X}",
-                                ", ".join(f"0x{i:03X}" for i in sorted(self.by_id)))
-        spec = plan.spec
-        data = msg.data
-        name = plan.name
-        dlc = plan.dlc
-        if data is None or len(data) != dlc or msg.dlc != dlc:
-            n = 0 if data is None else len(data)
-            return self._reject("wrong_dlc", name, fid, "DLC", msg.dlc if msg.dlc == n else f"{msg.dlc} ({n} bytes)",
-                                str(dlc))
-        unpack = plan.unpack
-        if unpack is None:
-            return self._decode_cantools(plan, msg, fid, bytes(data))
-        got, expect, ctr, vals, bad = unpack(data)
-        chk = plan.chk
-        if chk is not None:
-            last = chk.last
-            status = chk.check(ctr, got == expect)
-            if status > _OK_SOME_LOST:
-                reason = _E2E_REASON[status]
-                if reason == "crc":
-                    return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
-                return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
-        if bad is not None:
-            return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
-        self.decoded += 1
-        return name, vals
 
     def _want(self, last: int) -> str:
         want = "any (first frame)" if last < 0 else str(e2e.next_counter(last))

@@ -37,6 +37,21 @@ _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatu
                                                    InputStatus.DRIVER_FAULT))
 
 
+def _measurement_store(meas):
+    """``store(m, val)``: the attributes of MEASUREMENT copied from the table's values ``val`` (a list
+    by signal index) into ``m``, a value never received (NaN) leaving its attribute as it was; the phase
+    as its HoistingPhase (the codec admits listed phases only). Generated once from MEASUREMENT as
+    straight-line code (15 attribute stores instead of a loop of ``setattr`` calls). Not RT-safe to
+    build; ``store`` is RT-safe."""
+    lines = ["def store(m, val):"]
+    for attr, idx, is_phase in meas:
+        lines.append(f"    v = val[{idx}]")
+        lines.append(f"    if v == v: m.{attr} = {'_PHASES[int(v)]' if is_phase else 'v'}")
+    env = {"_PHASES": _PHASES}
+    exec(compile("\n".join(lines) + "\n", "<measurement store>", "exec"), env)
+    return env["store"]
+
+
 class SensorAdapter(RxAdapter):
     """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
 
@@ -49,10 +64,11 @@ class SensorAdapter(RxAdapter):
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
-        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count is a new sample, and
-        # one received more than two frame cycles after the previous sample came after a gap
+        self._store = _measurement_store(self._meas)
+        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
+        # sample, and one received more than two frame cycles after the previous sample came after a gap
         frames = self.codec.frames
-        self._fresh_idx = tuple((1 << b, t.index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
+        self._fresh_idx = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
                                 for b, (_, key) in enumerate(MEASUREMENT[:6]))
         self._fresh_seen = [-1] * 6
         self._fresh_t = [math.nan] * 6
@@ -84,21 +100,20 @@ class SensorAdapter(RxAdapter):
         now = _now(now)
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
         val = self.table.value.tolist()
-        for attr, idx, is_phase in self._meas:
-            v = val[idx]
-            if v == v:
-                setattr(m, attr, _PHASES[int(v)] if is_phase else v)   # the codec admits listed phases only
-        cnt = self.table.count
+        self._store(m, val)
+        cnt = self.table.frame_counts
         seen, t_seen = self._fresh_seen, self._fresh_t
         fresh = gap = 0
-        for b, (bit, idx, max_gap) in enumerate(self._fresh_idx):
-            c = int(cnt[idx])
+        b = 0
+        for bit, fi, max_gap in self._fresh_idx:
+            c = cnt[fi]
             if c != seen[b]:
                 seen[b] = c
                 fresh |= bit
                 if now - t_seen[b] > max_gap:
                     gap |= bit
                 t_seen[b] = now
+            b += 1
         m.fresh = fresh
         m.gap = gap
         flags = 0
@@ -156,22 +171,26 @@ class DriverAdapter(TxAdapter):
         self.sanitized = 0
 
     def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
-        en = (enable1, enable1 if enable2 is None else enable2)
-        for i, c in enumerate((I1, I2)):
-            v = self._v[i]
-            e = 1 if en[i] else 0
+        e1 = 1 if enable1 else 0
+        e2 = e1 if enable2 is None else (1 if enable2 else 0)
+        self._store(self._v[0], I1, e1)
+        self._store(self._v[1], I2, e2)
+
+    def _store(self, v: dict, c, e: int) -> None:
+        """One setpoint: current c [A] sanitised (non-finite -> 0 A disabled, else clipped), enable e. RT-safe."""
+        if c.__class__ is not float:      # exact floats (the service's) skip the conversion
             try:
                 c = float(c)
             except (TypeError, ValueError):
                 c = math.nan
-            if not math.isfinite(c):
-                c, e = 0.0, 0
-                self.sanitized += 1
-            elif c < 0.0 or c > self.i_max:
-                c = min(max(c, 0.0), self.i_max)
-                self.sanitized += 1
-            v["Current"] = c
-            v["Enable"] = e
+        if not math.isfinite(c):
+            c, e = 0.0, 0
+            self.sanitized += 1
+        elif c < 0.0 or c > self.i_max:
+            c = min(max(c, 0.0), self.i_max)
+            self.sanitized += 1
+        v["Current"] = c
+        v["Enable"] = e
 
     def _write(self, now: float) -> Result:
         ok = self._send("MRD1_Setpoint", self._v[0], now)
@@ -211,6 +230,11 @@ class PlcAdapter(TxAdapter):
                      "AccelPermitted": 0.0, "PredictedMs": -1.0, "PayloadEstimated": 0.0, "EccEstimated": 0.0}
         self._adv_sent = -1   # Decision last sent on CTRL_Advisory (-1: none yet)
 
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        every = self._every
+        self._n_adv, self._n_hb, self._n_il = every["CTRL_Advisory"], every["CTRL_Heartbeat"], every["CTRL_Interlock"]
+
     @staticmethod
     def _ratio(x: float) -> tuple[float, bool]:
         try:
@@ -230,9 +254,17 @@ class PlcAdapter(TxAdapter):
         il = self._il
         il["State"] = _INTERLOCK_STATES.get(state, state)
         il["Reason"] = _REASONS.get(reason, reason)
-        il["Eta"], s1 = self._ratio(eta)
-        il["Margin"], s2 = self._ratio(margin)
-        self.sanitized += s1 + s2
+        # a float inside [-1, 1] (every healthy period) is stored as it is; anything else is sanitised
+        if eta.__class__ is float and -1.0 <= eta <= 1.0:
+            il["Eta"] = eta
+        else:
+            il["Eta"], s1 = self._ratio(eta)
+            self.sanitized += s1
+        if margin.__class__ is float and -1.0 <= margin <= 1.0:
+            il["Margin"] = margin
+        else:
+            il["Margin"], s2 = self._ratio(margin)
+            self.sanitized += s2
 
     def set_service(self, state: ServiceState, overruns: int = 0) -> None:
         """Service lifecycle state (``ServiceState``) and loop overruns (saturating at 65535). RT-safe."""
@@ -257,14 +289,14 @@ class PlcAdapter(TxAdapter):
         ok = True
         adv = self._adv
         # cyclic, and at once when the decision changes (the PLC sees the answer within a period)
-        if k % self._every["CTRL_Advisory"] == 0 or adv["Decision"] != self._adv_sent:
+        if k % self._n_adv == 0 or adv["Decision"] != self._adv_sent:
             ok = self._send("CTRL_Advisory", adv, now)
             self._adv_sent = adv["Decision"]
         il = self._il
-        beat = self.permit and k % self._every["CTRL_Heartbeat"] == 0
+        beat = self.permit and k % self._n_hb == 0
         # cyclic, at once on a change of state or reason (the PLC learns a TRIP/FAULT within a period), and
         # right before every heartbeat: the PLC compares the heartbeat's State/Reason with this frame's
-        if (beat or k % self._every["CTRL_Interlock"] == 0 or il["State"] != self._sent[0]
+        if (beat or k % self._n_il == 0 or il["State"] != self._sent[0]
                 or il["Reason"] != self._sent[1]):
             ok = self._send("CTRL_Interlock", il, now)
             self._sent[0], self._sent[1] = il["State"], il["Reason"]   # a failed send is retried cyclically
