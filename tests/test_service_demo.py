@@ -136,6 +136,10 @@ def test_hoistctl_run_notifies_ready_kicks_the_watchdog_and_stops_cleanly_on_sig
     log = tmp_path / "events.jsonl"
     text = text.replace('log_path   = { value = "/var/lib/hoistctl/events.jsonl",', f'log_path   = {{ value = "{log}",')
     assert str(log) in text
+    # a port of its own: other tests' services listen on the default 7447 at the same time
+    from tests.telemetry_helpers import free_port
+    text = text.replace('"tcp/127.0.0.1:7447"', f'"tcp/127.0.0.1:{free_port()}"', 1)
+    assert '["tcp/127.0.0.1:7447"]' not in text
     cfg = tmp_path / "svc.toml"
     cfg.write_text(with_absolute_table(text))
     sock_path = str(tmp_path / "notify.sock")
