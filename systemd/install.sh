@@ -97,6 +97,17 @@ install_file() {
     CHANGED=$((CHANGED + 1))
 }
 
+# install_once SRC DEST MODE WHAT: a file a site owns once it exists (never overwritten)
+install_once() {
+    if [ -e "$2" ]; then
+        say "= $2 (exists; $4 is never overwritten)"
+        return 0
+    fi
+    [ -d "$(dirname "$2")" ] || run mkdir -p "$(dirname "$2")"
+    run install -m "$3" "$1" "$2"
+    CHANGED=$((CHANGED + 1))
+}
+
 # install_text DEST MODE TEXT: like install_file for generated content.
 install_text() {
     tmp=$(mktemp)
@@ -163,23 +174,11 @@ fi
 
 # 4. configuration: installed once, never overwritten; readable by group hoistctl only --------------
 CONF="$ROOT/etc/hoistctl/hoist.toml"
-if [ -e "$CONF" ]; then
-    say "= $CONF (exists; site configuration is never overwritten)"
-else
-    [ -d "$ROOT/etc/hoistctl" ] || run mkdir -p "$ROOT/etc/hoistctl"
-    run install -m 0640 "$SRC_DIR/config/hoist.toml" "$CONF"
-    CHANGED=$((CHANGED + 1))
-fi
+install_once "$SRC_DIR/config/hoist.toml" "$CONF" 0640 "site configuration"
 # the pre-trip advisory's envelope table beside it ([advisory] table = "envelope/advisory.json", relative to
 # the configuration): installed once like the configuration, a site's regenerated table is never overwritten
 TABLE="$ROOT/etc/hoistctl/envelope/advisory.json"
-if [ -e "$TABLE" ]; then
-    say "= $TABLE (exists; a site's envelope table is never overwritten)"
-else
-    [ -d "$ROOT/etc/hoistctl/envelope" ] || run mkdir -p "$ROOT/etc/hoistctl/envelope"
-    run install -m 0644 "$SRC_DIR/config/envelope/advisory.json" "$TABLE"
-    CHANGED=$((CHANGED + 1))
-fi
+install_once "$SRC_DIR/config/envelope/advisory.json" "$TABLE" 0644 "a site's envelope table"
 GID=$(hoistctl_gid)
 if [ "$IS_ROOT" -eq 0 ]; then
     warn "not root: ownership of $CONF left as is (should be root:hoistctl 0640)"
