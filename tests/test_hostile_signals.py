@@ -78,8 +78,10 @@ def _wait_ready(rx: socket.socket) -> list[bytes]:
     return got
 
 
-def _stats(out: str) -> dict:
-    return json.loads([x for x in out.splitlines() if x.startswith("{")][-1])
+def _stats(out: str, p: subprocess.Popen | None = None, err: str = "") -> dict:
+    docs = [x for x in out.splitlines() if x.startswith("{")]
+    assert docs, f"no stats document (exit {None if p is None else p.returncode}): {err[-600:]}"
+    return json.loads(docs[-1])
 
 
 def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_orderly_stop(tmp_path):
@@ -111,7 +113,7 @@ def test_no_signal_kills_the_service_and_a_usr1_storm_across_sigterm_ends_in_an_
         if p.poll() is None:
             p.kill()
         rx.close()
-    doc = _stats(out)
+    doc = _stats(out, p, err)
     # the orderly exit: 0, or 3 when the run's verdict is FAIL (--stats-json; no plant here: inputs stale)
     assert p.returncode == (3 if doc["verdict"] == "FAIL" else 0), err[-2000:]
     recs = list(read_events(tmp_path / "events.jsonl"))
@@ -134,7 +136,7 @@ def test_a_sigterm_during_start_up_ends_in_an_orderly_stop_with_status_0(tmp_pat
         if p.poll() is None:
             p.kill()
         rx.close()
-    doc = _stats(out)
+    doc = _stats(out, p, err)
     assert p.returncode == (3 if doc["verdict"] == "FAIL" else 0), err[-2000:]   # orderly: 0, or 3 = verdict FAIL
     kinds = [r["kind"] for r in read_events(tmp_path / "events.jsonl")]
     assert kinds[0] == "start" and kinds[-1] == "stop"

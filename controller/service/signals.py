@@ -59,11 +59,13 @@ def hold_at_start() -> None:
     thread, before any other thread starts (threads inherit the blocked mask). Not RT-safe."""
     if threading.current_thread() is not threading.main_thread():
         raise RuntimeError("hold_at_start must run in the main thread")
-    signal.pthread_sigmask(signal.SIG_BLOCK, {ACK_SIGNAL})
     for s in STOP_SIGNALS:
         signal.signal(s, early.on_stop)
     for s in IGNORED_SIGNALS:
         signal.signal(s, early.on_ignored)
+    # last: a supervisor (or a test) that sees SIGUSR1 blocked in /proc/<pid>/status may rely on the stop
+    # handlers being in place already (blocking first left a window where SIGTERM still killed)
+    signal.pthread_sigmask(signal.SIG_BLOCK, {ACK_SIGNAL})
     early.held = True
 
 
