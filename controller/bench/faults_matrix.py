@@ -79,14 +79,9 @@ class Rig(DemoComponents):
             self.stall_left -= 1
             self._stalled += 1
             return
-        node = self.node
-        while self._stalled:
-            # it wakes late: the physics of the missed periods catches up with the latest setpoints, their
-            # frames are not sent (CanPlantNode.run_realtime)
-            self._stalled -= 1
-            node.receive()
-            node.advance((node._step + node.steps_per_period) * node.dt)
-            node.periods += 1
+        if self._stalled:
+            self.node.catch_up(self._stalled)   # it wakes late, as CanPlantNode.run_realtime does
+            self._stalled = 0
         super().advance_plant()
 
     def at(self, cycle: int, fn: Callable[["Rig"], object]) -> None:

@@ -30,7 +30,7 @@ The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from
 controller's frames judged on their content by ``PlcWatch`` (plant_sim/hil/plc_watch.py: the heartbeat
 withdrawn, rejected by E2E, or unlike the CTRL_Interlock frame; CTRL_Interlock TRIP/FAULT/STARTUP or absent;
 the cause in ``plc_stop_cause``) -- replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger), its deceleration ramped in and out at ``profile.stop_jerk``
-(plant_sim/model/profile.py ``set_stop``), as a hoist does: it does not carry on with its profile. The
+(plant_sim/model/profile.py ``plc_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
 the stop (None: none). ``new_trip`` clears it.
 
@@ -57,7 +57,7 @@ from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
 from plant_sim.hil.plc_advisory import PlcAdvisory
 from plant_sim.hil.plc_watch import PlcWatch
-from plant_sim.model.profile import P_A_H, P_T_REST, P_T_STOP, profile_state, set_stop
+from plant_sim.model.profile import P_T_REST, P_T_STOP, plc_stop, profile_state
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
            "PHASE_STOPPED", "hoisting_phase"]
@@ -283,8 +283,7 @@ class CanPlantNode:
         cause = self.plc.check(self.t)
         if cause is not None and self.prof[P_T_STOP] == np.inf:
             self.plc_stop_cause = cause
-            # never gentler than the trip's own deceleration: a stop in the deceleration stage must not overrun
-            set_stop(self.prof, self.trip_time, max(self.stop_decel, self.prof[P_A_H]), self.stop_jerk)
+            plc_stop(self.prof, self.trip_time, self.stop_decel, self.stop_jerk)
 
     SENSOR_CHANNELS = ("T1", "T2", "xm1", "xm2")
 
@@ -412,20 +411,24 @@ class CanPlantNode:
             else:
                 miss = min(int((now - deadline) / self.period), n - k)
                 if miss > 0:
-                    # physics catches up with the wall clock; the frames of the missed periods are not sent
                     late += 1
                     skipped += miss
-                    for _ in range(miss):
-                        self.receive()
-                        self.advance((self._step + self.steps_per_period) * self.dt)
-                        self.periods += 1
-                        if on_period is not None:
-                            on_period(self)
+                    self.catch_up(miss, on_period)
                     k += miss
             self.step()
             if on_period is not None:
                 on_period(self)
         return {"periods": k, "late": late, "skipped": skipped}
+
+    def catch_up(self, periods: int, on_period=None) -> None:
+        """A late wake-up: the physics of ``periods`` missed periods catches up with the clock on the latest
+        setpoints; their frames are not sent. ``on_period(node)`` after each. RT-safe."""
+        for _ in range(periods):
+            self.receive()
+            self.advance((self._step + self.steps_per_period) * self.dt)
+            self.periods += 1
+            if on_period is not None:
+                on_period(self)
 
     def stats(self) -> dict:
         return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t,

@@ -186,6 +186,13 @@ def set_stop(prof: np.ndarray, t_stop: float, a_stop: float, jerk: float = np.in
     prof[P_TF] = prof[P_T_REST]
 
 
+def plc_stop(prof: np.ndarray, t_stop: float, stop_decel: float, stop_jerk: float) -> None:
+    """The PLC's controlled stop on a trip signal at trip time t_stop [s]: ``set_stop`` at stop_decel
+    [m/s^2], never gentler than the trip's own deceleration a_h (a stop in the deceleration stage must not
+    overrun it), ramped at stop_jerk [m/s^3] (profile.stop_decel, profile.stop_jerk). RT-safe."""
+    set_stop(prof, t_stop, max(stop_decel, prof[P_A_H]), stop_jerk)
+
+
 @numba.njit(cache=True)
 def profile_state(t, prof):
     """Closed-form profile at time t. RT-safe.

@@ -22,7 +22,7 @@ import numpy as np
 
 from plant_sim.config import Config
 from plant_sim.model import galerkin as gk
-from plant_sim.model.profile import P_T_REST, P_T_STOP, set_stop
+from plant_sim.model.profile import P_T_REST, P_T_STOP, plc_stop
 from plant_sim.sim.engine import Plant
 from plant_sim.sim.indices import performance_indices
 
@@ -40,7 +40,7 @@ def stopped_profile(cfg: Config, plant: Plant, t_stop: float):
     fast (its own deceleration stage). Not RT-safe."""
     prof = plant.profile.with_stop_array()
     pr = cfg["profile"]
-    set_stop(prof, t_stop, max(float(pr["stop_decel"]), plant.profile.a_h), float(pr["stop_jerk"]))
+    plc_stop(prof, t_stop, float(pr["stop_decel"]), float(pr["stop_jerk"]))
     t_end = prof[P_T_REST] + SETTLE_S if prof[P_T_STOP] < np.inf else plant.profile.tf
     return prof, min(t_end, plant.profile.tf + SETTLE_S)
 
