@@ -75,9 +75,12 @@ class Rig(DemoComponents):
 
     def advance_plant(self) -> None:
         if self.stall_left > 0:
-            # the plant node is stalled (its process descheduled): no frame received or sent, no physics
+            # the plant node is stalled (its process descheduled): no frame received or sent, no physics;
+            # the periods of the loop's grid it misses are counted as DemoComponents.advance_plant steps them
             self.stall_left -= 1
-            self._stalled += 1
+            grid = getattr(self.service.loop_sample, "grid_index", self._grid_last + 1)
+            self._stalled += max(1, grid - self._grid_last)
+            self._grid_last = grid
             return
         if self._stalled:
             self.node.catch_up(self._stalled)   # it wakes late, as CanPlantNode.run_realtime does
