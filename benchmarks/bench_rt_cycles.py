@@ -10,7 +10,13 @@ is the weaker judgement of the CI check (tests/hil_helpers.py ``check_full_cycle
 timing faults tolerated). ``trips`` / ``faults`` count the TRIP / FAULT transitions after arming over all
 runs, ``reasons`` counts them by reason ("TRIP eta_predicted", "FAULT driver_tracking", ...).
 
-    sudo python benchmarks/bench_rt_cycles.py [--runs N] [--timeout S] [--json]
+    sudo python benchmarks/bench_rt_cycles.py [--runs N] [--timeout S] [--json] [--keep DIR]
+
+``--keep DIR`` keeps what each run k left for the analysis of a failure: ``run-k.json`` (the whole
+document of controller.hil: the plant's record, the service's --stats-json), ``events-k.jsonl`` (the
+service's event log) and ``bus-k.log`` (every frame on the bus, candump format, logged by the
+orchestrating process; `hoistctl replay` reads it; about 25 MB a run). The logging costs that process
+CPU on this 2-core machine, so a kept batch is not the benchmark's figure.
 
 Prints one JSON object: {"runs", "clean_runs", "passed", "trips", "faults", "reasons": {...}, "bus", "rt",
 "load_avg_start", "load_avg_end", "outcomes": [{"clean", "passed", "failure", "trip_fault": [[t, state,
@@ -25,6 +31,7 @@ import argparse
 import contextlib
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -67,11 +74,13 @@ def _ms(us):
 SERVICE_VERDICT_FAIL = 3
 
 
-def run_cycle(cfg: Path, timeout_s: float) -> dict:
+def run_cycle(cfg: Path, timeout_s: float, can_log: Path | None = None) -> dict:
     """`python -m controller.hil` in a new network namespace (the command of tests/hil_helpers.py run_hil),
-    its JSON; a service that ended with the verdict FAIL still gives its document."""
+    its JSON; a service that ended with the verdict FAIL still gives its document. can_log: the bus log."""
     cmd = [sys.executable, "-m", "controller.hil", "--config", str(cfg), "--time-scale", "1.0", "--timeout",
            str(timeout_s), "--ack-every", "0.1", "--netns"]
+    if can_log is not None:
+        cmd += ["--can-log", str(can_log)]
     if hh.plant_rt_priority():
         cmd += ["--plant-rt-priority", str(hh.plant_rt_priority())]
     r = subprocess.run(cmd, cwd=ROOT, env=dict(os.environ, PYTHONPATH=str(ROOT)), capture_output=True, text=True,
@@ -87,13 +96,19 @@ def run_cycle(cfg: Path, timeout_s: float) -> dict:
     return doc
 
 
-def one_run(tmp: Path, timeout_s: float) -> dict:
+def one_run(tmp: Path, timeout_s: float, keep: Path | None = None, k: int = 0) -> dict:
     cfg = hh.hil_config(tmp, "udp_multicast", GROUP)
+    bus_log = None if keep is None else keep / f"bus-{k}.log"
     try:
-        doc = run_cycle(cfg, timeout_s)
+        doc = run_cycle(cfg, timeout_s, bus_log)
     except (RuntimeError, ValueError, subprocess.TimeoutExpired) as exc:   # the run itself failed
         return {"clean": False, "passed": False, "failure": f"run failed: {str(exc)[:400]}", "trip_fault": []}
     out = judge(doc)
+    if keep is not None:
+        (keep / f"run-{k}.json").write_text(json.dumps(doc))
+        events = tmp / "events.jsonl"
+        if events.exists():
+            shutil.copyfile(events, keep / f"events-{k}.jsonl")
     out["service_rc"] = doc["returncodes"]["service"]
     try:
         with contextlib.redirect_stdout(sys.stderr):     # stdout carries the JSON object only
@@ -125,9 +140,13 @@ def main(argv=None) -> int:
     p.add_argument("--runs", type=int, default=5, help="number of full cycles (default 5)")
     p.add_argument("--timeout", type=float, default=600.0, help="bound of each plant run [s wall] (default 600)")
     p.add_argument("--json", action="store_true", help="print the JSON object only")
+    p.add_argument("--keep", type=Path, default=None, metavar="DIR",
+                   help="keep each run's document, event log and bus log in DIR")
     a = p.parse_args(argv)
     if not 1 <= a.runs <= 100:
         p.error(f"--runs {a.runs}: allowed 1..100")
+    if a.keep is not None and not a.keep.is_dir():
+        p.error(f"--keep {a.keep}: not a directory")
     why = hh.netns_available()
     if why is not None:
         print(f"bench_rt_cycles: {why}", file=sys.stderr)
@@ -136,7 +155,7 @@ def main(argv=None) -> int:
     outcomes = []
     for k in range(a.runs):
         with tempfile.TemporaryDirectory(prefix="bench-rt-cycles-") as tmp:
-            o = one_run(Path(tmp), a.timeout)
+            o = one_run(Path(tmp), a.timeout, a.keep, k + 1)
         outcomes.append(o)
         if not a.json:
             print(f"run {k + 1}/{a.runs}: {'clean' if o['clean'] else 'NOT clean'}; {json.dumps(o)}", file=sys.stderr)

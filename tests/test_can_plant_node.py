@@ -227,7 +227,8 @@ def test_run_realtime_keeps_the_wall_clock(plant):
 
         r = node.run_realtime(0.02, clock=fake_clock, sleep=fake_sleep)
         assert r == {"periods": 10, "late": 0, "skipped": 0} and node.t == pytest.approx(0.02)
-        # a 7 ms stall: the periods due at 4 and 6 ms are integrated without frames and counted
+        # a sleep that ends 7 ms late (at 9 ms): the periods due at 2, 4 and 6 ms are integrated without
+        # frames and counted, the one due at 8 ms is sent
         node.reset()
         stalls = iter([0.007])
 
@@ -235,7 +236,7 @@ def test_run_realtime_keeps_the_wall_clock(plant):
             clock[0] += dt + next(stalls, 0.0)
 
         r = node.run_realtime(0.02, clock=fake_clock, sleep=stalling_sleep)
-        assert r["periods"] == 10 and r["late"] == 1 and r["skipped"] == 2 and node.t == pytest.approx(0.02)
+        assert r["periods"] == 10 and r["late"] == 1 and r["skipped"] == 3 and node.t == pytest.approx(0.02)
 
 
 def _tensions_seen(cfg, n):

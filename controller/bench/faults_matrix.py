@@ -56,7 +56,10 @@ class Rig(DemoComponents):
         # recovery are judged on the same running trip (the stop itself: tests/test_degraded_modes.py)
         node = CanPlantNode(open_bus("virtual", ch), cfg, codec=FrameCodec(control_rate_hz=rate), plant=plant,
                             plc_stop=False)
-        self.io = CanServiceIO(open_bus("virtual", ch), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
+        # the service's frames keep the stamps of its (simulated) clock, which is the node's: the drivers take
+        # each setpoint at its bus time, also when the node catches up after a stall (plant_sim/hil/realtime.py)
+        node.set_bus_clock(0.0, 0.0, 1.0)
+        self.io = CanServiceIO(open_bus("virtual", ch, preserve_timestamps=True), rate, cfg["actuator"]["Imax"], cfg["interlock"]["e2e_error_limit"],
                                cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
                       cfg["interlock"]["rtr_window_s"], cfg["interlock"]["input_timeout_s"])
         svc = HoistService(cfg, self.io, self.now, events=events)

@@ -153,7 +153,8 @@ def cmd_plant(args) -> int:
             print("plant: LOCK-STEP with hoistctl run --lockstep (not a real-time run)", file=sys.stderr)
             r = run_lockstep(node, duration, chan, on_period=hil["on_period"])
         else:
-            r = node.run_realtime(duration, clock=hil["clock"], sleep=hil["sleep"], on_period=hil["on_period"])
+            r = node.run_realtime(duration, clock=hil["clock"], sleep=hil["sleep"], on_period=hil["on_period"],
+                                  time_scale=args.time_scale)
     finally:
         if chan is not None:
             chan.close()
@@ -161,7 +162,8 @@ def cmd_plant(args) -> int:
         if buslog is not None:
             buslog.close()
     out = {"run": r, "direction": node.plant.profile.direction_text, "payload_kg": node.payload_kg(), "stats": {k: v for k, v in node.stats().items() if k in ("t", "periods", "applied_A",
-                                                                             "setpoint_fresh")}, "faults": faults,
+                                                                             "setpoint_fresh", "bus_clock", "mid_period_drains",
+                                                                             "caught_up_periods", "caught_up_drains")}, "faults": faults,
            "time_scale": args.time_scale, "record": hil["record"].summary(),
            "schedule": hil["schedule"].log if hil["schedule"] is not None else [],
            "injected": dict(node.injector.applied), "can_log": buslog.stats() if buslog is not None else None,

@@ -2,7 +2,7 @@
 CAN-attached plant) as two processes on one CAN bus, as on a HIL bench.
 
     python -m controller.hil --config CFG [--seconds S] [--time-scale K] [--schedule F.json]
-                             [--latency] [--netns] [--timeout S]
+                             [--latency] [--netns] [--timeout S] [--can-log FILE]
 
 1. starts the service with a private NOTIFY_SOCKET and waits for READY=1 (after warm-up and
    activation), with `--hil-auto-reset --stats-json`;
@@ -107,7 +107,7 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
             schedule: str | Path | None = None, latency: bool = False, timeout_s: float = 900.0,
             ready_timeout_s: float = 600.0, python: str = sys.executable, ack_every_s: float | None = None,
             plant_rt_priority: int | None = None, lockstep: bool = False, direction: str | None = None,
-            payload_kg: float | None = None) -> dict:
+            payload_kg: float | None = None, can_log: str | Path | None = None) -> dict:
     """Run the service and the plant as two processes; returns the combined JSON document.
     lockstep: both take turns, one period each (`--lockstep`; io_adapters/can/lockstep.py) instead of
     keeping a (scaled) wall-clock pace; time_scale then only paces the operator (acknowledgements every
@@ -118,7 +118,10 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     (`hoistctl plant --rt-priority`), as the service runs
     with its configured [service] rt_priority: on a loaded machine both sides then keep their periods.
     direction ("up" | "down"), payload_kg: the plant's trip (`hoistctl plant --direction/--payload`); the
-    service runs on the configuration and learns the trip from the PLC's HOIST_Trip frame and its load cells."""
+    service runs on the configuration and learns the trip from the PLC's HOIST_Trip frame and its load cells.
+    can_log: every frame of the bus from the plant's start to its end, logged to this file by this process
+    (a third node on the bus, io_adapters/can/buslog.py; the format follows the extension, docs/replay.md),
+    so neither the service's nor the plant's timing carries the logging; its counters are ``doc["can_log"]``."""
     from controller.config import load_config
 
     cfg = load_config(config)
@@ -139,6 +142,7 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
                            text=True)
     plant = None
     sniffer = None
+    buslog = None
     acks = [0]
     doc: dict = {"time_scale": time_scale, "lockstep": bool(lockstep), "config": str(config), "bus": f"{can_cfg['interface']}:{can_cfg['channel']}"}
     try:
@@ -158,6 +162,9 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
         doc["service_ready_s"] = time.monotonic() - t_start
         if latency:
             sniffer = _Sniffer(can_cfg["interface"], can_cfg["channel"])
+        if can_log is not None:
+            from io_adapters.can.buslog import BusLogger
+            buslog = BusLogger(can_log, can_cfg["interface"], can_cfg["channel"])
         cmd = [python, "-m", "controller.cli", "plant", "--config", str(config), *ts]
         if plant_rt_priority:
             cmd += ["--rt-priority", str(int(plant_rt_priority))]
@@ -179,6 +186,10 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
             p_out, p_err = plant.communicate()
             raise RuntimeError(f"plant did not finish within {timeout_s:g} s") from None
         doc["operator_acks"] = acks[0]
+        if buslog is not None:
+            buslog.close()
+            doc["can_log"] = buslog.stats()
+            buslog = None
         doc["plant"] = _last_json(p_out)
         doc["plant_stderr"] = p_err.strip().splitlines()[-5:]
         if sniffer is not None:
@@ -195,6 +206,8 @@ def run_hil(config: str | Path, seconds: float | None = None, time_scale: float 
     finally:
         if sniffer is not None:
             sniffer.close()
+        if buslog is not None:
+            buslog.close()
         for p in (plant, svc):
             if p is not None and p.poll() is None:
                 p.kill()
@@ -244,6 +257,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--netns", action="store_true", help="run inside a new network namespace (udp_multicast)")
     p.add_argument("--direction", default=None, choices=["up", "down"], help="the plant's trip direction")
     p.add_argument("--payload", type=float, default=None, metavar="KG", help="the plant's trip payload [kg]")
+    p.add_argument("--can-log", default=None, metavar="FILE",
+                   help="log every frame of the bus during the plant's run to FILE (.log, .asc, .blf; this process)")
     p.add_argument("--lockstep", action="store_true",
                    help="service and plant take turns, one period each (with --time-scale K as the operator's pace)")
     a = p.parse_args(argv)
@@ -253,7 +268,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         doc = run_hil(a.config, a.seconds, a.time_scale, a.schedule, a.latency, a.timeout, ack_every_s=a.ack_every,
                       plant_rt_priority=a.plant_rt_priority, lockstep=a.lockstep, direction=a.direction,
-                      payload_kg=a.payload)
+                      payload_kg=a.payload, can_log=a.can_log)
     except (RuntimeError, ValueError) as exc:
         print(f"controller.hil: {exc}", file=sys.stderr)
         return 1

@@ -39,7 +39,6 @@ Does not import controller/. Not RT-safe to build (builds the plant, compiles or
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 
@@ -57,6 +56,7 @@ from plant_sim.sim.engine import Plant
 from plant_sim.model.mrd import amplitude_update
 from plant_sim.hil.plc_advisory import PlcAdvisory
 from plant_sim.hil.plc_watch import PlcWatch
+from plant_sim.hil.realtime import BusClockStepping, BusTimeGate
 from plant_sim.model.profile import P_T_REST, P_T_STOP, plc_stop, profile_state
 
 __all__ = ["CanPlantNode", "PHASE_IDLE", "PHASE_ACCELERATION", "PHASE_CONSTANT", "PHASE_DECELERATION",
@@ -87,7 +87,7 @@ def hoisting_phase(t: float, prof: np.ndarray) -> HoistingPhase:
     return PHASE_STOPPED
 
 
-class CanPlantNode:
+class CanPlantNode(BusClockStepping):
     def __init__(self, bus: CanBus, cfg: Config | None = None, codec: FrameCodec | None = None,
                  plant: Plant | None = None, dt: float | None = None, injector: FaultInjector | None = None,
                  setpoint_timeout_s: float | None = None, N: int | None = None, plc_stop: bool = True) -> None:
@@ -119,7 +119,8 @@ class CanPlantNode:
         self.injector = injector if injector is not None else FaultInjector()
         self.tx = PlantSensorTx(bus, self.codec, self.injector)
         watchdog = float(self.plant.cfg["actuator"]["driver_watchdog_s"] if setpoint_timeout_s is None else setpoint_timeout_s)
-        self.rx = PlantDriverRx(bus, self.codec, stale_overrides_s={f: watchdog for f in SETPOINT_FRAMES})
+        self.gate = BusTimeGate(bus)
+        self.rx = PlantDriverRx(self.gate, self.codec, stale_overrides_s={f: watchdog for f in SETPOINT_FRAMES})
         for a in (self.tx, self.rx):
             r = a.configure()
             if not r.ok:
@@ -145,6 +146,10 @@ class CanPlantNode:
         # the PLC's declaration of the payload on HOIST_Trip: None = the true payload of the trip's plant,
         # a number [kg] = that (a weigh-bin error), False = not declared
         self.declared_payload_kg = None
+        self._bus_scale = None         # no bus clock: a period applies what was received before it
+        self._bus_ref = self._t_ref = 0.0
+        self.mid_period_drains = 0     # drains for setpoints that arrived during a period (bus clock)
+        self.caught_up_periods = self.caught_up_drains = 0   # of late wake-ups, and their drains
         self.reset()
 
     # ---- state ---------------------------------------------------------------------------------
@@ -240,7 +245,18 @@ class CanPlantNode:
 
     # ---- the three phases of a period ------------------------------------------------------------
     def receive(self) -> Result:
-        """Drain the setpoint (and interlock/heartbeat) frames and update the driver commands."""
+        """Drain the setpoint (and interlock/heartbeat) frames received so far (up to ``gate.until``), update
+        the driver commands, then the PLC's once-per-period decisions (trip input, departure)."""
+        r = self._take_setpoints()
+        if self.plc_stop:
+            self._plc_watch()
+        tt = self.trip_time
+        if not self.plc_adv.decided and tt <= 0.0 < tt + self.period:
+            self._plc_depart()
+        return r
+
+    def _take_setpoints(self) -> Result:
+        # the drivers take the setpoints drained now (an E2E reject, a stale or disabled setpoint: 0 A)
         r = self.rx.read(now=self.t)
         for i, f in enumerate(("MRD1_Setpoint", "MRD2_Setpoint")):
             c, en, fresh = self.rx.setpoint(i, self.t)
@@ -255,11 +271,6 @@ class CanPlantNode:
             self.command[i] = c if self.enabled[i] else 0.0
             if self.driver_stuck_A[i] is not None:
                 self.command[i] = self.driver_stuck_A[i]
-        if self.plc_stop:
-            self._plc_watch()
-        tt = self.trip_time
-        if not self.plc_adv.decided and tt <= 0.0 < tt + self.period:
-            self._plc_depart()
         return r
 
     def _plc_depart(self) -> None:
@@ -384,54 +395,14 @@ class CanPlantNode:
         """One control period: receive -> advance(t + period) -> transmit. Starts the node if needed."""
         if not self.started:
             self.start()
-        self.receive()
-        self.advance((self._step + self.steps_per_period) * self.dt)
+        self.period_step()
         self.periods += 1
         return self.transmit()
-
-    def run_realtime(self, duration_s: float, clock=time.monotonic, sleep=time.sleep, should_stop=None,
-                     on_period=None) -> dict:
-        """Step in real time for duration_s on an absolute grid of control periods. When a wake-up is a
-        whole period or more late, the physics of the missed periods is integrated without sending their
-        frames (the plant stays on the wall clock) and counted. ``on_period(node)``, if given, is called
-        after every period, sent or caught up (recording, fault schedules; plant_sim/hil/schedule.py); ``clock`` and
-        ``sleep`` may be time-scaled (controller/runtime/timescale.py). Returns {"periods", "late", "skipped"}."""
-        if not self.started:
-            self.start()
-        t0 = clock()
-        k = 0
-        late = skipped = 0
-        n = int(round(duration_s / self.period))
-        while k < n and not (should_stop is not None and should_stop()):
-            k += 1
-            deadline = t0 + k * self.period
-            now = clock()
-            if now < deadline:
-                sleep(deadline - now)
-            else:
-                miss = min(int((now - deadline) / self.period), n - k)
-                if miss > 0:
-                    late += 1
-                    skipped += miss
-                    self.catch_up(miss, on_period)
-                    k += miss
-            self.step()
-            if on_period is not None:
-                on_period(self)
-        return {"periods": k, "late": late, "skipped": skipped}
-
-    def catch_up(self, periods: int, on_period=None) -> None:
-        """A late wake-up: the physics of ``periods`` missed periods catches up with the clock on the latest
-        setpoints; their frames are not sent. ``on_period(node)`` after each. RT-safe."""
-        for _ in range(periods):
-            self.receive()
-            self.advance((self._step + self.steps_per_period) * self.dt)
-            self.periods += 1
-            if on_period is not None:
-                on_period(self)
 
     def stats(self) -> dict:
         return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t,
                 "plc_stop_cause": self.plc_stop_cause, "plc_watch": dict(self.plc.counts), "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
                 "command_A": self.command.tolist(), "enabled": list(self.enabled), "setpoint_fresh": list(self.fresh),
-                "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats()}
+                "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats(),
+                "bus_clock": self._bus_scale is not None, "mid_period_drains": self.mid_period_drains,
+                "caught_up_periods": self.caught_up_periods, "caught_up_drains": self.caught_up_drains}
