@@ -117,3 +117,22 @@ def test_a_setpoint_is_applied_from_the_first_step_at_or_after_its_bus_time_even
     finally:
         node.bus.shutdown()
         ctrl.bus.shutdown()
+
+
+def test_drivers_that_take_setpoints_only_at_the_period_start_apply_a_late_one_from_its_start(plant):
+    # the comparison mode of benchmarks/bench_setpoint_timing.py: a setpoint 0.5 ms into the period acts
+    # from the period's start, 0.6 ms early
+    node, ctrl = _node(plant, True)
+    node.take_at_bus_time = False
+    try:
+        a = plant.cfg["actuator"]
+        ctrl.send(0.0, 0.0, 0.0)
+        node.step()
+        ctrl.send(node.t + 0.5e-3, 1.0, 0.0)
+        node.step()
+        assert node.applied[0] == pytest.approx(driver_step(0.0, 1.0, node.period, a["tau1"], a["r1max"], a["Imax"]),
+                                                abs=1e-12)
+        assert node.stats()["mid_period_drains"] == 0
+    finally:
+        node.bus.shutdown()
+        ctrl.bus.shutdown()

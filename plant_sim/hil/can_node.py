@@ -24,7 +24,9 @@ true values. Received setpoints are applied through the
 driver model: Enable = 0, a stale setpoint (older than the drivers' setpoint watchdog
 ``actuator.driver_watchdog_s``, or none yet; a driver holds its last setpoint until then) or a rejected setpoint frame command 0 A (fail-passive), and the timeout / E2E error are
 reported in the driver fault bits (both latched until a status frame has carried them: a timeout shorter
-than the 10 ms status cycle is still reported).
+than the 10 ms status cycle is still reported). With a bus clock (``set_bus_clock``; ``run_realtime``
+keeps one) the drivers take each setpoint at its bus time, inside a period and in the periods a late
+wake-up catches up (plant_sim/hil/realtime.py).
 
 The node is also the hoist's PLC: with ``plc_stop`` (default) a trip signal from the service -- the
 controller's frames judged on their content by ``PlcWatch`` (plant_sim/hil/plc_watch.py: the heartbeat

@@ -68,6 +68,10 @@ class BusClockStepping:
     _take_setpoints() (drain + commands), advance(t), step(), gate (a BusTimeGate), t, dt, period,
     steps_per_period, periods and the counters named in the module doc."""
 
+    #: False: every setpoint that arrived during a period is applied from the period's start, the drivers'
+    #: timing quantised to the node's period grid (the comparison of benchmarks/bench_setpoint_timing.py)
+    take_at_bus_time = True
+
     # ---- the drivers on the bus's clock ---------------------------------------------------------
     def set_bus_clock(self, bus_ref: float, t_ref: float, scale: float = 1.0) -> None:
         """Tie the bus's timestamps to the node's time: bus time ``bus_ref`` [s] is node time ``t_ref`` [s],
@@ -97,9 +101,15 @@ class BusClockStepping:
         gate = self.gate
         step0 = self._step
         dt = self.dt
+        b_end = self._bus_time(t0 + n * dt)
+        if not self.take_at_bus_time:
+            # drivers that take setpoints only at the period's start: what arrived during it, from its start
+            gate.until = b_end
+            self.receive()
+            self.advance((step0 + n) * dt)
+            return
         gate.until = self._bus_time(t0)
         self.receive()
-        b_end = self._bus_time(t0 + n * dt)
         j = 0
         while True:
             ts = gate.peek()
