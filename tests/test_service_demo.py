@@ -113,7 +113,9 @@ def test_demo_json_has_the_results_schema_keys_and_loop_statistics():
     assert {"rate_hz", "overruns", "step_p50_us", "step_p99_us", "step_max_us", "wake_p99_us"} <= set(doc["loop"])
     assert doc["loop"]["rate_hz"] == 500.0
     # the trip's 2 s after the rest at the station (--idle, default 2 s) in which the service measures the load
-    assert doc["demo"]["idle_s"] == 2.0 and doc["demo"]["cycles"] == 1000 + 1000 and doc["demo"]["realtime"] is True
+    # the run lasts the plant's periods: a cycle an overrun skipped is still a period of the hoist
+    assert doc["demo"]["idle_s"] == 2.0 and doc["demo"]["periods"] == 1000 + 1000 and doc["demo"]["realtime"] is True
+    assert doc["demo"]["cycles"] <= doc["demo"]["periods"] <= doc["demo"]["cycles"] + doc["loop"]["skipped_periods"]
     assert doc["loop"]["step_p99_us"] is not None and doc["loop"]["step_p99_us"] > 0
 
 

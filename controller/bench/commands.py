@@ -108,7 +108,8 @@ def cmd_demo(args) -> int:
         out["loop"] = doc["loop"]
         out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
         out["advisory"] = doc.get("advisory")
-        out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "idle_s")}
+        out["demo"] = {k: doc[k] for k in ("cycles", "periods", "realtime", "stop_reason", "interlock", "strategy",
+                                           "idle_s")}
         out["demo"].update(config_ids(cfg, plant_cfg, args))
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")

@@ -48,18 +48,22 @@ class DemoComponents(ServiceDriver):
         super().__init__(service)
         self.node = node
         self.period = period
-        self.k = 0
+        self.k = 0                # loop cycles run
+        self.p = 0                # plant periods since the start: the loop's grid, skipped periods included
         self.rec = np.zeros((nrec, gk.N_REC))
         self.nrec = nrec
-        self.inject_k = -1        # period at which a FAULT is latched (inject_fault), -1: none
+        self.inject_k = -1        # plant period at which a FAULT is latched (inject_fault), -1: none
         self.inject_reason = 0
-        self.end_k = None         # period at which the trip the PLC runs ends (a reduction lengthens it)
+        self.end_k = None         # plant periods after which the run ends (a reduction lengthens the trip)
         self.idle_n = 0
         self.request_stop = None
         self._grid_last = 0       # the loop's period index of the previous cycle
 
     def now(self) -> float:
-        return self.k * self.period
+        """The service's clock [s]: the plant's time since the start. A period an overrun skipped has
+        passed for the service as it has for the hoist (input staleness, interlock and event times), so
+        this is the loop's grid, not its count of cycles. RT-safe."""
+        return self.p * self.period
 
     def advance_plant(self) -> None:
         """Start the node in the first period, else step it by every period of the loop's grid since the
@@ -67,24 +71,31 @@ class DemoComponents(ServiceDriver):
         if self.k == 0:
             self.node.start()
             self._grid_last = getattr(self.service.loop_sample, "grid_index", 0)
+            self.p = 0
             self.after_step()
         else:
             # the hoist does not wait for a stalled controller: the plant advances by every period of the
             # loop's grid, the ones an overrun skipped included (the service integrates them too)
             grid = getattr(self.service.loop_sample, "grid_index", self._grid_last + 1)
-            for _ in range(max(1, grid - self._grid_last)):
+            n = grid - self._grid_last
+            if self.end_k is not None:
+                n = min(n, self.end_k - 1 - self.p)   # a stall across the run's end: the run is end_k periods
+            for _ in range(max(1, n)):
                 self.node.step()
+                self.p += 1
                 self.after_step()
             self._grid_last = grid
 
     def after_step(self) -> None:
-        """After each plant period (a bench that records every one of them overrides this)."""
+        """After each plant period: its sample is recorded, so the verdict judges every period of the
+        plant, the ones an overrun skipped included (a bench recording its own way overrides this)."""
+        if self.p < self.nrec:
+            self.rec[self.p] = self.node.sample
 
     def before_read(self) -> None:
         self.advance_plant()
-        if self.k < self.nrec:
-            self.rec[self.k] = self.node.sample
-        if self.k == self.inject_k:
+        if 0 <= self.inject_k <= self.p:
+            self.inject_k = -1
             self.service.interlock.latch_fault(self.inject_reason)
 
     def after_write(self) -> None:
@@ -94,7 +105,7 @@ class DemoComponents(ServiceDriver):
             if node.plc_adv.decided and node.trip_profile is not node.plant.profile:
                 # the PLC runs the advisory's reduced profile: the trip ends later
                 self.end_k = self.idle_n + node.plc_adv.refusals + int(round(node.trip_profile.tf / self.period))
-            if self.k >= self.end_k:
+            if self.p + 1 >= self.end_k:
                 self.request_stop()
 
 
@@ -224,7 +235,8 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
         max_cycles = idle_n + max(nrun, ncycles - idle_n)
         comp.rec = np.zeros((max_cycles + 1, gk.N_REC))
         comp.nrec = max_cycles + 1
-        comp.idle_n, comp.end_k, comp.request_stop = idle_n, ncycles, loop.request_stop
+    # the run ends with the plant's periods (an overrun skips cycles, not the hoist's time); max_cycles bounds
+    comp.idle_n, comp.end_k, comp.request_stop = idle_n, ncycles, loop.request_stop
     if inject_fault is not None:
         comp.inject_k, comp.inject_reason = idle_n + int(round(inject_fault[0] / period)), int(inject_fault[1])
     service.open_loop = None if open_loop is None else (float(open_loop[0]), float(open_loop[1]))
@@ -240,7 +252,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
         demo.close()
     wall = time.perf_counter() - t0
     snap = loop.stats_snapshot()
-    rec = comp.rec[:min(comp.k, comp.nrec)]
+    rec = comp.rec[:min(comp.p + 1, comp.nrec)]
     rec = rec[rec[:, gk.R_T] >= 0.0]   # the trip; the rest before it is not part of the indices
     t = rec[:, gk.R_T]
     stage = node.trip_profile.stage(t)   # the profile the PLC ran (the advisory may have reduced a_h)
@@ -252,14 +264,16 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     kmax = int(np.argmax(eta_c)) if eta_c.size else 0
     il = service.interlock
     v = verdict(ind["J_eta_max"], float(t[kmax]) if t.size else 0.0, plant.eta_max, service.transition_log, il.state,
-                il.reason, snap.get("overruns"), injected=() if inject_fault is None else (inject_fault[1],))
+                il.reason, snap.get("overruns"), injected=() if inject_fault is None else (inject_fault[1],),
+                t_departure=idle_n * period)   # one clock in the verdict: the trip's (the plant record's)
     v["skipped_periods"] = snap.get("skipped_periods")
     v["plc_stop_t"] = node.plc_stop_t
     if not realtime:  # a simulated clock measures simulated time: no timing figures
         for k in loop_block:
             if k.endswith("_us"):
                 loop_block[k] = None
-    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "realtime": realtime,
+    return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "periods": comp.p + 1,
+            "realtime": realtime,
             "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
                           "limits": load_limits(service)},

@@ -44,19 +44,27 @@ class TransitionLog:
                 and state != _STARTUP and reason != Reason.STARTUP and reason != Reason.SHUTDOWN):
             self.worst_state, self.worst_reason, self.worst_t = int(state), int(reason), t
 
-    def transitions(self) -> list[dict]:
-        """[{t_s, state, reason}] by name (allocates)."""
+    def transitions(self, t0: float = 0.0) -> list[dict]:
+        """[{t_s, state, reason}] by name, t_s counted from ``t0`` [s] on the service clock (allocates)."""
         n = min(self.count, self.rows.shape[0])
-        return [{"t_s": float(r[0]), "state": InterlockState(int(r[1])).name, "reason": Reason(int(r[2])).name.lower()}
-                for r in self.rows[:n]]
+        return [{"t_s": _since(float(r[0]), t0), "state": InterlockState(int(r[1])).name,
+                 "reason": Reason(int(r[2])).name.lower()} for r in self.rows[:n]]
+
+
+def _since(t: float, t0: float) -> float:
+    # rounded to the nanosecond: a period's time reads as the period's, not as a float difference
+    return t if t0 == 0.0 else round(t - t0, 9)
 
 
 def verdict(eta_peak: float, eta_peak_t: float, eta_max: float, log: TransitionLog, state: int, reason: int,
-            overruns: int | None, injected: tuple = ()) -> dict:
+            overruns: int | None, injected: tuple = (), t_departure: float = 0.0) -> dict:
     """The verdict keys of a run: ``verdict`` (PASS/FAIL), ``J_eta_max`` (peak |eta|), ``eta_max_at_s``,
     ``eta_max`` (the rule), ``violation``, ``interlock: {state, reason, worst_state, worst_reason,
     worst_at_s, transitions, unexpected_latch}``, ``overruns``, ``failures`` (why FAIL, in words).
-    ``injected``: reason codes or names the scenario injected (their latch is expected)."""
+    ``injected``: reason codes or names the scenario injected (their latch is expected).
+    ``t_departure``: the service clock's time [s] of the trip's departure when ``eta_peak_t`` is a trip
+    time (a bench's plant record): the interlock's times are then told on the trip's clock too (negative
+    before the departure), so every time of the verdict has one origin."""
     inj = {int(r) if not isinstance(r, str) else int(Reason[r.upper()]) for r in injected}
     violation = not (eta_peak <= eta_max)    # NaN is a violation
     ws, wr = log.worst_state, log.worst_reason
@@ -64,15 +72,16 @@ def verdict(eta_peak: float, eta_peak_t: float, eta_max: float, log: TransitionL
     failures = []
     if violation:
         failures.append(f"|eta| reached {eta_peak:.4f} > eta_max {eta_max:g} at t = {eta_peak_t:.2f} s")
+    worst_t = _since(log.worst_t, t_departure)
     if unexpected:
-        failures.append(f"{InterlockState(ws).name} {Reason(wr).name.lower()} latched at t = {log.worst_t:.2f} s "
+        failures.append(f"{InterlockState(ws).name} {Reason(wr).name.lower()} latched at t = {worst_t:.2f} s "
                         f"(not injected)")
     return {"verdict": FAIL if failures else PASS, "J_eta_max": float(eta_peak), "eta_max_at_s": float(eta_peak_t),
             "eta_max": float(eta_max), "violation": violation, "overruns": overruns, "failures": failures,
             "interlock": {"state": InterlockState(int(state)).name, "reason": Reason(int(reason)).name.lower(),
                           "worst_state": InterlockState(ws).name, "worst_reason": Reason(wr).name.lower(),
-                          "worst_at_s": None if math.isnan(log.worst_t) else float(log.worst_t),
-                          "transitions": log.transitions(), "unexpected_latch": unexpected,
+                          "worst_at_s": None if math.isnan(worst_t) else float(worst_t),
+                          "transitions": log.transitions(t_departure), "unexpected_latch": unexpected,
                           "injected": sorted(Reason(r).name.lower() for r in inj)}}
 
 
