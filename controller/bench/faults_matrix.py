@@ -79,10 +79,13 @@ class Rig(DemoComponents):
     def advance_plant(self) -> None:
         if self.stall_left > 0:
             # the plant node is stalled (its process descheduled): no frame received or sent, no physics;
-            # the periods of the loop's grid it misses are counted as DemoComponents.advance_plant steps them
+            # the periods of the loop's grid it misses are counted as DemoComponents.advance_plant steps them,
+            # and they pass for the service (its clock is the grid: it sees its inputs age)
             self.stall_left -= 1
             grid = getattr(self.service.loop_sample, "grid_index", self._grid_last + 1)
-            self._stalled += max(1, grid - self._grid_last)
+            n = max(1, grid - self._grid_last)
+            self._stalled += n
+            self.p += n
             self._grid_last = grid
             return
         if self._stalled:
