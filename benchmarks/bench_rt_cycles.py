@@ -15,7 +15,9 @@ runs, ``reasons`` counts them by reason ("TRIP eta_predicted", "FAULT driver_tra
 ``--keep DIR`` keeps what each run k left for the analysis of a failure: ``run-k.json`` (the whole
 document of controller.hil: the plant's record, the service's --stats-json), ``events-k.jsonl`` (the
 service's event log) and ``bus-k.log`` (every frame on the bus, candump format, logged by the
-orchestrating process; `hoistctl replay` reads it; about 25 MB a run). The logging costs that process
+orchestrating process; `hoistctl replay` reads it; about 25 MB a run); each outcome then also has
+``setpoint_lead_ms`` (``setpoint_lead``: how long before the plant's next sensor burst the setpoints
+arrived, p1/p50/p99, and the plant periods that received none or more than one). The logging costs that process
 CPU on this 2-core machine, so a kept batch is not the benchmark's figure.
 
 Prints one JSON object: {"runs", "clean_runs", "passed", "trips", "faults", "reasons": {...}, "bus", "rt",
@@ -64,6 +66,38 @@ def judge(doc: dict) -> dict:
             "service_step_max_ms": _ms(loop.get("step", {}).get("max_us")),
             "stale_periods": svc["io"].get("input_faults", {}).get("stale"),
             "wall_s": round(doc["wall_s"], 1)}
+
+
+SETPOINT_ID, BURST_ID = 0x020, 0x100   # MRD1_Setpoint; LC1_Tension, the first frame of the plant's burst
+
+
+def setpoint_lead(log: Path) -> dict:
+    """From a candump bus log: how long before the plant's next sensor burst each MRD1_Setpoint arrived
+    (the phase of the two processes' grids, set at start-up) [ms] -- p1, p50, p99 -- and the plant periods
+    (between two bursts) that received no setpoint or more than one."""
+    import numpy as np
+
+    sp, burst = [], []
+    with open(log) as f:
+        for line in f:
+            parts = line.split()
+            if len(parts) < 3:
+                continue
+            fid = int(parts[2].split("#")[0], 16)
+            if fid == SETPOINT_ID:
+                sp.append(float(parts[0][1:-1]))
+            elif fid == BURST_ID:
+                burst.append(float(parts[0][1:-1]))
+    sp, burst = np.array(sp), np.array(burst)
+    if sp.size == 0 or burst.size < 2:
+        return {"setpoints": int(sp.size), "bursts": int(burst.size)}
+    i = np.searchsorted(burst, sp)
+    ok = (i > 0) & (i < burst.size)
+    lead = (burst[i[ok]] - sp[ok]) * 1e3
+    per = np.bincount(i[ok], minlength=burst.size)[1:]
+    p1, p50, p99 = (round(float(x), 3) for x in np.percentile(lead, [1, 50, 99]))
+    return {"p1": p1, "p50": p50, "p99": p99, "periods_without": int(np.sum(per == 0)),
+            "periods_with_more": int(np.sum(per > 1)), "periods": int(per.size)}
 
 
 def _ms(us):
@@ -118,6 +152,8 @@ def one_run(tmp: Path, timeout_s: float, keep: Path | None = None, k: int = 0) -
         out.update(passed=False, failure=str(exc).splitlines()[0][:400])
     out["clean"] = (out["passed"] and out["armed"] and not out["trip_fault"] and not out["codec_rejects"]
                     and out["max_abs_eta"] < hh.ETA_LIMIT)
+    if bus_log is not None and bus_log.exists():
+        out["setpoint_lead_ms"] = setpoint_lead(bus_log)
     return out
 
 

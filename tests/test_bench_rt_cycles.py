@@ -39,3 +39,20 @@ def test_trips_and_faults_before_arming_do_not_count_and_those_after_are_counted
 def test_a_run_that_never_armed_has_no_trip_fault_list_but_is_marked_not_armed():
     o = bench().judge(doc([[0.0, "STARTUP", "startup"], [1.0, "FAULT", "input_stale"]]))
     assert o["armed"] is False and o["trip_fault"] == []
+
+
+def test_the_setpoints_lead_before_the_plants_burst_and_the_periods_without_one_come_from_the_bus_log(tmp_path):
+    # plant bursts every 2 ms at 10.000, 10.002, ...; setpoints 0.4 ms before each, one missing, one doubled
+    lines = []
+    for k in range(6):
+        tb = 10.0 + 0.002 * k
+        lines.append(f"({tb:.6f}) vcan0 100#0011223344 R")
+        if k in (1, 2, 4):
+            lines.append(f"({tb + 0.0016:.6f}) vcan0 020#00112233 R")
+        if k == 2:
+            lines.append(f"({tb + 0.0018:.6f}) vcan0 020#00112233 R")
+    log = tmp_path / "bus.log"
+    log.write_text("\n".join(lines) + "\n")
+    lead = bench().setpoint_lead(log)
+    assert 0.2 <= lead["p1"] < 0.21 and lead["p50"] == 0.4 and lead["periods"] == 5
+    assert (lead["periods_without"], lead["periods_with_more"]) == (2, 1)
