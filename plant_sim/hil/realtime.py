@@ -3,7 +3,7 @@
 A real hoist's current drivers are separate devices: each takes a setpoint when it arrives on the bus,
 whatever the process that simulates them is doing. The node integrates its physics a control period at
 a time, so without a clock for the frames its drivers take a setpoint only at the next period's start,
-and after a late wake-up (``catch_up``) every missed period ran on the last setpoint received. With a bus
+and a late wake-up (``catch_up``) runs every missed period on the last setpoint received. With a bus
 clock (``set_bus_clock``: which bus time is which node time; ``run_realtime`` renews it at every wake-up)
 ``period_step`` integrates a period in pieces between the setpoints' bus times: each is applied from the
 first RK4 step (dt) at or after its bus time, in the period it arrived in, caught up or not. The receive
