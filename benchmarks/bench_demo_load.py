@@ -4,13 +4,18 @@ monotonic clock) with N busy processes beside it: does the product keep its rule
 
 The busy processes are `python -c "while True: pass"` (one CPU each when they get it), started before the
 demo's kernels are built and ended (by their own process handles) when it finishes; they run at the
-machine's ordinary priority, the demo as `hoistctl demo` does (no privileged real-time set-up). Prints one
-JSON object: {"busy", "J_eta_max", "verdict", "worst_state", "worst_reason", "worst_at_s", "eta_max_at_s",
-"overruns", "skipped_periods", "step_p99_us", "wake_p99_us", "plc_stop_t", "load_avg_1min", "cpus",
-"seconds", "wall_s", "failures"}. With --inject-fault T[:REASON] the demo latches that FAULT at T (its
-latch is then expected, as in `hoistctl demo`). Exit status 0 when the verdict is PASS, 3 on FAIL.
+machine's ordinary priority, the demo as `hoistctl demo` does: by default with the unprivileged steps of
+the service's real-time set-up only (start-up heap frozen, cyclic GC off, timer slack, GIL switch
+interval), with --rt as `hoistctl demo --rt` (SCHED_FIFO at [service] rt_priority, memory locked, as
+deployed; needs CAP_SYS_NICE or RLIMIT_RTPRIO). Prints one JSON object: {"busy", "rt", "sched",
+"J_eta_max", "verdict", "worst_state", "worst_reason", "worst_at_s", "eta_max_at_s", "overruns",
+"skipped_periods", "periods", "cycles", "step_p99_us", "step_max_us", "wake_p99_us", "wake_max_us",
+"plc_stop_t", "load_avg_1min", "cpus", "seconds", "wall_s", "failures"} (times are trip times, t = 0
+at the departure). With --inject-fault T[:REASON] the demo latches that FAULT at T (its latch is then
+expected, as in `hoistctl demo`). Exit status 0 when the verdict is PASS, 3 on FAIL.
 
     python benchmarks/bench_demo_load.py --busy 4 --json
+    sudo python benchmarks/bench_demo_load.py --busy 4 --rt --json
 """
 from __future__ import annotations
 
@@ -38,6 +43,7 @@ def main(argv=None) -> int:
     ap.add_argument("--config", default=None, help="configuration TOML (default config/hoist.toml)")
     ap.add_argument("--inject-fault", default=None, metavar="T[:REASON]", help="latch a FAULT at trip time T")
     ap.add_argument("--telemetry", action="store_true", help="publish telemetry as the demo does (default off)")
+    ap.add_argument("--rt", action="store_true", help="the service's real-time set-up (SCHED_FIFO, mlockall)")
     ap.add_argument("--json", action="store_true", help="print only the JSON object")
     a = ap.parse_args(argv)
     if a.busy < 0:
@@ -48,7 +54,8 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     try:
         doc = run_demo(cfg, seconds=a.seconds, realtime=True, telemetry=a.telemetry, inject_fault=inject,
-                       announce=None if a.json else (lambda text: print(text, file=sys.stderr, flush=True)))
+                       announce=None if a.json else (lambda text: print(text, file=sys.stderr, flush=True)),
+                       rt_priority=(cfg["service"]["rt_priority"] or None) if a.rt else None)
         load1 = os.getloadavg()[0]
     finally:
         for p in busy:
@@ -57,12 +64,15 @@ def main(argv=None) -> int:
             p.wait()
     v, lp = doc["verdict"], doc["loop"]
     il = v["interlock"]
-    out = {"busy": a.busy, "J_eta_max": v["J_eta_max"], "verdict": v["verdict"], "worst_state": il["worst_state"],
+    fifo = [r for r in doc["rt_setup"] if r["step"] == "sched_fifo"]
+    sched = "SCHED_FIFO" if fifo and fifo[0]["ok"] and fifo[0]["detail"] != "not requested" else "SCHED_OTHER"
+    out = {"busy": a.busy, "rt": a.rt, "sched": sched, "J_eta_max": v["J_eta_max"], "verdict": v["verdict"], "worst_state": il["worst_state"],
            "worst_reason": il["worst_reason"], "worst_at_s": il["worst_at_s"], "eta_max_at_s": v["eta_max_at_s"],
-           "overruns": lp["overruns"], "skipped_periods": lp["skipped_periods"], "step_p99_us": lp["step_p99_us"],
-           "wake_p99_us": lp["wake_p99_us"], "plc_stop_t": v["plc_stop_t"], "final_state": il["state"],
+           "overruns": lp["overruns"], "skipped_periods": lp["skipped_periods"], "periods": doc["periods"],
+           "cycles": doc["cycles"], "step_p99_us": lp["step_p99_us"], "step_max_us": lp["step_max_us"],
+           "wake_p99_us": lp["wake_p99_us"], "wake_max_us": lp["wake_max_us"], "plc_stop_t": v["plc_stop_t"], "final_state": il["state"],
            "final_reason": il["reason"], "load_avg_1min": load1, "cpus": os.cpu_count(),
-           "seconds": doc["cycles"] / lp["rate_hz"], "wall_s": time.perf_counter() - t0, "failures": v["failures"]}
+           "seconds": doc["periods"] / lp["rate_hz"], "wall_s": time.perf_counter() - t0, "failures": v["failures"]}
     print(json.dumps(out))
     return EXIT_VERDICT if v["verdict"] != "PASS" else 0
 

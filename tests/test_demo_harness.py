@@ -75,3 +75,11 @@ def test_a_demo_loop_that_loses_its_period_latches_fault_at_the_instant_the_plc_
     assert 10.0 < il["worst_at_s"] <= 10.1
     assert il["transitions"][0]["t_s"] == -2.0       # the start-up, at rest before the departure
     assert doc["cycles"] + doc["loop"]["skipped_periods"] == doc["periods"] == int(round(13.0 / 0.002))
+
+
+def test_the_demo_refuses_rt_with_the_simulated_clock_and_names_both_flags(capsys):
+    from controller.cli import main
+
+    assert main(["demo", "--rt", "--fast", "--seconds", "1"]) != 0
+    err = capsys.readouterr().err
+    assert "--rt" in err and "--fast" in err

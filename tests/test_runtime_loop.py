@@ -701,3 +701,19 @@ def test_rt_setup_reports_a_libc_without_the_function_as_not_available():
                                         "(systemd LimitMEMLOCK=infinity))")
     assert steps["timer_slack"][0] is False and steps["timer_slack"][1].startswith("prctl not available")
     assert steps["sched_fifo"] == (True, "not requested")
+
+
+def test_a_frozen_heap_can_keep_the_cyclic_collector_on_for_the_objects_made_since():
+    code = ("import gc, json; from controller.runtime.rt_setup import RealtimeSetup; "
+            "s = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, "
+            "gc_disable=False); r = s.apply(); on, frozen = gc.isenabled(), gc.get_freeze_count(); "
+            "b = s.restore(); print(json.dumps({'apply': r, 'on': on, 'frozen': frozen, "
+            "'after': gc.get_freeze_count(), 'on_after': gc.isenabled()}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    gcs = [r for r in res["apply"] if r[0] == "gc_freeze"][0]
+    assert gcs[1] is True and "gc on" in gcs[2]
+    # the start-up heap is out of the collector's reach, the collector itself still runs
+    assert res["on"] is True and res["frozen"] > 1000
+    assert res["after"] == 0 and res["on_after"] is True

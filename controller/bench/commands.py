@@ -67,6 +67,8 @@ def cmd_demo(args) -> int:
         return fail(f"--rest = {args.rest}, --idle = {args.idle}: must be >= 0 s")
     if args.seconds is not None and not (args.seconds > 0):
         return fail(f"--seconds = {args.seconds}: must be > 0")
+    if args.rt and args.fast:
+        return fail("--rt: needs the real-time clock; --fast runs a simulated one")
     inject = None
     if args.inject_fault is not None:
         try:
@@ -94,7 +96,8 @@ def cmd_demo(args) -> int:
     doc = run_demo(cfg, seconds=args.seconds, realtime=not args.fast, status=live, telemetry=not args.no_telemetry,
                    can_log=args.can_log, plant_cfg=trip_cfg, inject_fault=inject, open_loop=open_loop,
                    plc_stop=not args.no_plc_stop, announce=None if args.quiet else announce,
-                   duty=trips if args.duty is not None else None, rest_s=args.rest, idle_s=args.idle)
+                   duty=trips if args.duty is not None else None, rest_s=args.rest, idle_s=args.idle,
+                   rt_priority=cfg["service"]["rt_priority"] or None if args.rt else None)
     if "trips" in doc:
         return _print_duty(doc, cfg, plant_cfg, args)
     v = doc["verdict"]
@@ -108,8 +111,8 @@ def cmd_demo(args) -> int:
         out["loop"] = doc["loop"]
         out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
         out["advisory"] = doc.get("advisory")
-        out["demo"] = {k: doc[k] for k in ("cycles", "periods", "realtime", "stop_reason", "interlock", "strategy",
-                                           "idle_s")}
+        out["demo"] = {k: doc[k] for k in ("cycles", "periods", "realtime", "rt_setup", "stop_reason", "interlock",
+                                           "strategy", "idle_s")}
         out["demo"].update(config_ids(cfg, plant_cfg, args))
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = doc.get("telemetry")
@@ -146,8 +149,8 @@ def _print_duty(doc, cfg, plant_cfg, args) -> int:
            or t.get("interlock_worst", "OK/none").split("/")[0] in ("TRIP", "FAULT"))]
     status = EXIT_VERDICT if bad or len(doc["trips"]) < len(doc["duty"]) else 0
     if args.json:
-        out = {k: doc[k] for k in ("duty", "trips", "direction", "payload_kg", "loop", "cycles", "realtime",
-                                   "stop_reason", "interlock", "strategy", "rest_s", "idle_s")}
+        out = {k: doc[k] for k in ("duty", "trips", "direction", "payload_kg", "loop", "cycles", "periods", "realtime",
+                                   "rt_setup", "stop_reason", "interlock", "strategy", "rest_s", "idle_s")}
         out["run"] = doc["run"]
         out.update(config_ids(cfg, plant_cfg, args))
         out["demo"] = {"io": doc["io"]["input_faults"], "telemetry": doc.get("telemetry")}
@@ -242,6 +245,9 @@ def add_demo(sub) -> None:
                         "setting) commanded constant while the service watches")
     d.add_argument("--inject-fault", metavar="T[:REASON]", default=None,
                    help="latch FAULT with REASON (default overrun_burst) at trip time T [s]; its latch is expected")
+    d.add_argument("--rt", action="store_true",
+                   help="real-time loop as `hoistctl run` deploys it: SCHED_FIFO at [service] rt_priority, memory "
+                        "locked (needs CAP_SYS_NICE or RLIMIT_RTPRIO; a refused step is reported, the demo runs on)")
     d.add_argument("--no-plc-stop", action="store_true",
                    help="the simulated PLC carries on with the profile on a trip signal (default: controlled stop)")
     d.add_argument("--can-log", metavar="FILE", default=None,

@@ -34,6 +34,7 @@ from plant_sim.config.loads import payload_kg
 
 from controller.service.can_io import CanServiceIO
 from controller.runtime import ControlLoop, LoopComponents, LoopConfig, MonotonicClock, RealtimeSetup, SimulatedClock
+from controller.runtime.rt_setup import promote_helper_threads
 from controller.service.hoist import HoistService
 from controller.service.verdict import verdict
 from controller.service.telemetry_tap import open_tap, with_publish
@@ -123,6 +124,7 @@ class Demo:
     tap: object
     rt: object = None   # RealtimeSetup of a real-time demo (GIL switch interval), restored by close()
     buslog: object = None   # BusLogger of --can-log (io_adapters/can/buslog.py), closed by close()
+    rt_report: list = None  # [(step, ok, detail)] of the real-time set-up (controller/runtime/rt_setup.py)
 
     def close(self) -> None:
         if self.rt is not None:
@@ -138,7 +140,8 @@ class Demo:
 
 def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=None, nrec: int = 1,
                components=None, can_log=None, plant_cfg: Config | None = None, plc_stop: bool = True,
-               announce=None, interface: str = "inproc") -> Demo:
+               announce=None, interface: str = "inproc", rt_priority: int | None = None,
+               gc_disable: bool = True) -> Demo:
     """Build (not run) the demo composition. ``components(service, node, plant)`` makes the loop's
     components (default DemoComponents recording ``nrec`` samples). ``can_log``: log every frame of the
     channel to this file (io_adapters/can/buslog.py; the frames keep the loop's deadline-grid time as
@@ -148,7 +151,13 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     zero-copy ``inproc`` (io_adapters/can/inproc.py: python-can ``virtual`` deep-copies every frame, which
     cost the demo more than the service's own work; benchmarks/bench_period.py measures both). Compiles
     every kernel before it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told
-    each compile stage and its time (a first run in a fresh tree compiles for about a minute). Not RT-safe."""
+    each compile stage and its time (a first run in a fresh tree compiles for about a minute).
+    A real-time demo runs its loop thread with the unprivileged steps of the service's set-up
+    (controller/runtime/rt_setup.py): the start-up heap frozen and the cyclic collector off
+    (``gc_disable``; on, for objects made since, in a soak of hours), a 1 ns timer slack, the GIL switch
+    interval. ``rt_priority``: also SCHED_FIFO at this priority with the memory locked and the helper
+    threads at [service] rt_helper_priority, as `hoistctl run` deploys it (needs CAP_SYS_NICE or
+    RLIMIT_RTPRIO; a refused step is reported in ``Demo.rt_report`` and the demo runs on). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
@@ -184,21 +193,28 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     say(f"start-up [3/3] plant kernel ({time.perf_counter() - t0:.1f} s)")
     node.advance(0.0)  # compiles the plant kernel (zero steps) before the real-time loop starts
     say(f"start-up: kernels ready in {time.perf_counter() - t0:.1f} s")
-    rt = None
+    rt, report = None, []
     if realtime:
         # the loop shares the process with the telemetry publisher thread: the GIL hand-over of
-        # hoistctl run (service.rt_gil_switch_us, docs/runtime.md); no privileged steps in a demo
+        # hoistctl run (service.rt_gil_switch_us, docs/runtime.md). A cyclic collection of the start-up
+        # heap costs ~60 ms, 30 periods: frozen, as the service's is
         us = cfg["service"]["rt_gil_switch_us"]
-        rt = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, freeze_gc=False,
-                           gil_switch_s=us / 1e6 if us > 0 else None)
-        rt.apply()
-    return Demo(plant, node, io, service, comp, loop, tap, rt, buslog)
+        fifo = rt_priority is not None
+        rt = RealtimeSetup(priority=rt_priority, lock_memory=fifo, timer_slack_ns=1, dma_latency_us=None,
+                           freeze_gc=True, gc_disable=gc_disable, gil_switch_s=us / 1e6 if us > 0 else None)
+        report = rt.apply()
+        if fifo:
+            report += promote_helper_threads(cfg["service"]["rt_helper_priority"])
+        for step, ok, detail in report:
+            if not ok:
+                say(f"real-time set-up: {step} not applied: {detail}")
+    return Demo(plant, node, io, service, comp, loop, tap, rt, buslog, report)
 
 
 def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, status=None, telemetry: bool = True,
              warn=None, can_log=None, plant_cfg: Config | None = None, inject_fault: tuple | None = None,
              open_loop: tuple | None = None, plc_stop: bool = True, announce=None, duty=None, rest_s: float = 2.0,
-             idle_s: float = 2.0) -> dict:
+             idle_s: float = 2.0, rt_priority: int | None = None) -> dict:
     """Run the demo; returns {"run": RUN (results schema, true plant series), "loop": {...}, "verdict": {...},
     ...}. ``telemetry``: publish over Zenoh per ``[telemetry]`` (even if not ``enabled``: the demo is watched);
     ``can_log``: log the bus to this file (``"can_log"`` then holds the logger's counters); ``plant_cfg``:
@@ -208,7 +224,8 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     starts after ``idle_s`` at rest, in which the service measures the load its gates follow (``seconds``
     and the fault time count from the trip's start). ``duty``: a list of controller/bench/duty.py Trip
     (two or more): controller/bench/duty_run.py runs them one after the other, ``idle_s`` at rest before
-    each and ``rest_s`` after each, with per-trip results (``"trips"``; ``seconds`` does not apply)."""
+    each and ``rest_s`` after each, with per-trip results (``"trips"``; ``seconds`` does not apply).
+    ``rt_priority``: the real-time set-up of build_demo (``"rt_setup"``: what was applied)."""
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
     plant_cfg = cfg if plant_cfg is None else plant_cfg
@@ -217,12 +234,13 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
     if duty is not None and len(duty) > 1:
         from controller.bench.duty_run import run_duty
         return run_duty(cfg, plant_cfg, duty, realtime=realtime, status=status, telemetry=telemetry, warn=warn,
-                        can_log=can_log, rest_s=rest_s, idle_s=idle_s, plc_stop=plc_stop, announce=announce)
+                        can_log=can_log, rest_s=rest_s, idle_s=idle_s, plc_stop=plc_stop, announce=announce,
+                        rt_priority=rt_priority)
     tf = Plant.from_config(plant_cfg).profile.tf if seconds is None else float(seconds)
     idle_n = int(round(idle_s / period))
     ncycles = idle_n + int(round(tf / period))
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, nrec=ncycles + 1, can_log=can_log,
-                      plant_cfg=plant_cfg, plc_stop=plc_stop, announce=announce)
+                      plant_cfg=plant_cfg, plc_stop=plc_stop, announce=announce, rt_priority=rt_priority)
     plant, node, io, service, comp, loop, tap = (demo.plant, demo.node, demo.io, demo.service, demo.comp, demo.loop,
                                                  demo.tap)
     node.new_trip(idle_n * period)   # at rest first: the service measures the load (controller/service/rest_load.py)
@@ -273,7 +291,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             if k.endswith("_us"):
                 loop_block[k] = None
     return {"run": run_entry(ind), "loop": loop_block, "stop_reason": reason, "cycles": comp.k, "periods": comp.p + 1,
-            "realtime": realtime,
+            "realtime": realtime, "rt_setup": rt_setup_doc(demo.rt_report),
             "direction": plant.profile.direction_text, "payload_kg": payload_kg(plant_cfg), "idle_s": idle_n * period,
             "interlock": {"state": service.interlock.name, "transitions": service.interlock.transitions,
                           "limits": load_limits(service)},
@@ -283,6 +301,11 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
             "plant_config_hash": plant_cfg.hash,
             "telemetry": None if tap is None else dict(tap.publisher.counters(), key=tap.publisher.key_state),
             "can_log": None if demo.buslog is None else demo.buslog.stats()}
+
+
+def rt_setup_doc(report) -> list:
+    """[{step, ok, detail}] of a real-time set-up report (empty for a simulated clock)."""
+    return [{"step": st, "ok": bool(ok), "detail": d} for st, ok, d in (report or ())]
 
 
 def load_limits(service: HoistService) -> dict:

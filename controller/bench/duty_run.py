@@ -17,7 +17,7 @@ from controller.config import Config
 from plant_sim.model import galerkin as gk
 from plant_sim.sim.engine import Plant
 
-from controller.bench.demo import _loop_block, _loop_brief, build_demo, load_limits
+from controller.bench.demo import _loop_block, _loop_brief, build_demo, load_limits, rt_setup_doc
 from controller.bench.duty import trip_config
 from controller.bench.soak import SoakComponents, refused_summary, trip_summary
 
@@ -26,7 +26,7 @@ __all__ = ["run_duty"]
 
 def run_duty(cfg: Config, plant_cfg: Config, duty, realtime: bool = True, status=None, telemetry: bool = True,
              warn=None, can_log=None, rest_s: float = 2.0, idle_s: float = 2.0, plc_stop: bool = True,
-             announce=None) -> dict:
+             announce=None, rt_priority: int | None = None) -> dict:
     """Run the trips of ``duty`` (controller/bench/duty.py Trip) against plants from ``plant_cfg``; the
     service runs on ``cfg``. Returns the demo's report with ``"duty"`` and per-trip ``"trips"``; ``"run"``
     is the entry of the trip with the largest J_eta_max."""
@@ -48,7 +48,7 @@ def run_duty(cfg: Config, plant_cfg: Config, duty, realtime: bool = True, status
 
     box = {}
     demo = build_demo(cfg, realtime=realtime, telemetry=telemetry, warn=warn, can_log=can_log, plant_cfg=cfgs[0],
-                      plc_stop=plc_stop, announce=announce,
+                      plc_stop=plc_stop, announce=announce, rt_priority=rt_priority,
                       components=lambda service, node, plant: box.setdefault("comp", DutyComponents(
                           service, node, period, trip_n, rest_n, idle_n, plants=plants, hold_cycles=hold_n,
                           max_trips=len(duty))))
@@ -94,7 +94,8 @@ def run_duty(cfg: Config, plant_cfg: Config, duty, realtime: bool = True, status
     worst = max(ran, key=lambda t: t["J_eta_max"]) if ran else None
     il = service.interlock
     return {"run": None if worst is None else worst["run"], "loop": loop_block, "stop_reason": reason,
-            "cycles": comp.k, "realtime": realtime, "wall_s": wall, "rest_s": rest_n * period,
+            "cycles": comp.k, "periods": comp.p + 1, "realtime": realtime, "rt_setup": rt_setup_doc(demo.rt_report),
+            "wall_s": wall, "rest_s": rest_n * period,
             "idle_s": idle_n * period, "duty": [t.as_dict(plant_cfg) for t in duty],
             "direction": duty[0].direction, "payload_kg": duty[0].payload(plant_cfg),
             "trips": [{k: v for k, v in t.items() if k != "run"} for t in trips],

@@ -31,7 +31,7 @@ def cmd_replay(args) -> int:
         out["direction"], out["payload_kg"] = doc["direction"], doc["payload_kg"]
         out["demo"] = {k: doc[k] for k in ("cycles", "realtime", "stop_reason", "interlock", "strategy", "config_hash")}
         # a replay runs one cycle per logged period: no period is skipped
-        out["demo"].update(periods=doc["cycles"], idle_s=None, plant_config=None, plant_config_hash=doc["config_hash"])
+        out["demo"].update(periods=doc["cycles"], rt_setup=[], idle_s=None, plant_config=None, plant_config_hash=doc["config_hash"])
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = None
         v = doc["verdict"]

@@ -271,7 +271,8 @@ def run_soak(cfg: Config, minutes: float, rest_s: float = 5.0, sample_s: float =
     duty = list(duty) if duty else single_trip(plant_cfg, None, None)
     cfgs = [trip_config(plant_cfg, t) for t in duty]
     plants = [Plant.from_config(c) for c in cfgs]
-    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn,
+    # a soak of hours keeps the cyclic collector on (for the objects made since the start-up freeze)
+    demo = build_demo(cfg, realtime=True, telemetry=telemetry, warn=warn, gc_disable=False,
                       components=lambda service, node, plant: SoakComponents(
                           service, node, period, int(round(plant.profile.tf / period)), int(round(rest_s / period)),
                           int(round(idle_s / period)), plants=plants if len(plants) > 1 else None),

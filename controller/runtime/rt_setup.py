@@ -15,7 +15,9 @@
   the file open (the kernel honours it while it is open): no deep idle states, whose exit latency is
   otherwise added to every wake-up (cyclictest does the same). Needs root.
 * ``gc_freeze``    -- ``gc.collect(); gc.freeze(); gc.disable()``: no cyclic-GC pause in the loop. Start-up
-  garbage is collected, the survivors moved to the permanent generation, the collector switched off.
+  garbage is collected, the survivors moved to the permanent generation, the collector switched off
+  (``gc_disable=False``: left on, so a run of hours still collects cyclic garbage, and a collection
+  scans only the objects made since the freeze, not the start-up heap of ~140,000 objects).
 * ``gil_switch``   -- ``sys.setswitchinterval(s)``: the longest a Python thread keeps the GIL while another
   waits for it. CPython's default 5 ms is 2.5 control periods: a loop thread woken while the telemetry
   publisher or the event-log writer runs Python code waited up to that long for the GIL (the scheduler
@@ -75,13 +77,14 @@ class RealtimeSetup:
 
     def __init__(self, *, priority: int | None = 80, lock_memory: bool = True, cpus: Iterable[int] | None = None,
                  timer_slack_ns: int | None = 1, dma_latency_us: int | None = 0, freeze_gc: bool = True,
-                 gil_switch_s: float | None = None, libc=None,
+                 gc_disable: bool = True, gil_switch_s: float | None = None, libc=None,
                  dma_latency_path: str = "/dev/cpu_dma_latency") -> None:
         self.priority = priority
         self.lock_memory = lock_memory
         self.cpus = None if cpus is None else sorted(set(int(c) for c in cpus))
         self.timer_slack_ns = timer_slack_ns
         self.freeze_gc = freeze_gc
+        self.gc_disable = gc_disable
         self.gil_switch_s = gil_switch_s
         self._prev_switch: float | None = None
         self.dma_latency_us = dma_latency_us
@@ -195,9 +198,11 @@ class RealtimeSetup:
             self._gc_was_enabled = gc.isenabled()
             collected = gc.collect()
             gc.freeze()
-            gc.disable()
+            if self.gc_disable:
+                gc.disable()
             self._gc_frozen = True
-            rep.append((step, True, f"collected {collected}, froze {gc.get_freeze_count()} objects, gc disabled"))
+            rep.append((step, True, f"collected {collected}, froze {gc.get_freeze_count()} objects, "
+                                    + ("gc disabled" if self.gc_disable else "gc on for objects made since")))
         except Exception as exc:  # pragma: no cover - gc calls do not fail in CPython
             self._fail(rep, step, exc)
 
