@@ -67,6 +67,7 @@ def test_missing_field_is_an_error_naming_it(tmp_path):
     ("model.N", 2.5, r"model\.N = 2\.5: expected an integer"),
     ("profile.v_max", 29.0, r"profile\.v_max = 29\.0 m/s is not reachable"),
     ("rope.EA", math.nan, r"rope\.EA = nan: must be finite"),
+    ("service.rt_fair_slice_us", 50.0, r"service\.rt_fair_slice_us = 50\.0 us: must be 0 .* or in \[100, 100000\] us"),
 ])
 def test_physically_impossible_parameters_are_rejected_with_field_and_range(dotted, value, pattern):
     with pytest.raises(ConfigError, match=pattern):

@@ -504,7 +504,7 @@ def test_hot_path_does_not_accumulate_memory():
 
 # -- real-time set-up -----------------------------------------------------------------------------------------
 
-STEPS = ["sched_fifo", "mlockall", "cpu_affinity", "timer_slack", "cpu_dma_latency", "gc_freeze", "gil_switch"]
+STEPS = ["sched_fifo", "fair_slice", "mlockall", "cpu_affinity", "timer_slack", "cpu_dma_latency", "gc_freeze", "gil_switch"]
 
 
 def test_rt_setup_shortens_the_gil_switch_interval_and_restores_it():
@@ -717,3 +717,30 @@ def test_a_frozen_heap_can_keep_the_cyclic_collector_on_for_the_objects_made_sin
     # the start-up heap is out of the collector's reach, the collector itself still runs
     assert res["on"] is True and res["frozen"] > 1000
     assert res["after"] == 0 and res["on_after"] is True
+
+
+def test_without_sched_fifo_the_loop_thread_asks_the_fair_scheduler_for_a_short_slice_and_gives_it_back():
+    code = ("import json, platform; from controller.runtime.rt_setup import RealtimeSetup; "
+            "from controller.runtime.fair_slice import fair_slice_ns; before = fair_slice_ns(); "
+            "s = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, "
+            "freeze_gc=False, fair_slice_us=300); r = s.apply(); during = fair_slice_ns(); b = s.restore(); "
+            "print(json.dumps({'apply': r, 'restore': b, 'before': before, 'during': during, "
+            "'after': fair_slice_ns(), 'release': platform.release()}))")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout)
+    step = [r for r in res["apply"] if r[0] == "fair_slice"][0]
+    assert step[1] is True, step
+    major, minor = (int(x) for x in res["release"].split(".")[:2])
+    if (major, minor) >= (6, 12):   # EEVDF custom slices: the kernel reports the slice it was asked for
+        assert res["during"] == [0, 300000] and step[2].startswith("300 us")
+        assert res["after"] == res["before"]
+
+
+def test_under_sched_fifo_no_fair_slice_is_requested(monkeypatch):
+    monkeypatch.setattr(os, "sched_setscheduler", lambda *a: None)
+    monkeypatch.setattr(os, "sched_getscheduler", lambda *a: 0)
+    setup = RealtimeSetup(priority=10, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, freeze_gc=False,
+                          fair_slice_us=300)
+    steps = {s: (ok, d) for s, ok, d in setup.apply()}
+    assert steps["sched_fifo"][0] is True and steps["fair_slice"] == (True, "not needed: SCHED_FIFO")

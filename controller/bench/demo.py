@@ -155,7 +155,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     A real-time demo runs its loop thread with the unprivileged steps of the service's set-up
     (controller/runtime/rt_setup.py): the start-up heap frozen and the cyclic collector off
     (``gc_disable``; on, for objects made since, in a soak of hours), a 1 ns timer slack, the GIL switch
-    interval. ``rt_priority``: also SCHED_FIFO at this priority with the memory locked and the helper
+    interval, the fair-scheduler slice ([service] rt_fair_slice_us). ``rt_priority``: also SCHED_FIFO at this priority with the memory locked and the helper
     threads at [service] rt_helper_priority, as `hoistctl run` deploys it (needs CAP_SYS_NICE or
     RLIMIT_RTPRIO; a refused step is reported in ``Demo.rt_report`` and the demo runs on). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
@@ -201,7 +201,8 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
         us = cfg["service"]["rt_gil_switch_us"]
         fifo = rt_priority is not None
         rt = RealtimeSetup(priority=rt_priority, lock_memory=fifo, timer_slack_ns=1, dma_latency_us=None,
-                           freeze_gc=True, gc_disable=gc_disable, gil_switch_s=us / 1e6 if us > 0 else None)
+                           freeze_gc=True, gc_disable=gc_disable, gil_switch_s=us / 1e6 if us > 0 else None,
+                           fair_slice_us=cfg["service"]["rt_fair_slice_us"] or None)
         report = rt.apply()
         if fifo:
             report += promote_helper_threads(cfg["service"]["rt_helper_priority"])

@@ -6,6 +6,9 @@
   thread (a forked child starts SCHED_OTHER; call it
   from the loop thread). Needs CAP_SYS_NICE or an RTPRIO rlimit (systemd: ``LimitRTPRIO=``,
   ``CPUSchedulingPolicy=fifo``).
+* ``fair_slice``   -- without SCHED_FIFO (not requested or not permitted): a short time slice under the
+  fair scheduler (controller/runtime/fair_slice.py, Linux >= 6.12, unprivileged), so the loop's wake-up
+  preempts a busy process instead of waiting for its slice to end. Skipped under SCHED_FIFO.
 * ``mlockall``     -- ``mlockall(MCL_CURRENT | MCL_FUTURE)`` via ctypes: no page faults on the loop's
   memory. Needs CAP_IPC_LOCK or a large enough RLIMIT_MEMLOCK (systemd: ``LimitMEMLOCK=infinity``).
 * ``cpu_affinity`` -- ``os.sched_setaffinity(0, cpus)`` (pin to an isolated core).
@@ -38,6 +41,8 @@ import os
 import sys
 from collections.abc import Iterable
 
+from controller.runtime.fair_slice import fair_slice_ns, set_fair_slice
+
 __all__ = ["RealtimeSetup", "apply_realtime", "format_report", "promote_helper_threads"]
 
 log = logging.getLogger(__name__)
@@ -64,6 +69,7 @@ _HINTS = {
     "mlockall": "needs CAP_IPC_LOCK or RLIMIT_MEMLOCK (systemd LimitMEMLOCK=infinity)",
     "cpu_affinity": "CPU not in the allowed set (cgroup cpuset?)",
     "timer_slack": "prctl not available",
+    "fair_slice": "needs Linux >= 6.12 (EEVDF custom slices) for an effect",
     "cpu_dma_latency": "needs root (write access to /dev/cpu_dma_latency)",
 }
 
@@ -77,7 +83,8 @@ class RealtimeSetup:
 
     def __init__(self, *, priority: int | None = 80, lock_memory: bool = True, cpus: Iterable[int] | None = None,
                  timer_slack_ns: int | None = 1, dma_latency_us: int | None = 0, freeze_gc: bool = True,
-                 gc_disable: bool = True, gil_switch_s: float | None = None, libc=None,
+                 gc_disable: bool = True, gil_switch_s: float | None = None, fair_slice_us: float | None = None,
+                 libc=None,
                  dma_latency_path: str = "/dev/cpu_dma_latency") -> None:
         self.priority = priority
         self.lock_memory = lock_memory
@@ -85,6 +92,8 @@ class RealtimeSetup:
         self.timer_slack_ns = timer_slack_ns
         self.freeze_gc = freeze_gc
         self.gc_disable = gc_disable
+        self.fair_slice_us = fair_slice_us
+        self._prev_slice_ns: int | None = None
         self.gil_switch_s = gil_switch_s
         self._prev_switch: float | None = None
         self.dma_latency_us = dma_latency_us
@@ -145,6 +154,18 @@ class RealtimeSetup:
             os.sched_setscheduler(0, os.SCHED_FIFO | RESET_ON_FORK, os.sched_param(self.priority))
             self._prev_sched = prev
             rep.append((step, True, f"SCHED_FIFO|SCHED_RESET_ON_FORK priority {self.priority}"))
+        except (OSError, AttributeError, ValueError) as exc:
+            self._fail(rep, step, exc)
+
+    def _fair_slice(self, rep: Report, step: str) -> None:
+        if self._prev_sched is not None:
+            rep.append((step, True, "not needed: SCHED_FIFO"))
+            return
+        try:
+            _, prev = fair_slice_ns()
+            got = set_fair_slice(int(round(self.fair_slice_us * 1000)))
+            self._prev_slice_ns = prev
+            rep.append((step, True, f"{got / 1000:.0f} us (was {prev / 1000:.0f} us)"))
         except (OSError, AttributeError, ValueError) as exc:
             self._fail(rep, step, exc)
 
@@ -226,6 +247,7 @@ class RealtimeSetup:
             except Exception:
                 self._slack_before = None
         steps = (("sched_fifo", self.priority is not None, self._sched_fifo),
+                 ("fair_slice", self.fair_slice_us is not None, self._fair_slice),
                  ("mlockall", self.lock_memory, self._mlockall),
                  ("cpu_affinity", self.cpus is not None, self._affinity),
                  ("timer_slack", self.timer_slack_ns is not None, self._timer_slack),
@@ -256,6 +278,13 @@ class RealtimeSetup:
                 gc.enable()
             self._gc_frozen = False
             rep.append(("gc_freeze", True, "gc unfrozen" + (" and re-enabled" if self._gc_was_enabled else "")))
+        if self._prev_slice_ns is not None:
+            try:
+                set_fair_slice(self._prev_slice_ns)
+                rep.append(("fair_slice", True, f"{self._prev_slice_ns / 1000:.0f} us restored"))
+            except OSError as exc:
+                self._fail(rep, "fair_slice", exc)
+            self._prev_slice_ns = None
         if self._prev_sched is not None:
             policy, prio = self._prev_sched
             try:

@@ -28,6 +28,8 @@ SERVICE_SECTIONS = {
                                  "rt_priority (0: leave them SCHED_OTHER)", kind=int),
         "rt_gil_switch_us": number("us", 0, 100000, "longest a Python thread holds the GIL while the loop waits for it "
                                "(sys.setswitchinterval; 0: leave CPython's 5000 us)"),
+        "rt_fair_slice_us": number("us", 0, 100000, "without SCHED_FIFO (rt_priority 0 or not permitted): the loop "
+                                   "thread's fair-scheduler time slice, 100-100000 us (0: the kernel's default)"),
         "status_period_s": positive("s", 60, "period of STATUS= lines and status snapshots"),
     },
     "can": {
@@ -70,6 +72,9 @@ def check_service(v: Mapping[str, Mapping[str, Any]]) -> None:
         raise ConfigError(f"service.failsafe_current_A = {v['service']['failsafe_current_A']} A must be <= "
                           f"actuator.Imax = {v['actuator']['Imax']} A")
     sv = v["service"]
+    if 0 < sv["rt_fair_slice_us"] < 100:
+        raise ConfigError(f"service.rt_fair_slice_us = {sv['rt_fair_slice_us']} us: must be 0 (the kernel's default) "
+                          f"or in [100, 100000] us (the kernel's range of a requested slice)")
     if sv["rt_priority"] and sv["rt_helper_priority"] >= sv["rt_priority"]:
         raise ConfigError(f"service.rt_helper_priority = {sv['rt_helper_priority']} must be < service.rt_priority = "
                           f"{sv['rt_priority']} (the helper threads must never preempt the loop)")

@@ -51,7 +51,8 @@ def realtime_setup(svc_cfg):
     rt_on = bool(svc_cfg["rt_priority"])
     return RealtimeSetup(priority=svc_cfg["rt_priority"] or None, lock_memory=svc_cfg["rt_lock_memory"],
                          cpus=None if svc_cfg["rt_cpu"] < 0 else [svc_cfg["rt_cpu"]],
-                         dma_latency_us=0 if rt_on else None, gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None)
+                         dma_latency_us=0 if rt_on else None, gil_switch_s=svc_cfg["rt_gil_switch_us"] / 1e6 or None,
+                         fair_slice_us=svc_cfg["rt_fair_slice_us"] or None)
 
 
 def _run(notifier, starting, cfg: Config, time_scale: float, auto_reset: bool, stats_json: bool, lockstep: bool,
