@@ -366,3 +366,73 @@ def test_decoded_values_keep_their_types_and_are_fresh_dicts():
     assert a is not b and a == {"Phase": 2, "Position": 12.5, "Velocity": -3.25}
     assert type(a["Phase"]) is int and type(a["Position"]) is float
     assert list(a) == ["Phase", "Position", "Velocity"]          # DBC order, no E2E fields
+
+
+class _QueueBus:
+    """A python-can-like bus without BusABC internals: recv(0) pops the next queued frame."""
+
+    def __init__(self):
+        self.q = []
+
+    def recv(self, timeout=None):
+        return self.q.pop(0) if self.q else None
+
+    def shutdown(self):
+        pass
+
+
+def _receiver(db, frames):
+    from io_adapters.can.adapter_base import RxAdapter
+    from io_adapters.can.bus import CanBus
+    rx = RxAdapter(CanBus(_QueueBus()), FrameCodec(db))
+    rx.rx_frames = tuple(frames)
+    assert rx.configure().ok and rx.activate().ok
+    rx.bus.set_acceptance(None)   # every ID reaches the receiver: unknown IDs and extended frames too
+    return rx
+
+
+@pytest.mark.parametrize("dbname, db", databases())
+@pytest.mark.parametrize("seed", range(3))
+def test_the_receivers_fast_path_fills_the_table_as_decode_and_update_do_on_fuzzed_frames(dbname, db, seed):
+    # the adapter's drain (generated decode-and-store of in-sequence frames, decode for the rest) against
+    # decode + SignalTable.update frame by frame on a second codec: the same table values, receive times,
+    # counts, codec counters, reject details and alive-counter states after every frame
+    rng = random.Random(104729 * seed + len(dbname))
+    tx, ref_codec = FrameCodec(db), FrameCodec(db)
+    names = list(tx.frames)
+    held = names[::2] if seed == 2 else names      # one run with frames the receiver does not hold
+    rx = _receiver(db, held)
+    from io_adapters.can.table import SignalTable
+    ref = SignalTable(ref_codec.frames, held)
+    ids = [f.frame_id for f in tx.frames.values()]
+    fast_hits = ref_unexpected = 0
+    for i in range(2500):
+        name = rng.choice(names)
+        m = tx.encode(name, random_values(rng, tx.frames[name], valid=rng.random() < 0.9))
+        if m is None:
+            continue
+        x = mutate(rng, m, ids)
+        if isinstance(x, tuple):
+            x = resign(ref_codec, x[1], x[2])
+        if not isinstance(x, can.Message) or x.is_error_frame or x.is_remote_frame:
+            continue     # the bus consumes those before any decode (tests/test_can_bus.py)
+        x.timestamp = 0.5 * i
+        now = 0.002 * i
+        before = rx.codec.decoded
+        rx.bus.bus.q.append(x)
+        rx.read(now)
+        r = ref_codec.decode(x)
+        ref_unexpected += r is not None and not ref.update(r[0], r[1], now, x.timestamp)
+        fast_hits += rx.codec.decoded > before and r is not None
+        c, rc = rx.codec, ref_codec
+        assert (c.decoded, c.rejected, c.rejects, c.frame_rejects) == (rc.decoded, rc.rejected, rc.rejects, rc.frame_rejects)
+        assert same(c.last_reject, rc.last_reject)
+        assert {n: k.last for n, k in c._rx_check.items()} == {n: k.last for n, k in rc._rx_check.items()}
+        t = rx.table
+        assert np.array_equal(t.value, ref.value, equal_nan=True), (x, r)
+        assert same(t.frame_rx, ref.frame_rx) and same(t.frame_bus, ref.frame_bus) and t.frame_counts == ref.frame_counts
+        assert rx.unexpected == ref_unexpected
+        if rng.random() < 0.01:
+            rx.codec.reset_e2e(name)
+            ref_codec.reset_e2e(name)
+    assert fast_hits > 300 and rx.codec.rejected > 200

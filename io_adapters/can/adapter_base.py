@@ -19,14 +19,19 @@ import enum
 import time
 from dataclasses import dataclass
 
+import can
+
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
+from io_adapters.can.message import FrameMessage
 from io_adapters.can.table import SignalTable
 from io_adapters.states import AdapterState, BusState
 
 __all__ = ["Code", "Result", "CanAdapter", "RxAdapter", "TxAdapter", "SENSOR_FRAMES", "SETPOINT_FRAMES",
            "PLC_FRAMES"]
 
+#: the message classes the receiver's fast path takes (python-can's and the codec's); others go through decode
+_MESSAGE_TYPES = (can.Message, FrameMessage)
 # bound once: an enum member read through its class costs several times a module global
 _ACTIVE = AdapterState.ACTIVE
 _BUS_OFF = BusState.BUS_OFF
@@ -162,6 +167,10 @@ class RxAdapter(CanAdapter):
         self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s,
                                  self.min_timeout_s)
         self.bus.set_acceptance(self.codec.ids(self.rx_frames))
+        # per frame ID: the generated decode-and-store of an in-sequence frame and the table's frame index
+        t = self.table
+        self._fast = {fid: (into, chk, dlc, t.frames.index(name))
+                      for fid, (into, chk, dlc, name) in self.codec.receivers(t.signal_slots()).items()}
 
     def _on_activate(self) -> None:
         if self.reset_e2e_on_activate:
@@ -178,16 +187,35 @@ class RxAdapter(CanAdapter):
         poll = bus.poll
         decode = codec.decode
         update = table.update
-        n = 0
+        fast = self._fast
+        V = table.value
+        f_rx, f_bus, f_cnt = table.frame_rx, table.frame_bus, table.frame_counts
+        n = ok = 0
         limit = self.max_frames
         while n < limit:
             msg = poll()
             if msg is None:
                 break
             n += 1
+            fid = msg.arbitration_id
+            e = fast.get(fid)
+            # a classical 11-bit data frame of the DBC length, accepted in sequence with every value in
+            # range: decoded into the table by one generated call; anything else through decode (its
+            # checks in their order, the reject counted), which finds nothing changed by the fast path
+            if (e is not None and fid.__class__ is int and msg.__class__ in _MESSAGE_TYPES and not msg.is_extended_id
+                    and not msg.is_remote_frame and not msg.is_error_frame and not msg.is_fd
+                    and msg.dlc == e[2] and (data := msg.data) is not None and len(data) == e[2]
+                    and e[0](data, V, e[1])):
+                fi = e[3]
+                f_rx[fi] = now
+                f_bus[fi] = msg.timestamp
+                f_cnt[fi] += 1
+                ok += 1
+                continue
             r = decode(msg)
             if r is not None and not update(r[0], r[1], now, msg.timestamp):
                 self.unexpected += 1
+        codec.decoded += ok
         return self._drained(n, limit, rej0, err0, rxe0)
 
     def _drained(self, n: int, limit: int, rej0: int, err0: int, rxe0: int) -> Result:

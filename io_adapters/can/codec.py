@@ -114,6 +114,23 @@ class FrameCodec:
         plan = self._tx_plan.get(name)
         return -1 if plan is None or not plan.protected else plan.c_last
 
+    def receivers(self, slots_of: Mapping[str, Iterable[int]]) -> dict:
+        """The receiver's fast path (RxPlan.store_into) of the frames in ``slots_of`` (frame name -> the
+        index in the receiver's value array of each data signal, in DBC order): {frame ID: (into, counter
+        check or None, DLC, name)}, for frames with generated functions only. A frame ``into`` refuses goes
+        through ``decode``; ``decoded`` is then the caller's to count for the frames ``into`` accepted.
+        Not RT-safe (generates code)."""
+        out = {}
+        for name, slots in slots_of.items():
+            spec = self.frames[name]
+            plan = self._rx_plan.get(spec.frame_id) if not spec.extended else None
+            if plan is None or plan.name != name:
+                continue
+            into = plan.store_into(tuple(slots))
+            if into is not None:
+                out[spec.frame_id] = (into, plan.chk, plan.dlc, name)
+        return out
+
     def e2e_lost(self) -> int:
         return sum(c.lost for c in self._rx_check.values())
 

@@ -76,6 +76,10 @@ class SignalTable:
         self._f_count = [0] * len(names)
         #: updates per frame, in the order of ``frames`` (the list itself: read it, RT-safe; frame_index)
         self.frame_counts = self._f_count
+        #: receive time and bus time per frame (the lists themselves: the receiver's fast path writes them
+        #: with the values, io_adapters/can/adapter_base.py; everyone else reads)
+        self.frame_rx = self._f_rx
+        self.frame_bus = self._f_bus
         # the frame of each signal, and per frame its (name, index) slots and position
         self._sig_frame = [0] * n
         self._frame_of: dict[str, tuple] = {}
@@ -86,6 +90,10 @@ class SignalTable:
         # any_stale: per frame with signals, its index and the smallest staleness limit of its signals
         self._frame_limits = tuple((fi, min(self._limits[i] for _, i in self._frame_slots[f]))
                                    for fi, f in enumerate(names) if self._frame_slots[f])
+
+    def signal_slots(self) -> dict:
+        """{frame: (index in ``value`` of each of its signals, in DBC order)} (FrameCodec.receivers). Not RT-safe."""
+        return {f: tuple(i for _, i in self._frame_slots[f]) for f in self.frames}
 
     def frame_index(self, key: str) -> int:
         """Position in ``frames`` (and ``frame_counts``) of the frame of signal "Frame.Signal". Not RT-safe."""
