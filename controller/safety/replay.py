@@ -24,13 +24,17 @@ The windows are found through a hash table: a polynomial rolling hash of the win
 2^61 - 1 picks one of H buckets of WAYS = 2 entries, each holding the period index of a window that ended
 there; a candidate is verified sample by sample against the ring of samples, so a hash collision never
 reports a replay. A full bucket drops its oldest entry: a long replay is still found at the first window
-whose entry survived. Everything is preallocated at start-up (``array``); ``check`` allocates no container.
-RT-safe: ``check``, ``clear``. Not RT-safe: the constructor and ``from_config``.
+whose entry survived. Everything is preallocated at start-up in one int64 arena, and a period's check of
+every channel is one compiled call (``replay_kernel``), the hash reduced mod P in int64 to the values
+Python's big integers give. ``check`` allocates nothing. RT-safe: ``check``, ``clear``. Not RT-safe: the
+constructor (compiles or loads the kernel) and ``from_config``.
 """
 from __future__ import annotations
 
 import math
-from array import array
+
+import numba
+import numpy as np
 
 __all__ = ["ReplayCheck", "REPLAY_FALSE_ALARM", "REPLAY_NOISE_FLOOR", "MAX_WINDOW", "WAYS", "window_length"]
 
@@ -62,28 +66,107 @@ def window_length(sigma: float, q: float, horizon: int) -> int:
 
 
 
-def _same_window(ring, mask: int, p: int, n: int, k: int) -> bool:
-    """The k samples ending at ring position p equal the k ending at n (their latest already compared).
+# the state of all channels in one int64 arena (one compiled call per period, two array arguments):
+# [n, lag, detections], then per channel [k, B^k mod P, h, same], then the rings (size each), then the
+# hash tables (WAYS * size each)
+_N, _LAG, _DET, _HEAD = 0, 1, 2, 3
+_CH_K, _CH_BK, _CH_H, _CH_SAME, _CH_W = 0, 1, 2, 3, 4
+#: a quantised sample must stay well inside int64 (round(x / q) exact): beyond it the sample is treated as NaN
+_Q_LIMIT = float(1 << 62)
+
+
+@numba.njit(cache=True, inline="always")
+def _mod_p(x):
+    """x mod P for 0 <= x < 2^63 (2^61 = 1 mod P). RT-safe."""
+    r = (x & _P) + (x >> 61)
+    return r - _P if r >= _P else r
+
+
+@numba.njit(cache=True, inline="always")
+def _mulmod_p(a, b):
+    """a b mod P for 0 <= a, b < P, in int64 (the halves of 31 and 30 bits: 2^62 = 2 and 2^61 = 1 mod P).
     RT-safe."""
+    au = a >> 31
+    ad = a & 0x7FFFFFFF
+    bu = b >> 31
+    bd = b & 0x7FFFFFFF
+    mid = ad * bu + au * bd
+    s = _mod_p(2 * au * bu + (mid >> 30) + ((mid & 0x3FFFFFFF) << 31))
+    return _mod_p(s + ad * bd)
+
+
+@numba.njit(cache=True)
+def replay_kernel(I, F, nch, size):
+    """One period of the check on the arena ``I`` (layout above) with this period's samples in
+    F[nch:2 nch] (physical units; F[:nch] = 1 / resolution per channel): returns the first channel whose
+    latest window of k samples equals one that ended within the horizon, else -1 (module docstring).
+    The hash is the same polynomial mod P as Python's big integers give (every term reduced mod P in
+    int64), so the buckets, the entries kept and the findings are those of the arithmetic as written:
+    h_n = h_{n-1} B + q_n - q_{n-k} B^k (mod P). RT-safe."""
+    n = I[_N]
+    I[_N] = n + 1
+    mask = size - 1
+    live = size
+    found = -1
+    ring0 = _HEAD + _CH_W * nch
+    tab0 = ring0 + nch * size
+    for j in range(nch):
+        c = _HEAD + _CH_W * j
+        k = I[c + _CH_K]
+        if k == 0:
+            continue
+        x = F[nch + j]
+        y = x * F[j]
+        if not (abs(y) < _Q_LIMIT):   # NaN (the NaN check owns it): the window restarts
+            I[c + _CH_SAME] = 0
+            continue
+        r = ring0 + j * size
+        v = np.int64(np.rint(y))
+        i0 = n & mask
+        I[c + _CH_SAME] = I[c + _CH_SAME] + 1 if n > 0 and v == I[r + ((n - 1) & mask)] else 0
+        I[r + i0] = v
+        h = _mulmod_p(I[c + _CH_H], _B) + v % _P
+        if n >= k:
+            h -= _mulmod_p(I[r + ((n - k) & mask)] % _P, I[c + _CH_BK])
+        h = h % _P
+        I[c + _CH_H] = h
+        if n + 1 < k:
+            continue
+        w = tab0 + j * WAYS * size + ((h ^ (h >> 31)) & mask) * WAYS
+        p0 = I[w]
+        p1 = I[w + 1]
+        # a live entry (its window still in the ring) whose samples equal the present window; a constant
+        # window (same >= k - 1) is the stuck check's, not a replay
+        if found < 0 and I[c + _CH_SAME] < k - 1:
+            # the latest sample first: on healthy noise it differs (p ~ 1e-5), so one compare per entry
+            p = -1
+            if p0 >= 0 and I[r + (p0 & mask)] == v:
+                p = p0
+            elif p1 >= 0 and I[r + (p1 & mask)] == v:
+                p = p1
+            if p >= 0 and n - p < live - k:
+                if _same_window(I, r, mask, p, n, k):
+                    found = j
+                    I[_LAG] = n - p
+                elif (p == p0 and p1 >= 0 and I[r + (p1 & mask)] == v and n - p1 < live - k
+                      and _same_window(I, r, mask, p1, n, k)):
+                    found = j
+                    I[_LAG] = n - p1
+        # the new entry replaces the older one of the bucket (an empty one first)
+        I[w if p0 <= p1 else w + 1] = n
+    if found >= 0:
+        I[_DET] += 1
+    return found
+
+
+@numba.njit(cache=True, inline="always")
+def _same_window(I, r, mask, p, n, k):
+    """The k samples of the ring at I[r:] ending at position p equal the k ending at n (their latest
+    already compared). RT-safe."""
     i = 1
-    while i < k and ring[(p - i) & mask] == ring[(n - i) & mask]:
+    while i < k and I[r + ((p - i) & mask)] == I[r + ((n - i) & mask)]:
         i += 1
     return i == k
-
-class _Channel:
-    """One signal's ring of quantised samples, its rolling window hash and its hash table."""
-
-    __slots__ = ("k", "inv_q", "ring", "table", "empty", "h", "bk", "same")
-
-    def __init__(self, k: int, q: float, size: int) -> None:
-        self.k = k
-        self.inv_q = 1.0 / q
-        self.ring = array("q", bytes(8 * size))
-        self.table = array("q", [-1]) * (WAYS * size)
-        self.empty = array("q", self.table)   # the cleared table, copied over it by clear()
-        self.h = 0
-        self.bk = pow(_B, k, _P)   # B^k mod P: removes the sample leaving the window
-        self.same = 0              # consecutive equal samples (a constant window is not a replay)
 
 
 class ReplayCheck:
@@ -102,10 +185,31 @@ class ReplayCheck:
         self.bucket_mask = size - 1
         self.windows = tuple(window_length(s, q, size) if horizon_periods > 0 else 0
                              for s, q in zip(sigmas, resolutions))
-        self._ch = tuple(_Channel(k, q, size) if k else None for k, q in zip(self.windows, resolutions))
-        self.n = 0            # samples taken since the last clear
-        self.lag = 0
-        self.detections = 0
+        nch = len(self.names)
+        self._nch = nch
+        self._tab0 = _HEAD + _CH_W * nch + nch * size
+        self._I = np.zeros(self._tab0 + nch * WAYS * size, dtype=np.int64)
+        self._F = np.zeros(2 * nch)
+        for j, (k, q) in enumerate(zip(self.windows, resolutions)):
+            c = _HEAD + _CH_W * j
+            self._I[c + _CH_K] = k
+            self._I[c + _CH_BK] = pow(_B, k, _P)   # B^k mod P: removes the sample leaving the window
+            self._F[j] = 1.0 / q
+        self.clear()
+        replay_kernel(self._I.copy(), self._F.copy(), nch, size)   # compiled (or loaded) before the loop
+
+    @property
+    def n(self) -> int:
+        """Samples taken since the last clear."""
+        return int(self._I[_N])
+
+    @property
+    def lag(self) -> int:
+        return int(self._I[_LAG])
+
+    @property
+    def detections(self) -> int:
+        return int(self._I[_DET])
 
     @classmethod
     def from_config(cls, cfg, period_s: float, names, resolutions) -> "ReplayCheck":
@@ -124,69 +228,26 @@ class ReplayCheck:
         return any(self.windows)
 
     def clear(self) -> None:
-        """Forget the history (service activation). RT-safe (a copy into the preallocated table)."""
-        for c in self._ch:
-            if c is not None:
-                c.table[:] = c.empty
-                c.h = 0
-                c.same = 0
-        self.n = 0
+        """Forget the history (service activation). RT-safe (fills of the preallocated arena)."""
+        I = self._I
+        I[self._tab0:] = -1
+        for j in range(self._nch):
+            c = _HEAD + _CH_W * j
+            I[c + _CH_H] = 0
+            I[c + _CH_SAME] = 0
+        I[_N] = 0
 
     def check(self, values) -> int:
-        """Take this period's sample of every channel (``values`` in the order of ``names``, physical units)
-        and return the index of the first channel whose window of its last k samples equals a window
-        that ended within the horizon, else -1. RT-safe."""
-        n = self.n
-        self.n = n + 1
-        mask = self.mask
-        bmask = self.bucket_mask
-        live = self.size
-        found = -1
-        j = -1
-        for c in self._ch:
+        """Take this period's sample of every channel (``values`` in the order of ``names``, physical units;
+        a non-finite one restarts its channel's window) and return the index of the first channel whose
+        window of its last k samples equals a window that ended within the horizon, else -1. RT-safe."""
+        F = self._F
+        nch = self._nch
+        j = 0
+        for x in values:
+            F[nch + j] = x
             j += 1
-            if c is None:
-                continue
-            x = values[j]
-            if x != x:       # NaN: the NaN check owns it; the window restarts
-                c.same = 0
-                continue
-            ring = c.ring
-            k = c.k
-            v = round(x * c.inv_q)
-            i0 = n & mask
-            c.same = c.same + 1 if n and v == ring[(n - 1) & mask] else 0
-            ring[i0] = v
-            # h_n = h_{n-1} B + q_n - q_{n-k} B^k (mod P): the hash of the window q_{n-k+1} .. q_n
-            if n >= k:
-                h = (c.h * _B + v - ring[(n - k) & mask] * c.bk) % _P
-            else:
-                h = (c.h * _B + v) % _P
-            c.h = h
-            if n + 1 < k:
-                continue
-            t = c.table
-            w = ((h ^ (h >> 31)) & bmask) * WAYS
-            p0 = t[w]
-            p1 = t[w + 1]
-            # a live entry (its window still in the ring) whose samples equal the present window; a
-            # constant window (c.same >= k - 1) is the stuck check's, not a replay
-            if found < 0 and c.same < k - 1:
-                # the latest sample first: on healthy noise it differs (p ~ 1e-5), so one compare per entry
-                p = p0 if p0 >= 0 and ring[p0 & mask] == v else (p1 if p1 >= 0 and ring[p1 & mask] == v else -1)
-                if p >= 0 and n - p < live - k:
-                    if _same_window(ring, mask, p, n, k):
-                        found = j
-                        self.lag = n - p
-                    elif (p == p0 and p1 >= 0 and ring[p1 & mask] == v and n - p1 < live - k
-                          and _same_window(ring, mask, p1, n, k)):
-                        found = j
-                        self.lag = n - p1
-            # the new entry replaces the older one of the bucket (an empty one first)
-            t[w if p0 <= p1 else w + 1] = n
-        if found >= 0:
-            self.detections += 1
-        return found
+        return replay_kernel(self._I, F, nch, self.size)
 
     def stats(self) -> dict:
         """JSON-ready summary (allocates)."""
