@@ -12,6 +12,11 @@
   zero-copy ``inproc`` bus (what is left without python-can virtual's deep copies and queue locks);
   ``service_cpu_*``: the same period in the main thread's CPU
   time (``thread_time_ns``: what the service costs without the time the machine's load preempts it).
+* ``service_own_*`` / ``service_bus_*`` (python-can ``virtual``) and ``service_inproc_own_*`` /
+  ``service_inproc_bus_*``: a separate pass of the same period with the service's python-can calls (every
+  receive of the drain, every send) timed: ``bus`` the time inside them per period, ``own`` the rest, the
+  service's own work (the wrappers' call overhead, ~0.1 us a call, counted in ``own``);
+  ``*_split_p50_us`` the whole period of that pass.
 * ``codec_*``: ``FrameCodec.encode`` (E2E counter and CRC filled in) and ``FrameCodec.decode`` (every check:
   ID, DLC, CRC, alive counter, enumerations, ranges) of every frame of the DBC on an in-sequence stream;
   each sample is the mean of ``--batch`` calls; the figure is the median over all frames' samples, and
@@ -157,7 +162,33 @@ class PlantThread:
         self.thread.join(5)
 
 
-def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual") -> dict:
+def _time_bus_calls(can_bus_obj, cell):
+    """Wrap the service's python-can calls (CanBus._recv, the raw bus's send) so the time inside them
+    accumulates in cell[0] [ns]; the wrappers' own call overhead (~0.1 us a call) stays in the service's
+    share. Tooling."""
+    clock = time.perf_counter_ns
+    recv, raw = can_bus_obj._recv, can_bus_obj.bus
+    send = raw.send
+
+    def timed_recv(timeout):
+        t0 = clock()
+        r = recv(timeout)
+        cell[0] += clock() - t0
+        return r
+
+    def timed_send(msg, timeout=None):
+        t0 = clock()
+        try:
+            return send(msg, timeout)
+        finally:
+            cell[0] += clock() - t0
+    can_bus_obj._recv = timed_recv
+    raw.send = timed_send
+
+
+def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", split_bus: bool = False) -> dict:
+    """The service's period over ``interface``; with ``split_bus`` (a separate pass: the wrappers cost a
+    little), the time inside python-can's calls (``bus``) and the rest (``own``) per period."""
     try:
         demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface=interface)
     except TypeError:          # a tree whose build_demo has no interface choice: python-can virtual already
@@ -172,12 +203,20 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual") ->
     plant = PlantThread(demo.node)
     ph = np.zeros((4, periods), dtype=np.int64)
     cpu = np.zeros(periods, dtype=np.int64)
+    in_bus = np.zeros(periods, dtype=np.int64)
+    cell = [0]
+    if split_bus:
+        if not hasattr(demo.io.bus, "_recv"):     # a tree whose CanBus has no separate receive call
+            demo.close()
+            return {}
+        _time_bus_calls(demo.io.bus, cell)
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns
     try:
         for k in range(warmup + periods):
             plant.step()
             comp.k = k                     # the service's clock (HoistService's clock_s) is the demo's k * period
+            cell[0] = 0
             c0 = cpu_clock()
             t0 = clock()
             service.read()
@@ -193,11 +232,15 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual") ->
             if j >= 0:
                 ph[0, j], ph[1, j], ph[2, j], ph[3, j] = t1 - t0, t2 - t1, t3 - t2, t4 - t3
                 cpu[j] = c1 - c0
+                in_bus[j] = cell[0]
     finally:
         plant.close()
         state = service.interlock.name
         demo.close()
     total = ph.sum(axis=0)
+    if split_bus:
+        return {"p50_us": pct(total, 50), "own_p50_us": pct(total - in_bus, 50), "own_p99_us": pct(total - in_bus, 99),
+                "bus_p50_us": pct(in_bus, 50), "bus_p99_us": pct(in_bus, 99)}
     out = {"service_p50_us": pct(total, 50), "service_p99_us": pct(total, 99),
            "service_max_us": round(float(total.max()) / 1e3, 1),
            "service_cpu_p50_us": pct(cpu, 50), "service_cpu_p99_us": pct(cpu, 99),
@@ -441,6 +484,14 @@ def main(argv=None) -> int:
         x = bench_service(cfg, a.periods, a.warmup, "inproc")
         res.update({"service_inproc_p50_us": x["service_p50_us"], "service_inproc_p99_us": x["service_p99_us"],
                     "phases_inproc": x["phases"]})
+    say("service: its own share and python-can's ...")
+    for iface, key in (("virtual", "service"), ("inproc", "service_inproc")):
+        if iface in can_bus.INTERFACES:
+            x = bench_service(cfg, a.periods, a.warmup, iface, split_bus=True)
+            if x:
+                res[f"{key}_own_p50_us"], res[f"{key}_own_p99_us"] = x["own_p50_us"], x["own_p99_us"]
+                res[f"{key}_bus_p50_us"], res[f"{key}_bus_p99_us"] = x["bus_p50_us"], x["bus_p99_us"]
+                res[f"{key}_split_p50_us"] = x["p50_us"]
     say("demo ...")
     d = bench_demo(cfg, a.periods, a.warmup, None)
     res.update({"demo_period_p50_us": d["p50_us"], "demo_period_p99_us": d["p99_us"], "demo_bus": d["bus"]})

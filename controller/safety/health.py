@@ -132,7 +132,6 @@ class HealthMonitor:
         # a recording sent again with continuing counters: its values repeat exactly (controller/safety/replay.py)
         # (the load cells: the imbalance constraint's inputs; each checked channel costs ~2-4 us per period)
         self.replay = ReplayCheck.from_config(cfg, self.period, REPLAY_CHANNELS, RESOLUTION[:len(REPLAY_CHANNELS)])
-        self._replay_values = [0.0] * len(REPLAY_CHANNELS)
         self._last = [math.nan] * len(_STUCK_ATTRS)
         self._same = [0] * len(_STUCK_ATTRS)
         self._track = [0, 0]
@@ -184,22 +183,21 @@ class HealthMonitor:
         last, same, at_rest = self._last, self._same, self.stuck_at_rest
         stuck = False
         fresh = m.fresh
-        for i in range(4):
-            if not (fresh >> i) & 1:
-                continue   # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
-            v = T1 if i == 0 else (T2 if i == 1 else (xm1 if i == 2 else xm2))
-            if (moving or at_rest[i]) and v == last[i]:
-                same[i] += 1
-                if same[i] >= self.stuck_cycles - 1:
-                    stuck = True
-            else:
-                same[i] = 0
-            last[i] = v
+        i = 0
+        for v in (T1, T2, xm1, xm2):
+            # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
+            if (fresh >> i) & 1:
+                if (moving or at_rest[i]) and v == last[i]:
+                    same[i] += 1
+                    if same[i] >= self.stuck_cycles - 1:
+                        stuck = True
+                else:
+                    same[i] = 0
+                last[i] = v
+            i += 1
         if stuck:
             return R_INPUT_STUCK
-        rv = self._replay_values
-        rv[0], rv[1] = T1, T2
-        if self.replay.check(rv) >= 0:
+        if self.replay.check((T1, T2)) >= 0:
             return R_INPUT_REPLAY
         if enc != R_NONE:
             return enc

@@ -264,7 +264,7 @@ class TxAdapter(CanAdapter):
         self._k = 0
 
     def _send(self, frame: str, values: dict, now: float) -> bool:
-        msg = self.codec.encode(frame, values, timestamp=now)
+        msg = self.codec.encode(frame, values, None, 0, now)   # positional: no keyword parsing per frame
         if msg is None or not self.bus.send(msg):
             self.tx_failed += 1
             return False

@@ -191,6 +191,8 @@ class CanBus:
         self.channel = channel
         self.bitrate = bitrate
         self.kernel_filters = kernel_filters
+        if not (isinstance(max_poll_skip, int) and max_poll_skip >= 1):
+            raise ValueError(f"max_poll_skip = {max_poll_skip!r}: frames one poll may take, an integer >= 1")
         self.max_poll_skip = max_poll_skip
         self._accept: frozenset | None = None
         self.tx_ok = 0
@@ -267,20 +269,44 @@ class CanBus:
     def poll(self) -> can.Message | None:
         """Next accepted data frame, or None when the receive queue is empty (recv(timeout=0)).
         Error frames are decoded into the counters and skipped; filtered frames are counted. RT-safe."""
+        # the common case first, in straight-line code: the next frame is an accepted data frame (or the
+        # queue is empty); anything else continues in _poll_from with the frame in hand
+        try:
+            msg, filtered = self._recv(0.0)
+        except Exception as exc:  # CanOperationError (closed bus, socket error), ...
+            self.rx_errors += 1
+            self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
+            return None
+        if msg is None:
+            return None
+        accept = self._accept
+        if ((filtered or self.bus._filters is None) and not msg.is_error_frame and not msg.is_remote_frame
+                and (accept is None or (not msg.is_extended_id and msg.arbitration_id in accept))):
+            self.rx_frames += 1
+            return msg
+        return self._poll_from(msg, filtered)
+
+    def _poll_from(self, msg, filtered) -> can.Message | None:
+        """poll's loop from a frame already received (``msg``, ``filtered`` as ``_recv`` returned them):
+        the same checks, then the next frames. RT-safe."""
         bus = self.bus
         recv = self._recv
         accept = self._accept
         left = self.max_poll_skip
+        first = True
         while left > 0:
             left -= 1
-            try:
-                msg, filtered = recv(0.0)
-            except Exception as exc:  # CanOperationError (closed bus, socket error), ...
-                self.rx_errors += 1
-                self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
-                return None
-            if msg is None:
-                return None
+            if first:
+                first = False
+            else:
+                try:
+                    msg, filtered = recv(0.0)
+                except Exception as exc:  # CanOperationError (closed bus, socket error), ...
+                    self.rx_errors += 1
+                    self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
+                    return None
+                if msg is None:
+                    return None
             # python-can's own software filter (recv would skip the frame too); without filters it
             # matches everything (BusABC._matches_filters, which python-can says is not overridden)
             if not filtered and bus._filters is not None and not bus._matches_filters(msg):

@@ -52,6 +52,25 @@ def _measurement_store(meas):
     return env["store"]
 
 
+def _fresh_store(fresh_idx):
+    """``store(m, cnt, seen, t_seen, now)``: ``m.fresh`` and ``m.gap`` from the frames' receive counts
+    ``cnt`` against the counts ``seen`` and times ``t_seen`` of the previous fill (both updated), one
+    block per attribute of ``fresh_idx`` ((bit, frame index, longest gap [s]), SensorAdapter.fill),
+    generated once as straight-line code. Not RT-safe to build; ``store`` is RT-safe."""
+    lines = ["def store(m, cnt, seen, t_seen, now):", "    fresh = gap = 0"]
+    for b, (bit, fi, max_gap) in enumerate(fresh_idx):
+        lines += [f"    c = cnt[{fi}]",
+                  f"    if c != seen[{b}]:",
+                  f"        seen[{b}] = c",
+                  f"        fresh |= {bit}",
+                  f"        if now - t_seen[{b}] > {max_gap!r}: gap |= {bit}",
+                  f"        t_seen[{b}] = now"]
+    lines += ["    m.fresh = fresh", "    m.gap = gap"]
+    env = {}
+    exec(compile("\n".join(lines) + "\n", "<fresh store>", "exec"), env)
+    return env["store"]
+
+
 class SensorAdapter(RxAdapter):
     """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
 
@@ -70,6 +89,7 @@ class SensorAdapter(RxAdapter):
         frames = self.codec.frames
         self._fresh_idx = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
                                 for b, (_, key) in enumerate(MEASUREMENT[:6]))
+        self._fresh_store = _fresh_store(self._fresh_idx)
         self._fresh_seen = [-1] * 6
         self._fresh_t = [math.nan] * 6
         self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
@@ -101,21 +121,7 @@ class SensorAdapter(RxAdapter):
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
         val = self.table.value.tolist()
         self._store(m, val)
-        cnt = self.table.frame_counts
-        seen, t_seen = self._fresh_seen, self._fresh_t
-        fresh = gap = 0
-        b = 0
-        for bit, fi, max_gap in self._fresh_idx:
-            c = cnt[fi]
-            if c != seen[b]:
-                seen[b] = c
-                fresh |= bit
-                if now - t_seen[b] > max_gap:
-                    gap |= bit
-                t_seen[b] = now
-            b += 1
-        m.fresh = fresh
-        m.gap = gap
+        self._fresh_store(m, self.table.frame_counts, self._fresh_seen, self._fresh_t, now)
         flags = 0
         if self.table.any_stale(now):
             flags |= _STALE
