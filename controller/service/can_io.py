@@ -64,6 +64,7 @@ class CanServiceIO(ServiceIO):
         for flag, _ in REJECT_CLASSES:
             self._reject_mask |= int(flag)
         self._keep_mask = ~self._reject_mask   # the flags read keeps of the sensor adapter's
+        self._windows_busy = False             # some window holds a count
         # remote frames on our IDs are skipped by the bus (they carry no data) and judged here by their rate
         self.rtr_limit = int(rtr_limit)
         self._rtr_window = WindowCounter(max(1, int(round(rtr_window_s * control_rate_hz))))
@@ -90,16 +91,22 @@ class CanServiceIO(ServiceIO):
         sensor = self.sensor
         sensor.read(now_s)
         f = int(sensor.fill(m, now_s)) & self._keep_mask
-        lim = self.e2e_limit
-        counts = sensor.new_rejects
-        i = 0
-        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn (every period
-        # of a healthy bus)
-        for flag, window in self._windows:
-            c = counts[i]
-            if (window.add(c) if c or window.total else 0) >= lim:
-                f |= flag
-            i += 1
+        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn. With no reject
+        # counted this fill (the sensor's counts all zero) and every window empty, none does (every
+        # period of a healthy bus)
+        if sensor.counts_set or self._windows_busy:
+            lim = self.e2e_limit
+            counts = sensor.new_rejects
+            busy = False
+            i = 0
+            for flag, window in self._windows:
+                c = counts[i]
+                if (window.add(c) if c or window.total else 0) >= lim:
+                    f |= flag
+                if window.total:
+                    busy = True
+                i += 1
+            self._windows_busy = busy
         rtr = self.bus.rtr_frames
         c = rtr - self._rtr_seen
         w = self._rtr_window

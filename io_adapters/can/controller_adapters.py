@@ -97,7 +97,8 @@ class SensorAdapter(RxAdapter):
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
         self.new_rejects = [0] * len(REJECT_CLASSES)
-        self._counts_set = False   # new_rejects holds counts of the previous fill (zeroed at the next)
+        #: new_rejects holds the counts of this fill (False: all zero; the receiver need not look at them)
+        self.counts_set = False
         self._rej_seen = self.codec.rejected
         self._rxe_seen = self.bus.rx_errors
 
@@ -151,12 +152,12 @@ class SensorAdapter(RxAdapter):
                 seen[i] = tot
                 if counts[i]:
                     flags |= flag
-            self._counts_set = True
-        elif self._counts_set:
+            self.counts_set = True
+        elif self.counts_set:
             counts = self.new_rejects
             for i in range(len(counts)):
                 counts[i] = 0
-            self._counts_set = False
+            self.counts_set = False
         return STATUS[flags]
 
 
