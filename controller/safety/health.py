@@ -75,6 +75,8 @@ def _first_reason(status: int) -> Reason:
 
 
 _REASON_OF_STATUS = tuple(_first_reason(s) for s in STATUS)
+#: the interlock reason by InputStatus value (``input_reason`` as a tuple the loop indexes itself)
+REASON_OF_STATUS = _REASON_OF_STATUS
 
 
 def input_reason(status: InputStatus) -> Reason:

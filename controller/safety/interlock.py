@@ -162,6 +162,9 @@ class Interlock:
         # horizons of the predicted-breach channel, the filter lag included
         self._h_trip = self.predict_horizon_s + self.lag_s
         self._h_warn = self._h_trip + self.warn_lead_s
+        #: [s] how far ahead the predicted-margin WARN looks: predict_horizon_s + filter lag + warn_lead_s
+        #: (a plain attribute, read every period; set_lag keeps it)
+        self.warn_horizon_s = self._h_warn
         self.state = STARTUP
         self.reason = R_STARTUP
         self._advised = R_NONE   # the WARN reason advise() set (only that one is cleared by advise)
@@ -201,11 +204,7 @@ class Interlock:
         self.lag_s = lag_s
         self._h_trip = self.predict_horizon_s + lag_s
         self._h_warn = self._h_trip + self.warn_lead_s
-
-    @property
-    def warn_horizon_s(self) -> float:
-        """[s] how far ahead the predicted-margin WARN looks: predict_horizon_s + filter lag + warn_lead_s."""
-        return self._h_warn
+        self.warn_horizon_s = self._h_warn
 
     def params(self) -> tuple:
         """The configured thresholds (the configuration-integrity check hashes them; the load-following

@@ -27,9 +27,9 @@ from plant_sim.sim.engine import Plant
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_ADVISORY, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.eta_filter import EtaFilter
 from controller.safety.eta_filter import derive as derive_eta_filter
-from controller.safety.health import HealthMonitor, input_reason
+from controller.safety.health import REASON_OF_STATUS, HealthMonitor
 from controller.safety.interlock import (FAULT, R_EVENT_LOG, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE,
-                                         R_SHUTDOWN, STARTUP, Interlock)
+                                         R_SHUTDOWN, STARTUP, WARN, Interlock)
 from controller.safety.transient import TransientWatch
 from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
 from controller.law.params import MRD_STRATEGIES, law_params
@@ -180,7 +180,7 @@ class HoistService(LoopComponents):
         D = m.T1 + m.T2
         out = self.out
         il = self.interlock
-        fault = input_reason(m.inputs)
+        fault = REASON_OF_STATUS[m.inputs]   # input_reason(m.inputs), without the call
         # the PLC's trip: direction d = +1 up / -1 down, planned acceleration magnitude a_h
         d = -1.0 if m.down else 1.0
         a_h = m.a_h
@@ -318,7 +318,9 @@ class HoistService(LoopComponents):
         il.evaluate(t, self.eta_f, D, fault, out.item(K_ETAD) if run_step else 0.0, m.T1, m.T2, self.w_expected,
                     model_fault, eta_jump)
         ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
-        il.advise(R_EVENT_LOG if ev is not None and ev.degraded else R_NONE)
+        adv = R_EVENT_LOG if ev is not None and ev.degraded else R_NONE
+        if adv != R_NONE or il.state == WARN:   # advise(R_NONE) changes nothing unless in WARN
+            il.advise(adv)
         if self._ack_requested:
             self._ack_requested = False
             ok = il.reset()
@@ -340,7 +342,8 @@ class HoistService(LoopComponents):
         else:
             self.I_cmd[0] = out.item(K_I1C)
             self.I_cmd[1] = out.item(K_I2C)
-        self._note_transition(t)
+        if il.state != self._last_state or il.reason != self._last_reason:
+            self._note_transition(t)
         self.steps += 1
 
     def _note_transition(self, t: float) -> None:

@@ -180,8 +180,19 @@ class DriverAdapter(TxAdapter):
     def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
         e1 = 1 if enable1 else 0
         e2 = e1 if enable2 is None else (1 if enable2 else 0)
-        self._store(self._v[0], I1, e1)
-        self._store(self._v[1], I2, e2)
+        v1, v2 = self._v
+        i_max = self.i_max
+        # an exact float in [0, i_max] (every healthy period) is stored as it is; anything else is sanitised
+        if I1.__class__ is float and 0.0 <= I1 <= i_max:
+            v1["Current"] = I1
+            v1["Enable"] = e1
+        else:
+            self._store(v1, I1, e1)
+        if I2.__class__ is float and 0.0 <= I2 <= i_max:
+            v2["Current"] = I2
+            v2["Enable"] = e2
+        else:
+            self._store(v2, I2, e2)
 
     def _store(self, v: dict, c, e: int) -> None:
         """One setpoint: current c [A] sanitised (non-finite -> 0 A disabled, else clipped), enable e. RT-safe."""
