@@ -164,7 +164,9 @@ class HealthMonitor:
         Returns a reason code (R_NONE = healthy). RT-safe."""
         d = overruns_total - self._overruns_seen
         self._overruns_seen = overruns_total
-        burst = self.overruns.add(d if d > 0 else 0) >= self.overrun_limit
+        ov = self.overruns
+        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn
+        burst = (ov.add(d) if d > 0 else (ov.add(0) if ov.total else 0)) >= self.overrun_limit
         # the encoder's integral follows every sample, whatever else this period is judged for: an early
         # verdict below (a stuck load cell, a range error) must not leave a gap that the integral then
         # reports as an encoder position error once the other fault has cleared
