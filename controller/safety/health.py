@@ -134,6 +134,7 @@ class HealthMonitor:
         # a recording sent again with continuing counters: its values repeat exactly (controller/safety/replay.py)
         # (the load cells: the imbalance constraint's inputs; each checked channel costs ~2-4 us per period)
         self.replay = ReplayCheck.from_config(cfg, self.period, REPLAY_CHANNELS, RESOLUTION[:len(REPLAY_CHANNELS)])
+        self._replay_values = [0.0] * len(REPLAY_CHANNELS)
         self._last = [math.nan] * len(_STUCK_ATTRS)
         self._same = [0] * len(_STUCK_ATTRS)
         self._track = [0, 0]
@@ -201,7 +202,9 @@ class HealthMonitor:
             i += 1
         if stuck:
             return R_INPUT_STUCK
-        if self.replay.check((T1, T2)) >= 0:
+        rv = self._replay_values
+        rv[0], rv[1] = T1, T2
+        if self.replay.check(rv) >= 0:
             return R_INPUT_REPLAY
         if enc != R_NONE:
             return enc
