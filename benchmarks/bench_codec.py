@@ -20,12 +20,13 @@ Prints one JSON object; "ratio" is baseline median / new median (> 1: faster now
 ``--prove N``: instead of timing, the equivalence proof of the generated per-frame functions
 (io_adapters/can/plans.py) on N fuzzed frames: half encode calls (valid and invalid values, explicit and
 bad counters, CRC faults), half decode calls (valid frames of every type with one mutation, random and
-re-signed payloads, remote/error/FD/extended frames), each through this tree's FrameCodec and through the
+re-signed payloads, remote/error/FD/extended frames), each through this tree's FrameCodec (and, the frames a
+bus hands a receiver, through the receiving adapter's drain into its signal table) and through the
 straightforward cantools reference of tests/test_can_codec_speed_equivalence.py (Message.encode /
 Message.decode, a bitwise CRC-8), on config/hoist.dbc and on the test DBCs with the layouts hoist.dbc
 does not use. Compared after every call: the frame bytes or the decoded values (and their types), every
 reject counter, the last reject's details, the alive-counter state. Prints {"frames", "mismatches",
-"accepted", "rejected", "by_reason", "tx_by_reason", "seconds"}; exit status 1 on any mismatch.
+"accepted", "rejected", "receiver_frames", "receiver_accepted", "by_reason", "tx_by_reason", "seconds"}; exit status 1 on any mismatch.
 """
 from __future__ import annotations
 
@@ -196,6 +197,10 @@ def prove(n: int, seed: int) -> int:
 
     import cantools
 
+    import can
+    import numpy as np
+
+    from io_adapters.can.table import SignalTable
     from tests import test_can_codec_speed_equivalence as eq
     from tests import test_codec_plans as tp
 
@@ -203,7 +208,7 @@ def prove(n: int, seed: int) -> int:
     rng = random.Random(seed)
     t0 = time.perf_counter()
     mismatches = []
-    done = accepted = 0
+    done = accepted = received = rx_accepted = 0
     by_reason: dict = {}
     tx_by_reason: dict = {}
     per_db = -(-n // len(dbs))
@@ -213,6 +218,11 @@ def prove(n: int, seed: int) -> int:
         tx, dec_fast, dec_ref = cur.codec.FrameCodec(db), cur.codec.FrameCodec(db), eq.RefCodec(db)
         names = list(enc_ref.frames) + ["NOPE"]
         ids = [f.frame_id for f in enc_ref.frames.values()]
+        # the receiving adapter's drain (its generated decode-and-store for in-sequence frames) against the
+        # reference decode + SignalTable.update, fed the frames a bus hands a receiver (no error or remote frames)
+        rx = eq._receiver(db, list(enc_ref.frames))
+        rx_ref = eq.RefCodec(db)
+        rx_table = SignalTable(rx_ref.frames, list(rx_ref.frames))
         i = -1
         start = done
         while done - start < per_db:
@@ -248,22 +258,41 @@ def prove(n: int, seed: int) -> int:
                     eq.assert_same_state(dec_fast, dec_ref)
                 except AssertionError:
                     ok = False
+                if isinstance(x, can.Message) and not (x.is_error_frame or x.is_remote_frame):
+                    x.timestamp = i * 0.5
+                    rx.bus.bus.q.append(x)
+                    rx.read(i * 0.002)
+                    received += 1
+                    r = rx_ref.decode(x)
+                    if r is not None:
+                        rx_table.update(r[0], r[1], i * 0.002, x.timestamp)
+                    try:
+                        eq.assert_same_state(rx.codec, rx_ref)
+                        ok = ok and bool(np.array_equal(rx.table.value, rx_table.value, equal_nan=True)
+                                         and eq.same(rx.table.frame_rx, rx_table.frame_rx)
+                                         and rx.table.frame_counts == rx_table.frame_counts)
+                    except AssertionError:
+                        ok = False
                 case = (dbname, "decode", repr(x)[:200])
                 if rng.random() < 0.01:
                     dec_fast.reset_e2e(name)
-                    if name in dec_ref.chk:
-                        dec_ref.chk[name].reset()
+                    rx.codec.reset_e2e(name)
+                    for ref in (dec_ref, rx_ref):
+                        if name in ref.chk:
+                            ref.chk[name].reset()
             done += 1
             if not ok and len(mismatches) < 20:
                 mismatches.append(case)
             elif not ok:
                 mismatches.append(None)
+        rx_accepted += rx.codec.decoded
         for k, v in dec_fast.rejects.items():
             by_reason[k] = by_reason.get(k, 0) + v
         for k, v in enc_fast.tx_rejects.items():
             tx_by_reason[k] = tx_by_reason.get(k, 0) + v
     res = {"frames": done, "mismatches": len(mismatches), "first_mismatches": [m for m in mismatches if m][:20],
            "accepted": accepted, "rejected": sum(by_reason.values()),
+           "receiver_frames": received, "receiver_accepted": rx_accepted,
            "by_reason": {k: v for k, v in by_reason.items() if v},
            "tx_by_reason": {k: v for k, v in tx_by_reason.items() if v},
            "databases": [d for d, _ in dbs], "seed": seed, "seconds": round(time.perf_counter() - t0, 1)}
