@@ -75,6 +75,8 @@ def _first_reason(status: int) -> Reason:
 
 
 _REASON_OF_STATUS = tuple(_first_reason(s) for s in STATUS)
+#: the interlock reason by InputStatus value (``input_reason`` as a tuple the loop indexes itself)
+REASON_OF_STATUS = _REASON_OF_STATUS
 
 
 def input_reason(status: InputStatus) -> Reason:
@@ -163,7 +165,9 @@ class HealthMonitor:
         Returns a reason code (R_NONE = healthy). RT-safe."""
         d = overruns_total - self._overruns_seen
         self._overruns_seen = overruns_total
-        burst = self.overruns.add(d if d > 0 else 0) >= self.overrun_limit
+        ov = self.overruns
+        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn
+        burst = (ov.add(d) if d > 0 else (ov.add(0) if ov.total else 0)) >= self.overrun_limit
         # the encoder's integral follows every sample, whatever else this period is judged for: an early
         # verdict below (a stuck load cell, a range error) must not leave a gap that the integral then
         # reports as an encoder position error once the other fault has cleared
@@ -184,17 +188,18 @@ class HealthMonitor:
         last, same, at_rest = self._last, self._same, self.stuck_at_rest
         stuck = False
         fresh = m.fresh
-        for i in range(4):
-            if not (fresh >> i) & 1:
-                continue   # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
-            v = T1 if i == 0 else (T2 if i == 1 else (xm1 if i == 2 else xm2))
-            if (moving or at_rest[i]) and v == last[i]:
-                same[i] += 1
-                if same[i] >= self.stuck_cycles - 1:
-                    stuck = True
-            else:
-                same[i] = 0
-            last[i] = v
+        i = 0
+        for v in (T1, T2, xm1, xm2):
+            # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
+            if (fresh >> i) & 1:
+                if (moving or at_rest[i]) and v == last[i]:
+                    same[i] += 1
+                    if same[i] >= self.stuck_cycles - 1:
+                        stuck = True
+                else:
+                    same[i] = 0
+                last[i] = v
+            i += 1
         if stuck:
             return R_INPUT_STUCK
         rv = self._replay_values

@@ -52,6 +52,25 @@ def _measurement_store(meas):
     return env["store"]
 
 
+def _fresh_store(fresh_idx):
+    """``store(m, cnt, seen, t_seen, now)``: ``m.fresh`` and ``m.gap`` from the frames' receive counts
+    ``cnt`` against the counts ``seen`` and times ``t_seen`` of the previous fill (both updated), one
+    block per attribute of ``fresh_idx`` ((bit, frame index, longest gap [s]), SensorAdapter.fill),
+    generated once as straight-line code. Not RT-safe to build; ``store`` is RT-safe."""
+    lines = ["def store(m, cnt, seen, t_seen, now):", "    fresh = gap = 0"]
+    for b, (bit, fi, max_gap) in enumerate(fresh_idx):
+        lines += [f"    c = cnt[{fi}]",
+                  f"    if c != seen[{b}]:",
+                  f"        seen[{b}] = c",
+                  f"        fresh |= {bit}",
+                  f"        if now - t_seen[{b}] > {max_gap!r}: gap |= {bit}",
+                  f"        t_seen[{b}] = now"]
+    lines += ["    m.fresh = fresh", "    m.gap = gap"]
+    env = {}
+    exec(compile("\n".join(lines) + "\n", "<fresh store>", "exec"), env)
+    return env["store"]
+
+
 class SensorAdapter(RxAdapter):
     """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
 
@@ -70,6 +89,7 @@ class SensorAdapter(RxAdapter):
         frames = self.codec.frames
         self._fresh_idx = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
                                 for b, (_, key) in enumerate(MEASUREMENT[:6]))
+        self._fresh_store = _fresh_store(self._fresh_idx)
         self._fresh_seen = [-1] * 6
         self._fresh_t = [math.nan] * 6
         self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
@@ -77,7 +97,8 @@ class SensorAdapter(RxAdapter):
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
         self.new_rejects = [0] * len(REJECT_CLASSES)
-        self._counts_set = False   # new_rejects holds counts of the previous fill (zeroed at the next)
+        #: new_rejects holds the counts of this fill (False: all zero; the receiver need not look at them)
+        self.counts_set = False
         self._rej_seen = self.codec.rejected
         self._rxe_seen = self.bus.rx_errors
 
@@ -101,21 +122,7 @@ class SensorAdapter(RxAdapter):
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
         val = self.table.value.tolist()
         self._store(m, val)
-        cnt = self.table.frame_counts
-        seen, t_seen = self._fresh_seen, self._fresh_t
-        fresh = gap = 0
-        b = 0
-        for bit, fi, max_gap in self._fresh_idx:
-            c = cnt[fi]
-            if c != seen[b]:
-                seen[b] = c
-                fresh |= bit
-                if now - t_seen[b] > max_gap:
-                    gap |= bit
-                t_seen[b] = now
-            b += 1
-        m.fresh = fresh
-        m.gap = gap
+        self._fresh_store(m, self.table.frame_counts, self._fresh_seen, self._fresh_t, now)
         flags = 0
         if self.table.any_stale(now):
             flags |= _STALE
@@ -145,12 +152,12 @@ class SensorAdapter(RxAdapter):
                 seen[i] = tot
                 if counts[i]:
                     flags |= flag
-            self._counts_set = True
-        elif self._counts_set:
+            self.counts_set = True
+        elif self.counts_set:
             counts = self.new_rejects
             for i in range(len(counts)):
                 counts[i] = 0
-            self._counts_set = False
+            self.counts_set = False
         return STATUS[flags]
 
 
@@ -173,8 +180,19 @@ class DriverAdapter(TxAdapter):
     def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
         e1 = 1 if enable1 else 0
         e2 = e1 if enable2 is None else (1 if enable2 else 0)
-        self._store(self._v[0], I1, e1)
-        self._store(self._v[1], I2, e2)
+        v1, v2 = self._v
+        i_max = self.i_max
+        # an exact float in [0, i_max] (every healthy period) is stored as it is; anything else is sanitised
+        if I1.__class__ is float and 0.0 <= I1 <= i_max:
+            v1["Current"] = I1
+            v1["Enable"] = e1
+        else:
+            self._store(v1, I1, e1)
+        if I2.__class__ is float and 0.0 <= I2 <= i_max:
+            v2["Current"] = I2
+            v2["Enable"] = e2
+        else:
+            self._store(v2, I2, e2)
 
     def _store(self, v: dict, c, e: int) -> None:
         """One setpoint: current c [A] sanitised (non-finite -> 0 A disabled, else clipped), enable e. RT-safe."""
