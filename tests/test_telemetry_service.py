@@ -90,7 +90,10 @@ def test_demo_process_publishes_state_events_and_status_that_a_subscriber_proces
     assert last["Dmin"] <= last["Fd_projected"] <= last["Dmax"]
     assert 0.0 <= last["I1_cmd"] <= cfg["actuator"]["Imax"]
     tel = doc["demo"]["telemetry"]
-    assert tel["dropped_slot"] == 0 and tel["put_errors"] == 0 and tel["published"] == tel["submitted"] == 2000
+    # one sample per loop cycle: the run is 2000 periods of the plant, a period an overrun skipped has no cycle
+    assert doc["demo"]["periods"] == 2000
+    assert tel["dropped_slot"] == 0 and tel["put_errors"] == 0
+    assert tel["published"] == tel["submitted"] == doc["demo"]["cycles"] > 1900
 
 
 def test_with_no_subscriber_the_demo_publishes_everything_and_a_slow_subscriber_does_not_slow_the_loop(tmp_path):
@@ -98,7 +101,8 @@ def test_with_no_subscriber_the_demo_publishes_everything_and_a_slow_subscriber_
     cfgp = write_config(tmp_path, port)
     alone = finish(demo(cfgp, 3))
     tel = alone["demo"]["telemetry"]
-    assert tel["submitted"] == 1500 and tel["published"] == 1500 and tel["dropped_slot"] == 0
+    assert alone["demo"]["periods"] == 1500
+    assert tel["submitted"] == tel["published"] == alone["demo"]["cycles"] and tel["dropped_slot"] == 0
 
     # a subscriber that takes 50 ms per sample: its transport backs up, the state stream drops (DROP),
     # the control loop does not notice
@@ -117,7 +121,8 @@ def test_with_no_subscriber_the_demo_publishes_everything_and_a_slow_subscriber_
     finally:
         release.set()
         client.close()
-    assert slowed["demo"]["stop_reason"] == "max_cycles" and slowed["demo"]["cycles"] == 1500
+    # the run ends after its periods, as planned, not because the loop ran out of cycles
+    assert slowed["demo"]["stop_reason"] == "stop_requested" and slowed["demo"]["periods"] == 1500
     p99_alone, p99_slow = alone["loop"]["step_p99_us"], slowed["loop"]["step_p99_us"]
     print(f"step p99 without / with a slow subscriber: {p99_alone:.0f} / {p99_slow:.0f} us; subscriber got "
           f"{len(seen)} of {slowed['demo']['telemetry']['published']} published")
@@ -251,7 +256,7 @@ def test_demo_keeps_running_without_telemetry_when_the_port_is_taken(tmp_path):
     assert proc.returncode == 0, err
     assert "telemetry disabled" in err and f"127.0.0.1:{port}" in err
     doc = json.loads(out.strip().splitlines()[-1])
-    assert doc["demo"]["telemetry"] is None and doc["demo"]["cycles"] == 500
+    assert doc["demo"]["telemetry"] is None and doc["demo"]["periods"] == 500
 
 
 def test_hoistctl_run_forwards_its_event_log_to_the_events_channel_and_withdraws_liveliness_on_sigterm(tmp_path):
