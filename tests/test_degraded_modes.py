@@ -273,3 +273,16 @@ def test_open_loop_constant_currents_are_what_the_drivers_get_and_the_tracking_c
     assert all(tr["state"] not in ("TRIP", "FAULT") for tr in il["transitions"]), il["transitions"]
     # MRD2 held at 0 A is not excited: its model stays the nominal one
     assert doc["driver_lag"]["tau_s"][1] == cfg["actuator"]["tau2"]
+
+
+def test_a_fault_latched_at_rest_holds_the_hoist_at_the_station_instead_of_starting_the_trip():
+    from controller.safety.interlock import R_OVERRUN_BURST
+
+    cfg = load_config()
+    # latched 1 s before the departure (the service armed at -1.99 s): the trip signal is on at the departure
+    doc = run_demo(cfg, seconds=3.0, realtime=False, telemetry=False, inject_fault=(-1.0, int(R_OVERRUN_BURST)))
+    v = doc["verdict"]
+    assert v["plc_stop_t"] is None                 # nothing to stop: the hoist never started
+    assert v["plc_held_s"] >= 2.99                 # held for the whole run
+    assert v["J_eta_max"] < 0.03                   # the static imbalance at rest, no departure transient
+    assert v["interlock"]["worst_at_s"] == -1.0 and v["verdict"] == "PASS"   # the injected latch is expected

@@ -122,6 +122,7 @@ def cmd_demo(args) -> int:
         out["interlock"] = v["interlock"]
         out["failures"] = v["failures"]
         out["plc_stop_t"] = v["plc_stop_t"]
+        out["plc_held_s"] = v["plc_held_s"]
         out["driver_lag"] = doc["driver_lag"]
         print(json.dumps(out))
         return status
@@ -134,6 +135,8 @@ def cmd_demo(args) -> int:
     fmt = lambda v: "n/a" if v is None else f"{v:.0f}"  # noqa: E731
     print(f"loop: overruns {lp['overruns']}, step p50/p99/max {fmt(lp['step_p50_us'])}/{fmt(lp['step_p99_us'])}/"
           f"{fmt(lp['step_max_us'])} us, wake p99 {fmt(lp['wake_p99_us'])} us; interlock {doc['interlock']['state']}")
+    if v["plc_held_s"]:
+        print(f"PLC: departure held {v['plc_held_s']:.2f} s at rest (trip signal on at the departure)")
     if v["plc_stop_t"] is not None:
         print(f"PLC: controlled stop at t = {v['plc_stop_t']:.2f} s ({cfg['profile']['stop_decel']:g} m/s^2)")
     print(verdict_line(v))

@@ -287,6 +287,7 @@ def run_demo(cfg: Config, seconds: float | None = None, realtime: bool = True, s
                 t_departure=idle_n * period)   # one clock in the verdict: the trip's (the plant record's)
     v["skipped_periods"] = snap.get("skipped_periods")
     v["plc_stop_t"] = node.plc_stop_t
+    v["plc_held_s"] = node.plc_held_periods * period   # the departure held for a trip signal
     if not realtime:  # a simulated clock measures simulated time: no timing figures
         for k in loop_block:
             if k.endswith("_us"):

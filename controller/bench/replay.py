@@ -197,6 +197,7 @@ def run_replay(cfg: Config, path) -> dict:
     v = verdict(ind["J_eta_max"], float(rows[k_peak, COLS.index("t")]) if len(rows) else 0.0, service.eta_max,
                 service.transition_log, il.state, il.reason, lp.get("overruns"))
     v["plc_stop_t"] = None     # no PLC in a replay: the log holds what the PLC did
+    v["plc_held_s"] = None
     return {"run": run_entry(ind), "loop": lp, "stop_reason": reason, "cycles": comp.k, "realtime": False,
             "direction": cfg["profile"]["direction"], "payload_kg": service.rest.payload_measured_kg,
             "verdict": v, "driver_lag": service.lag.estimate(),

@@ -35,7 +35,7 @@ def cmd_replay(args) -> int:
         out["demo"]["io"] = doc["io"]["input_faults"]
         out["demo"]["telemetry"] = None
         v = doc["verdict"]
-        for k in ("verdict", "eta_max_at_s", "interlock", "failures", "plc_stop_t"):
+        for k in ("verdict", "eta_max_at_s", "interlock", "failures", "plc_stop_t", "plc_held_s"):
             out[k] = v[k]
         out["driver_lag"] = doc["driver_lag"]
         out["advisory"] = None   # the demo's PLC answer: a replay has no PLC (the logged frames are compared)

@@ -34,7 +34,9 @@ withdrawn, rejected by E2E, or unlike the CTRL_Interlock frame; CTRL_Interlock T
 the cause in ``plc_stop_cause``) -- replaces the rest of the trip's profile by a controlled stop at ``profile.stop_decel`` (at the trip's a_h when that is larger), its deceleration ramped in and out at ``profile.stop_jerk``
 (plant_sim/model/profile.py ``plc_stop``), as a hoist does: it does not carry on with its profile. The
 encoder frame then reports DECELERATION until rest, then STOPPED; ``plc_stop_t`` is the trip time of
-the stop (None: none). ``new_trip`` clears it.
+the stop (None: none). ``new_trip`` clears it. A trip signal at the departure instant holds the hoist at
+rest (a hoist does not start with its safety circuit open) until it clears; ``plc_held_periods`` counts
+the periods it waited.
 
 Does not import controller/. Not RT-safe to build (builds the plant, compiles or loads the kernels).
 """
@@ -179,6 +181,7 @@ class CanPlantNode(BusClockStepping):
         self.prof[P_T_STOP] = np.inf
         self.plc.reset()               # the PLC arms on the service's first good heartbeat
         self.plc_stop_cause = None     # the PlcWatch cause of the controlled stop (None: none)
+        self.plc_held_periods = 0      # periods the departure waited for the trip signal to clear
         self._e2e_latch = [False, False]
         self._timeout_latch = [False, False]   # a setpoint timeout since the last status frame
         self._sp_rejects = [self.codec.frame_rejects[f] for f in ("MRD1_Setpoint", "MRD2_Setpoint")]
@@ -238,6 +241,7 @@ class CanPlantNode(BusClockStepping):
         self._trip_step0 = self._step + int(round(idle_s / self.dt))
         self.prof[P_T_STOP] = np.inf   # a new trip: the profile again, no stop
         self.plc_stop_cause = None
+        self.plc_held_periods = 0
         self._measure()
 
     def _measure(self) -> None:
@@ -276,6 +280,12 @@ class CanPlantNode(BusClockStepping):
         return r
 
     def _plc_depart(self) -> None:
+        if self.plc_stop and self.plc.cause is not None:
+            # the trip signal is on at the departure instant: a hoist does not start with its safety circuit
+            # open; held at rest until the signal clears (an acknowledged, healthy controller)
+            self._trip_step0 += self.steps_per_period
+            self.plc_held_periods += 1
+            return
         # the departure instant: the PLC obeys the controller's answer (plant_sim/hil/plc_advisory.py)
         prof = self.plc_adv.decide(self.rx.table, self.t, self.plant.profile)
         if prof is None:
@@ -403,7 +413,7 @@ class CanPlantNode(BusClockStepping):
 
     def stats(self) -> dict:
         return {"t": self.t, "periods": self.periods, "plc_stop_t": self.plc_stop_t,
-                "plc_stop_cause": self.plc_stop_cause, "plc_watch": dict(self.plc.counts), "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
+                "plc_stop_cause": self.plc_stop_cause, "plc_held_periods": self.plc_held_periods, "plc_watch": dict(self.plc.counts), "plc_advisory": self.plc_adv.as_dict(), "applied_A": self.applied.tolist(),
                 "command_A": self.command.tolist(), "enabled": list(self.enabled), "setpoint_fresh": list(self.fresh),
                 "tx": self.tx.stats(), "rx": self.rx.stats(), "codec": self.codec.stats(), "bus": self.bus.stats(),
                 "bus_clock": self._bus_scale is not None, "mid_period_drains": self.mid_period_drains,
