@@ -274,9 +274,7 @@ class CanBus:
         try:
             msg, filtered = self._recv(0.0)
         except Exception as exc:  # CanOperationError (closed bus, socket error), ...
-            self.rx_errors += 1
-            self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
-            return None
+            return self._rx_failed(exc)
         if msg is None:
             return None
         accept = self._accept
@@ -285,6 +283,12 @@ class CanBus:
             self.rx_frames += 1
             return msg
         return self._poll_from(msg, filtered)
+
+    def _rx_failed(self, exc) -> None:
+        # a receive that raised: counted and kept for the status, never raised into the loop
+        self.rx_errors += 1
+        self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
+        return None
 
     def _poll_from(self, msg, filtered) -> can.Message | None:
         """poll's loop from a frame already received (``msg``, ``filtered`` as ``_recv`` returned them):
@@ -302,9 +306,7 @@ class CanBus:
                 try:
                     msg, filtered = recv(0.0)
                 except Exception as exc:  # CanOperationError (closed bus, socket error), ...
-                    self.rx_errors += 1
-                    self.last_error = {"kind": "rx_error", "detail": repr(exc)[:200]}
-                    return None
+                    return self._rx_failed(exc)
                 if msg is None:
                     return None
             # python-can's own software filter (recv would skip the frame too); without filters it
