@@ -703,15 +703,20 @@ def test_rt_setup_reports_a_libc_without_the_function_as_not_available():
     assert steps["sched_fifo"] == (True, "not requested")
 
 
+def _child_json(code: str) -> dict:
+    """Run ``code`` in a fresh interpreter (its scheduler and gc state are its own) and read its JSON line."""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout)
+
+
 def test_a_frozen_heap_can_keep_the_cyclic_collector_on_for_the_objects_made_since():
     code = ("import gc, json; from controller.runtime.rt_setup import RealtimeSetup; "
             "s = RealtimeSetup(priority=None, lock_memory=False, timer_slack_ns=None, dma_latency_us=None, "
             "gc_disable=False); r = s.apply(); on, frozen = gc.isenabled(), gc.get_freeze_count(); "
             "b = s.restore(); print(json.dumps({'apply': r, 'on': on, 'frozen': frozen, "
             "'after': gc.get_freeze_count(), 'on_after': gc.isenabled()}))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    res = json.loads(out.stdout)
+    res = _child_json(code)
     gcs = [r for r in res["apply"] if r[0] == "gc_freeze"][0]
     assert gcs[1] is True and "gc on" in gcs[2]
     # the start-up heap is out of the collector's reach, the collector itself still runs
@@ -726,9 +731,7 @@ def test_without_sched_fifo_the_loop_thread_asks_the_fair_scheduler_for_a_short_
             "freeze_gc=False, fair_slice_us=300); r = s.apply(); during = fair_slice_ns(); b = s.restore(); "
             "print(json.dumps({'apply': r, 'restore': b, 'before': before, 'during': during, "
             "'after': fair_slice_ns(), 'release': platform.release()}))")
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=ROOT)
-    assert out.returncode == 0, out.stderr
-    res = json.loads(out.stdout)
+    res = _child_json(code)
     step = [r for r in res["apply"] if r[0] == "fair_slice"][0]
     assert step[1] is True, step
     major, minor = (int(x) for x in res["release"].split(".")[:2])

@@ -155,9 +155,10 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     A real-time demo runs its loop thread with the unprivileged steps of the service's set-up
     (controller/runtime/rt_setup.py): the start-up heap frozen and the cyclic collector off
     (``gc_disable``; on, for objects made since, in a soak of hours), a 1 ns timer slack, the GIL switch
-    interval, the fair-scheduler slice ([service] rt_fair_slice_us). ``rt_priority``: also SCHED_FIFO at this priority with the memory locked and the helper
-    threads at [service] rt_helper_priority, as `hoistctl run` deploys it (needs CAP_SYS_NICE or
-    RLIMIT_RTPRIO; a refused step is reported in ``Demo.rt_report`` and the demo runs on). Not RT-safe."""
+    interval, the fair-scheduler slice ([service] rt_fair_slice_us). ``rt_priority``: also SCHED_FIFO at
+    this priority with the memory locked and the helper threads at [service] rt_helper_priority, as
+    `hoistctl run` deploys it (needs CAP_SYS_NICE or RLIMIT_RTPRIO; a refused step is reported in
+    ``Demo.rt_report`` and the demo runs on). Not RT-safe."""
     say = announce if announce is not None else (lambda text: None)
     rate = cfg["service"]["control_rate_hz"]
     period = 1.0 / rate
