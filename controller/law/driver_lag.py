@@ -25,7 +25,9 @@ the candidate with the least E when that is below ``switch_ratio`` times the pre
 with steady commands all candidates predict the same and none wins). A driver slower than the slowest
 candidate is not followed: its tracking error then grows and the tracking check latches
 ``driver_tracking`` FAULT (the bounded degradation). RT-safe ``update`` (one compiled call for both
-drivers, no allocation); not RT-safe to build.
+drivers, no allocation); not RT-safe to build. The bank's arrays (``_state``) can be moved into the
+service's state arena (controller/safety/arena.py): its update kernel then calls ``bank_update``,
+``bank_restart`` and ``bank_reset_model`` on their views there.
 """
 from __future__ import annotations
 
@@ -95,6 +97,30 @@ def bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, 
     pos[0] = p1
 
 
+@numba.njit(cache=True)
+def bank_restart(hist, uhist, err, I1, I2):
+    """``DriverLagBank.restart``: every candidate of driver i from its measured current, errors forgotten.
+    RT-safe."""
+    hist[0, :, :] = I1
+    hist[1, :, :] = I2
+    uhist[0, :] = I1
+    uhist[1, :] = I2
+    err[:, :] = 0.0
+
+
+@numba.njit(cache=True)
+def bank_reset_model(drv, nominal, cur, err):
+    """``DriverLagBank.reset_model``: the nominal driver model in drv, the candidates in use 0, errors
+    forgotten. RT-safe."""
+    drv[:4] = nominal
+    cur[:] = 0
+    err[:, :] = 0.0
+
+
+# the bank's float parameters (``params``)
+LAG_PERIOD, LAG_LAMBDA, LAG_RATIO, LAG_EXCITE = range(4)
+
+
 class DriverLagBank:
     """The candidate banks of both drivers and the model in use, written into ``drv`` = [tau1, tau2,
     r1max, r2max, Imax] (the fused step's driver parameters, controller/law/step.py) in place."""
@@ -105,6 +131,7 @@ class DriverLagBank:
             raise ValueError(f"service.driver_lag_max_factor = {max_factor!r}: must be >= 1")
         self.drv = drv
         self.nominal = drv[:4].copy()
+        self.params = np.zeros(4)   # [period, lam, switch_ratio, excite]
         self.period = float(period)
         f = np.geomspace(1.0, max_factor, N_AXIS) if max_factor > 1.0 else np.ones(1)
         ft, fr = np.meshgrid(f, f, indexing="ij")
@@ -130,20 +157,32 @@ class DriverLagBank:
         self._last = np.full(2, np.nan)          # last measured currents (a change = a new status frame)
         self.restart(0.0, 0.0)
 
+    period = property(lambda self: float(self.params[LAG_PERIOD]),
+                      lambda self, v: self.params.__setitem__(LAG_PERIOD, v), doc="[s] control period")
+    lam = property(lambda self: float(self.params[LAG_LAMBDA]),
+                   lambda self, v: self.params.__setitem__(LAG_LAMBDA, v), doc="forgetting per measurement")
+    switch_ratio = property(lambda self: float(self.params[LAG_RATIO]),
+                            lambda self, v: self.params.__setitem__(LAG_RATIO, v), doc="switching hysteresis")
+    excite = property(lambda self: float(self.params[LAG_EXCITE]),
+                      lambda self, v: self.params.__setitem__(LAG_EXCITE, v), doc="[A] excitation threshold")
+
+    def _state(self):
+        """The arrays in the order the update kernel slices them (controller/safety/arena.py)."""
+        return (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self._last, self.nominal, self.params,
+                self.pos, self.delays, self.cur)
+
+    def _bind(self, views) -> None:
+        (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self._last, self.nominal, self.params,
+         self.pos, self.delays, self.cur) = views
+
     def restart(self, I1: float, I2: float) -> None:
         """Candidates from the measured currents, errors forgotten, the model in use kept. RT-safe."""
-        self.hist[0] = I1
-        self.hist[1] = I2
-        self.uhist[0] = I1
-        self.uhist[1] = I2
-        self.err[:] = 0.0
+        bank_restart(self.hist, self.uhist, self.err, I1, I2)
 
     def reset_model(self) -> None:
         """Back to the nominal model with the errors forgotten (after an acknowledged FAULT: a driver that
         did not follow its commands made the slowest candidate look best). RT-safe."""
-        self.drv[:4] = self.nominal
-        self.cur[:] = 0
-        self.err[:] = 0.0
+        bank_reset_model(self.drv, self.nominal, self.cur, self.err)
 
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""

@@ -25,12 +25,19 @@ measured load of the coming trip, D_min = W_rest (1 - a_h / g) (``alpha_for``, `
 so an empty conveyance gets the slower filter its noisier eta needs and the interlock's prediction
 horizon the matching lag (``Interlock.set_lag``). The configured design (``derive``, at ``conveyance.ms``)
 holds until the first measurement at rest.
+The filter's state is one float64 vector (controller/safety/arena.py); the service's update kernel runs
+``filter_update`` and ``filter_follow_load`` on it in place, ``EtaFilter``'s methods are the same kernels.
 Not RT-safe: ``derive``; RT-safe: ``alpha_for``, ``EtaFilter.update``, ``restart``, ``follow_load``.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from controller.safety.arena import float_field
 
 
 @dataclass(frozen=True)
@@ -90,18 +97,71 @@ def derive(cfg, period_s: float) -> EtaFilterDesign:
     return design(sigma_T, D_min, il["eta_reserve"], il["eta_noise_k"], period_s)
 
 
+# the filter's state vector
+(EF_ALPHA, EF_VALUE, EF_INIT, EF_SIGMA_T, EF_RESERVE, EF_K, EF_PERIOD, EF_TWO) = range(8)
+EF_SIZE = 8
+
+
+@numba.njit(cache=True)
+def alpha_kernel(F, D_min):
+    """``alpha_for`` on the filter's constants in F at total load D_min [N]. The square is pow(x, F[EF_TWO])
+    with the exponent 2 read from the vector: the compiler then calls the C library's pow as Python's
+    ``x ** 2`` does (a literal 2 becomes x * x, which differs in the last bit for about 1 value in 2500).
+    RT-safe."""
+    sigma_T = F[EF_SIGMA_T]
+    if not (D_min > 0.0) or sigma_T <= 0.0:
+        return 1.0
+    # sigma_eta = sqrt(2) sigma_T / D_min; rho = (reserve / (k sigma_eta))^2; alpha = 2 rho / (1 + rho)
+    sigma_eta = math.sqrt(2.0) * sigma_T / D_min
+    rho = (F[EF_RESERVE] / (F[EF_K] * sigma_eta)) ** F[EF_TWO]
+    a = 2.0 * rho / (1.0 + rho)
+    return a if a < 1.0 else 1.0
+
+
+@numba.njit(cache=True)
+def filter_follow_load(F, D_min):
+    """``EtaFilter.follow_load`` on the state vector F. RT-safe."""
+    a = alpha_kernel(F, D_min)
+    F[EF_ALPHA] = a
+    # tau = h (1 - alpha) / alpha
+    return F[EF_PERIOD] * (1.0 - a) / a
+
+
+@numba.njit(cache=True)
+def filter_update(F, eta):
+    """``EtaFilter.update`` on the state vector F. RT-safe."""
+    if F[EF_INIT] != 0.0 or not eta == eta:
+        F[EF_VALUE] = eta
+        F[EF_INIT] = 0.0 if eta == eta else 1.0
+    else:
+        # y_k = y_(k-1) + alpha (x_k - y_(k-1))
+        F[EF_VALUE] += (eta - F[EF_VALUE]) * F[EF_ALPHA]
+    return F[EF_VALUE]
+
+
 class EtaFilter:
     """The first-order low-pass of the measured eta (``value``); restarts from the next sample after
     ``restart`` or a NaN. RT-safe."""
 
-    __slots__ = ("alpha", "value", "_init", "sigma_T", "reserve", "k", "period_s")
+    __slots__ = ("_F",)
+
+    alpha = float_field(EF_ALPHA)
+    value = float_field(EF_VALUE)
+    sigma_T = float_field(EF_SIGMA_T)
+    reserve = float_field(EF_RESERVE)
+    k = float_field(EF_K)
+    period_s = float_field(EF_PERIOD)
+    _init = property(lambda self: bool(self._F[EF_INIT]), doc="the next sample restarts the filter")
 
     def __init__(self, alpha: float, sigma_T: float = 0.0, reserve: float = 1.0, k: float = 1.0,
                  period_s: float = 1.0) -> None:
-        self.alpha = float(alpha)
-        self.value = 0.0
-        self._init = True
-        self.sigma_T, self.reserve, self.k, self.period_s = float(sigma_T), float(reserve), float(k), float(period_s)
+        self._F = np.array([alpha, 0.0, 1.0, sigma_T, reserve, k, period_s, 2.0], dtype=np.float64)
+
+    def _state(self):
+        return (self._F,)
+
+    def _bind(self, views) -> None:
+        (self._F,) = views
 
     @classmethod
     def from_design(cls, d: EtaFilterDesign, reserve: float, k: float, period_s: float) -> "EtaFilter":
@@ -111,17 +171,10 @@ class EtaFilter:
     def follow_load(self, D_min: float) -> float:
         """Re-derive alpha for the smallest total load D_min [N] of the coming trip; returns the ramp lag
         tau = h (1 - alpha) / alpha [s] for the interlock's prediction horizon. RT-safe."""
-        self.alpha = alpha_for(self.sigma_T, D_min, self.reserve, self.k)
-        return self.period_s * (1.0 - self.alpha) / self.alpha
+        return filter_follow_load(self._F, D_min)
 
     def restart(self) -> None:
-        self._init = True
+        self._F[EF_INIT] = 1.0
 
     def update(self, eta: float) -> float:
-        if self._init or not eta == eta:
-            self.value = eta
-            self._init = not eta == eta
-        else:
-            # y_k = y_(k-1) + alpha (x_k - y_(k-1))
-            self.value += (eta - self.value) * self.alpha
-        return self.value
+        return filter_update(self._F, eta)

@@ -12,6 +12,9 @@ ranges, stuck signals, replayed recordings, driver current-tracking error, burst
 ``WindowCounter`` counts events over the last n control periods (E2E errors, overruns).
 ``ConfigIntegrity`` recomputes the hash of the running configuration and of the interlock thresholds
 (not RT-safe: run it from a thread or between cycles; it only sets a flag the loop reads).
+The monitor's state is a float64 and an int64 vector (controller/safety/health_kernel.py gives the layout
+and holds the compiled checks); its methods run those kernels, and the service's update kernel runs the
+same ones on the monitor's place in its state arena (controller/safety/arena.py).
 RT-safe: ``input_reason``, ``check_inputs``, ``set_prediction``, ``check_model`` and ``WindowCounter.add``
 allocate nothing (beyond Python floats) and never log.
 """
@@ -22,15 +25,17 @@ import json
 import math
 import threading
 
+import numpy as np
+
 from io_adapters.can.status import STATUS, InputStatus
 from io_adapters.states import HoistingPhase, Reason
 
+from controller.safety import health_kernel as K
+from controller.safety.arena import float_field, int_field
 from controller.safety.encoder import EncoderCheck
 from controller.safety.replay import ReplayCheck
-from controller.safety.interlock import (R_BUS_ERROR, R_CONFIG_INTEGRITY, R_DRIVER_FAULT, R_DRIVER_TRACKING, R_E2E_COUNTER,
-                                         R_E2E_CRC, R_INPUT_INVALID, R_INPUT_NAN, R_INPUT_RANGE, R_INPUT_STALE,
-                                         R_INPUT_REPLAY, R_INPUT_STUCK, R_NONE, R_OBSERVER_NIS, R_OVERRUN_BURST, R_RTR_STORM,
-                                         R_SENSOR_STATUS)
+from controller.safety.interlock import (R_BUS_ERROR, R_DRIVER_FAULT, R_E2E_COUNTER, R_E2E_CRC, R_INPUT_INVALID,
+                                         R_INPUT_RANGE, R_INPUT_STALE, R_NONE, R_RTR_STORM, R_SENSOR_STATUS)
 
 #: hoisting phases in which the signals must move
 MOVING_PHASES = (HoistingPhase.ACCELERATION, HoistingPhase.CONSTANT, HoistingPhase.DECELERATION)
@@ -109,10 +114,47 @@ class WindowCounter:
         self.total = 0
 
 
+class _OverrunWindow:
+    """Read-only view of the monitor's overrun window (its n and total, WindowCounter's attributes)."""
+
+    __slots__ = ("_m",)
+
+    def __init__(self, monitor) -> None:
+        self._m = monitor
+
+    @property
+    def n(self) -> int:
+        return int(self._m._I[K.HM_OV_N])
+
+    @property
+    def total(self) -> int:
+        return int(self._m._I[K.HM_OV_TOTAL])
+
+
 class HealthMonitor:
+    t_max = float_field(K.HM_T_MAX)
+    i_lo = float_field(K.HM_I_LO)
+    i_hi = float_field(K.HM_I_HI)
+    current_tol = float_field(K.HM_CURRENT_TOL)
+    nis_max = float_field(K.HM_NIS_MAX)
+    nis_alpha = float_field(K.HM_NIS_ALPHA)
+    period = float_field(K.HM_PERIOD)
+    nis_f = float_field(K.HM_NIS_F, "the low-passed observer NIS")
+    stuck_cycles = int_field(K.HM_STUCK_CYCLES)
+    tracking_cycles = int_field(K.HM_TRACKING_CYCLES)
+    overrun_limit = int_field(K.HM_OVERRUN_LIMIT)
+    _overruns_seen = int_field(K.HM_OVERRUNS_SEEN)
+    config_ok = int_field(K.HM_CONFIG_OK, "written by ConfigIntegrity (another thread); read by the checks",
+                          conv=bool)
+
     def __init__(self, cfg, period_s: float) -> None:
         """Thresholds from [interlock], [sensors] and [actuator]; period_s the control period. Not RT-safe."""
+        if REPLAY_CHANNELS != ("T1", "T2"):
+            raise ValueError(f"health: the replay kernel checks T1, T2; REPLAY_CHANNELS = {REPLAY_CHANNELS!r}")
         il = cfg["interlock"]
+        n_window = max(1, int(round(il["overrun_window_s"] / period_s)))
+        self._F = np.zeros(K.HM_F_SIZE)
+        self._I = np.zeros(K.HM_RING + n_window, dtype=np.int64)
         self.period = float(period_s)
         self.t_max = float(cfg["sensors"]["load_cell_fs"])
         self.i_lo = -il["current_tol"]
@@ -122,7 +164,9 @@ class HealthMonitor:
         self.tracking_cycles = max(1, int(round(il["tracking_min_s"] / self.period)))
         self.nis_max = il["nis_max"]
         self.nis_alpha = min(1.0, self.period / il["nis_tau_s"])
-        self.overruns = WindowCounter(round(il["overrun_window_s"] / self.period))
+        # the overrun window: WindowCounter(round(overrun_window_s / period)) in the int vector
+        self._I[K.HM_OV_N] = n_window
+        self.overruns = _OverrunWindow(self)
         self.overrun_limit = int(il["overrun_limit"])
         # stuck at rest: at rest only the sensor noise moves the values, so the check is on at rest for a
         # signal whose configured noise makes a false repeat of stuck_cycles periods negligible
@@ -130,117 +174,49 @@ class HealthMonitor:
         sigma = (se["load_cell_noise_fs"] * se["load_cell_fs"],) * 2 + (se["disp_noise"],) * 2
         self.stuck_at_rest = tuple(repeat_probability(sg, q) ** (self.stuck_cycles - 1) < STUCK_FALSE_ALARM
                                    for sg, q in zip(sigma, RESOLUTION))
+        for i, on in enumerate(self.stuck_at_rest):
+            self._I[K.HM_AT_REST + i] = int(on)
         self.encoder = EncoderCheck.from_config(cfg, self.period)
         # a recording sent again with continuing counters: its values repeat exactly (controller/safety/replay.py)
-        # (the load cells: the imbalance constraint's inputs; each checked channel costs ~2-4 us per period)
+        # (the load cells: the imbalance constraint's inputs)
         self.replay = ReplayCheck.from_config(cfg, self.period, REPLAY_CHANNELS, RESOLUTION[:len(REPLAY_CHANNELS)])
-        self._replay_values = [0.0] * len(REPLAY_CHANNELS)
-        self._last = [math.nan] * len(_STUCK_ATTRS)
-        self._same = [0] * len(_STUCK_ATTRS)
-        self._track = [0, 0]
-        self._ip_prev = [math.nan, math.nan]
-        self.nis_f = 0.0
-        self._overruns_seen = 0
-        self.config_ok = True     # written by ConfigIntegrity (another thread); read here
+        self.config_ok = True
         self.reset()
+
+    def _state(self):
+        return (self._F, self._I)
+
+    def _bind(self, views) -> None:
+        self._F, self._I = views
 
     def reset(self) -> None:
         """Forget the signal history (activation, after a skipped control step). RT-safe."""
-        for i in range(len(_STUCK_ATTRS)):
-            self._last[i] = math.nan
-            self._same[i] = 0
-        self._track[0] = self._track[1] = 0
-        self._ip_prev[0] = self._ip_prev[1] = math.nan
-        self.nis_f = 0.0
-        self.encoder.restart()
+        K.health_reset(self._F, self._I, self.encoder._F, self.encoder._I)
         self.replay.clear()
 
     def check_inputs(self, m, overruns_total: int, periods: int = 1) -> Reason:
         """Verdict on the values of this period (the transport already found them fresh and intact):
         configuration integrity, NaN, sensor ranges, stuck signals (while hoisting; at rest for the
-        signals whose noise allows it), a replayed recording (a window of a tension or displacement equal
-        to an earlier one: controller/safety/replay.py), the encoder (controller/safety/encoder.py; ``periods`` control
+        signals whose noise allows it), a replayed recording (a window of a tension equal to an earlier
+        one: controller/safety/replay.py), the encoder (controller/safety/encoder.py; ``periods`` control
         periods since the previous check), driver current tracking against the prediction stored by
         ``set_prediction`` last period, bursts of loop overruns (overruns_total: the loop's count).
         Returns a reason code (R_NONE = healthy). RT-safe."""
-        d = overruns_total - self._overruns_seen
-        self._overruns_seen = overruns_total
-        ov = self.overruns
-        # an empty window that gets a zero stays empty: its ring (all zeros) need not turn
-        burst = (ov.add(d) if d > 0 else (ov.add(0) if ov.total else 0)) >= self.overrun_limit
-        # the encoder's integral follows every sample, whatever else this period is judged for: an early
-        # verdict below (a stuck load cell, a range error) must not leave a gap that the integral then
-        # reports as an encoder position error once the other fault has cleared
-        if math.isfinite(m.s + m.sdot):
-            enc = self.encoder.check(m.s, m.sdot, m.phase, periods * self.period)
-        else:
-            enc = R_NONE
-            self.encoder.restart()
-        if not self.config_ok:
-            return R_CONFIG_INTEGRITY
-        T1, T2, xm1, xm2, I1, I2 = m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2
-        if not math.isfinite(T1 + T2 + xm1 + xm2 + I1 + I2 + m.s + m.sdot):
-            return R_INPUT_NAN
-        if (T1 < 0.0 or T1 > self.t_max or T2 < 0.0 or T2 > self.t_max or I1 < self.i_lo or I1 > self.i_hi
-                or I2 < self.i_lo or I2 > self.i_hi):
-            return R_INPUT_RANGE
-        moving = m.phase in MOVING_PHASES
-        last, same, at_rest = self._last, self._same, self.stuck_at_rest
-        stuck = False
-        fresh = m.fresh
-        i = 0
-        for v in (T1, T2, xm1, xm2):
-            # no new sample (a late frame): neither a repeat nor a change; staleness judges the gap
-            if (fresh >> i) & 1:
-                if (moving or at_rest[i]) and v == last[i]:
-                    same[i] += 1
-                    if same[i] >= self.stuck_cycles - 1:
-                        stuck = True
-                else:
-                    same[i] = 0
-                last[i] = v
-            i += 1
-        if stuck:
-            return R_INPUT_STUCK
-        rv = self._replay_values
-        rv[0], rv[1] = T1, T2
-        if self.replay.check(rv) >= 0:
-            return R_INPUT_REPLAY
-        if enc != R_NONE:
-            return enc
-        track = self._track
-        tol = self.current_tol
-        p1, p2 = self._ip_prev[0], self._ip_prev[1]
-        # a new driver-status sample is judged against the prediction; between samples (10 ms cycle) a
-        # tracking error persists in time but a held sample is not judged again
-        if fresh & 0b010000:
-            track[0] = track[0] + 1 if (p1 == p1 and abs(I1 - p1) > tol) else 0
-        elif track[0] > 0:
-            track[0] += 1
-        if fresh & 0b100000:
-            track[1] = track[1] + 1 if (p2 == p2 and abs(I2 - p2) > tol) else 0
-        elif track[1] > 0:
-            track[1] += 1
-        if track[0] >= self.tracking_cycles or track[1] >= self.tracking_cycles:
-            return R_DRIVER_TRACKING
-        return R_OVERRUN_BURST if burst else R_NONE
+        enc, rp = self.encoder, self.replay
+        return Reason(K.check_inputs(self._F, self._I, enc._F, enc._I, rp._I, rp._F, rp._nch, rp.size, m.T1, m.T2,
+                                     m.xm1, m.xm2, m.I1, m.I2, m.s, m.sdot, int(m.phase), int(m.fresh),
+                                     int(overruns_total), int(periods)))
 
     def set_prediction(self, ip1: float, ip2: float) -> None:
         """Driver currents [A] predicted for the command of this period (NaN: unknown, the tracking check
         restarts). RT-safe."""
-        self._ip_prev[0], self._ip_prev[1] = ip1, ip2
-        if ip1 != ip1:
-            self._track[0] = self._track[1] = 0
+        K.set_prediction(self._F, self._I, ip1, ip2)
 
     def check_model(self, nis: float, implausible: bool = False) -> Reason:
         """Estimator verdict after a control step: the NIS low-pass filtered with nis_tau_s above nis_max.
         While the total load is implausible the interlock's plausibility check owns the case (the
         innovation is its consequence) and the NIS verdict is held back. RT-safe."""
-        if nis == nis:
-            self.nis_f += (nis - self.nis_f) * self.nis_alpha
-        if not self.nis_f <= self.nis_max and not implausible:
-            return R_OBSERVER_NIS
-        return R_NONE
+        return Reason(K.check_model(self._F, float(nis), bool(implausible)))
 
 
 def config_digest(cfg, interlock) -> str:

@@ -41,13 +41,23 @@ States and reasons are the wire enums ``InterlockState`` and ``Reason`` (io_adap
 travel on the PLC frame CTRL_Interlock, config/hoist.dbc VAL_ tables); the module-level names OK ..
 FAULT and R_* are their members. REASONS is the documented table (docs/interlocks.md is checked against
 it by a test).
+The state lives in a float64 and an int64 vector (controller/safety/interlock_kernel.py gives the layout):
+the methods run the compiled kernels of controller/safety/interlock_kernel.py on them, the attributes
+(``state``, ``reason``, the thresholds and limits in force, ``eta_pred``, ``transitions``) are properties
+over them, and the service's update kernel runs the same kernels on the interlock's place in its state
+arena (controller/safety/arena.py).
 RT-safe: ``evaluate``, ``reset`` and ``latch_fault`` allocate nothing and do not log.
 """
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from io_adapters.states import InterlockState, Reason
+
+from controller.safety import interlock_kernel as K
+from controller.safety.arena import float_field, int_field
 
 OK, WARN, TRIP, FAULT, STARTUP = InterlockState
 STATE_NAMES = tuple(st.name for st in InterlockState)
@@ -96,6 +106,10 @@ REASON_STATE = tuple(InterlockState[_BY_CODE[c][2]] if c in _BY_CODE else Interl
  R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED, R_EVENT_LOG, R_RTR_STORM, R_INPUT_REPLAY) = Reason
 
 NAN = math.nan
+#: the enum member of every code the CTRL_Interlock.Reason signal can carry (a code no reason has: the int)
+REASON_OF_CODE = tuple(Reason(c) if c in Reason._value2member_map_ else c for c in range(256))
+#: the enum member of every state code
+STATE_OF_CODE = _STATE_OF_CODE = tuple(InterlockState)
 
 
 def rated_load_N(cfg) -> float:
@@ -118,6 +132,41 @@ def reason_code(name_or_code) -> Reason:
 
 
 class Interlock:
+    __slots__ = ("_F", "_I")
+
+    eta_max = float_field(K.IL_ETA_MAX)
+    warn_margin = float_field(K.IL_WARN_MARGIN)
+    hysteresis = float_field(K.IL_HYSTERESIS)
+    warn_min_s = float_field(K.IL_WARN_MIN_S)
+    min_total_load = float_field(K.IL_MIN_TOTAL_LOAD)
+    predict_trip = int_field(K.IL_PREDICT_TRIP, conv=bool)
+    predict_horizon_s = float_field(K.IL_PREDICT_H)
+    predict_min_s = float_field(K.IL_PREDICT_MIN_S)
+    slack_rope = float_field(K.IL_SLACK)
+    tight_rope = float_field(K.IL_TIGHT)
+    plausibility_tol = float_field(K.IL_PLAUS_TOL)
+    plausibility_min_s = float_field(K.IL_PLAUS_MIN_S)
+    rated_load = float_field(K.IL_RATED)
+    load_scale = float_field(K.IL_LOAD_SCALE, "W_rest / W_rated of the limits in force")
+    gate_now = float_field(K.IL_GATE_NOW, "[N] the load gate in force")
+    slack_now = float_field(K.IL_SLACK_NOW, "[N] the slack-rope limit in force")
+    tight_now = float_field(K.IL_TIGHT_NOW, "[N] the tight-rope limit in force")
+    lag_s = float_field(K.IL_LAG_S, "[s] the eta filter's ramp lag in force (set_lag)")
+    lag_configured = float_field(K.IL_LAG_CONF, "[s] the configuration's filter lag")
+    warn_lead_s = float_field(K.IL_WARN_LEAD)
+    _h_trip = float_field(K.IL_H_TRIP)
+    _h_warn = float_field(K.IL_H_WARN)
+    warn_horizon_s = float_field(K.IL_H_WARN, "[s] how far ahead the predicted-margin WARN looks: "
+                                              "predict_horizon_s + filter lag + warn_lead_s")
+    _below_since = float_field(K.IL_BELOW_SINCE)
+    _pred_since = float_field(K.IL_PRED_SINCE)
+    _implaus_since = float_field(K.IL_IMPLAUS_SINCE)
+    eta_pred = float_field(K.IL_ETA_PRED, "eta + eta_dot (H + lag) of the latest evaluation")
+    state = int_field(K.IL_STATE, conv=_STATE_OF_CODE.__getitem__)
+    reason = int_field(K.IL_REASON, conv=REASON_OF_CODE.__getitem__)
+    _advised = int_field(K.IL_ADVISED, conv=REASON_OF_CODE.__getitem__)
+    transitions = int_field(K.IL_TRANSITIONS)
+
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
                  min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
                  predict_min_s: float = 0.01, slack_rope: float = 0.0, tight_rope: float = math.inf,
@@ -140,6 +189,8 @@ class Interlock:
                         ("lag_s", lag_s), ("warn_lead_s", warn_lead_s)):
             if not v >= 0:
                 raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
+        self._F = np.full(K.IL_F_SIZE, NAN)
+        self._I = np.zeros(K.IL_I_SIZE, dtype=np.int64)
         self.eta_max = float(eta_max)
         self.warn_margin = float(warn_margin)
         self.hysteresis = float(hysteresis)
@@ -156,22 +207,23 @@ class Interlock:
         # the load-dependent limits in force [N]: the configured ones scaled by W_rest / W_rated
         self.load_scale = 1.0
         self.gate_now, self.slack_now, self.tight_now = self.min_total_load, self.slack_rope, self.tight_rope
-        self.lag_s = float(lag_s)
-        self.lag_configured = self.lag_s     # the configuration's; lag_s follows the load at rest (set_lag)
+        self.lag_configured = float(lag_s)   # the configuration's; lag_s follows the load at rest (set_lag)
         self.warn_lead_s = float(warn_lead_s)
         # horizons of the predicted-breach channel, the filter lag included
-        self._h_trip = self.predict_horizon_s + self.lag_s
-        self._h_warn = self._h_trip + self.warn_lead_s
-        #: [s] how far ahead the predicted-margin WARN looks: predict_horizon_s + filter lag + warn_lead_s
-        #: (a plain attribute, read every period; set_lag keeps it)
-        self.warn_horizon_s = self._h_warn
+        self.set_lag(float(lag_s))
         self.state = STARTUP
         self.reason = R_STARTUP
         self._advised = R_NONE   # the WARN reason advise() set (only that one is cleared by advise)
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
-        self._cause_active = True
+        self._I[K.IL_CAUSE_ACTIVE] = 1
         self.eta_pred = 0.0
         self.transitions = 0
+
+    def _state(self):
+        return (self._F, self._I)
+
+    def _bind(self, views) -> None:
+        self._F, self._I = views
 
     @classmethod
     def from_config(cls, cfg, lag_s: float = 0.0) -> "Interlock":
@@ -189,22 +241,12 @@ class Interlock:
         rated_load. All three keep their ratios, so the gate/slack/tight relations checked at the rated
         load (controller/safety/config_schema.py) hold at every load. A non-positive or non-finite w_rest,
         or no rated load, leaves them unchanged. RT-safe."""
-        if not (w_rest > 0.0 and w_rest < math.inf and self.rated_load > 0.0):
-            return
-        # limit(W) = limit(W_rated) * W / W_rated (docs/interlocks.md "Limits that follow the load")
-        f = w_rest / self.rated_load
-        self.load_scale = f
-        self.gate_now = self.min_total_load * f
-        self.slack_now = self.slack_rope * f
-        self.tight_now = self.tight_rope * f
+        K.interlock_follow_load(self._F, w_rest)
 
     def set_lag(self, lag_s: float) -> None:
         """The eta filter's ramp lag [s] now in force (it follows the load at rest): the predicted-breach
         horizons H + lag and H + lag + warn_lead_s follow it. RT-safe."""
-        self.lag_s = lag_s
-        self._h_trip = self.predict_horizon_s + lag_s
-        self._h_warn = self._h_trip + self.warn_lead_s
-        self.warn_horizon_s = self._h_warn
+        K.interlock_set_lag(self._F, lag_s)
 
     def params(self) -> tuple:
         """The configured thresholds (the configuration-integrity check hashes them; the load-following
@@ -224,113 +266,25 @@ class Interlock:
         coming deceleration onset is predicted to reach from its twin earlier in the trip
         (controller/safety/transient.py; NaN: none), a predicted margin for the WARN only. Returns the
         state. RT-safe."""
-        gated = total_load >= self.gate_now
-        eta_max = self.eta_max
-        # eta_pred = eta + eta_dot (H + lag): the filtered eta lags a ramp by lag
-        pred = eta + eta_dot * self._h_trip
-        self.eta_pred = pred
-        # FAULT-group cause (first reaction priority: inputs, NaN, then plausibility, then the estimator)
-        fcause = input_fault
-        if fcause == R_NONE and gated and not (eta == eta and pred == pred):
-            fcause = R_INPUT_NAN
-        implausible = gated and w_expected > 0.0 and abs(total_load - w_expected) > self.plausibility_tol * w_expected
-        if implausible:
-            if self._implaus_since != self._implaus_since:
-                self._implaus_since = t
-        else:
-            self._implaus_since = NAN
-        late_fault = R_NONE   # ranked after the TRIP conditions
-        if implausible and t - self._implaus_since >= self.plausibility_min_s:
-            late_fault = R_LOAD_IMPLAUSIBLE
-        elif model_fault != R_NONE:
-            late_fault = model_fault
-        # TRIP-group cause
-        tcause = R_NONE
-        if T1 > self.tight_now or T2 > self.tight_now:
-            tcause = R_TIGHT_ROPE
-        elif gated and (T1 < self.slack_now or T2 < self.slack_now):
-            tcause = R_SLACK_ROPE
-        elif gated and abs(eta) >= eta_max:
-            tcause = R_ETA_LIMIT
-        predicted = self.predict_trip and gated and abs(pred) >= eta_max
-        if predicted:
-            if self._pred_since != self._pred_since:
-                self._pred_since = t
-            if tcause == R_NONE and t - self._pred_since >= self.predict_min_s:
-                tcause = R_ETA_PREDICTED
-        else:
-            self._pred_since = NAN
-        self._cause_active = (fcause != R_NONE or tcause != R_NONE or implausible or model_fault != R_NONE
-                              or predicted)
-        prev = self.state
-        if self.state == STARTUP:
-            # not armed yet: the reason names what stands in the way of arming (devices still coming up,
-            # a real fault), or startup when only the acknowledgement is missing; nothing is latched
-            self.reason = (fcause if fcause != R_NONE else tcause if tcause != R_NONE
-                           else late_fault if late_fault != R_NONE else R_STARTUP)
-        elif fcause != R_NONE:
-            if self.state != FAULT:
-                self.state, self.reason = FAULT, fcause
-        elif tcause != R_NONE and self.state < TRIP:
-            self.state, self.reason = TRIP, tcause
-        elif late_fault != R_NONE and self.state != FAULT:
-            self.state, self.reason = FAULT, late_fault
-        if self.state < TRIP:
-            margin = eta_max - abs(eta) if gated else eta_max
-            # predicted margin eta_max - |eta + eta_dot (H + lag + lead)|
-            margin_p = eta_max - abs(eta + eta_dot * self._h_warn) if gated and self.predict_trip else eta_max
-            # and ahead of the deceleration onset: the excursion its twin (the end of the acceleration) raised
-            if gated and self.predict_trip and eta_jump == eta_jump and eta_max - eta_jump < margin_p:
-                margin_p = eta_max - eta_jump
-            low = margin < self.warn_margin
-            if low or margin_p < self.warn_margin:
-                if self._below_since != self._below_since:
-                    self._below_since = t
-                if t - self._below_since >= self.warn_min_s:
-                    if self.state == OK:
-                        self.state, self.reason = WARN, (R_MARGIN_LOW if low else R_MARGIN_PREDICTED)
-                    elif low and self.reason == R_MARGIN_PREDICTED:
-                        self.reason = R_MARGIN_LOW   # the measured margin is now low too
-            else:
-                self._below_since = NAN
-                if (self.state == WARN and (self.reason == R_MARGIN_LOW or self.reason == R_MARGIN_PREDICTED)
-                        and min(margin, margin_p) > self.warn_margin + self.hysteresis):
-                    self.state, self.reason = OK, R_NONE
-        if self.state != prev:
-            self.transitions += 1
-        return self.state
+        return _STATE_OF_CODE[K.interlock_evaluate(self._F, self._I, t, eta, total_load, int(input_fault), eta_dot,
+                                                   T1, T2, w_expected, int(model_fault), eta_jump)]
 
     def advise(self, reason: Reason) -> None:
         """An advisory WARN cause from outside the measurements (``event_log``: the event log lost a record):
         OK -> WARN with ``reason`` while it is given, WARN(reason) -> OK once R_NONE is given. A margin WARN
         and every TRIP/FAULT take precedence; the control law is not affected. Call once per period after
         ``evaluate``. RT-safe."""
-        if reason != R_NONE:
-            if self.state == OK:
-                self.state, self.reason = WARN, reason
-                self._advised = reason
-                self.transitions += 1
-        elif self.state == WARN and self.reason == self._advised:
-            self.state, self.reason = OK, R_NONE
-            self.transitions += 1
+        K.interlock_advise(self._I, int(reason))
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
         first reason (STARTUP becomes FAULT with this reason); the cause counts as active until the next evaluation. RT-safe."""
-        self._cause_active = True
-        if self.state != FAULT:
-            self.state, self.reason = FAULT, reason
-            self.transitions += 1
+        K.interlock_latch_fault(self._I, int(reason))
 
     def reset(self) -> bool:
         """Operator acknowledgement of a latched TRIP/FAULT: accepted (True, state OK) only when the latest
         evaluation found no condition. RT-safe."""
-        if self.state >= TRIP and not self._cause_active:
-            self.state, self.reason = OK, R_NONE
-            self._below_since = self._pred_since = self._implaus_since = NAN
-            self.transitions += 1
-            return True
-        return False
+        return K.interlock_reset(self._F, self._I)
 
     @property
     def latched(self) -> bool:
@@ -343,7 +297,11 @@ class Interlock:
 
     @property
     def cause_active(self) -> bool:
-        return self._cause_active
+        return bool(self._I[K.IL_CAUSE_ACTIVE])
+
+    @property
+    def _cause_active(self) -> bool:
+        return bool(self._I[K.IL_CAUSE_ACTIVE])
 
     @property
     def name(self) -> str:

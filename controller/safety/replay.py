@@ -198,6 +198,13 @@ class ReplayCheck:
         self.clear()
         replay_kernel(self._I.copy(), self._F.copy(), nch, size)   # compiled (or loaded) before the loop
 
+    def _state(self):
+        """The state vectors (controller/safety/arena.py): 1 / resolution and samples, the int64 arena."""
+        return (self._F, self._I)
+
+    def _bind(self, views) -> None:
+        self._F, self._I = views
+
     @property
     def n(self) -> int:
         """Samples taken since the last clear."""

@@ -23,12 +23,20 @@ the onset after it). The interlock turns a predicted margin below warn_margin in
 (``Interlock.evaluate(..., eta_jump=)``). Nothing is predicted before a twin has been measured in the
 present trip, nor across trips (another load or direction excites another transient). Only a WARN: the
 TRIP stays with the measured and the model-predicted eta.
+
+The state is a float64 and an int64 vector (controller/safety/arena.py); the service's update kernel runs
+``transient_update`` on them in place, ``TransientWatch.update`` is the same kernel.
 """
 from __future__ import annotations
 
 import math
 
+import numba
+import numpy as np
+
 from io_adapters.states import HoistingPhase
+
+from controller.safety.arena import float_field, int_field
 
 __all__ = ["TransientWatch"]
 
@@ -38,27 +46,118 @@ _IDLE, _ACCEL, _CONST, _DECEL, _STOPPED = (int(HoistingPhase.IDLE), int(Hoisting
                                            int(HoistingPhase.STOPPED))
 
 
+# the state vectors: floats, ints
+TW_WINDOW, TW_RISE, TW_FALL, TW_T_JUMP, TW_ETA0, TW_ETA_LAST, TW_TAU = range(7)
+TW_MEASURING, TW_ONSET, TW_PHASE = range(3)
+
+
+@numba.njit(cache=True)
+def transient_restart(F, I):
+    """``TransientWatch.restart`` on the state vectors. RT-safe."""
+    F[TW_RISE] = NAN
+    F[TW_FALL] = NAN
+    F[TW_T_JUMP] = NAN
+    F[TW_ETA0] = NAN
+    I[TW_MEASURING] = 0
+    I[TW_ONSET] = 0
+    I[TW_PHASE] = _IDLE
+    F[TW_ETA_LAST] = NAN
+    F[TW_TAU] = NAN
+
+
+@numba.njit(cache=True)
+def transient_update(F, I, t, phase, eta_f, s, v, a_h, lift, horizon_s):
+    """``TransientWatch.update`` on the state vectors (max(a, b) written as Python's: b only when b > a).
+    RT-safe."""
+    prev = I[TW_PHASE]
+    I[TW_PHASE] = phase
+    if phase == _IDLE or phase == _STOPPED:
+        if prev != phase:
+            transient_restart(F, I)
+            I[TW_PHASE] = phase
+        F[TW_ETA_LAST] = eta_f
+        return NAN
+    if prev == _ACCEL and phase == _CONST:
+        # the end of the acceleration: measure its excursion from the value before the change
+        F[TW_T_JUMP] = t
+        F[TW_ETA0] = F[TW_ETA_LAST]
+        F[TW_RISE] = 0.0
+        F[TW_FALL] = 0.0
+        I[TW_MEASURING] = 1
+    elif prev == _CONST and phase == _DECEL and F[TW_RISE] == F[TW_RISE] and I[TW_MEASURING] == 0:
+        # the deceleration onset: hold the prediction from the value at the onset for window_s
+        F[TW_T_JUMP] = t
+        F[TW_ETA0] = F[TW_ETA_LAST]
+        I[TW_ONSET] = 1
+    F[TW_ETA_LAST] = eta_f
+    if I[TW_MEASURING] != 0:
+        d = eta_f - F[TW_ETA0]
+        if d > F[TW_RISE]:
+            F[TW_RISE] = d
+        if -d > F[TW_FALL]:
+            F[TW_FALL] = -d
+        if t - F[TW_T_JUMP] >= F[TW_WINDOW]:
+            I[TW_MEASURING] = 0
+        F[TW_TAU] = NAN
+        return NAN
+    rise = F[TW_RISE]
+    if rise != rise:
+        return NAN
+    if I[TW_ONSET] != 0:
+        if t - F[TW_T_JUMP] > F[TW_WINDOW]:
+            I[TW_ONSET] = 0
+            return NAN
+        eta0 = F[TW_ETA0]
+        a = abs(eta0 + rise)
+        b = abs(eta0 - F[TW_FALL])
+        return b if b > a else a
+    if phase != _CONST or not (v > 0.0 and a_h > 0.0):
+        F[TW_TAU] = NAN
+        return NAN
+    # tau = (lift - s - v^2 / (2 a_h)) / v: the distance left before the braking distance, at v
+    tau = (lift - s - v * v / (2.0 * a_h)) / v
+    F[TW_TAU] = tau
+    if tau > horizon_s:
+        return NAN
+    a = abs(eta_f + rise)
+    b = abs(eta_f - F[TW_FALL])
+    return b if b > a else a
+
+
 class TransientWatch:
     """The twin-jump predictor of one trip. ``window_s`` [s]: how long after a change of acceleration its
     excursion is measured (and held after the deceleration onset). RT-safe ``update`` and ``restart``."""
 
+    __slots__ = ("_F", "_I")
+
+    window_s = float_field(TW_WINDOW)
+    rise = float_field(TW_RISE, "[1] largest eta_f - eta_0 after the end of the acceleration")
+    fall = float_field(TW_FALL, "[1] largest eta_0 - eta_f after it")
+    tau = float_field(TW_TAU, "[s] predicted time to the deceleration onset (NaN outside the constant stage)")
+    _t_jump = float_field(TW_T_JUMP)
+    _eta0 = float_field(TW_ETA0)
+    _eta_last = float_field(TW_ETA_LAST)
+    _measuring = int_field(TW_MEASURING, conv=bool)
+    _onset = int_field(TW_ONSET, conv=bool)
+    _phase = int_field(TW_PHASE)
+
     def __init__(self, window_s: float) -> None:
         if not (window_s > 0.0 and math.isfinite(window_s)):
             raise ValueError(f"window_s = {window_s!r}: must be a finite time > 0 s")
+        self._F = np.zeros(7)
+        self._I = np.zeros(3, dtype=np.int64)
         self.window_s = float(window_s)
         self.restart()
 
+    def _state(self):
+        return (self._F, self._I)
+
+    def _bind(self, views) -> None:
+        self._F, self._I = views
+
     def restart(self) -> None:
         """Forget the present trip's twin (a new trip, or inputs not trusted). RT-safe."""
-        self.rise = NAN      # [1] largest eta_f - eta_0 after the end of the acceleration
-        self.fall = NAN      # [1] largest eta_0 - eta_f after it
-        self._t_jump = NAN   # [s] time of the change being measured, or of the deceleration onset
-        self._eta0 = NAN     # [1] filtered eta just before that change
-        self._measuring = False
-        self._onset = False  # after the deceleration onset, within window_s
-        self._phase = _IDLE
-        self._eta_last = NAN
-        self.tau = NAN       # [s] predicted time to the deceleration onset (NaN outside the constant stage)
+        transient_restart(self._F, self._I)
 
     def update(self, t: float, phase: int, eta_f: float, s: float, v: float, a_h: float, lift: float,
                horizon_s: float) -> float:
@@ -66,46 +165,4 @@ class TransientWatch:
         [m] and speed magnitude v [m/s], the plan's a_h [m/s^2] and lift [m], the interlock's WARN horizon
         [s]. Returns the predicted extreme |eta| of the coming deceleration onset, NaN when there is none
         to predict. RT-safe."""
-        prev = self._phase
-        self._phase = phase
-        if phase == _IDLE or phase == _STOPPED:
-            if prev != phase:
-                self.restart()
-                self._phase = phase
-            self._eta_last = eta_f
-            return NAN
-        if prev == _ACCEL and phase == _CONST:
-            # the end of the acceleration: measure its excursion from the value before the change
-            self._t_jump, self._eta0 = t, self._eta_last
-            self.rise = self.fall = 0.0
-            self._measuring = True
-        elif prev == _CONST and phase == _DECEL and self.rise == self.rise and not self._measuring:
-            # the deceleration onset: hold the prediction from the value at the onset for window_s
-            self._t_jump, self._eta0, self._onset = t, self._eta_last, True
-        self._eta_last = eta_f
-        if self._measuring:
-            d = eta_f - self._eta0
-            if d > self.rise:
-                self.rise = d
-            if -d > self.fall:
-                self.fall = -d
-            if t - self._t_jump >= self.window_s:
-                self._measuring = False
-            self.tau = NAN
-            return NAN
-        if self.rise != self.rise:
-            return NAN
-        if self._onset:
-            if t - self._t_jump > self.window_s:
-                self._onset = False
-                return NAN
-            eta0 = self._eta0
-            return max(abs(eta0 + self.rise), abs(eta0 - self.fall))
-        if phase != _CONST or not (v > 0.0 and a_h > 0.0):
-            self.tau = NAN
-            return NAN
-        # tau = (lift - s - v^2 / (2 a_h)) / v: the distance left before the braking distance, at v
-        self.tau = (lift - s - v * v / (2.0 * a_h)) / v
-        if self.tau > horizon_s:
-            return NAN
-        return max(abs(eta_f + self.rise), abs(eta_f - self.fall))
+        return transient_update(self._F, self._I, t, int(phase), eta_f, s, v, a_h, lift, horizon_s)

@@ -12,26 +12,32 @@ the runtime commands `failsafe()` on internal errors and at stop.
 Interlock transitions, acknowledgements and the stop go to the event log (controller/safety/events.py) when
 one is attached (`events`), without blocking. Operator acknowledgement: `request_ack()` (signal-safe:
 sets a flag) is served at the next update; it is accepted only when the cause has cleared.
+The update phase is one compiled call (controller/service/update_kernel.py) over the service's state arena
+(controller/safety/arena.py), into which the components' state vectors are packed at construction; the
+components (interlock, health, eta filter, transient watch, load at rest, lag bank) keep their Python
+attributes as views of it. Python does only what the kernel reports by a flag (estimator restart, the
+advisory at rest, events, transitions).
 Not RT-safe to construct; the four phases are RT-safe (no allocation, no logging, no blocking I/O).
 """
 from __future__ import annotations
 
 import math
 
+import numpy as np
+
 from io_adapters.states import ServiceState
 
 from controller.config import Config
-from plant_sim.model.driver import driver_step
 from plant_sim.sim.engine import Plant
 
 from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_ADVISORY, EV_START, EV_STOP, EV_TRANSITION
 from controller.safety.eta_filter import EtaFilter
 from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import REASON_OF_STATUS, HealthMonitor
-from controller.safety.interlock import (FAULT, R_EVENT_LOG, R_INPUT_RANGE, R_INTERNAL, R_LOAD_IMPLAUSIBLE, R_NONE,
-                                         R_SHUTDOWN, STARTUP, WARN, Interlock)
+from controller.safety.arena import float_field, int_field, pack
+from controller.safety.interlock import FAULT, R_EVENT_LOG, R_INTERNAL, R_SHUTDOWN, REASON_OF_CODE, STATE_OF_CODE, Interlock
 from controller.safety.transient import TransientWatch
-from controller.law.pipeline import K_ETAD, K_FDA, K_FDNOM, K_I1C, K_I2C
+from controller.law.pipeline import K_FDA, K_FDNOM
 from controller.law.params import MRD_STRATEGIES, law_params
 from controller.runtime import LoopComponents
 # Measurement, ServiceIO and the PHASE_* names are importable from here too (tests, benches)
@@ -39,10 +45,11 @@ from controller.service.fallback import fallback_table
 from controller.service.verdict import TransitionLog
 from controller.service.ports import (PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_IDLE, PHASE_STOPPED,  # noqa: F401
                                       Measurement, ServiceIO)
-from controller.law.step import S_IP1, S_IP2, S_NIS, StepWorkspace
+from controller.law.step import S_NIS, StepWorkspace
 from controller.service.rest_load import RestLoad
 from controller.service.advisory_port import AdvisoryPort
 from controller.law.driver_lag import DriverLagBank
+from controller.service import update_kernel as U
 
 # the estimator is propagated across at most this many periods after the loop skipped some (20 ms at
 # 500 Hz, about one period of the fastest rope mode at the shortest length); a longer gap restarts it
@@ -51,13 +58,32 @@ _INACTIVE, _FAULT_STATE = ServiceState.INACTIVE, ServiceState.FAULT
 
 
 #: Measurement.gap bits of the coil currents I1, I2
-_GAP_CURRENTS = 0b110000
+_GAP_CURRENTS = U.GAP_CURRENTS
+#: the interlock reason code of every InputStatus value, and the code of every hoisting phase (tuple indexes:
+#: an enum member costs the compiled call ~40 us to type, its int ~0.1 us)
+_FAULT_CODE = tuple(int(r) for r in REASON_OF_STATUS)
+_PHASE_CODE = tuple(range(max(PHASE_IDLE, PHASE_ACCEL, PHASE_CONST, PHASE_DECEL, PHASE_STOPPED) + 1))
+_EVENT_LOG = int(R_EVENT_LOG)
 
 class _NoLoopSample:
     overruns = 0
 
 
 class HoistService(LoopComponents):
+    # the service's per-period state, in its arena (update_kernel SV_*)
+    w_expected = float_field(U.SV_W_EXPECTED, "[N] expected T1 + T2 of this period")
+    l = float_field(U.SV_L, "[m] the rope length the last control step used")
+    v = float_field(U.SV_V, "[m/s] the rope speed the last control step used")
+    eta_peak = float_field(U.SV_ETA_PEAK, "peak |eta| measured while the inputs were intact")
+    eta_peak_t = float_field(U.SV_ETA_PEAK_T, "[s] its time")
+    skips = int_field(U.SV_SKIPS, "updates that followed skipped periods (the estimator spanned them)")
+    steps = int_field(U.SV_STEPS, "updates run")
+    stepped = int_field(U.SV_STEPPED, "the control step ran in the last update", conv=bool)
+    _rest_last = int_field(U.SV_REST_LAST, conv=bool)
+    _stepped_last = int_field(U.SV_STEPPED_LAST, conv=bool)
+    _phase_last = int_field(U.SV_PHASE_LAST)
+    _pred_valid = int_field(U.SV_PRED_VALID, conv=bool)
+
     def __init__(self, cfg: Config, io: ServiceIO, clock_s, events=None) -> None:
         self.cfg = cfg
         self.io = io
@@ -85,8 +111,9 @@ class HoistService(LoopComponents):
         self.events = events
         pr = cfg["profile"]
         # until the PLC's first HOIST_Trip frame the service assumes the configured trip
-        self.m = Measurement(down=0.0 if pr["direction"] == "up" else 1.0, lift=pr["lift"], v_max=pr["v_max"],
-                             a_h=pr["a_h"], payload_kg=self.rest.payload_measured_kg)
+        # (floats, as the transport's: the update kernel is compiled for the types it is called with)
+        self.m = Measurement(down=0.0 if pr["direction"] == "up" else 1.0, lift=float(pr["lift"]),
+                             v_max=float(pr["v_max"]), a_h=float(pr["a_h"]), payload_kg=self.rest.payload_measured_kg)
         self.Imax = cfg["actuator"]["Imax"]
         self.I_fail = cfg["service"]["failsafe_current_A"]
         # per reason code: the currents commanded when the law does not command the drivers
@@ -97,16 +124,30 @@ class HoistService(LoopComponents):
         self._fb = tuple((float(a), float(b)) for a, b in self.fallback)
         self.l0 = cfg["rope"]["l0"]
         self.g = cfg["environment"]["g"]
-        self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.eta_s = self.plant_model.statics.eta_s
         self.eta_max = cfg["safety"]["eta_max"]
+        self.plaus_tol = cfg["interlock"]["plausibility_tol"]
+        # the service's own state vectors, then every component's packed into one float64 and one int64 arena
+        self._svF = np.zeros(U.SV_F_SIZE)
+        self._svI = np.zeros(U.SV_I_SIZE, dtype=np.int64)
+        self._F, self._I = self._svF, self._svI   # the fields' vectors
+        self._Fa, self._Ia, self._L = pack((self, self.eta_filter, self.health, self.health.encoder, self.health.replay,
+                                            self.lag, self.transient, self.interlock, self.rest))
+        if len(self._L) != len(U.SEGMENTS):
+            raise RuntimeError(f"service arena: {len(self._L)} arrays, the update kernel slices {len(U.SEGMENTS)}")
+        sF, sI = self._svF, self._svI
+        sF[U.SV_L0], sF[U.SV_G], sF[U.SV_ETA_MAX] = self.l0, self.g, self.eta_max
+        sF[U.SV_PLAUS_TOL], sF[U.SV_PERIOD] = self.plaus_tol, self.period
+        sI[U.SV_REPLAY_NCH], sI[U.SV_REPLAY_SIZE] = self.health.replay._nch, self.health.replay.size
+        sI[U.SV_MAX_SPAN] = MAX_SPAN_PERIODS
+        self._kernel, self._kernel_post = U.update_kernel, U.update_post
+        self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.I_cmd = [0.0, 0.0]   # the commanded currents [A], Python floats (see _fb)
         self.eta = 0.0       # measured imbalance of this period
         self.eta_f = 0.0     # low-passed, what the interlock and the PLC frame use
         self.margin = self.eta_max
         self.w_expected = self.rest.w_rest
         self.l, self.v = self.l0, 0.0   # the rope length [m] and speed [m/s] the last control step used
-        self.plaus_tol = cfg["interlock"]["plausibility_tol"]
         self.out = self.ws.out
         self.steps = 0
         self.faults = 0
@@ -122,6 +163,7 @@ class HoistService(LoopComponents):
         self._stop_requested = False
         self._service_state = ServiceState.ACTIVE
         self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
+        self._last_code = (int(self._last_state) << 8) | int(self._last_reason)
         self.open_loop = None   # (I1, I2) [A] commanded instead of the law's (demo --strategy UC/PASSIVE)
         self.transition_log = TransitionLog()   # the run's interlock story (controller/service/verdict.py)
         self.eta_peak = 0.0                     # peak |eta| measured while the inputs were intact, and its time
@@ -140,6 +182,20 @@ class HoistService(LoopComponents):
         self.ws.reset()
         self.lag.update(0.0, 0.0, 0.0, 0.0)
         self.lag.restart(0.0, 0.0)
+        # the update kernel on copies of the state (compiled or loaded from the cache; the state untouched)
+        m, ws = self.m, self.ws
+        for kernel in (self._kernel, self._kernel_post):
+            kernel(self._Fa.copy(), self._Ia.copy(), self._L, ws.arena.copy(), ws.lay, ws._nsub_k, 0.0, st.T1s,
+                   st.T2s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, m.down, m.a_h, m.lift, m.v_max, 0.0, m.payload_kg, 0, 0,
+                   0b111111, 1, 0, 0.0, 0.0, 0, False, True, False, False, 0.0, 0.0)
+
+    def _state(self):
+        """The service's own state vectors and the fallback table, packed first in its arena."""
+        return (self._svF, self._svI, self.fallback)
+
+    def _bind(self, views) -> None:
+        self._svF, self._svI, self.fallback = views
+        self._F, self._I = self._svF, self._svI
 
     # -- operator / runtime requests (signal-safe: they only set flags) ----------------------------
     def request_ack(self) -> None:
@@ -171,186 +227,79 @@ class HoistService(LoopComponents):
 
     def update(self, t_ns: int, periods: int) -> None:
         """One control period: input health, the control step (observer + law) on trusted inputs, the
-        interlock (docs/interlocks.md), the command. ``periods``, the loop's count since the previous
-        update, is the interval the estimator is propagated over. Interlock and event times are the
-        service clock's (``clock_s``, which the plant and the event log share), so ``t_ns`` (the loop's
-        deadline) is not used. RT-safe."""
+        interlock (docs/interlocks.md), the command, as one compiled call (controller/service/update_kernel.py);
+        Python acts on the flags it returns. ``periods``, the loop's count since the previous update, is the
+        interval the estimator is propagated over. Interlock and event times are the service clock's
+        (``clock_s``, which the plant and the event log share), so ``t_ns`` (the loop's deadline) is not
+        used. RT-safe."""
         m = self.m
         t = self.clock_s()
-        D = m.T1 + m.T2
-        out = self.out
-        il = self.interlock
-        fault = REASON_OF_STATUS[m.inputs]   # input_reason(m.inputs), without the call
-        # the PLC's trip: direction d = +1 up / -1 down, planned acceleration magnitude a_h
-        d = -1.0 if m.down else 1.0
-        a_h = m.a_h
-        # sddot from the PLC's hoisting phase and the planned acceleration (not measured)
-        sddot = a_h if m.phase == PHASE_ACCEL else (-a_h if m.phase == PHASE_DECEL else 0.0)
-        at_rest = m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED
-        eta = (m.T1 - m.T2) / D if D > 0.0 else 0.0
-        self.eta = eta
-        # the interlock judges the low-passed measured eta (load-cell noise; docs/interlocks.md)
-        self.eta_f = self.eta_filter.update(eta)
-        self.margin = self.eta_max - abs(self.eta_f)
-        fresh = fault == R_NONE and D > 0.0 and math.isfinite(D)   # the transport found the inputs intact
-        if fresh and abs(eta) > self.eta_peak:
-            self.eta_peak, self.eta_peak_t = abs(eta), t
-        k = periods   # more than one when the loop skipped periods after an overrun
-        if m.gap & _GAP_CURRENTS:
-            # a driver-status frame after a gap in its stream (a stalled sender or bus): the drivers' current
-            # history is unknown, so the tracking check and the prediction restart from the measured currents
-            self.health.set_prediction(math.nan, math.nan)
-            self._pred_valid = False
-        if k > 1:
-            self.skips += 1
-            # the stored prediction was for one period; the drivers have held the command for k: the
-            # tracking check and the prediction restart from the measured currents
-            self.health.set_prediction(math.nan, math.nan)
-            self._pred_valid = False
-            if k > MAX_SPAN_PERIODS:
-                self._stepped_last = False   # too long to propagate: the estimator restarts (wide prior)
-        if fresh:
-            # the drivers' lag from the commands they held over the last period and the measured currents
-            # (after a gap they did not follow the commands: the candidates restart from the measurement)
-            if self._pred_valid:
-                self.lag.update(self.I_cmd[0], self.I_cmd[1], m.I1, m.I2)
-            else:
-                self.lag.restart(m.I1, m.I2)
-            fault = self.health.check_inputs(m, self.loop_sample.overruns, k)
-            if fault == R_NONE and not (0.0 < m.lift < self.l0 and a_h > 0.0 and m.v_max > 0.0):
-                fault = R_INPUT_RANGE   # a trip plan the rope cannot run (lift >= l0) or without speeds
-        rest = self.rest
-        if fault == R_NONE and fresh:
-            if at_rest:
-                # the gates follow the measured load at rest (docs/interlocks.md)
-                w_rest = rest.at_rest(D)
-                il.follow_load(w_rest)
-                # and the eta filter the measured load's noise needs: D_min = W_rest (1 - a_h / g)
-                il.set_lag(self.eta_filter.follow_load(w_rest * (1.0 - a_h / self.g)))
-                if self.advisory.at_rest(m.T1, m.T2, w_rest, m.down != 0.0, a_h, m.v_max):
-                    self._note_advice(t)
-            elif self._rest_last:
-                rest.depart(m.payload_declared != 0.0, m.payload_kg)
-                self.advisory.depart()
-            self._rest_last = at_rest
-        elif not fresh:
-            rest.restart_average()
-            self.advisory.inputs_lost()
-        # expected T1 + T2 = M (g + upward conveyance acceleration d sddot), M = W_rest / g
-        self.w_expected = rest.w_rest * (1.0 + d * sddot / self.g)
-        if fresh and not self._pred_valid:
-            # after a gap (inputs not trusted, a driver fault such as a setpoint timeout, start-up) the
-            # drivers did not follow the predicted path: restart the prediction from the measured currents
-            out[S_IP1], out[S_IP2] = m.I1, m.I2
-        ip1, ip2 = out.item(S_IP1), out.item(S_IP2)   # predicted driver currents for the previous command
-        # the control step (observer + law) runs on trusted inputs while not latched in FAULT; in FAULT the
-        # estimator is considered invalid and restarts from its prior after the acknowledgement
-        run_step = fault == R_NONE and fresh and il.state < FAULT
-        model_fault = R_NONE
-        if run_step:
-            if m.phase == PHASE_IDLE and self._phase_last != PHASE_IDLE:
-                # a new trip: the PLC reports the conveyance at rest at a station (IDLE after the previous
-                # trip's phases); the rope state is quasi-static again, so the estimator restarts from its
-                # static prior at the measured length instead of carrying the old trip's transient
-                self._stepped_last = False
-            if not self._stepped_last:
-                # restart of the estimator: from the rest prior at a station, from the wide prior of a
-                # running transient during a trip (observer.initial_covariance)
-                self.ws.reset(moving=not (m.phase == PHASE_IDLE or m.phase == PHASE_STOPPED) or m.sdot != 0.0)
-                out[S_IP1], out[S_IP2] = ip1, ip2
-                # the law's previous command is what the drivers were really told (the fallback)
-                out[K_I1C], out[K_I2C] = self.I_cmd[0], self.I_cmd[1]
-                self.health.nis_f = 0.0
-            # l = l_start - d s (l_start = l0 up, l0 - lift down), v = dl/dt = -d sdot, vdot = -d sddot
-            l = (self.l0 if d > 0.0 else self.l0 - m.lift) - d * m.s
-            v = -d * m.sdot
-            vdot = -d * sddot
-            self.l, self.v = l, v
-            # after skipped periods the estimate is propagated over the real interval k periods long (k times
-            # the RK4 sub-steps, process noise over k periods; StepWorkspace.set_interval), not one period
-            span = 1 < k <= MAX_SPAN_PERIODS and self._stepped_last
-            if span:
-                self.ws.set_interval(k)
-            self.ws.step(m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, l, v, vdot)
-            if span:
-                self.ws.set_interval(1)
-            if not (math.isfinite(out.item(K_I1C)) and math.isfinite(out.item(K_I2C))):
-                fault = R_INTERNAL
-            else:
-                # a total load that disagrees with the expected weight is the root cause of the innovation
-                # it produces: the NIS verdict waits for the plausibility check (docs/interlocks.md)
-                implausible = abs(D - self.w_expected) > self.plaus_tol * self.w_expected
-                model_fault = self.health.check_model(out.item(S_NIS), implausible)
-        else:
-            # the fallback of the reason is commanded, not the law's: the previous command and the
-            # predicted driver currents follow what the drivers are really told (the tracking check stays valid)
-            fb = self._fb[il.reason if il.state >= FAULT else fault]
-            drv = self.ws.drv
-            out[K_I1C], out[K_I2C] = fb[0], fb[1]
-            out[S_IP1] = driver_step(ip1, fb[0], self.period, drv[0], drv[2], drv[4])
-            out[S_IP2] = driver_step(ip2, fb[1], self.period, drv[1], drv[3], drv[4])
-        if rest.fault:
-            # the departure found the payload out of range or unlike the PLC's declaration: ranked with the
-            # plausibility check (a FAULT after the physical TRIP conditions), cause active until the next rest
-            model_fault = R_LOAD_IMPLAUSIBLE
-        ol = self.open_loop
-        if ol is not None and run_step:
-            # constant currents instead of the law's: the prediction follows what the drivers are told
-            drv = self.ws.drv
-            out[K_I1C], out[K_I2C] = ol[0], ol[1]
-            out[S_IP1] = driver_step(ip1, ol[0], self.period, drv[0], drv[2], drv[4])
-            out[S_IP2] = driver_step(ip2, ol[1], self.period, drv[1], drv[3], drv[4])
-        if fresh:
-            self.health.set_prediction(out.item(S_IP1), out.item(S_IP2))
-        else:
-            self.health.set_prediction(math.nan, math.nan)
-        self._pred_valid = fresh
-        self.stepped = self._stepped_last = run_step
-        self._phase_last = m.phase
-        if not fresh:
-            self.eta_filter.restart()   # restart the filter when the inputs come back
-            self.health.encoder.restart()   # and the encoder's integral from the next trusted position
-            self.transient.restart()        # and the twin of the deceleration onset is measured again
-            eta_jump = math.nan
-        else:
-            # the excursion the deceleration onset is predicted to raise, from the end of the acceleration
-            eta_jump = self.transient.update(t, m.phase, self.eta_f, m.s, abs(m.sdot), a_h, m.lift, il.warn_horizon_s)
-        il.evaluate(t, self.eta_f, D, fault, out.item(K_ETAD) if run_step else 0.0, m.T1, m.T2, self.w_expected,
-                    model_fault, eta_jump)
-        ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
-        adv = R_EVENT_LOG if ev is not None and ev.degraded else R_NONE
-        if adv != R_NONE or il.state == WARN:   # advise(R_NONE) changes nothing unless in WARN
-            il.advise(adv)
-        if self._ack_requested:
+        ack = self._ack_requested
+        if ack:
             self._ack_requested = False
-            ok = il.reset()
-            if ok:
-                self.lag.reset_model()   # the drivers' lag is learnt again from the nominal model
-            ev = self.events
-            if ev is not None:
-                ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0],
-                        self.I_cmd[1], out[S_NIS], ACK_ACCEPTED if ok else ACK_REFUSED)
-        elif (self.auto_reset and fault == R_NONE
-              and (il.state == STARTUP or (il.state == FAULT and self.rearm_any_fault))):
-            # demo: only the start-up FAULT with healthy inputs; HIL benches (rearm_any_fault): any FAULT
-            # whose cause has cleared. Never in a deployed hoistctl run.
-            if il.reset():
-                self.lag.reset_model()
-        if il.state >= FAULT or not run_step:
-            fb = self._fb[il.reason if il.state >= FAULT else fault]
-            self.I_cmd[0], self.I_cmd[1] = fb[0], fb[1]
+        ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
+        adv = _EVENT_LOG if ev is not None and ev.degraded else 0
+        ol = self.open_loop
+        ws = self.ws
+        I_cmd = self.I_cmd
+        if ol is None:
+            has_ol, ol1, ol2 = False, 0.0, 0.0
         else:
-            self.I_cmd[0] = out.item(K_I1C)
-            self.I_cmd[1] = out.item(K_I2C)
-        if il.state != self._last_state or il.reason != self._last_reason:
+            has_ol, ol1, ol2 = True, ol[0], ol[1]
+        args = (self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2,
+                m.s, m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
+                _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv,
+                ack, self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
+        fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._kernel(*args)
+        if fl & U.F_PRE:
+            fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._update_rare(fl, periods, args)
+        if fl & (U.F_AT_REST | U.F_DEPART | U.F_LOST):
+            self._advise(fl, t)
+        if fl & U.F_ACK and ev is not None:
+            il = self.interlock
+            ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, I_cmd[0], I_cmd[1],
+                    self.out[S_NIS], ACK_ACCEPTED if fl & U.F_ACK_OK else ACK_REFUSED)
+        I_cmd[0] = c1
+        I_cmd[1] = c2
+        if code != self._last_code:
             self._note_transition(t)
-        self.steps += 1
+
+    def _update_rare(self, fl: int, periods: int, args: tuple) -> tuple:
+        """The estimator restarted (a new trip, after a period without the step) or propagated over skipped
+        periods before the step, then the rest of the period (``update_post``). RT-safe."""
+        ws = self.ws
+        if fl & U.F_RESET:
+            # from the rest prior at a station, from the wide prior of a running transient during a trip
+            ws.reset(moving=bool(fl & U.F_MOVING))
+        if fl & U.F_SPAN:
+            # the estimate propagated over the real interval k periods long (k times the RK4 sub-steps,
+            # process noise over k periods; StepWorkspace.set_interval), not one period
+            ws.set_interval(periods)
+            r = self._kernel_post(*args[:5], ws._nsub_k, *args[6:])
+            ws.set_interval(1)
+            return r
+        return self._kernel_post(*args)
+
+    def _advise(self, fl: int, t: float) -> None:
+        """The pre-trip advisory of this period: at rest it follows the load (an event when its answer
+        changed, with the interlock's state before this period's evaluation), at departure it latches, on
+        untrusted inputs its estimate restarts. RT-safe (AdvisoryPort's bounds)."""
+        ad = self.advisory
+        if fl & U.F_AT_REST:
+            m = self.m
+            if ad.at_rest(m.T1, m.T2, self.rest.w_rest, m.down != 0.0, m.a_h, m.v_max):
+                self._note_advice(t, before=True)
+        elif fl & U.F_DEPART:
+            ad.depart()
+        else:
+            ad.inputs_lost()
 
     def _note_transition(self, t: float) -> None:
         il = self.interlock
         st, rs = il.state, il.reason
         if st != self._last_state or rs != self._last_reason:
             self._last_state, self._last_reason = st, rs
+            self._last_code = (int(st) << 8) | int(rs)
             self.transition_log.note(t, st, rs)
             ev = self.events
             if ev is not None:
@@ -358,12 +307,18 @@ class HoistService(LoopComponents):
                 ev.emit(EV_TRANSITION, t, st, rs, self.eta_f, il.eta_pred, m.T1, m.T2, self.I_cmd[0], self.I_cmd[1],
                         self.out[S_NIS])
 
-    def _note_advice(self, t: float) -> None:
+    def _note_advice(self, t: float, before: bool = False) -> None:
+        """The advisory's event; ``before``: with the interlock's state and reason before this period's
+        evaluation (the advisory judged the period's inputs ahead of it)."""
         ev = self.events
         if ev is not None:
             ad, a = self.advisory, self.advisory.advice
             il = self.interlock
-            ev.emit(EV_ADVISORY, t, il.state, il.reason, float(a.decision), float(a.reason), a.a_h_requested,
+            st, rs = il.state, il.reason
+            if before:
+                st = STATE_OF_CODE[self._svI[U.SV_PRE_STATE]]
+                rs = REASON_OF_CODE[self._svI[U.SV_PRE_REASON]]
+            ev.emit(EV_ADVISORY, t, st, rs, float(a.decision), float(a.reason), a.a_h_requested,
                     a.a_h_permitted, a.predicted_Ms, ad.payload_kg, ad.e_m)
 
     def enforce_limits(self) -> None:
