@@ -28,8 +28,9 @@
   of the codec's frame (``FrameMessage``, io_adapters/can/message.py) against a plain ``can.Message``, with
   receive_own_messages on, a receive with a frame queued and on an empty queue, the deep copy of each.
 * ``--breakdown``: ``breakdown_us`` / ``breakdown_virtual_us``, the mean time per period of the service's
-  calls (``BREAKDOWN``: drain, fill, control step, input checks, replay check, interlock, ...; dotted labels
-  nest, a child inside its parent; ``clock_s``: the service clock, read in read and in update) over
+  calls (``BREAKDOWN``: drain, fill, the compiled update or, in a tree without it, the control step, input
+  checks, replay check, interlock, ...; dotted labels nest, a child inside its parent; a call the tree
+  does not make is left out; ``clock_s``: the service clock, read in read and in update) over
   ``inproc`` and ``virtual``, each call wrapped in two clock reads.
 * ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
   temporary directory, run there as a subprocess after this tree's run; numba's cache for it under
@@ -253,7 +254,13 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
 # a tree does not have is left out
 BREAKDOWN = (("read", "", "read"), ("read.drain", "io.sensor", "read"), ("read.fill", "io.sensor", "fill"),
              ("read.fill.any_stale", "io.sensor.table", "any_stale"),
-             ("update", "", "update"), ("update.step", "ws", "step"), ("update.check_inputs", "health", "check_inputs"),
+             ("update", "", "update"),
+             # the compiled update (controller/service/update_kernel.py): checks, lag bank, step, interlock in one
+             # call, and its continuation after a restart of the estimator; the advisory at rest (Python)
+             ("update.kernel", "", "_kernel"), ("update.kernel_post", "", "_kernel_post"),
+             ("update.advisory", "advisory", "at_rest"),
+             # a tree whose update calls the parts one by one from Python
+             ("update.step", "ws", "step"), ("update.check_inputs", "health", "check_inputs"),
              ("update.check_inputs.replay", "health.replay", "check"), ("update.lag", "lag", "update"),
              ("update.interlock", "interlock", "evaluate"), ("update.transient", "transient", "update"),
              ("update.check_model", "health", "check_model"), ("clock_s", "", "clock_s"),
@@ -318,7 +325,8 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
     finally:
         plant.close()
         demo.close()
-    return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items()}
+    # a call the tree does not make in its period (its structure is another) is left out
+    return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items() if cell[1]}
 
 
 # ---- the demo's whole period ---------------------------------------------------------------------

@@ -65,7 +65,7 @@ def trip_inputs(cfg, svc, rng, n):
             f = 1.0 + (-1.0 if down else 1.0) * acc / g
             yield dict(T1=round(st.T1s * f + rng.gauss(0.0, sig), 1), T2=round(st.T2s * f + rng.gauss(0.0, sig), 1),
                        xm1=round(rng.gauss(0.0, 2e-4), 5), xm2=round(rng.gauss(0.0, 2e-4), 5), s=min(s, lift),
-                       sdot=-sdot if down else sdot, phase=ph, down=down, lift=lift, v_max=v_max, a_h=a_h)
+                       sdot=sdot, phase=ph, down=down, lift=lift, v_max=v_max, a_h=a_h)
             k += 1
             if k >= n:
                 return

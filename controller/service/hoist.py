@@ -240,19 +240,19 @@ class HoistService(LoopComponents):
         ev = self.events   # a record lost by the event log (disk full, I/O error): WARN event_log
         adv = _EVENT_LOG if ev is not None and ev.degraded else 0
         ol = self.open_loop
-        ws = self.ws
-        I_cmd = self.I_cmd
         if ol is None:
             has_ol, ol1, ol2 = False, 0.0, 0.0
         else:
             has_ol, ol1, ol2 = True, ol[0], ol[1]
-        args = (self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2,
-                m.s, m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
-                _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv,
-                ack, self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
-        fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._kernel(*args)
+        ws = self.ws
+        I_cmd = self.I_cmd
+        fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._kernel(
+            self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, m.s,
+            m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
+            _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv, ack,
+            self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
         if fl & U.F_PRE:
-            fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._update_rare(fl, periods, args)
+            fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._update_split(fl, t, periods, adv, ack)
         if fl & (U.F_AT_REST | U.F_DEPART | U.F_LOST):
             self._advise(fl, t)
         if fl & U.F_ACK and ev is not None:
@@ -264,10 +264,16 @@ class HoistService(LoopComponents):
         if code != self._last_code:
             self._note_transition(t)
 
-    def _update_rare(self, fl: int, periods: int, args: tuple) -> tuple:
-        """The estimator restarted (a new trip, after a period without the step) or propagated over skipped
-        periods before the step, then the rest of the period (``update_post``). RT-safe."""
-        ws = self.ws
+    def _update_split(self, fl: int, t: float, periods: int, adv: int, ack: bool) -> tuple:
+        """A period the kernel stopped before the step (F_PRE: the estimator restarts after a period without
+        the step or at a new trip, or is propagated over skipped periods), finished here: the restart or the
+        span, then ``update_post`` with the same arguments. RT-safe."""
+        m, ws, I_cmd, ol = self.m, self.ws, self.I_cmd, self.open_loop
+        has_ol, ol1, ol2 = (False, 0.0, 0.0) if ol is None else (True, ol[0], ol[1])
+        args = (self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2,
+                m.s, m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
+                _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv,
+                ack, self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
         if fl & U.F_RESET:
             # from the rest prior at a station, from the wide prior of a running transient during a trip
             ws.reset(moving=bool(fl & U.F_MOVING))
