@@ -17,6 +17,11 @@
   receive of the drain, every send) timed: ``bus`` the time inside them per period, ``own`` the rest, the
   service's own work (the wrappers' call overhead, ~0.1 us a call, counted in ``own``);
   ``*_split_p50_us`` the whole period of that pass.
+* ``bus_floor_*``: the floor python-can ``virtual`` puts under ``service_*`` (benchmarks/period_floor.py):
+  the frames the service received and sent in each timed period of a run like ``service_*``
+  (``bus_floor_rx_per_period`` / ``bus_floor_tx_per_period`` on average), replayed through the same
+  python-can calls (receive until empty, send) with nothing else, the sender in another thread: what the
+  period would cost if the service's own work were free.
 * ``codec_*``: ``FrameCodec.encode`` (E2E counter and CRC filled in) and ``FrameCodec.decode`` (every check:
   ID, DLC, CRC, alive counter, enumerations, ranges) of every frame of the DBC on an in-sequence stream;
   each sample is the mean of ``--batch`` calls; the figure is the median over all frames' samples, and
@@ -63,6 +68,9 @@ from controller.bench.demo import build_demo  # noqa: E402
 from controller.config import load_config  # noqa: E402
 from io_adapters.can import FrameCodec  # noqa: E402
 from io_adapters.can import bus as can_bus  # noqa: E402
+
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import period_floor  # noqa: E402
 
 PHASE_NAMES = ("read", "update", "limits", "write")
 
@@ -321,6 +329,29 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
     return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items()}
 
 
+def bench_floor(cfg, periods: int, warmup: int) -> dict:
+    """python-can ``virtual``'s floor under the service's period (benchmarks/period_floor.py): the frames the
+    service received and sent in each timed period of a run like bench_service, replayed through the same
+    python-can calls with nothing else, the sender in another thread."""
+    try:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface="virtual")
+    except TypeError:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    if not hasattr(demo.io.bus, "_recv"):
+        demo.close()
+        return {}
+    period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
+    demo.loop.configure()
+    demo.loop.activate()
+    plant = PlantThread(demo.node)
+    try:
+        traffic = period_floor.record(demo, plant.step, periods, warmup, period_ns)
+    finally:
+        plant.close()
+        demo.close()
+    return period_floor.replay(traffic, f"bench-period-floor-{os.getpid()}")
+
+
 # ---- the demo's whole period ---------------------------------------------------------------------
 
 def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
@@ -492,6 +523,11 @@ def main(argv=None) -> int:
                 res[f"{key}_own_p50_us"], res[f"{key}_own_p99_us"] = x["own_p50_us"], x["own_p99_us"]
                 res[f"{key}_bus_p50_us"], res[f"{key}_bus_p99_us"] = x["bus_p50_us"], x["bus_p99_us"]
                 res[f"{key}_split_p50_us"] = x["p50_us"]
+    say("python-can virtual's floor under the service's period ...")
+    x = bench_floor(cfg, a.periods, a.warmup)
+    if x:
+        res.update({"bus_floor_p50_us": x["p50_us"], "bus_floor_p99_us": x["p99_us"],
+                    "bus_floor_rx_per_period": x["rx_per_period"], "bus_floor_tx_per_period": x["tx_per_period"]})
     say("demo ...")
     d = bench_demo(cfg, a.periods, a.warmup, None)
     res.update({"demo_period_p50_us": d["p50_us"], "demo_period_p99_us": d["p99_us"], "demo_bus": d["bus"]})

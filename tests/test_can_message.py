@@ -64,3 +64,20 @@ def test_a_data_frame_built_directly_has_every_slot_the_keyword_constructor_give
     plain = can.Message(arbitration_id=msg.arbitration_id, is_extended_id=False, data=msg.data, dlc=msg.dlc,
                         timestamp=1.5, check=False)
     assert {s: getattr(msg, s) for s in slots} == {s: getattr(plain, s) for s in slots}
+
+
+def test_a_copied_frame_has_every_slot_python_cans_own_copy_gives_it_for_data_remote_and_error_frames():
+    slots = [s for s in can.Message.__slots__ if s != "__weakref__"]
+    cases = (dict(arbitration_id=0x20, is_extended_id=False, data=bytearray(b"\x11\x22\x33\x44"), dlc=4, timestamp=1.5),
+             dict(arbitration_id=0x100, is_extended_id=False, is_remote_frame=True, data=bytearray(b"\x01"), dlc=5),
+             dict(arbitration_id=0x20000080, is_extended_id=True, is_error_frame=True, data=bytearray(8), dlc=8,
+                  channel="vcan0", is_rx=False),
+             dict(arbitration_id=0x7FF, is_extended_id=False, is_fd=True, bitrate_switch=True,
+                  error_state_indicator=True, data=bytearray(range(12)), dlc=12, channel=(1, 2)))
+    for kw in cases:
+        ours, theirs = FrameMessage(**kw), can.Message(**kw)
+        for copier in (copy.deepcopy, copy.copy):
+            a, b = copier(ours), copier(theirs)
+            assert type(a) is FrameMessage
+            assert {s: getattr(a, s) for s in slots} == {s: getattr(b, s) for s in slots}, (kw, copier)
+        assert copy.deepcopy(ours).data is not ours.data

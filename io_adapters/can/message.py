@@ -3,9 +3,9 @@
 python-can's ``virtual`` interface hands every receiver ``copy.deepcopy(msg)``, and ``can.Message.__deepcopy__``
 deep-copies the payload and the channel through the ``copy`` module (its reduce protocol for a
 ``bytearray``) inside a keyword call of the constructor: ~7-11 us per frame per receiver here, against
-~2-4 us for the same copy with ``bytearray(data)``. The codec's frames are this subclass, whose
-``__deepcopy__`` makes the same fields (a fresh payload buffer; the channel deep-copied unless it is a
-str, int or None, which copy to themselves). Everything else is ``can.Message``'s: ``isinstance(msg,
+~4 us for the whole ``copy.deepcopy`` of this subclass, whose ``__deepcopy__`` stores the same fields
+directly into a new object (~1.2 us: a fresh payload buffer, empty for a remote frame as the constructor
+makes it; the channel deep-copied unless it is a str, int or None, which copy to themselves). Everything else is ``can.Message``'s: ``isinstance(msg,
 can.Message)``, ``equals``, printing, every interface's send. ``FrameMessage.data_frame(...)`` builds a
 classical data frame with the fields ``can.Message(..., check=False)`` gives it, stored directly (the
 keyword constructor with its type dispatch is ~1.3 us, as much as packing the payload); a test holds it to
@@ -23,6 +23,7 @@ _PLAIN = (str, int, type(None))
 
 
 _new = object.__new__
+_bytearray = bytearray
 
 
 class FrameMessage(can.Message):
@@ -49,18 +50,41 @@ class FrameMessage(can.Message):
         return m
 
     def __deepcopy__(self, memo) -> "FrameMessage":
+        # the fields the keyword constructor gives them, stored directly (its keyword parsing and type
+        # dispatch were ~2 us of each ~3.3 us copy): a fresh payload buffer (empty for a remote frame, as
+        # the constructor makes it), the channel deep-copied unless it copies to itself
+        m = _new(FrameMessage)
         ch = self.channel
-        return FrameMessage(timestamp=self.timestamp, arbitration_id=self.arbitration_id,
-                            is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
-                            is_error_frame=self.is_error_frame,
-                            channel=ch if ch.__class__ in _PLAIN else deepcopy(ch, memo), dlc=self.dlc,
-                            data=bytearray(self.data), is_fd=self.is_fd, is_rx=self.is_rx,
-                            bitrate_switch=self.bitrate_switch, error_state_indicator=self.error_state_indicator,
-                            check=False)
+        m.timestamp = self.timestamp
+        m.arbitration_id = self.arbitration_id
+        m.is_extended_id = self.is_extended_id
+        remote = self.is_remote_frame
+        m.is_remote_frame = remote
+        m.is_error_frame = self.is_error_frame
+        m.channel = ch if ch.__class__ in _PLAIN else deepcopy(ch, memo)
+        m.is_fd = self.is_fd
+        m.is_rx = self.is_rx
+        m.bitrate_switch = self.bitrate_switch
+        m.error_state_indicator = self.error_state_indicator
+        m.data = _bytearray() if remote else _bytearray(self.data)
+        m.dlc = self.dlc
+        return m
 
     def __copy__(self) -> "FrameMessage":
-        return FrameMessage(timestamp=self.timestamp, arbitration_id=self.arbitration_id,
-                            is_extended_id=self.is_extended_id, is_remote_frame=self.is_remote_frame,
-                            is_error_frame=self.is_error_frame, channel=self.channel, dlc=self.dlc, data=self.data,
-                            is_fd=self.is_fd, is_rx=self.is_rx, bitrate_switch=self.bitrate_switch,
-                            error_state_indicator=self.error_state_indicator, check=False)
+        m = _new(FrameMessage)
+        m.timestamp = self.timestamp
+        m.arbitration_id = self.arbitration_id
+        m.is_extended_id = self.is_extended_id
+        m.is_remote_frame = self.is_remote_frame
+        m.is_error_frame = self.is_error_frame
+        m.channel = self.channel
+        m.is_fd = self.is_fd
+        m.is_rx = self.is_rx
+        m.bitrate_switch = self.bitrate_switch
+        m.error_state_indicator = self.error_state_indicator
+        data = self.data
+        # shared, as the keyword constructor keeps a bytearray (empty for a remote frame, converted otherwise)
+        m.data = _bytearray() if data is None or m.is_remote_frame else (
+            data if data.__class__ is _bytearray else _bytearray(data))
+        m.dlc = self.dlc
+        return m
