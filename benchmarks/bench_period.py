@@ -43,6 +43,10 @@
     python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--breakdown] [--baseline REV]
         [--json]
 
+Every timed loop runs with the garbage collector as the deployed service has it (``hoistctl run``'s
+real-time set-up, controller/runtime/rt_setup.py ``gc_freeze``): heap collected and frozen, the cyclic
+collector off (``"gc": "frozen"`` in the JSON).
+
 Prints one JSON object: {"service_p50_us", "service_p99_us", "demo_period_p50_us", "codec_encode_p50_us",
 "codec_decode_p50_us", "phases": {phase: {"p50_us", "p99_us"}}, ...}. Timing figures depend on the
 machine's load: ``load_avg`` is os.getloadavg() at the start. Not RT-safe (tooling).
@@ -50,6 +54,7 @@ machine's load: ``load_avg`` is os.getloadavg() at the start. Not RT-safe (tooli
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -73,6 +78,23 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import period_floor  # noqa: E402
 
 PHASE_NAMES = ("read", "update", "limits", "write")
+
+
+def freeze_gc() -> bool:
+    """The deployed service's collector set-up for a timed loop (controller/runtime/rt_setup.py step
+    ``gc_freeze``: collect, freeze the heap, disable the cyclic collector; the service then never pauses
+    for a collection). Returns whether the collector was on, for thaw_gc."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    return was
+
+
+def thaw_gc(was: bool) -> None:
+    gc.unfreeze()
+    if was:
+        gc.enable()
 
 
 def pct(ns, q) -> float:
@@ -220,6 +242,7 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
         _time_bus_calls(demo.io.bus, cell)
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             plant.step()
@@ -242,6 +265,7 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
                 cpu[j] = c1 - c0
                 in_bus[j] = cell[0]
     finally:
+        thaw_gc(gc_was)
         plant.close()
         state = service.interlock.name
         demo.close()
@@ -312,6 +336,7 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
     demo.loop.configure()
     demo.loop.activate()
     plant = PlantThread(demo.node)
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             if k == warmup:
@@ -324,6 +349,7 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
             service.enforce_limits()
             service.write()
     finally:
+        thaw_gc(gc_was)
         plant.close()
         demo.close()
     return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items()}
@@ -344,12 +370,18 @@ def bench_floor(cfg, periods: int, warmup: int) -> dict:
     demo.loop.configure()
     demo.loop.activate()
     plant = PlantThread(demo.node)
+    gc_was = freeze_gc()
     try:
         traffic = period_floor.record(demo, plant.step, periods, warmup, period_ns)
     finally:
+        thaw_gc(gc_was)
         plant.close()
         demo.close()
-    return period_floor.replay(traffic, f"bench-period-floor-{os.getpid()}")
+    gc_was = freeze_gc()
+    try:
+        return period_floor.replay(traffic, f"bench-period-floor-{os.getpid()}")
+    finally:
+        thaw_gc(gc_was)
 
 
 # ---- the demo's whole period ---------------------------------------------------------------------
@@ -368,6 +400,7 @@ def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
     loop.activate()
     t = np.zeros(periods, dtype=np.int64)
     clock = time.perf_counter_ns
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             t0 = clock()
@@ -379,6 +412,7 @@ def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
             if k >= warmup:
                 t[k - warmup] = t1 - t0
     finally:
+        thaw_gc(gc_was)
         state = demo.service.interlock.name
         bus = demo.io.bus.interface
         demo.close()
@@ -477,6 +511,8 @@ def run_baseline(rev: str, argv: list[str]) -> dict:
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         script = Path(tmp) / "benchmarks" / "bench_period.py"
         script.write_text(Path(__file__).read_text())
+        # this benchmark's own helper module, which an older tree may not have
+        (script.parent / "period_floor.py").write_text((ROOT / "benchmarks" / "period_floor.py").read_text())
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tempfile.gettempdir()) / "bench-period-numba"),
                    PYTHONPATH=tmp)
         r = subprocess.run([sys.executable, str(script), *argv, "--json"], cwd=tmp, env=env, capture_output=True,
@@ -505,7 +541,8 @@ def main(argv=None) -> int:
             p.error(f"--{k} {getattr(a, k)}: must be positive")
     say = (lambda *x: None) if a.json else (lambda *x: print("bench_period:", *x, file=sys.stderr))
     cfg = load_config()
-    res = {"load_avg": [round(x, 2) for x in os.getloadavg()], "periods": a.periods, "warmup": a.warmup}
+    res = {"load_avg": [round(x, 2) for x in os.getloadavg()], "periods": a.periods, "warmup": a.warmup,
+           "gc": "frozen"}
     say("codec ...")
     res.update(bench_codec(a.batch, a.reps))
     say("service (plant in another thread) ...")

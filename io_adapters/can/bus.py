@@ -74,6 +74,7 @@ class InterfaceSpec:
     defaults: Mapping = field(default_factory=dict)
     note: str = ""
     factory: Callable | None = None     # opens the python-can bus (default: can.Bus(interface=name, ...))
+    send_copies: bool = False           # send copies or serialises the frame: the sender may reuse its message
 
 
 INTERFACES: dict[str, InterfaceSpec] = {}
@@ -84,16 +85,16 @@ def register_interface(spec: InterfaceSpec) -> None:
 
 
 register_interface(InterfaceSpec(
-    "socketcan", kernel_filters=True, pass_bitrate=False,
+    "socketcan", kernel_filters=True, pass_bitrate=False, send_copies=True,
     defaults={"receive_own_messages": False, "local_loopback": True, "fd": False, "ignore_rx_error_frames": False},
     note="Linux SocketCAN: can0 on the hoist, vcan0 on a HIL bench; bitrate is set on the netdevice "
          "(ip link set can0 type can bitrate 1000000 restart-ms 100)"))
 register_interface(InterfaceSpec(
-    "virtual", kernel_filters=False, pass_bitrate=False,
+    "virtual", kernel_filters=False, pass_bitrate=False, send_copies=True,
     defaults={"receive_own_messages": False, "rx_queue_size": 4096, "preserve_timestamps": False},
     note="python-can in-process bus (tests); a full receiver queue makes the sender's send fail"))
 register_interface(InterfaceSpec(
-    "udp_multicast", kernel_filters=False, pass_bitrate=False,
+    "udp_multicast", kernel_filters=False, pass_bitrate=False, send_copies=True,
     defaults={"port": 43113, "hop_limit": 1, "receive_own_messages": False, "fd": False},
     note="python-can UDP multicast (needs msgpack); only inside a network namespace the test created; "
          "channel = multicast group, e.g. 239.74.163.2"))
@@ -126,7 +127,8 @@ def open_bus(interface: str, channel, bitrate: int = 1_000_000, *, accept_ids: I
         raw = spec.factory(channel, **kwargs)
     else:
         raw = can.Bus(interface=interface, channel=channel, ignore_config=True, **kwargs)
-    bus = CanBus(raw, interface=interface, channel=channel, bitrate=bitrate, kernel_filters=spec.kernel_filters)
+    bus = CanBus(raw, interface=interface, channel=channel, bitrate=bitrate, kernel_filters=spec.kernel_filters,
+                 send_copies=spec.send_copies)
     if accept_ids is not None:
         bus.set_acceptance(accept_ids)
     return bus
@@ -185,8 +187,11 @@ class CanBus:
     """
 
     def __init__(self, bus: can.BusABC, interface: str = "custom", channel=None, bitrate: int = 1_000_000,
-                 kernel_filters: bool = False, max_poll_skip: int = 1024) -> None:
+                 kernel_filters: bool = False, max_poll_skip: int = 1024, send_copies: bool = False) -> None:
         self.bus = bus
+        # the interface copies or serialises every frame it sends (InterfaceSpec.send_copies): the sender
+        # may reuse a message object after send returns
+        self.send_copies = bool(send_copies)
         self.interface = interface
         self.channel = channel
         self.bitrate = bitrate

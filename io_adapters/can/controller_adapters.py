@@ -11,6 +11,7 @@ from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FR
                                           RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
+from io_adapters.can.tx_batch import TxBatch
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
 from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
 
@@ -176,6 +177,16 @@ class DriverAdapter(TxAdapter):
         self.i_max = dbc_max if i_max is None else min(float(i_max), dbc_max)
         self._v = ({"Enable": 0, "Current": 0.0}, {"Enable": 0, "Current": 0.0})
         self.sanitized = 0
+        self._batch = None
+
+    def _on_configure(self) -> None:
+        super()._on_configure()
+        # both set-points in one compiled encode (io_adapters/can/tx_batch.py) when the DBC's layout allows
+        # it; the payloads and, on a bus that copies what it sends, the messages are reused
+        if all(TxBatch.supports(self.codec, f) for f in SETPOINT_FRAMES):
+            b = TxBatch(self.codec, SETPOINT_FRAMES, reuse=self.bus.send_copies)
+            self._batch = b
+            self._cols = tuple((b.signals[f].index("Enable"), b.signals[f].index("Current")) for f in range(2))
 
     def command(self, I1: float, I2: float, enable1: bool = True, enable2: bool | None = None) -> None:
         e1 = 1 if enable1 else 0
@@ -211,8 +222,26 @@ class DriverAdapter(TxAdapter):
         v["Enable"] = e
 
     def _write(self, now: float) -> Result:
-        ok = self._send("MRD1_Setpoint", self._v[0], now)
-        ok = self._send("MRD2_Setpoint", self._v[1], now) and ok
+        b = self._batch
+        if b is None:
+            ok = self._send("MRD1_Setpoint", self._v[0], now)
+            ok = self._send("MRD2_Setpoint", self._v[1], now) and ok
+            return R_OK if ok else R_DEGRADED
+        v1, v2 = self._v
+        val = b.values
+        (e1, c1), (e2, c2) = self._cols
+        val[0, e1] = v1["Enable"]
+        val[0, c1] = v1["Current"]
+        val[1, e2] = v2["Enable"]
+        val[1, c2] = v2["Current"]
+        ok = True
+        send = self.bus.send
+        for msg in b.encode(now):
+            if msg is None or not send(msg):
+                self.tx_failed += 1
+                ok = False
+            else:
+                self.sent += 1
         return R_OK if ok else R_DEGRADED
 
     def stats(self) -> dict:
