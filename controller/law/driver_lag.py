@@ -31,10 +31,10 @@ service's state arena (controller/safety/arena.py): its update kernel then calls
 """
 from __future__ import annotations
 
+import math
+
 import numba
 import numpy as np
-
-from plant_sim.model.driver import driver_step
 
 #: candidates per axis: tau from nominal to F x nominal, r from nominal to nominal / F (geometric: 1, 2, 4
 #: for F = 4)
@@ -44,7 +44,56 @@ N_DELAY = 6
 
 
 @numba.njit(cache=True)
-def bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, u2, I1, I2, period, lam, ratio,
+def held_exponentials(period, taus):
+    """em1[i, j] = expm1(-period / tau_ij): the exponential of ``_held_step`` for each candidate. Not RT-safe
+    (allocates; start-up)."""
+    em1 = np.empty_like(taus)
+    for i in range(taus.shape[0]):
+        for j in range(taus.shape[1]):
+            em1[i, j] = math.expm1(-period / taus[i, j])
+    return em1
+
+
+@numba.njit(cache=True, inline="always")
+def _held_step(I, Ic, dt, tau, rmax, Imax, em1):
+    """plant_sim/model/driver.py ``driver_step`` (Eq. 34, exact held-command step) over the bank's one step
+    dt = the control period, with em1 = expm1(-dt / tau) of the candidate computed once
+    (``held_exponentials``) instead of at every step: the same operations on the same values, so the same
+    bits (tests/test_update_kernel_oracles.py holds the bank to the one built on ``driver_step``). RT-safe."""
+    if not (Ic == Ic):  # NaN command -> fail-passive 0 A
+        u = 0.0
+    elif Ic < 0.0:
+        u = 0.0
+    elif Ic > Imax:
+        u = Imax
+    else:
+        u = Ic
+    e = u - I
+    b = rmax * tau
+    ae = abs(e)
+    if ae > b:
+        s = 1.0 if e > 0.0 else -1.0
+        t1 = (ae - b) / rmax  # duration of the rate-limited ramp
+        if dt <= t1:
+            I_next = I + s * rmax * dt
+        else:
+            # the ramp ends on the boundary |u - I| = b, then the exponential approach
+            I_next = u - s * b * math.exp(-(dt - t1) / tau)
+    else:
+        # I + e (1 - exp(-dt/tau)), written with expm1
+        I_next = I - e * em1
+    # the exact flow never leaves the segment between I and u; remove ulp-level rounding excursions
+    lo = I if I < u else u
+    hi = u if I < u else I
+    if I_next < lo:
+        I_next = lo
+    elif I_next > hi:
+        I_next = hi
+    return I_next
+
+
+@numba.njit(cache=True)
+def bank_update(hist, uhist, pos, err, taus, rmaxs, em1s, delays, cur, last, drv, u1, u2, I1, I2, period, lam, ratio,
                 excite):
     """One period for both drivers (row i = driver i). hist[i, j, q]: candidate j's predicted current at ring
     slot q (slot pos[0] is now), uhist[i, q]: the command held from slot q to the next. Advance every
@@ -66,7 +115,7 @@ def bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, 
         uhist[i, p] = u
         for j in range(K):
             # Eq. 34, exact held-command step of candidate j
-            hist[i, j, p1] = driver_step(hist[i, j, p], u, period, taus[i, j], rmaxs[i, j], Imax)
+            hist[i, j, p1] = _held_step(hist[i, j, p], u, period, taus[i, j], rmaxs[i, j], Imax, em1s[i, j])
         new = Im != last[i]
         last[i] = Im
         if not new:
@@ -85,7 +134,8 @@ def bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, 
             hist[i, j, q] = Im
             for _ in range(d):
                 q2 = q + 1 if q + 1 < H else 0
-                hist[i, j, q2] = driver_step(hist[i, j, q], uhist[i, q], period, taus[i, j], rmaxs[i, j], Imax)
+                hist[i, j, q2] = _held_step(hist[i, j, q], uhist[i, q], period, taus[i, j], rmaxs[i, j], Imax,
+                                            em1s[i, j])
                 q = q2
             if err[i, j] < err[i, best]:
                 best = j
@@ -144,6 +194,7 @@ class DriverLagBank:
         for i in range(2):
             self.taus[i] = np.repeat(drv[i] * ft, N_DELAY)
             self.rmaxs[i] = np.repeat(drv[2 + i] / fr, N_DELAY)
+        self.em1s = held_exponentials(self.period, self.taus)
         self.delays = np.tile(np.arange(N_DELAY, dtype=np.int64), self.n_models)
         self.hist = np.zeros((2, K, N_DELAY + 1))
         self.uhist = np.zeros((2, N_DELAY + 1))
@@ -168,12 +219,12 @@ class DriverLagBank:
 
     def _state(self):
         """The arrays in the order the update kernel slices them (controller/safety/arena.py)."""
-        return (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self._last, self.nominal, self.params,
-                self.pos, self.delays, self.cur)
+        return (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self.em1s, self._last, self.nominal,
+                self.params, self.pos, self.delays, self.cur)
 
     def _bind(self, views) -> None:
-        (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self._last, self.nominal, self.params,
-         self.pos, self.delays, self.cur) = views
+        (self.hist, self.uhist, self.err, self.taus, self.rmaxs, self.em1s, self._last, self.nominal,
+         self.params, self.pos, self.delays, self.cur) = views
 
     def restart(self, I1: float, I2: float) -> None:
         """Candidates from the measured currents, errors forgotten, the model in use kept. RT-safe."""
@@ -186,7 +237,7 @@ class DriverLagBank:
 
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
-        bank_update(self.hist, self.uhist, self.pos, self.err, self.taus, self.rmaxs, self.delays, self.cur,
+        bank_update(self.hist, self.uhist, self.pos, self.err, self.taus, self.rmaxs, self.em1s, self.delays, self.cur,
                     self._last, self.drv, u1, u2, I1, I2, self.period, self.lam, self.switch_ratio, self.excite)
 
     def latency_periods(self) -> list:

@@ -36,14 +36,15 @@ from controller.service.rest_load import RL_FAULT, RL_INIT, RL_W_REST, rest_at_r
 from plant_sim.model.driver import driver_step
 
 #: the arrays of the arena in order: the service's own state (floats, ints), the fallback table (N_CODES x 2),
-#: the eta filter, the health monitor, the encoder check, the replay check, the driver-lag bank (its 11
+#: the eta filter, the health monitor, the encoder check, the replay check, the driver-lag bank (its 12
 #: arrays), the transient watch, the interlock, the load at rest
 SEGMENTS = ("svc_F", "svc_I", "fallback", "filter_F", "health_F", "health_I", "encoder_F", "encoder_I", "replay_F",
-            "replay_I", "lag_hist", "lag_uhist", "lag_err", "lag_taus", "lag_rmaxs", "lag_last", "lag_nominal",
-            "lag_params", "lag_pos", "lag_delays", "lag_cur", "transient_F", "transient_I", "interlock_F",
+            "replay_I", "lag_hist", "lag_uhist", "lag_err", "lag_taus", "lag_rmaxs", "lag_em1s", "lag_last",
+            "lag_nominal", "lag_params", "lag_pos", "lag_delays", "lag_cur", "transient_F", "transient_I", "interlock_F",
             "interlock_I", "rest_F", "rest_I")
 (G_SVC_F, G_SVC_I, G_FB, G_EF, G_H_F, G_H_I, G_E_F, G_E_I, G_R_F, G_R_I, G_HIST, G_UHIST, G_ERR, G_TAUS, G_RMAXS,
- G_LAST, G_NOMINAL, G_PARAMS, G_POS, G_DELAYS, G_CUR, G_T_F, G_T_I, G_IL_F, G_IL_I, G_RL_F, G_RL_I) = range(len(SEGMENTS))
+ G_EM1S, G_LAST, G_NOMINAL, G_PARAMS, G_POS, G_DELAYS, G_CUR, G_T_F, G_T_I, G_IL_F, G_IL_I, G_RL_F,
+ G_RL_I) = range(len(SEGMENTS))
 
 # the service's float state
 (SV_ETA, SV_ETA_F, SV_MARGIN, SV_ETA_PEAK, SV_ETA_PEAK_T, SV_W_EXPECTED, SV_L, SV_V, SV_ICMD1, SV_ICMD2, SV_L0,
@@ -148,8 +149,8 @@ def _pre(Fa, Ia, L, W, WL, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_
         if SI[SV_PRED_VALID] != 0:
             P = _seg(Fa, L, G_PARAMS)
             bank_update(hist, uhist, _seg(Ia, L, G_POS), err, _seg2(Fa, L, G_TAUS), _seg2(Fa, L, G_RMAXS),
-                        _seg(Ia, L, G_DELAYS), _seg(Ia, L, G_CUR), _seg(Fa, L, G_LAST), _seg(W, WL, SEG_DRV),
-                        S[SV_ICMD1], S[SV_ICMD2], I1, I2, P[0], P[1], P[2], P[3])
+                        _seg2(Fa, L, G_EM1S), _seg(Ia, L, G_DELAYS), _seg(Ia, L, G_CUR), _seg(Fa, L, G_LAST),
+                        _seg(W, WL, SEG_DRV), S[SV_ICMD1], S[SV_ICMD2], I1, I2, P[0], P[1], P[2], P[3])
         else:
             bank_restart(hist, uhist, err, I1, I2)
         fault = H.check_inputs(HF, HI, _seg(Fa, L, G_E_F), _seg(Ia, L, G_E_I), _seg(Ia, L, G_R_I), _seg(Fa, L, G_R_F),

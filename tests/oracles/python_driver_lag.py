@@ -1,11 +1,70 @@
 """Oracle: the drivers' lag bank as it was driven from Python (its arrays separate, one compiled
-``bank_update`` call per period), the implementation controller/law/driver_lag.py packs into the service's
-state arena and calls from the service's update kernel."""
+``bank_update`` call per period, every candidate advanced by plant_sim/model/driver.py ``driver_step``), the
+implementation controller/law/driver_lag.py packs into the service's state arena, calls from the service's
+update kernel and advances with the held-command exponential of each candidate computed once."""
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from controller.law.driver_lag import N_AXIS, N_DELAY, bank_update
+from controller.law.driver_lag import N_AXIS, N_DELAY
+from plant_sim.model.driver import driver_step
+
+
+@numba.njit(cache=True)
+def python_bank_update(hist, uhist, pos, err, taus, rmaxs, delays, cur, last, drv, u1, u2, I1, I2, period, lam, ratio,
+                excite):
+    """One period for both drivers (row i = driver i). hist[i, j, q]: candidate j's predicted current at ring
+    slot q (slot pos[0] is now), uhist[i, q]: the command held from slot q to the next. Advance every
+    candidate with the command held (u1, u2 [A]); on a new measurement (I_i differs from ``last[i]``)
+    accumulate the squared prediction errors at each candidate's latency (forgetting lam), restart the
+    candidates from it there and re-advance them to now, and switch ``cur[i]`` to the least error when that
+    is below ratio times the present one's, writing its tau and slew limit into drv = [tau1, tau2, r1max,
+    r2max, Imax]. Errors are accumulated only while the driver is excited, |u - I_m| > excite [A]: with the
+    current settled at its command every candidate predicts the same up to the measurement noise (clipped
+    at 0 A near 0 A), which would otherwise favour the slowest. RT-safe."""
+    K = hist.shape[1]
+    H = hist.shape[2]
+    Imax = drv[4]
+    p = pos[0]
+    p1 = p + 1 if p + 1 < H else 0
+    for i in range(2):
+        u = u1 if i == 0 else u2
+        Im = I1 if i == 0 else I2
+        uhist[i, p] = u
+        for j in range(K):
+            # Eq. 34, exact held-command step of candidate j
+            hist[i, j, p1] = driver_step(hist[i, j, p], u, period, taus[i, j], rmaxs[i, j], Imax)
+        new = Im != last[i]
+        last[i] = Im
+        if not new:
+            continue
+        excited = abs(u - Im) > excite
+        best = 0
+        for j in range(K):
+            d = delays[j]
+            q = p1 - d
+            if q < 0:
+                q += H
+            if excited:
+                e = Im - hist[i, j, q]
+                err[i, j] = lam * err[i, j] + e * e
+            # restart at the measurement's instant, then the d commands since
+            hist[i, j, q] = Im
+            for _ in range(d):
+                q2 = q + 1 if q + 1 < H else 0
+                hist[i, j, q2] = driver_step(hist[i, j, q], uhist[i, q], period, taus[i, j], rmaxs[i, j], Imax)
+                q = q2
+            if err[i, j] < err[i, best]:
+                best = j
+        c = cur[i]
+        if best != c and err[i, best] < ratio * err[i, c]:
+            cur[i] = best
+            drv[i] = taus[i, best]
+            drv[2 + i] = rmaxs[i, best]
+    pos[0] = p1
+
+
 
 
 class PythonDriverLagBank:
@@ -60,7 +119,7 @@ class PythonDriverLagBank:
 
     def update(self, u1: float, u2: float, I1: float, I2: float) -> None:
         """One period: u_i the commands the drivers held over it [A], I_i the measured currents [A]. RT-safe."""
-        bank_update(self.hist, self.uhist, self.pos, self.err, self.taus, self.rmaxs, self.delays, self.cur,
+        python_bank_update(self.hist, self.uhist, self.pos, self.err, self.taus, self.rmaxs, self.delays, self.cur,
                     self._last, self.drv, u1, u2, I1, I2, self.period, self.lam, self.switch_ratio, self.excite)
 
     def latency_periods(self) -> list:
