@@ -154,3 +154,14 @@ def test_the_compiled_update_gives_the_python_updates_outputs_period_by_period(s
         assert ta.count == tb.count and same(ta.rows, tb.rows), where
     kinds = {rec[0] for rec in svcs[0].events.records}
     assert len(svcs[0].events.records) > 3 and len(kinds) >= 2, kinds
+
+
+def test_bench_update_times_both_updates_on_the_same_inputs_and_finds_them_identical():
+    import sys
+    from pathlib import Path
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
+    import bench_update
+
+    r = bench_update.run(periods=60, warmup=20, seed=3)
+    assert r["identical"] and r["final_state"] == "OK"
+    assert r["compiled"]["p50_us"] > 0.0 and r["python"]["p50_us"] > 0.0 and r["step"]["p50_us"] > 0.0

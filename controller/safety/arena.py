@@ -14,16 +14,25 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["pack", "float_field", "int_field", "MAX_DIMS"]
+__all__ = ["pack", "float_field", "int_field", "set_vectors", "MAX_DIMS"]
 
 #: the most dimensions a packed array may have (the driver-lag bank's history is 3-D)
 MAX_DIMS = 3
 
 
+def set_vectors(obj, F, I=None) -> None:
+    """The component's float vector ``_F`` (and int vector ``_I``) with the memoryviews its fields read
+    (``_Fm``, ``_Im``: an item of a memoryview is a Python float or int in ~35 ns, of the numpy array in
+    ~90 ns)."""
+    obj._F, obj._Fm = F, memoryview(F)
+    if I is not None:
+        obj._I, obj._Im = I, memoryview(I)
+
+
 def float_field(i: int, doc: str = "") -> property:
-    """A float attribute stored at index i of the component's float vector ``_F``."""
+    """A float attribute stored at index i of the component's float vector ``_F`` (set_vectors)."""
     def get(self):
-        return float(self._F[i])
+        return self._Fm[i]
 
     def put(self, v):
         self._F[i] = v
@@ -31,10 +40,10 @@ def float_field(i: int, doc: str = "") -> property:
 
 
 def int_field(i: int, doc: str = "", conv=int) -> property:
-    """An integer attribute stored at index i of the component's int vector ``_I``, read through conv
-    (int, bool, or an enum lookup)."""
+    """An integer attribute stored at index i of the component's int vector ``_I`` (set_vectors), read
+    through conv (int, bool, or an enum lookup)."""
     def get(self):
-        return conv(self._I[i])
+        return conv(self._Im[i])
 
     def put(self, v):
         self._I[i] = int(v)

@@ -30,7 +30,7 @@ import numpy as np
 
 from io_adapters.states import HoistingPhase, Reason
 
-from controller.safety.arena import float_field, int_field
+from controller.safety.arena import float_field, int_field, set_vectors
 
 _IDLE, _STOPPED = int(HoistingPhase.IDLE), int(HoistingPhase.STOPPED)
 R_NONE, R_ENCODER_SPEED, R_ENCODER_POSITION = Reason.NONE, Reason.ENCODER_SPEED, Reason.ENCODER_POSITION
@@ -84,7 +84,7 @@ def encoder_check(F, I, s, sdot, phase, dt):
 
 
 class EncoderCheck:
-    __slots__ = ("_F", "_I")
+    __slots__ = ("_F", "_I", "_Fm", "_Im")
 
     v_limit = float_field(EN_V_LIMIT)
     v_rest = float_field(EN_V_REST)
@@ -103,8 +103,7 @@ class EncoderCheck:
         """v_max [m/s], a_h [m/s^2], lift [m]: the configured profile; speed_tol [m/s], position_tol [m],
         min_s [s]: [interlock] encoder_*; period_s [s] control period; s_max [m] upper end of the
         Position signal. Not RT-safe."""
-        self._F = np.zeros(7)
-        self._I = np.zeros(4, dtype=np.int64)
+        set_vectors(self, np.zeros(7), np.zeros(4, dtype=np.int64))
         # v_peak = min(v_max, sqrt(a_h * lift)): the speed a trapezoid of this lift reaches
         v_peak = min(float(v_max), math.sqrt(float(a_h) * float(lift)))
         self.v_limit = v_peak + float(speed_tol)
@@ -119,7 +118,7 @@ class EncoderCheck:
         return (self._F, self._I)
 
     def _bind(self, views) -> None:
-        self._F, self._I = views
+        set_vectors(self, *views)
 
     @classmethod
     def from_config(cls, cfg, period_s: float) -> "EncoderCheck":

@@ -37,7 +37,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from controller.safety.arena import float_field
+from controller.safety.arena import float_field, set_vectors
 
 
 @dataclass(frozen=True)
@@ -143,7 +143,7 @@ class EtaFilter:
     """The first-order low-pass of the measured eta (``value``); restarts from the next sample after
     ``restart`` or a NaN. RT-safe."""
 
-    __slots__ = ("_F",)
+    __slots__ = ("_F", "_Fm")
 
     alpha = float_field(EF_ALPHA)
     value = float_field(EF_VALUE)
@@ -155,13 +155,13 @@ class EtaFilter:
 
     def __init__(self, alpha: float, sigma_T: float = 0.0, reserve: float = 1.0, k: float = 1.0,
                  period_s: float = 1.0) -> None:
-        self._F = np.array([alpha, 0.0, 1.0, sigma_T, reserve, k, period_s, 2.0], dtype=np.float64)
+        set_vectors(self, np.array([alpha, 0.0, 1.0, sigma_T, reserve, k, period_s, 2.0], dtype=np.float64))
 
     def _state(self):
         return (self._F,)
 
     def _bind(self, views) -> None:
-        (self._F,) = views
+        set_vectors(self, *views)
 
     @classmethod
     def from_design(cls, d: EtaFilterDesign, reserve: float, k: float, period_s: float) -> "EtaFilter":

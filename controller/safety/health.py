@@ -31,7 +31,7 @@ from io_adapters.can.status import STATUS, InputStatus
 from io_adapters.states import HoistingPhase, Reason
 
 from controller.safety import health_kernel as K
-from controller.safety.arena import float_field, int_field
+from controller.safety.arena import float_field, int_field, set_vectors
 from controller.safety.encoder import EncoderCheck
 from controller.safety.replay import ReplayCheck
 from controller.safety.interlock import (R_BUS_ERROR, R_DRIVER_FAULT, R_E2E_COUNTER, R_E2E_CRC, R_INPUT_INVALID,
@@ -153,8 +153,7 @@ class HealthMonitor:
             raise ValueError(f"health: the replay kernel checks T1, T2; REPLAY_CHANNELS = {REPLAY_CHANNELS!r}")
         il = cfg["interlock"]
         n_window = max(1, int(round(il["overrun_window_s"] / period_s)))
-        self._F = np.zeros(K.HM_F_SIZE)
-        self._I = np.zeros(K.HM_RING + n_window, dtype=np.int64)
+        set_vectors(self, np.zeros(K.HM_F_SIZE), np.zeros(K.HM_RING + n_window, dtype=np.int64))
         self.period = float(period_s)
         self.t_max = float(cfg["sensors"]["load_cell_fs"])
         self.i_lo = -il["current_tol"]
@@ -187,7 +186,7 @@ class HealthMonitor:
         return (self._F, self._I)
 
     def _bind(self, views) -> None:
-        self._F, self._I = views
+        set_vectors(self, *views)
 
     def reset(self) -> None:
         """Forget the signal history (activation, after a skipped control step). RT-safe."""

@@ -57,7 +57,7 @@ import numpy as np
 from io_adapters.states import InterlockState, Reason
 
 from controller.safety import interlock_kernel as K
-from controller.safety.arena import float_field, int_field
+from controller.safety.arena import float_field, int_field, set_vectors
 
 OK, WARN, TRIP, FAULT, STARTUP = InterlockState
 STATE_NAMES = tuple(st.name for st in InterlockState)
@@ -132,7 +132,7 @@ def reason_code(name_or_code) -> Reason:
 
 
 class Interlock:
-    __slots__ = ("_F", "_I")
+    __slots__ = ("_F", "_I", "_Fm", "_Im")
 
     eta_max = float_field(K.IL_ETA_MAX)
     warn_margin = float_field(K.IL_WARN_MARGIN)
@@ -189,8 +189,7 @@ class Interlock:
                         ("lag_s", lag_s), ("warn_lead_s", warn_lead_s)):
             if not v >= 0:
                 raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
-        self._F = np.full(K.IL_F_SIZE, NAN)
-        self._I = np.zeros(K.IL_I_SIZE, dtype=np.int64)
+        set_vectors(self, np.full(K.IL_F_SIZE, NAN), np.zeros(K.IL_I_SIZE, dtype=np.int64))
         self.eta_max = float(eta_max)
         self.warn_margin = float(warn_margin)
         self.hysteresis = float(hysteresis)
@@ -223,7 +222,7 @@ class Interlock:
         return (self._F, self._I)
 
     def _bind(self, views) -> None:
-        self._F, self._I = views
+        set_vectors(self, *views)
 
     @classmethod
     def from_config(cls, cfg, lag_s: float = 0.0) -> "Interlock":

@@ -36,7 +36,7 @@ import numpy as np
 
 from io_adapters.states import HoistingPhase
 
-from controller.safety.arena import float_field, int_field
+from controller.safety.arena import float_field, int_field, set_vectors
 
 __all__ = ["TransientWatch"]
 
@@ -128,7 +128,7 @@ class TransientWatch:
     """The twin-jump predictor of one trip. ``window_s`` [s]: how long after a change of acceleration its
     excursion is measured (and held after the deceleration onset). RT-safe ``update`` and ``restart``."""
 
-    __slots__ = ("_F", "_I")
+    __slots__ = ("_F", "_I", "_Fm", "_Im")
 
     window_s = float_field(TW_WINDOW)
     rise = float_field(TW_RISE, "[1] largest eta_f - eta_0 after the end of the acceleration")
@@ -144,8 +144,7 @@ class TransientWatch:
     def __init__(self, window_s: float) -> None:
         if not (window_s > 0.0 and math.isfinite(window_s)):
             raise ValueError(f"window_s = {window_s!r}: must be a finite time > 0 s")
-        self._F = np.zeros(7)
-        self._I = np.zeros(3, dtype=np.int64)
+        set_vectors(self, np.zeros(7), np.zeros(3, dtype=np.int64))
         self.window_s = float(window_s)
         self.restart()
 
@@ -153,7 +152,7 @@ class TransientWatch:
         return (self._F, self._I)
 
     def _bind(self, views) -> None:
-        self._F, self._I = views
+        set_vectors(self, *views)
 
     def restart(self) -> None:
         """Forget the present trip's twin (a new trip, or inputs not trusted). RT-safe."""

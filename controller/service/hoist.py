@@ -34,7 +34,7 @@ from controller.safety.events import ACK_ACCEPTED, ACK_REFUSED, EV_ACK, EV_ADVIS
 from controller.safety.eta_filter import EtaFilter
 from controller.safety.eta_filter import derive as derive_eta_filter
 from controller.safety.health import REASON_OF_STATUS, HealthMonitor
-from controller.safety.arena import float_field, int_field, pack
+from controller.safety.arena import float_field, int_field, pack, set_vectors
 from controller.safety.interlock import FAULT, R_EVENT_LOG, R_INTERNAL, R_SHUTDOWN, REASON_OF_CODE, STATE_OF_CODE, Interlock
 from controller.safety.transient import TransientWatch
 from controller.law.pipeline import K_FDA, K_FDNOM
@@ -130,7 +130,7 @@ class HoistService(LoopComponents):
         # the service's own state vectors, then every component's packed into one float64 and one int64 arena
         self._svF = np.zeros(U.SV_F_SIZE)
         self._svI = np.zeros(U.SV_I_SIZE, dtype=np.int64)
-        self._F, self._I = self._svF, self._svI   # the fields' vectors
+        set_vectors(self, self._svF, self._svI)   # the fields' vectors
         self._Fa, self._Ia, self._L = pack((self, self.eta_filter, self.health, self.health.encoder, self.health.replay,
                                             self.lag, self.transient, self.interlock, self.rest))
         if len(self._L) != len(U.SEGMENTS):
@@ -195,7 +195,7 @@ class HoistService(LoopComponents):
 
     def _bind(self, views) -> None:
         self._svF, self._svI, self.fallback = views
-        self._F, self._I = self._svF, self._svI
+        set_vectors(self, self._svF, self._svI)
 
     # -- operator / runtime requests (signal-safe: they only set flags) ----------------------------
     def request_ack(self) -> None:

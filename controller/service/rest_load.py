@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from controller.safety.arena import float_field, int_field
+from controller.safety.arena import float_field, int_field, set_vectors
 
 __all__ = ["RestLoad"]
 
@@ -77,8 +77,7 @@ class RestLoad:
 
     def __init__(self, cfg, period_s: float) -> None:
         c, il = cfg["conveyance"], cfg["interlock"]
-        self._F = np.zeros(9)
-        self._I = np.zeros(3, dtype=np.int64)
+        set_vectors(self, np.zeros(9), np.zeros(3, dtype=np.int64))
         self.g = cfg["environment"]["g"]
         self.mass_kg = c["mass_kg"]
         self.rated_kg = c["payload_rated_kg"]
@@ -91,7 +90,7 @@ class RestLoad:
         return (self._F, self._I)
 
     def _bind(self, views) -> None:
-        self._F, self._I = views
+        set_vectors(self, *views)
 
     def reset(self) -> None:
         self.w_rest = self.w_config
