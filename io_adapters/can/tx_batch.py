@@ -37,8 +37,8 @@ from io_adapters.can.plans import _Field
 __all__ = ["TxBatch"]
 
 # int table, per frame: header then per signal SIG_I columns, then the listed raw values of enumerations
-H_LEN, H_NSIG, H_PROT, H_CRCI, H_CRCK, H_CTRS, H_XOROUT = range(7)
-N_HEAD = 7
+H_LEN, H_NSIG, H_PROT, H_CRCI, H_CRCK, H_CTRS, H_XOROUT, H_CTR, H_XOR = range(9)
+N_HEAD = 9
 S_SHIFT, S_MASK, S_KIND, S_COFF, S_CN, S_RLO, S_RHI = range(7)
 SIG_I = 7
 # float table, per signal: scale, offset, minimum, maximum; then the listed values of enumerations
@@ -50,9 +50,10 @@ _NEXT = tuple(e2e.next_counter(c) for c in range(16))
 
 
 @numba.njit(cache=True)
-def pack_batch(I, F, T, V, C, out):
+def pack_batch(I, F, T, V, out):
     """Pack frame f of the batch from V[f, :nsig] (data-signal values in DBC order) with alive counter
-    C[f, 0] and CRC XOR C[f, 1] into out[f, :length] (tables I, F: see the module; T the CRC-8 table).
+    I[f, H_CTR] and CRC XOR I[f, H_XOR] into out[f, :length] (tables I, F: see the module; T the CRC-8
+    table).
     Returns the mask of frames not packed (bit f: a value the encoder's checks refuse or a raw value
     that does not fit; out[f] is then unchanged). RT-safe."""
     failed = 0
@@ -96,7 +97,7 @@ def pack_batch(I, F, T, V, C, out):
             failed |= 1 << f
             continue
         if I[f, H_PROT]:
-            x |= np.uint64(C[f, 0]) << np.uint64(I[f, H_CTRS])
+            x |= np.uint64(I[f, H_CTR]) << np.uint64(I[f, H_CTRS])
         for i in range(L):
             out[f, i] = np.uint8((x >> np.uint64(8 * i)) & np.uint64(255))
         if I[f, H_PROT]:
@@ -105,7 +106,7 @@ def pack_batch(I, F, T, V, C, out):
             for i in range(L):
                 if i != ci:
                     crc = T[crc ^ out[f, i]]
-            out[f, ci] = np.uint8((crc ^ I[f, H_XOROUT] ^ C[f, 1]) & 255)
+            out[f, ci] = np.uint8((crc ^ I[f, H_XOROUT] ^ I[f, H_XOR]) & 255)
     return failed
 
 
@@ -145,9 +146,9 @@ def _layout(plan):
     if spec.protected:
         t = e2e._TABLE
         k = t[t[e2e.E2E_CRC_INIT ^ (spec.data_id & 0xFF)] ^ ((spec.data_id >> 8) & 0xFF)]
-        head = [m.length, len(ints), 1, spec.crc_index, k, fields["Counter"].shift, e2e.E2E_CRC_XOROUT]
+        head = [m.length, len(ints), 1, spec.crc_index, k, fields["Counter"].shift, e2e.E2E_CRC_XOROUT, 0, 0]
     else:
-        head = [m.length, len(ints), 0, -1, 0, 0, 0]
+        head = [m.length, len(ints), 0, -1, 0, 0, 0, 0, 0]
     return head + [v for row in ints for v in row], [v for row in flts for v in row], craw, cval
 
 
@@ -184,17 +185,22 @@ class TxBatch:
             self.F[f, cbase:cbase + len(cval)] = cval
         self.T = np.asarray(e2e._TABLE, dtype=np.int64)
         self.values = np.zeros((nf, nsig))
-        self.ctl = np.zeros((nf, 2), dtype=np.int64)     # [alive counter, CRC XOR] of each frame
-        self.out = np.zeros((nf, 8), dtype=np.uint8)
+        # the payloads, written by the kernel into one buffer that each frame's payload is sliced from
+        self._buf = bytearray(8 * nf)
+        self.out = np.frombuffer(self._buf, dtype=np.uint8).reshape(nf, 8)
         self.names = tuple(names)
         self.signals = tuple(tuple(c[0] for c in p.checks) for p in plans)
         self.codec = codec
         self.reuse = bool(reuse)
         self._plans = tuple(plans)
-        self._msgs = [FrameMessage.data_frame(p.frame_id, p.extended, bytearray(p.length), p.length, 0.0) for p in plans]
+        # per frame: (index, plan, payload slice, message kept for reuse or None)
+        self._rows = tuple((f, p, 8 * f, 8 * f + p.length,
+                            FrameMessage.data_frame(p.frame_id, p.extended, bytearray(p.length), p.length, 0.0)
+                            if reuse else None) for f, p in enumerate(plans))
+        self._counters = tuple((f, p) for f, p in enumerate(plans))
         self._result = [None] * nf
         self.refused = 0      # frames the kernel left to FrameCodec.encode (see stats of the codec for why)
-        pack_batch(self.I, self.F, self.T, self.values, self.ctl, self.out)   # compile / load before the loop
+        pack_batch(self.I, self.F, self.T, self.values, self.out)   # compile / load before the loop
 
     @staticmethod
     def supports(codec, name: str) -> bool:
@@ -205,33 +211,29 @@ class TxBatch:
     def encode(self, now: float) -> list:
         """The batch's messages for the values now in ``values`` (alive counters advanced as by
         FrameCodec.encode; a refused frame None, counted by the codec). The list is reused. RT-safe."""
-        plans, ctl, res = self._plans, self.ctl, self._result
-        f = 0
-        for p in plans:
-            ctl[f, 0] = p.c_next
-            f += 1
-        failed = pack_batch(self.I, self.F, self.T, self.values, ctl, self.out)
-        out = self.out
-        codec = self.codec
-        f = 0
-        for p in plans:
-            if failed >> f & 1:
+        I = self.I
+        for f, p in self._counters:
+            I[f, H_CTR] = p.c_next
+        failed = pack_batch(I, self.F, self.T, self.values, self.out)
+        buf, res = self._buf, self._result
+        n = 0
+        for f, p, lo, hi, m in self._rows:
+            if failed and failed >> f & 1:
                 # the encoder's exact path: its reason counted, the counter taken as it takes it
                 self.refused += 1
-                res[f] = codec.encode(self.names[f], dict(zip(self.signals[f], self.values[f].tolist())), None, 0, now)
-            else:
+                res[f] = self.codec.encode(self.names[f], dict(zip(self.signals[f], self.values[f].tolist())), None, 0,
+                                           now)
+                continue
+            if p.protected:
                 c = p.c_next
-                if p.protected:
-                    p.c_last = c
-                    p.c_next = _NEXT[c]
-                codec.encoded += 1
-                data = bytearray(out[f, :p.length].tobytes())
-                if self.reuse:
-                    m = self._msgs[f]
-                    m.data = data
-                    m.timestamp = now
-                else:
-                    m = FrameMessage.data_frame(p.frame_id, p.extended, data, p.length, now)
+                p.c_last = c
+                p.c_next = _NEXT[c]
+            n += 1
+            if m is None:
+                res[f] = FrameMessage.data_frame(p.frame_id, p.extended, buf[lo:hi], hi - lo, now)
+            else:
+                m.data = buf[lo:hi]
+                m.timestamp = now
                 res[f] = m
-            f += 1
+        self.codec.encoded += n
         return res
