@@ -36,12 +36,15 @@
   calls (``BREAKDOWN``: drain, fill, control step, input checks, replay check, interlock, ...; dotted labels
   nest, a child inside its parent; ``clock_s``: the service clock, read in read and in update) over
   ``inproc`` and ``virtual``, each call wrapped in two clock reads.
+* ``--rounds N`` (with ``--baseline``): N runs of each tree, alternating which goes first (this tree's
+  later rounds in a subprocess), the headline figures of every round and their medians under ``"rounds"``
+  (on a shared machine the load moves between two runs a minute apart by more than most changes).
 * ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
   temporary directory, run there as a subprocess after this tree's run; numba's cache for it under
   $TMPDIR/bench-period-numba), its JSON under ``"baseline"``: before and after in one invocation.
 
-    python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--breakdown] [--baseline REV]
-        [--json]
+    python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--breakdown] [--baseline REV
+        [--rounds N]] [--json]
 
 Every timed loop runs with the garbage collector as the deployed service has it (``hoistctl run``'s
 real-time set-up, controller/runtime/rt_setup.py ``gc_freeze``): heap collected and frozen, the cyclic
@@ -525,6 +528,40 @@ def run_baseline(rev: str, argv: list[str]) -> dict:
         return doc
 
 
+#: the figures compared round by round (--rounds)
+ROUND_KEYS = ("service_p50_us", "service_p99_us", "service_inproc_p50_us", "service_inproc_p99_us", "service_own_p50_us",
+              "service_bus_p50_us", "bus_floor_p50_us", "bus_floor_p99_us", "demo_period_p50_us")
+
+
+def run_current(argv: list[str]) -> dict:
+    """This benchmark on this tree in a subprocess (a round of --rounds)."""
+    r = subprocess.run([sys.executable, str(Path(__file__).resolve()), *argv, "--json"], cwd=str(ROOT),
+                       capture_output=True, text=True, timeout=3600)
+    if r.returncode != 0:
+        return {"error": r.stderr.strip().splitlines()[-1:] or ["failed"]}
+    return json.loads(r.stdout)
+
+
+def run_rounds(first: dict, rev: str, argv: list[str], rounds: int, say) -> dict:
+    """``rounds`` runs of both trees, the first being the run already made (``first`` and its baseline),
+    then alternating which tree goes first so that a load that changes during the runs hits both alike:
+    {key: {"new": [...], "baseline": [...], "new_median", "baseline_median"}} for ROUND_KEYS."""
+    docs = {"new": [first], "baseline": [first["baseline"]]}
+    for r in range(1, rounds):
+        order = ("baseline", "new") if r % 2 else ("new", "baseline")
+        for side in order:
+            say(f"round {r + 1}/{rounds}: {side} ...")
+            docs[side].append(run_baseline(rev, argv) if side == "baseline" else run_current(argv))
+    out = {}
+    for k in ROUND_KEYS:
+        row = {side: [d.get(k) for d in docs[side]] for side in docs}
+        for side in docs:
+            xs = [x for x in row[side] if isinstance(x, (int, float))]
+            row[f"{side}_median"] = round(float(np.median(xs)), 2) if xs else None
+        out[k] = row
+    return out
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--periods", type=int, default=4000, help="timed periods of each run (default 4000)")
@@ -532,10 +569,14 @@ def main(argv=None) -> int:
     p.add_argument("--batch", type=int, default=10, help="codec calls per sample (default 10)")
     p.add_argument("--reps", type=int, default=200, help="codec samples per frame and direction (default 200)")
     p.add_argument("--baseline", metavar="REV", help="also run this benchmark on the tree of git revision REV")
+    p.add_argument("--rounds", type=int, default=1,
+                   help="with --baseline: run both trees this many times, alternating which goes first (default 1)")
     p.add_argument("--breakdown", action="store_true",
                    help="also time the service's calls per period (breakdown_us, breakdown_virtual_us)")
     p.add_argument("--json", action="store_true", help="print the JSON object only (no progress on stderr)")
     a = p.parse_args(argv)
+    if a.rounds < 1 or (a.rounds > 1 and not a.baseline):
+        p.error(f"--rounds {a.rounds}: a positive count, above 1 only with --baseline")
     for k in ("periods", "warmup", "batch", "reps"):
         if getattr(a, k) < (1 if k != "warmup" else 0):
             p.error(f"--{k} {getattr(a, k)}: must be positive")
@@ -584,6 +625,8 @@ def main(argv=None) -> int:
         args = ["--periods", str(a.periods), "--warmup", str(a.warmup), "--batch", str(a.batch), "--reps", str(a.reps)]
         args += ["--breakdown"] if a.breakdown else []
         res["baseline"] = run_baseline(a.baseline, args)
+        if a.rounds > 1:
+            res["rounds"] = run_rounds(res, a.baseline, args, a.rounds, say)
     print(json.dumps(res))
     return 0
 
