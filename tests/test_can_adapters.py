@@ -314,6 +314,27 @@ def test_plc_adapter_schedules_interlock_at_10ms_and_heartbeat_at_100ms(pair):
     assert plc.codec.tx_rejects["invalid_enum"] == 2 and plc.tx_failed == 2
 
 
+def test_the_plc_adapters_one_call_status_write_sends_what_its_setters_and_write_send(pair):
+    cb, pb = pair
+    one, parts = up(PlcAdapter(cb, FrameCodec()))[0], up(PlcAdapter(cb, FrameCodec()))[0]
+    rx, = up(PlantDriverRx(pb, FrameCodec()))
+    cases = [(1, 1, 0.0834, 0.0166, 2, 70000, True), (3, 5, math.nan, 7.0, 2, -4, False),
+             (2, 3, -1.5, math.inf, 3, True, True), (0, 0, 0.01, 0.09, 2, 12, True), (3, 99, 0.0, 0.0, 2, 0, False)]
+    for k in range(60):
+        state, reason, eta, margin, svc, ov, permit = cases[k % len(cases)]
+        now = k * 0.002
+        r1 = one.write_status(state, reason, eta, margin, svc, ov, permit, now)
+        parts.set_status(state, reason, eta, margin)
+        parts.set_service(svc, ov)
+        parts.permit = permit
+        r2 = parts.write(now)
+        assert r1.code == r2.code
+        assert one._il == parts._il and one._hb == parts._hb and one.permit == parts.permit
+    assert one.sanitized == parts.sanitized > 0
+    assert one.heartbeats == parts.heartbeats > 0 and one.sent == parts.sent and one.tx_failed == parts.tx_failed > 0
+    assert one.codec.tx_rejects == parts.codec.tx_rejects
+
+
 # ---- fault injection, detected on the controller side --------------------------------------------------
 
 @pytest.fixture

@@ -134,11 +134,8 @@ class CanServiceIO(ServiceIO):
 
     def write_status(self, state: InterlockState, reason: Reason, eta: float, margin: float, overruns: int = 0,
                      service_state: ServiceState = ServiceState.ACTIVE) -> None:
-        plc = self.plc
-        plc.set_status(state, reason, eta, margin)
-        plc.set_service(service_state, overruns)
-        plc.permit = state < _TRIP and service_state == _ACTIVE
-        plc.write(self.now)
+        self.plc.write_status(state, reason, eta, margin, service_state, overruns,
+                              state < _TRIP and service_state == _ACTIVE, self.now)
 
     def write_advisory(self, decision: int, reason: int, a_permitted: float, predicted_Ms: float, payload_kg: float,
                        ecc_m: float) -> None:

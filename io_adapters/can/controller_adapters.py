@@ -7,13 +7,14 @@ from __future__ import annotations
 
 import math
 
-from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK, Result,
-                                          RxAdapter, TxAdapter, _now)
+from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_NOT_ACTIVE, R_OK,
+                                          Result, RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.tx_batch import TxBatch
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
-from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
+from io_adapters.states import (AdapterState, AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState,
+                                Reason, ServiceState)
 
 __all__ = ["SensorAdapter", "DriverAdapter", "PlcAdapter", "MEASUREMENT", "SERVICE_STATES"]
 
@@ -34,6 +35,7 @@ _INTERLOCK_STATES = {int(s): s for s in InterlockState}
 _REASONS = {int(r): r for r in Reason}
 _SERVICE_STATES = {int(s): s for s in ServiceState}
 _PASSIVE, _BUS_OFF = BusState.ERROR_PASSIVE, BusState.BUS_OFF
+_ACTIVE_ADAPTER = AdapterState.ACTIVE
 _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatus.BUS, InputStatus.SENSOR_STATUS,
                                                    InputStatus.DRIVER_FAULT))
 
@@ -275,6 +277,7 @@ class PlcAdapter(TxAdapter):
         # no answer yet: unavailable (the PLC of a site that requires one does not start a trip on it)
         self._adv = {"Decision": int(AdvisoryDecision.UNAVAILABLE), "Reason": int(AdvisoryReason.NO_TABLE),
                      "AccelPermitted": 0.0, "PredictedMs": -1.0, "PayloadEstimated": 0.0, "EccEstimated": 0.0}
+        self._adv_args = (self._adv["Decision"], self._adv["Reason"], 0.0, -1.0, 0.0, 0.0)   # set_advisory's last
         self._adv_sent = -1   # Decision last sent on CTRL_Advisory (-1: none yet)
 
     def _on_configure(self) -> None:
@@ -318,25 +321,57 @@ class PlcAdapter(TxAdapter):
         self._hb["ServiceState"] = _SERVICE_STATES.get(state, state)
         self._hb["Overruns"] = min(max(int(overruns), 0), 0xFFFF)
 
+    def write_status(self, state: InterlockState, reason: Reason, eta: float, margin: float,
+                     service_state: ServiceState, overruns: int, permit: bool, now: float) -> Result:
+        """set_status, set_service, ``permit`` and write in one call (the service's every period). RT-safe."""
+        il = self._il
+        il["State"] = _INTERLOCK_STATES.get(state, state)
+        il["Reason"] = _REASONS.get(reason, reason)
+        if eta.__class__ is float and -1.0 <= eta <= 1.0:
+            il["Eta"] = eta
+        else:
+            il["Eta"], s1 = self._ratio(eta)
+            self.sanitized += s1
+        if margin.__class__ is float and -1.0 <= margin <= 1.0:
+            il["Margin"] = margin
+        else:
+            il["Margin"], s2 = self._ratio(margin)
+            self.sanitized += s2
+        hb = self._hb
+        hb["ServiceState"] = _SERVICE_STATES.get(service_state, service_state)
+        hb["Overruns"] = overruns if overruns.__class__ is int and 0 <= overruns <= 0xFFFF else min(max(int(overruns), 0), 0xFFFF)
+        self.permit = permit
+        if self.state is not _ACTIVE_ADAPTER:
+            return R_NOT_ACTIVE
+        self.writes += 1
+        return self._write(now)
+
     def set_advisory(self, decision: int, reason: int, a_permitted: float, predicted_Ms: float, payload_kg: float,
                      ecc_m: float) -> None:
         """The pre-trip answer (CTRL_Advisory; docs/envelope.md): decision and reason codes
         (AdvisoryDecision, AdvisoryReason), permitted a_h [m/s^2], predicted Ms [1] (NaN -> -1, no
-        prediction), measured payload [kg] and eccentricity [m], each clipped to its DBC range. RT-safe."""
+        prediction), measured payload [kg] and eccentricity [m], each clipped to its DBC range when the
+        frame is sent (every 100 ms, and at once when the decision changes). RT-safe."""
+        self._adv_args = (decision, reason, a_permitted, predicted_Ms, payload_kg, ecc_m)
+
+    def _advisory_values(self) -> dict:
+        """The advisory frame's values from the latest set_advisory, clipped to the DBC ranges. RT-safe."""
+        decision, reason, a_permitted, predicted_Ms, payload_kg, ecc_m = self._adv_args
         v = self._adv
         v["Decision"], v["Reason"] = int(decision), int(reason)
         v["AccelPermitted"] = min(max(a_permitted, 0.0), 5.0) if a_permitted == a_permitted else 0.0
         v["PredictedMs"] = min(max(predicted_Ms, -1.0), 1.0) if predicted_Ms == predicted_Ms else -1.0
         v["PayloadEstimated"] = min(max(payload_kg, 0.0), 65532.0) if payload_kg == payload_kg else 0.0
         v["EccEstimated"] = min(max(ecc_m, -0.128), 0.127) if ecc_m == ecc_m else 0.0
+        return v
 
     def _write(self, now: float) -> Result:
         k = self._k
         self._k = k + 1
         ok = True
-        adv = self._adv
         # cyclic, and at once when the decision changes (the PLC sees the answer within a period)
-        if k % self._n_adv == 0 or adv["Decision"] != self._adv_sent:
+        if k % self._n_adv == 0 or int(self._adv_args[0]) != self._adv_sent:
+            adv = self._advisory_values()
             ok = self._send("CTRL_Advisory", adv, now)
             self._adv_sent = adv["Decision"]
         il = self._il
