@@ -39,11 +39,19 @@ def float_field(i: int, doc: str = "") -> property:
     return property(get, put, doc=doc)
 
 
-def int_field(i: int, doc: str = "", conv=int) -> property:
-    """An integer attribute stored at index i of the component's int vector ``_I`` (set_vectors), read
-    through conv (int, bool, or an enum lookup)."""
-    def get(self):
-        return conv(self._Im[i])
+def int_field(i: int, doc: str = "", table: tuple | None = None, flag: bool = False) -> property:
+    """An integer attribute stored at index i of the component's int vector ``_I`` (set_vectors): the int,
+    ``table[code]`` (an enum member by code), or with ``flag`` a bool (code != 0). Each getter is one
+    subscript of the memoryview, the cheapest read from Python."""
+    if table is not None:
+        def get(self):
+            return table[self._Im[i]]
+    elif flag:
+        def get(self):
+            return self._Im[i] != 0
+    else:
+        def get(self):
+            return self._Im[i]
 
     def put(self, v):
         self._I[i] = int(v)

@@ -145,7 +145,7 @@ class HealthMonitor:
     overrun_limit = int_field(K.HM_OVERRUN_LIMIT)
     _overruns_seen = int_field(K.HM_OVERRUNS_SEEN)
     config_ok = int_field(K.HM_CONFIG_OK, "written by ConfigIntegrity (another thread); read by the checks",
-                          conv=bool)
+                          flag=True)
 
     def __init__(self, cfg, period_s: float) -> None:
         """Thresholds from [interlock], [sensors] and [actuator]; period_s the control period. Not RT-safe."""

@@ -139,7 +139,7 @@ class Interlock:
     hysteresis = float_field(K.IL_HYSTERESIS)
     warn_min_s = float_field(K.IL_WARN_MIN_S)
     min_total_load = float_field(K.IL_MIN_TOTAL_LOAD)
-    predict_trip = int_field(K.IL_PREDICT_TRIP, conv=bool)
+    predict_trip = int_field(K.IL_PREDICT_TRIP, flag=True)
     predict_horizon_s = float_field(K.IL_PREDICT_H)
     predict_min_s = float_field(K.IL_PREDICT_MIN_S)
     slack_rope = float_field(K.IL_SLACK)
@@ -162,9 +162,9 @@ class Interlock:
     _pred_since = float_field(K.IL_PRED_SINCE)
     _implaus_since = float_field(K.IL_IMPLAUS_SINCE)
     eta_pred = float_field(K.IL_ETA_PRED, "eta + eta_dot (H + lag) of the latest evaluation")
-    state = int_field(K.IL_STATE, conv=_STATE_OF_CODE.__getitem__)
-    reason = int_field(K.IL_REASON, conv=REASON_OF_CODE.__getitem__)
-    _advised = int_field(K.IL_ADVISED, conv=REASON_OF_CODE.__getitem__)
+    state = int_field(K.IL_STATE, table=_STATE_OF_CODE)
+    reason = int_field(K.IL_REASON, table=REASON_OF_CODE)
+    _advised = int_field(K.IL_ADVISED, table=REASON_OF_CODE)
     transitions = int_field(K.IL_TRANSITIONS)
 
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,

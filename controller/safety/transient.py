@@ -137,8 +137,8 @@ class TransientWatch:
     _t_jump = float_field(TW_T_JUMP)
     _eta0 = float_field(TW_ETA0)
     _eta_last = float_field(TW_ETA_LAST)
-    _measuring = int_field(TW_MEASURING, conv=bool)
-    _onset = int_field(TW_ONSET, conv=bool)
+    _measuring = int_field(TW_MEASURING, flag=True)
+    _onset = int_field(TW_ONSET, flag=True)
     _phase = int_field(TW_PHASE)
 
     def __init__(self, window_s: float) -> None:

@@ -78,11 +78,11 @@ class HoistService(LoopComponents):
     eta_peak_t = float_field(U.SV_ETA_PEAK_T, "[s] its time")
     skips = int_field(U.SV_SKIPS, "updates that followed skipped periods (the estimator spanned them)")
     steps = int_field(U.SV_STEPS, "updates run")
-    stepped = int_field(U.SV_STEPPED, "the control step ran in the last update", conv=bool)
-    _rest_last = int_field(U.SV_REST_LAST, conv=bool)
-    _stepped_last = int_field(U.SV_STEPPED_LAST, conv=bool)
+    stepped = int_field(U.SV_STEPPED, "the control step ran in the last update", flag=True)
+    _rest_last = int_field(U.SV_REST_LAST, flag=True)
+    _stepped_last = int_field(U.SV_STEPPED_LAST, flag=True)
     _phase_last = int_field(U.SV_PHASE_LAST)
-    _pred_valid = int_field(U.SV_PRED_VALID, conv=bool)
+    _pred_valid = int_field(U.SV_PRED_VALID, flag=True)
 
     def __init__(self, cfg: Config, io: ServiceIO, clock_s, events=None) -> None:
         self.cfg = cfg

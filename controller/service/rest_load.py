@@ -71,8 +71,8 @@ class RestLoad:
     w_rest = float_field(RL_W_REST, "[N] the averaged T1 + T2 at rest")
     payload_measured_kg = float_field(RL_PAYLOAD_MEASURED)
     payload_declared_kg = float_field(RL_PAYLOAD_DECLARED)
-    _init = int_field(RL_INIT, conv=bool)
-    fault = int_field(RL_FAULT, "the departure verdict of the present trip", conv=bool)
+    _init = int_field(RL_INIT, flag=True)
+    fault = int_field(RL_FAULT, "the departure verdict of the present trip", flag=True)
     departures = int_field(RL_DEPARTURES)
 
     def __init__(self, cfg, period_s: float) -> None:
