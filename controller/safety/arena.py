@@ -12,8 +12,6 @@ are RT-safe but not meant for the loop's hot path (each one is a numpy item acce
 """
 from __future__ import annotations
 
-import numpy as np
-
 __all__ = ["pack", "float_field", "int_field", "set_vectors", "MAX_DIMS"]
 
 #: the most dimensions a packed array may have (the driver-lag bank's history is 3-D)
@@ -58,11 +56,13 @@ def int_field(i: int, doc: str = "", table: tuple | None = None, flag: bool = Fa
     return property(get, put, doc=doc)
 
 
-def pack(components) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def pack(components) -> tuple:
     """Move the state vectors of ``components`` (each with ``_state()`` and ``_bind(views)``) into one
     float64 and one int64 arena; returns (F, I, layout), layout[j] = [offset, size, d0, d1, d2] of the
     j-th array over all components in order (its own dtype's arena). The values are copied; each
     component then works on its views. Not RT-safe."""
+    import numpy as np
+
     arrays = [a for c in components for a in c._state()]
     for a in arrays:
         if a.dtype not in (np.float64, np.int64) or a.ndim > MAX_DIMS:

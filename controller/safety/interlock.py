@@ -52,11 +52,8 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-
 from io_adapters.states import InterlockState, Reason
 
-from controller.safety import interlock_kernel as K
 from controller.safety.arena import float_field, int_field, set_vectors
 
 OK, WARN, TRIP, FAULT, STARTUP = InterlockState
@@ -106,6 +103,30 @@ REASON_STATE = tuple(InterlockState[_BY_CODE[c][2]] if c in _BY_CODE else Interl
  R_SHUTDOWN, R_ENCODER_SPEED, R_ENCODER_POSITION, R_MARGIN_PREDICTED, R_EVENT_LOG, R_RTR_STORM, R_INPUT_REPLAY) = Reason
 
 NAN = math.nan
+
+# the state vectors (controller/safety/interlock_kernel.py works on them). Float: configured thresholds,
+# limits in force, horizons, timers, the prediction
+(IL_ETA_MAX, IL_WARN_MARGIN, IL_HYSTERESIS, IL_WARN_MIN_S, IL_MIN_TOTAL_LOAD, IL_PREDICT_H, IL_PREDICT_MIN_S,
+ IL_SLACK, IL_TIGHT, IL_PLAUS_TOL, IL_PLAUS_MIN_S, IL_RATED, IL_LOAD_SCALE, IL_GATE_NOW, IL_SLACK_NOW, IL_TIGHT_NOW,
+ IL_LAG_S, IL_LAG_CONF, IL_WARN_LEAD, IL_H_TRIP, IL_H_WARN, IL_BELOW_SINCE, IL_PRED_SINCE, IL_IMPLAUS_SINCE,
+ IL_ETA_PRED) = range(25)
+IL_F_SIZE = 25
+# int: the flag predict_trip, state, reason, the advised reason, the cause flag, the transition count
+IL_PREDICT_TRIP, IL_STATE, IL_REASON, IL_ADVISED, IL_CAUSE_ACTIVE, IL_TRANSITIONS = range(6)
+IL_I_SIZE = 6
+
+#: the compiled kernels (controller/safety/interlock_kernel.py), loaded by the first Interlock: the tables
+#: of this module are imported by tools that must not load numba (hoistctl's parser, the event reader)
+_K = None
+
+
+def _kernels():
+    global _K
+    if _K is None:
+        from controller.safety import interlock_kernel
+        _K = interlock_kernel
+    return _K
+
 #: the enum member of every code the CTRL_Interlock.Reason signal can carry (a code no reason has: the int)
 REASON_OF_CODE = tuple(Reason(c) if c in Reason._value2member_map_ else c for c in range(256))
 #: the enum member of every state code
@@ -134,38 +155,38 @@ def reason_code(name_or_code) -> Reason:
 class Interlock:
     __slots__ = ("_F", "_I", "_Fm", "_Im")
 
-    eta_max = float_field(K.IL_ETA_MAX)
-    warn_margin = float_field(K.IL_WARN_MARGIN)
-    hysteresis = float_field(K.IL_HYSTERESIS)
-    warn_min_s = float_field(K.IL_WARN_MIN_S)
-    min_total_load = float_field(K.IL_MIN_TOTAL_LOAD)
-    predict_trip = int_field(K.IL_PREDICT_TRIP, flag=True)
-    predict_horizon_s = float_field(K.IL_PREDICT_H)
-    predict_min_s = float_field(K.IL_PREDICT_MIN_S)
-    slack_rope = float_field(K.IL_SLACK)
-    tight_rope = float_field(K.IL_TIGHT)
-    plausibility_tol = float_field(K.IL_PLAUS_TOL)
-    plausibility_min_s = float_field(K.IL_PLAUS_MIN_S)
-    rated_load = float_field(K.IL_RATED)
-    load_scale = float_field(K.IL_LOAD_SCALE, "W_rest / W_rated of the limits in force")
-    gate_now = float_field(K.IL_GATE_NOW, "[N] the load gate in force")
-    slack_now = float_field(K.IL_SLACK_NOW, "[N] the slack-rope limit in force")
-    tight_now = float_field(K.IL_TIGHT_NOW, "[N] the tight-rope limit in force")
-    lag_s = float_field(K.IL_LAG_S, "[s] the eta filter's ramp lag in force (set_lag)")
-    lag_configured = float_field(K.IL_LAG_CONF, "[s] the configuration's filter lag")
-    warn_lead_s = float_field(K.IL_WARN_LEAD)
-    _h_trip = float_field(K.IL_H_TRIP)
-    _h_warn = float_field(K.IL_H_WARN)
-    warn_horizon_s = float_field(K.IL_H_WARN, "[s] how far ahead the predicted-margin WARN looks: "
+    eta_max = float_field(IL_ETA_MAX)
+    warn_margin = float_field(IL_WARN_MARGIN)
+    hysteresis = float_field(IL_HYSTERESIS)
+    warn_min_s = float_field(IL_WARN_MIN_S)
+    min_total_load = float_field(IL_MIN_TOTAL_LOAD)
+    predict_trip = int_field(IL_PREDICT_TRIP, flag=True)
+    predict_horizon_s = float_field(IL_PREDICT_H)
+    predict_min_s = float_field(IL_PREDICT_MIN_S)
+    slack_rope = float_field(IL_SLACK)
+    tight_rope = float_field(IL_TIGHT)
+    plausibility_tol = float_field(IL_PLAUS_TOL)
+    plausibility_min_s = float_field(IL_PLAUS_MIN_S)
+    rated_load = float_field(IL_RATED)
+    load_scale = float_field(IL_LOAD_SCALE, "W_rest / W_rated of the limits in force")
+    gate_now = float_field(IL_GATE_NOW, "[N] the load gate in force")
+    slack_now = float_field(IL_SLACK_NOW, "[N] the slack-rope limit in force")
+    tight_now = float_field(IL_TIGHT_NOW, "[N] the tight-rope limit in force")
+    lag_s = float_field(IL_LAG_S, "[s] the eta filter's ramp lag in force (set_lag)")
+    lag_configured = float_field(IL_LAG_CONF, "[s] the configuration's filter lag")
+    warn_lead_s = float_field(IL_WARN_LEAD)
+    _h_trip = float_field(IL_H_TRIP)
+    _h_warn = float_field(IL_H_WARN)
+    warn_horizon_s = float_field(IL_H_WARN, "[s] how far ahead the predicted-margin WARN looks: "
                                               "predict_horizon_s + filter lag + warn_lead_s")
-    _below_since = float_field(K.IL_BELOW_SINCE)
-    _pred_since = float_field(K.IL_PRED_SINCE)
-    _implaus_since = float_field(K.IL_IMPLAUS_SINCE)
-    eta_pred = float_field(K.IL_ETA_PRED, "eta + eta_dot (H + lag) of the latest evaluation")
-    state = int_field(K.IL_STATE, table=_STATE_OF_CODE)
-    reason = int_field(K.IL_REASON, table=REASON_OF_CODE)
-    _advised = int_field(K.IL_ADVISED, table=REASON_OF_CODE)
-    transitions = int_field(K.IL_TRANSITIONS)
+    _below_since = float_field(IL_BELOW_SINCE)
+    _pred_since = float_field(IL_PRED_SINCE)
+    _implaus_since = float_field(IL_IMPLAUS_SINCE)
+    eta_pred = float_field(IL_ETA_PRED, "eta + eta_dot (H + lag) of the latest evaluation")
+    state = int_field(IL_STATE, table=_STATE_OF_CODE)
+    reason = int_field(IL_REASON, table=REASON_OF_CODE)
+    _advised = int_field(IL_ADVISED, table=REASON_OF_CODE)
+    transitions = int_field(IL_TRANSITIONS)
 
     def __init__(self, eta_max: float, warn_margin: float = 0.02, hysteresis: float = 0.005, warn_min_s: float = 0.01,
                  min_total_load: float = 5.0e4, predict_trip: bool = True, predict_horizon_s: float = 0.2,
@@ -189,7 +210,10 @@ class Interlock:
                         ("lag_s", lag_s), ("warn_lead_s", warn_lead_s)):
             if not v >= 0:
                 raise ValueError(f"interlock: {name} = {v!r} must be >= 0")
-        set_vectors(self, np.full(K.IL_F_SIZE, NAN), np.zeros(K.IL_I_SIZE, dtype=np.int64))
+        import numpy as np
+
+        _kernels()
+        set_vectors(self, np.full(IL_F_SIZE, NAN), np.zeros(IL_I_SIZE, dtype=np.int64))
         self.eta_max = float(eta_max)
         self.warn_margin = float(warn_margin)
         self.hysteresis = float(hysteresis)
@@ -214,7 +238,7 @@ class Interlock:
         self.reason = R_STARTUP
         self._advised = R_NONE   # the WARN reason advise() set (only that one is cleared by advise)
         self._below_since = self._pred_since = self._implaus_since = NAN   # no condition being timed
-        self._I[K.IL_CAUSE_ACTIVE] = 1
+        self._I[IL_CAUSE_ACTIVE] = 1
         self.eta_pred = 0.0
         self.transitions = 0
 
@@ -240,12 +264,12 @@ class Interlock:
         rated_load. All three keep their ratios, so the gate/slack/tight relations checked at the rated
         load (controller/safety/config_schema.py) hold at every load. A non-positive or non-finite w_rest,
         or no rated load, leaves them unchanged. RT-safe."""
-        K.interlock_follow_load(self._F, w_rest)
+        _K.interlock_follow_load(self._F, w_rest)
 
     def set_lag(self, lag_s: float) -> None:
         """The eta filter's ramp lag [s] now in force (it follows the load at rest): the predicted-breach
         horizons H + lag and H + lag + warn_lead_s follow it. RT-safe."""
-        K.interlock_set_lag(self._F, lag_s)
+        _K.interlock_set_lag(self._F, lag_s)
 
     def params(self) -> tuple:
         """The configured thresholds (the configuration-integrity check hashes them; the load-following
@@ -265,7 +289,7 @@ class Interlock:
         coming deceleration onset is predicted to reach from its twin earlier in the trip
         (controller/safety/transient.py; NaN: none), a predicted margin for the WARN only. Returns the
         state. RT-safe."""
-        return _STATE_OF_CODE[K.interlock_evaluate(self._F, self._I, t, eta, total_load, int(input_fault), eta_dot,
+        return _STATE_OF_CODE[_K.interlock_evaluate(self._F, self._I, t, eta, total_load, int(input_fault), eta_dot,
                                                    T1, T2, w_expected, int(model_fault), eta_jump)]
 
     def advise(self, reason: Reason) -> None:
@@ -273,17 +297,17 @@ class Interlock:
         OK -> WARN with ``reason`` while it is given, WARN(reason) -> OK once R_NONE is given. A margin WARN
         and every TRIP/FAULT take precedence; the control law is not affected. Call once per period after
         ``evaluate``. RT-safe."""
-        K.interlock_advise(self._I, int(reason))
+        _K.interlock_advise(self._I, int(reason))
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
         first reason (STARTUP becomes FAULT with this reason); the cause counts as active until the next evaluation. RT-safe."""
-        K.interlock_latch_fault(self._I, int(reason))
+        _K.interlock_latch_fault(self._I, int(reason))
 
     def reset(self) -> bool:
         """Operator acknowledgement of a latched TRIP/FAULT: accepted (True, state OK) only when the latest
         evaluation found no condition. RT-safe."""
-        return K.interlock_reset(self._F, self._I)
+        return _K.interlock_reset(self._F, self._I)
 
     @property
     def latched(self) -> bool:
@@ -296,11 +320,11 @@ class Interlock:
 
     @property
     def cause_active(self) -> bool:
-        return bool(self._I[K.IL_CAUSE_ACTIVE])
+        return bool(self._I[IL_CAUSE_ACTIVE])
 
     @property
     def _cause_active(self) -> bool:
-        return bool(self._I[K.IL_CAUSE_ACTIVE])
+        return bool(self._I[IL_CAUSE_ACTIVE])
 
     @property
     def name(self) -> str:

@@ -1,7 +1,7 @@
 """The interlock state machine of controller/safety/interlock.py compiled: ``evaluate``, ``advise``,
 ``reset``, ``follow_load`` and ``set_lag`` on the interlock's state vectors (a float64 vector of thresholds,
-limits in force, timers and the prediction, an int64 vector of the state, the reason and the flags; layout
-below). ``Interlock``'s methods call these kernels; the service's update kernel
+limits in force, timers and the prediction, an int64 vector of the state, the reason and the flags; the
+layout is controller/safety/interlock.py's IL_* indices). ``Interlock``'s methods call these kernels; the service's update kernel
 (controller/service/update_kernel.py) calls the same ones on the interlock's place in its state arena.
 Written to give the bits of the Python state machine it replaced (tests/oracles/python_interlock.py,
 tests/test_update_kernel_oracles.py): the same comparisons in the same order, NaN timers as "not timing".
@@ -15,23 +15,19 @@ import numba
 
 from io_adapters.states import InterlockState, Reason
 
+from controller.safety.interlock import (IL_ADVISED, IL_BELOW_SINCE, IL_CAUSE_ACTIVE, IL_ETA_MAX, IL_ETA_PRED,  # noqa: F401
+                                         IL_GATE_NOW, IL_H_TRIP, IL_H_WARN, IL_HYSTERESIS, IL_IMPLAUS_SINCE, IL_LAG_S,
+                                         IL_LOAD_SCALE, IL_MIN_TOTAL_LOAD, IL_PLAUS_MIN_S, IL_PLAUS_TOL, IL_PRED_SINCE,
+                                         IL_PREDICT_H, IL_PREDICT_MIN_S, IL_PREDICT_TRIP, IL_RATED, IL_REASON, IL_SLACK,
+                                         IL_SLACK_NOW, IL_STATE, IL_TIGHT, IL_TIGHT_NOW, IL_TRANSITIONS, IL_WARN_LEAD,
+                                         IL_WARN_MARGIN, IL_WARN_MIN_S)
+
 NAN = math.nan
 _OK, _WARN, _TRIP, _FAULT, _STARTUP = (int(s) for s in InterlockState)
 (_NONE, _MARGIN_LOW, _ETA_LIMIT, _INPUT_NAN, _LOAD_IMPLAUSIBLE, _ETA_PREDICTED, _SLACK_ROPE, _TIGHT_ROPE,
  _MARGIN_PREDICTED, _STARTUP_R) = (int(r) for r in (
     Reason.NONE, Reason.MARGIN_LOW, Reason.ETA_LIMIT, Reason.INPUT_NAN, Reason.LOAD_IMPLAUSIBLE,
     Reason.ETA_PREDICTED, Reason.SLACK_ROPE, Reason.TIGHT_ROPE, Reason.MARGIN_PREDICTED, Reason.STARTUP))
-
-# the float vector: configured thresholds, limits in force, horizons, timers, the prediction
-(IL_ETA_MAX, IL_WARN_MARGIN, IL_HYSTERESIS, IL_WARN_MIN_S, IL_MIN_TOTAL_LOAD, IL_PREDICT_H, IL_PREDICT_MIN_S,
- IL_SLACK, IL_TIGHT, IL_PLAUS_TOL, IL_PLAUS_MIN_S, IL_RATED, IL_LOAD_SCALE, IL_GATE_NOW, IL_SLACK_NOW, IL_TIGHT_NOW,
- IL_LAG_S, IL_LAG_CONF, IL_WARN_LEAD, IL_H_TRIP, IL_H_WARN, IL_BELOW_SINCE, IL_PRED_SINCE, IL_IMPLAUS_SINCE,
- IL_ETA_PRED) = range(25)
-IL_F_SIZE = 25
-# the int vector
-IL_PREDICT_TRIP, IL_STATE, IL_REASON, IL_ADVISED, IL_CAUSE_ACTIVE, IL_TRANSITIONS = range(6)
-IL_I_SIZE = 6
-
 
 @numba.njit(cache=True)
 def interlock_follow_load(F, w_rest):
