@@ -153,7 +153,10 @@ def reason_code(name_or_code) -> Reason:
 
 
 class Interlock:
-    __slots__ = ("_F", "_I", "_Fm", "_Im")
+    # state and reason: plain slots mirroring the int vector (read every period by the limits, the write and the
+    # telemetry: a slot read costs a tenth of a property's), refreshed by _sync after every kernel that can
+    # change them; an assignment writes the vector and the mirror (__setattr__)
+    __slots__ = ("_F", "_I", "_Fm", "_Im", "state", "reason", "_code")
 
     eta_max = float_field(IL_ETA_MAX)
     warn_margin = float_field(IL_WARN_MARGIN)
@@ -183,8 +186,6 @@ class Interlock:
     _pred_since = float_field(IL_PRED_SINCE)
     _implaus_since = float_field(IL_IMPLAUS_SINCE)
     eta_pred = float_field(IL_ETA_PRED, "eta + eta_dot (H + lag) of the latest evaluation")
-    state = int_field(IL_STATE, table=_STATE_OF_CODE)
-    reason = int_field(IL_REASON, table=REASON_OF_CODE)
     _advised = int_field(IL_ADVISED, table=REASON_OF_CODE)
     transitions = int_field(IL_TRANSITIONS)
 
@@ -247,6 +248,21 @@ class Interlock:
 
     def _bind(self, views) -> None:
         set_vectors(self, *views)
+        self._sync()
+
+    def __setattr__(self, name, v) -> None:
+        if name == "state" or name == "reason":
+            self._I[IL_STATE if name == "state" else IL_REASON] = int(v)
+            self._sync()
+        else:
+            object.__setattr__(self, name, v)
+
+    def _sync(self) -> None:
+        """Refresh the state/reason mirror from the int vector (after a kernel changed it). RT-safe."""
+        st, rs = self._Im[IL_STATE], self._Im[IL_REASON]
+        _set_state(self, _STATE_OF_CODE[st])
+        _set_reason(self, REASON_OF_CODE[rs])
+        _set_code(self, (st << 8) | rs)
 
     @classmethod
     def from_config(cls, cfg, lag_s: float = 0.0) -> "Interlock":
@@ -289,8 +305,10 @@ class Interlock:
         coming deceleration onset is predicted to reach from its twin earlier in the trip
         (controller/safety/transient.py; NaN: none), a predicted margin for the WARN only. Returns the
         state. RT-safe."""
-        return _STATE_OF_CODE[_K.interlock_evaluate(self._F, self._I, t, eta, total_load, int(input_fault), eta_dot,
-                                                   T1, T2, w_expected, int(model_fault), eta_jump)]
+        _K.interlock_evaluate(self._F, self._I, t, eta, total_load, int(input_fault), eta_dot, T1, T2, w_expected,
+                              int(model_fault), eta_jump)
+        self._sync()
+        return self.state
 
     def advise(self, reason: Reason) -> None:
         """An advisory WARN cause from outside the measurements (``event_log``: the event log lost a record):
@@ -298,16 +316,20 @@ class Interlock:
         and every TRIP/FAULT take precedence; the control law is not affected. Call once per period after
         ``evaluate``. RT-safe."""
         _K.interlock_advise(self._I, int(reason))
+        self._sync()
 
     def latch_fault(self, reason: Reason) -> None:
         """Latch FAULT from outside the evaluation (runtime fail-safe, stop). A latched FAULT keeps its
         first reason (STARTUP becomes FAULT with this reason); the cause counts as active until the next evaluation. RT-safe."""
         _K.interlock_latch_fault(self._I, int(reason))
+        self._sync()
 
     def reset(self) -> bool:
         """Operator acknowledgement of a latched TRIP/FAULT: accepted (True, state OK) only when the latest
         evaluation found no condition. RT-safe."""
-        return _K.interlock_reset(self._F, self._I)
+        ok = _K.interlock_reset(self._F, self._I)
+        self._sync()
+        return ok
 
     @property
     def latched(self) -> bool:
@@ -329,3 +351,7 @@ class Interlock:
     @property
     def name(self) -> str:
         return STATE_NAMES[self.state]
+
+
+# the mirror's slot descriptors (writes that bypass Interlock.__setattr__)
+_set_state, _set_reason, _set_code = Interlock.state.__set__, Interlock.reason.__set__, Interlock._code.__set__

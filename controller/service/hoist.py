@@ -253,10 +253,12 @@ class HoistService(LoopComponents):
             self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
         if fl & U.F_PRE:
             fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._update_split(fl, t, periods, adv, ack)
+        il = self.interlock
+        if code != il._code:
+            il._sync()   # the kernel changed the interlock's state or reason: its mirror follows
         if fl & (U.F_AT_REST | U.F_DEPART | U.F_LOST):
             self._advise(fl, t)
         if fl & U.F_ACK and ev is not None:
-            il = self.interlock
             ev.emit(EV_ACK, t, il.state, il.reason, self.eta_f, il.eta_pred, m.T1, m.T2, I_cmd[0], I_cmd[1],
                     self.out[S_NIS], ACK_ACCEPTED if fl & U.F_ACK_OK else ACK_REFUSED)
         I_cmd[0] = c1
