@@ -269,8 +269,8 @@ def prove(n: int, seed: int) -> int:
                     try:
                         eq.assert_same_state(rx.codec, rx_ref)
                         ok = ok and bool(np.array_equal(rx.table.value, rx_table.value, equal_nan=True)
-                                         and eq.same(rx.table.frame_rx, rx_table.frame_rx)
-                                         and rx.table.frame_counts == rx_table.frame_counts)
+                                         and eq.same(rx.table.frame_rx.tolist(), rx_table.frame_rx.tolist())
+                                         and rx.table.frame_counts.tolist() == rx_table.frame_counts.tolist())
                     except AssertionError:
                         ok = False
                 case = (dbname, "decode", repr(x)[:200])

@@ -394,7 +394,7 @@ def _receiver(db, frames):
 @pytest.mark.parametrize("dbname, db", databases())
 @pytest.mark.parametrize("seed", range(3))
 def test_the_receivers_fast_path_fills_the_table_as_decode_and_update_do_on_fuzzed_frames(dbname, db, seed):
-    # the adapter's drain (generated decode-and-store of in-sequence frames, decode for the rest) against
+    # the adapter's drain (the compiled decode-and-store of in-sequence frames, decode for the rest) against
     # decode + SignalTable.update frame by frame on a second codec: the same table values, receive times,
     # counts, codec counters, reject details and alive-counter states after every frame
     rng = random.Random(104729 * seed + len(dbname))
@@ -430,7 +430,8 @@ def test_the_receivers_fast_path_fills_the_table_as_decode_and_update_do_on_fuzz
         assert {n: k.last for n, k in c._rx_check.items()} == {n: k.last for n, k in rc._rx_check.items()}
         t = rx.table
         assert np.array_equal(t.value, ref.value, equal_nan=True), (x, r)
-        assert same(t.frame_rx, ref.frame_rx) and same(t.frame_bus, ref.frame_bus) and t.frame_counts == ref.frame_counts
+        assert same(t.frame_rx.tolist(), ref.frame_rx.tolist()) and same(t.frame_bus.tolist(), ref.frame_bus.tolist())
+        assert t.frame_counts.tolist() == ref.frame_counts.tolist()
         assert rx.unexpected == ref_unexpected
         if rng.random() < 0.01:
             rx.codec.reset_e2e(name)

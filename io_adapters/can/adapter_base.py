@@ -16,6 +16,7 @@ and never raise (faults are counted and reflected in the returned Result).
 from __future__ import annotations
 
 import enum
+import math
 import time
 from dataclasses import dataclass
 
@@ -24,6 +25,7 @@ import can
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.message import FrameMessage
+from io_adapters.can.rx_kernel import NO_KIND, RxArena, drain_kernel
 from io_adapters.can.table import SignalTable
 from io_adapters.states import AdapterState, BusState
 
@@ -71,6 +73,16 @@ R_RX_ERROR = Result(Code.ERROR, "receive error")
 
 def _now(now):
     return time.monotonic() if now is None else now
+
+
+def _bus_time(t) -> float:
+    """A frame's bus time as the table keeps it: a float (NaN when it is not a number). RT-safe."""
+    if t.__class__ is float:
+        return t
+    try:
+        return float(t)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 class CanAdapter:
@@ -149,7 +161,13 @@ class CanAdapter:
 
 
 class RxAdapter(CanAdapter):
-    """Drains the bus into a SignalTable of ``rx_frames`` (latest value + receive time per signal)."""
+    """Drains the bus into a SignalTable of ``rx_frames`` (latest value + receive time per signal).
+
+    The drain stages each polled frame (payload, kind, bus time) and hands them to one compiled call
+    (io_adapters/can/rx_kernel.py ``drain_kernel``), which decodes and stores the in-sequence frames in
+    order and stops at the first it does not take; that frame goes through ``FrameCodec.decode`` and
+    ``SignalTable.update`` (its checks in their order, the reject counted) and the call resumes after it.
+    A bus time that is not a float is stored as NaN."""
 
     def __init__(self, bus: CanBus, codec: FrameCodec, stale_cycles: float = 3.0,
                  stale_overrides_s: dict | None = None, max_frames: int = 256, reset_e2e_on_activate: bool = True,
@@ -161,16 +179,22 @@ class RxAdapter(CanAdapter):
         self.max_frames = max_frames
         self.reset_e2e_on_activate = reset_e2e_on_activate
         self.table: SignalTable | None = None
+        self.arena: RxArena | None = None
         self.drained = self.last_drained = self.drain_limit_hits = self.unexpected = 0   # see stats()
 
     def _on_configure(self) -> None:
         self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s,
                                  self.min_timeout_s)
         self.bus.set_acceptance(self.codec.ids(self.rx_frames))
-        # per frame ID: the generated decode-and-store of an in-sequence frame and the table's frame index
-        t = self.table
-        self._fast = {fid: (into, chk, dlc, t.frames.index(name))
-                      for fid, (into, chk, dlc, name) in self.codec.receivers(t.signal_slots()).items()}
+        fresh, status = self._fill_spec(self.table)
+        a = self.arena = RxArena(self.codec, self.table, self.max_frames, fresh, status)
+        self._msgs = [None] * self.max_frames     # the staged frames, for decode when the kernel stops at one
+        # bound once: the drain's per-frame work touches locals only
+        self._run = (a.I, a.F, a.B, a.stage, a._f, a.kind_of, a.pay, a.sk, a.ts)
+
+    def _fill_spec(self, table: SignalTable) -> tuple[tuple, tuple]:
+        """The fill kernel's descriptors (RxArena): none for a plain receiver."""
+        return (), ()
 
     def _on_activate(self) -> None:
         if self.reset_e2e_on_activate:
@@ -180,42 +204,50 @@ class RxAdapter(CanAdapter):
     def _read(self, now: float) -> Result:
         bus = self.bus
         codec = self.codec
-        table = self.table
         rej0 = codec.rejected
         err0 = bus.error_frames
         rxe0 = bus.rx_errors
         poll = bus.poll
-        decode = codec.decode
-        update = table.update
-        fast = self._fast
-        V = table.value
-        f_rx, f_bus, f_cnt = table.frame_rx, table.frame_bus, table.frame_counts
-        n = ok = 0
+        I, F, B, stage, fts, kind_of, pay, sk, ts = self._run
+        msgs = self._msgs
+        n = 0
         limit = self.max_frames
         while n < limit:
             msg = poll()
             if msg is None:
                 break
-            n += 1
             fid = msg.arbitration_id
-            e = fast.get(fid)
-            # a classical 11-bit data frame of the DBC length, accepted in sequence with every value in
-            # range: decoded into the table by one generated call; anything else through decode (its
-            # checks in their order, the reject counted), which finds nothing changed by the fast path
+            e = kind_of.get(fid)
+            # a classical 11-bit data frame of the DBC length: staged for the kernel; anything else is a
+            # frame the kernel stops at (decode then takes it, its checks in their order)
             if (e is not None and fid.__class__ is int and msg.__class__ in _MESSAGE_TYPES and not msg.is_extended_id
                     and not msg.is_remote_frame and not msg.is_error_frame and not msg.is_fd
-                    and msg.dlc == e[2] and (data := msg.data) is not None and len(data) == e[2]
-                    and e[0](data, V, e[1])):
-                fi = e[3]
-                f_rx[fi] = now
-                f_bus[fi] = msg.timestamp
-                f_cnt[fi] += 1
-                ok += 1
-                continue
-            r = decode(msg)
-            if r is not None and not update(r[0], r[1], now, msg.timestamp):
-                self.unexpected += 1
-        codec.decoded += ok
+                    and msg.dlc == e[1] and (data := msg.data).__class__ is bytearray and len(data) == e[1]):
+                o = pay + 8 * n
+                stage[o:o + e[1]] = data
+                stage[sk + n] = e[0]
+                t = msg.timestamp
+                fts[ts + n] = t if t.__class__ is float else _bus_time(t)
+            else:
+                stage[sk + n] = NO_KIND
+            msgs[n] = msg
+            n += 1
+        if n:
+            now = now if now.__class__ is float else float(now)
+            j = drain_kernel(I, F, B, 0, n, now)
+            ok = j
+            while j < n:
+                # the frame the kernel did not take: decode's checks, counted; then the frames after it
+                msg = msgs[j]
+                r = codec.decode(msg)
+                if r is not None and not self.table.update(r[0], r[1], now, _bus_time(msg.timestamp)):
+                    self.unexpected += 1
+                j += 1
+                if j < n:
+                    k = drain_kernel(I, F, B, j, n, now)
+                    ok += k - j
+                    j = k
+            codec.decoded += ok
         return self._drained(n, limit, rej0, err0, rxe0)
 
     def _drained(self, n: int, limit: int, rej0: int, err0: int, rxe0: int) -> Result:

@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Iterable, Mapping
 
 import can
+import numpy as np
 
 from io_adapters.can import e2e
 from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
@@ -63,6 +64,32 @@ _NEXT = tuple(e2e.next_counter(c) for c in range(16))
 _OK_SOME_LOST = e2e.OK_SOME_LOST
 _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
                e2e.WRONG_SEQUENCE: "counter_skipped"}
+
+
+class ArrayCounterCheck(e2e.CounterCheck):
+    """``e2e.CounterCheck`` whose stored counter ``last`` is one int64 slot of an array: decode and the
+    receiver's compiled drain (io_adapters/can/rx_kernel.py), which ``bind`` moves it into, read and write
+    the same state. RT-safe apart from ``bind``."""
+
+    __slots__ = ("_a", "_i")
+
+    def __init__(self, max_delta: int = 1) -> None:
+        self._a = np.full(1, -1, dtype=np.int64)
+        self._i = 0
+        super().__init__(max_delta)
+
+    @property
+    def last(self) -> int:
+        return int(self._a[self._i])
+
+    @last.setter
+    def last(self, counter: int) -> None:
+        self._a[self._i] = counter
+
+    def bind(self, arr: np.ndarray, i: int) -> None:
+        """Keep the stored counter at ``arr[i]`` (int64) from now on, its present value copied. Not RT-safe."""
+        arr[i] = self._a[self._i]
+        self._a, self._i = arr, i
 
 
 class FrameCodec:
@@ -90,7 +117,7 @@ class FrameCodec:
             if f.extended:
                 continue  # extended frames are not part of this bus contract; treated as unknown
             self.by_id[f.frame_id] = f
-        self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
+        self._rx_check = {n: ArrayCounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
         self._tx_plan = {n: TxPlan(f) for n, f in self.frames.items()}
         self._rx_plan = {i: RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
         self.rejects = {r: 0 for r in REJECT_REASONS}
@@ -113,23 +140,6 @@ class FrameCodec:
         """Counter of the last frame ``name`` encoded (-1 if none yet)."""
         plan = self._tx_plan.get(name)
         return -1 if plan is None or not plan.protected else plan.c_last
-
-    def receivers(self, slots_of: Mapping[str, Iterable[int]]) -> dict:
-        """The receiver's fast path (RxPlan.store_into) of the frames in ``slots_of`` (frame name -> the
-        index in the receiver's value array of each data signal, in DBC order): {frame ID: (into, counter
-        check or None, DLC, name)}, for frames with generated functions only. A frame ``into`` refuses goes
-        through ``decode``; ``decoded`` is then the caller's to count for the frames ``into`` accepted.
-        Not RT-safe (generates code)."""
-        out = {}
-        for name, slots in slots_of.items():
-            spec = self.frames[name]
-            plan = self._rx_plan.get(spec.frame_id) if not spec.extended else None
-            if plan is None or plan.name != name:
-                continue
-            into = plan.store_into(tuple(slots))
-            if into is not None:
-                out[spec.frame_id] = (into, plan.chk, plan.dlc, name)
-        return out
 
     def e2e_lost(self) -> int:
         return sum(c.lost for c in self._rx_check.values())

@@ -11,6 +11,7 @@ from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FR
                                           RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
+from io_adapters.can.rx_kernel import fill_kernel
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
 from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
 
@@ -52,25 +53,6 @@ def _measurement_store(meas):
     return env["store"]
 
 
-def _fresh_store(fresh_idx):
-    """``store(m, cnt, seen, t_seen, now)``: ``m.fresh`` and ``m.gap`` from the frames' receive counts
-    ``cnt`` against the counts ``seen`` and times ``t_seen`` of the previous fill (both updated), one
-    block per attribute of ``fresh_idx`` ((bit, frame index, longest gap [s]), SensorAdapter.fill),
-    generated once as straight-line code. Not RT-safe to build; ``store`` is RT-safe."""
-    lines = ["def store(m, cnt, seen, t_seen, now):", "    fresh = gap = 0"]
-    for b, (bit, fi, max_gap) in enumerate(fresh_idx):
-        lines += [f"    c = cnt[{fi}]",
-                  f"    if c != seen[{b}]:",
-                  f"        seen[{b}] = c",
-                  f"        fresh |= {bit}",
-                  f"        if now - t_seen[{b}] > {max_gap!r}: gap |= {bit}",
-                  f"        t_seen[{b}] = now"]
-    lines += ["    m.fresh = fresh", "    m.gap = gap"]
-    env = {}
-    exec(compile("\n".join(lines) + "\n", "<fresh store>", "exec"), env)
-    return env["store"]
-
-
 class SensorAdapter(RxAdapter):
     """Controller side: load cells, suspension displacements, encoder/PLC state, driver status.
 
@@ -79,21 +61,28 @@ class SensorAdapter(RxAdapter):
 
     rx_frames = SENSOR_FRAMES
 
+    def _fill_spec(self, t) -> tuple[tuple, tuple]:
+        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
+        # sample, and one received more than two frame cycles after the previous sample came after a gap;
+        # the device status bits under their masks (the fill kernel, io_adapters/can/rx_kernel.py)
+        frames = self.codec.frames
+        fresh = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
+                      for b, (_, key) in enumerate(MEASUREMENT[:6]))
+        status = tuple((t.index(k), mask, _SENSOR) for k, mask in SENSOR_STATUS_SIGNALS)
+        status += tuple((t.index(k), mask, _DRIVER) for k, mask in DRIVER_STATUS_SIGNALS)
+        for k, _ in SENSOR_STATUS_SIGNALS + DRIVER_STATUS_SIGNALS:
+            f, sig = k.split(".")
+            n = next(s.length for s in frames[f].message.signals if s.name == sig)
+            if n > 53:   # the kernel's int64 of the value is Python's int() below 2**53
+                raise ValueError(f"status signal {k}: {n} bits, at most 53 allowed")
+        return fresh, status
+
     def _on_configure(self) -> None:
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
         self._store = _measurement_store(self._meas)
-        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
-        # sample, and one received more than two frame cycles after the previous sample came after a gap
-        frames = self.codec.frames
-        self._fresh_idx = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
-                                for b, (_, key) in enumerate(MEASUREMENT[:6]))
-        self._fresh_store = _fresh_store(self._fresh_idx)
-        self._fresh_seen = [-1] * 6
-        self._fresh_t = [math.nan] * 6
-        self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
-        self._driver_status = tuple((t.index(k), mask) for k, mask in DRIVER_STATUS_SIGNALS)
+        self._fill = (self.arena.I, self.arena.F, t.value)
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
         self.new_rejects = [0] * len(REJECT_CLASSES)
@@ -119,23 +108,14 @@ class SensorAdapter(RxAdapter):
         previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the
         table's values)."""
         now = _now(now)
+        I, F, value = self._fill
+        # fresh/gap bits, staleness and the device status bits in one compiled call
+        r = fill_kernel(I, F, now if now.__class__ is float else float(now))
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
-        val = self.table.value.tolist()
-        self._store(m, val)
-        self._fresh_store(m, self.table.frame_counts, self._fresh_seen, self._fresh_t, now)
-        flags = 0
-        if self.table.any_stale(now):
-            flags |= _STALE
-        for idx, mask in self._sensor_status:
-            v = val[idx]
-            if v == v and int(v) & mask:
-                flags |= _SENSOR
-                break
-        for idx, mask in self._driver_status:
-            v = val[idx]
-            if v == v and int(v) & mask:
-                flags |= _DRIVER
-                break
+        self._store(m, value.tolist())
+        m.fresh = (r >> 16) & 0xFF
+        m.gap = r >> 24
+        flags = r & 0xFF
         bus = self.bus
         bs = bus.bus_state
         if bs == _PASSIVE or bs == _BUS_OFF or bus.rx_errors != self._rxe_seen:

@@ -183,7 +183,7 @@ class RxPlan:
             env[f"F{fl.k}"] = fl.conv.raw_to_scaled
             lines.append(f"    v{fl.k} = {fl.scaled_expr(fl.raw_expr('x', 'y'))}")
             names.append(f"{s.name!r}: v{fl.k}")
-        head = lines[1:]    # the payload read and the scaled values, shared with store_into
+        head = lines[1:]    # the payload read and the scaled values (the Python drain of tests/oracles/python_drain.py)
         conds = []          # the value checks that can fail, in DBC order
         lines.append("    vals = {" + ", ".join(names) + "}")
         first = True
@@ -213,36 +213,9 @@ class RxPlan:
             lines.append("    return -1, -1, -1, vals, bad")
         self.source = "\n".join(lines) + "\n"
         self.unpack = _compile("unpack", self.source, env)
+        # the parts of the source, for the receiver's Python reference drain (tests/oracles/python_drain.py);
+        # the receiver's own path is compiled from the same layout (io_adapters/can/rx_kernel.py)
         self._parts = (head, conds, e2e_src, [f"v{fields[s.name].k}" for s in spec.signals], env)
-
-    def store_into(self, slots):
-        """``into(d, V, chk) -> bool`` (generated; None for the cantools fallback): the receiver's fast path
-        of a frame whose decode would be accepted in sequence. It reads the payload ``d`` (the DBC length)
-        as ``unpack`` does and, only when every value check passes, the CRC is right and the alive counter
-        is the successor of ``chk.last`` (E2E status OK; an unprotected frame: ``chk`` unused), advances
-        ``chk.last`` and stores the data signals' values at ``V[slots[i]]`` (signal i in DBC order); else
-        it changes nothing and returns False, and the caller takes ``FrameCodec.decode``, which then finds
-        the same values or the same reason (nothing it reads was changed). One call per frame instead of
-        decode's checks, the values' dict and the table's per-signal loop. RT-safe (built once)."""
-        if self._parts is None:
-            return None
-        head, conds, e2e_src, values, env = self._parts
-        lines = ["def into(d, V, chk):"] + head
-        if conds:
-            lines.append(f"    if {' or '.join(f'({c})' for c in conds)}: return False")
-        if e2e_src is not None:
-            got, expect, ctr = e2e_src
-            lines += [f"    if {got} != {expect}: return False",
-                      f"    c = {ctr}",
-                      "    last = chk.last",
-                      # the successor of a stored counter (0..14); 15 never equals it, -1 (no frame yet) is INITIAL
-                      "    if last < 0 or c != NX[last]: return False",
-                      "    chk.last = c"]
-        for i, v in zip(slots, values):
-            lines.append(f"    V[{int(i)}] = {v}")
-        lines.append("    return True")
-        env = dict(env, NX=tuple(e2e.next_counter(c) for c in range(16)))
-        return _compile("into", "\n".join(lines) + "\n", env)
 
 
 class TxPlan:

@@ -4,13 +4,13 @@ Keys are ``"Frame.Signal"`` (e.g. ``"LC1_Tension.Tension"``). Everything is prea
 is built. ``value`` is a numpy array indexed by a fixed signal index. All signals of a frame arrive
 together, so the receive time (the drain's clock, used for staleness), the bus timestamp
 (``msg.timestamp`` as the interface gives it, for latency measurements) and the update count are kept
-once per frame, in Python lists (a 2 ms loop pays numpy's per-call cost, not the data: one list store
-is ~0.05 us, one numpy call ~1 us); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates:
-diagnostics). A signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for
+once per frame, in numpy arrays (``frame_rx``, ``frame_bus``: float64, ``frame_counts``: int64) that the
+receiver's compiled drain writes in place (io_adapters/can/rx_kernel.py; ``place`` moves all four arrays
+into its arena); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates: diagnostics). A signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for
 float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame, at least
 ``min_timeout_s``, unless overridden per frame or per signal. A frame is therefore stale from the
 moment its first signal is (the smallest timeout among its signals), which is what ``any_stale`` tests,
-frame by frame. ``update``/``is_stale``/``any_stale`` allocate nothing beyond Python floats.
+frame by frame. ``update``/``is_stale``/``any_stale`` allocate nothing beyond scalars.
 """
 from __future__ import annotations
 
@@ -71,15 +71,8 @@ class SignalTable:
         self._limit = self.timeout + STALE_EPS_S
         self._limits = self._limit.tolist()
         # per frame (in the order of ``frames``): receive time, bus time, update count
-        self._f_rx = [math.nan] * len(names)
-        self._f_bus = [math.nan] * len(names)
-        self._f_count = [0] * len(names)
-        #: updates per frame, in the order of ``frames`` (the list itself: read it, RT-safe; frame_index)
-        self.frame_counts = self._f_count
-        #: receive time and bus time per frame (the lists themselves: the receiver's fast path writes them
-        #: with the values, io_adapters/can/adapter_base.py; everyone else reads)
-        self.frame_rx = self._f_rx
-        self.frame_bus = self._f_bus
+        self.place(self.value, np.full(len(names), math.nan), np.full(len(names), math.nan),
+                   np.zeros(len(names), dtype=np.int64))
         # the frame of each signal, and per frame its (name, index) slots and position
         self._sig_frame = [0] * n
         self._frame_of: dict[str, tuple] = {}
@@ -91,8 +84,33 @@ class SignalTable:
         self._frame_limits = tuple((fi, min(self._limits[i] for _, i in self._frame_slots[f]))
                                    for fi, f in enumerate(names) if self._frame_slots[f])
 
+    def place(self, value: np.ndarray, frame_rx: np.ndarray, frame_bus: np.ndarray, frame_counts: np.ndarray) -> None:
+        """Keep the values (float64, one per signal), receive and bus times (float64) and update counts
+        (int64, one each per frame) in these arrays from now on, the present contents copied into them (the
+        receiver's arena, io_adapters/can/rx_kernel.py: one copy of the state). Not RT-safe."""
+        n, nf = len(self.keys), len(self.frames)
+        for a, size, kind in ((value, n, np.float64), (frame_rx, nf, np.float64), (frame_bus, nf, np.float64),
+                              (frame_counts, nf, np.int64)):
+            if not (isinstance(a, np.ndarray) and a.shape == (size,) and a.dtype == kind):
+                raise ValueError(f"SignalTable.place: an array of {size} {np.dtype(kind).name} expected, got "
+                                 f"{getattr(a, 'shape', None)} {getattr(a, 'dtype', type(a).__name__)}")
+        if value is not getattr(self, "value", None):
+            value[:] = self.value
+        for name, a in (("_f_rx", frame_rx), ("_f_bus", frame_bus), ("_f_count", frame_counts)):
+            old = getattr(self, name, None)
+            if old is not None and old is not a:
+                a[:] = old
+        self.value = value
+        self._f_rx, self._f_bus, self._f_count = frame_rx, frame_bus, frame_counts
+        #: updates per frame, in the order of ``frames`` (the array itself: read it, RT-safe; frame_index)
+        self.frame_counts = frame_counts
+        #: receive time and bus time per frame (the arrays themselves: the receiver's drain writes them with
+        #: the values, io_adapters/can/adapter_base.py; everyone else reads)
+        self.frame_rx = frame_rx
+        self.frame_bus = frame_bus
+
     def signal_slots(self) -> dict:
-        """{frame: (index in ``value`` of each of its signals, in DBC order)} (FrameCodec.receivers). Not RT-safe."""
+        """{frame: (index in ``value`` of each of its signals, in DBC order)} (the receiver's arena). Not RT-safe."""
         return {f: tuple(i for _, i in self._frame_slots[f]) for f in self.frames}
 
     def frame_index(self, key: str) -> int:
@@ -102,22 +120,22 @@ class SignalTable:
     @property
     def t_rx(self) -> np.ndarray:
         """Receive time [s] per signal (NaN: never received; allocates)."""
-        return np.array([self._f_rx[fi] for fi in self._sig_frame], dtype=float)
+        return self._f_rx[self._sig_frame].astype(float)
 
     @property
     def t_bus(self) -> np.ndarray:
         """Bus timestamp per signal as the interface gave it (NaN: never received; allocates)."""
-        return np.array([self._f_bus[fi] for fi in self._sig_frame], dtype=float)
+        return self._f_bus[self._sig_frame].astype(float)
 
     @property
     def count(self) -> np.ndarray:
         """Updates per signal (allocates)."""
-        return np.array([self._f_count[fi] for fi in self._sig_frame], dtype=np.int64)
+        return self._f_count[self._sig_frame].astype(np.int64)
 
     @property
     def frame_count(self) -> dict:
         """Updates per frame name (allocates)."""
-        return dict(zip(self.frames, self._f_count))
+        return dict(zip(self.frames, self._f_count.tolist()))
 
     def __len__(self) -> int:
         return len(self.keys)
