@@ -89,8 +89,8 @@ class CanServiceIO(ServiceIO):
     def read(self, now_s: float, m: Measurement) -> None:
         self.now = now_s
         sensor = self.sensor
-        sensor.read(now_s)
-        f = int(sensor.fill(m, now_s)) & self._keep_mask
+        # the drain and the fill (one compiled call on a healthy bus)
+        f = sensor.read_fill(m, now_s) & self._keep_mask
         # an empty window that gets a zero stays empty: its ring (all zeros) need not turn. With no reject
         # counted this fill (the sensor's counts all zero) and every window empty, none does (every
         # period of a healthy bus)

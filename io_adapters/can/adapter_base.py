@@ -204,11 +204,19 @@ class RxAdapter(CanAdapter):
     def _read(self, now: float) -> Result:
         bus = self.bus
         codec = self.codec
-        rej0 = codec.rejected
-        err0 = bus.error_frames
-        rxe0 = bus.rx_errors
-        poll = bus.poll
-        I, F, B, stage, fts, kind_of, pay, sk, ts = self._run
+        rej0, err0, rxe0 = codec.rejected, bus.error_frames, bus.rx_errors
+        n = self._stage()
+        if n:
+            now = now if now.__class__ is float else float(now)
+            a = self._run
+            self._take(drain_kernel(a[0], a[1], a[2], 0, n, now), n, now)
+        return self._drained(n, self.max_frames, rej0, err0, rxe0)
+
+    def _stage(self) -> int:
+        """Poll up to ``max_frames`` frames into the arena's staging (payload, kind, bus time) and ``_msgs``;
+        returns how many. RT-safe."""
+        poll = self.bus.poll
+        _, _, _, stage, fts, kind_of, pay, sk, ts = self._run
         msgs = self._msgs
         n = 0
         limit = self.max_frames
@@ -232,23 +240,27 @@ class RxAdapter(CanAdapter):
                 stage[sk + n] = NO_KIND
             msgs[n] = msg
             n += 1
-        if n:
-            now = now if now.__class__ is float else float(now)
-            j = drain_kernel(I, F, B, 0, n, now)
-            ok = j
-            while j < n:
-                # the frame the kernel did not take: decode's checks, counted; then the frames after it
-                msg = msgs[j]
-                r = codec.decode(msg)
-                if r is not None and not self.table.update(r[0], r[1], now, _bus_time(msg.timestamp)):
-                    self.unexpected += 1
-                j += 1
-                if j < n:
-                    k = drain_kernel(I, F, B, j, n, now)
-                    ok += k - j
-                    j = k
-            codec.decoded += ok
-        return self._drained(n, limit, rej0, err0, rxe0)
+        return n
+
+    def _take(self, j: int, n: int, now: float) -> None:
+        """After the kernel took the staged frames before ``j`` (of ``n``): the frame at j through decode and
+        SignalTable.update (its checks, counted), the kernel resumed after it, and so on; ``decoded``
+        counts the frames the kernel took. RT-safe."""
+        codec = self.codec
+        I, F, B = self._run[:3]
+        msgs = self._msgs
+        ok = j
+        while j < n:
+            msg = msgs[j]
+            r = codec.decode(msg)
+            if r is not None and not self.table.update(r[0], r[1], now, _bus_time(msg.timestamp)):
+                self.unexpected += 1
+            j += 1
+            if j < n:
+                k = drain_kernel(I, F, B, j, n, now)
+                ok += k - j
+                j = k
+        codec.decoded += ok
 
     def _drained(self, n: int, limit: int, rej0: int, err0: int, rxe0: int) -> Result:
         """The result of a drain of n frames (limit: the most one drain takes; rej0, err0, rxe0: the codec's

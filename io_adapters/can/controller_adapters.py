@@ -7,11 +7,11 @@ from __future__ import annotations
 
 import math
 
-from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK, Result,
-                                          RxAdapter, TxAdapter, _now)
+from io_adapters.can.adapter_base import (_ACTIVE, PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_OK,
+                                          Result, RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
-from io_adapters.can.rx_kernel import fill_kernel
+from io_adapters.can.rx_kernel import drain_fill_kernel, fill_kernel
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
 from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
 
@@ -108,11 +108,40 @@ class SensorAdapter(RxAdapter):
         previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the
         table's values)."""
         now = _now(now)
-        I, F, value = self._fill
-        # fresh/gap bits, staleness and the device status bits in one compiled call
-        r = fill_kernel(I, F, now if now.__class__ is float else float(now))
+        now = now if now.__class__ is float else float(now)
+        I, F, _ = self._fill
+        return STATUS[self._filled(m, fill_kernel(I, F, now))]
+
+    def read_fill(self, m, now: float | None = None) -> int:
+        """``read(now)`` then ``fill(m, now)`` with one compiled call on a healthy bus (the drain, the
+        fresh/gap bits, staleness and status bits: rx_kernel.drain_fill_kernel); returns the InputStatus
+        as its integer. The same counters, table, Measurement and status as the two calls. RT-safe."""
+        now = _now(now)
+        now = now if now.__class__ is float else float(now)
+        I, F, B = self._run[:3]
+        if self.state is not _ACTIVE:
+            return self._filled(m, fill_kernel(I, F, now))
+        self.reads += 1
+        bus = self.bus
+        codec = self.codec
+        rej0, err0, rxe0 = codec.rejected, bus.error_frames, bus.rx_errors
+        n = self._stage()
+        r = drain_fill_kernel(I, F, B, n, now)
+        j = r & 0xFFFF
+        if j < n:
+            self._take(j, n, now)
+            r = fill_kernel(I, F, now)
+        else:
+            codec.decoded += n
+            r >>= 16
+        self._drained(n, self.max_frames, rej0, err0, rxe0)
+        return self._filled(m, r)
+
+    def _filled(self, m, r: int) -> int:
+        """The fill after its compiled part ``r`` (fill_kernel's result): the Measurement's values, fresh and
+        gap bits, and the status flags with the bus's and the rejects' (an int). RT-safe."""
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
-        self._store(m, value.tolist())
+        self._store(m, self._fill[2].tolist())
         m.fresh = (r >> 16) & 0xFF
         m.gap = r >> 24
         flags = r & 0xFF
@@ -138,7 +167,7 @@ class SensorAdapter(RxAdapter):
             for i in range(len(counts)):
                 counts[i] = 0
             self.counts_set = False
-        return STATUS[flags]
+        return flags
 
 
 class DriverAdapter(TxAdapter):

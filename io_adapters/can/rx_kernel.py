@@ -50,7 +50,7 @@ from cantools.database.conversion import IdentityConversion, LinearConversion, L
 from io_adapters.can import e2e
 from io_adapters.can.plans import _ENUM_SPAN_CHECK, _always_passes, _Field
 
-__all__ = ["RxArena", "drain_kernel", "fill_kernel", "kernel_layout", "NO_KIND", "FILL_STALE", "FILL_SENSOR",
+__all__ = ["RxArena", "drain_kernel", "fill_kernel", "drain_fill_kernel", "kernel_layout", "NO_KIND", "FILL_STALE", "FILL_SENSOR",
            "FILL_DRIVER"]
 
 #: staged kind of a frame the kernel does not take (it goes through decode)
@@ -207,6 +207,17 @@ def fill_kernel(I, F, now):
     return flags | (fresh << 16) | (gap << 24)
 
 
+@numba.njit(cache=True)
+def drain_fill_kernel(I, F, B, n, now):
+    """``drain_kernel`` of the staged frames 0 .. n-1 and, when it took them all, ``fill_kernel`` at ``now``
+    in the same call: returns n | fill_kernel(...) << 16, else the index of the frame it stopped at
+    (below n; the fill not run). One call per period on a healthy bus. RT-safe."""
+    j = drain_kernel(I, F, B, 0, n, now)
+    if j < n:
+        return j
+    return n | (fill_kernel(I, F, now) << 16)
+
+
 def _exact(c) -> bool:
     """A scale or offset whose float64 gives the Python expression's bits: a float, or an int below 2**53."""
     return c.__class__ is float or (c.__class__ is int and abs(c) < _EXACT)
@@ -266,6 +277,8 @@ class RxArena:
     ``fill`` are the RT path."""
 
     def __init__(self, codec, table, max_frames: int, fresh=(), status=()) -> None:
+        if not (isinstance(max_frames, int) and 1 <= max_frames <= 0xFFFF):
+            raise ValueError(f"max_frames = {max_frames!r}: frames one drain takes, an integer in [1, 65535]")
         plans = {}
         for name in table.frames:
             spec = codec.frames[name]
@@ -367,3 +380,4 @@ class RxArena:
         # compiled (or loaded from numba's cache) before the loop: no frame staged, nothing changes
         drain_kernel(I, F, B, 0, 0, 0.0)
         fill_kernel(I.copy(), F.copy(), 0.0)
+        drain_fill_kernel(I.copy(), F.copy(), B.copy(), 0, 0.0)

@@ -1,0 +1,267 @@
+"""The receiver's compiled path (io_adapters/can/rx_kernel.py) against the Python one it replaced
+(tests/oracles/python_drain.py): the same table, counters, reject details and alive-counter state after
+every drain of fuzzed bursts on every test DBC; frames the kernel refuses decoded in their place; one
+alive-counter state; the fill's bits; read_fill as read then fill."""
+from __future__ import annotations
+
+import math
+import random
+
+import can
+import cantools
+import numpy as np
+import pytest
+
+from io_adapters.can.adapter_base import RxAdapter
+from io_adapters.can.bus import CanBus
+from io_adapters.can.codec import FrameCodec
+from io_adapters.can.controller_adapters import SensorAdapter
+from io_adapters.can.rx_kernel import drain_kernel, fill_kernel, kernel_layout
+from io_adapters.can.status import InputStatus
+from io_adapters.can.table import SignalTable
+from controller.service.ports import Measurement
+from tests import test_can_codec_speed_equivalence as eq
+from tests import test_codec_plans as tp
+from tests.oracles.python_drain import PythonDrainRx, PythonFill
+
+
+def _dbs():
+    return eq.databases() + [("layouts", cantools.database.load_string(tp.LAYOUTS_DBC, database_format="dbc"))]
+
+
+class _Bus(eq._QueueBus):
+    pass
+
+
+def _adapter(cls, db, frames=None, **kw):
+    a = cls(CanBus(_Bus()), FrameCodec(db), **kw)
+    if frames is not None:
+        a.rx_frames = tuple(frames)
+    assert a.configure().ok and a.activate().ok
+    return a
+
+
+def _nominal(codec, name):
+    import benchmarks.bench_codec as bc
+    return bc.nominal(codec.frames)[name]
+
+
+def _same_receivers(a, b):
+    ca, cb = a.codec, b.codec
+    assert (ca.decoded, ca.rejected, ca.rejects, ca.frame_rejects) == (cb.decoded, cb.rejected, cb.rejects, cb.frame_rejects)
+    assert eq.same(ca.last_reject, cb.last_reject)
+    assert {n: k.last for n, k in ca._rx_check.items()} == {n: k.last for n, k in cb._rx_check.items()}
+    ta, tb = a.table, b.table
+    assert np.array_equal(ta.value, tb.value, equal_nan=True)
+    assert eq.same(ta.frame_rx.tolist(), tb.frame_rx.tolist()) and eq.same(ta.frame_bus.tolist(), tb.frame_bus.tolist())
+    assert ta.frame_counts.tolist() == tb.frame_counts.tolist()
+    assert (a.unexpected, a.drained, a.last_drained) == (b.unexpected, b.drained, b.last_drained)
+
+
+@pytest.mark.parametrize("dbname, db", _dbs())
+@pytest.mark.parametrize("seed", range(2))
+def test_the_compiled_drain_fills_the_table_as_the_python_drain_does_on_fuzzed_bursts(dbname, db, seed):
+    # bursts of 1..12 frames per drain, a tenth of them defective: the kernel stops at every frame it does
+    # not take, decode takes it in its place, and the frames after it follow in order
+    rng = random.Random(15485863 * seed + len(dbname))
+    tx = FrameCodec(db)
+    names = list(tx.frames)
+    held = names if seed == 0 else names[::2]
+    fast, slow = _adapter(RxAdapter, db, held), _adapter(PythonDrainRx, db, held)
+    for a in (fast, slow):
+        a.bus.set_acceptance(None)     # every ID reaches the receivers: unknown IDs and extended frames too
+    ids = [f.frame_id for f in tx.frames.values()]
+    by_decode = [0]
+    decode = fast.codec.decode
+
+    def counted(msg):
+        r = decode(msg)
+        by_decode[0] += r is not None
+        return r
+    fast.codec.decode = counted
+    for i in range(600):
+        burst = []
+        for _ in range(rng.randrange(1, 13)):
+            name = rng.choice(names)
+            m = tx.encode(name, eq.random_values(rng, tx.frames[name], valid=rng.random() < 0.95))
+            if m is None:
+                continue
+            x = eq.mutate(rng, m, ids) if rng.random() < 0.1 else m
+            if isinstance(x, tuple):
+                x = eq.resign(slow.codec, x[1], x[2])
+            if not isinstance(x, can.Message) or x.is_error_frame or x.is_remote_frame:
+                continue
+            x.timestamp = 0.5 * i + 0.001 * len(burst)
+            burst.append(x)
+        for a in (fast, slow):
+            a.bus.bus.q.extend(burst)
+        now = 0.002 * i
+        assert fast.read(now) == slow.read(now)
+        _same_receivers(fast, slow)
+        if rng.random() < 0.02:
+            fast.codec.reset_e2e(name)
+            slow.codec.reset_e2e(name)
+    by_kernel = fast.codec.decoded - by_decode[0]
+    assert fast.codec.rejected > 50
+    # the kernel took the frames of the kinds it holds (none: everything went through decode)
+    assert by_kernel > 300 if fast.arena.kind_of else by_kernel == 0, (by_kernel, fast.codec.rejected)
+
+
+def _lc1(tx, tension, crc_xor=0, counter=None):
+    return tx.encode("LC1_Tension", {"Status": 0, "Tension": tension}, counter, crc_xor, 0.25)
+
+
+def test_a_frame_the_kernel_refuses_mid_drain_is_decoded_in_its_place_and_the_frames_after_it_follow():
+    rx = _adapter(RxAdapter, None, ("LC1_Tension", "LC2_Tension"))
+    tx = FrameCodec()
+    i_t1 = rx.table.index("LC1_Tension.Tension")
+    first = _lc1(tx, 1000.0)              # counter 0: INITIAL, decode's
+    second = _lc1(tx, 2000.0)             # counter 1: the kernel's
+    bad = _lc1(tx, 3000.0, crc_xor=0x5A)  # counter 2, CRC wrong: decode refuses it, nothing changes
+    fourth = _lc1(tx, 4000.0, counter=2)  # counter 2 again, intact: the successor of 1, the kernel's
+    repeat = _lc1(tx, 5000.0, counter=2)  # counter 2 a third time: repeated, refused by decode
+    lc2 = tx.encode("LC2_Tension", {"Status": 0, "Tension": 6000.0})
+    rx.bus.bus.q.extend([first, second, bad, fourth, repeat, lc2])
+    r = rx.read(0.5)
+    c = rx.codec
+    assert not r.ok and rx.last_drained == 6
+    assert c.rejects["crc"] == 1 and c.rejects["counter_repeated"] == 1 and c.rejected == 2
+    assert c.decoded == 4 and c._rx_check["LC1_Tension"].last == 2
+    assert rx.table.value[i_t1] == pytest.approx(4000.0, abs=5.0)
+    assert rx.table.frame_counts.tolist() == [3, 1]
+    assert c.last_reject["reason"] == "counter_repeated" and c.last_reject["value"] == 2
+
+
+def test_the_alive_counter_is_one_state_that_the_kernel_and_decode_both_read_and_advance():
+    rx = _adapter(RxAdapter, None, ("LC1_Tension",))
+    tx = FrameCodec()
+    chk = rx.codec._rx_check["LC1_Tension"]
+    msgs = [_lc1(tx, 1000.0 + k) for k in range(6)]          # counters 0 .. 5
+    rx.bus.bus.q.extend(msgs[:4])
+    rx.read(0.1)
+    slot = rx.arena.I[chk._i]
+    assert chk._a is rx.arena.I and chk.last == 3 and slot == 3
+    # decode, outside the drain, sees the counter the kernel stored: counter 3 again is a repetition
+    assert rx.codec.decode(msgs[3]) is None and rx.codec.last_reject["reason"] == "counter_repeated"
+    assert rx.codec.decode(msgs[4]) is not None and rx.arena.I[chk._i] == 4
+    rx.bus.bus.q.append(msgs[5])
+    decoded = rx.codec.decoded
+    rx.read(0.2)
+    assert rx.codec.decoded == decoded + 1 and chk.last == 5
+    rx.codec.reset_e2e("LC1_Tension")
+    assert rx.arena.I[chk._i] == -1 and chk.last == -1
+
+
+def _sensor(**kw):
+    return _adapter(SensorAdapter, None, **kw)
+
+
+def test_the_compiled_fill_gives_the_python_fills_bits_on_random_tables():
+    rng = random.Random(3)
+    sensor = _sensor()
+    t = sensor.table
+    fresh, status = sensor._fill_spec(t)
+    oracle = PythonFill(t, fresh, status)
+    m = Measurement()
+    idx_status = [i for i, _, _ in status]
+    hits = {"stale": 0, "sensor": 0, "driver": 0, "fresh": 0, "gap": 0}
+    now = 0.0
+    for _ in range(3000):
+        now += rng.choice([0.002, 0.002, 0.002, 0.02, 0.3])
+        for fi in range(len(t.frames)):
+            if rng.random() < 0.6:
+                t.frame_counts[fi] += 1
+                t.frame_rx[fi] = now - rng.choice([0.0, 0.001, 0.01, 0.04, 0.2, math.nan])
+        for i in idx_status:
+            t.value[i] = rng.choice([0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 4.0, 8.0, 16.0, 128.0, 255.0, math.nan])
+        want = oracle.bits(now)
+        flags = int(sensor.fill(m, now))
+        got = (flags & 0b1101, m.fresh, m.gap)
+        assert got == want, (now, got, want)
+        hits["stale"] += bool(want[0] & 1)
+        hits["sensor"] += bool(want[0] & 4)
+        hits["driver"] += bool(want[0] & 8)
+        hits["fresh"] += bool(want[1])
+        hits["gap"] += bool(want[2])
+    assert all(h > 50 for h in hits.values()), hits
+    assert all(not (h == 3000) for h in hits.values()), hits
+
+
+def _sensor_stream(rng, tx, k):
+    """One period's sensor frames (the DBC's rates), a few of them corrupted."""
+    from io_adapters.can.adapter_base import SENSOR_FRAMES
+    import benchmarks.bench_codec as bc
+    nom = bc.nominal(tx.frames)
+    out = []
+    for name in SENSOR_FRAMES:
+        if name == "HOIST_Trip" and k % 50 or name.startswith("MRD") and k % 5:
+            continue
+        if rng.random() < 0.03:
+            continue                                    # lost
+        v = dict(nom[name])
+        if "Tension" in v:
+            v["Tension"] = rng.uniform(1e5, 3e5)
+        if "Status" in v and rng.random() < 0.02:
+            v["Status"] = 4
+        m = tx.encode(name, v, None, 0x11 if rng.random() < 0.02 else 0, 0.002 * k)
+        if m is not None:
+            out.append(m)
+    return out
+
+
+def test_read_fill_gives_the_measurement_status_and_counters_of_read_then_fill():
+    rng = random.Random(11)
+    tx = FrameCodec()
+    one, two = _sensor(), _sensor()
+    m1, m2 = Measurement(), Measurement()
+    slow_periods = 0
+    for k in range(1500):
+        burst = _sensor_stream(rng, tx, k)
+        one.bus.bus.q.extend(burst)
+        two.bus.bus.q.extend(burst)
+        now = 0.002 * k
+        rej = one.codec.rejected
+        one.read(now)
+        s1 = int(one.fill(m1, now))
+        s2 = two.read_fill(m2, now)
+        slow_periods += one.codec.rejected != rej
+        assert s1 == s2 and type(s2) is int
+        assert [getattr(m1, f) for f in Measurement.__slots__] == [getattr(m2, f) for f in Measurement.__slots__]
+        assert one.new_rejects == two.new_rejects and one.counts_set == two.counts_set
+        assert one.stats() == two.stats() and one.codec.stats() == two.codec.stats()
+    assert slow_periods > 20 and InputStatus(s1) is not None
+
+
+def test_read_fill_outside_the_active_state_drains_nothing_and_still_fills():
+    sensor = _sensor()
+    tx = FrameCodec()
+    sensor.deactivate()
+    sensor.bus.bus.q.append(_lc1(tx, 1000.0))
+    m = Measurement()
+    flags = sensor.read_fill(m, 1.0)
+    assert flags & int(InputStatus.STALE) and sensor.reads == 0 and len(sensor.bus.bus.q) == 1
+
+
+def test_kernel_layout_takes_every_frame_of_the_hoist_dbc_and_leaves_floats_and_multiplexers_to_decode():
+    c = FrameCodec()
+    assert all(kernel_layout(p) is not None for p in c._rx_plan.values())
+    extra = FrameCodec(eq.databases()[1][1])
+    refused = sorted(p.name for p in extra._rx_plan.values() if kernel_layout(p) is None)
+    assert refused == ["MIXED", "MUXED"]
+
+
+def test_the_table_refuses_to_place_its_state_in_arrays_of_the_wrong_shape_or_type():
+    t = SignalTable(FrameCodec().frames, ("LC1_Tension",))
+    with pytest.raises(ValueError, match=r"an array of 2 float64 expected, got \(3,\) float64"):
+        t.place(np.zeros(3), np.zeros(1), np.zeros(1), np.zeros(1, dtype=np.int64))
+    with pytest.raises(ValueError, match=r"an array of 1 int64 expected"):
+        t.place(np.zeros(2), np.zeros(1), np.zeros(1), np.zeros(1))
+
+
+def test_a_drain_with_nothing_staged_changes_nothing():
+    rx = _adapter(RxAdapter, None, ("LC1_Tension",))
+    a = rx.arena
+    before = (a.I.copy(), a.F.copy())
+    assert drain_kernel(a.I, a.F, a.B, 0, 0, 1.0) == 0
+    assert np.array_equal(a.I, before[0]) and np.array_equal(a.F, before[1], equal_nan=True)
+    assert fill_kernel(a.I.copy(), a.F.copy(), 1.0) & 1      # never received: stale
