@@ -265,3 +265,58 @@ def test_a_drain_with_nothing_staged_changes_nothing():
     assert drain_kernel(a.I, a.F, a.B, 0, 0, 1.0) == 0
     assert np.array_equal(a.I, before[0]) and np.array_equal(a.F, before[1], equal_nan=True)
     assert fill_kernel(a.I.copy(), a.F.copy(), 1.0) & 1      # never received: stale
+
+
+@pytest.mark.parametrize("sw_filters", [False, True])
+def test_the_drains_poll_counts_and_skips_every_frame_as_canbus_poll_does(sw_filters):
+    # the staging loop writes CanBus.poll's common case out and hands every other frame to the bus's own
+    # _poll_from: over python-can virtual, with error, remote, extended, unknown-ID and filtered frames mixed
+    # in, the bus counters, the table and the codec come out as with a drain that calls poll
+    from io_adapters.can.bus import open_bus
+    rng = random.Random(29 + sw_filters)
+    ch = f"rx-kernel-poll-{sw_filters}-{rng.randrange(1 << 30)}"
+    sender = can.Bus(interface="virtual", channel=ch)
+    fast = RxAdapter(open_bus("virtual", ch), FrameCodec())
+    slow = PythonDrainRx(open_bus("virtual", ch), FrameCodec())
+    tx = FrameCodec()
+    names = ("LC1_Tension", "LC2_Tension", "HOIST_Encoder", "MRD1_Status")
+    try:
+        for a in (fast, slow):
+            a.rx_frames = names
+            assert a.configure().ok and a.activate().ok
+            if sw_filters:   # python-can's own software filter, matched inside the bus's _poll_from
+                a.bus.bus.set_filters([{"can_id": 0x000, "can_mask": 0x000, "extended": False}])
+        ids = tx.ids(names)
+        for i in range(400):
+            for _ in range(rng.randrange(0, 9)):
+                r = rng.random()
+                name = rng.choice(names)
+                if r < 0.7:
+                    m = tx.encode(name, _nominal(tx, name))
+                elif r < 0.75:
+                    m = can.Message(arbitration_id=0x004, is_extended_id=False, is_error_frame=True,
+                                    data=bytes([0, 0x10, 0, 0, 0, 0, 3, 4]))
+                elif r < 0.8:
+                    m = can.Message(arbitration_id=rng.choice(ids), is_extended_id=False, is_remote_frame=True, dlc=8)
+                elif r < 0.85:
+                    m = can.Message(arbitration_id=rng.choice(ids), is_extended_id=True, data=bytes(8))
+                elif r < 0.9:
+                    m = can.Message(arbitration_id=0x7EE, is_extended_id=False, data=bytes(8))
+                else:
+                    m = tx.encode(name, _nominal(tx, name), crc_xor=1)
+                sender.send(m)
+            now = 0.002 * i
+            assert fast.read(now) == slow.read(now)
+            _same_receivers(fast, slow)
+            keys = ("rx_frames", "rx_filtered", "rtr_frames", "rtr", "error_frames", "errors", "bus_state", "rx_errors")
+            assert {k: getattr(fast.bus, k) for k in keys} == {k: getattr(slow.bus, k) for k in keys}
+        assert fast.bus.rx_filtered > 50 and fast.bus.rtr_frames > 50 and fast.bus.error_frames > 50
+        assert fast.bus.rx_frames > 1000
+        for a in (fast, slow):    # a receive that raises ends the drain, counted
+            a.bus.bus.shutdown()
+            a.read(1.0)
+        assert fast.bus.rx_errors == slow.bus.rx_errors == 1
+    finally:
+        sender.shutdown()
+        fast.bus.shutdown()
+        slow.bus.shutdown()

@@ -214,22 +214,40 @@ class RxAdapter(CanAdapter):
 
     def _stage(self) -> int:
         """Poll up to ``max_frames`` frames into the arena's staging (payload, kind, bus time) and ``_msgs``;
-        returns how many. RT-safe."""
-        poll = self.bus.poll
+        returns how many. ``CanBus.poll`` written out: its common case (an accepted data frame or an empty
+        queue) here, every other frame through the bus's own ``_poll_from``, so each frame this returns is
+        an accepted data frame, never an error or remote frame (and not extended while an acceptance filter
+        is set). RT-safe."""
+        bus = self.bus
+        recv = bus._recv
+        accept = bus._accept
+        unfiltered = getattr(bus.bus, "_filters", None) is None   # a test double: its recv filters
         _, _, _, stage, fts, kind_of, pay, sk, ts = self._run
         msgs = self._msgs
-        n = 0
+        n = rx = 0
         limit = self.max_frames
         while n < limit:
-            msg = poll()
+            try:
+                msg, filtered = recv(0.0)
+            except Exception as exc:  # CanOperationError (closed bus, socket error), ...: counted by the bus
+                bus._rx_failed(exc)
+                break
             if msg is None:
                 break
             fid = msg.arbitration_id
+            if ((filtered or unfiltered) and not msg.is_error_frame and not msg.is_remote_frame
+                    and (accept is None or (not msg.is_extended_id and fid in accept))):
+                rx += 1
+            else:
+                msg = bus._poll_from(msg, filtered)
+                if msg is None:
+                    break
+                fid = msg.arbitration_id
             e = kind_of.get(fid)
             # a classical 11-bit data frame of the DBC length: staged for the kernel; anything else is a
             # frame the kernel stops at (decode then takes it, its checks in their order)
-            if (e is not None and fid.__class__ is int and msg.__class__ in _MESSAGE_TYPES and not msg.is_extended_id
-                    and not msg.is_remote_frame and not msg.is_error_frame and not msg.is_fd
+            if (e is not None and fid.__class__ is int and msg.__class__ in _MESSAGE_TYPES
+                    and (accept is not None or not msg.is_extended_id) and not msg.is_fd
                     and msg.dlc == e[1] and (data := msg.data).__class__ is bytearray and len(data) == e[1]):
                 o = pay + 8 * n
                 stage[o:o + e[1]] = data
@@ -240,6 +258,7 @@ class RxAdapter(CanAdapter):
                 stage[sk + n] = NO_KIND
             msgs[n] = msg
             n += 1
+        bus.rx_frames += rx
         return n
 
     def _take(self, j: int, n: int, now: float) -> None:
