@@ -16,7 +16,7 @@ from io_adapters.can.adapter_base import RxAdapter
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
 from io_adapters.can.controller_adapters import SensorAdapter
-from io_adapters.can.rx_kernel import drain_kernel, fill_kernel, kernel_layout
+from io_adapters.can.rx_kernel import FILL_ALL, drain_kernel, fill_kernel, kernel_layout
 from io_adapters.can.status import InputStatus
 from io_adapters.can.table import SignalTable
 from controller.service.ports import Measurement
@@ -159,12 +159,11 @@ def _sensor(**kw):
 def test_the_compiled_fill_gives_the_python_fills_bits_on_random_tables():
     rng = random.Random(3)
     sensor = _sensor()
-    t = sensor.table
-    fresh, status = sensor._fill_spec(t)
-    oracle = PythonFill(t, fresh, status)
-    m = Measurement()
+    t, a = sensor.table, sensor.arena
+    fresh, status, received = sensor._fill_spec(t)
+    oracle = PythonFill(t, fresh, status, received)
     idx_status = [i for i, _, _ in status]
-    hits = {"stale": 0, "sensor": 0, "driver": 0, "fresh": 0, "gap": 0}
+    hits = {"stale": 0, "sensor": 0, "driver": 0, "fresh": 0, "gap": 0, "all": 0}
     now = 0.0
     for _ in range(3000):
         now += rng.choice([0.002, 0.002, 0.002, 0.02, 0.3])
@@ -174,17 +173,32 @@ def test_the_compiled_fill_gives_the_python_fills_bits_on_random_tables():
                 t.frame_rx[fi] = now - rng.choice([0.0, 0.001, 0.01, 0.04, 0.2, math.nan])
         for i in idx_status:
             t.value[i] = rng.choice([0.0, 0.0, 0.0, 0.0, 1.0, 2.0, 4.0, 8.0, 16.0, 128.0, 255.0, math.nan])
+        for i in received:
+            if i not in idx_status:
+                t.value[i] = math.nan if rng.random() < 0.02 else rng.uniform(-1.0, 3.0)
         want = oracle.bits(now)
-        flags = int(sensor.fill(m, now))
-        got = (flags & 0b1101, m.fresh, m.gap)
+        r = fill_kernel(a.I, a.F, now)
+        got = (r & 0xFF, (r >> 16) & 0xFF, (r >> 24) & 0xFF, bool(r & FILL_ALL))
         assert got == want, (now, got, want)
-        hits["stale"] += bool(want[0] & 1)
+        for k, h in zip(("stale", "fresh", "gap", "all"), (want[0] & 1, want[1], want[2], want[3])):
+            hits[k] += bool(h)
         hits["sensor"] += bool(want[0] & 4)
         hits["driver"] += bool(want[0] & 8)
-        hits["fresh"] += bool(want[1])
-        hits["gap"] += bool(want[2])
-    assert all(h > 50 for h in hits.values()), hits
-    assert all(not (h == 3000) for h in hits.values()), hits
+    assert all(50 < h < 3000 for h in hits.values()), hits
+
+
+def test_the_measurement_is_the_same_through_the_store_of_a_full_table_and_the_checked_store():
+    sensor = _sensor()
+    t = sensor.table
+    rng = random.Random(5)
+    for _ in range(50):
+        t.value[:] = [rng.uniform(0.0, 3.0) for _ in t.value]
+        t.value[t.index("HOIST_Encoder.Phase")] = rng.randrange(5)
+        m1, m2 = Measurement(), Measurement()
+        val = t.value.tolist()
+        sensor._store(m1, val)
+        sensor._store_all(m2, val)
+        assert [getattr(m1, f) for f in Measurement.__slots__] == [getattr(m2, f) for f in Measurement.__slots__]
 
 
 def _sensor_stream(rng, tx, k):

@@ -186,15 +186,15 @@ class RxAdapter(CanAdapter):
         self.table = SignalTable(self.codec.frames, self.rx_frames, self.stale_cycles, self.stale_overrides_s,
                                  self.min_timeout_s)
         self.bus.set_acceptance(self.codec.ids(self.rx_frames))
-        fresh, status = self._fill_spec(self.table)
-        a = self.arena = RxArena(self.codec, self.table, self.max_frames, fresh, status)
+        fresh, status, received = self._fill_spec(self.table)
+        a = self.arena = RxArena(self.codec, self.table, self.max_frames, fresh, status, received)
         self._msgs = [None] * self.max_frames     # the staged frames, for decode when the kernel stops at one
         # bound once: the drain's per-frame work touches locals only
         self._run = (a.I, a.F, a.B, a.stage, a._f, a.kind_of, a.pay, a.sk, a.ts)
 
-    def _fill_spec(self, table: SignalTable) -> tuple[tuple, tuple]:
-        """The fill kernel's descriptors (RxArena): none for a plain receiver."""
-        return (), ()
+    def _fill_spec(self, table: SignalTable) -> tuple[tuple, tuple, tuple]:
+        """The fill kernel's descriptors (RxArena fresh, status, received): none for a plain receiver."""
+        return (), (), ()
 
     def _on_activate(self) -> None:
         if self.reset_e2e_on_activate:

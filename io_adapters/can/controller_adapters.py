@@ -11,6 +11,7 @@ from io_adapters.can.adapter_base import (_ACTIVE, PLC_FRAMES, SENSOR_FRAMES, SE
                                           Result, RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
+from io_adapters.can.rx_kernel import FILL_ALL as _FILL_ALL
 from io_adapters.can.rx_kernel import drain_fill_kernel, fill_kernel
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
 from io_adapters.states import AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState, Reason, ServiceState
@@ -38,14 +39,18 @@ _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatu
                                                    InputStatus.DRIVER_FAULT))
 
 
-def _measurement_store(meas):
+def _measurement_store(meas, every: bool = False):
     """``store(m, val)``: the attributes of MEASUREMENT copied from the table's values ``val`` (a list
     by signal index) into ``m``, a value never received (NaN) leaving its attribute as it was; the phase
-    as its HoistingPhase (the codec admits listed phases only). Generated once from MEASUREMENT as
+    as its HoistingPhase (the codec admits listed phases only). ``every``: for a table where every one of
+    them holds a value (no NaN test; the fill kernel's FILL_ALL). Generated once from MEASUREMENT as
     straight-line code (15 attribute stores instead of a loop of ``setattr`` calls). Not RT-safe to
     build; ``store`` is RT-safe."""
     lines = ["def store(m, val):"]
     for attr, idx, is_phase in meas:
+        if every:
+            lines.append(f"    m.{attr} = {f'_PHASES[int(val[{idx}])]' if is_phase else f'val[{idx}]'}")
+            continue
         lines.append(f"    v = val[{idx}]")
         lines.append(f"    if v == v: m.{attr} = {'_PHASES[int(v)]' if is_phase else 'v'}")
     env = {"_PHASES": _PHASES}
@@ -61,7 +66,7 @@ class SensorAdapter(RxAdapter):
 
     rx_frames = SENSOR_FRAMES
 
-    def _fill_spec(self, t) -> tuple[tuple, tuple]:
+    def _fill_spec(self, t) -> tuple[tuple, tuple, tuple]:
         # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
         # sample, and one received more than two frame cycles after the previous sample came after a gap;
         # the device status bits under their masks (the fill kernel, io_adapters/can/rx_kernel.py)
@@ -75,13 +80,14 @@ class SensorAdapter(RxAdapter):
             n = next(s.length for s in frames[f].message.signals if s.name == sig)
             if n > 53:   # the kernel's int64 of the value is Python's int() below 2**53
                 raise ValueError(f"status signal {k}: {n} bits, at most 53 allowed")
-        return fresh, status
+        return fresh, status, tuple(t.index(key) for _, key in MEASUREMENT)
 
     def _on_configure(self) -> None:
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
         self._store = _measurement_store(self._meas)
+        self._store_all = _measurement_store(self._meas, every=True)
         self._fill = (self.arena.I, self.arena.F, t.value)
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
@@ -141,9 +147,9 @@ class SensorAdapter(RxAdapter):
         """The fill after its compiled part ``r`` (fill_kernel's result): the Measurement's values, fresh and
         gap bits, and the status flags with the bus's and the rejects' (an int). RT-safe."""
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
-        self._store(m, self._fill[2].tolist())
+        (self._store_all if r & _FILL_ALL else self._store)(m, self._fill[2].tolist())
         m.fresh = (r >> 16) & 0xFF
-        m.gap = r >> 24
+        m.gap = (r >> 24) & 0xFF
         flags = r & 0xFF
         bus = self.bus
         bs = bus.bus_state

@@ -50,22 +50,23 @@ from cantools.database.conversion import IdentityConversion, LinearConversion, L
 from io_adapters.can import e2e
 from io_adapters.can.plans import _ENUM_SPAN_CHECK, _always_passes, _Field
 
-__all__ = ["RxArena", "drain_kernel", "fill_kernel", "drain_fill_kernel", "kernel_layout", "NO_KIND", "FILL_STALE", "FILL_SENSOR",
-           "FILL_DRIVER"]
+__all__ = ["RxArena", "drain_kernel", "fill_kernel", "drain_fill_kernel", "kernel_layout", "NO_KIND", "FILL_STALE",
+           "FILL_SENSOR", "FILL_DRIVER", "FILL_ALL"]
 
 #: staged kind of a frame the kernel does not take (it goes through decode)
 NO_KIND = 255
 #: the fill kernel's result: flags in the low byte (InputStatus STALE / SENSOR_STATUS / DRIVER_FAULT values),
-#: fresh bits from bit 16, gap bits from bit 24
+#: fresh bits from bit 16, gap bits from bit 24, FILL_ALL: every signal of ``received`` holds a value
 FILL_STALE, FILL_SENSOR, FILL_DRIVER = 1, 4, 8
+FILL_ALL = 1 << 32
 _EXACT = float(1 << 53)
 #: conversions computed as raw * scale + offset (LinearIntegerConversion with Python ints: exact, bounded below)
 _LINEAR = (LinearConversion, LinearIntegerConversion)
 
 # header slots of I: offsets of the regions and their lengths
 (H_NKIND, H_KIND, H_SIG, H_CNT, H_CTR, H_V, H_RX, H_BUS, H_TS, H_FS, H_PAY, H_SK, H_CRC, H_NFRESH, H_FRESH,
- H_FRESH_F, H_NSTAT, H_STAT, H_NSTALE, H_STALE, H_LIM, H_XOR, H_NF, H_NV) = range(24)
-_HEAD = 24
+ H_FRESH_F, H_NSTAT, H_STAT, H_NSTALE, H_STALE, H_LIM, H_XOR, H_NF, H_NV, H_NALL, H_ALL) = range(26)
+_HEAD = 26
 # per kind (KW ints): table frame, DLC, protected, CRC byte, CRC start value, counter slot, CRC field
 # (shift, mask, big), counter field (shift, mask, big), first signal, number of signals
 (K_FI, K_DLC, K_PROT, K_CRCI, K_CRC0, K_CTR, K_CS, K_CM, K_CB, K_NS, K_NM, K_NB, K_SIG0, K_NSIG) = range(14)
@@ -169,8 +170,9 @@ def drain_kernel(I, F, B, start, n, now):
 @numba.njit(cache=True)
 def fill_kernel(I, F, now):
     """The fill's derived bits at ``now`` [s]: flags (FILL_STALE: a frame older than its limit or never
-    received; FILL_SENSOR / FILL_DRIVER: a device status bit under its mask) | fresh << 16 | gap << 24,
-    the fresh/gap state advanced (controller_adapters.SensorAdapter.fill). RT-safe."""
+    received; FILL_SENSOR / FILL_DRIVER: a device status bit under its mask) | fresh << 16 | gap << 24
+    | FILL_ALL (no signal of ``received`` is NaN), the fresh/gap state advanced
+    (controller_adapters.SensorAdapter.fill). RT-safe."""
     flags = 0
     cnt = I[H_CNT]
     fresh = 0
@@ -204,7 +206,14 @@ def fill_kernel(I, F, now):
         # int(v) & mask of a received value (NaN: never received); status fields are small integers
         if v == v and np.int64(v) & I[e + 1]:
             flags |= I[e + 2]
-    return flags | (fresh << 16) | (gap << 24)
+    full = FILL_ALL
+    ao = I[H_ALL]
+    for q in range(I[H_NALL]):
+        v = F[vv + I[ao + q]]
+        if v != v:
+            full = 0
+            break
+    return flags | (fresh << 16) | (gap << 24) | full
 
 
 @numba.njit(cache=True)
@@ -273,10 +282,10 @@ class RxArena:
     """The compiled receiver's state and staging for one adapter: the table's values, times and counts
     and the codec's alive counters placed in the arena (one copy each), the per-frame descriptors of the
     kinds the kernel takes, and the fill's descriptors (``fresh``: ((bit, table frame, longest gap [s]),
-    ...); ``status``: ((table index, mask, flag), ...)). Not RT-safe to build; ``stage`` / ``drain`` /
-    ``fill`` are the RT path."""
+    ...); ``status``: ((table index, mask, flag), ...); ``received``: the table indices FILL_ALL covers).
+    Not RT-safe to build; the kernels over ``I``, ``F``, ``B`` are the RT path."""
 
-    def __init__(self, codec, table, max_frames: int, fresh=(), status=()) -> None:
+    def __init__(self, codec, table, max_frames: int, fresh=(), status=(), received=()) -> None:
         if not (isinstance(max_frames, int) and 1 <= max_frames <= 0xFFFF):
             raise ValueError(f"max_frames = {max_frames!r}: frames one drain takes, an integer in [1, 65535]")
         plans = {}
@@ -312,7 +321,8 @@ class RxArena:
         io["FRESH"] = io["CTR"] + len(ctr_checks)
         io["STAT"] = io["FRESH"] + 3 * len(fresh)
         io["STALE"] = io["STAT"] + 3 * len(status)
-        nI = io["STALE"] + len(stale)
+        io["ALL"] = io["STALE"] + len(stale)
+        nI = io["ALL"] + len(received)
         enums = [r[5] for r, _ in sig_rows if r[5] is not None]
         bo = {"PAY": 0, "SK": 8 * max_frames}
         bo["CRC"] = bo["SK"] + max_frames
@@ -330,6 +340,8 @@ class RxArena:
         I[[H_NFRESH, H_FRESH, H_FRESH_F, H_NSTAT, H_STAT, H_NSTALE, H_STALE, H_LIM, H_XOR, H_NF, H_NV]] = (
             len(fresh), io["FRESH"], fo["FRESH"], len(status), io["STAT"], len(stale), io["STALE"], fo["LIM"],
             e2e.E2E_CRC_XOROUT, nf, nv)
+        I[[H_NALL, H_ALL]] = (len(received), io["ALL"])
+        I[io["ALL"]:io["ALL"] + len(received)] = received
         B[bo["CRC"]:bo["CRC"] + 256] = e2e._TABLE
         t = e2e._TABLE
         eo = bo["ENUM"]

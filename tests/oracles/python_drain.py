@@ -93,17 +93,19 @@ class PythonDrainRx(RxAdapter):
 
 class PythonFill:
     """The fill's derived bits as plain Python: ``fresh`` ((bit, table frame, longest gap [s]), ...),
-    ``status`` ((table index, mask, flag), ...) as the sensor adapter gives them to the kernel."""
+    ``status`` ((table index, mask, flag), ...), ``received`` (table indices) as the sensor adapter gives
+    them to the kernel."""
 
-    def __init__(self, table, fresh, status) -> None:
+    def __init__(self, table, fresh, status, received) -> None:
         self.table = table
+        self.received = tuple(received)
         self.fresh = tuple(fresh)
         self.status = tuple(status)
         self.seen = [-1] * len(self.fresh)
         self.t_seen = [math.nan] * len(self.fresh)
 
-    def bits(self, now: float) -> tuple[int, int, int]:
-        """(flags, fresh, gap) at ``now``, the fresh state advanced."""
+    def bits(self, now: float) -> tuple[int, int, int, bool]:
+        """(flags, fresh, gap, every ``received`` signal holds a value) at ``now``, the fresh state advanced."""
         t = self.table
         cnt = t.frame_counts
         fresh = gap = 0
@@ -121,4 +123,4 @@ class PythonFill:
             v = val[idx]
             if v == v and int(v) & mask:
                 flags |= flag
-        return flags, fresh, gap
+        return flags, fresh, gap, all(val[i] == val[i] for i in self.received)
