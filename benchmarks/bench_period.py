@@ -17,6 +17,11 @@
   receive of the drain, every send) timed: ``bus`` the time inside them per period, ``own`` the rest, the
   service's own work (the wrappers' call overhead, ~0.1 us a call, counted in ``own``);
   ``*_split_p50_us`` the whole period of that pass.
+* ``bus_floor_*``: the floor python-can ``virtual`` puts under ``service_*`` (benchmarks/period_floor.py):
+  the frames the service received and sent in each timed period of a run like ``service_*``
+  (``bus_floor_rx_per_period`` / ``bus_floor_tx_per_period`` on average), replayed through the same
+  python-can calls (receive until empty, send) with nothing else, the sender in another thread: what the
+  period would cost if the service's own work were free.
 * ``codec_*``: ``FrameCodec.encode`` (E2E counter and CRC filled in) and ``FrameCodec.decode`` (every check:
   ID, DLC, CRC, alive counter, enumerations, ranges) of every frame of the DBC on an in-sequence stream;
   each sample is the mean of ``--batch`` calls; the figure is the median over all frames' samples, and
@@ -40,6 +45,10 @@
     python benchmarks/bench_period.py [--periods 4000] [--warmup 500] [--batch 10] [--breakdown] [--baseline REV]
         [--json]
 
+Every timed loop runs with the garbage collector as the deployed service has it (``hoistctl run``'s
+real-time set-up, controller/runtime/rt_setup.py ``gc_freeze``): heap collected and frozen, the cyclic
+collector off (``"gc": "frozen"`` in the JSON).
+
 Prints one JSON object: {"service_p50_us", "service_p99_us", "demo_period_p50_us", "codec_encode_p50_us",
 "codec_decode_p50_us", "phases": {phase: {"p50_us", "p99_us"}}, ...}. Timing figures depend on the
 machine's load: ``load_avg`` is os.getloadavg() at the start. Not RT-safe (tooling).
@@ -47,6 +56,7 @@ machine's load: ``load_avg`` is os.getloadavg() at the start. Not RT-safe (tooli
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import os
 import subprocess
@@ -66,7 +76,27 @@ from controller.config import load_config  # noqa: E402
 from io_adapters.can import FrameCodec  # noqa: E402
 from io_adapters.can import bus as can_bus  # noqa: E402
 
+sys.path.insert(0, str(ROOT / "benchmarks"))
+import period_floor  # noqa: E402
+
 PHASE_NAMES = ("read", "update", "limits", "write")
+
+
+def freeze_gc() -> bool:
+    """The deployed service's collector set-up for a timed loop (controller/runtime/rt_setup.py step
+    ``gc_freeze``: collect, freeze the heap, disable the cyclic collector; the service then never pauses
+    for a collection). Returns whether the collector was on, for thaw_gc."""
+    was = gc.isenabled()
+    gc.collect()
+    gc.freeze()
+    gc.disable()
+    return was
+
+
+def thaw_gc(was: bool) -> None:
+    gc.unfreeze()
+    if was:
+        gc.enable()
 
 
 def pct(ns, q) -> float:
@@ -214,6 +244,7 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
         _time_bus_calls(demo.io.bus, cell)
     clock = time.perf_counter_ns
     cpu_clock = time.thread_time_ns
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             plant.step()
@@ -236,6 +267,7 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
                 cpu[j] = c1 - c0
                 in_bus[j] = cell[0]
     finally:
+        thaw_gc(gc_was)
         plant.close()
         state = service.interlock.name
         demo.close()
@@ -308,6 +340,7 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
     demo.loop.configure()
     demo.loop.activate()
     plant = PlantThread(demo.node)
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             if k == warmup:
@@ -320,9 +353,39 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
             service.enforce_limits()
             service.write()
     finally:
+        thaw_gc(gc_was)
         plant.close()
         demo.close()
     return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items() if cell[1]}
+
+
+def bench_floor(cfg, periods: int, warmup: int) -> dict:
+    """python-can ``virtual``'s floor under the service's period (benchmarks/period_floor.py): the frames the
+    service received and sent in each timed period of a run like bench_service, replayed through the same
+    python-can calls with nothing else, the sender in another thread."""
+    try:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1, interface="virtual")
+    except TypeError:
+        demo = build_demo(cfg, realtime=False, telemetry=False, nrec=1)
+    if not hasattr(demo.io.bus, "_recv"):
+        demo.close()
+        return {}
+    period_ns = int(round(1e9 / cfg["service"]["control_rate_hz"]))
+    demo.loop.configure()
+    demo.loop.activate()
+    plant = PlantThread(demo.node)
+    gc_was = freeze_gc()
+    try:
+        traffic = period_floor.record(demo, plant.step, periods, warmup, period_ns)
+    finally:
+        thaw_gc(gc_was)
+        plant.close()
+        demo.close()
+    gc_was = freeze_gc()
+    try:
+        return period_floor.replay(traffic, f"bench-period-floor-{os.getpid()}")
+    finally:
+        thaw_gc(gc_was)
 
 
 # ---- the demo's whole period ---------------------------------------------------------------------
@@ -341,6 +404,7 @@ def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
     loop.activate()
     t = np.zeros(periods, dtype=np.int64)
     clock = time.perf_counter_ns
+    gc_was = freeze_gc()
     try:
         for k in range(warmup + periods):
             t0 = clock()
@@ -352,6 +416,7 @@ def bench_demo(cfg, periods: int, warmup: int, interface: str | None) -> dict:
             if k >= warmup:
                 t[k - warmup] = t1 - t0
     finally:
+        thaw_gc(gc_was)
         state = demo.service.interlock.name
         bus = demo.io.bus.interface
         demo.close()
@@ -450,6 +515,8 @@ def run_baseline(rev: str, argv: list[str]) -> dict:
         subprocess.run(["tar", "-x", "-C", tmp], input=archive, check=True)
         script = Path(tmp) / "benchmarks" / "bench_period.py"
         script.write_text(Path(__file__).read_text())
+        # this benchmark's own helper module, which an older tree may not have
+        (script.parent / "period_floor.py").write_text((ROOT / "benchmarks" / "period_floor.py").read_text())
         env = dict(os.environ, NUMBA_CACHE_DIR=str(Path(tempfile.gettempdir()) / "bench-period-numba"),
                    PYTHONPATH=tmp)
         r = subprocess.run([sys.executable, str(script), *argv, "--json"], cwd=tmp, env=env, capture_output=True,
@@ -478,7 +545,8 @@ def main(argv=None) -> int:
             p.error(f"--{k} {getattr(a, k)}: must be positive")
     say = (lambda *x: None) if a.json else (lambda *x: print("bench_period:", *x, file=sys.stderr))
     cfg = load_config()
-    res = {"load_avg": [round(x, 2) for x in os.getloadavg()], "periods": a.periods, "warmup": a.warmup}
+    res = {"load_avg": [round(x, 2) for x in os.getloadavg()], "periods": a.periods, "warmup": a.warmup,
+           "gc": "frozen"}
     say("codec ...")
     res.update(bench_codec(a.batch, a.reps))
     say("service (plant in another thread) ...")
@@ -496,6 +564,11 @@ def main(argv=None) -> int:
                 res[f"{key}_own_p50_us"], res[f"{key}_own_p99_us"] = x["own_p50_us"], x["own_p99_us"]
                 res[f"{key}_bus_p50_us"], res[f"{key}_bus_p99_us"] = x["bus_p50_us"], x["bus_p99_us"]
                 res[f"{key}_split_p50_us"] = x["p50_us"]
+    say("python-can virtual's floor under the service's period ...")
+    x = bench_floor(cfg, a.periods, a.warmup)
+    if x:
+        res.update({"bus_floor_p50_us": x["p50_us"], "bus_floor_p99_us": x["p99_us"],
+                    "bus_floor_rx_per_period": x["rx_per_period"], "bus_floor_tx_per_period": x["tx_per_period"]})
     say("demo ...")
     d = bench_demo(cfg, a.periods, a.warmup, None)
     res.update({"demo_period_p50_us": d["p50_us"], "demo_period_p99_us": d["p99_us"], "demo_bus": d["bus"]})
