@@ -33,9 +33,9 @@
   of the codec's frame (``FrameMessage``, io_adapters/can/message.py) against a plain ``can.Message``, with
   receive_own_messages on, a receive with a frame queued and on an empty queue, the deep copy of each.
 * ``--breakdown``: ``breakdown_us`` / ``breakdown_virtual_us``, the mean time per period of the service's
-  calls (``BREAKDOWN``: the sensor adapter's drain and fill (``read.sensor``: one call, the bus polls and
-  the decodes of frames the compiled drain did not take inside it; ``read.drain`` / ``read.fill``: a tree
-  with two calls), control step, input checks, replay check, interlock, ...; dotted labels nest, a child
+  calls (``BREAKDOWN``: the sensor adapter's drain and fill (``read.sensor``: one call, the decodes of frames
+  the compiled drain did not take inside it; ``read.drain`` / ``read.fill``: a tree with two calls;
+  ``read.recv``: python-can's receive calls inside them, the bus's share), control step, input checks, replay check, interlock, ...; dotted labels nest, a child
   inside its parent; a call the service never made is left out; ``clock_s``: the service clock, read in
   read and in update) over ``inproc`` and ``virtual``, each call wrapped in two clock reads.
 * ``--baseline REV``: the same benchmark on the tree of git revision REV (``git archive`` into a
@@ -287,7 +287,7 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
 # a tree does not have is left out
 BREAKDOWN = (("read", "", "read"), ("read.drain", "io.sensor", "read"), ("read.fill", "io.sensor", "fill"),
              ("read.fill.any_stale", "io.sensor.table", "any_stale"),
-             ("read.sensor", "io.sensor", "read_fill"), ("read.sensor.poll", "io.bus", "poll"),
+             ("read.sensor", "io.sensor", "read_fill"), ("read.recv", "io.bus", "_recv"),
              ("read.sensor.decode", "io.codec", "decode"),
              ("update", "", "update"), ("update.step", "ws", "step"), ("update.check_inputs", "health", "check_inputs"),
              ("update.check_inputs.replay", "health.replay", "check"), ("update.lag", "lag", "update"),

@@ -140,7 +140,7 @@ def test_the_alive_counter_is_one_state_that_the_kernel_and_decode_both_read_and
     rx.bus.bus.q.extend(msgs[:4])
     rx.read(0.1)
     slot = rx.arena.I[chk._i]
-    assert chk._a is rx.arena.I and chk.last == 3 and slot == 3
+    assert chk._a is rx.arena._q and chk.last == 3 and slot == 3
     # decode, outside the drain, sees the counter the kernel stored: counter 3 again is a repetition
     assert rx.codec.decode(msgs[3]) is None and rx.codec.last_reject["reason"] == "counter_repeated"
     assert rx.codec.decode(msgs[4]) is not None and rx.arena.I[chk._i] == 4
@@ -334,3 +334,19 @@ def test_the_drains_poll_counts_and_skips_every_frame_as_canbus_poll_does(sw_fil
         sender.shutdown()
         fast.bus.shutdown()
         slow.bus.shutdown()
+
+
+def test_the_array_counter_check_gives_the_statuses_and_states_of_the_e2e_counter_check():
+    from io_adapters.can import e2e
+    from io_adapters.can.codec import ArrayCounterCheck
+    rng = random.Random(17)
+    for max_delta in (1, 3, 14):
+        ref, got = e2e.CounterCheck(max_delta), ArrayCounterCheck(max_delta)
+        for _ in range(5000):
+            if rng.random() < 0.01:
+                ref.reset()
+                got.reset()
+            c = rng.choice([rng.randrange(16), (max(ref.last, 0) + 1) % 15, ref.last, -1, 16])
+            ok = rng.random() < 0.95
+            assert got.check(c, ok) == ref.check(c, ok)
+            assert (got.last, got.lost) == (ref.last, ref.lost)

@@ -40,8 +40,9 @@ import math
 from pathlib import Path
 from typing import Iterable, Mapping
 
+from array import array
+
 import can
-import numpy as np
 
 from io_adapters.can import e2e
 from io_adapters.can.dbc import (CONTROL_PERIOD, DEFAULT_DBC_PATH, FIXED, FrameSpec, SignalSpec,  # noqa: F401
@@ -67,27 +68,50 @@ _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e
 
 
 class ArrayCounterCheck(e2e.CounterCheck):
-    """``e2e.CounterCheck`` whose stored counter ``last`` is one int64 slot of an array: decode and the
-    receiver's compiled drain (io_adapters/can/rx_kernel.py), which ``bind`` moves it into, read and write
-    the same state. RT-safe apart from ``bind``."""
+    """``e2e.CounterCheck`` whose stored counter ``last`` is one int64 slot of an ``array('q')``: decode and
+    the receiver's compiled drain (io_adapters/can/rx_kernel.py, over a numpy view of the same memory),
+    which ``bind`` moves it into, read and write the same state. ``check`` is e2e.CounterCheck.check on that
+    slot, one read and at most one write of it. RT-safe apart from ``bind``."""
 
     __slots__ = ("_a", "_i")
 
     def __init__(self, max_delta: int = 1) -> None:
-        self._a = np.full(1, -1, dtype=np.int64)
+        self._a = array("q", [-1])
         self._i = 0
         super().__init__(max_delta)
 
     @property
     def last(self) -> int:
-        return int(self._a[self._i])
+        return self._a[self._i]
 
     @last.setter
     def last(self, counter: int) -> None:
         self._a[self._i] = counter
 
-    def bind(self, arr: np.ndarray, i: int) -> None:
-        """Keep the stored counter at ``arr[i]`` (int64) from now on, its present value copied. Not RT-safe."""
+    def check(self, counter: int, crc_ok: bool = True) -> int:
+        a, i = self._a, self._i
+        last = a[i]
+        if not crc_ok:
+            return e2e.WRONG_CRC
+        if not (0 <= counter <= e2e.COUNTER_MAX):
+            return e2e.INVALID_COUNTER
+        if last < 0:
+            a[i] = counter
+            return e2e.INITIAL
+        delta = (counter - last) % e2e.COUNTER_MODULO
+        if delta == 0:
+            return e2e.REPEATED
+        a[i] = counter
+        if delta == 1:
+            return e2e.OK
+        if delta <= self.max_delta:
+            self.lost += delta - 1
+            return e2e.OK_SOME_LOST
+        return e2e.WRONG_SEQUENCE
+
+    def bind(self, arr, i: int) -> None:
+        """Keep the stored counter at ``arr[i]`` (an ``array('q')``) from now on, its present value copied.
+        Not RT-safe."""
         arr[i] = self._a[self._i]
         self._a, self._i = arr, i
 
@@ -301,13 +325,17 @@ class FrameCodec:
             got, expect, ctr, vals, bad = unpack(data)
             chk = plan.chk
             if chk is not None:
-                last = chk.last
-                status = chk.check(ctr, got == expect)
-                if status > _OK_SOME_LOST:
-                    reason = _E2E_REASON[status]
-                    if reason == "crc":
-                        return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
-                    return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
+                a, i = chk._a, chk._i
+                last = a[i]
+                if got == expect and last >= 0 and ctr == _NEXT[last]:
+                    a[i] = ctr      # the successor of the stored counter: e2e status OK, without the call
+                else:
+                    status = chk.check(ctr, got == expect)
+                    if status > _OK_SOME_LOST:
+                        reason = _E2E_REASON[status]
+                        if reason == "crc":
+                            return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                        return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
             if bad is not None:
                 return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
             self.decoded += 1

@@ -33,7 +33,8 @@ drain to the former Python path (tests/oracles/python_drain.py) and to decode + 
 fuzzed streams of every test DBC; ``benchmarks/bench_codec.py --prove`` does it on 100,000 frames.
 
 Arena layout: ``I`` (int64) a header of offsets, then the kinds' and signals' descriptors, the frame
-counts, the alive counters, the fill descriptors and the fresh state; ``F`` (float64) the table's values,
+counts, the alive counters, the fill descriptors and the fresh state (an ``array('q')``'s memory, which the
+codec's counter checks index from Python); ``F`` (float64, an ``array('d')``'s memory) the table's values,
 receive and bus times, the staged timestamps, per signal scale/offset/lo/hi, the fill's gap limits, last
 sample times and staleness limits; ``B`` (uint8, a bytearray's memory) the staged payloads and kinds, the
 CRC table and the value tables. Three arrays: the dispatch of a compiled call costs ~0.2 us per array.
@@ -330,7 +331,8 @@ class RxArena:
         nB = bo["ENUM"] + sum(len(e) for e in enums)
         self._f = array("d", bytes(8 * nF))
         self.F = np.frombuffer(self._f, dtype=np.float64)
-        self.I = np.zeros(nI, dtype=np.int64)
+        self._q = array("q", bytes(8 * nI))      # Python's view of I: the alive counters' slots (codec.py)
+        self.I = np.frombuffer(self._q, dtype=np.int64)
         self.stage = bytearray(nB)
         self.B = np.frombuffer(self.stage, dtype=np.uint8)
         I, F, B = self.I, self.F, self.B
@@ -387,7 +389,7 @@ class RxArena:
         table.place(F[fo["V"]:fo["V"] + nv], F[fo["RX"]:fo["RX"] + nf], F[fo["BUS"]:fo["BUS"] + nf],
                     I[io["CNT"]:io["CNT"] + nf])
         for k, chk in enumerate(ctr_checks):
-            chk.bind(I, io["CTR"] + k)
+            chk.bind(self._q, io["CTR"] + k)
         self.ctr_checks = tuple(ctr_checks)
         # compiled (or loaded from numba's cache) before the loop: no frame staged, nothing changes
         drain_kernel(I, F, B, 0, 0, 0.0)
