@@ -66,6 +66,8 @@ class CanServiceIO(ServiceIO):
         self._keep_mask = ~self._reject_mask   # the flags read keeps of the sensor adapter's
         self._windows_busy = False             # some window holds a count
         # remote frames on our IDs are skipped by the bus (they carry no data) and judged here by their rate
+        if not (isinstance(rtr_limit, int) and rtr_limit >= 1):
+            raise ValueError(f"rtr_limit = {rtr_limit!r}: remote frames that make a FAULT rtr_storm, an integer >= 1")
         self.rtr_limit = int(rtr_limit)
         self._rtr_window = WindowCounter(max(1, int(round(rtr_window_s * control_rate_hz))))
         self._rtr_seen = bus.rtr_frames
@@ -108,22 +110,24 @@ class CanServiceIO(ServiceIO):
                 i += 1
             self._windows_busy = busy
         rtr = self.bus.rtr_frames
-        c = rtr - self._rtr_seen
         w = self._rtr_window
-        if (w.add(c) if c or w.total else 0) >= self.rtr_limit:
-            f |= _RTR_STORM
-        self._rtr_seen = rtr
-        seen = self.faults_seen
-        if f & _RTR_STORM:
-            seen["rtr_storm"] += 1
-        if f & _BUS:
-            seen["bus"] += 1
-        if f & _STALE:
-            seen["stale"] += 1
-        if f & _DEVICE:
-            seen["device"] += 1
-        if f & self._reject_mask:
-            seen["rejected"] += 1
+        # an empty window that gets a zero stays empty (and rtr_limit >= 1): not turned on a quiet bus
+        if rtr != self._rtr_seen or w.total:
+            if w.add(rtr - self._rtr_seen) >= self.rtr_limit:
+                f |= _RTR_STORM
+            self._rtr_seen = rtr
+        if f:
+            seen = self.faults_seen
+            if f & _RTR_STORM:
+                seen["rtr_storm"] += 1
+            if f & _BUS:
+                seen["bus"] += 1
+            if f & _STALE:
+                seen["stale"] += 1
+            if f & _DEVICE:
+                seen["device"] += 1
+            if f & self._reject_mask:
+                seen["rejected"] += 1
         st = STATUS[f]
         self.status = st
         m.inputs = st

@@ -129,9 +129,6 @@ class SensorAdapter(RxAdapter):
         if self.state is not _ACTIVE:
             return self._filled(m, fill_kernel(I, F, now))
         self.reads += 1
-        bus = self.bus
-        codec = self.codec
-        rej0, err0, rxe0 = codec.rejected, bus.error_frames, bus.rx_errors
         n = self._stage()
         r = drain_fill_kernel(I, F, B, n, now)
         j = r & 0xFFFF
@@ -139,9 +136,13 @@ class SensorAdapter(RxAdapter):
             self._take(j, n, now)
             r = fill_kernel(I, F, now)
         else:
-            codec.decoded += n
+            self.codec.decoded += n
             r >>= 16
-        self._drained(n, self.max_frames, rej0, err0, rxe0)
+        # the drain's counters as _drained keeps them (its Result is read's, not needed here)
+        self.last_drained = n
+        self.drained += n
+        if n >= self.max_frames:
+            self.drain_limit_hits += 1
         return self._filled(m, r)
 
     def _filled(self, m, r: int) -> int:
