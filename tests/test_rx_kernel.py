@@ -48,7 +48,8 @@ def _nominal(codec, name):
 
 def _same_receivers(a, b):
     ca, cb = a.codec, b.codec
-    assert (ca.decoded, ca.rejected, ca.rejects, ca.frame_rejects) == (cb.decoded, cb.rejected, cb.rejects, cb.frame_rejects)
+    assert (ca.decoded, ca.rejected, ca.rejects) == (cb.decoded, cb.rejected, cb.rejects)
+    assert ca.frame_rejects == cb.frame_rejects
     assert eq.same(ca.last_reject, cb.last_reject)
     assert {n: k.last for n, k in ca._rx_check.items()} == {n: k.last for n, k in cb._rx_check.items()}
     ta, tb = a.table, b.table

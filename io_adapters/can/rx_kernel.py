@@ -2,11 +2,11 @@
 one call per fill derives the period's fresh/gap bits, staleness and device status bits.
 
 Why compiled: the receiving adapter takes ~5.4 frames a period (docs/runtime.md "The control period,
-measured"), and the generated Python decode-and-store of each (io_adapters/can/plans.py) still paid a
-Python call, an integer of the payload, the CRC lookups and the stores one bytecode at a time, with the
-caches cold after the plant's step. Here Python only polls the bus and copies each frame's payload and
-timestamp into a staging buffer (``RxArena``); ``drain_kernel`` then does, per frame and in order, what
-the generated ``into`` did:
+measured"), and a Python decode-and-store per frame pays a Python call, an integer of the payload, the
+CRC lookups and the stores one bytecode at a time, with the caches cold after the plant's step. Here
+Python only polls the bus and copies each frame's payload and timestamp into a staging buffer
+(``RxArena``); ``drain_kernel`` then does, per frame and in order, what the generated decode of the plans
+(io_adapters/can/plans.py) checks:
 
 * the payload as integers (``x``: little-endian, ``y``: big-endian) and each signal's raw field
   ``raw = (x >> shift) & mask`` (signed: ``raw - 2**n`` when the sign bit is set), scaled as cantools
@@ -27,8 +27,9 @@ that both the kernel and ``decode`` read and write (io_adapters/can/codec.py ``A
 
 A frame's layout is taken only where the kernel's float64/int64 arithmetic gives the bits of the
 Python expression: fields of at most 53 bits, linear or identity conversions whose scale and offset
-are exact floats (integer ones bounded so that every value is below 2**53), value tables over at most 4096 raw values, classical frames of at most 8 bytes
-(``kernel_layout``); anything else is a kind the kernel never takes. tests/test_rx_kernel.py holds the
+are exact floats (integer ones bounded so that every value is below 2**53), value tables over at most
+4096 raw values, classical frames of at most 8 bytes (``kernel_layout``); anything else is a kind the
+kernel never takes. tests/test_rx_kernel.py holds the
 drain to the former Python path (tests/oracles/python_drain.py) and to decode + SignalTable.update on
 fuzzed streams of every test DBC; ``benchmarks/bench_codec.py --prove`` does it on 100,000 frames.
 

@@ -6,9 +6,10 @@ together, so the receive time (the drain's clock, used for staleness), the bus t
 (``msg.timestamp`` as the interface gives it, for latency measurements) and the update count are kept
 once per frame, in numpy arrays (``frame_rx``, ``frame_bus``: float64, ``frame_counts``: int64) that the
 receiver's compiled drain writes in place (io_adapters/can/rx_kernel.py; ``place`` moves all four arrays
-into its arena); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates: diagnostics). A signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for
-float rounding); the timeout is ``stale_cycles`` times the cycle time of its frame, at least
-``min_timeout_s``, unless overridden per frame or per signal. A frame is therefore stale from the
+into its arena); ``t_rx``, ``t_bus`` and ``count`` give them per signal (allocates: diagnostics). A
+signal is stale when it was never received or when ``now - t_rx > timeout`` (+ 1 ns for float rounding);
+the timeout is ``stale_cycles`` times the cycle time of its frame, at least ``min_timeout_s``, unless
+overridden per frame or per signal. A frame is therefore stale from the
 moment its first signal is (the smallest timeout among its signals), which is what ``any_stale`` tests,
 frame by frame. ``update``/``is_stale``/``any_stale`` allocate nothing beyond scalars.
 """
