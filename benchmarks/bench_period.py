@@ -33,10 +33,13 @@
   of the codec's frame (``FrameMessage``, io_adapters/can/message.py) against a plain ``can.Message``, with
   receive_own_messages on, a receive with a frame queued and on an empty queue, the deep copy of each.
 * ``--breakdown``: ``breakdown_us`` / ``breakdown_virtual_us``, the mean time per period of the service's
-  calls (``BREAKDOWN``: drain, fill, the compiled update or, in a tree without it, the control step, input
-  checks, replay check, interlock, ...; dotted labels nest, a child inside its parent; a call the tree
-  does not make is left out; ``clock_s``: the service clock, read in read and in update) over
-  ``inproc`` and ``virtual``, each call wrapped in two clock reads.
+  calls (``BREAKDOWN``: the sensor adapter's drain and fill (``read.sensor``: one call, the decodes of frames
+  the compiled drain did not take inside it; ``read.drain`` / ``read.fill``: a tree with two calls;
+  ``read.recv``: python-can's receive calls inside them, the bus's share), the compiled update
+  (``update.kernel``: checks, lag bank, control step and interlock in one call) or, in a tree without it,
+  the control step, input checks, replay check, interlock, ...; dotted labels nest, a child inside its
+  parent; a call the service never made is left out; ``clock_s``: the service clock, read in read and in
+  update) over ``inproc`` and ``virtual``, each call wrapped in two clock reads.
 * ``--rounds N`` (with ``--baseline``): N runs of each tree, alternating which goes first (this tree's
   later rounds in a subprocess), the headline figures of every round and their medians under ``"rounds"``
   (on a shared machine the load moves between two runs a minute apart by more than most changes).
@@ -289,6 +292,8 @@ def bench_service(cfg, periods: int, warmup: int, interface: str = "virtual", sp
 # a tree does not have is left out
 BREAKDOWN = (("read", "", "read"), ("read.drain", "io.sensor", "read"), ("read.fill", "io.sensor", "fill"),
              ("read.fill.any_stale", "io.sensor.table", "any_stale"),
+             ("read.sensor", "io.sensor", "read_fill"), ("read.recv", "io.bus", "_recv"),
+             ("read.sensor.decode", "io.codec", "decode"),
              ("update", "", "update"),
              # the compiled update (controller/service/update_kernel.py): checks, lag bank, step, interlock in one
              # call, and its continuation after a restart of the estimator; the advisory at rest (Python)
@@ -362,7 +367,7 @@ def bench_breakdown(cfg, periods: int, warmup: int, interface: str = "inproc") -
         thaw_gc(gc_was)
         plant.close()
         demo.close()
-    # a call the tree does not make in its period (its structure is another) is left out
+    # a call the service never made in its period (the tree's structure is another) is left out
     return {label: round(cell[0] / periods / 1e3, 2) for label, cell in acc.items() if cell[1]}
 
 

@@ -40,6 +40,8 @@ import math
 from pathlib import Path
 from typing import Iterable, Mapping
 
+from array import array
+
 import can
 
 from io_adapters.can import e2e
@@ -63,6 +65,55 @@ _NEXT = tuple(e2e.next_counter(c) for c in range(16))
 _OK_SOME_LOST = e2e.OK_SOME_LOST
 _E2E_REASON = {e2e.WRONG_CRC: "crc", e2e.INVALID_COUNTER: "counter_invalid", e2e.REPEATED: "counter_repeated",
                e2e.WRONG_SEQUENCE: "counter_skipped"}
+
+
+class ArrayCounterCheck(e2e.CounterCheck):
+    """``e2e.CounterCheck`` whose stored counter ``last`` is one int64 slot of an ``array('q')``: decode and
+    the receiver's compiled drain (io_adapters/can/rx_kernel.py, over a numpy view of the same memory),
+    which ``bind`` moves it into, read and write the same state. ``check`` is e2e.CounterCheck.check on that
+    slot, one read and at most one write of it. RT-safe apart from ``bind``."""
+
+    __slots__ = ("_a", "_i")
+
+    def __init__(self, max_delta: int = 1) -> None:
+        self._a = array("q", [-1])
+        self._i = 0
+        super().__init__(max_delta)
+
+    @property
+    def last(self) -> int:
+        return self._a[self._i]
+
+    @last.setter
+    def last(self, counter: int) -> None:
+        self._a[self._i] = counter
+
+    def check(self, counter: int, crc_ok: bool = True) -> int:
+        a, i = self._a, self._i
+        last = a[i]
+        if not crc_ok:
+            return e2e.WRONG_CRC
+        if not (0 <= counter <= e2e.COUNTER_MAX):
+            return e2e.INVALID_COUNTER
+        if last < 0:
+            a[i] = counter
+            return e2e.INITIAL
+        delta = (counter - last) % e2e.COUNTER_MODULO
+        if delta == 0:
+            return e2e.REPEATED
+        a[i] = counter
+        if delta == 1:
+            return e2e.OK
+        if delta <= self.max_delta:
+            self.lost += delta - 1
+            return e2e.OK_SOME_LOST
+        return e2e.WRONG_SEQUENCE
+
+    def bind(self, arr, i: int) -> None:
+        """Keep the stored counter at ``arr[i]`` (an ``array('q')``) from now on, its present value copied.
+        Not RT-safe."""
+        arr[i] = self._a[self._i]
+        self._a, self._i = arr, i
 
 
 class FrameCodec:
@@ -90,7 +141,7 @@ class FrameCodec:
             if f.extended:
                 continue  # extended frames are not part of this bus contract; treated as unknown
             self.by_id[f.frame_id] = f
-        self._rx_check = {n: e2e.CounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
+        self._rx_check = {n: ArrayCounterCheck(max_delta_counter) for n, f in self.frames.items() if f.protected}
         self._tx_plan = {n: TxPlan(f) for n, f in self.frames.items()}
         self._rx_plan = {i: RxPlan(f, self._rx_check.get(f.name)) for i, f in self.by_id.items()}
         self.rejects = {r: 0 for r in REJECT_REASONS}
@@ -113,23 +164,6 @@ class FrameCodec:
         """Counter of the last frame ``name`` encoded (-1 if none yet)."""
         plan = self._tx_plan.get(name)
         return -1 if plan is None or not plan.protected else plan.c_last
-
-    def receivers(self, slots_of: Mapping[str, Iterable[int]]) -> dict:
-        """The receiver's fast path (RxPlan.store_into) of the frames in ``slots_of`` (frame name -> the
-        index in the receiver's value array of each data signal, in DBC order): {frame ID: (into, counter
-        check or None, DLC, name)}, for frames with generated functions only. A frame ``into`` refuses goes
-        through ``decode``; ``decoded`` is then the caller's to count for the frames ``into`` accepted.
-        Not RT-safe (generates code)."""
-        out = {}
-        for name, slots in slots_of.items():
-            spec = self.frames[name]
-            plan = self._rx_plan.get(spec.frame_id) if not spec.extended else None
-            if plan is None or plan.name != name:
-                continue
-            into = plan.store_into(tuple(slots))
-            if into is not None:
-                out[spec.frame_id] = (into, plan.chk, plan.dlc, name)
-        return out
 
     def e2e_lost(self) -> int:
         return sum(c.lost for c in self._rx_check.values())
@@ -291,13 +325,17 @@ class FrameCodec:
             got, expect, ctr, vals, bad = unpack(data)
             chk = plan.chk
             if chk is not None:
-                last = chk.last
-                status = chk.check(ctr, got == expect)
-                if status > _OK_SOME_LOST:
-                    reason = _E2E_REASON[status]
-                    if reason == "crc":
-                        return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
-                    return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
+                a, i = chk._a, chk._i
+                last = a[i]
+                if got == expect and last >= 0 and ctr == _NEXT[last]:
+                    a[i] = ctr      # the successor of the stored counter: e2e status OK, without the call
+                else:
+                    status = chk.check(ctr, got == expect)
+                    if status > _OK_SOME_LOST:
+                        reason = _E2E_REASON[status]
+                        if reason == "crc":
+                            return self._reject(reason, name, fid, "CRC", got, f"0x{expect:02X} (computed)")
+                        return self._reject(reason, name, fid, "Counter", ctr, self._want(last))
             if bad is not None:
                 return self._reject(bad[0], name, fid, bad[1], bad[2], bad[3])
             self.decoded += 1

@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import math
 
-from io_adapters.can.adapter_base import (PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED, R_NOT_ACTIVE, R_OK,
-                                          Result, RxAdapter, TxAdapter, _now)
+from io_adapters.can.adapter_base import (_ACTIVE, PLC_FRAMES, SENSOR_FRAMES, SETPOINT_FRAMES, R_DEGRADED,
+                                          R_NOT_ACTIVE, R_OK, Result, RxAdapter, TxAdapter, _now)
 from io_adapters.can.bus import CanBus
 from io_adapters.can.codec import FrameCodec
+from io_adapters.can.rx_kernel import FILL_ALL as _FILL_ALL
+from io_adapters.can.rx_kernel import drain_fill_kernel, fill_kernel
 from io_adapters.can.tx_batch import TxBatch
 from io_adapters.can.status import DRIVER_STATUS_SIGNALS, REJECT_CLASSES, SENSOR_STATUS_SIGNALS, STATUS, InputStatus
 from io_adapters.states import (AdapterState, AdvisoryDecision, AdvisoryReason, BusState, HoistingPhase, InterlockState,
@@ -40,37 +42,22 @@ _STALE, _BUS, _SENSOR, _DRIVER = (int(f) for f in (InputStatus.STALE, InputStatu
                                                    InputStatus.DRIVER_FAULT))
 
 
-def _measurement_store(meas):
+def _measurement_store(meas, every: bool = False):
     """``store(m, val)``: the attributes of MEASUREMENT copied from the table's values ``val`` (a list
     by signal index) into ``m``, a value never received (NaN) leaving its attribute as it was; the phase
-    as its HoistingPhase (the codec admits listed phases only). Generated once from MEASUREMENT as
+    as its HoistingPhase (the codec admits listed phases only). ``every``: for a table where every one of
+    them holds a value (no NaN test; the fill kernel's FILL_ALL). Generated once from MEASUREMENT as
     straight-line code (15 attribute stores instead of a loop of ``setattr`` calls). Not RT-safe to
     build; ``store`` is RT-safe."""
     lines = ["def store(m, val):"]
     for attr, idx, is_phase in meas:
+        if every:
+            lines.append(f"    m.{attr} = {f'_PHASES[int(val[{idx}])]' if is_phase else f'val[{idx}]'}")
+            continue
         lines.append(f"    v = val[{idx}]")
         lines.append(f"    if v == v: m.{attr} = {'_PHASES[int(v)]' if is_phase else 'v'}")
     env = {"_PHASES": _PHASES}
     exec(compile("\n".join(lines) + "\n", "<measurement store>", "exec"), env)
-    return env["store"]
-
-
-def _fresh_store(fresh_idx):
-    """``store(m, cnt, seen, t_seen, now)``: ``m.fresh`` and ``m.gap`` from the frames' receive counts
-    ``cnt`` against the counts ``seen`` and times ``t_seen`` of the previous fill (both updated), one
-    block per attribute of ``fresh_idx`` ((bit, frame index, longest gap [s]), SensorAdapter.fill),
-    generated once as straight-line code. Not RT-safe to build; ``store`` is RT-safe."""
-    lines = ["def store(m, cnt, seen, t_seen, now):", "    fresh = gap = 0"]
-    for b, (bit, fi, max_gap) in enumerate(fresh_idx):
-        lines += [f"    c = cnt[{fi}]",
-                  f"    if c != seen[{b}]:",
-                  f"        seen[{b}] = c",
-                  f"        fresh |= {bit}",
-                  f"        if now - t_seen[{b}] > {max_gap!r}: gap |= {bit}",
-                  f"        t_seen[{b}] = now"]
-    lines += ["    m.fresh = fresh", "    m.gap = gap"]
-    env = {}
-    exec(compile("\n".join(lines) + "\n", "<fresh store>", "exec"), env)
     return env["store"]
 
 
@@ -82,21 +69,29 @@ class SensorAdapter(RxAdapter):
 
     rx_frames = SENSOR_FRAMES
 
+    def _fill_spec(self, t) -> tuple[tuple, tuple, tuple]:
+        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
+        # sample, and one received more than two frame cycles after the previous sample came after a gap;
+        # the device status bits under their masks (the fill kernel, io_adapters/can/rx_kernel.py)
+        frames = self.codec.frames
+        fresh = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
+                      for b, (_, key) in enumerate(MEASUREMENT[:6]))
+        status = tuple((t.index(k), mask, _SENSOR) for k, mask in SENSOR_STATUS_SIGNALS)
+        status += tuple((t.index(k), mask, _DRIVER) for k, mask in DRIVER_STATUS_SIGNALS)
+        for k, _ in SENSOR_STATUS_SIGNALS + DRIVER_STATUS_SIGNALS:
+            f, sig = k.split(".")
+            n = next(s.length for s in frames[f].message.signals if s.name == sig)
+            if n > 53:   # the kernel's int64 of the value is Python's int() below 2**53
+                raise ValueError(f"status signal {k}: {n} bits, at most 53 allowed")
+        return fresh, status, tuple(t.index(key) for _, key in MEASUREMENT)
+
     def _on_configure(self) -> None:
         super()._on_configure()
         t = self.table
         self._meas = tuple((attr, t.index(key), attr == "phase") for attr, key in MEASUREMENT)
         self._store = _measurement_store(self._meas)
-        # T1, T2, xm1, xm2, I1, I2 (the first six of MEASUREMENT): a new receive count of its frame is a new
-        # sample, and one received more than two frame cycles after the previous sample came after a gap
-        frames = self.codec.frames
-        self._fresh_idx = tuple((1 << b, t.frame_index(key), 2.0 * frames[key.split(".")[0]].cycle_s + 1e-9)
-                                for b, (_, key) in enumerate(MEASUREMENT[:6]))
-        self._fresh_store = _fresh_store(self._fresh_idx)
-        self._fresh_seen = [-1] * 6
-        self._fresh_t = [math.nan] * 6
-        self._sensor_status = tuple((t.index(k), mask) for k, mask in SENSOR_STATUS_SIGNALS)
-        self._driver_status = tuple((t.index(k), mask) for k, mask in DRIVER_STATUS_SIGNALS)
+        self._store_all = _measurement_store(self._meas, every=True)
+        self._fill = (self.arena.I, self.arena.F, t.value)
         self._reject_classes = tuple((int(flag), reasons) for flag, reasons in REJECT_CLASSES)
         self._class_seen = [self._class_total(reasons) for _, reasons in REJECT_CLASSES]
         self.new_rejects = [0] * len(REJECT_CLASSES)
@@ -122,23 +117,44 @@ class SensorAdapter(RxAdapter):
         previous fill (their counts in ``new_rejects``). RT-safe apart from float boxing (one list of the
         table's values)."""
         now = _now(now)
+        now = now if now.__class__ is float else float(now)
+        I, F, _ = self._fill
+        return STATUS[self._filled(m, fill_kernel(I, F, now))]
+
+    def read_fill(self, m, now: float | None = None) -> int:
+        """``read(now)`` then ``fill(m, now)`` with one compiled call on a healthy bus (the drain, the
+        fresh/gap bits, staleness and status bits: rx_kernel.drain_fill_kernel); returns the InputStatus
+        as its integer. The same counters, table, Measurement and status as the two calls. RT-safe."""
+        now = _now(now)
+        now = now if now.__class__ is float else float(now)
+        I, F, B = self._run[:3]
+        if self.state is not _ACTIVE:
+            return self._filled(m, fill_kernel(I, F, now))
+        self.reads += 1
+        n = self._stage()
+        r = drain_fill_kernel(I, F, B, n, now)
+        j = r & 0xFFFF
+        if j < n:
+            self._take(j, n, now)
+            r = fill_kernel(I, F, now)
+        else:
+            self.codec.decoded += n
+            r >>= 16
+        # the drain's counters as _drained keeps them (its Result is read's, not needed here)
+        self.last_drained = n
+        self.drained += n
+        if n >= self.max_frames:
+            self.drain_limit_hits += 1
+        return self._filled(m, r)
+
+    def _filled(self, m, r: int) -> int:
+        """The fill after its compiled part ``r`` (fill_kernel's result): the Measurement's values, fresh and
+        gap bits, and the status flags with the bus's and the rejects' (an int). RT-safe."""
         # one C call to Python floats instead of 15 numpy scalar reads (each boxes an np.float64)
-        val = self.table.value.tolist()
-        self._store(m, val)
-        self._fresh_store(m, self.table.frame_counts, self._fresh_seen, self._fresh_t, now)
-        flags = 0
-        if self.table.any_stale(now):
-            flags |= _STALE
-        for idx, mask in self._sensor_status:
-            v = val[idx]
-            if v == v and int(v) & mask:
-                flags |= _SENSOR
-                break
-        for idx, mask in self._driver_status:
-            v = val[idx]
-            if v == v and int(v) & mask:
-                flags |= _DRIVER
-                break
+        (self._store_all if r & _FILL_ALL else self._store)(m, self._fill[2].tolist())
+        m.fresh = (r >> 16) & 0xFF
+        m.gap = (r >> 24) & 0xFF
+        flags = r & 0xFF
         bus = self.bus
         bs = bus.bus_state
         if bs == _PASSIVE or bs == _BUS_OFF or bus.rx_errors != self._rxe_seen:
@@ -161,7 +177,7 @@ class SensorAdapter(RxAdapter):
             for i in range(len(counts)):
                 counts[i] = 0
             self.counts_set = False
-        return STATUS[flags]
+        return flags
 
 
 class DriverAdapter(TxAdapter):
