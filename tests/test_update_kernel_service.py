@@ -71,7 +71,7 @@ def trip_inputs(cfg, svc, rng, n):
                 return
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", range(5))
 def test_the_compiled_update_gives_the_python_updates_outputs_period_by_period(seed):
     rng = random.Random(seed)
     cfg = load_config()

@@ -53,7 +53,9 @@ class PythonHoistService(HoistService):
         self.skips = 0
         self.eta_peak = self.eta_peak_t = 0.0
         self._last_state, self._last_reason = self.interlock.state, self.interlock.reason
+        # as HoistService.warm_up leaves them: the workspace reset, the bank after one update from 0 A and a restart
         self.ws.reset()
+        self.lag.update(0.0, 0.0, 0.0, 0.0)
         self.lag.restart(0.0, 0.0)
 
     def update(self, t_ns: int, periods: int) -> None:
