@@ -296,8 +296,8 @@ BREAKDOWN = (("read", "", "read"), ("read.drain", "io.sensor", "read"), ("read.f
              ("read.sensor.decode", "io.codec", "decode"),
              ("update", "", "update"),
              # the compiled update (controller/service/update_kernel.py): checks, lag bank, step, interlock in one
-             # call, and its continuation after a restart of the estimator; the advisory at rest (Python)
-             ("update.kernel", "", "_kernel"), ("update.kernel_post", "", "_kernel_post"),
+             # call (twice in a period that restarts the estimator); the advisory at rest (Python)
+             ("update.kernel", "", "_kernel"),
              ("update.advisory", "advisory", "at_rest"),
              # a tree whose update calls the parts one by one from Python
              ("update.step", "ws", "step"), ("update.check_inputs", "health", "check_inputs"),

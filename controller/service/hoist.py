@@ -140,7 +140,7 @@ class HoistService(LoopComponents):
         sF[U.SV_PLAUS_TOL], sF[U.SV_PERIOD] = self.plaus_tol, self.period
         sI[U.SV_REPLAY_NCH], sI[U.SV_REPLAY_SIZE] = self.health.replay._nch, self.health.replay.size
         sI[U.SV_MAX_SPAN] = MAX_SPAN_PERIODS
-        self._kernel, self._kernel_post = U.update_kernel, U.update_post
+        self._kernel = U.update_kernel
         self._rest_last = True      # the conveyance was at rest in the previous trusted period
         self.I_cmd = [0.0, 0.0]   # the commanded currents [A], Python floats (see _fb)
         self.eta = 0.0       # measured imbalance of this period
@@ -184,10 +184,10 @@ class HoistService(LoopComponents):
         self.lag.restart(0.0, 0.0)
         # the update kernel on copies of the state (compiled or loaded from the cache; the state untouched)
         m, ws = self.m, self.ws
-        for kernel in (self._kernel, self._kernel_post):
-            kernel(self._Fa.copy(), self._Ia.copy(), self._L, ws.arena.copy(), ws.lay, ws._nsub_k, 0.0, st.T1s,
-                   st.T2s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, m.down, m.a_h, m.lift, m.v_max, 0.0, m.payload_kg, 0, 0,
-                   0b111111, 1, 0, 0.0, 0.0, 0, False, True, False, False, 0.0, 0.0)
+        for resume in (False, True):
+            self._kernel(self._Fa.copy(), self._Ia.copy(), self._L, ws.arena.copy(), ws.lay, ws._nsub_k, 0.0, st.T1s,
+                         st.T2s, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0, m.down, m.a_h, m.lift, m.v_max, 0.0, m.payload_kg, 0,
+                         0, 0b111111, 1, 0, 0.0, 0.0, 0, False, True, False, False, 0.0, 0.0, resume)
 
     def _state(self):
         """The service's own state vectors and the fallback table, packed first in its arena."""
@@ -250,7 +250,7 @@ class HoistService(LoopComponents):
             self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2, m.s,
             m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
             _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv, ack,
-            self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
+            self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2, False)
         if fl & U.F_PRE:
             fl, code, c1, c2, self.eta, self.eta_f, self.margin = self._update_split(fl, t, periods, adv, ack)
         il = self.interlock
@@ -269,13 +269,13 @@ class HoistService(LoopComponents):
     def _update_split(self, fl: int, t: float, periods: int, adv: int, ack: bool) -> tuple:
         """A period the kernel stopped before the step (F_PRE: the estimator restarts after a period without
         the step or at a new trip, or is propagated over skipped periods), finished here: the restart or the
-        span, then ``update_post`` with the same arguments. RT-safe."""
+        span, then the same call resumed after the first part. RT-safe."""
         m, ws, I_cmd, ol = self.m, self.ws, self.I_cmd, self.open_loop
         has_ol, ol1, ol2 = (False, 0.0, 0.0) if ol is None else (True, ol[0], ol[1])
         args = (self._Fa, self._Ia, self._L, ws.arena, ws.lay, ws._nsub_k, t, m.T1, m.T2, m.xm1, m.xm2, m.I1, m.I2,
                 m.s, m.sdot, _PHASE_CODE[m.phase], m.down, m.a_h, m.lift, m.v_max, m.payload_declared, m.payload_kg,
                 _FAULT_CODE[m.inputs], m.gap, m.fresh, periods, self.loop_sample.overruns, I_cmd[0], I_cmd[1], adv,
-                ack, self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2)
+                ack, self.auto_reset, self.rearm_any_fault, has_ol, ol1, ol2, True)
         if fl & U.F_RESET:
             # from the rest prior at a station, from the wide prior of a running transient during a trip
             ws.reset(moving=bool(fl & U.F_MOVING))
@@ -283,10 +283,10 @@ class HoistService(LoopComponents):
             # the estimate propagated over the real interval k periods long (k times the RK4 sub-steps,
             # process noise over k periods; StepWorkspace.set_interval), not one period
             ws.set_interval(periods)
-            r = self._kernel_post(*args[:5], ws._nsub_k, *args[6:])
+            r = self._kernel(*args[:5], ws._nsub_k, *args[6:])
             ws.set_interval(1)
             return r
-        return self._kernel_post(*args)
+        return self._kernel(*args)
 
     def _advise(self, fl: int, t: float) -> None:
         """The pre-trip advisory of this period: at rest it follows the load (an event when its answer

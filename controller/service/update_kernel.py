@@ -7,7 +7,7 @@ sliced by the layout ``L`` in the order of ``SEGMENTS``).
 ``HoistService.update`` (controller/service/hoist.py) reads the measurement, calls ``update_kernel`` and
 does in Python only what the kernel reports by a flag: the estimator's restart (``StepWorkspace.reset``) or
 its propagation over skipped periods (``set_interval``) before the step (the kernel then stops before the
-step, F_PRE, and ``update_post`` continues after Python has done it), the pre-trip advisory at rest and at
+step, F_PRE, and the same call with ``resume`` continues after Python has done it), the pre-trip advisory at rest and at
 departure, the acknowledgement's event, the transition note. The arithmetic is the former Python update's
 statement by statement (tests/oracles/python_service.py; tests/test_update_kernel_service.py compares the
 two period by period).
@@ -57,7 +57,7 @@ SV_F_SIZE = 18
 SV_I_SIZE = 16
 
 # flags of the returned word
-F_PRE = 1         # stopped before the step: Python restarts or re-spans the estimator, then update_post
+F_PRE = 1         # stopped before the step: Python restarts or re-spans the estimator, then resumes the call
 F_RESET = 2       # StepWorkspace.reset(moving=F_MOVING) before the step
 F_MOVING = 4
 F_SPAN = 8        # StepWorkspace.set_interval(periods) before the step, set_interval(1) after it
@@ -312,27 +312,18 @@ def _post(Fa, Ia, L, W, WL, nsub, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, d
 @numba.njit(cache=True)
 def update_kernel(Fa, Ia, L, W, WL, nsub, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, v_max,
                   payload_declared, payload_kg, fault, gap, fresh_bits, k, overruns, icmd1, icmd2, adv, ack, auto_reset,
-                  rearm_any, has_ol, ol1, ol2):
+                  rearm_any, has_ol, ol1, ol2, resume):
     """One period (module docstring): the measurement's values, ``fault`` the transport's reason code, ``k``
     the loop's periods since the previous update, ``overruns`` the loop's count, icmd1, icmd2 [A] the
-    commands of the previous period as the limits left them, ``adv`` the event log's
-    advisory reason, ``ack`` an acknowledgement to serve, ``auto_reset`` / ``rearm_any`` the demo's and
-    the HIL benches' arming, (has_ol, ol1, ol2) the open-loop currents [A]. When F_PRE is returned the
-    period stopped before the step (flags, 0, NaN...); ``update_post`` with the same arguments ends it.
-    RT-safe."""
-    flags = _pre(Fa, Ia, L, W, WL, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, v_max,
-                 payload_declared, payload_kg, fault, gap, fresh_bits, k, overruns, icmd1, icmd2)
-    if flags & F_PRE:
-        return flags, 0, NAN, NAN, NAN, NAN, NAN
-    return _post(Fa, Ia, L, W, WL, nsub, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, adv, ack,
-                 auto_reset, rearm_any, has_ol, ol1, ol2)
-
-
-@numba.njit(cache=True)
-def update_post(Fa, Ia, L, W, WL, nsub, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, v_max,
-                payload_declared, payload_kg, fault, gap, fresh_bits, k, overruns, icmd1, icmd2, adv, ack, auto_reset,
-                rearm_any, has_ol, ol1, ol2):
-    """The rest of a period ``update_kernel`` stopped before the step (F_PRE), after Python restarted or
-    re-spanned the estimator; the same arguments. RT-safe."""
+    commands of the previous period as the limits left them, ``adv`` the event log's advisory reason,
+    ``ack`` an acknowledgement to serve, ``auto_reset`` / ``rearm_any`` the demo's and the HIL benches'
+    arming, (has_ol, ol1, ol2) the open-loop currents [A]. When F_PRE is returned the period stopped before
+    the step (flags, 0, NaN...); the same call with ``resume`` True, after Python restarted or re-spanned
+    the estimator, ends it (one compiled function for both, so one compilation). RT-safe."""
+    if not resume:
+        flags = _pre(Fa, Ia, L, W, WL, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, v_max,
+                     payload_declared, payload_kg, fault, gap, fresh_bits, k, overruns, icmd1, icmd2)
+        if flags & F_PRE:
+            return flags, 0, NAN, NAN, NAN, NAN, NAN
     return _post(Fa, Ia, L, W, WL, nsub, t, T1, T2, xm1, xm2, I1, I2, s, sdot, phase, down, a_h, lift, adv, ack,
                  auto_reset, rearm_any, has_ol, ol1, ol2)
