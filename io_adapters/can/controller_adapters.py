@@ -340,19 +340,7 @@ class PlcAdapter(TxAdapter):
     def write_status(self, state: InterlockState, reason: Reason, eta: float, margin: float,
                      service_state: ServiceState, overruns: int, permit: bool, now: float) -> Result:
         """set_status, set_service, ``permit`` and write in one call (the service's every period). RT-safe."""
-        il = self._il
-        il["State"] = _INTERLOCK_STATES.get(state, state)
-        il["Reason"] = _REASONS.get(reason, reason)
-        if eta.__class__ is float and -1.0 <= eta <= 1.0:
-            il["Eta"] = eta
-        else:
-            il["Eta"], s1 = self._ratio(eta)
-            self.sanitized += s1
-        if margin.__class__ is float and -1.0 <= margin <= 1.0:
-            il["Margin"] = margin
-        else:
-            il["Margin"], s2 = self._ratio(margin)
-            self.sanitized += s2
+        self.set_status(state, reason, eta, margin)
         hb = self._hb
         hb["ServiceState"] = _SERVICE_STATES.get(service_state, service_state)
         hb["Overruns"] = overruns if overruns.__class__ is int and 0 <= overruns <= 0xFFFF else min(max(int(overruns), 0), 0xFFFF)
