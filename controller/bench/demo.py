@@ -151,7 +151,7 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     zero-copy ``inproc`` (io_adapters/can/inproc.py: python-can ``virtual`` deep-copies every frame, which
     cost the demo more than the service's own work; benchmarks/bench_period.py measures both). Compiles
     every kernel before it returns, so the first real-time cycle pays no JIT; ``announce(text)`` is told
-    each compile stage and its time (a first run in a fresh tree compiles for about a minute).
+    each compile stage and its time (a first run in a fresh tree compiles for a few minutes).
     A real-time demo runs its loop thread with the unprivileged steps of the service's set-up
     (controller/runtime/rt_setup.py): the start-up heap frozen and the cyclic collector off
     (``gc_disable``; on, for objects made since, in a soak of hours), a 1 ns timer slack, the GIL switch
@@ -164,8 +164,8 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     period = 1.0 / rate
     plant_cfg = cfg if plant_cfg is None else plant_cfg
     t0 = time.perf_counter()
-    say("start-up: compiling or loading the kernels (a first run in a fresh tree compiles for ~1 min)")
-    say("start-up [1/3] plant model")
+    say("start-up: compiling or loading the kernels (a first run in a fresh tree compiles for a few minutes)")
+    say("start-up [1/3] plant model, CAN receive and transmit kernels")
     plant = Plant.from_config(plant_cfg)
     channel = f"{cfg['can']['channel']}-{uuid.uuid4().hex[:8]}"  # private virtual channel per run
     buslog = None
@@ -180,7 +180,8 @@ def build_demo(cfg: Config, realtime: bool = True, telemetry: bool = True, warn=
     io = CanServiceIO(open_bus(interface, channel, cfg["can"]["bitrate"], **bus_kw), rate, cfg["actuator"]["Imax"],
                       cfg["interlock"]["e2e_error_limit"], cfg["interlock"]["e2e_window_s"], cfg["interlock"]["rtr_limit"],
                       cfg["interlock"]["rtr_window_s"], cfg["interlock"]["input_timeout_s"])
-    say(f"start-up [2/3] control step: observer, law, driver prediction ({time.perf_counter() - t0:.1f} s)")
+    say(f"start-up [2/3] control period: input checks, driver-lag bank, observer, law, interlock "
+        f"({time.perf_counter() - t0:.1f} s)")
     service = HoistService(cfg, io, lambda: holder["c"].now())
     comp = (components(service, node, plant) if components is not None
             else DemoComponents(service, node, period, nrec))
